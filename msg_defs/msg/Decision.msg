@@ -1,0 +1,21 @@
+# The level-2 persuasion planner's decision for one cycle.
+std_msgs/Header header          # stamp = stamp of the scene state planned from
+string pair_id
+bool valid                      # false: no plan (see status); path is then empty
+string status
+nav_msgs/Path path              # chosen ego trajectory, 10 Hz over the horizon
+float64[] path_speed_mps        # speed along the path [m/s]
+uint32 n_candidates             # size of the ego lattice
+uint32 chosen_index             # index of the chosen candidate in the lattice
+float64 chosen_probability      # P(zeta_E | x0) of the chosen candidate
+uint32[] top_indices            # most probable candidates, best first
+float64[] top_probabilities     # their probabilities
+float64[] top_lateral_fraction  # their lateral target (0 keep, 1 change) [-]
+float64[] top_terminal_speed_mps
+float64 entropy_nats            # entropy of P(zeta_E | x0) [nats]
+Utilities chosen                # the four utilities of the chosen action
+float64[] theta_sc              # weights used: [si, pride, inquiry, benef]
+string[] feature_names          # names of the functional features, in order
+float64[] functional_rewards    # theta_E * f_E per feature of the chosen action (expected)
+float64 compute_time_s          # wall time of the cycle [s]
+string weights_id               # identifier (sha256 prefix) of the weights file used
