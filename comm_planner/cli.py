@@ -1,0 +1,65 @@
+"""The `comm-planner` command. Each part of the suite registers its own subcommands.
+
+A module listed in COMMAND_MODULES defines `register(subparsers)`, which adds its subcommands
+with `subparsers.add_parser(name, help=..., description=...)` and sets `func=<callable(args)>`
+via `set_defaults`; the callable returns an exit status. Errors derived from CommPlannerError
+are printed as one clear line and exit with status 2; anything else is a bug and shows its
+traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from comm_planner import __version__
+from comm_planner.errors import CommPlannerError
+
+COMMAND_MODULES = (
+    'comm_planner.io.commands',      # convert-ngsim, bag-info
+    'comm_planner.core.commands',    # plan-scene
+    'comm_planner.calib.commands',   # calibrate, evaluate, report
+    'comm_planner.nodes.commands',   # run, echo, plot-planes
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='comm-planner',
+        description='Mutually communicative lane-change planning: NGSIM conversion, the '
+                    'level-2 persuasion game, C-MIRL calibration and the ROS 2 node suite.')
+    parser.add_argument('--version', action='version', version=f'%(prog)s {__version__}')
+    parser.add_argument('-v', '--verbose', action='store_true', help='log debug messages')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND')
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:   # that part of the suite is not there yet
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format='%(levelname)s %(name)s: %(message)s')
+    if not getattr(args, 'func', None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except CommPlannerError as exc:
+        print(f'comm-planner {args.command}: error: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f'comm-planner {args.command}: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,102 @@
+"""One planning problem at t0: the state of ego, object and leaders (paper section 3-methods).
+
+Road frame: x longitudinal (direction of travel, front bumper) [m], y lateral, positive to the
+right from the left road edge [m]. All values SI. The core never sees feet, frames or messages.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from comm_planner.errors import SceneError
+
+KINDS = ('mandatory', 'discretionary')
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """State of one vehicle at t0."""
+
+    x_m: float
+    y_m: float
+    vx_mps: float
+    vy_mps: float = 0.0
+    ax_mps2: float = 0.0
+    ay_mps2: float = 0.0
+    length_m: float = 4.8
+    width_m: float = 1.9
+
+    def __post_init__(self) -> None:
+        for name in ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2'):
+            if not math.isfinite(getattr(self, name)):
+                raise SceneError(f'VehicleState.{name} is {getattr(self, name)}; '
+                                 'states must be finite (drop or repair the frame).')
+        if not (self.length_m > 0 and self.width_m > 0):
+            raise SceneError(f'vehicle size must be positive, got length {self.length_m} m, '
+                             f'width {self.width_m} m.')
+
+
+@dataclass(frozen=True)
+class Road:
+    """Lane geometry seen by the ego at t0."""
+
+    origin_center_y_m: float
+    target_center_y_m: float
+    lane_width_m: float = 3.6
+    origin_lane_end_x_m: float = math.inf   # where the origin lane ends; inf = through lane
+    target_lane_end_x_m: float = math.inf
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.origin_center_y_m) and math.isfinite(self.target_center_y_m)):
+            raise SceneError('lane centres must be finite.')
+        if not self.lane_width_m > 0:
+            raise SceneError(f'lane width must be positive, got {self.lane_width_m} m.')
+        if self.origin_center_y_m == self.target_center_y_m:
+            raise SceneError('origin and target lane centres coincide; no lane change to plan.')
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything the core needs to plan one scene (see docs/design.md, "Core contract").
+
+    lead_target / lead_origin: (n_t, 4) arrays of x [m], y [m], vx [m/s], length [m] over the
+    horizon (logged, or extrapolated at constant speed online); None when there is no leader.
+    ego_future / obj_future: (n_t, 2) logged x, y of the humans (offline only).
+    """
+
+    pair_id: str
+    index: int
+    t0_s: float
+    kind: str
+    ego: VehicleState
+    obj: VehicleState
+    road: Road
+    lead_target: np.ndarray | None = None
+    lead_origin: np.ndarray | None = None
+    ego_future: np.ndarray | None = None
+    obj_future: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise SceneError(f'scene kind must be one of {KINDS}, got {self.kind!r}.')
+        for name in ('lead_target', 'lead_origin'):
+            arr = getattr(self, name)
+            if arr is not None:
+                arr = np.asarray(arr, dtype=float)
+                if arr.ndim != 2 or arr.shape[1] != 4:
+                    raise SceneError(f'{name} must have shape (n_t, 4), got {arr.shape}.')
+                if not np.isfinite(arr).all():
+                    raise SceneError(f'{name} holds NaN/inf; extrapolate or drop the leader.')
+        for name in ('ego_future', 'obj_future'):
+            arr = getattr(self, name)
+            if arr is not None:
+                arr = np.asarray(arr, dtype=float)
+                if arr.ndim != 2 or arr.shape[1] != 2 or not np.isfinite(arr).all():
+                    raise SceneError(f'{name} must be a finite (n_t, 2) array.')
+
+    @property
+    def direction(self) -> float:
+        """+1 when the target lane is to the right (larger y), -1 when to the left."""
+        return 1.0 if self.road.target_center_y_m > self.road.origin_center_y_m else -1.0
