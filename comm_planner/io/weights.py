@@ -26,7 +26,6 @@ leaves a half-written weights file behind.
 """
 from __future__ import annotations
 
-import datetime as _dt
 import math
 import os
 import tempfile
@@ -291,8 +290,7 @@ def save_weights(wf: WeightsFile, path: str | Path) -> Path:
     folder = p.parent if str(p.parent) else Path('.')
     if not folder.is_dir():
         raise WeightsError(f'{folder}: no such folder for the weights file; create it first.')
-    text = '# comm_planner weights file (docs/calibration.md); written ' \
-           f'{_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}\n'
+    text = '# comm_planner weights file (format: docs/calibration.md)\n'
     text += yaml.safe_dump(wf.to_mapping(), sort_keys=False, default_flow_style=None, width=99)
     parse_weights(yaml.safe_load(text), str(p))     # what we write must load
     fd, tmp = tempfile.mkstemp(prefix=f'.{p.name}.', suffix='.tmp', dir=folder)
