@@ -1,0 +1,398 @@
+"""`comm-planner run`, `comm-planner echo`, `comm-planner plot-planes` (the node suite's CLI).
+
+run:          start perception_replay, belief_updater, planner and comm_monitor as separate
+              processes with the same parameter files, show the P-I / P-P line of each cycle,
+              stop them cleanly at the end of the bag (or on Ctrl-C) and print a summary.
+echo:         print the messages of a topic as YAML (any type the package knows).
+plot-planes:  draw the P-I and P-P trajectories of a recorded run (MCAP bag of comm_planes).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from comm_planner.errors import BagError, CommPlannerError, ConfigError
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / 'config'
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        'run', help='run the node suite on a bag (replay, beliefs, planner, monitor)',
+        description='Start perception_replay, belief_updater, planner and comm_monitor as '
+                    'separate processes (what launch/comm_planner.launch.py does on a ROS '
+                    'install), print the P-I/P-P values of every cycle, stop at the end of the '
+                    'bag or on Ctrl-C, and print a summary.')
+    p.add_argument('--bag', default='bags',
+                   help='pair bag folder, or a folder of them (default: bags)')
+    p.add_argument('--pairs', nargs='*', default=None, help='pair ids to play (default: all)')
+    p.add_argument('--rate', type=float, default=None, help='replay rate x log rate (1.0)')
+    p.add_argument('--as-fast', action='store_true',
+                   help='replay each frame as soon as the planner answered the previous one')
+    p.add_argument('--loop', action='store_true', help='loop the bags until Ctrl-C')
+    p.add_argument('--once', action='store_true',
+                   help='one pass over the bags, then stop (the default unless --loop)')
+    p.add_argument('--weights', default=None, help='weights file for the planner')
+    p.add_argument('--params', action='append', default=[], metavar='FILE',
+                   help='extra ROS 2 parameter file(s) (node_name: ros__parameters: ...)')
+    p.add_argument('--record', default=None, metavar='DIR',
+                   help='record all topics into this MCAP bag folder (comm_monitor)')
+    p.add_argument('--quiet', action='store_true', help='show only the P-I/P-P lines')
+    p.add_argument('--timeout', type=float, default=0.0,
+                   help='stop after this many seconds (0 = at the end of the bag)')
+    p.set_defaults(func=cmd_run)
+
+    e = subparsers.add_parser('echo', help='print the messages of a topic as YAML',
+                              description='Subscribe to TOPIC and print each message as YAML '
+                                          '(like ros2 topic echo).')
+    e.add_argument('topic')
+    e.add_argument('--type', default=None,
+                   help='message type, e.g. comm_planner_msgs/msg/CommPlanes (default: '
+                        'discovered)')
+    e.add_argument('--count', type=int, default=0, help='stop after N messages (0 = never)')
+    e.add_argument('--timeout', type=float, default=0.0,
+                   help='give up after this many seconds (0 = never)')
+    e.add_argument('--field', default=None, help='print only this field (dotted, e.g. pride)')
+    e.set_defaults(func=cmd_echo)
+
+    pp = subparsers.add_parser('plot-planes', help='draw P-I / P-P trajectories of a recording',
+                               description='Read comm_planes from a recorded MCAP bag and '
+                                           'draw the P-I and P-P trajectories.')
+    pp.add_argument('bag', help='bag folder recorded with comm-planner run --record')
+    pp.add_argument('--out', required=True, help='output image (.png / .pdf / .svg)')
+    pp.add_argument('--topic', default='/comm_planes')
+    pp.set_defaults(func=cmd_plot_planes)
+
+
+# -- run ---------------------------------------------------------------------------------------
+def node_params_files(name: str, extra: list[str]) -> list[Path]:
+    files = []
+    default = CONFIG_DIR / f'{name}.params.yaml'
+    if default.is_file():
+        files.append(default)
+    for f in extra:
+        if not Path(f).is_file():
+            raise ConfigError(f'{f}: no such parameter file.')
+        files.append(Path(f).resolve())
+    return files
+
+
+def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """Per-node `-p` overrides from the command line."""
+    o: dict[str, dict[str, Any]] = {n: {'use_sim_time': True}
+                                    for n in ('perception_replay', 'belief_updater', 'planner',
+                                              'comm_monitor')}
+    rp = o['perception_replay']
+    rp['bag'] = str(Path(args.bag).resolve())
+    if args.pairs:
+        rp['pairs'] = list(args.pairs)
+    if args.rate is not None:
+        rp['rate'] = float(args.rate)
+    rp['use_sim_time'] = False   # it is the clock
+    rp['as_fast_as_planner'] = bool(args.as_fast)
+    rp['loop'] = bool(args.loop) and not args.once
+    rp['exit_at_end'] = True
+    rp['wait_for_subscribers'] = 3   # belief_updater, planner, this runner
+    if args.weights:
+        o['planner']['weights_path'] = str(Path(args.weights).resolve())
+        o['belief_updater']['weights_path'] = str(Path(args.weights).resolve())
+    if args.record:
+        o['comm_monitor']['record_path'] = str(Path(args.record).resolve())
+    if args.rate is not None and args.rate < 1.0:   # slow replays: frames arrive seldom
+        for n in ('planner', 'belief_updater'):
+            o[n]['max_input_age_s'] = max(0.5, 0.35 / float(args.rate))
+    return o
+
+
+class Watcher:
+    """In-process node of the runner: counts what the suite publishes for the summary."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from comm_planner_msgs.msg import CommPlanes, Decision, PlannerStatus, SceneState
+        from rclpy.executors import SingleThreadedExecutor
+
+        from comm_planner.nodes.common import STATUS_QOS, STREAM_QOS
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, args=[])
+        self.node = rclpy.create_node('comm_planner_run', context=self.ctx)
+        self.states = 0
+        self.decisions = 0
+        self.plans = 0
+        self.no_plan_reasons: dict[str, int] = {}
+        self.planes: list[Any] = []
+        self.status: dict[str, str] = {}
+        self.last_planes_s = 0.0
+        n = self.node
+        n.create_subscription(SceneState, 'scene_state', self._on_state, STREAM_QOS)
+        n.create_subscription(Decision, 'decision', self._on_decision, STREAM_QOS)
+        n.create_subscription(CommPlanes, 'comm_planes', self._on_planes, STREAM_QOS)
+        n.create_subscription(PlannerStatus, 'status', self._on_status, STATUS_QOS)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(n)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while self.ctx.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001 - context shut down while spinning
+                return
+
+    def _on_state(self, _msg: Any) -> None:
+        self.states += 1
+
+    def _on_decision(self, msg: Any) -> None:
+        self.decisions += 1
+        if msg.valid:
+            self.plans += 1
+        else:
+            key = msg.status.split(':')[0][:60]
+            self.no_plan_reasons[key] = self.no_plan_reasons.get(key, 0) + 1
+
+    def _on_planes(self, msg: Any) -> None:
+        self.planes.append(msg)
+        self.last_planes_s = time.monotonic()
+
+    def _on_status(self, msg: Any) -> None:
+        self.status[msg.node] = f'{("OK", "WARN", "ERROR")[min(msg.level, 2)]}: {msg.message}'
+
+    def ready(self) -> bool:
+        """All nodes discovered: their subscriptions and publishers are matched."""
+        n = self.node
+        return (n.count_subscribers('scene_state') >= 3 and n.count_subscribers('beliefs') >= 1
+                and n.count_subscribers('decision') >= 2 and n.count_publishers('comm_planes') >= 1
+                and n.count_publishers('decision') >= 1 and n.count_publishers('beliefs') >= 1)
+
+    def close(self) -> None:
+        import rclpy
+        rclpy.try_shutdown(context=self.ctx)
+        self._thread.join(timeout=2.0)
+        self.node.destroy_node()
+
+
+def summarize(w: Watcher, wall_s: float) -> str:
+    valid = [p for p in w.planes if p.valid]
+    lines = [f'summary: {w.states} scene states, {w.decisions} decisions ({w.plans} plans), '
+             f'{len(w.planes)} plane values ({len(valid)} valid) in {wall_s:.1f} s']
+    if w.no_plan_reasons:
+        lines.append('  no plan: ' + ', '.join(f'{k} x{v}' for k, v in w.no_plan_reasons.items()))
+    if valid:
+        for name in ('pride', 'inquiry', 'prejudice', 'pi_tendency', 'pi_intensity',
+                     'pp_tendency', 'pp_intensity'):
+            xs = [getattr(p, name) for p in valid if math.isfinite(getattr(p, name))]
+            if xs:
+                lines.append(f'  {name:13s} mean {sum(xs) / len(xs):+.4f}  min {min(xs):+.4f}  '
+                             f'max {max(xs):+.4f}')
+    for node, s in sorted(w.status.items()):
+        lines.append(f'  {node}: {s}')
+    return '\n'.join(lines)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from comm_planner.nodes.perception_replay import find_bags
+    from comm_planner.nodes.runner import ProcessGroup, node_command
+    find_bags(args.bag)   # fail early with a clear message
+    for var, default in (('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),):
+        os.environ.setdefault(var, default)
+    overrides = run_overrides(args)
+
+    def printer(name: str, line: str) -> None:
+        if name == 'comm_monitor' and line.startswith('PI '):
+            print(line, flush=True)
+        elif not args.quiet:
+            print(f'[{name}] {line}', file=sys.stderr, flush=True)
+
+    group = ProcessGroup(printer)
+    watcher = Watcher()
+    t0 = time.monotonic()
+    rc = 0
+    try:
+        for name in ('belief_updater', 'planner', 'comm_monitor'):
+            group.start(name, node_command(name, node_params_files(name, args.params),
+                                           overrides[name]))
+        t_end = time.monotonic() + 60.0
+        while not watcher.ready():
+            for name in ('belief_updater', 'planner', 'comm_monitor'):
+                code = group.returncode(name)
+                if code is not None:
+                    raise CommPlannerError(f'{name} exited with status {code} during start-up:'
+                                           f' {" | ".join(group.children[name].lines[-3:])}')
+            if time.monotonic() > t_end:
+                raise CommPlannerError('the nodes did not discover each other within 60 s '
+                                       '(check ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE).')
+            time.sleep(0.05)
+        group.start('perception_replay',
+                    node_command('perception_replay',
+                                 node_params_files('perception_replay', args.params),
+                                 overrides['perception_replay']))
+        while True:
+            time.sleep(0.1)
+            if args.timeout and time.monotonic() - t0 > args.timeout:
+                break
+            code = group.returncode('perception_replay')
+            if code is not None:
+                rc = code
+                # end of bag: let the last frames flow through planner and monitor
+                t_drain = time.monotonic()
+                while time.monotonic() - t_drain < 10.0:
+                    if time.monotonic() - max(watcher.last_planes_s, t_drain) > 1.0:
+                        break
+                    time.sleep(0.05)
+                break
+            for name in ('belief_updater', 'planner', 'comm_monitor'):
+                code = group.returncode(name)
+                if code is not None and not getattr(group.children[name], 'reported', False):
+                    group.children[name].reported = True  # type: ignore[attr-defined]
+                    print(f'comm-planner run: {name} exited with status {code}; the others '
+                          'keep running', file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        print('comm-planner run: interrupted, stopping the nodes', file=sys.stderr, flush=True)
+    finally:
+        codes = group.stop(['perception_replay', 'comm_monitor', 'planner', 'belief_updater'])
+        print(summarize(watcher, time.monotonic() - t0), flush=True)
+        watcher.close()
+    bad = {n: c for n, c in codes.items() if c not in (0, None, -2, 130)}
+    if bad:
+        print(f'comm-planner run: exit codes {bad}', file=sys.stderr)
+    return rc or (1 if bad else 0)
+
+
+# -- echo --------------------------------------------------------------------------------------
+def cmd_echo(args: argparse.Namespace) -> int:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from comm_planner.nodes.convert import message_class, msg_to_dict, msg_to_yaml
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=[])
+    node = rclpy.create_node('comm_planner_echo', context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    topic = node.resolve_topic_name(args.topic)
+    t_start = time.monotonic()
+    n = 0
+
+    def expired() -> bool:
+        return bool(args.timeout) and time.monotonic() - t_start > args.timeout
+
+    try:
+        type_name = args.type
+        while type_name is None:
+            types = dict(node.get_topic_names_and_types())
+            if topic in types:
+                type_name = types[topic][0]
+                break
+            if expired():
+                raise CommPlannerError(f'no publisher of {topic} seen within {args.timeout} s;'
+                                       ' give --type or start the publisher.')
+            executor.spin_once(timeout_sec=0.1)
+        try:
+            cls = message_class(type_name)
+        except ValueError as exc:
+            raise CommPlannerError(str(exc)) from exc
+        durability = DurabilityPolicy.VOLATILE
+        pubs = node.get_publishers_info_by_topic(topic)
+        if pubs and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                        for p in pubs):
+            durability = DurabilityPolicy.TRANSIENT_LOCAL
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+        if topic == '/clock':
+            qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+        def on_msg(msg: Any) -> None:
+            nonlocal n
+            n += 1
+            if args.field:
+                value: Any = msg_to_dict(msg)
+                for part in args.field.split('.'):
+                    value = value[part]
+                print(value, flush=True)
+            else:
+                print(msg_to_yaml(msg) + '---', flush=True)
+
+        node.create_subscription(cls, topic, on_msg, qos)
+        while ctx.ok() and not (args.count and n >= args.count) and not expired():
+            executor.spin_once(timeout_sec=0.1)
+        if args.count and n < args.count:
+            print(f'echo: {n} of {args.count} messages on {topic} before the timeout',
+                  file=sys.stderr)
+            return 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return 0
+
+
+# -- plot-planes -------------------------------------------------------------------------------
+def read_planes(bag: str | Path, topic: str = '/comm_planes') -> list[dict[str, Any]]:
+    """comm_planes messages of a recorded bag as dicts, in stamp order."""
+    from rosbags.highlevel import AnyReader
+    path = Path(bag)
+    if not (path / 'metadata.yaml').is_file():
+        raise BagError(f'{path}: not a rosbag2 folder (no metadata.yaml).')
+    out = []
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:
+            raise BagError(f'{path}: no {topic} topic; record with comm-planner run --record.')
+        for conn, _t, raw in reader.messages(connections=conns):
+            m = reader.deserialize(raw, conn.msgtype)
+            d = {k: getattr(m, k) for k in ('pair_id', 'valid', 'pride', 'inquiry', 'prejudice',
+                                            'pride_min', 'pride_max', 'inquiry_min',
+                                            'inquiry_max', 'prejudice_min', 'prejudice_max',
+                                            'pi_tendency', 'pi_intensity', 'pp_tendency',
+                                            'pp_intensity')}
+            d['t_s'] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+            out.append(d)
+    out.sort(key=lambda d: d['t_s'])
+    return out
+
+
+def cmd_plot_planes(args: argparse.Namespace) -> int:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    import numpy as np
+    rows = [r for r in read_planes(args.bag, args.topic) if r['valid']]
+    if not rows:
+        raise BagError(f'{args.bag}: no valid comm_planes messages to plot.')
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))
+    for pair in sorted({r['pair_id'] for r in rows}):
+        rs = [r for r in rows if r['pair_id'] == pair]
+        t = np.array([r['t_s'] for r in rs])
+        t = t - t[0]
+        for ax, (xk, yk) in zip(axes, (('pride', 'inquiry'), ('pride', 'prejudice'))):
+            x = np.array([r[xk] for r in rs])
+            y = np.array([r[yk] for r in rs])
+            ax.plot(x, y, '-', lw=0.8, alpha=0.6, color='0.5')
+            sc = ax.scatter(x, y, c=t, cmap='viridis', s=14, zorder=3)
+            ax.annotate(f'{pair} start', (x[0], y[0]), fontsize=7)
+    for ax, (xk, yk, tl) in zip(axes, (('pride', 'inquiry', ('expression', 'elicitation')),
+                                       ('pride', 'prejudice', ('directive', 'compliance')))):
+        ax.set_xlabel(f'{xk} [-]')
+        ax.set_ylabel(f'{yk} [nats]')
+        lo = min(ax.get_xlim()[0], ax.get_ylim()[0])
+        hi = max(ax.get_xlim()[1], ax.get_ylim()[1])
+        ax.plot([lo, hi], [lo, hi], ':', color='0.6', lw=0.8)
+        ax.text(0.97, 0.03, f'{tl[0]} ->', transform=ax.transAxes, ha='right', fontsize=8)
+        ax.text(0.03, 0.97, f'<- {tl[1]}', transform=ax.transAxes, va='top', fontsize=8)
+        ax.set_title('P-I plane' if yk == 'inquiry' else 'P-P plane')
+        ax.grid(alpha=0.3)
+    fig.colorbar(sc, ax=axes, label='time since start of pair [s]')
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=150)
+    print(f'wrote {out} ({len(rows)} plane values)')
+    return 0

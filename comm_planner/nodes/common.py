@@ -1,0 +1,138 @@
+"""Shared plumbing of the nodes: QoS profiles, the status reporter, the node main loop.
+
+Topic names (relative, remappable with `--ros-args -r scene_state:=...`):
+
+| topic          | type                               | QoS                                  |
+|----------------|------------------------------------|--------------------------------------|
+| scene_state    | comm_planner_msgs/msg/SceneState   | reliable, keep last 10, volatile     |
+| beliefs        | comm_planner_msgs/msg/Beliefs      | reliable, keep last 10, volatile     |
+| decision       | comm_planner_msgs/msg/Decision     | reliable, keep last 10, volatile     |
+| planned_path   | nav_msgs/msg/Path                  | reliable, keep last 10, volatile     |
+| comm_planes    | comm_planner_msgs/msg/CommPlanes   | reliable, keep last 10, volatile     |
+| status         | comm_planner_msgs/msg/PlannerStatus| reliable, keep last 10, transient    |
+| markers        | visualization_msgs/msg/MarkerArray | reliable, keep last 1, volatile      |
+| /clock         | rosgraph_msgs/msg/Clock            | reliable, keep last 1 (as rclpy)     |
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from comm_planner.errors import CommPlannerError
+
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+OK, WARN, ERROR = 0, 1, 2
+
+
+def stamp_ns(stamp: TimeMsg) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> TimeMsg:
+    return TimeMsg(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def steady_clock() -> Clock:
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+class StatusReporter:
+    """Publishes PlannerStatus on `status` whenever the state changes and once per second."""
+
+    def __init__(self, node: Node, period_s: float = 1.0) -> None:
+        from comm_planner_msgs.msg import PlannerStatus
+        self._cls = PlannerStatus
+        self.node = node
+        self.pub = node.create_publisher(PlannerStatus, 'status', STATUS_QOS)
+        self.level = OK
+        self.message = 'starting'
+        self.plan_published = False
+        self.input_age_s = math.nan
+        self._age_fn: Callable[[], float] | None = None
+        node.create_timer(period_s, self.publish, clock=steady_clock())
+
+    def age_from(self, fn: Callable[[], float]) -> None:
+        """Use `fn()` for input_age_s in the periodic reports."""
+        self._age_fn = fn
+
+    def set(self, level: int, message: str, plan_published: bool = False,
+            input_age_s: float = math.nan) -> None:
+        changed = (level, message) != (self.level, self.message)
+        self.level, self.message = level, message
+        self.plan_published = plan_published
+        self.input_age_s = input_age_s
+        if changed:
+            log = self.node.get_logger()
+            (log.info if level == OK else log.warning if level == WARN else log.error)(
+                f'status: {message}')
+            self.publish()
+
+    def publish(self) -> None:
+        msg = self._cls()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.node = self.node.get_name()
+        msg.level = self.level
+        msg.message = self.message
+        msg.plan_published = self.plan_published
+        age = self._age_fn() if self._age_fn is not None else self.input_age_s
+        msg.input_age_s = float(age)
+        try:
+            self.pub.publish(msg)
+        except Exception:   # context shut down between timer and publish  # noqa: BLE001
+            pass
+
+
+def run_node(factory: Callable[[], Node], argv: list[str] | None = None) -> int:
+    """Create the node (errors during start-up: one clear line, exit 2), spin until shutdown.
+
+    SIGINT / SIGTERM shut the context down; the node's `close()` (if any) runs before exit.
+    A node sets `node.done = True` to end on its own (perception_replay at end of bag).
+    """
+    args = sys.argv if argv is None else argv
+    rclpy.init(args=args)
+    try:
+        node = factory()
+    except CommPlannerError as exc:
+        print(f'error: {exc}', file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok() and not getattr(node, 'done', False):
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        close = getattr(node, 'close', None)
+        if close is not None:
+            try:
+                close()
+            except Exception as exc:  # noqa: BLE001 - report, still shut down cleanly
+                print(f'{node.get_name()}: error while closing: {exc}', file=sys.stderr)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return int(getattr(node, 'exit_code', 0))
+
+
+def wall_time_s() -> float:
+    return time.time()

@@ -1,0 +1,130 @@
+"""Process runner: starts the four nodes as separate processes, watches them, stops them cleanly.
+
+`launch` is not available from PyPI, so `comm-planner run` does here what
+launch/comm_planner.launch.py does on a real ROS install: the same four executables with the
+same parameter file(s) and remappings. Children get the parent's full environment (the
+ros-wheels bootstrapper needs it, see shared notes) plus PYTHONPATH for this package; each runs
+in its own session so that a Ctrl-C reaches the runner first, which then stops the nodes in
+order (SIGINT, then SIGTERM, then SIGKILL after grace periods).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import comm_planner
+
+NODES = ('belief_updater', 'planner', 'comm_monitor', 'perception_replay')
+PACKAGE_ROOT = Path(comm_planner.__file__).resolve().parent.parent
+
+
+def node_command(name: str, params_files: list[Path], overrides: dict[str, object],
+                 remaps: list[str] | None = None) -> list[str]:
+    """argv that runs node `name` as `python -m comm_planner.nodes.<name> --ros-args ...`."""
+    cmd = [sys.executable, '-m', f'comm_planner.nodes.{name}', '--ros-args']
+    for f in params_files:
+        cmd += ['--params-file', str(f)]
+    for key, value in overrides.items():
+        cmd += ['-p', f'{key}:={ros_value(value)}']
+    for r in remaps or []:
+        cmd += ['-r', r]
+    return cmd
+
+
+def ros_value(value: object) -> str:
+    """A Python value as `-p name:=value` wants it (YAML)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(ros_value(v) for v in value) + ']'
+    if isinstance(value, str):
+        return value if value else "''"
+    return str(value)
+
+
+def child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(
+        [str(PACKAGE_ROOT)] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
+    env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+    env.setdefault('RCUTILS_CONSOLE_OUTPUT_FORMAT', '[{severity}] [{name}]: {message}')
+    return env
+
+
+@dataclass
+class Child:
+    name: str
+    cmd: list[str]
+    proc: subprocess.Popen | None = None
+    started_s: float = 0.0
+    restarts: int = 0
+    reader: threading.Thread | None = None
+    lines: list[str] = field(default_factory=list)   # last lines, for error reports
+
+
+class ProcessGroup:
+    """A set of node processes with line-forwarding of their output."""
+
+    def __init__(self, printer: Callable[[str, str], None] | None = None) -> None:
+        self.children: dict[str, Child] = {}
+        self.printer = printer or (lambda name, line: print(f'[{name}] {line}', flush=True))
+        self._lock = threading.Lock()
+
+    def start(self, name: str, cmd: list[str]) -> Child:
+        child = self.children.get(name) or Child(name, cmd)
+        child.cmd = cmd
+        child.proc = subprocess.Popen(cmd, env=child_env(), stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                      text=True, bufsize=1, start_new_session=True)
+        child.started_s = time.monotonic()
+        child.reader = threading.Thread(target=self._forward, args=(child, child.proc),
+                                        daemon=True)
+        child.reader.start()
+        self.children[name] = child
+        return child
+
+    def _forward(self, child: Child, proc: subprocess.Popen) -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            line = line.rstrip('\n')
+            child.lines = (child.lines + [line])[-20:]
+            with self._lock:
+                self.printer(child.name, line)
+
+    def alive(self, name: str) -> bool:
+        c = self.children.get(name)
+        return bool(c and c.proc and c.proc.poll() is None)
+
+    def returncode(self, name: str) -> int | None:
+        c = self.children.get(name)
+        return c.proc.poll() if c and c.proc else None
+
+    def stop(self, names: list[str] | None = None, grace_s: float = 5.0) -> dict[str, int]:
+        """SIGINT each, wait, then SIGTERM, then SIGKILL. Returns the exit codes."""
+        names = names or list(self.children)
+        live = [self.children[n] for n in names if self.alive(n)]
+        for c in live:
+            c.proc.send_signal(signal.SIGINT)
+        for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 2.0), (None, 2.0)):
+            t_end = time.monotonic() + wait_s
+            while time.monotonic() < t_end and any(c.proc.poll() is None for c in live):
+                time.sleep(0.02)
+            left = [c for c in live if c.proc.poll() is None]
+            if not left or sig is None:
+                break
+            for c in left:
+                c.proc.send_signal(sig)
+        for c in live:
+            if c.reader is not None:
+                c.reader.join(timeout=1.0)
+        return {n: self.children[n].proc.poll() for n in names if self.children[n].proc}
