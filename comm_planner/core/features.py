@@ -1,20 +1,84 @@
 """Weight-independent functional features of ego/object candidate pairs (paper 3-1-L_0, 3-2, 3-4).
 
-Contract part (fixed): FEATURE_NAMES and the SceneFeatures container (docs/design.md). Everything
-here is computed once per scene with numpy and cached; only core/game.py depends on weights.
-Features are raw sums over the horizon; normalisation scales are applied by the game.
+Everything here is computed once per scene with numpy (float64, vectorised over ego candidates x
+object candidates x time, and over next-horizon candidates) and cached; only core/game.py
+depends on weights. Features are raw sums over the horizon samples t = 0 .. T (except md, a
+terminal value); normalisation scales (feature_scales) are applied by the game.
+
+Symbols (code name: paper / meaning, unit):
+    f_E, f_O (f_ego, f_obj): the nine functional features of Table "functional features"
+    THW = gap / v_follower, gap = x_front - length_front - x_follower (x = front bumper) [s]
+    THWF, THWB: time headway to the vehicle ahead / of the vehicle behind [s]
+    THWF'_O (thw_obj_ego): the object's virtual headway to the ego mapped into the target lane
+    w_t: lateral progress of the ego, clip((y_t - y_origin) / (y_target - y_origin), 0, 1)
+    C_CF, C_LC, C_IF: car-following safety, lane-change safety, incentive conditions (sec 3-4)
+    C_SF = C_CF at the trajectory end (eq17); u: urgency (L_C - x_E) / L_T of eq17, see md
+    f_riskf(LC) - f_riskf'(LK), f_riskr, f_md of the next horizon (sec 3-2)
+    FV1 / FV2: origin / target lane leader (scene.lead_origin / scene.lead_target)
+
+Feature definitions, per agent, per (ego candidate, object candidate), summed over samples:
+    speed          sum v_x                                          (efficiency)
+    accel_x        sum |a_x|;  accel_y  sum |a_y|;  jerk  sum |j_x|  (comfort)
+    thwf_risk      sum exp(-THWF), THWF capped at thw_cap_s (no vehicle -> cap)
+    thwb_risk      sum exp(-THWB)
+    collision      number of samples whose bounding boxes (plus margins) overlap
+    social_impact  sum of IDM-style braking imposed on the vehicle behind,
+                   w_t max(0, v_behind - v_front)^2 / (2 max(gap, social_gap_min_m))
+    md (eq17)      exp(C_SF) w_T u, u = clip(1 - (L_C - x_E(T)) / L_ref, 0, 1); through lane
+                   (discretionary, "similar model" of 3-1-L_0): L_C = x_E(0) + L_ref
+
+Modelling choices (the lead's spec leaves these open; all parameters in FeatureConfig and
+config/core.yaml):
+- Lanes: the origin lane holds FV1; the target lane holds the object and FV2. At each sample the
+  ego's front (rear) vehicle in a lane is the nearest vehicle of that lane whose front bumper is
+  ahead of (not ahead of) the ego's front bumper; its THW is the minimum over them. The ego's
+  THWF / THWB risks blend the lanes by lateral progress: (1 - w_t) origin + w_t target. So if the
+  ego ends behind the object, the object is its target-lane leader (a yielding merge) rather than
+  a "rear vehicle at negative gap". A negative gap (boxes overlapping) gives THW = 0.
+- The object's actual leader: the ego where w_t > obj_lead_switch (0.5) and the ego is ahead,
+  or FV2, whichever is nearer (THW minimum). The object's rear vehicle: the ego where
+  w_t > obj_lead_switch and the ego is not ahead, else none (cap).
+- thw_obj_ego, the virtual headway, maps the ego into the target lane regardless of w_t; when
+  the ego is not ahead of the object there is no virtual leader (cap).
+- Social impact: the ego's on the object (object behind, weight w_t) and, symmetrically, the
+  object's on the ego (ego behind the object, weight w_t). The object's md feature is 0.
+- C_CF = sigmoid((THWB_T - tau0) / s) sigmoid((THWF_T - tau0) / s) with the ego's target-lane
+  rear / front headways at T (the object / FV2 when the ego is ahead of the object); a missing
+  vehicle gives the factor 1 exactly. C_LC = w_T sigmoid((x_E - L_E - x_O - d0) / s_d) at T.
+  C_IF = min(1, v_LK / v_LC), v_LK = min(v_E(T), v_FV1(T)), v_LC = min(v0, v_FV2(T)) (1 when
+  v_LC = 0).
+- Leaders are given for the first horizon (scene arrays); over the next horizon they and the
+  object (from its candidate's end state) move at constant speed.
+- Next horizon (sec 3-2): means over the LC next candidates (fraction 1) of the summed front
+  risk to the target lane (FV2 and the extrapolated object), of the summed rear risk (from the
+  object, or FV2 once passed) and of md; minus, for next_d_front, the mean over the LK next
+  candidates (fraction 0) of the summed front risk to FV1. The midway next candidates are part
+  of the lattice but enter none of these features.
+- Leaders have no width in the scene arrays: leader_width_m is used for collisions.
+- Human matching: nearest candidate end point to the human's (x, y) at t0 + T (euclidean).
 """
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from scipy.special import expit
 
-from comm_planner.core.lattice import Trajectories
+from comm_planner.core.lattice import (LatticeConfig, Trajectories, sample_ego, sample_next,
+                                       sample_object)
+from comm_planner.core.scene import Scene
+from comm_planner.errors import ConfigError, SceneError
 
 FEATURE_NAMES = ('speed', 'accel_x', 'accel_y', 'jerk', 'thwf_risk', 'thwb_risk',
                  'collision', 'social_impact', 'md')
 N_FEATURES = len(FEATURE_NAMES)
+I_SPEED = FEATURE_NAMES.index('speed')
+I_ACCEL_X = FEATURE_NAMES.index('accel_x')
+I_ACCEL_Y = FEATURE_NAMES.index('accel_y')
+I_JERK = FEATURE_NAMES.index('jerk')
 I_THWF = FEATURE_NAMES.index('thwf_risk')
 I_THWB = FEATURE_NAMES.index('thwb_risk')
 I_COLLISION = FEATURE_NAMES.index('collision')
@@ -45,3 +109,350 @@ class SceneFeatures:
     c_if: np.ndarray                # (nE,) incentive condition min(1, v_LK / v_LC)
     human_ego: int | None = None    # matched ego candidate of the human (offline)
     human_obj: int | None = None    # matched object candidate of the human (offline)
+    # Added by the features engineer (after the contract fields, with defaults):
+    human_ego_err_m: float | None = None   # distance human end point -> matched candidate [m]
+    human_obj_err_m: float | None = None
+
+
+def _positive(name: str, value: object, allow_zero: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise ConfigError(f'features.{name} must be a finite number '
+                          f'{">= 0" if allow_zero else "> 0"}, got {value!r}.')
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Parameters of the features and affordance conditions (documented in config/core.yaml)."""
+
+    thw_cap_s: float = 10.0               # THW clipped to [0, cap]; no vehicle -> cap [s]
+    speed_floor_mps: float = 0.1          # follower speed floor in THW = gap / v [m/s]
+    collision_margin_long_m: float = 0.5  # added to the half-lengths' sum [m]
+    collision_margin_lat_m: float = 0.2   # added to the half-widths' sum [m]
+    leader_width_m: float = 1.9           # width of FV1 / FV2 (not in the scene arrays) [m]
+    social_gap_min_m: float = 2.0         # gap floor of the IDM-style braking [m]
+    obj_lead_switch: float = 0.5          # w_t above which the ego is in the target lane
+    tau0_s: float = 1.0                   # C_CF headway threshold [s]
+    s_thw_s: float = 0.3                  # C_CF logistic scale [s]
+    d0_m: float = 2.0                     # C_LC: ego rear past the object's front by d0 [m]
+    s_d_m: float = 2.0                    # C_LC logistic scale [m]
+    v_desired_mps: float = 20.0           # v0 of C_IF (sec 3-4) [m/s]
+    l_ref_m: float = 200.0                # L_ref of the md urgency (eq17) [m]
+
+    def __post_init__(self) -> None:
+        for name in ('thw_cap_s', 'speed_floor_mps', 'leader_width_m', 'social_gap_min_m',
+                     's_thw_s', 's_d_m', 'v_desired_mps', 'l_ref_m'):
+            _positive(name, getattr(self, name))
+        for name in ('collision_margin_long_m', 'collision_margin_lat_m', 'tau0_s', 'd0_m'):
+            _positive(name, getattr(self, name), allow_zero=True)
+        _positive('obj_lead_switch', self.obj_lead_switch, allow_zero=True)
+        if self.obj_lead_switch >= 1:
+            raise ConfigError(f'features.obj_lead_switch must be in [0, 1), got '
+                              f'{self.obj_lead_switch}.')
+
+
+class _Agent(NamedTuple):
+    """Broadcastable arrays of one vehicle (or a set of candidates)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    v: np.ndarray
+    length: float | np.ndarray
+    width: float | np.ndarray
+
+
+# ---------------------------------------------------------------------------------------------
+# Elementary geometry (all broadcast)
+
+def _thw(lead: _Agent, fol: _Agent, floor: float) -> np.ndarray:
+    """THW of `fol` behind `lead` where lead's front bumper is ahead, else inf (no leader) [s]."""
+    gap = lead.x - lead.length - fol.x
+    np.maximum(gap, 0.0, out=gap)
+    gap /= np.maximum(fol.v, floor)
+    return np.where(lead.x > fol.x, gap, np.inf)
+
+
+def _risk_sum(thw: np.ndarray, cap: float) -> np.ndarray:
+    """sum_t exp(-min(THW, cap)) over the last axis."""
+    return np.exp(-np.minimum(thw, cap)).sum(axis=-1)
+
+
+def _overlap(a: _Agent, b: _Agent, fc: FeatureConfig) -> np.ndarray:
+    """Bounding-box overlap (x = front bumper, y = centre), margins added."""
+    dx = np.abs((a.x - 0.5 * a.length) - (b.x - 0.5 * b.length))
+    dy = np.abs(a.y - b.y)
+    return ((dx < 0.5 * (a.length + b.length) + fc.collision_margin_long_m)
+            & (dy < 0.5 * (a.width + b.width) + fc.collision_margin_lat_m))
+
+
+def _braking(front: _Agent, behind: _Agent, w: np.ndarray, fc: FeatureConfig) -> np.ndarray:
+    """IDM-style braking the vehicle behind needs, weighted by w; 0 where `behind` is not behind.
+
+    w max(0, v_behind - v_front)^2 / (2 max(gap, g_min)) [m/s^2].
+    """
+    closing = np.maximum(behind.v - front.v, 0.0)
+    gap = np.maximum(front.x - front.length - behind.x, fc.social_gap_min_m)
+    return np.where(front.x > behind.x, w * closing * closing / (2.0 * gap), 0.0)
+
+
+def _min_thw(*arrays: np.ndarray | None) -> np.ndarray:
+    present = [a for a in arrays if a is not None]
+    out = present[0]
+    for a in present[1:]:
+        out = np.minimum(out, a)
+    return out
+
+
+def _sigmoid_thw(thw: np.ndarray, fc: FeatureConfig) -> np.ndarray:
+    """Logistic factor of C_CF; inf (no vehicle) gives exactly 1."""
+    return expit((thw - fc.tau0_s) / fc.s_thw_s)
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation
+
+def _check_scene(scene: Scene, lc: LatticeConfig) -> None:
+    if not isinstance(scene, Scene):
+        raise SceneError(f'expected a core.scene.Scene, got {type(scene).__name__}.')
+    where = f'scene {scene.pair_id}#{scene.index}'
+    for who in ('ego', 'obj'):
+        v = getattr(scene, who)
+        vals = (v.x_m, v.y_m, v.vx_mps, v.vy_mps, v.ax_mps2, v.ay_mps2, v.length_m, v.width_m)
+        if not all(math.isfinite(float(a)) for a in vals):
+            raise SceneError(f'{where}: the {who} state holds NaN/inf; states must be finite.')
+        if not (v.length_m > 0 and v.width_m > 0):
+            raise SceneError(f'{where}: the {who} size must be positive.')
+    for name in ('lead_target', 'lead_origin', 'ego_future', 'obj_future'):
+        arr = getattr(scene, name)
+        if arr is None:
+            continue
+        arr = np.asarray(arr, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[0] != lc.n_t or not np.isfinite(arr).all():
+            raise SceneError(f'{where}: {name} must be a finite array with {lc.n_t} rows (the '
+                             f'lattice has horizon {lc.horizon_s} s at dt {lc.dt_s} s), got '
+                             f'shape {arr.shape}.')
+        if name.startswith('lead') and not (arr[:, 3] > 0).all():
+            raise SceneError(f'{where}: {name} lengths (column 3) must be positive.')
+
+
+def _leader(arr: np.ndarray | None, fc: FeatureConfig) -> _Agent | None:
+    if arr is None:
+        return None
+    a = np.asarray(arr, dtype=np.float64)
+    return _Agent(a[:, 0], a[:, 1], a[:, 2], float(a[0, 3]), fc.leader_width_m)
+
+
+def _extrapolate(lead: _Agent | None, tau: np.ndarray) -> _Agent | None:
+    """Constant-speed continuation of a leader from its last sample, tau = 0 .. T."""
+    if lead is None:
+        return None
+    return _Agent(lead.x[-1] + lead.v[-1] * tau, np.full_like(tau, lead.y[-1]),
+                  np.full_like(tau, lead.v[-1]), lead.length, lead.width)
+
+
+# ---------------------------------------------------------------------------------------------
+# Blocks
+
+class _EgoBlock(NamedTuple):
+    f: np.ndarray            # (nE, nO', 9)
+    thw_front_t: np.ndarray  # (nE, nO', n_t) ego THWF in the target lane (inf = none)
+    thw_obj_ego: np.ndarray  # (nE, nO', n_t) object's THW behind the ego (inf = none)
+    thw_ego_obj: np.ndarray  # (nE, nO', n_t) ego's THW behind the object (inf = none)
+    c_cf: np.ndarray         # (nE, nO')
+    c_lc: np.ndarray         # (nE, nO')
+
+
+def _kinematic_features(traj: Trajectories) -> np.ndarray:
+    """(n, 4): sum v_x, sum |a_x|, sum |a_y|, sum |j_x| over the samples."""
+    return np.stack([traj.vx_mps.sum(-1), np.abs(traj.ax_mps2).sum(-1),
+                     np.abs(traj.ay_mps2).sum(-1), np.abs(traj.jx_mps3).sum(-1)], axis=-1)
+
+
+def _urgency(x_end: np.ndarray, l_c: float, fc: FeatureConfig) -> np.ndarray:
+    """u = clip(1 - (L_C - x_E) / L_ref, 0, 1) of eq17."""
+    return np.clip(1.0 - (l_c - x_end) / fc.l_ref_m, 0.0, 1.0)
+
+
+def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agent | None,
+               lo: _Agent | None, l_c: float, fc: FeatureConfig) -> _EgoBlock:
+    """Ego features against object candidates. E arrays (nE, 1, n_t), O arrays (1, nO', n_t)."""
+    cap, floor = fc.thw_cap_s, fc.speed_floor_mps
+    nE, nO = ev.x.shape[0], ov.x.shape[1]
+    # origin lane (FV1), object-independent: (nE, 1, n_t)
+    if lo is not None:
+        risk_f_o = ((1.0 - w) * np.exp(-np.minimum(_thw(lo, ev, floor), cap))).sum(-1)
+        risk_b_o = ((1.0 - w) * np.exp(-np.minimum(_thw(ev, lo, floor), cap))).sum(-1)
+    else:
+        risk_f_o = risk_b_o = (1.0 - w).sum(-1) * math.exp(-cap)
+    # target lane: the object and FV2
+    thw_ego_obj = _thw(ov, ev, floor)            # ego behind the object
+    thw_obj_ego = _thw(ev, ov, floor)            # object behind the ego
+    front_t = _min_thw(thw_ego_obj, _thw(lt, ev, floor) if lt is not None else None)
+    rear_t = _min_thw(thw_obj_ego, _thw(ev, lt, floor) if lt is not None else None)
+    risk_f = risk_f_o + (w * np.exp(-np.minimum(front_t, cap))).sum(-1)
+    risk_b = risk_b_o + (w * np.exp(-np.minimum(rear_t, cap))).sum(-1)
+    hit = _overlap(ev, ov, fc)
+    for lead in (lt, lo):
+        if lead is not None:
+            hit = hit | _overlap(ev, lead, fc)
+    collision = hit.sum(-1)
+    social = _braking(ev, ov, w, fc).sum(-1)
+    c_cf = _sigmoid_thw(rear_t[..., -1], fc) * _sigmoid_thw(front_t[..., -1], fc)
+    w_T = w[..., -1]
+    x_T = ev.x[..., -1]
+    c_lc = w_T * expit((x_T - ev.length - ov.x[..., -1] - fc.d0_m) / fc.s_d_m)
+    md = np.exp(c_cf) * w_T * _urgency(x_T, l_c, fc)
+    f = np.empty((nE, nO, N_FEATURES))
+    f[..., :4] = kin[:, None, :]
+    f[..., I_THWF] = risk_f
+    f[..., I_THWB] = risk_b
+    f[..., I_COLLISION] = collision
+    f[..., I_SOCIAL] = social
+    f[..., I_MD] = md
+    return _EgoBlock(f, front_t, thw_obj_ego, thw_ego_obj, c_cf, c_lc)
+
+
+def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: float,
+                ov: _Agent, lt: _Agent | None, lo: _Agent | None, l_c: float,
+                fc: FeatureConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """next_d_front, next_rear, next_md (nE, nO) of sec 3-2 (see the module docstring)."""
+    cap, floor = fc.thw_cap_s, fc.speed_floor_mps
+    nxt = sample_next(ego, scene, lc)
+    nE, n_t = ego.n, lc.n_t
+    shape = (nE, lc.n_next, n_t)
+    x = nxt.x_m.reshape(shape)
+    v = nxt.vx_mps.reshape(shape)
+    y = nxt.y_m.reshape(shape)
+    tau = lc.t_s
+    lt_n, lo_n = _extrapolate(lt, tau), _extrapolate(lo, tau)
+    lk, lcr = lc.next_lk, lc.next_lc
+    # LK: front risk to FV1 (object-independent)
+    if lo_n is not None:
+        ev_lk = _Agent(x[:, lk], y[:, lk], v[:, lk], ego_len, 0.0)
+        risk_lk = _risk_sum(_thw(lo_n, ev_lk, floor), cap).mean(-1)             # (nE,)
+    else:
+        risk_lk = np.full(nE, n_t * math.exp(-cap))
+    # LC: (nE, 1, nLC, n_t) against the object extrapolated (1, nO, 1, n_t)
+    ev_lc = _Agent(x[:, None, lcr], y[:, None, lcr], v[:, None, lcr], ego_len, 0.0)
+    x_oT, v_oT = ov.x[0, :, -1], ov.v[0, :, -1]
+    ov_n = _Agent(x_oT[None, :, None, None] + v_oT[None, :, None, None] * tau,
+                 ov.y[0, :, -1][None, :, None, None], v_oT[None, :, None, None], ov.length, 0.0)
+    front = _min_thw(_thw(ov_n, ev_lc, floor),
+                     _thw(lt_n, ev_lc, floor) if lt_n is not None else None)
+    rear = _min_thw(_thw(ev_lc, ov_n, floor),
+                    _thw(ev_lc, lt_n, floor) if lt_n is not None else None)
+    risk_lc = _risk_sum(front, cap).mean(-1)                                 # (nE, nO)
+    next_rear = _risk_sum(rear, cap).mean(-1)
+    c_cf = _sigmoid_thw(rear[..., -1], fc) * _sigmoid_thw(front[..., -1], fc)  # (nE, nO, nLC)
+    y0, yC = scene.road.origin_center_y_m, scene.road.target_center_y_m
+    w_end = np.clip((ev_lc.y[..., -1] - y0) / (yC - y0), 0.0, 1.0)           # (nE, 1, nLC)
+    md = np.exp(c_cf) * w_end * _urgency(ev_lc.x[..., -1], l_c, fc)
+    return risk_lc - risk_lk[:, None], next_rear, md.mean(-1)
+
+
+def _match(traj: Trajectories, future: np.ndarray | None) -> tuple[int | None, float | None]:
+    """Index of the candidate whose end point is nearest the human's (x, y) at t0 + T."""
+    if future is None:
+        return None, None
+    end = np.asarray(future, dtype=np.float64)[-1]
+    d = np.hypot(traj.x_m[:, -1] - end[0], traj.y_m[:, -1] - end[1])
+    i = int(np.argmin(d))
+    return i, float(d[i])
+
+
+def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
+                     feature_cfg: FeatureConfig | None = None) -> SceneFeatures:
+    """All weight-independent features of one scene (sec 3-1-L_0 eq:6, 3-2, 3-4, eq17).
+
+    Returns SceneFeatures with f_ego, f_obj (nE, nO, 9), f_ego_l0 (nE, 9), headways
+    (nE, nO, n_t) [s] capped at thw_cap_s, next-horizon features and affordance conditions
+    (nE, nO), c_if (nE,), and the matched human candidates when the scene has logged futures.
+    """
+    lc = LatticeConfig() if lattice_cfg is None else lattice_cfg
+    fc = FeatureConfig() if feature_cfg is None else feature_cfg
+    if not isinstance(lc, LatticeConfig):
+        raise ConfigError(f'lattice_cfg must be a LatticeConfig, got {type(lc).__name__}.')
+    if not isinstance(fc, FeatureConfig):
+        raise ConfigError(f'feature_cfg must be a FeatureConfig, got {type(fc).__name__}.')
+    _check_scene(scene, lc)
+    cap, floor = fc.thw_cap_s, fc.speed_floor_mps
+    ego, obj = sample_ego(scene, lc), sample_object(scene, lc)
+    t = lc.t_s
+    road = scene.road
+    y0, yC = road.origin_center_y_m, road.target_center_y_m
+    l_c = (road.origin_lane_end_x_m if math.isfinite(road.origin_lane_end_x_m)
+           else scene.ego.x_m + fc.l_ref_m)
+    lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
+
+    ev = _Agent(ego.x_m[:, None], ego.y_m[:, None], ego.vx_mps[:, None],
+               scene.ego.length_m, scene.ego.width_m)
+    w = np.clip((ev.y - y0) / (yC - y0), 0.0, 1.0)                           # (nE, 1, n_t)
+    ov = _Agent(obj.x_m[None], obj.y_m[None], obj.vx_mps[None],
+               scene.obj.length_m, scene.obj.width_m)
+    kin_e = _kinematic_features(ego)
+    blk = _ego_block(ev, w, kin_e, ov, lt, lo, l_c, fc)
+
+    # level-0: the object at constant speed from its t0 state (eq:3)
+    o = scene.obj
+    ov0 = _Agent((o.x_m + o.vx_mps * t)[None, None], np.full((1, 1, t.size), o.y_m),
+                np.full((1, 1, t.size), o.vx_mps), o.length_m, o.width_m)
+    f_ego_l0 = _ego_block(ev, w, kin_e, ov0, lt, lo, l_c, fc).f[:, 0, :]
+
+    # object features (nE, nO, 9)
+    in_target = w > fc.obj_lead_switch                                      # (nE, 1, n_t)
+    thw_lead = np.where(in_target, blk.thw_obj_ego, np.inf)
+    if lt is not None:
+        thw_lead = np.minimum(thw_lead, _thw(lt, ov, floor))
+    thw_obj_lead = np.minimum(thw_lead, cap)
+    thw_obj_rear = np.where(in_target, blk.thw_ego_obj, np.inf)
+    hit = _overlap(ov, ev, fc)
+    if lt is not None:
+        hit = hit | _overlap(ov, lt, fc)
+    nE, nO = ego.n, obj.n
+    f_obj = np.empty((nE, nO, N_FEATURES))
+    f_obj[..., :4] = _kinematic_features(obj)[None]
+    f_obj[..., I_THWF] = np.exp(-thw_obj_lead).sum(-1)
+    f_obj[..., I_THWB] = _risk_sum(thw_obj_rear, cap)
+    f_obj[..., I_COLLISION] = hit.sum(-1)
+    f_obj[..., I_SOCIAL] = _braking(ov, ev, w, fc).sum(-1)
+    f_obj[..., I_MD] = 0.0
+
+    # incentive condition (sec 3-4), (nE,)
+    v_e_T = ego.vx_mps[:, -1]
+    v_lk = np.minimum(v_e_T, lo.v[-1]) if lo is not None else v_e_T
+    v_lc = min(fc.v_desired_mps, float(lt.v[-1])) if lt is not None else fc.v_desired_mps
+    c_if = (np.minimum(1.0, v_lk / v_lc) if v_lc > 0 else np.ones(nE))
+
+    next_d_front, next_rear, next_md = _next_block(ego, scene, lc, scene.ego.length_m, ov, lt,
+                                                   lo, l_c, fc)
+    human_ego, err_e = _match(ego, scene.ego_future)
+    human_obj, err_o = _match(obj, scene.obj_future)
+    return SceneFeatures(
+        ego=ego, obj=obj, f_ego=blk.f, f_ego_l0=f_ego_l0, f_obj=f_obj,
+        thw_obj_lead=thw_obj_lead, thw_obj_ego=np.minimum(blk.thw_obj_ego, cap),
+        next_d_front=next_d_front, next_rear=next_rear, next_md=next_md,
+        c_cf=blk.c_cf, c_lc=blk.c_lc, c_if=c_if, human_ego=human_ego, human_obj=human_obj,
+        human_ego_err_m=err_e, human_obj_err_m=err_o)
+
+
+def feature_scales(features: Sequence[SceneFeatures]) -> np.ndarray:
+    """(9,) per-feature scale: mean |f| over all (ego, object) candidate pairs of all scenes.
+
+    Pools both agents' features (f_ego and f_obj, the same scale normalises both in the game);
+    a feature that is 0 everywhere gets scale 1. Computed over a whole calibration set.
+    """
+    feats = list(features)
+    if not feats:
+        raise SceneError('feature_scales needs at least one SceneFeatures (got none).')
+    total = np.zeros(N_FEATURES)
+    count = 0
+    for sf in feats:
+        if not isinstance(sf, SceneFeatures):
+            raise SceneError(f'feature_scales expects SceneFeatures, got {type(sf).__name__}.')
+        for f in (sf.f_ego, sf.f_obj):
+            total += np.abs(f).reshape(-1, N_FEATURES).sum(0)
+            count += f.shape[0] * f.shape[1]
+    scale = total / count
+    if not np.isfinite(scale).all():
+        raise SceneError('feature_scales: features hold NaN/inf; recompute the features.')
+    return np.where(scale > 0, scale, 1.0)

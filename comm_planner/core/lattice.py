@@ -1,12 +1,44 @@
 """State-lattice trajectory sampler (paper section 3-methods; Frenet lattice of Huang et al.).
 
-Contract part (fixed): the Trajectories container. The sampler functions are added below it.
+Each candidate is a polynomial in time over the horizon T, sampled at t = 0, dt, ..., T:
+- lateral: quintic y(t) from (y0, vy0, ay0) at t = 0 to (y_T, 0, 0) at t = T;
+- longitudinal: quartic x(t) from (x0, vx0, ax0) at t = 0 to (vx_T, ax = 0) at t = T (the
+  terminal position is free).
+
+Three lattices (docs/design.md, helpers' core spec; sizes follow the paper: 35 x 33 x 33):
+- ego: lateral targets as fractions of the lane change (0 = origin-lane centre "LK", partial =
+  "LA" lane anticipation, 1 = target-lane centre "LC") x terminal speeds v0 + offsets;
+- object: lateral offsets from its start y0 (or from the target-lane centre, config) x terminal
+  speeds v0 + offsets;
+- ego next horizon (sec 3-2, the object's prediction of the ego's next move): from each ego
+  candidate's end state, lateral fractions {0 (LK), 0.5, 1 (LC)} x terminal speeds v_T + offsets.
+
+Symbols (code name: paper / meaning, unit):
+    T = horizon_s: planning horizon [s]; N = n_t = T / dt + 1 samples
+    zeta_E, zeta_O: ego / object candidate trajectories (Trajectories rows)
+    y_O, y_C (road.origin/target_center_y_m): origin / target lane centre [m]
+    v_T (terminal_speed_mps): terminal longitudinal speed [m/s]
+
+Modelling choices (documented here and in config/core.yaml):
+- terminal speeds are clipped at min_speed_mps (0): a grid row may then hold duplicate
+  candidates; the lattice size stays the grid size so that indices are stable across scenes;
+- the quartic is not constrained to stay >= 0 in between (only the terminal speed is clipped);
+- the object's lateral offsets are taken from its start y0 by default (obj_lateral_reference =
+  'start'); 'lane_centre' takes them from the target-lane centre instead;
+- next-horizon trajectories are returned flattened, row e * n_next + k = next candidate k of ego
+  candidate e, with t_s = T + tau (absolute time since t0).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from comm_planner.core.scene import Scene
+from comm_planner.errors import ConfigError, SceneError
+
+OBJ_LATERAL_REFERENCES = ('start', 'lane_centre')
 
 
 @dataclass(frozen=True)
@@ -35,3 +67,270 @@ class Trajectories:
     @property
     def n_t(self) -> int:
         return int(self.t_s.shape[0])
+
+
+def _grid(name: str, values: object, lo: float = -math.inf, hi: float = math.inf
+          ) -> tuple[float, ...]:
+    """Validate one grid (non-empty, finite, within [lo, hi]) and return it as floats."""
+    try:
+        out = tuple(float(v) for v in values)  # type: ignore[attr-defined]
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'lattice.{name} must be a list of numbers, got {values!r}.') from exc
+    if not out:
+        raise ConfigError(f'lattice.{name} is empty; give at least one value (an empty grid '
+                          'means an empty lattice).')
+    bad = [v for v in out if not (math.isfinite(v) and lo <= v <= hi)]
+    if bad:
+        raise ConfigError(f'lattice.{name} holds {bad}; values must be finite and within '
+                          f'[{lo}, {hi}].')
+    return out
+
+
+@dataclass(frozen=True)
+class LatticeConfig:
+    """Grids of the three lattices (defaults = the paper's sizes 35 x 33 x 33, 3 s at 10 Hz)."""
+
+    horizon_s: float = 3.0                       # T [s]
+    dt_s: float = 0.1                            # sample period [s]
+    ego_lateral_fractions: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+    ego_speed_offsets_mps: tuple[float, ...] = (-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0)
+    obj_lateral_offsets_m: tuple[float, ...] = (-0.3, 0.0, 0.3)
+    obj_lateral_reference: str = 'start'         # 'start' (y0) | 'lane_centre' (target centre)
+    obj_speed_offsets_mps: tuple[float, ...] = (-5.0, -4.2, -3.4, -2.6, -1.8, -1.0, -0.2, 0.6,
+                                                1.4, 2.2, 3.0)   # linspace(-5, 3, 11)
+    next_lateral_fractions: tuple[float, ...] = (0.0, 0.5, 1.0)  # must hold 0 (LK) and 1 (LC)
+    next_speed_offsets_mps: tuple[float, ...] = (-5.0, -4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0,
+                                                 3.0, 4.0, 5.0)
+    min_speed_mps: float = 0.0                   # terminal speeds are clipped at this [m/s]
+
+    def __post_init__(self) -> None:
+        for name in ('horizon_s', 'dt_s', 'min_speed_mps'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value):
+                raise ConfigError(f'lattice.{name} must be a finite number, got {value!r}.')
+        if not self.horizon_s > 0:
+            raise ConfigError(f'lattice.horizon_s must be > 0 s, got {self.horizon_s}.')
+        if not self.dt_s > 0:
+            raise ConfigError(f'lattice.dt_s must be > 0 s, got {self.dt_s}.')
+        steps = self.horizon_s / self.dt_s
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
+            raise ConfigError(f'lattice.horizon_s ({self.horizon_s}) must be a whole multiple '
+                              f'(>= 1) of lattice.dt_s ({self.dt_s}).')
+        if self.min_speed_mps < 0:
+            raise ConfigError(f'lattice.min_speed_mps must be >= 0, got {self.min_speed_mps}.')
+        if self.obj_lateral_reference not in OBJ_LATERAL_REFERENCES:
+            raise ConfigError(f'lattice.obj_lateral_reference must be one of '
+                              f'{OBJ_LATERAL_REFERENCES}, got {self.obj_lateral_reference!r}.')
+        grids = {'ego_lateral_fractions': (0.0, 1.0), 'ego_speed_offsets_mps': None,
+                 'obj_lateral_offsets_m': None, 'obj_speed_offsets_mps': None,
+                 'next_lateral_fractions': (0.0, 1.0), 'next_speed_offsets_mps': None}
+        for name, bounds in grids.items():
+            lo, hi = bounds if bounds else (-math.inf, math.inf)
+            object.__setattr__(self, name, _grid(name, getattr(self, name), lo, hi))
+        for frac, label in ((0.0, 'LK'), (1.0, 'LC')):
+            if frac not in self.next_lateral_fractions:
+                raise ConfigError(f'lattice.next_lateral_fractions must contain {frac} (the '
+                                  f'{label} next move of sec 3-2), got '
+                                  f'{list(self.next_lateral_fractions)}.')
+
+    @property
+    def n_t(self) -> int:
+        """Samples per trajectory, t = 0 .. T inclusive."""
+        return int(round(self.horizon_s / self.dt_s)) + 1
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """(n_t,) sample times [s] relative to t0."""
+        return np.arange(self.n_t, dtype=np.float64) * float(self.dt_s)
+
+    @property
+    def n_ego(self) -> int:
+        return len(self.ego_lateral_fractions) * len(self.ego_speed_offsets_mps)
+
+    @property
+    def n_obj(self) -> int:
+        return len(self.obj_lateral_offsets_m) * len(self.obj_speed_offsets_mps)
+
+    @property
+    def n_next(self) -> int:
+        """Next-horizon candidates per ego candidate."""
+        return len(self.next_lateral_fractions) * len(self.next_speed_offsets_mps)
+
+    @property
+    def next_lk(self) -> np.ndarray:
+        """Indices (within one ego candidate's block) of the LK next candidates (fraction 0)."""
+        return self._next_rows(0.0)
+
+    @property
+    def next_lc(self) -> np.ndarray:
+        """Indices (within one ego candidate's block) of the LC next candidates (fraction 1)."""
+        return self._next_rows(1.0)
+
+    def _next_rows(self, frac: float) -> np.ndarray:
+        n_v = len(self.next_speed_offsets_mps)
+        rows = [i * n_v + j for i, f in enumerate(self.next_lateral_fractions) if f == frac
+                for j in range(n_v)]
+        return np.asarray(rows, dtype=np.intp)
+
+
+# ---------------------------------------------------------------------------------------------
+# Polynomials (vectorised: boundary values of any broadcast shape S, t of shape (n_t,);
+# results S + (n_t,)).
+
+def quartic_longitudinal(x0: np.ndarray, v0: np.ndarray, a0: np.ndarray, v_T: np.ndarray,
+                         horizon_s: float, t_s: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Quartic x(t) = x0 + v0 t + a0 t^2 / 2 + c3 t^3 + c4 t^4 with v(T) = v_T, a(T) = 0.
+
+    Solving [3T^2 4T^3; 6T 12T^2] [c3 c4]' = [v_T - v0 - a0 T, -a0]' gives
+    c3 = (3 (v_T - v0) - 2 a0 T) / (3 T^2), c4 = (a0 T - 2 (v_T - v0)) / (4 T^3).
+    Returns x [m], v [m/s], a [m/s^2], jerk [m/s^3], each S + (n_t,).
+    """
+    T = float(horizon_s)
+    x0, v0, a0, v_T = (np.asarray(a, dtype=np.float64)[..., None] for a in (x0, v0, a0, v_T))
+    dv = v_T - v0
+    c3 = (3.0 * dv - 2.0 * a0 * T) / (3.0 * T * T)
+    c4 = (a0 * T - 2.0 * dv) / (4.0 * T ** 3)
+    t = np.asarray(t_s, dtype=np.float64)
+    x = x0 + t * (v0 + t * (0.5 * a0 + t * (c3 + t * c4)))
+    v = v0 + t * (a0 + t * (3.0 * c3 + t * 4.0 * c4))
+    a = a0 + t * (6.0 * c3 + 12.0 * c4 * t)
+    j = 6.0 * c3 + 24.0 * c4 * t
+    return x, v, a, j
+
+
+def quintic_lateral(y0: np.ndarray, vy0: np.ndarray, ay0: np.ndarray, y_T: np.ndarray,
+                    horizon_s: float, t_s: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic y(t) from (y0, vy0, ay0) to (y_T, 0, 0) at T (minimum-jerk boundary problem).
+
+    With d = y_T - (y0 + vy0 T + ay0 T^2 / 2), dv = -(vy0 + ay0 T), da = -ay0:
+    c3 = (20 d - 8 dv T + da T^2) / (2 T^3), c4 = (-30 d + 14 dv T - 2 da T^2) / (2 T^4),
+    c5 = (12 d - 6 dv T + da T^2) / (2 T^5). Returns y [m], vy [m/s], ay [m/s^2].
+    """
+    T = float(horizon_s)
+    y0, vy0, ay0, y_T = (np.asarray(a, dtype=np.float64)[..., None] for a in (y0, vy0, ay0, y_T))
+    d = y_T - (y0 + vy0 * T + 0.5 * ay0 * T * T)
+    dv = -(vy0 + ay0 * T)
+    da = -ay0
+    c3 = (20.0 * d - 8.0 * dv * T + da * T * T) / (2.0 * T ** 3)
+    c4 = (-30.0 * d + 14.0 * dv * T - 2.0 * da * T * T) / (2.0 * T ** 4)
+    c5 = (12.0 * d - 6.0 * dv * T + da * T * T) / (2.0 * T ** 5)
+    t = np.asarray(t_s, dtype=np.float64)
+    y = y0 + t * (vy0 + t * (0.5 * ay0 + t * (c3 + t * (c4 + t * c5))))
+    vy = vy0 + t * (ay0 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5)))
+    ay = ay0 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5))
+    return y, vy, ay
+
+
+# ---------------------------------------------------------------------------------------------
+# Samplers
+
+def _check_cfg(cfg: LatticeConfig | None) -> LatticeConfig:
+    if cfg is None:
+        return LatticeConfig()
+    if not isinstance(cfg, LatticeConfig):
+        raise ConfigError(f'expected a LatticeConfig, got {type(cfg).__name__}.')
+    return cfg
+
+
+def _state_array(scene: Scene, who: str) -> np.ndarray:
+    v = getattr(scene, who)
+    s = np.array([v.x_m, v.y_m, v.vx_mps, v.vy_mps, v.ax_mps2, v.ay_mps2], dtype=np.float64)
+    if not np.isfinite(s).all():
+        raise SceneError(f'scene {scene.pair_id}#{scene.index}: the {who} state holds NaN/inf '
+                         f'({s.tolist()}); states must be finite.')
+    return s
+
+
+def _sample(state: np.ndarray, y_targets: np.ndarray, v_targets: np.ndarray,
+            lateral_labels: np.ndarray, cfg: LatticeConfig, t_s: np.ndarray) -> Trajectories:
+    """Cartesian product lateral x speed (lateral-major) from one or many start states.
+
+    state: (..., 6) = x, y, vx, vy, ax, ay; y_targets (..., n_lat); v_targets (..., n_v).
+    Returns Trajectories with the leading dims and the product flattened into rows.
+    """
+    n_lat, n_v = y_targets.shape[-1], v_targets.shape[-1]
+    lead = state.shape[:-1]
+    yT = np.broadcast_to(y_targets[..., :, None], lead + (n_lat, n_v))
+    vT = np.broadcast_to(v_targets[..., None, :], lead + (n_lat, n_v))
+    s = state[..., None, None, :]
+    x, vx, ax, jx = quartic_longitudinal(s[..., 0], s[..., 2], s[..., 4], vT, cfg.horizon_s, t_s)
+    y, vy, ay = quintic_lateral(s[..., 1], s[..., 3], s[..., 5], yT, cfg.horizon_s, t_s)
+    n = int(np.prod(lead, dtype=np.int64)) * n_lat * n_v
+    shape = (n, t_s.shape[0])
+    x, vx, ax, jx = (np.broadcast_to(a, lead + (n_lat, n_v, t_s.shape[0])).reshape(shape)
+                     for a in (x, vx, ax, jx))
+    y, vy, ay = (np.broadcast_to(a, lead + (n_lat, n_v, t_s.shape[0])).reshape(shape)
+                 for a in (y, vy, ay))
+    labels = np.broadcast_to(lateral_labels[:, None], lead + (n_lat, n_v)).reshape(n)
+    return Trajectories(t_s=t_s, x_m=x, y_m=y, vx_mps=vx, vy_mps=vy, ax_mps2=ax, ay_mps2=ay,
+                        jx_mps3=jx, lateral_target=np.ascontiguousarray(labels, dtype=float),
+                        terminal_speed_mps=np.ascontiguousarray(vT.reshape(n), dtype=float))
+
+
+def sample_ego(scene: Scene, cfg: LatticeConfig | None = None) -> Trajectories:
+    """Ego lattice (n_ego = |fractions| x |speeds|, row = i_frac * n_speeds + i_speed).
+
+    Lateral target y_T = y_origin + f (y_target - y_origin); terminal speed
+    max(min_speed, v0 + offset).
+    """
+    cfg = _check_cfg(cfg)
+    s = _state_array(scene, 'ego')
+    frac = np.asarray(cfg.ego_lateral_fractions)
+    road = scene.road
+    y_T = road.origin_center_y_m + frac * (road.target_center_y_m - road.origin_center_y_m)
+    v_T = np.maximum(s[2] + np.asarray(cfg.ego_speed_offsets_mps), cfg.min_speed_mps)
+    return _sample(s, y_T, v_T, frac, cfg, cfg.t_s)
+
+
+def sample_object(scene: Scene, cfg: LatticeConfig | None = None) -> Trajectories:
+    """Object lattice (n_obj = |offsets| x |speeds|, row = i_offset * n_speeds + i_speed).
+
+    Lateral target y_T = reference + offset (reference = its y0, or the target-lane centre);
+    lateral_target holds y_T - y0 [m].
+    """
+    cfg = _check_cfg(cfg)
+    s = _state_array(scene, 'obj')
+    ref = s[1] if cfg.obj_lateral_reference == 'start' else scene.road.target_center_y_m
+    y_T = ref + np.asarray(cfg.obj_lateral_offsets_m)
+    v_T = np.maximum(s[2] + np.asarray(cfg.obj_speed_offsets_mps), cfg.min_speed_mps)
+    return _sample(s, y_T, v_T, y_T - s[1], cfg, cfg.t_s)
+
+
+def end_states(traj: Trajectories) -> np.ndarray:
+    """(n, 6) end states x, y, vx, vy, ax, ay of the candidates (t = T)."""
+    return np.stack([traj.x_m[:, -1], traj.y_m[:, -1], traj.vx_mps[:, -1], traj.vy_mps[:, -1],
+                     traj.ax_mps2[:, -1], traj.ay_mps2[:, -1]], axis=-1)
+
+
+def sample_next(ego_end_states: np.ndarray | Trajectories, scene: Scene,
+                cfg: LatticeConfig | None = None) -> Trajectories:
+    """Ego next-horizon lattice (sec 3-2) from each ego candidate's end state.
+
+    ego_end_states: (nE, 6) x, y, vx, vy, ax, ay at T, or the ego Trajectories themselves.
+    Lateral targets: fractions of the lane change (0 = LK, origin centre; 1 = LC, target
+    centre); terminal speeds max(min_speed, v_T(e) + offset). Returns nE * n_next rows, row
+    e * n_next + k (reshape arrays to (nE, n_next, n_t)); t_s = T + tau, tau = 0 .. T.
+    """
+    cfg = _check_cfg(cfg)
+    if isinstance(ego_end_states, Trajectories):
+        ego_end_states = end_states(ego_end_states)
+    s = np.asarray(ego_end_states, dtype=np.float64)
+    if s.ndim != 2 or s.shape[1] != 6 or s.shape[0] == 0:
+        raise SceneError(f'ego_end_states must have shape (nE >= 1, 6), got {s.shape}.')
+    if not np.isfinite(s).all():
+        raise SceneError('ego_end_states hold NaN/inf; end states must be finite.')
+    frac = np.asarray(cfg.next_lateral_fractions)
+    road = scene.road
+    y_T = road.origin_center_y_m + frac * (road.target_center_y_m - road.origin_center_y_m)
+    y_T = np.broadcast_to(y_T, (s.shape[0], frac.shape[0]))
+    v_T = np.maximum(s[:, 2:3] + np.asarray(cfg.next_speed_offsets_mps)[None, :],
+                     cfg.min_speed_mps)
+    out = _sample(s, y_T, v_T, frac, cfg, cfg.t_s)
+    return Trajectories(t_s=cfg.horizon_s + cfg.t_s, x_m=out.x_m, y_m=out.y_m,
+                        vx_mps=out.vx_mps, vy_mps=out.vy_mps, ax_mps2=out.ax_mps2,
+                        ay_mps2=out.ay_mps2, jx_mps3=out.jx_mps3,
+                        lateral_target=out.lateral_target,
+                        terminal_speed_mps=out.terminal_speed_mps)

@@ -1,0 +1,40 @@
+# comm_planner core defaults (docs/design.md "Core contract"). Each section mirrors one frozen
+# dataclass; loading with comm_planner.config.from_mapping rejects unknown keys. The values
+# below equal the dataclass defaults (test/test_lattice.py and test/test_features.py check it).
+
+# --- lattice: comm_planner.core.lattice.LatticeConfig (owner: lattice & features) -------------
+# Candidates are polynomials over the horizon: quintic lateral to (y_T, 0, 0), quartic
+# longitudinal to (v_T, a = 0) (Frenet lattice of Huang et al., paper section 3-methods).
+# Sizes follow the paper: 5 x 7 = 35 ego, 3 x 11 = 33 object, 3 x 11 = 33 next-horizon.
+lattice:
+  horizon_s: 3.0              # T [s]; horizon_s / dt_s + 1 = 31 samples
+  dt_s: 0.1                   # sample period [s] (the 10 Hz of the logs)
+  # ego lateral targets as fractions of the lane change: 0 = origin-lane centre (LK),
+  # partial = lane anticipation (LA), 1 = target-lane centre (LC)
+  ego_lateral_fractions: [0.0, 0.25, 0.5, 0.75, 1.0]
+  ego_speed_offsets_mps: [-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0]   # v_T = v0 + offset [m/s]
+  obj_lateral_offsets_m: [-0.3, 0.0, 0.3]   # object lateral targets: reference + offset [m]
+  obj_lateral_reference: start              # start (its y0) | lane_centre (target centre)
+  obj_speed_offsets_mps: [-5.0, -4.2, -3.4, -2.6, -1.8, -1.0, -0.2, 0.6, 1.4, 2.2, 3.0]
+  # ego next horizon (sec 3-2), from each ego candidate's end state; must hold 0 (LK) and 1 (LC);
+  # the midway targets are sampled but enter no feature
+  next_lateral_fractions: [0.0, 0.5, 1.0]
+  next_speed_offsets_mps: [-5.0, -4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+  min_speed_mps: 0.0          # terminal speeds are clipped at this (duplicates are kept) [m/s]
+
+# --- features: comm_planner.core.features.FeatureConfig (owner: lattice & features) -----------
+features:
+  thw_cap_s: 10.0               # THW = gap / v_follower clipped to [0, cap]; no vehicle -> cap
+  speed_floor_mps: 0.1          # follower speed floor in the THW division [m/s]
+  collision_margin_long_m: 0.5  # bounding boxes overlap: |dx| < (L1 + L2) / 2 + margin [m]
+  collision_margin_lat_m: 0.2   #                        |dy| < (W1 + W2) / 2 + margin [m]
+  leader_width_m: 1.9           # width of the leaders FV1 / FV2 (not in the scene arrays) [m]
+  social_gap_min_m: 2.0         # gap floor of the braking max(0, dv)^2 / (2 max(gap, g)) [m]
+  obj_lead_switch: 0.5          # lateral progress w_t above which the ego is in the target lane
+  tau0_s: 1.0                   # C_CF = sig((THWB_T - tau0)/s) sig((THWF_T - tau0)/s) [s]
+  s_thw_s: 0.3                  #   logistic scale s [s]
+  d0_m: 2.0                     # C_LC = w_T sig((x_E - L_E - x_O - d0) / s_d) [m]
+  s_d_m: 2.0                    #   logistic scale s_d [m]
+  v_desired_mps: 20.0           # v0 of C_IF = min(1, v_LK / v_LC), v_LC = min(v0, v_FV2) [m/s]
+  l_ref_m: 200.0                # md urgency u = clip(1 - (L_C - x_E(T)) / L_ref, 0, 1) [m];
+                                # through lane: L_C = x_E(0) + L_ref
