@@ -1,0 +1,494 @@
+"""THE weight-dependent communicative game (paper 3-1 .. 3-4), torch float64, differentiable.
+
+This module is the one implementation of the equations that depend on the weights; the online
+planner (core/plan.py) and the calibration (calib/) both call `to_tensors` once per scene and
+`play` per weight vector. The weight-independent features come from core/features.py.
+
+Symbols (code -> paper), shapes with E = n ego candidates, O = n object candidates,
+M = n theta_md bins, Q = n theta_THWF bins, T = n time samples:
+    theta_e, theta_o (9,)   theta_E, theta_O: functional weights (eq:6), FEATURE_NAMES order
+    theta_sc (4,)           weights of F = [R_SI, R_pride, R_inquiry, R_benef] (eq:thetaF)
+    md (M,)                 bin centres of theta~_E^md (object's second-order belief), 5-1
+    thwf (Q,)               bin centres of theta~_O^THWF (ego's first-order belief), 5-1
+    log_p0_md, log_p0_thwf  log P0: priors over the bins (core/priors.py)
+    log_p_l0 (M, E)         log P_L0(zeta_E | x0, theta_md)                    eq:probs
+    log_mu_md (E, M)        log mu(theta_md | zeta_E)                          sec 3-1 (Bayes)
+    p_lc (E, M, O)          p(zeta'_LC): ego's predicted next-horizon lane change   sec 3-2
+    vf (E, M, O)            virtual front-risk feature f_risk_f of the object  sec 3-2
+    log_p_l1 (E, M, Q, O)   log P_L1(zeta_O | zeta_E, theta_md, theta_THWF)    sec 3-2
+    F (E, 4)                [R_SI, R_pride, R_inquiry, R_benef] expected over mu   eq:thetaF
+    log_p_ego (E,)          log P(zeta_E | x0)                                 eq:probs-e
+    prejudice               D_KL[P(theta_THWF | zeta_O*, zeta_E*) || P0]       eq:preju, obj_clar
+
+The equations as implemented are listed in docs/core.md (one line per step) and in play() below.
+Modelling choices taken here (all documented in docs/core.md):
+  * next-horizon features are normalised with the scales of the features they stand for
+    (next_d_front: thwf_risk, next_rear: thwb_risk, next_md: md);
+  * the expectations of the affordance conditions C_EX and C_LI are both taken over the object's
+    predicted response P(zeta_O | zeta_E) = sum_m mu sum_q P0 P_L1, outside the E over theta_md
+    (as in eq:sc inqui, where the affordance factor multiplies E_theta_md I);
+  * a utility that is switched off is 0 in F (and not computed); an affordance that is switched
+    off is the factor e^0 = 1.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+import torch
+
+from comm_planner.core import info
+from comm_planner.core.features import (
+    FEATURE_NAMES, I_COLLISION, I_MD, I_SOCIAL, I_THWB, I_THWF, N_FEATURES, SceneFeatures)
+from comm_planner.core.priors import BinsConfig, PriorConfig, prior_probs
+from comm_planner.errors import ConfigError, SceneError, WeightsError
+
+DTYPE = torch.float64
+SC_NAMES = ('si', 'pride', 'inquiry', 'benef')
+INQUIRY_MODES = ('mi', 'minkl', 'maxkl')
+COLLISION_WEIGHT = -10.0       # fixed weight of the collision feature (3-1-L_0)
+RISK_WEIGHT_CAP = -0.01        # thwf_risk and social_impact weights are at most this (3-1-L_0)
+
+
+# --------------------------------------------------------------------------------------------
+# configuration and weights
+
+@dataclass(frozen=True)
+class GameConfig:
+    """Settings of the game (the `game:` section of config/core.yaml).
+
+    Bins and priors as in paper 5-1 / 5-5; switches for the ablations of 5-7: each utility
+    (use_*), each affordance, and the inquiry variant ('mi' = mutual information, eq:sc
+    info-inqui; 'minkl' = min over adjacent theta_THWF bins q of KL(P_L1(.|q) || P_L1(.|q+1)),
+    ref. yu2023; 'maxkl' = max over ordered pairs q != q'). sigma_next: standard deviation of the
+    Gaussian approximation of the next-horizon lane-change probability (sec 3-2) [-].
+    """
+
+    md_bins: BinsConfig = BinsConfig(0.0, 9.0, 6)
+    thwf_bins: BinsConfig = BinsConfig(-4.0, 0.0, 4)
+    prior_md: PriorConfig = PriorConfig('uniform')
+    prior_thwf: PriorConfig = PriorConfig('uniform')
+    use_si: bool = True
+    use_pride: bool = True
+    use_inquiry: bool = True
+    use_benef: bool = True
+    expression_affordance: bool = True
+    listening_affordance: bool = True
+    inquiry_mode: str = 'mi'
+    sigma_next: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ('use_si', 'use_pride', 'use_inquiry', 'use_benef',
+                     'expression_affordance', 'listening_affordance'):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f'game.{name} must be true or false, '
+                                  f'got {getattr(self, name)!r}.')
+        for name in ('md_bins', 'thwf_bins'):
+            if not isinstance(getattr(self, name), BinsConfig):
+                raise ConfigError(f'game.{name} must be a mapping with lo, hi, n.')
+        for name in ('prior_md', 'prior_thwf'):
+            if not isinstance(getattr(self, name), PriorConfig):
+                raise ConfigError(f'game.{name} must be a mapping with at least a name.')
+        if self.inquiry_mode not in INQUIRY_MODES:
+            raise ConfigError(f'game.inquiry_mode must be one of {INQUIRY_MODES}, '
+                              f'got {self.inquiry_mode!r}.')
+        if self.inquiry_mode != 'mi' and self.thwf_bins.n < 2:
+            raise ConfigError(f'game.inquiry_mode {self.inquiry_mode!r} compares theta_THWF bins '
+                              'and needs thwf_bins.n >= 2.')
+        if not (isinstance(self.sigma_next, (int, float)) and math.isfinite(self.sigma_next)
+                and self.sigma_next > 0):
+            raise ConfigError('game.sigma_next must be a positive number, '
+                              f'got {self.sigma_next!r}.')
+        # evaluate the priors now so that a prior that does not match its bins fails at load time
+        _ = self.p0_md, self.p0_thwf
+
+    @cached_property
+    def md_centers(self) -> np.ndarray:
+        """(M,) theta_md bin centres."""
+        return self.md_bins.centers
+
+    @cached_property
+    def thwf_centers(self) -> np.ndarray:
+        """(Q,) theta_THWF bin centres."""
+        return self.thwf_bins.centers
+
+    @cached_property
+    def p0_md(self) -> np.ndarray:
+        """(M,) prior P0(theta_md)."""
+        return prior_probs(self.prior_md, self.md_bins, 'game.prior_md')
+
+    @cached_property
+    def p0_thwf(self) -> np.ndarray:
+        """(Q,) prior P0(theta_THWF)."""
+        return prior_probs(self.prior_thwf, self.thwf_bins, 'game.prior_thwf')
+
+    @cached_property
+    def _consts(self) -> dict[str, torch.Tensor]:
+        """Torch constants of the bins and priors (built once per config)."""
+        p0_md = torch.as_tensor(self.p0_md, dtype=DTYPE)
+        p0_thwf = torch.as_tensor(self.p0_thwf, dtype=DTYPE)
+        return {
+            'md': torch.as_tensor(self.md_centers, dtype=DTYPE),
+            'thwf': torch.as_tensor(self.thwf_centers, dtype=DTYPE),
+            'p0_md': p0_md, 'log_p0_md': torch.log(p0_md),
+            'p0_thwf': p0_thwf, 'log_p0_thwf': torch.log(p0_thwf),
+            'sc_mask': torch.tensor([self.use_si, self.use_pride, self.use_inquiry,
+                                     self.use_benef], dtype=DTYPE),
+        }
+
+
+def _as_vector(value: Any, names: Sequence[str], what: str) -> torch.Tensor:
+    """A (len(names),) float64 tensor from a tensor/array/sequence or a name -> value mapping."""
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - set(names))
+        missing = [n for n in names if n not in value]
+        if unknown or missing:
+            raise WeightsError(f'{what}: unknown names {unknown}, missing names {missing}; '
+                               f'expected exactly {list(names)}.')
+        value = [float(value[n]) for n in names]
+    t = value.to(DTYPE) if isinstance(value, torch.Tensor) else torch.as_tensor(
+        np.asarray(value, dtype=float), dtype=DTYPE)
+    if t.shape != (len(names),):
+        raise WeightsError(f'{what}: expected {len(names)} values ({", ".join(names)}), '
+                           f'got shape {tuple(t.shape)}.')
+    if not bool(torch.isfinite(t.detach()).all()):
+        raise WeightsError(f'{what}: weights must be finite, got {t.detach().tolist()}.')
+    return t
+
+
+@dataclass
+class Weights:
+    """theta_E (9,), theta_O (9,) in FEATURE_NAMES order and theta_sc (4,) in SC_NAMES order.
+
+    Accepts tensors (kept as they are, so that they can require grad), arrays, sequences or
+    name -> value mappings; raises WeightsError on wrong names, shapes or non-finite values.
+    The fixed/capped entries are applied by `effective_weights`, not stored here.
+    """
+
+    theta_e: torch.Tensor
+    theta_o: torch.Tensor
+    theta_sc: torch.Tensor
+
+    def __post_init__(self) -> None:
+        self.theta_e = _as_vector(self.theta_e, FEATURE_NAMES, 'theta_e')
+        self.theta_o = _as_vector(self.theta_o, FEATURE_NAMES, 'theta_o')
+        self.theta_sc = _as_vector(self.theta_sc, SC_NAMES, 'theta_sc')
+
+    def to_mappings(self) -> dict[str, dict[str, float]]:
+        """{'theta_e': {name: value}, 'theta_o': ..., 'theta_sc': ...} (plain floats)."""
+        return {
+            'theta_e': dict(zip(FEATURE_NAMES, self.theta_e.detach().tolist())),
+            'theta_o': dict(zip(FEATURE_NAMES, self.theta_o.detach().tolist())),
+            'theta_sc': dict(zip(SC_NAMES, self.theta_sc.detach().tolist())),
+        }
+
+
+def default_weights() -> Weights:
+    """Documented default weights, used until a calibrated weights file is given.
+
+    NOT calibrated: hand-set placeholders on normalised features (f / scale, scale = mean |f|).
+    Signs follow Huang et al. 2022 (the paper's ref. huang2022): efficiency (speed) rewarded,
+    comfort (|a_x|, |a_y|, |jerk|), risk (THWF, THWB) and social impact penalised, magnitudes O(1).
+    collision -10 is the paper's fixed weight (3-1-L_0). theta_E[md] = 4.5 and theta_O[thwf] = -2
+    are the centres of the theta_md range [0, 9] and the theta_THWF range [-4, 0] (5-1): the
+    ego's own md preference and the object's headway preference at the middle of the beliefs.
+    The object has no mandatory-lane-change reward (theta_O[md] = 0).
+    theta_sc = [1, 1, 1, 0]: self-interest, pride and inquiry at unit weight, beneficence off.
+    """
+    theta_e = {'speed': 1.0, 'accel_x': -0.5, 'accel_y': -0.5, 'jerk': -0.2,
+               'thwf_risk': -1.0, 'thwb_risk': -0.5, 'collision': COLLISION_WEIGHT,
+               'social_impact': -0.5, 'md': 4.5}
+    theta_o = {'speed': 1.0, 'accel_x': -0.5, 'accel_y': -0.5, 'jerk': -0.2,
+               'thwf_risk': -2.0, 'thwb_risk': -0.5, 'collision': COLLISION_WEIGHT,
+               'social_impact': -0.5, 'md': 0.0}
+    theta_sc = {'si': 1.0, 'pride': 1.0, 'inquiry': 1.0, 'benef': 0.0}
+    return Weights(theta_e, theta_o, theta_sc)
+
+
+_CAP = torch.full((N_FEATURES,), math.inf, dtype=DTYPE)
+_CAP[[I_THWF, I_SOCIAL]] = RISK_WEIGHT_CAP
+_IS_COLLISION = torch.zeros(N_FEATURES, dtype=torch.bool)
+_IS_COLLISION[I_COLLISION] = True
+_NOT_MD = torch.ones(N_FEATURES, dtype=DTYPE)
+_NOT_MD[I_MD] = 0.0
+_NOT_THWF = torch.ones(N_FEATURES, dtype=DTYPE)
+_NOT_THWF[I_THWF] = 0.0
+
+
+def effective_weights(w: Weights) -> tuple[torch.Tensor, torch.Tensor]:
+    """(theta_E, theta_O) as the game uses them (3-1-L_0), for both agents: the collision weight
+    fixed at -10, the thwf_risk and social_impact weights capped at <= -0.01 (no gradient flows
+    through a fixed or an active cap)."""
+    both = torch.minimum(torch.stack((w.theta_e, w.theta_o)), _CAP)
+    both = torch.where(_IS_COLLISION, torch.tensor(COLLISION_WEIGHT, dtype=DTYPE), both)
+    return both[0], both[1]
+
+
+# --------------------------------------------------------------------------------------------
+# per-scene tensors (weight-independent, cached)
+
+@dataclass(frozen=True)
+class SceneTensors:
+    """Normalised, weight-independent tensors of one scene (built once by `to_tensors`)."""
+
+    f_e0: torch.Tensor          # (E, 9) ego features vs the constant-speed object (level-0)
+    f_e: torch.Tensor           # (E, O, 9) ego features vs each object candidate
+    f_o: torch.Tensor           # (E, O, 9) object features (thwf_risk slot: real leader)
+    neg_thw_lead: torch.Tensor  # (E, O, T) -THW_O to the real leader [s]
+    neg_thw_delta: torch.Tensor  # (E, O, T) -(THW'_O to the ego - THW_O to the leader) [s]
+    next_front: torch.Tensor    # (E, O) next_d_front / scale[thwf_risk]
+    next_rear: torch.Tensor     # (E, O) next_rear / scale[thwb_risk]
+    next_md: torch.Tensor       # (E, O) next_md / scale[md]
+    c_ex: torch.Tensor          # (E, O) C_EX = C_CF + C_LC
+    c_li: torch.Tensor          # (E, O) C_LI = C_IF (C_CF - C_LC)
+    inv_scale_thwf: float       # 1 / scale[thwf_risk], normalises the virtual front risk
+
+    @property
+    def n_ego(self) -> int:
+        return int(self.f_e.shape[0])
+
+    @property
+    def n_obj(self) -> int:
+        return int(self.f_e.shape[1])
+
+
+def scales_vector(scales: Any) -> np.ndarray:
+    """(9,) positive finite feature scales from an array/sequence or a name -> scale mapping."""
+    if isinstance(scales, Mapping):
+        unknown = sorted(set(scales) - set(FEATURE_NAMES))
+        missing = [n for n in FEATURE_NAMES if n not in scales]
+        if unknown or missing:
+            raise ConfigError(f'scales: unknown features {unknown}, missing {missing}; '
+                              f'expected {list(FEATURE_NAMES)}.')
+        scales = [scales[n] for n in FEATURE_NAMES]
+    arr = np.asarray(scales, dtype=float)
+    if arr.shape != (N_FEATURES,):
+        raise ConfigError(f'scales: expected {N_FEATURES} values, got shape {arr.shape}.')
+    if not (np.isfinite(arr).all() and (arr > 0).all()):
+        raise ConfigError(f'scales must be finite and positive, got {arr.tolist()}.')
+    return arr
+
+
+def _checked(features: SceneFeatures, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    arr = np.asarray(getattr(features, name), dtype=float)
+    if arr.shape != shape:
+        raise SceneError(f'SceneFeatures.{name} has shape {arr.shape}, expected {shape}.')
+    if not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0].tolist()
+        raise SceneError(f'SceneFeatures.{name} holds NaN/inf (first at index {bad}); '
+                         'check the scene state and the feature computation.')
+    return arr
+
+
+def to_tensors(features: SceneFeatures, scales: Any) -> SceneTensors:
+    """Normalise the weight-independent features of one scene and move them to torch (once).
+
+    scales: (9,) per-feature scales (array or name -> scale), computed over a whole data set by
+    core.features.feature_scales. Raises SceneError for empty lattices, shape mismatches and
+    NaN/inf, ConfigError for invalid scales.
+    """
+    sc = scales_vector(scales)
+    f_ego = np.asarray(features.f_ego, dtype=float)
+    if f_ego.ndim != 3 or f_ego.shape[2] != N_FEATURES:
+        raise SceneError(f'SceneFeatures.f_ego must have shape (n_ego, n_obj, {N_FEATURES}), '
+                         f'got {f_ego.shape}.')
+    n_e, n_o = f_ego.shape[:2]
+    if n_e < 1 or n_o < 1:
+        raise SceneError(f'empty lattice: {n_e} ego and {n_o} object candidates; both lattices '
+                         'need at least one candidate (check the lattice grids).')
+    thw_lead = np.asarray(features.thw_obj_lead, dtype=float)
+    if thw_lead.ndim != 3 or thw_lead.shape[2] < 1:
+        raise SceneError(f'SceneFeatures.thw_obj_lead must have shape (n_ego, n_obj, n_t) with '
+                         f'n_t >= 1, got {thw_lead.shape}.')
+    n_t = thw_lead.shape[2]
+    f_ego = _checked(features, 'f_ego', (n_e, n_o, N_FEATURES))
+    f_ego_l0 = _checked(features, 'f_ego_l0', (n_e, N_FEATURES))
+    f_obj = _checked(features, 'f_obj', (n_e, n_o, N_FEATURES))
+    thw_lead = _checked(features, 'thw_obj_lead', (n_e, n_o, n_t))
+    thw_ego = _checked(features, 'thw_obj_ego', (n_e, n_o, n_t))
+    nxt = {k: _checked(features, k, (n_e, n_o)) for k in ('next_d_front', 'next_rear', 'next_md')}
+    c_cf = _checked(features, 'c_cf', (n_e, n_o))
+    c_lc = _checked(features, 'c_lc', (n_e, n_o))
+    c_if = _checked(features, 'c_if', (n_e,))
+
+    def t(a: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(np.ascontiguousarray(a), dtype=DTYPE)
+
+    return SceneTensors(
+        f_e0=t(f_ego_l0 / sc), f_e=t(f_ego / sc), f_o=t(f_obj / sc),
+        neg_thw_lead=t(-thw_lead), neg_thw_delta=t(-(thw_ego - thw_lead)),
+        next_front=t(nxt['next_d_front'] / sc[I_THWF]),
+        next_rear=t(nxt['next_rear'] / sc[I_THWB]),
+        next_md=t(nxt['next_md'] / sc[I_MD]),
+        c_ex=t(c_cf + c_lc), c_li=t(c_if[:, None] * (c_cf - c_lc)),
+        inv_scale_thwf=float(1.0 / sc[I_THWF]))
+
+
+# --------------------------------------------------------------------------------------------
+# the game
+
+@dataclass
+class GameResult:
+    """Everything `play` computes for one scene (torch tensors; shapes as in the module doc)."""
+
+    log_p_l0: torch.Tensor            # (M, E)
+    log_mu_md: torch.Tensor           # (E, M)
+    p_lc: torch.Tensor                # (E, M, O)
+    vf: torch.Tensor                  # (E, M, O) normalised virtual front risk
+    log_p_l1: torch.Tensor            # (E, M, Q, O)
+    log_p_obj_given_ego_md: torch.Tensor  # (E, M, O) log sum_q P0 P_L1: object response given m
+    log_p_obj_given_ego: torch.Tensor     # (E, O) log P(zeta_O | zeta_E), marginal over beliefs
+    F: torch.Tensor                   # (E, 4) [R_SI, R_pride, R_inquiry, R_benef]; off -> 0
+    log_p_ego: torch.Tensor           # (E,) log P(zeta_E | x0)
+    functional: torch.Tensor          # (E, 9) theta_E[k] E[f_E,k]: per-feature part of R_SI
+    kl_md: torch.Tensor               # (E,) D_KL[mu(.|zeta_E) || P0(theta_md)] [nats]
+    inquiry_md: torch.Tensor          # (E, M) I_m(zeta_E) (before the affordance factor) [nats]
+    affordance_ex: torch.Tensor       # (E,) e^{E[C_EX]} (1 when the affordance is off)
+    affordance_li: torch.Tensor       # (E,) e^{E[C_LI]} (1 when the affordance is off)
+    log_p0_md: torch.Tensor           # (M,)
+    log_p0_thwf: torch.Tensor         # (Q,)
+
+
+def _inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: torch.Tensor,
+                mode: str) -> torch.Tensor:
+    """I_m(zeta_E) (E, M): the listening-channel information of eq:sc info-inqui and variants."""
+    if mode == 'mi':
+        # sum_q P0(q) KL(P_L1(. | e, m, q) || sum_q' P0(q') P_L1(. | e, m, q'))
+        kls = info.kl(log_p_l1, log_p_obj_md.unsqueeze(2), dim=-1)          # (E, M, Q)
+        return kls @ p0_thwf
+    if mode == 'minkl':
+        # worst case over adjacent bins (ref. yu2023): min_q KL(P_q || P_{q+1})
+        kls = info.kl(log_p_l1[:, :, :-1], log_p_l1[:, :, 1:], dim=-1)     # (E, M, Q-1)
+        return kls.min(dim=-1).values
+    # 'maxkl': max over ordered pairs q != q' of KL(P_q || P_q')
+    kls = info.kl(log_p_l1.unsqueeze(3), log_p_l1.unsqueeze(2), dim=-1)    # (E, M, Q, Q)
+    q = kls.shape[-1]
+    off = ~torch.eye(q, dtype=torch.bool)
+    return kls[..., off].max(dim=-1).values
+
+
+def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
+    """Play the level-2 communicative game of one scene for weights `w` (paper 3-1 .. 3-4).
+
+    Fully vectorised, differentiable w.r.t. the weights (call under torch.inference_mode() when
+    no gradient is needed). Steps (numbers as in docs/core.md):
+      1 level-0 decoder and the object's posterior over theta_md            eq:probs, sec 3-1
+      2 ego's next-horizon lane-change probability (Gaussian approx.)       sec 3-2
+      3 virtual front-risk feature of the object                             sec 3-2
+      4 level-1 object response for every (zeta_E, theta_md, theta_THWF)     sec 3-2
+      5 level-2 utilities R_SI, R_pride, R_inquiry, R_benef                  eq:thetaF, sec 3-4
+      6 level-2 choice distribution                                          eq:probs-e
+      7 the object's response marginal over the beliefs (demo likelihood)
+    """
+    c = cfg._consts
+    md, thwf = c['md'], c['thwf']
+    th_e, th_o = effective_weights(w)
+
+    # 1. level-0: R0[m, e] = theta_E (md slot -> theta_md[m]) . F_E0[e]; mu(m | e) by Bayes.
+    f_e0_md = t.f_e0[:, I_MD]
+    base0 = t.f_e0 @ (th_e * _NOT_MD)                              # (E,)
+    r0 = base0 + md[:, None] * f_e0_md                                         # (M, E)
+    log_p_l0 = torch.log_softmax(r0, dim=1)
+    log_mu = info.log_normalize(log_p_l0.T + c['log_p0_md'], dim=1)            # (E, M)
+    mu = torch.exp(log_mu)
+
+    # 2. p(LC) = Phi(diff / sigma), diff = th_thwf df + th_thwb rear + theta_md[m] md_next.
+    diff = (th_e[I_THWF] * t.next_front + th_e[I_THWB] * t.next_rear).unsqueeze(1) \
+        + md[:, None] * t.next_md.unsqueeze(1)                                  # (E, M, O)
+    p_lc = torch.special.ndtr(diff / cfg.sigma_next)
+
+    # 3. vf = sum_t exp(-((1 - p_lc) THW_O + p_lc THW'_O)) / scale_thwf.
+    expo = torch.addcmul(t.neg_thw_lead.unsqueeze(1), p_lc.unsqueeze(-1),
+                         t.neg_thw_delta.unsqueeze(1))                          # (E, M, O, T)
+    vf = torch.exp(expo).sum(-1) * t.inv_scale_thwf                             # (E, M, O)
+
+    # 4. level-1: R_O = theta_O (thwf slot -> theta_thwf[q]) . F_O with the virtual thwf feature.
+    base_o = t.f_o @ (th_o * _NOT_THWF)                 # (E, O)
+    r_o = base_o[:, None, None, :] + thwf[:, None] * vf.unsqueeze(2)            # (E, M, Q, O)
+    log_p_l1 = torch.log_softmax(r_o, dim=-1)
+    p_l1 = torch.exp(log_p_l1)
+    log_p_obj_md = torch.logsumexp(log_p_l1 + c['log_p0_thwf'][:, None], dim=2)  # (E, M, O)
+    p_obj_md = torch.exp(log_p_obj_md)
+    p_obj = (mu.unsqueeze(-1) * p_obj_md).sum(1)                                # (E, O)
+    log_p_obj = torch.logsumexp(log_mu.unsqueeze(-1) + log_p_obj_md, dim=1)     # (E, O)
+
+    # 5. level-2 utilities, expected over mu(theta_md | zeta_E) (eq:thetaF).
+    e_f_e = (p_obj.unsqueeze(-1) * t.f_e).sum(1)                                # (E, 9)
+    functional = e_f_e * th_e
+    cols = []
+    # R_SI = sum_m mu sum_q P0 sum_o P_L1 theta_E . F_E = sum_o P(o | e) theta_E . F_E
+    cols.append(functional.sum(-1) if cfg.use_si else None)
+    # R_pride = e^{E[C_EX]} (1 - e^{-KL(mu || P0)})  (eq:sc pride)
+    kl_md = info.kl(log_mu, c['log_p0_md'], dim=1)                              # (E,)
+    one = torch.ones((), dtype=DTYPE)
+    a_ex = torch.exp((p_obj * t.c_ex).sum(1)) if cfg.expression_affordance else one
+    cols.append(a_ex * -torch.expm1(-kl_md) if cfg.use_pride else None)
+    # R_inquiry = e^{E[C_LI]} sum_m mu I_m  (eq:sc inqui, eq:sc info-inqui)
+    a_li = torch.exp((p_obj * t.c_li).sum(1)) if cfg.listening_affordance else one
+    if cfg.use_inquiry:
+        inq_md = _inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode)
+        cols.append(a_li * (mu * inq_md).sum(1))
+    else:
+        inq_md = torch.zeros_like(mu)
+        cols.append(None)
+    # R_benef = sum_m mu sum_q P0 sum_o P_L1 R_O  (altruism: the object's functional reward)
+    if cfg.use_benef:
+        r_benef_md = ((p_l1 * r_o).sum(-1) @ c['p0_thwf'])                      # (E, M)
+        cols.append((mu * r_benef_md).sum(1))
+    else:
+        cols.append(None)
+    zero = torch.zeros(t.n_ego, dtype=DTYPE)
+    big_f = torch.stack([zero if x is None else x for x in cols], dim=1)       # (E, 4)
+
+    # 6. P(zeta_E | x0) ∝ exp(theta_sc . F)  (eq:probs-e)
+    log_p_ego = torch.log_softmax(big_f @ w.theta_sc, dim=0)
+
+    n_e = t.n_ego
+    return GameResult(
+        log_p_l0=log_p_l0, log_mu_md=log_mu, p_lc=p_lc, vf=vf, log_p_l1=log_p_l1,
+        log_p_obj_given_ego_md=log_p_obj_md, log_p_obj_given_ego=log_p_obj, F=big_f,
+        log_p_ego=log_p_ego, functional=functional, kl_md=kl_md, inquiry_md=inq_md,
+        affordance_ex=a_ex.expand(n_e), affordance_li=a_li.expand(n_e),
+        log_p0_md=c['log_p0_md'], log_p0_thwf=c['log_p0_thwf'])
+
+
+# --------------------------------------------------------------------------------------------
+# prejudice (the ego's listening: belief over theta_THWF after the object's actual motion)
+
+def prejudice(result: GameResult, ego_index: int,
+              obj_index: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ego posterior over theta_THWF after seeing object action zeta_O* for ego action zeta_E*,
+    and its KL to the prior: the prejudice (eq:preju, approximated as eq:obj_clar).
+
+    log post(q) ∝ log P0(q) + log sum_m mu(m | e*) P_L1(o* | e*, m, q).
+    obj_index None: for every object candidate, shapes (O, Q) and (O,); else (Q,) and ().
+    """
+    n_e = result.log_mu_md.shape[0]
+    if not 0 <= ego_index < n_e:
+        raise SceneError(f'ego_index {ego_index} outside the {n_e} ego candidates.')
+    lp = result.log_p_l1[ego_index]                                          # (M, Q, O)
+    log_lik = torch.logsumexp(result.log_mu_md[ego_index][:, None, None] + lp, dim=0)  # (Q, O)
+    log_post = info.log_normalize(log_lik.T + result.log_p0_thwf, dim=-1)   # (O, Q)
+    kls = info.kl(log_post, result.log_p0_thwf, dim=-1)                      # (O,)
+    if obj_index is None:
+        return log_post, kls
+    n_o = log_post.shape[0]
+    if not 0 <= obj_index < n_o:
+        raise SceneError(f'obj_index {obj_index} outside the {n_o} object candidates.')
+    return log_post[obj_index], kls[obj_index]
+
+
+def prejudice_md(result: GameResult, ego_index: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-theta_md prejudice: log post_m(q | o, e*) ∝ log P0(q) + log P_L1(o | e*, m, q) and
+    KL(post_m || P0), shapes (M, O, Q) and (M, O). With the MI inquiry, the appendix identity
+    (eq:in as clar) holds exactly: sum_o P(o | e*, m) KL_m(o) = I_m(e*)."""
+    n_e = result.log_mu_md.shape[0]
+    if not 0 <= ego_index < n_e:
+        raise SceneError(f'ego_index {ego_index} outside the {n_e} ego candidates.')
+    lp = result.log_p_l1[ego_index].transpose(1, 2)                          # (M, O, Q)
+    log_post = info.log_normalize(lp + result.log_p0_thwf, dim=-1)
+    return log_post, info.kl(log_post, result.log_p0_thwf, dim=-1)

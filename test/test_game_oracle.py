@@ -1,0 +1,57 @@
+"""The vectorised game equals the naive loop oracle (test/oracle.py) to 1e-9."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+
+from comm_planner.core.game import Weights, play, prejudice, to_tensors
+from game_cases import random_features
+from game_strategies import cases
+from oracle import oracle_play, oracle_prejudice
+
+FIELDS = ('log_p_l0', 'log_mu_md', 'p_lc', 'vf', 'log_p_l1', 'log_p_obj_given_ego_md',
+          'log_p_obj_given_ego', 'F', 'log_p_ego', 'functional', 'kl_md', 'inquiry_md',
+          'affordance_ex', 'affordance_li')
+
+
+def _oracle(case_feat, scales, w: Weights, cfg):
+    return oracle_play(
+        case_feat, scales, w.theta_e.numpy(), w.theta_o.numpy(), w.theta_sc.numpy(),
+        cfg.md_centers, cfg.thwf_centers, cfg.p0_md, cfg.p0_thwf, use_si=cfg.use_si,
+        use_pride=cfg.use_pride, use_inquiry=cfg.use_inquiry, use_benef=cfg.use_benef,
+        expression_affordance=cfg.expression_affordance,
+        listening_affordance=cfg.listening_affordance, inquiry_mode=cfg.inquiry_mode,
+        sigma_next=cfg.sigma_next)
+
+
+def assert_matches_oracle(feat, scales, w, cfg, atol=1e-9):
+    with torch.inference_mode():
+        r = play(to_tensors(feat, scales), w, cfg)
+    o = _oracle(feat, scales, w, cfg)
+    n_e = feat.f_ego.shape[0]
+    for name in FIELDS:
+        got = getattr(r, name).numpy()
+        np.testing.assert_allclose(got, o[name], atol=atol, rtol=0, err_msg=name)
+    for e in {0, n_e - 1}:
+        with torch.inference_mode():
+            log_post, kl = prejudice(r, e, 0)
+        post, kl_o = oracle_prejudice(o, cfg.p0_thwf, e, 0)
+        np.testing.assert_allclose(np.exp(log_post.numpy()), post, atol=atol, rtol=0)
+        assert float(kl) == pytest.approx(kl_o, abs=atol)
+
+
+@settings(max_examples=40, deadline=None)
+@given(cases())
+def test_game_equals_oracle_on_random_scenes(case):
+    assert_matches_oracle(case.feat, case.scales, case.weights, case.cfg)
+
+
+def test_game_equals_oracle_at_default_sizes():
+    """Paper sizes 35 x 33, 31 samples, 6 x 4 bins, random features and weights."""
+    from comm_planner.core.game import GameConfig
+    rng = np.random.default_rng(20261213)
+    feat = random_features(rng, 35, 33, 31)
+    w = Weights(rng.normal(size=9), rng.normal(size=9), rng.normal(size=4))
+    assert_matches_oracle(feat, rng.uniform(0.5, 2, 9), w, GameConfig())
