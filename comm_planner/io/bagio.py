@@ -1,0 +1,313 @@
+"""Pair bags: one rosbag2 MCAP folder per pair plus its `pair.yaml` record (CDR/rosbags code).
+
+Layout of a pair folder ``<out>/<pair_id>/``: ``metadata.yaml``, ``<pair_id>_0.mcap`` (topic
+``/scene_state``, comm_planner_msgs/msg/SceneState, one message per log frame at its stamp) and
+``pair.yaml`` (PairRecord). ``<out>/index.yaml`` lists the pairs and the conversion counts.
+
+Writes are deterministic (no wall-clock anywhere; rosbags' MCAP writer stores only the message
+stamps) and atomic: a pair is written under ``<out>/.partial-<pair_id>/`` and renamed into place
+when complete, so a crashed run never leaves a folder that looks like a finished bag.
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from comm_planner.errors import BagError
+from comm_planner.io.extract import ROLES, DT_S, MAX_SCENES, PairData, Series
+from comm_planner.io.msgtypes import SCENE_STATE, VEHICLE_STATE, get_comm_typestore, type_hash
+from comm_planner.io.sites import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M
+
+TOPIC = '/scene_state'
+RECORD_FORMAT = 'comm_planner.pair/1'
+INDEX_FORMAT = 'comm_planner.bag_index/1'
+RECORD_NAME = 'pair.yaml'
+INDEX_NAME = 'index.yaml'
+FRAME_ID = 'road'
+MSG_TO_ROLE = {'ego': 'ego', 'object': 'object', 'lead_target': 'lead_target',
+               'lead_origin': 'lead_origin'}
+
+
+@dataclass
+class PairRecord:
+    """The sidecar of one pair bag (`pair.yaml`)."""
+
+    pair_id: str
+    kind: str
+    source: dict[str, Any]
+    window: dict[str, Any]
+    road: dict[str, Any]
+    scenes: list[dict[str, Any]]
+    seed: int
+    counts: dict[str, Any]
+    assumptions: dict[str, Any] = field(default_factory=dict)
+    format: str = RECORD_FORMAT
+    topic: str = TOPIC
+    msgtype: str = SCENE_STATE
+    type_hash: str = ''
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], where: str) -> PairRecord:
+        if not isinstance(data, dict) or data.get('format') != RECORD_FORMAT:
+            raise BagError(f'{where}: not a comm_planner pair record (format '
+                           f'{data.get("format") if isinstance(data, dict) else None!r}, '
+                           f'expected {RECORD_FORMAT!r}).')
+        names = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise BagError(f'{where}: unknown key(s) {", ".join(unknown)}.')
+        try:
+            return cls(**data)
+        except TypeError as exc:
+            raise BagError(f'{where}: {exc}.') from exc
+
+    @property
+    def n_scenes(self) -> int:
+        return len(self.scenes)
+
+
+def make_record(pd: PairData, seed: int) -> PairRecord:
+    s = pd.spec
+    cross = int(np.searchsorted(pd.frames, s.cross_frame))
+    pre_s = round(float(s.cross_frame - pd.frames[0]) * DT_S, 3)
+    post_s = round(float(pd.frames[-1] - s.cross_frame) * DT_S, 3)
+    assumed = sorted(int(r.vid) for r in pd.roles.values() if r.size_assumed and r.vid > 0)
+    return PairRecord(
+        pair_id=s.pair_id, kind=s.kind,
+        source={'format': s.source_format, 'files': [os.path.basename(f) for f in s.source_files],
+                'site': s.site, 'layout': s.layout, 'period': s.period,
+                'ego_id': s.ego_id, 'object_id': s.object_id,
+                'lead_target_id': s.lead_target_id, 'lead_origin_id': s.lead_origin_id,
+                'origin_lane': s.origin_lane, 'target_lane': s.target_lane,
+                'direction': s.direction, 'cross_frame': s.cross_frame,
+                'frames': [int(pd.frames[0]), int(pd.frames[-1])],
+                'ambiguous': bool(s.ambiguous), 'notes': s.notes},
+        window={'start_frame': int(pd.frames[0]), 'end_frame': int(pd.frames[-1]),
+                'cross_frame': s.cross_frame, 'cross_index': cross, 'pre_s': pre_s,
+                'post_s': post_s, 'n_frames': int(len(pd.frames)),
+                'start_stamp_ns': int(pd.t_ns[0]), 'end_stamp_ns': int(pd.t_ns[-1])},
+        road={**{k: float(v) for k, v in pd.road.items()},
+              'lane_end_source': pd.lane_end_source},
+        scenes=[{'index': c.index, 'start_frame': c.start_frame,
+                 'start_stamp_ns': c.start_stamp_ns, 'split': c.split} for c in pd.scenes],
+        seed=int(seed),
+        counts={'messages': int(len(pd.frames)), 'scenes': len(pd.scenes),
+                'scenes_wanted': MAX_SCENES, 'usable_starts': int(pd.n_valid_starts),
+                'train': sum(c.split == 'train' for c in pd.scenes),
+                'test': sum(c.split == 'test' for c in pd.scenes),
+                'rows': {r: int(pd.roles[r].valid.sum()) for r in ROLES},
+                'others': int(len(pd.others_vid))},
+        assumptions={'size_assumed_vehicle_ids': assumed,
+                     'assumed_length_m': DEFAULT_LENGTH_M, 'assumed_width_m': DEFAULT_WIDTH_M}
+        if assumed else {},
+        type_hash=type_hash(SCENE_STATE))
+
+
+# ----------------------------------------------------------------------------- writing
+def _vehicle(cls: type, vid: int, s: Series | None, k: int) -> Any:
+    if s is None or not s.valid[k]:
+        nan = math.nan
+        return cls(id=int(vid), valid=False, x_m=nan, y_m=nan, vx_mps=nan, vy_mps=nan,
+                   ax_mps2=nan, ay_mps2=nan, x_raw_m=nan, y_raw_m=nan, v_raw_mps=nan,
+                   a_raw_mps2=nan, lane=0, length_m=nan, width_m=nan)
+    v = s.values
+    return cls(id=int(vid), valid=True, x_m=float(v['x_m'][k]), y_m=float(v['y_m'][k]),
+               vx_mps=float(v['vx_mps'][k]), vy_mps=float(v['vy_mps'][k]),
+               ax_mps2=float(v['ax_mps2'][k]), ay_mps2=float(v['ay_mps2'][k]),
+               x_raw_m=float(v['x_raw_m'][k]), y_raw_m=float(v['y_raw_m'][k]),
+               v_raw_mps=float(v['v_raw_mps'][k]), a_raw_mps2=float(v['a_raw_mps2'][k]),
+               lane=int(s.lane[k]), length_m=float(v['length_m'][k]),
+               width_m=float(v['width_m'][k]))
+
+
+def pair_messages(pd: PairData) -> Iterator[tuple[int, Any]]:
+    """(stamp ns, SceneState) for every frame of the pair's window, in time order."""
+    store = get_comm_typestore()
+    S = store.types[SCENE_STATE]
+    V = store.types[VEHICLE_STATE]
+    Header = store.types['std_msgs/msg/Header']
+    Time = store.types['builtin_interfaces/msg/Time']
+    spec = pd.spec
+    ids = {'ego': spec.ego_id, 'object': spec.object_id, 'lead_target': spec.lead_target_id,
+           'lead_origin': spec.lead_origin_id}
+    bounds = np.searchsorted(pd.others_k, np.arange(len(pd.frames) + 1))
+    for k, frame in enumerate(pd.frames):
+        t = int(pd.t_ns[k])
+        others = [_vehicle(V, int(pd.others_vid[j]), pd.others, j)
+                  for j in range(bounds[k], bounds[k + 1])]
+        msg = S(header=Header(stamp=Time(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000),
+                              frame_id=FRAME_ID),
+                pair_id=spec.pair_id, frame=int(frame), kind=spec.kind,
+                ego=_vehicle(V, ids['ego'], pd.roles['ego'], k),
+                object=_vehicle(V, ids['object'], pd.roles['object'], k),
+                lead_target=_vehicle(V, ids['lead_target'], pd.roles['lead_target'], k),
+                lead_origin=_vehicle(V, ids['lead_origin'], pd.roles['lead_origin'], k),
+                others=others, origin_lane=spec.origin_lane, target_lane=spec.target_lane,
+                **{key: float(pd.road[key]) for key in (
+                    'origin_center_y_m', 'target_center_y_m', 'lane_width_m',
+                    'origin_lane_end_x_m', 'target_lane_end_x_m')})
+        yield t, msg
+
+
+def check_out_dir(out_dir: Path) -> None:
+    """Create `out_dir` if needed and check that it is writable (clear BagError otherwise)."""
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BagError(f'{out_dir}: cannot create the output folder ({exc.strerror}); choose '
+                       'another --out.') from exc
+    if not out_dir.is_dir():
+        raise BagError(f'{out_dir}: exists and is not a folder; choose another --out.')
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise BagError(f'{out_dir}: output folder is not writable; choose another --out.')
+
+
+def write_pair_bag(pd: PairData, out_dir: Path, seed: int, force: bool = False) -> Path:
+    """Write `<out_dir>/<pair_id>/` atomically; refuse to replace an existing one unless force."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    out_dir = Path(out_dir)
+    final = out_dir / pd.spec.pair_id
+    if final.exists() and not force:
+        raise BagError(f'{final} exists already, not overwriting (use --force to replace it).')
+    stage = out_dir / f'.partial-{pd.spec.pair_id}'
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir()
+    bag_path = stage / pd.spec.pair_id
+    try:
+        store = get_comm_typestore()
+        writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.open()
+        conn = writer.add_connection(TOPIC, SCENE_STATE, typestore=store)
+        for t, msg in pair_messages(pd):
+            writer.write(conn, t, store.serialize_cdr(msg, SCENE_STATE))
+        writer.close()
+        record = make_record(pd, seed)
+        text = yaml.safe_dump(asdict(record), sort_keys=False, allow_unicode=True, width=99)
+        (bag_path / RECORD_NAME).write_text(text, encoding='utf-8')
+        if final.exists():
+            old = out_dir / f'.replaced-{pd.spec.pair_id}'
+            if old.exists():
+                shutil.rmtree(old)
+            final.rename(old)
+            bag_path.rename(final)
+            shutil.rmtree(old)
+        else:
+            bag_path.rename(final)
+    except OSError as exc:
+        raise BagError(f'{final}: writing failed ({exc.strerror or exc}); nothing was left in '
+                       'place.') from exc
+    finally:
+        if stage.exists():
+            shutil.rmtree(stage, ignore_errors=True)
+    return final
+
+
+def write_index(out_dir: Path, records: list[PairRecord], rejects: dict[str, int],
+                rows_read: int, inputs: list[str], seed: int) -> Path:
+    """`<out_dir>/index.yaml`: the pairs of this folder and the conversion counts (atomic)."""
+    out_dir = Path(out_dir)
+    data = {
+        'format': INDEX_FORMAT, 'seed': int(seed),
+        'inputs': [os.path.basename(os.path.normpath(p)) for p in inputs],
+        'rows_read': int(rows_read),
+        'pairs': [{'pair_id': r.pair_id, 'kind': r.kind, 'scenes': r.n_scenes,
+                   'messages': r.counts['messages'], 'period': r.source['period'],
+                   'ego_id': r.source['ego_id'], 'object_id': r.source['object_id']}
+                  for r in sorted(records, key=lambda r: r.pair_id)],
+        'rejects': dict(rejects),
+    }
+    tmp = out_dir / f'.partial-{INDEX_NAME}'
+    tmp.write_text(yaml.safe_dump(data, sort_keys=False, width=99), encoding='utf-8')
+    tmp.replace(out_dir / INDEX_NAME)
+    return out_dir / INDEX_NAME
+
+
+# ----------------------------------------------------------------------------- reading
+def is_pair_bag(path: Path) -> bool:
+    return (Path(path) / 'metadata.yaml').is_file()
+
+
+def find_pair_bags(path: Path) -> list[Path]:
+    """A pair folder itself, or the pair folders inside a folder of bags (sorted)."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'{path}: no such folder.')
+    if is_pair_bag(path):
+        return [path]
+    bags = sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith('.')
+                  and is_pair_bag(p))
+    if not bags:
+        raise BagError(f'{path}: no pair bags here (a pair bag is a folder with metadata.yaml '
+                       'and pair.yaml); run comm-planner convert-ngsim first.')
+    return bags
+
+
+def load_record(bag_dir: Path) -> PairRecord:
+    path = Path(bag_dir) / RECORD_NAME
+    if not path.is_file():
+        raise BagError(f'{bag_dir}: no {RECORD_NAME}; this is not a comm_planner pair bag (or '
+                       'it was not completely written). Convert it again.')
+    try:
+        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+    except yaml.YAMLError as exc:
+        raise BagError(f'{path}: not valid YAML ({exc}).') from exc
+    return PairRecord.from_dict(data, str(path))
+
+
+def read_messages(bag_dir: Path) -> list[tuple[int, Any]]:
+    """(stamp ns, SceneState) of a pair bag, read with rosbags' AnyReader (types from the bag)."""
+    from rosbags.highlevel import AnyReader
+
+    bag_dir = Path(bag_dir)
+    if not is_pair_bag(bag_dir):
+        raise BagError(f'{bag_dir}: no metadata.yaml; not a rosbag2 folder.')
+    out: list[tuple[int, Any]] = []
+    try:
+        with AnyReader([bag_dir], default_typestore=get_comm_typestore()) as reader:
+            conns = [c for c in reader.connections if c.topic == TOPIC]
+            if not conns:
+                raise BagError(f'{bag_dir}: no {TOPIC} topic in the bag.')
+            if conns[0].msgtype != SCENE_STATE:
+                raise BagError(f'{bag_dir}: {TOPIC} has type {conns[0].msgtype}, expected '
+                               f'{SCENE_STATE}.')
+            for conn, t, raw in reader.messages(connections=conns):
+                out.append((t, reader.deserialize(raw, conn.msgtype)))
+    except BagError:
+        raise
+    except Exception as exc:   # noqa: BLE001 - rosbags raises many types on a damaged file
+        raise BagError(f'{bag_dir}: cannot read the bag ({type(exc).__name__}: {exc}); it is '
+                       'truncated or damaged, convert it again.') from exc
+    return out
+
+
+def read_messages_mcap(bag_dir: Path) -> list[tuple[int, Any]]:
+    """(log time ns, decoded SceneState) with the `mcap` library + mcap_ros2's decoder."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    files = sorted(Path(bag_dir).glob('*.mcap'))
+    if not files:
+        raise BagError(f'{bag_dir}: no .mcap file.')
+    out: list[tuple[int, Any]] = []
+    try:
+        for f in files:
+            with open(f, 'rb') as fh:
+                reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+                for _schema, _channel, message, decoded in reader.iter_decoded_messages(
+                        topics=[TOPIC]):
+                    out.append((message.log_time, decoded))
+    except Exception as exc:   # noqa: BLE001 - mcap raises many types on a damaged file
+        raise BagError(f'{bag_dir}: cannot read {f.name} with mcap ({type(exc).__name__}: '
+                       f'{exc}); it is truncated or damaged.') from exc
+    return out

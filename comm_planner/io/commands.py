@@ -1,0 +1,125 @@
+"""`comm-planner convert-ngsim` and `comm-planner bag-info` (registered by comm_planner/cli.py)."""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import yaml
+
+from comm_planner.errors import BagError, InputDataError
+from comm_planner.io import bagio, extract
+from comm_planner.io.sites import LOCATIONS
+
+log = logging.getLogger('comm_planner.io')
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        'convert-ngsim', help='convert NGSIM data into one rosbag2 MCAP bag per lane-change pair',
+        description='Read official NGSIM trajectory files (25-column combined CSV, 18-column '
+                    'per-period .txt/.csv) and/or pair-extract folders (pairs.csv + '
+                    'tracks.csv.gz), find or take the lane-change pairs and write one rosbag2 '
+                    'MCAP folder per pair (+ pair.yaml) and index.yaml into --out.')
+    p.add_argument('inputs', nargs='+', metavar='INPUT', type=Path,
+                   help='NGSIM trajectory file(s) or pair-extract folder(s)')
+    p.add_argument('--out', required=True, type=Path, help='output folder of the pair bags')
+    p.add_argument('--location', default='us-101', type=str.lower,
+                   help=f'NGSIM location to take from official files ({", ".join(LOCATIONS)}; '
+                        'default us-101)')
+    p.add_argument('--seed', type=int, default=0, help='seed of the train/test split (0)')
+    p.add_argument('--pairs', default='', help='comma-separated pair ids to write (default all)')
+    p.add_argument('--force', action='store_true', help='replace existing pair bags')
+    p.set_defaults(func=run_convert)
+
+    q = subparsers.add_parser(
+        'bag-info', help='summarise pair bags: pairs, scenes, kinds, message counts',
+        description='Print the pairs of a folder of pair bags (or of one pair bag) with their '
+                    'kind, messages, scenes and split, and the conversion counts of index.yaml.')
+    q.add_argument('path', type=Path, metavar='DIR', help='folder of pair bags or one pair bag')
+    q.set_defaults(func=run_bag_info)
+
+
+def _progress(path: str, line: int) -> None:
+    log.info('%s: %d lines read', path, line)
+
+
+def run_convert(args: argparse.Namespace) -> int:
+    if args.location not in LOCATIONS:
+        raise InputDataError(f'unknown location {args.location!r}; NGSIM locations are '
+                             f'{", ".join(LOCATIONS)}.')
+    bagio.check_out_dir(args.out)
+    t0 = time.perf_counter()
+    conv = extract.convert_inputs(args.inputs, args.location, args.seed, progress=_progress)
+    pairs = conv.pairs
+    if args.pairs:
+        wanted = [s.strip() for s in args.pairs.split(',') if s.strip()]
+        have = {p.spec.pair_id for p in pairs}
+        unknown = [w for w in wanted if w not in have]
+        if unknown:
+            raise InputDataError(f'--pairs: {", ".join(unknown)} not among the converted pairs '
+                                 f'({len(have)} pairs: {", ".join(sorted(have)[:8])}, ...).')
+        pairs = [p for p in pairs if p.spec.pair_id in wanted]
+    if not pairs:
+        raise InputDataError('no lane-change pair could be built from the input; see the '
+                             f'rejects: {conv.rejects.as_dict()}.')
+    existing = [p.spec.pair_id for p in pairs if (args.out / p.spec.pair_id).exists()]
+    if (args.out / bagio.INDEX_NAME).exists():
+        existing.append(bagio.INDEX_NAME)
+    if existing and not args.force:
+        raise BagError(f'{args.out}: {", ".join(existing[:5])}'
+                       f'{" ..." if len(existing) > 5 else ""} exist(s) already, not '
+                       'overwriting (use --force to replace them).')
+    records = []
+    for i, pd in enumerate(pairs, 1):
+        bagio.write_pair_bag(pd, args.out, args.seed, force=args.force)
+        records.append(bagio.load_record(args.out / pd.spec.pair_id))
+        if len(pairs) >= 20 and i % 10 == 0:
+            log.info('%d / %d pair bags written', i, len(pairs))
+    bagio.write_index(args.out, records, conv.rejects.as_dict(), conv.rows_read,
+                      [str(p) for p in args.inputs], args.seed)
+    kinds = Counter(r.kind for r in records)
+    n_sc = sum(r.n_scenes for r in records)
+    short = sum(r.n_scenes < r.counts['scenes_wanted'] for r in records)
+    print(f'{len(records)} pairs ({", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))}), '
+          f'{n_sc} scenes ({short} pairs with fewer than 50), '
+          f'{sum(r.counts["messages"] for r in records)} messages, from {conv.rows_read} rows '
+          f'in {time.perf_counter() - t0:.1f} s -> {args.out}')
+    for reason, n in conv.rejects.as_dict().items():
+        print(f'  {n:8d}  {reason}')
+    return 0
+
+
+def run_bag_info(args: argparse.Namespace) -> int:
+    bags = bagio.find_pair_bags(args.path)
+    rows = []
+    for bag in bags:
+        rec = bagio.load_record(bag)
+        meta = yaml.safe_load((bag / 'metadata.yaml').read_text(encoding='utf-8'))
+        info = meta.get('rosbag2_bagfile_information', {})
+        topics = {t['topic_metadata']['name']: t['message_count']
+                  for t in info.get('topics_with_message_count', [])}
+        rows.append((rec, topics.get(bagio.TOPIC, 0)))
+    w = sys.stdout.write
+    w(f'{"pair":<28} {"kind":<13} {"period":<20} {"msgs":>5} {"scenes":>6} {"train":>5} '
+      f'{"test":>4} {"window_s":>8}\n')
+    for rec, n_msg in rows:
+        win = rec.window
+        w(f'{rec.pair_id:<28} {rec.kind:<13} {str(rec.source["period"]):<20} {n_msg:>5} '
+          f'{rec.n_scenes:>6} {rec.counts["train"]:>5} {rec.counts["test"]:>4} '
+          f'{win["pre_s"] + win["post_s"]:>8.1f}\n')
+    kinds = Counter(r.kind for r, _ in rows)
+    w(f'{len(rows)} pairs ({", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))}), '
+      f'{sum(r.n_scenes for r, _ in rows)} scenes, {sum(n for _, n in rows)} messages\n')
+    index = Path(args.path) / bagio.INDEX_NAME
+    if index.is_file():
+        data = yaml.safe_load(index.read_text(encoding='utf-8')) or {}
+        rej = data.get('rejects') or {}
+        w(f'conversion: {data.get("rows_read", "?")} rows read, seed {data.get("seed")}; '
+          f'{"no rejects" if not rej else "rejects/repairs:"}\n')
+        for reason, n in rej.items():
+            w(f'  {n:8d}  {reason}\n')
+    return 0

@@ -1,0 +1,215 @@
+"""Pair bags -> core Scene objects (offline: the logged leader motion over the horizon).
+
+A scene (docs/design.md, "Bags") starts at frame k of a pair and spans N_H = 31 samples
+(k .. k+30, 3 s at 10 Hz). Ego and object states at t0 are the smoothed logged states; the
+humans' futures are their smoothed logged positions; the leaders' (n_t, 4) tracks [x, y, vx,
+length] are logged where the leader is present and extrapolated at constant speed from its
+nearest valid state otherwise (section 3-1, level-0 motion of surrounding vehicles).
+
+Symbols: n_t = N_H horizon samples; dt = 0.1 s; x, y road frame [m]; vx [m/s]; L length [m].
+"""
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from comm_planner.core.scene import Road, Scene, VehicleState
+from comm_planner.errors import BagError
+from comm_planner.io.bagio import (
+    PairRecord, find_pair_bags, load_record, read_messages,
+)
+from comm_planner.io.extract import DT_S, ROLES, SCENE_SAMPLES
+
+STATE_FIELDS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2', 'x_raw_m', 'y_raw_m',
+                'v_raw_mps', 'a_raw_mps2', 'length_m', 'width_m')
+
+
+@dataclass(frozen=True)
+class RoleArrays:
+    """One role's states over the pair's frames: id (n,), valid (n,), lane (n,), fields (n,)."""
+
+    ids: np.ndarray
+    valid: np.ndarray
+    lane: np.ndarray
+    values: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class Pair:
+    """A loaded pair bag: per-frame arrays (n frames) and its record."""
+
+    record: PairRecord
+    bag_dir: Path
+    frames: np.ndarray          # (n,) Frame_ID
+    t_ns: np.ndarray            # (n,) log stamps [ns]
+    roles: dict[str, RoleArrays]
+    road: Road
+    n_others: np.ndarray        # (n,) number of further vehicles per frame
+
+    @property
+    def pair_id(self) -> str:
+        return self.record.pair_id
+
+    @property
+    def kind(self) -> str:
+        return self.record.kind
+
+    @property
+    def n_scenes(self) -> int:
+        return self.record.n_scenes
+
+    def split_indices(self, split: str) -> list[int]:
+        return [s['index'] for s in self.record.scenes if s['split'] == split]
+
+    def scene(self, i: int) -> Scene:
+        """Scene i of the record (a 31-sample horizon from its start frame)."""
+        if not 0 <= i < self.n_scenes:
+            raise BagError(f'{self.bag_dir}: scene {i} does not exist (the pair has '
+                           f'{self.n_scenes} scenes).')
+        start = self.record.scenes[i]['start_frame']
+        k = int(np.searchsorted(self.frames, start))
+        h = SCENE_SAMPLES
+        if k + h > len(self.frames) or self.frames[k] != start or \
+                self.frames[k + h - 1] - start != h - 1:
+            raise BagError(f'{self.bag_dir}: scene {i} (start frame {start}) has no full '
+                           f'{h}-frame horizon in the bag; the bag does not match pair.yaml.')
+        sl = slice(k, k + h)
+        for role in ('ego', 'object'):
+            if not self.roles[role].valid[sl].all():
+                raise BagError(f'{self.bag_dir}: scene {i}: the {role} is missing at some '
+                               'frame of the horizon; the bag does not match pair.yaml.')
+        ego, obj = (self.roles[r] for r in ('ego', 'object'))
+        return Scene(
+            pair_id=self.pair_id, index=i, t0_s=float(self.t_ns[k]) * 1e-9, kind=self.kind,
+            ego=_state(ego, k), obj=_state(obj, k), road=self.road,
+            lead_target=leader_track(self.frames, self.roles['lead_target'], k, h),
+            lead_origin=leader_track(self.frames, self.roles['lead_origin'], k, h),
+            ego_future=np.stack([ego.values['x_m'][sl], ego.values['y_m'][sl]], axis=1),
+            obj_future=np.stack([obj.values['x_m'][sl], obj.values['y_m'][sl]], axis=1))
+
+    def scenes(self, split: str | None = None) -> Iterator[Scene]:
+        for s in self.record.scenes:
+            if split is None or s['split'] == split:
+                yield self.scene(s['index'])
+
+
+def _state(r: RoleArrays, k: int) -> VehicleState:
+    v = r.values
+    return VehicleState(x_m=float(v['x_m'][k]), y_m=float(v['y_m'][k]),
+                        vx_mps=float(v['vx_mps'][k]), vy_mps=float(v['vy_mps'][k]),
+                        ax_mps2=float(v['ax_mps2'][k]), ay_mps2=float(v['ay_mps2'][k]),
+                        length_m=float(v['length_m'][k]), width_m=float(v['width_m'][k]))
+
+
+def constant_speed_track(x_m: float, y_m: float, vx_mps: float, length_m: float,
+                         t_s: np.ndarray) -> np.ndarray:
+    """(len(t_s), 4) [x, y, vx, length] of a vehicle moving at constant speed: x + vx t."""
+    t_s = np.asarray(t_s, dtype=float)
+    out = np.empty((len(t_s), 4))
+    out[:, 0] = x_m + vx_mps * t_s
+    out[:, 1] = y_m
+    out[:, 2] = vx_mps
+    out[:, 3] = length_m
+    return out
+
+
+def fill_track(frames: np.ndarray, valid: np.ndarray, x: np.ndarray, y: np.ndarray,
+               vx: np.ndarray, length: np.ndarray, k: int, h: int) -> np.ndarray | None:
+    """A leader's (h, 4) track over frames k .. k+h-1 from per-frame logged arrays (n,).
+
+    Logged where valid; elsewhere extrapolated at constant speed from the nearest valid state
+    before that frame (forwards), or, if none, from the first valid state after it
+    (backwards). None when the leader is never valid at or before the horizon's last frame.
+    """
+    last = k + h - 1
+    vi = np.flatnonzero(valid[:last + 1])
+    if len(vi) == 0:
+        return None
+    out = np.empty((h, 4))
+    for j, kk in enumerate(range(k, k + h)):
+        if valid[kk]:
+            out[j] = (x[kk], y[kk], vx[kk], length[kk])
+            continue
+        prev = vi[vi < kk]
+        src = prev[-1] if len(prev) else vi[vi > kk][0]
+        dt = float(frames[kk] - frames[src]) * DT_S
+        out[j] = (x[src] + vx[src] * dt, y[src], vx[src], length[src])
+    return out
+
+
+def leader_track(frames: np.ndarray, r: RoleArrays, k: int, h: int) -> np.ndarray | None:
+    v = r.values
+    return fill_track(frames, r.valid, v['x_m'], v['y_m'], v['vx_mps'], v['length_m'], k, h)
+
+
+def scene_from_snapshot(pair_id: str, index: int, t0_s: float, kind: str, ego: VehicleState,
+                        obj: VehicleState, road: Road,
+                        lead_target: tuple[float, float, float, float] | None,
+                        lead_origin: tuple[float, float, float, float] | None,
+                        n_t: int = SCENE_SAMPLES, dt_s: float = DT_S) -> Scene:
+    """Online scene from one instant: leaders (x, y, vx, length) extrapolated at constant speed.
+
+    The pure part of the planner node's SceneState -> Scene conversion; no humans' futures.
+    """
+    t = np.arange(n_t) * dt_s
+    lt = None if lead_target is None else constant_speed_track(*lead_target, t)
+    lo = None if lead_origin is None else constant_speed_track(*lead_origin, t)
+    return Scene(pair_id=pair_id, index=index, t0_s=t0_s, kind=kind, ego=ego, obj=obj,
+                 road=road, lead_target=lt, lead_origin=lo)
+
+
+def messages_to_arrays(msgs: list[tuple[int, object]], where: str
+                       ) -> tuple[np.ndarray, np.ndarray, dict[str, RoleArrays], np.ndarray]:
+    """Per-frame arrays from decoded SceneState messages (either reader's objects)."""
+    n = len(msgs)
+    frames = np.array([m.frame for _, m in msgs], dtype=np.int64)
+    t_ns = np.array([t for t, _ in msgs], dtype=np.int64)
+    if n and (np.diff(frames) <= 0).any():
+        raise BagError(f'{where}: frames are not strictly increasing in the bag.')
+    attr = {'ego': 'ego', 'object': 'object', 'lead_target': 'lead_target',
+            'lead_origin': 'lead_origin'}
+    roles = {}
+    for role in ROLES:
+        states = [getattr(m, attr[role]) for _, m in msgs]
+        roles[role] = RoleArrays(
+            ids=np.array([s.id for s in states], dtype=np.int64),
+            valid=np.array([s.valid for s in states], dtype=bool),
+            lane=np.array([s.lane for s in states], dtype=np.int64),
+            values={f: np.array([getattr(s, f) for s in states], dtype=float)
+                    for f in STATE_FIELDS})
+    n_others = np.array([len(m.others) for _, m in msgs], dtype=np.int64)
+    return frames, t_ns, roles, n_others
+
+
+def load_pair(bag_dir: str | Path) -> Pair:
+    """Read a pair bag folder (rosbags AnyReader) and its pair.yaml into a Pair."""
+    bag_dir = Path(bag_dir)
+    record = load_record(bag_dir)
+    if record.n_scenes == 0:
+        raise BagError(f'{bag_dir}: pair.yaml lists no scenes; the pair has no full 3 s '
+                       'horizon and cannot be used.')
+    msgs = read_messages(bag_dir)
+    if len(msgs) != record.counts['messages']:
+        raise BagError(f'{bag_dir}: the bag holds {len(msgs)} messages, pair.yaml says '
+                       f'{record.counts["messages"]}; the bag is truncated. Convert it again.')
+    frames, t_ns, roles, n_others = messages_to_arrays(msgs, str(bag_dir))
+    m0 = msgs[0][1]
+    road = Road(origin_center_y_m=m0.origin_center_y_m, target_center_y_m=m0.target_center_y_m,
+                lane_width_m=m0.lane_width_m, origin_lane_end_x_m=m0.origin_lane_end_x_m,
+                target_lane_end_x_m=m0.target_lane_end_x_m)
+    return Pair(record, bag_dir, frames, t_ns, roles, road, n_others)
+
+
+def iter_pairs(path: str | Path) -> Iterator[Pair]:
+    """Every pair bag in a folder of bags (or the one pair folder given)."""
+    for bag in find_pair_bags(Path(path)):
+        yield load_pair(bag)
+
+
+def iter_scenes(path: str | Path, split: str | None = None) -> Iterator[Scene]:
+    """Every scene of every pair under `path` (optionally only 'train' or 'test')."""
+    for pair in iter_pairs(path):
+        yield from pair.scenes(split)
