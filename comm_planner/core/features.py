@@ -84,6 +84,7 @@ I_THWB = FEATURE_NAMES.index('thwb_risk')
 I_COLLISION = FEATURE_NAMES.index('collision')
 I_SOCIAL = FEATURE_NAMES.index('social_impact')
 I_MD = FEATURE_NAMES.index('md')
+NEXT_CHUNK = 5   # ego candidates per chunk of the next-horizon evaluation (cache size)
 
 
 @dataclass(frozen=True)
@@ -314,40 +315,87 @@ def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agen
 
 def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: float,
                 ov: _Agent, lt: _Agent | None, lo: _Agent | None, l_c: float,
-                fc: FeatureConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """next_d_front, next_rear, next_md (nE, nO) of sec 3-2 (see the module docstring)."""
+                fc: FeatureConfig, chunk: int = NEXT_CHUNK
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """next_d_front, next_rear, next_md (nE, nO) of sec 3-2 (see the module docstring).
+
+    The LC part is (nE, nO, nLC, n_t) samples per quantity; it is evaluated in chunks of `chunk`
+    ego candidates so that the temporaries stay in cache, with in-place operations (a chunk
+    loop, not a per-candidate one: the arithmetic inside is fully vectorised).
+    """
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
     nxt = sample_next(ego, scene, lc)
     nE, n_t = ego.n, lc.n_t
     shape = (nE, lc.n_next, n_t)
+    tau = lc.t_s
+    lk, lcr = lc.next_lk, lc.next_lc
     x = nxt.x_m.reshape(shape)
     v = nxt.vx_mps.reshape(shape)
-    y = nxt.y_m.reshape(shape)
-    tau = lc.t_s
     lt_n, lo_n = _extrapolate(lt, tau), _extrapolate(lo, tau)
-    lk, lcr = lc.next_lk, lc.next_lc
-    # LK: front risk to FV1 (object-independent)
+    # LK: front risk to FV1 (object-independent), (nE,)
     if lo_n is not None:
-        ev_lk = _Agent(x[:, lk], y[:, lk], v[:, lk], ego_len, 0.0)
-        risk_lk = _risk_sum(_thw(lo_n, ev_lk, floor), cap).mean(-1)             # (nE,)
+        ev_lk = _Agent(x[:, lk], 0.0, v[:, lk], ego_len, 0.0)
+        risk_lk = _risk_sum(_thw(lo_n, ev_lk, floor), cap).mean(-1)
     else:
         risk_lk = np.full(nE, n_t * math.exp(-cap))
-    # LC: (nE, 1, nLC, n_t) against the object extrapolated (1, nO, 1, n_t)
-    ev_lc = _Agent(x[:, None, lcr], y[:, None, lcr], v[:, None, lcr], ego_len, 0.0)
+    # LC: ego (nE, nLC, n_t) against FV2 (object-independent) and the object continued at
+    # constant speed from its candidate's end, (nO, n_t)
+    x_e = np.ascontiguousarray(x[:, lcr])
+    v_e = v[:, lcr]
+    inv_v_e = 1.0 / np.maximum(v_e, floor)
+    y_end = nxt.y_m.reshape(shape)[:, lcr, -1]                                 # (nE, nLC)
+    y0, yc = scene.road.origin_center_y_m, scene.road.target_center_y_m
+    w_end = np.clip((y_end - y0) / (yc - y0), 0.0, 1.0)
+    u_end = _urgency(x_e[..., -1], l_c, fc)
+    ecap = math.exp(-cap)
+    if lt_n is not None:
+        ev = _Agent(x_e, 0.0, v_e, ego_len, 0.0)
+        thw_f_lt, thw_r_lt = _thw(lt_n, ev, floor), _thw(ev, lt_n, floor)   # (nE, nLC, n_t)
+        risk_f_lt = np.exp(-np.minimum(thw_f_lt, cap))[:, None]              # (nE, 1, nLC, n_t)
+        risk_r_lt = np.exp(-np.minimum(thw_r_lt, cap))[:, None]
+        front_lt_T, rear_lt_T = thw_f_lt[:, None, :, -1], thw_r_lt[:, None, :, -1]
+    else:
+        risk_f_lt = risk_r_lt = ecap
+        front_lt_T = rear_lt_T = np.inf
     x_oT, v_oT = ov.x[0, :, -1], ov.v[0, :, -1]
-    ov_n = _Agent(x_oT[None, :, None, None] + v_oT[None, :, None, None] * tau,
-                 ov.y[0, :, -1][None, :, None, None], v_oT[None, :, None, None], ov.length, 0.0)
-    front = _min_thw(_thw(ov_n, ev_lc, floor),
-                     _thw(lt_n, ev_lc, floor) if lt_n is not None else None)
-    rear = _min_thw(_thw(ev_lc, ov_n, floor),
-                    _thw(ev_lc, lt_n, floor) if lt_n is not None else None)
-    risk_lc = _risk_sum(front, cap).mean(-1)                                 # (nE, nO)
-    next_rear = _risk_sum(rear, cap).mean(-1)
-    c_cf = _sigmoid_thw(rear[..., -1], fc) * _sigmoid_thw(front[..., -1], fc)  # (nE, nO, nLC)
-    y0, yC = scene.road.origin_center_y_m, scene.road.target_center_y_m
-    w_end = np.clip((ev_lc.y[..., -1] - y0) / (yC - y0), 0.0, 1.0)           # (nE, 1, nLC)
-    md = np.exp(c_cf) * w_end * _urgency(ev_lc.x[..., -1], l_c, fc)
-    return risk_lc - risk_lk[:, None], next_rear, md.mean(-1)
+    x_o = (x_oT[:, None] + v_oT[:, None] * tau)[None, :, None, :]             # (1, nO, 1, n_t)
+    inv_v_o = (1.0 / np.maximum(v_oT, floor))[None, :, None, None]
+    len_o = ov.length
+    nO = x_oT.shape[0]
+    risk_lc = np.empty((nE, nO))
+    next_rear = np.empty((nE, nO))
+    z_T = np.empty((nE, nO, x_e.shape[1]))
+    ahead_T = np.empty((nE, nO, x_e.shape[1]), dtype=bool)
+    # One exponential serves both roles of the object: where its front bumper is ahead of the
+    # ego's (d > 0) it is the ego's leader, THW (d - L_O) / v_E, else its follower, THW
+    # (-d - L_E) / v_O; the other expression is then negative, so max(.) then clip to [0, cap]
+    # gives the right headway in both cases (0 for overlapping boxes).
+    for s in range(0, nE, chunk):
+        sl = slice(s, min(s + chunk, nE))
+        d = x_o - x_e[sl, None]                     # x_O - x_E, (c, nO, nLC, n_t)
+        ahead = d > 0.0
+        z = d - len_o
+        z *= inv_v_e[sl, None]
+        np.subtract(-ego_len, d, out=d)
+        d *= inv_v_o
+        np.maximum(z, d, out=z)
+        np.clip(z, 0.0, cap, out=z)
+        z_T[sl] = z[..., -1]
+        ahead_T[sl] = ahead[..., -1]
+        np.negative(z, out=z)
+        np.exp(z, out=z)                            # exp(-THW) of the object (either role)
+        np.multiply(z, ahead, out=d)
+        np.maximum(d, risk_f_lt[sl] if lt_n is not None else ecap, out=d)
+        risk_lc[sl] = d.sum(-1).mean(-1)
+        np.multiply(z, ~ahead, out=d)
+        np.maximum(d, risk_r_lt[sl] if lt_n is not None else ecap, out=d)
+        next_rear[sl] = d.sum(-1).mean(-1)
+    front_T = np.minimum(np.where(ahead_T, z_T, np.inf), front_lt_T)
+    rear_T = np.minimum(np.where(ahead_T, np.inf, z_T), rear_lt_T)
+    # C_CF at the next end uses uncapped headways (no vehicle -> factor 1)
+    c_cf = _sigmoid_thw(rear_T, fc) * _sigmoid_thw(front_T, fc)               # (nE, nO, nLC)
+    md = (np.exp(c_cf) * (w_end * u_end)[:, None, :]).mean(-1)
+    return risk_lc - risk_lk[:, None], next_rear, md
 
 
 def _match(traj: Trajectories, future: np.ndarray | None) -> tuple[int | None, float | None]:
