@@ -11,8 +11,8 @@ u_k = (k + 1/2) / n, never 0 or 1. Each prior evaluates its density at u_k and n
 
     uniform   P(k) = 1/n
     normal    P(k) ∝ N(u_k; mean, std)                                  defaults mean 0.5, std 0.25
-    bimodal   P(k) ∝ (1-w) N(u_k; mode_lo, std) + w N(u_k; mode_hi, std)
-                                               defaults mode_lo 0.2, mode_hi 0.8, std 0.15, w 0.5
+    bimodal   P(k) ∝ (1-w) N(u_k; mode_lo, s) + w N(u_k; mode_hi, s), s = mode_std
+                                          defaults mode_lo 0.2, mode_hi 0.8, mode_std 0.15, w 0.5
     beta      P(k) ∝ u_k^(a-1) (1-u_k)^(b-1)                            defaults a 2, b 5
     custom    P(k) = probs[k] (given, length n, non-negative, normalised here)
 
@@ -71,9 +71,10 @@ class PriorConfig:
 
     name: str = 'uniform'
     mean: float = 0.5           # normal: mean on the unit interval
-    std: float = 0.25           # normal, bimodal: standard deviation on the unit interval
+    std: float = 0.25           # normal: standard deviation on the unit interval
     mode_lo: float = 0.2        # bimodal: lower mode
     mode_hi: float = 0.8        # bimodal: upper mode
+    mode_std: float = 0.15      # bimodal: standard deviation of each mode
     weight_hi: float = 0.5      # bimodal: mass of the upper mode
     a: float = 2.0              # beta: shape a
     b: float = 5.0              # beta: shape b
@@ -82,8 +83,9 @@ class PriorConfig:
     def __post_init__(self) -> None:
         if self.name not in PRIOR_NAMES:
             raise ConfigError(f'prior name must be one of {PRIOR_NAMES}, got {self.name!r}.')
-        if not self.std > 0:
-            raise ConfigError(f'prior std must be positive, got {self.std}.')
+        if not (self.std > 0 and self.mode_std > 0):
+            raise ConfigError(f'prior std and mode_std must be positive, got std={self.std}, '
+                              f'mode_std={self.mode_std}.')
         if not 0.0 <= self.weight_hi <= 1.0:
             raise ConfigError(f'bimodal weight_hi must be in [0, 1], got {self.weight_hi}.')
         if not (self.a > 0 and self.b > 0):
@@ -111,8 +113,8 @@ def prior_probs(prior: PriorConfig, bins: BinsConfig, what: str = 'prior') -> np
     elif prior.name == 'normal':
         w = _normal(u, prior.mean, prior.std)
     elif prior.name == 'bimodal':
-        w = ((1.0 - prior.weight_hi) * _normal(u, prior.mode_lo, prior.std)
-             + prior.weight_hi * _normal(u, prior.mode_hi, prior.std))
+        w = ((1.0 - prior.weight_hi) * _normal(u, prior.mode_lo, prior.mode_std)
+             + prior.weight_hi * _normal(u, prior.mode_hi, prior.mode_std))
     elif prior.name == 'beta':
         w = u ** (prior.a - 1.0) * (1.0 - u) ** (prior.b - 1.0)
     else:  # custom

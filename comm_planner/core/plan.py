@@ -1,0 +1,249 @@
+"""plan_scene(): features + game + planes for one scene, numpy out (paper 3-methods .. 3-4).
+
+Used by the `plan-scene` command, the planner node and evaluation. The work is split so that a
+caller that re-plans the same scene (new weights or priors) reuses the weight-independent part:
+
+    prep = prepare_scene(scene, core_cfg, scales)        # features + tensors (cached, ~30 ms)
+    plan = plan_prepared(prep, weights, core_cfg.game)   # game + beliefs + planes (~5 ms)
+    plan_scene(scene, weights, core_cfg, scales)         # both
+
+Choices (docs/core.md): the chosen ego action is the most probable candidate under
+P(zeta_E | x0) (eq:probs-e); the theta_md belief reported is mu(. | zeta_E*) of that action; the
+theta_THWF posterior and the prejudice are those after the observed object motion `observed_obj`
+(an object-candidate index, e.g. the candidate matched to the logged object); without an
+observation they are the prior and the expected prejudice sum_o P(o | zeta_E*) KL(post_o || P0)
+(the expected posterior equals the prior: Bayesian plausibility).
+
+For these small shapes torch's intra-op threads only add overhead; callers in a hot loop should
+run `torch.set_num_threads(1)` (bench/bench_game.py measures both).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from comm_planner.config import from_mapping, load_yaml, to_mapping
+from comm_planner.core import info
+from comm_planner.core.features import (FEATURE_NAMES, FeatureConfig, SceneFeatures,
+                                        compute_features)
+from comm_planner.core.game import (SC_NAMES, GameConfig, GameResult, SceneTensors, Weights,
+                                    play, prejudice, scales_vector, to_tensors)
+from comm_planner.core.lattice import LatticeConfig
+from comm_planner.core.planes import Planes, compute_planes
+from comm_planner.core.scene import Scene
+from comm_planner.errors import ConfigError, SceneError
+
+CORE_YAML = Path(__file__).resolve().parents[2] / 'config' / 'core.yaml'
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    """The core's configuration: config/core.yaml, one section per dataclass."""
+
+    lattice: LatticeConfig = LatticeConfig()
+    features: FeatureConfig = FeatureConfig()
+    game: GameConfig = GameConfig()
+
+    def __post_init__(self) -> None:
+        for name, cls in (('lattice', LatticeConfig), ('features', FeatureConfig),
+                          ('game', GameConfig)):
+            if not isinstance(getattr(self, name), cls):
+                raise ConfigError(f'core config: {name} must be a mapping of '
+                                  f'{cls.__name__} settings.')
+
+
+def load_core_config(path: str | Path | None = None) -> CoreConfig:
+    """CoreConfig from a YAML file (default: the repository's config/core.yaml), strictly:
+    an unknown key anywhere is a ConfigError naming the file and the key."""
+    p = Path(path) if path is not None else CORE_YAML
+    return from_mapping(CoreConfig, load_yaml(p), str(p))
+
+
+def from_weights_file(wf: Any, base: CoreConfig | None = None
+                      ) -> tuple[Weights, CoreConfig, np.ndarray]:
+    """(Weights, CoreConfig, scales) of a loaded io.weights.WeightsFile.
+
+    The file's lattice / features mappings override `base` (default: config/core.yaml) key by
+    key; its game settings are applied with io.weights.apply_game_settings.
+    """
+    from comm_planner.io.weights import apply_game_settings
+    base = load_core_config() if base is None else base
+    where = f'weights file ({wf.model})'
+    lattice = from_mapping(LatticeConfig, {**to_mapping(base.lattice), **dict(wf.lattice)},
+                           f'{where}: lattice')
+    features = from_mapping(FeatureConfig, {**to_mapping(base.features), **dict(wf.features)},
+                            f'{where}: features')
+    game = apply_game_settings(base.game, dict(wf.game))
+    weights = Weights(wf.theta_e, wf.theta_o, wf.theta_sc)
+    return weights, CoreConfig(lattice, features, game), scales_vector(wf.scales)
+
+
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PreparedScene:
+    """The weight-independent part of one scene: features (numpy) and game tensors (torch)."""
+
+    scene: Scene
+    features: SceneFeatures
+    tensors: SceneTensors
+    scales: np.ndarray          # (9,) the scales the tensors were normalised with
+    features_s: float           # wall time of the features + tensors [s]
+
+
+@dataclass(frozen=True)
+class BeliefOut:
+    """A histogram belief (Belief.msg fields)."""
+
+    name: str
+    bin_centers: np.ndarray
+    bin_edges: np.ndarray
+    prior: np.ndarray
+    posterior: np.ndarray
+    kl_nats: float
+    entropy_nats: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Everything one planning cycle produces, as numpy arrays and floats.
+
+    E ego candidates, O object candidates, n_t samples, K = top-k.
+    """
+
+    pair_id: str
+    scene_index: int
+    chosen: int                         # most probable ego candidate
+    probs: np.ndarray                   # (E,) P(zeta_E | x0)
+    top_indices: np.ndarray             # (K,) most probable first
+    top_probs: np.ndarray               # (K,)
+    entropy_nats: float                 # H(P(zeta_E | x0))
+    t_s: np.ndarray                     # (n_t,)
+    path_x_m: np.ndarray                # (n_t,) chosen trajectory
+    path_y_m: np.ndarray
+    path_vx_mps: np.ndarray
+    lateral_target: np.ndarray          # (E,) lateral fraction of each ego candidate
+    terminal_speed_mps: np.ndarray      # (E,)
+    utilities: np.ndarray               # (E, 4) F = [si, pride, inquiry, benef]
+    chosen_utilities: dict[str, float]  # F of the chosen action, by SC_NAMES
+    theta_sc: np.ndarray                # (4,)
+    functional: np.ndarray              # (9,) theta_E[k] E[f_E,k] of the chosen action
+    obj_probs: np.ndarray               # (O,) P(zeta_O | zeta_E*), marginal over beliefs
+    theta_md: BeliefOut                 # object's belief over the ego's md preference
+    theta_thwf: BeliefOut               # ego's belief over the object's THWF preference
+    prejudice_nats: float               # eq:preju (observed) or its expectation
+    prejudice_source: str               # 'observed' | 'expected'
+    observed_obj: int | None
+    planes: Planes
+    human_ego: int | None               # matched candidates of the logged humans (offline)
+    human_obj: int | None
+    features_s: float                   # wall times [s]
+    game_s: float
+    feature_names: tuple[str, ...] = FEATURE_NAMES
+    sc_names: tuple[str, ...] = SC_NAMES
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain (JSON/YAML-ready) mapping: arrays become lists."""
+        def plain(v: Any) -> Any:
+            if isinstance(v, np.ndarray):
+                return v.tolist()
+            if isinstance(v, (np.integer, np.floating)):
+                return v.item()
+            if dataclasses.is_dataclass(v) and not isinstance(v, type):
+                return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+            if isinstance(v, dict):
+                return {k: plain(x) for k, x in v.items()}
+            if isinstance(v, tuple):
+                return [plain(x) for x in v]
+            return v
+        return plain(self)
+
+
+def prepare_scene(scene: Scene, core_cfg: CoreConfig, scales: Any) -> PreparedScene:
+    """Features of `scene` (core.features.compute_features) and their normalised tensors."""
+    t0 = time.perf_counter()
+    sc = scales_vector(scales)
+    feats = compute_features(scene, core_cfg.lattice, core_cfg.features)
+    tens = to_tensors(feats, sc)
+    return PreparedScene(scene, feats, tens, sc, time.perf_counter() - t0)
+
+
+def _belief(name: str, bins: Any, log_prior: torch.Tensor, log_post: torch.Tensor) -> BeliefOut:
+    return BeliefOut(name=name, bin_centers=bins.centers, bin_edges=bins.edges,
+                     prior=torch.exp(log_prior).numpy(), posterior=torch.exp(log_post).numpy(),
+                     kl_nats=float(info.kl(log_post, log_prior)),
+                     entropy_nats=float(info.entropy(log_post)))
+
+
+def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: GameConfig,
+              observed_obj: int | None = None, top_k: int = 3, game_s: float = math.nan
+              ) -> Plan:
+    """Turn a GameResult into a Plan (chosen action, beliefs, prejudice, planes)."""
+    n_e, n_o = prep.tensors.n_ego, prep.tensors.n_obj
+    if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
+        raise ConfigError(f'top_k must be a positive integer, got {top_k!r}.')
+    if observed_obj is not None and not 0 <= observed_obj < n_o:
+        raise SceneError(f'observed_obj {observed_obj} outside the {n_o} object candidates.')
+    probs = torch.exp(result.log_p_ego).numpy()
+    order = np.argsort(-probs, kind='stable')
+    chosen = int(order[0])
+    top = order[:min(top_k, n_e)]
+    log_post_all, kl_all = prejudice(result, chosen)                    # (O, Q), (O,)
+    obj_probs = torch.exp(result.log_p_obj_given_ego[chosen]).numpy()
+    kl_o = kl_all.numpy()
+    if observed_obj is None:
+        prej, source = float(obj_probs @ kl_o), 'expected'
+        log_post_thwf = result.log_p0_thwf
+    else:
+        prej, source = float(kl_o[observed_obj]), 'observed'
+        log_post_thwf = log_post_all[observed_obj]
+    big_f = result.F.numpy()
+    planes = compute_planes(big_f[:, 1], big_f[:, 2], chosen, kl_o, prej)
+    ego = prep.features.ego
+    return Plan(
+        pair_id=prep.scene.pair_id, scene_index=prep.scene.index, chosen=chosen, probs=probs,
+        top_indices=top, top_probs=probs[top],
+        entropy_nats=float(info.entropy(result.log_p_ego)), t_s=np.asarray(ego.t_s),
+        path_x_m=np.asarray(ego.x_m[chosen]), path_y_m=np.asarray(ego.y_m[chosen]),
+        path_vx_mps=np.asarray(ego.vx_mps[chosen]),
+        lateral_target=np.asarray(ego.lateral_target),
+        terminal_speed_mps=np.asarray(ego.terminal_speed_mps), utilities=big_f,
+        chosen_utilities=dict(zip(SC_NAMES, big_f[chosen].tolist())),
+        theta_sc=w.theta_sc.detach().numpy().copy(),
+        functional=result.functional[chosen].numpy(), obj_probs=obj_probs,
+        theta_md=_belief('theta_md', game_cfg.md_bins, result.log_p0_md,
+                         result.log_mu_md[chosen]),
+        theta_thwf=_belief('theta_thwf', game_cfg.thwf_bins, result.log_p0_thwf, log_post_thwf),
+        prejudice_nats=prej, prejudice_source=source, observed_obj=observed_obj, planes=planes,
+        human_ego=prep.features.human_ego, human_obj=prep.features.human_obj,
+        features_s=prep.features_s, game_s=game_s)
+
+
+def plan_prepared(prep: PreparedScene, weights: Weights, game_cfg: GameConfig,
+                  observed_obj: int | None = None, top_k: int = 3) -> Plan:
+    """Game + beliefs + planes for a prepared scene (no gradients)."""
+    t0 = time.perf_counter()
+    with torch.inference_mode():
+        result = play(prep.tensors, weights, game_cfg)
+        game_s = time.perf_counter() - t0
+        return summarise(prep, result, weights, game_cfg, observed_obj, top_k, game_s)
+
+
+def plan_scene(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,
+               observed_obj: int | None = None, top_k: int = 3) -> Plan:
+    """One full planning cycle: features + level-2 game + beliefs + planes (numpy out)."""
+    return plan_prepared(prepare_scene(scene, core_cfg, scales), weights, core_cfg.game,
+                         observed_obj, top_k)
+
+
+def with_game(core_cfg: CoreConfig, **changes: Any) -> CoreConfig:
+    """core_cfg with some GameConfig fields replaced (e.g. priors from the belief updater)."""
+    return dataclasses.replace(core_cfg, game=dataclasses.replace(core_cfg.game, **changes))
+
