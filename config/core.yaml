@@ -38,3 +38,24 @@ features:
   v_desired_mps: 20.0           # v0 of C_IF = min(1, v_LK / v_LC), v_LC = min(v0, v_FV2) [m/s]
   l_ref_m: 200.0                # md urgency u = clip(1 - (L_C - x_E(T)) / L_ref, 0, 1) [m];
                                 # through lane: L_C = x_E(0) + L_ref
+
+# --- game: comm_planner.core.game.GameConfig (owner: game) -----------------------------------
+# The weight-dependent level-2 game (paper 3-1 .. 3-4); docs/core.md lists the equations.
+game:
+  md_bins: {lo: 0.0, hi: 9.0, n: 6}       # theta_md histogram: 6 equal bins over [0, 9] (5-1)
+  thwf_bins: {lo: -4.0, hi: 0.0, n: 4}    # theta_THWF histogram: 4 equal bins over [-4, 0] (5-1)
+  # Priors over the bin centres (core/priors.py): uniform | normal | bimodal | beta | custom.
+  # Shape parameters live on the unit interval of the bin range, defaults:
+  #   normal {mean: 0.5, std: 0.25}; bimodal {mode_lo: 0.2, mode_hi: 0.8, mode_std: 0.15,
+  #   weight_hi: 0.5}; beta {a: 2.0, b: 5.0}; custom {probs: [one per bin]}.
+  # The paper uses uniform for mandatory and bimodal for discretionary lane changes (5-5).
+  prior_md: {name: uniform}
+  prior_thwf: {name: uniform}
+  use_si: true                  # R_SI, self-interest (ego functional reward, expected)
+  use_pride: true               # R_pride, eq:sc pride
+  use_inquiry: true             # R_inquiry, eq:sc inqui
+  use_benef: true               # R_benef, beneficence (object functional reward, expected)
+  expression_affordance: true   # factor e^{E[C_EX]} of pride (off: 1)
+  listening_affordance: true    # factor e^{E[C_LI]} of inquiry (off: 1)
+  inquiry_mode: mi              # mi (eq:sc info-inqui) | minkl (adjacent bins) | maxkl (pairs)
+  sigma_next: 1.0               # std of the Gaussian next-move approximation, p_LC = Phi(d/sigma)
