@@ -220,7 +220,8 @@ def _validate_content(wf: WeightsFile, where: str) -> None:
         raise WeightsError(f'{where}: unknown model {wf.model!r}; known: {", ".join(MODELS)}.')
     for what, names, m in (('theta_e', FEATURE_NAMES, wf.theta_e),
                            ('theta_o', FEATURE_NAMES, wf.theta_o),
-                           ('theta_sc', SC_NAMES, wf.theta_sc), ('scales', FEATURE_NAMES, wf.scales)):
+                           ('theta_sc', SC_NAMES, wf.theta_sc),
+                           ('scales', FEATURE_NAMES, wf.scales)):
         if set(m) != set(names):
             raise WeightsError(f'{where}: {what} must have exactly the keys {", ".join(names)}.')
         for k, v in m.items():
@@ -293,6 +294,18 @@ def save_weights(wf: WeightsFile, path: str | Path) -> Path:
     text = '# comm_planner weights file (format: docs/calibration.md)\n'
     text += yaml.safe_dump(wf.to_mapping(), sort_keys=False, default_flow_style=None, width=99)
     parse_weights(yaml.safe_load(text), str(p))     # what we write must load
+    atomic_write_text(p, text)
+    return p
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write `text` to `path` atomically: a temp file in the same folder, fsync, os.replace.
+
+    A crash (or an exception) leaves either the old file or none, never half a file, and no
+    temp file behind.
+    """
+    p = Path(path)
+    folder = p.parent if str(p.parent) else Path('.')
     fd, tmp = tempfile.mkstemp(prefix=f'.{p.name}.', suffix='.tmp', dir=folder)
     try:
         with os.fdopen(fd, 'w', encoding='utf-8') as fh:
@@ -307,3 +320,44 @@ def save_weights(wf: WeightsFile, path: str | Path) -> Path:
             pass
         raise
     return p
+
+
+def game_settings(cfg: Any, prior: str | None = None) -> dict[str, Any]:
+    """The `game:` mapping of a weights file from a core.game.GameConfig (switches and priors)."""
+    out: dict[str, Any] = {}
+    if prior is not None:
+        out['prior'] = prior
+    if prior is None or cfg.prior_md.name != prior or cfg.prior_thwf.name != prior:
+        out['prior_md'] = cfg.prior_md.name
+        out['prior_thwf'] = cfg.prior_thwf.name
+    for k in GAME_BOOL_KEYS:
+        out[k] = bool(getattr(cfg, k))
+    out['inquiry_mode'] = cfg.inquiry_mode
+    out['sigma_next'] = float(cfg.sigma_next)
+    return out
+
+
+def apply_game_settings(base: Any, settings: Mapping[str, Any]) -> Any:
+    """A core.game.GameConfig: `base` with a weights file's `game:` settings applied.
+
+    'prior' sets both priors by name (default shape parameters of core/priors.py); 'prior_md' /
+    'prior_thwf' override one belief. Imports the game (torch) only when called.
+    """
+    import dataclasses
+
+    from comm_planner.core.priors import PriorConfig
+    unknown = sorted(set(settings) - set(GAME_KEYS))
+    if unknown:
+        raise WeightsError(f'game settings: unknown key(s) {", ".join(unknown)}; known: '
+                           f'{", ".join(GAME_KEYS)}.')
+    kw: dict[str, Any] = {k: settings[k] for k in GAME_BOOL_KEYS + ('inquiry_mode', 'sigma_next')
+                          if k in settings}
+    both = settings.get('prior')
+    for k in ('prior_md', 'prior_thwf'):
+        name = settings.get(k, both)
+        if name is not None:
+            if name not in PRIOR_NAMES:
+                raise WeightsError(f'game settings: {k} {name!r} is not one of '
+                                   f'{", ".join(PRIOR_NAMES)}.')
+            kw[k] = PriorConfig(name)
+    return dataclasses.replace(base, **kw)

@@ -1,0 +1,438 @@
+"""Per-pair calibration and evaluation of every model variant (paper 5-2, 5-5 .. 5-7).
+
+Protocol (personalised driver models, as the paper and Huang et al.): each pair is its own
+calibration set. Its features are computed once per scene, the normalisation scales over all of
+its scenes (features only, no labels), MIRL is fitted on its train scenes, every C-MIRL variant
+starts from that MIRL solution, and all are evaluated on the pair's train and test scenes.
+
+Metrics of one scene (symbols: e_h, o_h the human's matched ego / object candidates):
+    FDE3   min over the 3 most probable ego candidates k of ||p_k(t0 + 3 s) - p_human(t0 + 3 s)||
+           [m] (best-of-3 final displacement error; human position = logged, not the matched
+           candidate's, so the lattice resolution is part of the error)
+    H      -log P(e_h | x0) [nats] (cross-entropy of the human ego trajectory under the model)
+    H_obj  -log P(o_h | e_h) [nats] (the object's demonstration)
+Per pair: mean over its train (test) scenes; tables: mean over pairs by kind, with the numbers of
+pairs and scenes behind each value.
+
+Runs over many pairs use a process pool (one torch thread per worker), log progress, and resume:
+a pair whose result file exists (with the same settings) is not redone.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import hashlib
+import json
+import logging
+import multiprocessing as mp
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from comm_planner.calib import mirl as M
+from comm_planner.calib.variants import (
+    PRIORS, VARIANTS, check_prior, default_prior, variant)
+from comm_planner.core import game as G
+from comm_planner.core.features import FEATURE_NAMES, FeatureConfig
+from comm_planner.core.lattice import LatticeConfig
+from comm_planner.errors import CalibrationError, CommPlannerError
+from comm_planner.io.weights import (
+    SC_NAMES, WeightsFile, apply_game_settings, atomic_write_text, game_settings)
+
+log = logging.getLogger(__name__)
+
+RESULT_FORMAT = 'comm_planner.calib_result/1'
+RUN_FORMAT = 'comm_planner.calib_run/1'
+TOP_K = 3
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """What `evaluate` computes (recorded in every result file; resume needs the same)."""
+
+    models: tuple[str, ...] = tuple(VARIANTS)
+    priors: tuple[str, ...] = PRIORS          # C-MIRL (and MIRL) under each prior
+    refit_mirl_per_prior: bool = True         # False: other priors reuse the default-prior MIRL
+    calib: M.CalibConfig = M.CalibConfig()
+    init: dict[str, Any] = field(default_factory=dict)   # theta_e/theta_o of the start point
+    game: dict[str, Any] = field(default_factory=dict)   # base game settings (weights format)
+    fixed: bool = False                       # True: evaluate `init` as is (no calibration)
+
+    def __post_init__(self) -> None:
+        for m in self.models:
+            variant(m)
+        for p in self.priors:
+            check_prior(p)
+
+    def to_json(self) -> dict[str, Any]:
+        return json.loads(json.dumps(dataclasses.asdict(self), default=_json_default))
+
+    @property
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()[:16]
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> EvalSettings:
+        d = dict(d)
+        d['calib'] = M.CalibConfig(**d['calib'])
+        d['models'] = tuple(d['models'])
+        d['priors'] = tuple(d['priors'])
+        return cls(**d)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, (tuple, set)):
+        return list(o)
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f'not JSON serialisable: {type(o).__name__}')
+
+
+# ---- metrics ----------------------------------------------------------------------------------
+
+def scene_metrics(s: M.CalibScene, res: G.GameResult) -> dict[str, Any]:
+    """FDE3, H, H_obj and the top-3 candidates of one scene (module docstring)."""
+    lp = res.log_p_ego.detach().numpy()
+    top = np.argsort(-lp, kind='stable')[:TOP_K]
+    d = np.hypot(*(s.ego_end_xy[top] - s.human_end_xy).T)
+    return {'fde3': float(d.min()), 'fde1': float(d[0]), 'h': float(-lp[s.human_ego]),
+            'h_obj': float(-M.obj_log_probs(res)[s.human_ego, s.human_obj]),
+            'top': [int(i) for i in top]}
+
+
+def evaluate_model(scenes: Sequence[M.CalibScene], w: tuple[Any, Any, Any], cfg: G.GameConfig,
+                   feature_variant: str = '') -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Play every scene at weights w; (summary by split, per-scene metrics)."""
+    wt = M.make_weights(*w)
+    per: list[dict[str, Any]] = []
+    with torch.inference_mode():
+        for s in scenes:
+            res = G.play(s.tensors_for(feature_variant), wt, cfg)
+            m = scene_metrics(s, res)
+            m.update(index=s.index, split=s.split)
+            per.append(m)
+    return summarise(per), per
+
+
+def summarise(per: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for split in ('train', 'test'):
+        rows = [p for p in per if p['split'] == split]
+        if rows:
+            out[split] = {k: float(np.mean([r[k] for r in rows]))
+                          for k in ('fde3', 'fde1', 'h', 'h_obj')}
+        else:
+            out[split] = {k: None for k in ('fde3', 'fde1', 'h', 'h_obj')}
+        out[split]['n'] = len(rows)
+    return out
+
+
+# ---- one pair ---------------------------------------------------------------------------------
+
+def load_items(bag_dir: Path) -> tuple[Any, list[tuple[Any, str]]]:
+    """(pair record, [(core Scene, split)]) of one pair bag (io.scenes.load_pair)."""
+    from comm_planner.io.scenes import load_pair
+    pair = load_pair(bag_dir)
+    rec = pair.record
+    if not rec.scenes:
+        raise CalibrationError(f'{bag_dir}: the pair {rec.pair_id} has no scenes (its window is '
+                               'shorter than one 3-s scene); convert a longer window or leave '
+                               'the pair out.')
+    items = [(pair.scene(i), str(sc['split'])) for i, sc in enumerate(rec.scenes)]
+    return rec, items
+
+
+def _game_cfg(settings: EvalSettings, prior: str, overrides: dict[str, Any]) -> G.GameConfig:
+    return apply_game_settings(G.GameConfig(), {**settings.game, 'prior': prior, **overrides})
+
+
+def _init_weights(settings: EvalSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    d = G.default_weights()
+    te = settings.init.get('theta_e', d.theta_e.tolist())
+    to = settings.init.get('theta_o', d.theta_o.tolist())
+    tsc = settings.init.get('theta_sc', list(M.SC_MIRL))
+    return (np.asarray(te, float), np.asarray(to, float), np.asarray(tsc, float))
+
+
+def run_pair(bag_dir: str | Path, settings: EvalSettings,
+             lattice_cfg: LatticeConfig | None = None,
+             feature_cfg: FeatureConfig | None = None) -> dict[str, Any]:
+    """Calibrate and evaluate every requested model on one pair; a JSON-ready result."""
+    t_all = time.perf_counter()
+    bag_dir = Path(bag_dir)
+    rec, items = load_items(bag_dir)
+    lc = lattice_cfg or LatticeConfig()
+    fc = feature_cfg or FeatureConfig()
+    scales = None
+    if settings.fixed and 'scales' in settings.init:
+        scales = np.asarray(settings.init['scales'], float)
+    prep = M.prepare(items, lc, fc, scales)
+    train, test = prep.train, prep.test
+    base_prior = settings.game.get('prior') or default_prior(rec.kind)
+    out: dict[str, Any] = {
+        'format': RESULT_FORMAT, 'pair_id': rec.pair_id, 'kind': rec.kind, 'bag': str(bag_dir),
+        'settings_digest': settings.digest, 'base_prior': base_prior,
+        'n_scenes': len(prep.scenes), 'n_train': len(train), 'n_test': len(test),
+        'dropped': prep.dropped, 'scales': dict(zip(FEATURE_NAMES, prep.scales.tolist())),
+        'timing': {'features_s_per_scene': float(np.mean(prep.feature_s_per_scene)),
+                   'tensors_s_per_scene': float(np.mean(prep.tensor_s_per_scene))},
+        'models': {},
+    }
+    init = _init_weights(settings)
+    per_scene: dict[str, list[dict[str, Any]]] = {}
+
+    def record(key: str, name: str, prior: str, w: tuple[Any, Any, Any], cfg: G.GameConfig,
+               fv: str, fit: M.FitResult | None, extra: dict[str, Any] | None = None) -> None:
+        summ, per = evaluate_model(prep.scenes, w, cfg, fv)
+        per_scene[key] = per
+        entry = {'model': name, 'prior': prior, 'feature_variant': fv,
+                 'theta_e': dict(zip(FEATURE_NAMES, np.asarray(w[0]).tolist())),
+                 'theta_o': dict(zip(FEATURE_NAMES, np.asarray(w[1]).tolist())),
+                 'theta_sc': dict(zip(SC_NAMES, np.asarray(w[2]).tolist())),
+                 'game': game_settings(cfg, prior), **summ}
+        if fit is not None:
+            entry['train_ll'] = fit.train_ll
+            entry['start_ll'] = fit.start_ll
+            entry['log'] = [lg.summary(every=10) for lg in fit.logs]
+        if extra:
+            entry.update(extra)
+        out['models'][key] = entry
+
+    wanted = list(settings.models)
+    priors = [base_prior] + [p for p in settings.priors if p != base_prior]
+    mirl_fits: dict[str, M.FitResult] = {}
+    for prior in priors:
+        is_base = prior == base_prior
+        cfg_p = _game_cfg(settings, prior, {})
+        names = [m for m in wanted if is_base or m in ('mirl', 'cmirl')]
+        if not names:
+            continue
+        need_mirl = any(VARIANTS[m].stage == 'cmirl' for m in names) or 'mirl' in names
+        if need_mirl:
+            if settings.fixed:
+                fit = None
+                w_m = (init[0], init[1], np.asarray(M.SC_MIRL))
+            elif is_base or settings.refit_mirl_per_prior:
+                fit = M.fit_mirl(train, init[:2], cfg_p, settings.calib)
+                w_m = (fit.theta_e, fit.theta_o, fit.theta_sc)
+            else:   # reuse the default-prior MIRL weights; its likelihood under this prior:
+                b = mirl_fits[base_prior]
+                le, lo = M.train_loglik(train, (b.theta_e, b.theta_o, b.theta_sc),
+                                        M.mirl_game_config(cfg_p))
+                fit = dataclasses.replace(b, train_ll=le + lo, start_ll=le + lo, logs=[])
+                w_m = (b.theta_e, b.theta_o, b.theta_sc)
+            if fit is not None:
+                mirl_fits[prior] = fit
+            if 'mirl' in names:
+                record(f'mirl@{prior}', 'mirl', prior, w_m, cfg_p, '', fit)
+        for name in names:
+            v = VARIANTS[name]
+            key = f'{name}@{prior}'
+            if name == 'mirl':
+                continue
+            if v.stage == 'mirl':     # mirl_no_md
+                fit = None if settings.fixed else M.fit_mirl(train, init[:2], cfg_p,
+                                                             settings.calib, v.features)
+                w = (init[0], init[1], np.asarray(M.SC_MIRL)) if fit is None else \
+                    (fit.theta_e, fit.theta_o, fit.theta_sc)
+                record(key, name, prior, w, cfg_p, v.features, fit)
+                continue
+            cfg_v = _game_cfg(settings, prior, v.game)
+            if settings.fixed:
+                record(key, name, prior, init, cfg_v, v.features, None)
+                continue
+            base = mirl_fits[prior]
+            fit = M.fit_cmirl(train, base, cfg_v, settings.calib, v.features)
+            record(key, name, prior, (fit.theta_e, fit.theta_o, fit.theta_sc), cfg_v,
+                   v.features, fit, {'mirl_train_ll': base.train_ll,
+                                     'nests': bool(fit.train_ll >= base.train_ll - 1e-9)})
+    mk, ck = f'mirl@{base_prior}', f'cmirl@{base_prior}'
+    if mk in out['models'] and ck in out['models']:
+        out['case'] = case_data(prep, out['models'][mk], out['models'][ck], per_scene[mk],
+                                per_scene[ck], _game_cfg(settings, base_prior, {}))
+    out['timing']['total_s'] = time.perf_counter() - t_all
+    ep = [lg['seconds'] / max(1, lg['iterations']) for m in out['models'].values()
+          for lg in m.get('log', []) if lg['stage'] == 'mirl' and lg['iterations']]
+    out['timing']['mirl_epoch_s'] = float(np.median(ep)) if ep else None
+    return out
+
+
+def _label(lateral_fraction: float, dv: float) -> str:
+    lat = 'LK' if lateral_fraction <= 0 else ('LC' if lateral_fraction >= 1 else 'LA')
+    return f'{lat}(v0{dv:+.0f})' if abs(dv) > 0.05 else f'{lat}(v0)'
+
+
+def case_data(prep: M.Prepared, mirl_m: dict[str, Any], cmirl_m: dict[str, Any],
+              per_m: list[dict[str, Any]], per_c: list[dict[str, Any]], cfg: G.GameConfig
+              ) -> dict[str, Any]:
+    """The data of a vehicle-195-like case figure (5-2): per scene the human's and the models'
+    (top-1) end lateral position and speed; for the scene where C-MIRL gains most over MIRL,
+    the object's response distributions P_L1(zeta_O | zeta_E*, theta_md*, theta_THWF = q) for
+    each model's chosen ego action, at the perceived theta_md* = argmax mu(. | zeta_E*), and the
+    weighted functional / social-compatibility rewards of the chosen actions (Tables 3, 4)."""
+    scenes = prep.scenes
+    order = np.argsort([s.t0_s for s in scenes], kind='stable')
+    rows = []
+    for i in order:
+        s, pm, pc = scenes[i], per_m[i], per_c[i]
+        rows.append({'index': s.index, 't0_s': s.t0_s, 'split': s.split,
+                     'human_y': float(s.human_end_xy[1]), 'human_v': s.human_end_v,
+                     'mirl_y': float(s.ego_end_xy[pm['top'][0], 1]),
+                     'mirl_v': float(s.ego_end_v[pm['top'][0]]),
+                     'cmirl_y': float(s.ego_end_xy[pc['top'][0], 1]),
+                     'cmirl_v': float(s.ego_end_v[pc['top'][0]]),
+                     'fde3_mirl': pm['fde3'], 'fde3_cmirl': pc['fde3']})
+    gain = [per_m[i]['fde3'] - per_c[i]['fde3'] for i in range(len(scenes))]
+    k = int(np.argmax(gain))
+    s = scenes[k]
+    detail: dict[str, Any] = {'index': s.index, 't0_s': s.t0_s, 'split': s.split,
+                              'v0_mps': float(s.features.ego.vx_mps[0, 0]),
+                              'obj_end_v': s.obj_end_v.tolist(),
+                              'thwf_bins': cfg.thwf_centers.tolist(),
+                              'md_bins': cfg.md_centers.tolist(),
+                              'fde_gain_m': float(gain[k])}
+    for name, m, per in (('mirl', mirl_m, per_m), ('cmirl', cmirl_m, per_c)):
+        w = M.make_weights([m['theta_e'][f] for f in FEATURE_NAMES],
+                           [m['theta_o'][f] for f in FEATURE_NAMES],
+                           [m['theta_sc'][n] for n in SC_NAMES])
+        cfg_full = apply_game_settings(cfg, m['game'])
+        with torch.inference_mode():
+            res = G.play(s.tensors, w, cfg_full)
+        e = per[k]['top'][0]
+        m_star = int(torch.argmax(res.log_mu_md[e]))
+        ego = s.features.ego
+        detail[name] = {
+            'ego_index': e,
+            'label': _label(float(ego.lateral_target[e]),
+                            float(ego.terminal_speed_mps[e] - ego.vx_mps[e, 0])),
+            'theta_md_perceived': float(cfg.md_centers[m_star]),
+            'p_obj_by_thwf': torch.exp(res.log_p_l1[e, m_star]).tolist(),      # (Q, nO)
+            'functional': dict(zip(FEATURE_NAMES, res.functional[e].tolist())),
+            'social': dict(zip(SC_NAMES, (res.F[e] * w.theta_sc).tolist())),
+            'human_ego_index': s.human_ego,
+        }
+    return {'scenes': rows, 'detail': detail}
+
+
+# ---- many pairs -------------------------------------------------------------------------------
+
+def _worker_init() -> None:
+    torch.set_num_threads(1)
+
+
+def _job(bag_dir: str, settings_json: dict[str, Any], out_file: str) -> dict[str, Any]:
+    settings = EvalSettings.from_json(settings_json)
+    try:
+        res = run_pair(bag_dir, settings)
+    except CommPlannerError as exc:
+        res = {'format': RESULT_FORMAT, 'bag': bag_dir, 'pair_id': Path(bag_dir).name,
+               'settings_digest': settings.digest, 'error': f'{type(exc).__name__}: {exc}'}
+    atomic_write_text(out_file, json.dumps(res, indent=1, default=_json_default))
+    return {'pair_id': res.get('pair_id'), 'kind': res.get('kind'), 'error': res.get('error'),
+            'seconds': res.get('timing', {}).get('total_s'), 'n_scenes': res.get('n_scenes')}
+
+
+def run_many(bags: Sequence[Path], out_dir: Path, settings: EvalSettings, workers: int = 2,
+             provenance: dict[str, Any] | None = None) -> list[Path]:
+    """Calibrate/evaluate every pair bag into out_dir/pairs/<pair_id>.json (resumable)."""
+    out_dir = Path(out_dir)
+    pairs_dir = out_dir / 'pairs'
+    pairs_dir.mkdir(parents=True, exist_ok=True)
+    run_file = out_dir / 'run.json'
+    run = {'format': RUN_FORMAT, 'settings': settings.to_json(), 'digest': settings.digest,
+           'bags': [str(b) for b in bags], **(provenance or {})}
+    if run_file.is_file():
+        old = json.loads(run_file.read_text())
+        if old.get('digest') != settings.digest:
+            raise CalibrationError(f'{out_dir} holds results made with other settings (digest '
+                                   f'{old.get("digest")} != {settings.digest}); give another '
+                                   '--out folder, or delete it to start again.')
+        run['bags'] = sorted(set(old.get('bags', [])) | set(run['bags']))
+    atomic_write_text(run_file, json.dumps(run, indent=1, default=_json_default))
+    todo, files = [], []
+    for b in bags:
+        f = pairs_dir / f'{Path(b).name}.json'
+        files.append(f)
+        if f.is_file():
+            try:
+                done = json.loads(f.read_text()).get('settings_digest') == settings.digest
+            except json.JSONDecodeError:
+                done = False
+            if done:
+                continue
+        todo.append((str(b), str(f)))
+    n_skip = len(bags) - len(todo)
+    if n_skip:
+        log.info('resuming: %d of %d pair(s) already done in %s', n_skip, len(bags), pairs_dir)
+    if not todo:
+        return files
+    t0 = time.perf_counter()
+    sj = settings.to_json()
+    done_n = 0
+    if workers <= 1:
+        _worker_init()
+        results = (_job(b, sj, f) for b, f in todo)
+        for r in results:
+            done_n += 1
+            _progress(r, done_n, len(todo), t0)
+        return files
+    ctx = mp.get_context('spawn')
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                initializer=_worker_init) as pool:
+        futs = [pool.submit(_job, b, sj, f) for b, f in todo]
+        for fut in cf.as_completed(futs):
+            done_n += 1
+            _progress(fut.result(), done_n, len(todo), t0)
+    return files
+
+
+def _progress(r: dict[str, Any], k: int, n: int, t0: float) -> None:
+    el = time.perf_counter() - t0
+    eta = el / k * (n - k)
+    if r.get('error'):
+        log.warning('[%d/%d] %s: FAILED: %s', k, n, r['pair_id'], r['error'])
+    else:
+        log.info('[%d/%d] %s (%s, %s scenes): %.0f s; elapsed %.0f s, ETA %.0f s', k, n,
+                 r['pair_id'], r['kind'], r['n_scenes'], r['seconds'] or 0, el, eta)
+
+
+def load_results(results_dir: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """(run.json, [per-pair results]) of an evaluate output folder."""
+    results_dir = Path(results_dir)
+    run_file = results_dir / 'run.json'
+    if not run_file.is_file():
+        raise CalibrationError(f'{results_dir}: no run.json; this is not an evaluate output '
+                               'folder (make one with `comm-planner evaluate BAGS --out DIR`).')
+    run = json.loads(run_file.read_text())
+    pairs = []
+    for f in sorted((results_dir / 'pairs').glob('*.json')):
+        try:
+            pairs.append(json.loads(f.read_text()))
+        except json.JSONDecodeError as exc:
+            raise CalibrationError(f'{f}: not valid JSON ({exc}); delete it and re-run '
+                                   'evaluate to redo that pair.') from exc
+    if not pairs:
+        raise CalibrationError(f'{results_dir}/pairs: no pair results yet; run evaluate.')
+    return run, pairs
+
+
+def weights_file_from(entry: dict[str, Any], scales: dict[str, float], provenance: dict[str, Any],
+                      description: str) -> WeightsFile:
+    """A WeightsFile of one model entry of a result (per-pair weights)."""
+    return WeightsFile(model=entry['model'], theta_e=entry['theta_e'], theta_o=entry['theta_o'],
+                       theta_sc=entry['theta_sc'], scales=scales, game=entry['game'],
+                       provenance=provenance, log={'stages': entry.get('log', [])},
+                       description=description)
+
+
+__all__ = ['EvalSettings', 'run_pair', 'run_many', 'load_results', 'evaluate_model',
+           'scene_metrics', 'weights_file_from']

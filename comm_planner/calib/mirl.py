@@ -1,0 +1,478 @@
+"""Maximum-entropy multi-agent IRL: MIRL, then C-MIRL (paper 4-0, 5-5; Huang et al. 2021).
+
+The model is the level-2 game of core/game.py (the only implementation of the weight-dependent
+equations); this module only fits its weights to human demonstrations, by autograd through
+`game.play`.
+
+Symbols (paper -> code):
+    theta_E, theta_O      theta_e, theta_o   (9,) functional weights, FEATURE_NAMES order
+    theta_sc              theta_sc           (4,) [si, pride, inquiry, benef] (eq:probs-e)
+    P(zeta_E | x0)        result.log_p_ego   (nE,) level-2 ego choice, beta = 1
+    P(zeta_O | zeta_E)    result.log_p_obj   (nE, nO) level-1 object response, marginal over the
+                                             beliefs (core_spec "object demo likelihood")
+    L_E(s), L_O(s)        ll_ego, ll_obj     log-likelihood of the human ego candidate, and of
+                                             the human object candidate given the human ego's
+    J                     objective          mean over train scenes of L_E + L_O
+                                             - l2 / 2 * ||theta - theta_anchor||^2
+
+Hierarchy (4-0): MIRL fits theta_E and theta_O on both agents' demonstrations with theta_sc fixed
+at [1, 0, 0, 0] (pure self-interest). C-MIRL then fits theta_sc with the communication utilities,
+starting at [1, 0, 0, 0] with theta_E, theta_O from MIRL. At that start C-MIRL's model *is* MIRL's,
+and its L2 penalty is anchored there, so its train log-likelihood can only be equal or better;
+`fit_cmirl` checks this and raises CalibrationError otherwise (a bug, not a data problem).
+Optionally (`joint_iterations`) C-MIRL then fine-tunes all weights together, from that point.
+
+Start: MIRL starts at init_scale (0.1) times the start weights (core.game.default_weights or a
+weights file): a near-uniform, high-entropy choice model, from which the maximum-entropy fit climbs
+steadily (the unscaled defaults are so peaked that the first tens of Adam steps only undo them).
+The fixed weights stay fixed (collision -10 whatever the scale).
+
+Optimiser and stopping rule: Adam (lr 0.05, Huang et al.) on -J, with the L2 term written into J
+(for MIRL anchored at 0, so it equals Adam's weight_decay = 0.01); at most `iterations` steps;
+stop early when the relative change of J stays below `rel_tol` for `patience` steps in a row.
+The returned weights are the best iterate by J (never the last one by accident). No randomness is
+involved: the same data and settings give the same weights bit for bit (torch CPU, float64).
+The fixed weights (collision -10, caps on THWF and social impact) are applied by
+core.game.effective_weights; the stored weights are the effective ones.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from comm_planner.core import game as G
+from comm_planner.core.features import FEATURE_NAMES, I_MD, SceneFeatures, compute_features
+from comm_planner.core.scene import Scene
+from comm_planner.errors import CalibrationError
+
+log = logging.getLogger(__name__)
+
+SC_MIRL = (1.0, 0.0, 0.0, 0.0)      # theta_sc of MIRL: self-interest only
+
+
+@dataclass(frozen=True)
+class CalibConfig:
+    """Optimiser and stopping rule (module docstring)."""
+
+    iterations: int = 500        # MIRL: max Adam steps (paper: 500)
+    sc_iterations: int = 500     # C-MIRL theta_sc stage: max Adam steps
+    joint_iterations: int = 0    # C-MIRL: optional joint fine-tuning of all weights afterwards
+    lr: float = 0.05             # Adam learning rate (Huang et al.)
+    l2: float = 0.01             # L2 weight (Huang et al.), anchored at the stage's start
+    rel_tol: float = 1e-6        # stop when |dJ| / |J| < rel_tol ...
+    patience: int = 10           # ... this many steps in a row
+    min_train_scenes: int = 3    # fewer usable train scenes: CalibrationError
+    init_scale: float = 0.1      # MIRL starts at init_scale * (start weights): near-uniform
+
+    def __post_init__(self) -> None:
+        for name in ('iterations', 'sc_iterations', 'joint_iterations', 'patience',
+                     'min_train_scenes'):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise CalibrationError(f'{name} must be an integer >= 0, got {v!r}.')
+        for name in ('lr', 'l2', 'rel_tol', 'init_scale'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise CalibrationError(f'{name} must be a finite number >= 0, got {v!r}.')
+        if not self.lr > 0:
+            raise CalibrationError('lr must be > 0.')
+
+
+@dataclass
+class CalibScene:
+    """One scene prepared for calibration: features computed ONCE, tensors built ONCE."""
+
+    pair_id: str
+    index: int
+    split: str                      # 'train' | 'test'
+    kind: str
+    t0_s: float
+    features: SceneFeatures
+    tensors: Any                    # game.SceneTensors (scales of the calibration set)
+    human_ego: int
+    human_obj: int
+    human_end_xy: np.ndarray        # (2,) human ego position at t0 + 3 s [m]
+    human_end_v: float              # human ego speed at t0 + 3 s [m/s] (finite difference)
+    ego_end_xy: np.ndarray          # (nE, 2) candidates' end points [m]
+    ego_end_v: np.ndarray           # (nE,) candidates' terminal speeds [m/s]
+    obj_end_v: np.ndarray           # (nO,) object candidates' terminal speeds [m/s]
+    _variants: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    def tensors_for(self, feature_variant: str) -> Any:
+        """SceneTensors of a feature variant: '' = all features, 'no_md' = md feature zeroed."""
+        if feature_variant == '':
+            return self.tensors
+        if feature_variant not in self._variants:
+            if feature_variant != 'no_md':
+                raise CalibrationError(f'unknown feature variant {feature_variant!r}.')
+            f = drop_md(self.features)
+            self._variants[feature_variant] = G.to_tensors(f, self._scales)
+        return self._variants[feature_variant]
+
+    _scales: np.ndarray | None = field(default=None, repr=False)
+
+
+def drop_md(f: SceneFeatures) -> SceneFeatures:
+    """The features without R_md (MIRL dis, Table dis ablation): md feature and next_md zeroed."""
+    def z(a: np.ndarray) -> np.ndarray:
+        a = np.array(a, dtype=np.float64, copy=True)
+        a[..., I_MD] = 0.0
+        return a
+    return dataclasses.replace(f, f_ego=z(f.f_ego), f_ego_l0=z(f.f_ego_l0), f_obj=z(f.f_obj),
+                               next_md=np.zeros_like(f.next_md))
+
+
+@dataclass
+class Prepared:
+    """Scenes of one calibration set with their common normalisation scales."""
+
+    scenes: list[CalibScene]
+    scales: np.ndarray              # (9,) over ALL scenes of the set (features only, no labels)
+    feature_s_per_scene: list[float]
+    tensor_s_per_scene: list[float]
+    dropped: list[str]              # 'pair:index: reason' of scenes that could not be used
+
+    @property
+    def train(self) -> list[CalibScene]:
+        return [s for s in self.scenes if s.split == 'train']
+
+    @property
+    def test(self) -> list[CalibScene]:
+        return [s for s in self.scenes if s.split == 'test']
+
+
+def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: Any,
+            scales: np.ndarray | None = None) -> Prepared:
+    """Compute features once per scene, the scales over the whole set, and tensors once.
+
+    items: (scene, 'train' | 'test') pairs. scales: given (e.g. from a weights file, for
+    evaluating a fixed model) or None = feature_scales over every scene of `items`.
+    A scene whose human motion is not available (no ego_future / obj_future) is dropped and
+    reported in `dropped`.
+    """
+    from comm_planner.core.features import feature_scales
+    feats: list[tuple[Scene, str, SceneFeatures]] = []
+    f_times: list[float] = []
+    dropped: list[str] = []
+    for scene, split in items:
+        if split not in ('train', 'test'):
+            raise CalibrationError(f'{scene.pair_id}:{scene.index}: split must be train or '
+                                   f'test, got {split!r}.')
+        if scene.ego_future is None or scene.obj_future is None:
+            dropped.append(f'{scene.pair_id}:{scene.index}: no logged human motion')
+            continue
+        t = time.perf_counter()
+        f = compute_features(scene, lattice_cfg, feature_cfg)
+        f_times.append(time.perf_counter() - t)
+        if f.human_ego is None or f.human_obj is None:
+            dropped.append(f'{scene.pair_id}:{scene.index}: human not matched to the lattice')
+            continue
+        feats.append((scene, split, f))
+    if not feats:
+        raise CalibrationError('no usable scenes: every scene lacks logged human motion or a '
+                               'lattice match (' + '; '.join(dropped[:3]) + ').')
+    if scales is None:
+        scales = np.asarray(feature_scales([f for _, _, f in feats]), dtype=np.float64)
+    scales = np.asarray(scales, dtype=np.float64)
+    if scales.shape != (len(FEATURE_NAMES),) or not np.all(np.isfinite(scales)) \
+            or not np.all(scales > 0):
+        raise CalibrationError(f'normalisation scales must be 9 finite positive numbers, got '
+                               f'{scales.tolist()}.')
+    out: list[CalibScene] = []
+    t_times: list[float] = []
+    for scene, split, f in feats:
+        t = time.perf_counter()
+        tens = G.to_tensors(f, scales)
+        t_times.append(time.perf_counter() - t)
+        ego, obj = f.ego, f.obj
+        fut = np.asarray(scene.ego_future, dtype=np.float64)
+        dt = float(ego.t_s[-1] - ego.t_s[-2]) if ego.n_t > 1 else 0.1
+        out.append(CalibScene(
+            pair_id=scene.pair_id, index=scene.index, split=split, kind=scene.kind,
+            t0_s=float(scene.t0_s), features=f, tensors=tens, human_ego=int(f.human_ego),
+            human_obj=int(f.human_obj), human_end_xy=fut[-1].copy(),
+            human_end_v=float(np.hypot(*(fut[-1] - fut[-2])) / dt) if len(fut) > 1 else 0.0,
+            ego_end_xy=np.stack([ego.x_m[:, -1], ego.y_m[:, -1]], axis=1),
+            ego_end_v=np.asarray(ego.vx_mps[:, -1], dtype=np.float64),
+            obj_end_v=np.asarray(obj.vx_mps[:, -1], dtype=np.float64), _scales=scales))
+    return Prepared(out, scales, f_times, t_times, dropped)
+
+
+# ---- weights <-> tensors ---------------------------------------------------------------------
+
+def make_weights(theta_e: Any, theta_o: Any, theta_sc: Any, requires_grad: bool = False
+                 ) -> G.Weights:
+    def t(v: Any) -> torch.Tensor:
+        return torch.tensor(np.asarray(v, dtype=np.float64), dtype=torch.float64,
+                            requires_grad=requires_grad)
+    return G.Weights(theta_e=t(theta_e), theta_o=t(theta_o), theta_sc=t(theta_sc))
+
+
+def weights_numpy(w: G.Weights, effective: bool = True) -> tuple[np.ndarray, ...]:
+    """(theta_e, theta_o, theta_sc) as float64 arrays; effective=True applies the fixed weights."""
+    with torch.no_grad():
+        te, to = G.effective_weights(w) if effective else (w.theta_e, w.theta_o)
+        return tuple(np.array(v.detach().cpu().numpy(), dtype=np.float64)
+                     for v in (te, to, w.theta_sc))
+
+
+# ---- likelihoods ------------------------------------------------------------------------------
+
+def obj_log_probs(result: Any) -> torch.Tensor:
+    """(nE, nO) log P(zeta_O | zeta_E) of a GameResult (the object demo likelihood)."""
+    return result.log_p_obj_given_ego
+
+
+def ego_log_probs(utilities: torch.Tensor, theta_sc: torch.Tensor) -> torch.Tensor:
+    """(..., nE) log P(zeta_E | x0) = log_softmax(F . theta_sc) (eq:probs-e) from cached F
+    (..., nE, 4) (a leading scene axis is allowed).
+
+    This is step 6 of game.play, applied to utilities cached at fixed theta_E, theta_O (the
+    theta_sc stage of C-MIRL); test_calib checks it equals play(...).log_p_ego.
+    """
+    return torch.log_softmax(utilities @ theta_sc, dim=-1)
+
+
+def scene_loglik(result: Any, s: CalibScene) -> tuple[torch.Tensor, torch.Tensor]:
+    """(L_E, L_O) of one scene: log P(human ego cand.), log P(human obj cand. | human ego)."""
+    return result.log_p_ego[s.human_ego], obj_log_probs(result)[s.human_ego, s.human_obj]
+
+
+@dataclass
+class StageLog:
+    """Per-iteration record of one calibration stage."""
+
+    stage: str
+    objective: list[float] = field(default_factory=list)    # J per iteration (incl. start)
+    ll_ego: list[float] = field(default_factory=list)       # mean L_E per iteration
+    ll_obj: list[float] = field(default_factory=list)       # mean L_O per iteration
+    best_iteration: int = 0
+    iterations: int = 0
+    stopped: str = ''                                       # 'tolerance' | 'max_iterations'
+    seconds: float = 0.0
+    n_scenes: int = 0
+
+    def summary(self, every: int = 10) -> dict[str, Any]:
+        """Compact mapping for the weights file: start/best/end and every `every`-th value."""
+        idx = sorted(set(range(0, len(self.objective), max(1, every)))
+                     | {len(self.objective) - 1, self.best_iteration})
+        return {
+            'stage': self.stage, 'iterations': self.iterations, 'stopped': self.stopped,
+            'best_iteration': self.best_iteration, 'seconds': round(self.seconds, 3),
+            'train_scenes': self.n_scenes,
+            'll_start': _r(self.ll_ego[0] + self.ll_obj[0]),
+            'll_best': _r(self.ll_ego[self.best_iteration] + self.ll_obj[self.best_iteration]),
+            'trace': {'iteration': idx, 'objective': [_r(self.objective[i]) for i in idx],
+                      'll_ego': [_r(self.ll_ego[i]) for i in idx],
+                      'll_obj': [_r(self.ll_obj[i]) for i in idx]},
+        }
+
+
+def _r(x: float) -> float:
+    return float(f'{x:.10g}')
+
+
+def _check_finite(values: dict[str, torch.Tensor], what: str, stage: str, it: int) -> None:
+    for k, v in values.items():
+        if v is not None and not bool(torch.isfinite(v).all()):
+            raise CalibrationError(f'{stage}: non-finite {what} of {k} at iteration {it} '
+                                   f'({v.detach().numpy().round(4).tolist()}); the game produced '
+                                   "NaN/inf (check the scenes' features and scales, or lower "
+                                   'the learning rate).')
+
+
+def _adam_loop(params: dict[str, torch.Tensor], closure: Callable[[], tuple[torch.Tensor, ...]],
+               anchor: dict[str, torch.Tensor], ccfg: CalibConfig, iterations: int,
+               stage: str, n_scenes: int) -> tuple[dict[str, torch.Tensor], StageLog]:
+    """Adam on -J = -(mean L_E + mean L_O) + l2/2 ||theta - anchor||^2; keeps the best iterate.
+
+    closure() -> (mean L_E, mean L_O) as differentiable scalars of `params`.
+    """
+    opt = torch.optim.Adam(list(params.values()), lr=ccfg.lr)
+    rec = StageLog(stage=stage, n_scenes=n_scenes)
+    best = {k: v.detach().clone() for k, v in params.items()}
+    best_j = -math.inf
+    calm = 0
+    t_start = time.perf_counter()
+    for it in range(iterations + 1):
+        opt.zero_grad(set_to_none=True)
+        ll_e, ll_o = closure()
+        pen = sum(((params[k] - anchor[k]) ** 2).sum() for k in params)
+        j = ll_e + ll_o - 0.5 * ccfg.l2 * pen
+        jv = float(j.detach())
+        if not math.isfinite(jv):
+            raise CalibrationError(f'{stage}: the objective is {jv} at iteration {it}; the game '
+                                   'produced NaN/inf (check the features and scales, or lower '
+                                   'the learning rate).')
+        rec.objective.append(jv)
+        rec.ll_ego.append(float(ll_e.detach()))
+        rec.ll_obj.append(float(ll_o.detach()))
+        if jv > best_j:
+            best_j, rec.best_iteration = jv, it
+            best = {k: v.detach().clone() for k, v in params.items()}
+        if it > 0:
+            prev = rec.objective[-2]
+            calm = calm + 1 if abs(jv - prev) <= ccfg.rel_tol * max(abs(prev), 1e-12) else 0
+            if calm >= ccfg.patience:
+                rec.stopped = 'tolerance'
+                break
+        if it == iterations:
+            rec.stopped = 'max_iterations'
+            break
+        (-j).backward()
+        _check_finite({k: v.grad for k, v in params.items()}, 'gradient', stage, it)
+        opt.step()
+        rec.iterations = it + 1
+    rec.seconds = time.perf_counter() - t_start
+    return best, rec
+
+
+# ---- the two stages ---------------------------------------------------------------------------
+
+def _usable_train(train: Sequence[CalibScene], ccfg: CalibConfig, what: str) -> None:
+    if len(train) < max(1, ccfg.min_train_scenes):
+        raise CalibrationError(f'{what}: {len(train)} usable train scene(s), need at least '
+                               f'{max(1, ccfg.min_train_scenes)}; the pair is too short for '
+                               'calibration (convert a longer window or pool pairs).')
+
+
+@dataclass
+class FitResult:
+    theta_e: np.ndarray
+    theta_o: np.ndarray
+    theta_sc: np.ndarray
+    logs: list[StageLog]
+    train_ll: float                 # mean L_E + L_O over the train scenes at the result
+    start_ll: float                 # the same at the stage's start
+
+
+def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg: CalibConfig,
+             feature_variant: str = '') -> FitResult:
+    """MIRL: fit theta_E, theta_O with theta_sc = [1, 0, 0, 0] (module docstring)."""
+    _usable_train(train, ccfg, 'MIRL')
+    cfg_m = mirl_game_config(cfg)
+    w = make_weights(np.asarray(init[0], float) * ccfg.init_scale,
+                     np.asarray(init[1], float) * ccfg.init_scale, SC_MIRL, requires_grad=True)
+    w.theta_sc.requires_grad_(False)
+    params = {'theta_e': w.theta_e, 'theta_o': w.theta_o}
+    anchor = {k: torch.zeros_like(v) for k, v in params.items()}
+    tens = [s.tensors_for(feature_variant) for s in train]
+
+    def closure() -> tuple[torch.Tensor, torch.Tensor]:
+        wt = G.Weights(theta_e=params['theta_e'], theta_o=params['theta_o'],
+                       theta_sc=w.theta_sc)
+        le = lo = 0.0
+        for s, t in zip(train, tens, strict=True):
+            a, b = scene_loglik(G.play(t, wt, cfg_m), s)
+            le, lo = le + a, lo + b
+        return le / len(train), lo / len(train)
+
+    best, rec = _adam_loop(params, closure, anchor, ccfg, ccfg.iterations, 'mirl', len(train))
+    wb = G.Weights(theta_e=best['theta_e'], theta_o=best['theta_o'], theta_sc=w.theta_sc)
+    te, to, tsc = weights_numpy(wb)
+    i = rec.best_iteration
+    return FitResult(te, to, tsc, [rec], rec.ll_ego[i] + rec.ll_obj[i],
+                     rec.ll_ego[0] + rec.ll_obj[0])
+
+
+def mirl_game_config(cfg: Any) -> Any:
+    """MIRL's game: the communication utilities and beneficence are weighted 0, so switch their
+    computation off (same ego choice probabilities, less work)."""
+    return dataclasses.replace(cfg, use_pride=False, use_inquiry=False, use_benef=False)
+
+
+def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: CalibConfig,
+              feature_variant: str = '', check_nesting: bool = True) -> FitResult:
+    """C-MIRL: fit theta_sc from [1, 0, 0, 0] with MIRL's theta_E, theta_O (then optionally all).
+
+    With theta_E, theta_O fixed, the utilities F (nE, 4) of each scene do not depend on theta_sc:
+    they are computed once by game.play and the theta_sc stage differentiates only the level-2
+    choice (eq:probs-e, ego_log_probs). L_O does not depend on theta_sc either.
+    """
+    _usable_train(train, ccfg, 'C-MIRL')
+    tens = [s.tensors_for(feature_variant) for s in train]
+    w_fixed = make_weights(mirl.theta_e, mirl.theta_o, SC_MIRL)
+    with torch.no_grad():
+        results = [G.play(t, w_fixed, cfg) for t in tens]
+    utilities = torch.stack([r.F.detach() for r in results])                 # (S, nE, 4)
+    ll_o_fixed = torch.stack([obj_log_probs(r)[s.human_ego, s.human_obj]
+                              for r, s in zip(results, train, strict=True)]).mean()
+    h_e = torch.tensor([s.human_ego for s in train])
+    rows = torch.arange(len(train))
+    bad = ~torch.isfinite(utilities).reshape(len(train), -1).all(1)
+    if bool(bad.any()):
+        k = int(torch.nonzero(bad)[0])
+        raise CalibrationError(f'C-MIRL: non-finite utilities F in train scene '
+                               f'{train[k].pair_id}:{train[k].index}; check its features.')
+    theta_sc = torch.tensor(SC_MIRL, dtype=torch.float64, requires_grad=True)
+    params = {'theta_sc': theta_sc}
+    anchor = {'theta_sc': torch.tensor(SC_MIRL, dtype=torch.float64)}
+
+    def closure() -> tuple[torch.Tensor, torch.Tensor]:
+        le = ego_log_probs(utilities, params['theta_sc'])[rows, h_e].mean()
+        return le, ll_o_fixed
+
+    best, rec = _adam_loop(params, closure, anchor, ccfg, ccfg.sc_iterations, 'cmirl_sc',
+                           len(train))
+    logs = [rec]
+    te, to, tsc = mirl.theta_e, mirl.theta_o, best['theta_sc'].numpy().copy()
+    start_ll = rec.ll_ego[0] + rec.ll_obj[0]
+    end_ll = rec.ll_ego[rec.best_iteration] + rec.ll_obj[rec.best_iteration]
+    if check_nesting:
+        check_nests(start_ll, mirl.train_ll, end_ll, 'theta_sc stage')
+    if ccfg.joint_iterations > 0:
+        w = make_weights(te, to, tsc, requires_grad=True)
+        params_j = {'theta_e': w.theta_e, 'theta_o': w.theta_o, 'theta_sc': w.theta_sc}
+        anchor_j = {k: v.detach().clone() for k, v in params_j.items()}
+
+        def closure_j() -> tuple[torch.Tensor, torch.Tensor]:
+            wt = G.Weights(**params_j)
+            le = lo = 0.0
+            for s, t in zip(train, tens, strict=True):
+                a, b = scene_loglik(G.play(t, wt, cfg), s)
+                le, lo = le + a, lo + b
+            return le / len(train), lo / len(train)
+        ccfg_j = dataclasses.replace(ccfg, iterations=ccfg.joint_iterations)
+        best_j, rec_j = _adam_loop(params_j, closure_j, anchor_j, ccfg_j, ccfg.joint_iterations,
+                                   'cmirl_joint', len(train))
+        te, to, tsc = weights_numpy(G.Weights(**best_j))
+        logs.append(rec_j)
+        joint_end = rec_j.ll_ego[rec_j.best_iteration] + rec_j.ll_obj[rec_j.best_iteration]
+        if check_nesting:
+            check_nests(rec_j.ll_ego[0] + rec_j.ll_obj[0], end_ll, joint_end, 'joint stage')
+        end_ll = joint_end
+    return FitResult(np.asarray(te), np.asarray(to), np.asarray(tsc), logs, end_ll, start_ll)
+
+
+def check_nests(start_ll: float, mirl_ll: float, end_ll: float, what: str,
+                tol: float = 1e-9) -> None:
+    """C-MIRL nests MIRL: its start reproduces MIRL's train log-likelihood and its end is >= it."""
+    scale = max(1.0, abs(mirl_ll))
+    if abs(start_ll - mirl_ll) > 1e-7 * scale:
+        raise CalibrationError(f'C-MIRL {what}: at theta_sc = [1, 0, 0, 0] the train '
+                               f'log-likelihood is {start_ll:.10g}, but MIRL reached '
+                               f'{mirl_ll:.10g}; the two models do not nest (a bug: the game '
+                               'settings of MIRL and C-MIRL differ in more than the utilities).')
+    if end_ll < start_ll - tol * scale:
+        raise CalibrationError(f'C-MIRL {what}: train log-likelihood fell from {start_ll:.10g} '
+                               f'to {end_ll:.10g}; C-MIRL nests MIRL, so this is a bug.')
+
+
+def train_loglik(scenes: Sequence[CalibScene], w: tuple[Any, Any, Any], cfg: Any,
+                 feature_variant: str = '') -> tuple[float, float]:
+    """Mean (L_E, L_O) of `scenes` at weights w (no gradients)."""
+    wt = make_weights(*w)
+    le = lo = 0.0
+    with torch.no_grad():
+        for s in scenes:
+            a, b = scene_loglik(G.play(s.tensors_for(feature_variant), wt, cfg), s)
+            le, lo = le + float(a), lo + float(b)
+    return le / len(scenes), lo / len(scenes)
