@@ -1,0 +1,99 @@
+"""Shared fixtures and markers of the comm_planner test suite.
+
+Markers (pytest runs with --strict-markers, pytest.ini):
+    shared_data  needs the shared data folder (NGSIM files, the paper); skipped when it is absent.
+                 Found at $COMM_PLANNER_SHARED, else <repo>/../shared, else /work/shared.
+    ros          starts rclpy / DDS participants; use the `ros_env` fixture.
+    slow         takes more than ~10 s (colcon builds, ...); still part of the suite and of CI.
+
+ROS isolation: `ros_env` keeps DDS on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and gives
+each test its own ROS_DOMAIN_ID, cycling through BASE .. BASE + SPAN - 1 where BASE is the
+ROS_DOMAIN_ID the run was started with (scripts/test.sh: 80 unless set, .ci/run: 70) and SPAN is
+$COMM_PLANNER_DOMAIN_SPAN (default 5). Concurrent runs with bases SPAN apart never share a domain;
+consecutive tests never share one either, so a straggling process of one test cannot feed the next.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+# Fast-DDS (Linux) accepts domain ids 0..232; ids above 101 need an unusual port range.
+MAX_DOMAIN_ID = 101
+
+
+def _domain_base() -> tuple[int, int]:
+    raw_base = os.environ.get('ROS_DOMAIN_ID', '0') or '0'
+    raw_span = os.environ.get('COMM_PLANNER_DOMAIN_SPAN', '5')
+    try:
+        base, span = int(raw_base), int(raw_span)
+    except ValueError:
+        raise pytest.UsageError(
+            f'ROS_DOMAIN_ID={raw_base!r} / COMM_PLANNER_DOMAIN_SPAN={raw_span!r}: both must be '
+            'integers') from None
+    if span < 1 or base < 0 or base + span - 1 > MAX_DOMAIN_ID:
+        raise pytest.UsageError(
+            f'ROS domains {base}..{base + span - 1} (ROS_DOMAIN_ID={base}, '
+            f'COMM_PLANNER_DOMAIN_SPAN={span}) must lie within 0..{MAX_DOMAIN_ID}')
+    return base, span
+
+
+_BASE, _SPAN = _domain_base()
+_NEXT_DOMAIN = itertools.cycle(range(_BASE, _BASE + _SPAN))
+
+
+def shared_dir() -> Path | None:
+    """The shared data folder, or None when this machine has none."""
+    candidates = [os.environ.get('COMM_PLANNER_SHARED'), REPO.parent / 'shared', '/work/shared']
+    for c in candidates:
+        if c and Path(c).is_dir() and any(Path(c).iterdir()):
+            return Path(c)
+    return None
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        'markers', 'shared_data: needs the shared data folder; skipped when it is absent')
+    config.addinivalue_line('markers', 'ros: starts rclpy/DDS participants (use ros_env)')
+    config.addinivalue_line('markers', 'slow: takes more than ~10 s (colcon builds, ...)')
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    if item.get_closest_marker('shared_data') and shared_dir() is None:
+        pytest.skip('needs the shared data folder (set COMM_PLANNER_SHARED, or place it at '
+                    f'{REPO.parent / "shared"}); not present on this machine')
+
+
+@pytest.fixture(name='shared_dir')
+def shared_dir_fixture() -> Path:
+    """Path of the shared data folder; skips the test when there is none."""
+    path = shared_dir()
+    if path is None:
+        pytest.skip('the shared data folder is not present on this machine')
+    return path
+
+
+@dataclass(frozen=True)
+class RosEnv:
+    """The DDS settings of one test: pass `env` to subprocesses, `domain_id` to rclpy.init."""
+    domain_id: int
+    env: dict[str, str]
+
+
+@pytest.fixture
+def ros_env(monkeypatch: pytest.MonkeyPatch) -> RosEnv:
+    """Loopback-only discovery and a domain of this test's own, in os.environ and for children.
+
+    In-process rclpy must be initialised after this fixture (it reads the environment):
+    `rclpy.init(context=ctx, domain_id=ros_env.domain_id)`.
+    """
+    domain = next(_NEXT_DOMAIN)
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    monkeypatch.delenv('ROS_STATIC_PEERS', raising=False)
+    monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
+    return RosEnv(domain_id=domain, env=dict(os.environ))
