@@ -104,11 +104,11 @@ def run_bag_info(args: argparse.Namespace) -> int:
                   for t in info.get('topics_with_message_count', [])}
         rows.append((rec, topics.get(bagio.TOPIC, 0)))
     w = sys.stdout.write
-    w(f'{"pair":<28} {"kind":<13} {"period":<20} {"msgs":>5} {"scenes":>6} {"train":>5} '
+    w(f'{"pair":<34} {"kind":<13} {"period":<20} {"msgs":>5} {"scenes":>6} {"train":>5} '
       f'{"test":>4} {"window_s":>8}\n')
     for rec, n_msg in rows:
         win = rec.window
-        w(f'{rec.pair_id:<28} {rec.kind:<13} {str(rec.source["period"]):<20} {n_msg:>5} '
+        w(f'{rec.pair_id:<34} {rec.kind:<13} {str(rec.source["period"]):<20} {n_msg:>5} '
           f'{rec.n_scenes:>6} {rec.counts["train"]:>5} {rec.counts["test"]:>4} '
           f'{win["pre_s"] + win["post_s"]:>8.1f}\n')
     kinds = Counter(r.kind for r, _ in rows)

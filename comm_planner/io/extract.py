@@ -13,7 +13,7 @@ giving smoothed x, y and their first/second derivatives vx, vy, ax, ay [m, m/s, 
 from __future__ import annotations
 
 import zlib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -412,7 +412,7 @@ def find_pairs(tracks: Tracks, layout: SiteLayout, rejects: Rejects,
                     fr[seg_hi + 1] - fr[i] <= POST_FRAMES:
                 seg_hi += 1
             origin, target = int(lane[i - 1]), int(lane[i])
-            kind = 'mandatory' if origin in layout.mandatory_origin_lanes else 'discretionary'
+            kind = layout.kind_of(origin)
             direction = 'left' if lat[i] < lat[i - 1] else 'right'
             others_lc = np.flatnonzero(np.diff(lat[seg_lo:seg_hi + 1]) != 0).size > 1
             period = tracks.periods[pcode]
@@ -446,13 +446,83 @@ def observed_lane_ends(tracks: Tracks, layout: SiteLayout) -> dict[int, dict[int
     return out
 
 
-def read_official(paths: Iterable[Path], location: str, rejects: Rejects,
-                  progress: Callable[[str, int], None] | None = None) -> Tracks:
-    """Rows of `location` from official NGSIM files into one Tracks table (SI, deduplicated).
+def _official_scan(paths: list[Path], location: str, rejects: Rejects,
+                   progress: Callable[[str, int], None] | None
+                   ) -> tuple[Tracks, list[int]]:
+    """Pass 1 over all official files: compact, deduplicated Tracks (no kinematics yet).
 
     Periods are keyed by Global_Time - 100 * Frame_ID, so reused vehicle IDs of different
-    periods (also inside one combined file) never mix. Memory: one row at a time while parsing,
-    then compact columns of the kept rows (about 130 bytes a row).
+    periods (also inside one combined file) never mix. Returns (tracks, offset of each period).
+    """
+    parts = []
+    for fcode, path in enumerate(paths):
+        cb = (lambda n, _p=str(path): progress(_p, n)) if progress else None
+        cols = ngsim.scan_official(path, location, rejects, cb)
+        cols['file'] = np.full(len(cols['vid']), fcode, np.int32)
+        parts.append(cols)
+    cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    offsets, first = np.unique(cols['offset_ms'], return_index=True)
+    order = np.argsort(first, kind='stable')           # periods in order of appearance
+    offsets = offsets[order]
+    code_of = {int(o): i for i, o in enumerate(offsets)}
+    names = []
+    for o, f in zip(offsets, first[order]):
+        names.append(ngsim.period_name(location, int(o), Path(paths[int(cols['file'][f])])))
+    if len(set(names)) != len(names):   # two offsets mapped to one file name
+        names = [f'{n}@{o}' for n, o in zip(names, offsets)]
+    period = np.searchsorted(np.sort(offsets), cols['offset_ms'])
+    remap = np.array([code_of[int(o)] for o in np.sort(offsets)], np.int32)
+    tcols = {
+        'period': remap[period], 'vid': cols['vid'].astype(np.int64),
+        'frame': cols['frame'].astype(np.int64), 'lane': cols['lane'].astype(np.int64),
+        'preceding': cols['preceding'].astype(np.int64),
+        'following': cols['following'].astype(np.int64),
+        'x_m': cols['x_m'].astype(np.float64), 'line': cols['line'].astype(np.int64),
+        'file': cols['file'],
+    }
+    tracks = Tracks(location, names, [str(p) for p in paths], tcols,
+                    np.zeros(len(tcols['vid']), bool))
+    return ngsim.dedupe(tracks, rejects, ', '.join(str(p) for p in paths)), [int(o) for o in
+                                                                             offsets]
+
+
+def _wanted_rows(scan: Tracks, specs: list[PairSpec]) -> dict[tuple[int, int], tuple[int, int]]:
+    """(period code, vid) -> frame range whose full rows pass 2 must collect."""
+    c = scan.cols
+    wanted: dict[tuple[int, int], tuple[int, int]] = {}
+
+    def want(p: int, vid: int, lo: int, hi: int) -> None:
+        old = wanted.get((p, vid))
+        wanted[(p, vid)] = (lo, hi) if old is None else (min(lo, old[0]), max(hi, old[1]))
+
+    by_period = {int(p): np.flatnonzero(c['period'] == p) for p in np.unique(c['period'])}
+    for s in specs:
+        p = scan.periods.index(s.period)
+        lo, hi = s.start_frame - SG_WINDOW, s.end_frame + SG_WINDOW
+        role_ids = [v for v in (s.ego_id, s.object_id, s.lead_target_id, s.lead_origin_id)
+                    if v > 0]
+        for vid in role_ids:
+            want(p, vid, lo, hi)
+        rows = by_period[p]
+        rows = rows[(c['frame'][rows] >= s.start_frame) & (c['frame'][rows] <= s.end_frame)]
+        ego = rows[c['vid'][rows] == s.ego_id]
+        ego_x = dict(zip(c['frame'][ego].tolist(), c['x_m'][ego].tolist()))
+        for r in rows[~np.isin(c['vid'][rows], role_ids)]:
+            fx = ego_x.get(int(c['frame'][r]))
+            if fx is not None and abs(float(c['x_m'][r]) - fx) <= OTHERS_RANGE_M + 1.0:
+                want(p, int(c['vid'][r]), lo, hi)
+    return wanted
+
+
+def read_official(paths: list[Path], location: str, rejects: Rejects,
+                  progress: Callable[[str, int], None] | None = None
+                  ) -> tuple[Tracks, list[PairSpec], dict[int, dict[int, float]], int]:
+    """Official NGSIM files -> (full rows of the pairs' vehicles, pair specs, lane ends, rows).
+
+    Two passes keep memory bounded by the compact scan (about 30 bytes per row of `location`)
+    plus the full rows of the vehicles near the pairs: pass 1 validates every row and finds the
+    pairs from Lane_ID / Preceding / Following; pass 2 collects full rows of only those
+    vehicles over the pairs' windows (with a smoothing margin).
     """
     if location not in ngsim.LOCATIONS:
         raise InputDataError(f'unknown location {location!r}; NGSIM locations are '
@@ -460,28 +530,29 @@ def read_official(paths: Iterable[Path], location: str, rejects: Rejects,
     if location not in FREEWAYS:
         raise InputDataError(f'location {location!r} is an arterial; lane-change pairs are '
                              f'extracted for the freeways {", ".join(FREEWAYS)} only.')
-    buf = ngsim._ColumnBuffer()
-    periods: list[str] = []
-    offsets: dict[int, int] = {}
+    paths = [Path(p) for p in paths]
+    layout = SITES[location]
+    scan, offsets = _official_scan(paths, location, rejects, progress)
     files = [str(p) for p in paths]
+    specs = find_pairs(scan, layout, rejects, files)
+    ends = observed_lane_ends(scan, layout)
+    wanted_codes = _wanted_rows(scan, specs)
+    wanted = {(offsets[p], vid): rng for (p, vid), rng in wanted_codes.items()}
+    code_of = {o: i for i, o in enumerate(offsets)}
+    periods = scan.periods
+    n_rows = len(scan)
+    del scan
+    buf = ngsim._ColumnBuffer()
     for fcode, path in enumerate(paths):
-        path = Path(path)
-        cb = (lambda n, _p=str(path): progress(_p, n)) if progress else None
-        for lineno, v in ngsim.iter_official_rows(path, location, rejects, cb):
-            off = v.pop('offset_ms')
-            if off not in offsets:
-                offsets[off] = len(periods)
-                periods.append(ngsim.period_name(location, off, path))
-            v['period'] = offsets[off]
+        for lineno, v in ngsim.collect_official(path, location, wanted):
+            v['period'] = code_of[v.pop('offset_ms')]
             v['line'] = lineno
             v['file'] = fcode
             assumed = v.pop('size_assumed')
             buf.append(v, assumed)
     cols, assumed = buf.finish()
-    if len(set(periods)) != len(periods):   # two offsets mapped to one file name
-        periods = [f'{p}@{off}' for p, off in zip(periods, offsets)]
-    tracks = Tracks(location, periods, files, cols, assumed)
-    return ngsim.dedupe(tracks, rejects, ', '.join(files))
+    full = Tracks(location, periods, files, cols, assumed)
+    return ngsim.dedupe(full, Rejects(), ', '.join(files)), specs, ends, n_rows
 
 
 # ----------------------------------------------------------------------------- driver
@@ -516,12 +587,10 @@ def convert_inputs(inputs: list[Path], location: str, seed: int, rejects: Reject
             if pd_ is not None:
                 pairs.append(pd_)
     if official:
-        tracks = read_official(official, location, rejects, progress)
-        rows += len(tracks)
-        layout = SITES[location]
+        tracks, specs, ends, n_rows = read_official(official, location, rejects, progress)
+        rows += n_rows
         index = TrackIndex(tracks, rejects)
-        ends = observed_lane_ends(tracks, layout)
-        for spec in find_pairs(tracks, layout, rejects, [str(p) for p in official]):
+        for spec in specs:
             pd_ = build_pair(spec, index, seed, rejects,
                              ends.get(tracks.periods.index(spec.period)))
             if pd_ is not None:

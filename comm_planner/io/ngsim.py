@@ -22,7 +22,7 @@ import io
 import math
 import re
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -359,7 +359,8 @@ def dedupe(tracks: Tracks, rejects: Rejects, where: str) -> Tracks:
     same = np.zeros(len(order), bool)
     same[1:] = (key[1:] == key[:-1]).all(axis=1)
     if same.any():
-        vals = np.stack([c[k][order] for k in ('x_m', 'y_m', 'v_mps', 'a_mps2', 'lane')], 1)
+        vals = np.stack([c[k][order] for k in ('x_m', 'y_m', 'v_mps', 'a_mps2', 'lane',
+                                               'preceding', 'following') if k in c], 1)
         identical = np.zeros(len(order), bool)
         identical[1:] = np.isclose(vals[1:], vals[:-1], rtol=0, atol=1e-9).all(axis=1)
         first = c['line'][order][np.argmax(same)]
@@ -445,13 +446,13 @@ def sniff_official(path: Path, first_line: str) -> OfficialFormat:
                          + ', '.join(OFFICIAL_18) + '.')
 
 
-def iter_official_rows(path: Path, location: str, rejects: Rejects,
-                       progress: callable | None = None) -> Iterator[tuple[int, dict]]:
-    """Stream the rows of `location` from one official NGSIM file, in SI (road-frame names).
+def iter_official_cells(path: Path, location: str, rejects: Rejects,
+                        progress: Callable[[int], None] | None = None
+                        ) -> Iterator[tuple[int, list[str], OfficialFormat]]:
+    """Stream the rows of `location` of one official NGSIM file as (line number, cells, format).
 
-    Yields (line number, values) with values keyed like TRACK_DTYPES, plus 'offset_ms'
-    (Global_Time - 100 * Frame_ID, the period key) and 'size_assumed'. Rows of other locations
-    are counted, not yielded. Memory stays bounded: one line at a time.
+    Rows of other locations are counted (not yielded); a row with the wrong number of cells is
+    an InputDataError (a short last line: truncated file). Memory: one line at a time.
     """
     path = Path(path)
     if location not in LOCATIONS:
@@ -464,53 +465,147 @@ def iter_official_rows(path: Path, location: str, rejects: Rejects,
         except StopIteration:
             raise InputDataError(f'{path}: empty file.') from None
         fmt = sniff_official(path, first)
-        names = fmt.header or list(OFFICIAL_18)
         start = 2 if fmt.header else 1
         body = lines if fmt.header else _chain_first(first, lines)
-        cm = fmt.colmap
-        loc_j = cm.get('location')
+        loc_j = fmt.colmap.get('location')
         seen_locations: Counter[str] = Counter()
         n_yield = 0
-        fields_spec = [(t, cm[c], FIELDS[c][0], FIELDS[c][1]) for c, t in _CANON_TO_TRACK.items()]
-        lineno = start - 1
+        delim = fmt.delimiter
+        width = fmt.width
         for lineno, raw in enumerate(body, start):
-            if fmt.delimiter:
-                cells = raw.rstrip('\r\n').split(',')
+            if delim:
+                cells = raw.rstrip('\r\n').split(delim)
                 if '"' in raw:
                     cells = next(csv.reader([raw]))
             else:
                 cells = raw.split()
-            if not cells or cells == ['']:
-                continue
-            if len(cells) != fmt.width:
-                last = not raw.endswith('\n')
-                _check_width(path, lineno, cells, fmt.width, last)
+            if len(cells) != width:
+                if not cells or cells == ['']:
+                    continue
+                _check_width(path, lineno, cells, width, not raw.endswith('\n'))
             if loc_j is not None:
                 loc = cells[loc_j].strip().lower()
                 if loc != location:
                     seen_locations[loc] += 1
                     continue
-            v: dict = {}
-            for tcol, j, kind, feet in fields_spec:
-                x = _cell(path, lineno, names[j], j + 1, cells[j], kind)
-                v[tcol] = x * FT_M if feet else x
-            v['size_assumed'] = (math.isnan(v['length_m']) or math.isnan(v['width_m'])
-                                 or v['length_m'] <= 0 or v['width_m'] <= 0)
-            if v['time_headway_s'] == TIME_HEADWAY_SENTINEL_S:
-                v['time_headway_s'] = math.inf
-                rejects.add('repaired: time_headway 9999.99 sentinel -> inf', 1,
-                            f'{path}:{lineno}')
-            v['offset_ms'] = v['t_ms'] - 100 * v['frame']
             n_yield += 1
-            if progress is not None and lineno % 200000 == 0:
+            if progress is not None and lineno % 500_000 == 0:
                 progress(lineno)
-            yield lineno, v
+            yield lineno, cells, fmt
         for loc, n in sorted(seen_locations.items()):
             rejects.add(f'skipped row: location {loc} (not {location})', n, str(path))
         if n_yield == 0:
             have = ', '.join(sorted(seen_locations)) or 'none'
             raise InputDataError(f'{path}: no rows for location {location!r} (locations in the '
                                  f'file: {have}); pass --location.')
+
+
+def _names(fmt: OfficialFormat) -> list[str]:
+    return fmt.header or list(OFFICIAL_18)
+
+
+def parse_official_row(path: Path, lineno: int, cells: list[str], fmt: OfficialFormat
+                       ) -> dict:
+    """All columns of one official row, validated, in SI with road-frame names (TRACK_DTYPES);
+    also 'offset_ms' (Global_Time - 100 * Frame_ID, the period key) and 'size_assumed'."""
+    names = _names(fmt)
+    v: dict = {}
+    for canon, tcol in _CANON_TO_TRACK.items():
+        kind, feet = FIELDS[canon]
+        j = fmt.colmap[canon]
+        x = _cell(path, lineno, names[j], j + 1, cells[j], kind)
+        v[tcol] = x * FT_M if feet else x
+    v['size_assumed'] = (math.isnan(v['length_m']) or math.isnan(v['width_m'])
+                         or v['length_m'] <= 0 or v['width_m'] <= 0)
+    if v['time_headway_s'] == TIME_HEADWAY_SENTINEL_S:
+        v['time_headway_s'] = math.inf
+    v['offset_ms'] = v['t_ms'] - 100 * v['frame']
+    return v
+
+
+# pass-1 columns of the official scan (compact: about 30 bytes a row)
+SCAN_DTYPES = {'offset_ms': np.int64, 'vid': np.int32, 'frame': np.int32, 'lane': np.int8,
+               'preceding': np.int32, 'following': np.int32, 'x_m': np.float32,
+               'line': np.int32}
+
+
+def scan_official(path: Path, location: str, rejects: Rejects,
+                  progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
+    """Pass 1 over an official file: validate every required cell, keep compact columns.
+
+    Returns SCAN_DTYPES columns for every row of `location` (feet -> m for x_m = Local_Y).
+    Counts 9999.99 time-headway sentinels. Memory: about 30 bytes a row, in numpy chunks.
+    """
+    path = Path(path)
+    chunks: list[dict[str, np.ndarray]] = []
+    buf: dict[str, list] = {k: [] for k in SCAN_DTYPES}
+    prepared = False
+    n_sentinel = 0
+    first_sentinel = ''
+
+    def flush() -> None:
+        if buf['vid']:
+            chunks.append({k: np.asarray(buf[k], dtype=SCAN_DTYPES[k]) for k in SCAN_DTYPES})
+            for k in buf:
+                buf[k].clear()
+
+    for lineno, cells, fmt in iter_official_cells(path, location, rejects, progress):
+        if not prepared:
+            cm = fmt.colmap
+            names = _names(fmt)
+            req = [(cm[c], FIELDS[c][0]) for c in REQUIRED]
+            j_vid, j_fr, j_t, j_y, j_lane, j_pre, j_fol, j_th = (
+                cm[c] for c in ('vehicle_id', 'frame_id', 'global_time', 'local_y', 'lane_id',
+                                'preceding', 'following', 'time_headway'))
+            prepared = True
+        try:
+            for j, kind in req:   # validate every required cell (fast path)
+                x = float(cells[j])
+                if x != x or x in (math.inf, -math.inf) or (kind == 'i' and x != int(x)):
+                    raise ValueError
+            vid = int(cells[j_vid])
+            frame = int(cells[j_fr])
+            t = int(cells[j_t])
+        except ValueError:
+            for j, kind in req:   # slow path: the exact message (file, line, column)
+                _cell(path, lineno, names[j], j + 1, cells[j], kind)
+            vid, frame, t = (int(float(cells[j])) for j in (j_vid, j_fr, j_t))
+        if float(cells[j_th]) == TIME_HEADWAY_SENTINEL_S:
+            n_sentinel += 1
+            first_sentinel = first_sentinel or f'{path}:{lineno}'
+        buf['offset_ms'].append(t - 100 * frame)
+        buf['vid'].append(vid)
+        buf['frame'].append(frame)
+        buf['lane'].append(int(float(cells[j_lane])))
+        buf['preceding'].append(int(float(cells[j_pre])))
+        buf['following'].append(int(float(cells[j_fol])))
+        buf['x_m'].append(float(cells[j_y]) * FT_M)
+        buf['line'].append(lineno)
+        if len(buf['vid']) >= 100_000:
+            flush()
+    flush()
+    rejects.add('repaired: time_headway 9999.99 sentinel -> inf', n_sentinel, first_sentinel)
+    return {k: np.concatenate([c[k] for c in chunks]) for k in SCAN_DTYPES}
+
+
+def collect_official(path: Path, location: str, wanted: dict[tuple[int, int], tuple[int, int]]
+                     ) -> Iterator[tuple[int, dict]]:
+    """Pass 2: the full rows of (offset_ms, vid) within the wanted frame range [lo, hi]."""
+    sink = Rejects()   # pass 1 counted everything already
+    for lineno, cells, fmt in iter_official_cells(path, location, sink):
+        cm = fmt.colmap
+        try:
+            vid = int(cells[cm['vehicle_id']])
+            frame = int(cells[cm['frame_id']])
+            off = int(cells[cm['global_time']]) - 100 * frame
+        except ValueError:
+            vid = int(float(cells[cm['vehicle_id']]))
+            frame = int(float(cells[cm['frame_id']]))
+            off = int(float(cells[cm['global_time']])) - 100 * frame
+        rng = wanted.get((off, vid))
+        if rng is None or not rng[0] <= frame <= rng[1]:
+            continue
+        yield lineno, parse_official_row(path, lineno, cells, fmt)
 
 
 def _chain_first(first: str, rest: Iterator[str]) -> Iterator[str]:

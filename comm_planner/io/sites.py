@@ -48,6 +48,10 @@ class SiteLayout:
         """Lane width seen by a change origin -> target: the mean of the two lanes' widths."""
         return 0.5 * (self.widths_m[origin] + self.widths_m[target])
 
+    def kind_of(self, origin_lane: int) -> str:
+        """'mandatory' when leaving a lane that ends (aux / on-ramp), else 'discretionary'."""
+        return 'mandatory' if origin_lane in self.mandatory_origin_lanes else 'discretionary'
+
     def lane_end(self, lane: int, observed: dict[int, float] | None = None) -> float:
         """Where `lane` ends [m]; +inf for a through lane."""
         if lane in self.lane_end_x_m:
