@@ -175,9 +175,15 @@ def oracle_play(feat, scales, theta_e, theta_o, theta_sc, md, thwf, p0_md, p0_th
     util = [sum(theta_sc[j] * big_f[e, j] for j in range(4)) for e in range(n_e)]
     z = _lse(util)
     log_p_ego = np.array([u - z for u in util])
-    with np.errstate(divide='ignore'):
-        log_p_obj = np.log(p_obj)
-        log_p_obj_md = np.log(p_obj_md)
+    # the log-marginals in log space (probabilities can underflow on real scenes)
+    log_p_obj_md = np.zeros((n_e, n_m, n_o))
+    log_p_obj = np.zeros((n_e, n_o))
+    for e in range(n_e):
+        for o in range(n_o):
+            for m in range(n_m):
+                log_p_obj_md[e, m, o] = _lse([_log(p0_thwf[q]) + log_p_l1[e, m, q, o]
+                                              for q in range(n_q)])
+            log_p_obj[e, o] = _lse([log_mu[e, m] + log_p_obj_md[e, m, o] for m in range(n_m)])
     return {'log_p_l0': log_p_l0, 'log_mu_md': log_mu, 'p_lc': p_lc, 'vf': vf,
             'log_p_l1': log_p_l1, 'log_p_obj_given_ego_md': log_p_obj_md,
             'log_p_obj_given_ego': log_p_obj, 'F': big_f, 'log_p_ego': log_p_ego,

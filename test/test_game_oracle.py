@@ -1,6 +1,8 @@
 """The vectorised game equals the naive loop oracle (test/oracle.py) to 1e-9."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -55,3 +57,34 @@ def test_game_equals_oracle_at_default_sizes():
     feat = random_features(rng, 35, 33, 31)
     w = Weights(rng.normal(size=9), rng.normal(size=9), rng.normal(size=4))
     assert_matches_oracle(feat, rng.uniform(0.5, 2, 9), w, GameConfig())
+
+
+REPO_BAGS = Path(__file__).resolve().parents[1] / 'bags'
+SHIPPED = sorted(p.name for p in REPO_BAGS.iterdir() if (p / 'pair.yaml').is_file()) \
+    if REPO_BAGS.is_dir() else []
+VARIANTS = [{}, {'prior_md': 'bimodal', 'inquiry_mode': 'maxkl'},
+            {'prior_thwf': 'beta', 'inquiry_mode': 'minkl', 'expression_affordance': False}]
+
+
+@pytest.mark.skipif(not SHIPPED, reason='no shipped bags under bags/')
+@pytest.mark.parametrize('k, pair_id', list(enumerate(SHIPPED)))
+def test_game_equals_oracle_on_shipped_scenes(k, pair_id):
+    """One scene per shipped pair (spread over the pair), real features, the scene's own
+    scales, default weights for even pairs and random weights for odd ones, config variants."""
+    import dataclasses
+
+    from comm_planner.core.features import compute_features, feature_scales
+    from comm_planner.core.game import GameConfig, default_weights
+    from comm_planner.core.priors import PriorConfig
+    from comm_planner.io.scenes import load_pair
+    pair = load_pair(REPO_BAGS / pair_id)
+    feat = compute_features(pair.scene((17 * k + 5) % pair.n_scenes))
+    rng = np.random.default_rng(k)
+    w = default_weights() if k % 2 == 0 else Weights(
+        rng.normal(size=9), rng.normal(size=9), rng.normal(size=4))
+    var = dict(VARIANTS[k % len(VARIANTS)])
+    for name in ('prior_md', 'prior_thwf'):
+        if name in var:
+            var[name] = PriorConfig(var[name])
+    cfg = dataclasses.replace(GameConfig(), **var)
+    assert_matches_oracle(feat, feature_scales([feat]), w, cfg)
