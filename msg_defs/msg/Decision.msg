@@ -19,3 +19,9 @@ string[] feature_names          # names of the functional features, in order
 float64[] functional_rewards    # theta_E * f_E per feature of the chosen action (expected)
 float64 compute_time_s          # wall time of the cycle [s]
 string weights_id               # identifier (sha256 prefix) of the weights file used
+# What the P-I / P-P planes are computed from (core.planes.compute_planes, by comm_monitor)
+float64[] candidate_pride       # R_pride of every ego candidate, lattice order [-]
+float64[] candidate_inquiry     # R_inquiry of every ego candidate, lattice order [nats]
+float64[] obj_prejudice_nats    # prejudice of the chosen action after each object candidate [nats]
+float64 prejudice_nats          # prejudice of the plan: observed, or expected over responses [nats]
+string prejudice_source         # "observed" | "expected"
