@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -38,8 +39,7 @@ from comm_planner.calib import mirl as M
 from comm_planner.calib.variants import (
     PRIORS, VARIANTS, check_prior, default_prior, variant)
 from comm_planner.core import game as G
-from comm_planner.core.features import FEATURE_NAMES, FeatureConfig
-from comm_planner.core.lattice import LatticeConfig
+from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError, CommPlannerError
 from comm_planner.io.weights import (
     SC_NAMES, WeightsFile, apply_game_settings, atomic_write_text, game_settings)
@@ -62,6 +62,7 @@ class EvalSettings:
     init: dict[str, Any] = field(default_factory=dict)   # theta_e/theta_o of the start point
     game: dict[str, Any] = field(default_factory=dict)   # base game settings (weights format)
     fixed: bool = False                       # True: evaluate `init` as is (no calibration)
+    core_config: str = ''                     # core YAML (lattice, features, game); '' = repo's
 
     def __post_init__(self) -> None:
         for m in self.models:
@@ -151,8 +152,20 @@ def load_items(bag_dir: Path) -> tuple[Any, list[tuple[Any, str]]]:
     return rec, items
 
 
+def core_config(settings: EvalSettings) -> Any:
+    """The core configuration (lattice, features, base game) the settings name."""
+    return _core(settings.core_config)
+
+
+@functools.lru_cache(maxsize=4)
+def _core(path: str) -> Any:
+    from comm_planner.core.plan import load_core_config
+    return load_core_config(path or None)
+
+
 def _game_cfg(settings: EvalSettings, prior: str, overrides: dict[str, Any]) -> G.GameConfig:
-    return apply_game_settings(G.GameConfig(), {**settings.game, 'prior': prior, **overrides})
+    return apply_game_settings(core_config(settings).game,
+                               {**settings.game, 'prior': prior, **overrides})
 
 
 def _init_weights(settings: EvalSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -163,15 +176,13 @@ def _init_weights(settings: EvalSettings) -> tuple[np.ndarray, np.ndarray, np.nd
     return (np.asarray(te, float), np.asarray(to, float), np.asarray(tsc, float))
 
 
-def run_pair(bag_dir: str | Path, settings: EvalSettings,
-             lattice_cfg: LatticeConfig | None = None,
-             feature_cfg: FeatureConfig | None = None) -> dict[str, Any]:
+def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
     """Calibrate and evaluate every requested model on one pair; a JSON-ready result."""
     t_all = time.perf_counter()
     bag_dir = Path(bag_dir)
     rec, items = load_items(bag_dir)
-    lc = lattice_cfg or LatticeConfig()
-    fc = feature_cfg or FeatureConfig()
+    core = core_config(settings)
+    lc, fc = core.lattice, core.features
     scales = None
     if settings.fixed and 'scales' in settings.init:
         scales = np.asarray(settings.init['scales'], float)
@@ -275,7 +286,8 @@ def case_data(prep: M.Prepared, mirl_m: dict[str, Any], cmirl_m: dict[str, Any],
               per_m: list[dict[str, Any]], per_c: list[dict[str, Any]], cfg: G.GameConfig
               ) -> dict[str, Any]:
     """The data of a vehicle-195-like case figure (5-2): per scene the human's and the models'
-    (top-1) end lateral position and speed; for the scene where C-MIRL gains most over MIRL,
+    (top-1) end lateral position and speed; for the scene where C-MIRL gains most over MIRL
+    (best-of-3 FDE) among those where the two choose different actions,
     the object's response distributions P_L1(zeta_O | zeta_E*, theta_md*, theta_THWF = q) for
     each model's chosen ego action, at the perceived theta_md* = argmax mu(. | zeta_E*), and the
     weighted functional / social-compatibility rewards of the chosen actions (Tables 3, 4)."""
@@ -291,8 +303,9 @@ def case_data(prep: M.Prepared, mirl_m: dict[str, Any], cmirl_m: dict[str, Any],
                      'cmirl_y': float(s.ego_end_xy[pc['top'][0], 1]),
                      'cmirl_v': float(s.ego_end_v[pc['top'][0]]),
                      'fde3_mirl': pm['fde3'], 'fde3_cmirl': pc['fde3']})
-    gain = [per_m[i]['fde3'] - per_c[i]['fde3'] for i in range(len(scenes))]
-    k = int(np.argmax(gain))
+    gain = np.array([per_m[i]['fde3'] - per_c[i]['fde3'] for i in range(len(scenes))])
+    differ = np.array([per_m[i]['top'][0] != per_c[i]['top'][0] for i in range(len(scenes))])
+    k = int(np.argmax(np.where(differ, gain, -np.inf))) if differ.any() else int(np.argmax(gain))
     s = scenes[k]
     detail: dict[str, Any] = {'index': s.index, 't0_s': s.t0_s, 'split': s.split,
                               'v0_mps': float(s.features.ego.vx_mps[0, 0]),
@@ -349,7 +362,7 @@ def run_many(bags: Sequence[Path], out_dir: Path, settings: EvalSettings, worker
     pairs_dir.mkdir(parents=True, exist_ok=True)
     run_file = out_dir / 'run.json'
     run = {'format': RUN_FORMAT, 'settings': settings.to_json(), 'digest': settings.digest,
-           'bags': [str(b) for b in bags], **(provenance or {})}
+           'bags': [str(b) for b in bags], 'code': code_version(), **(provenance or {})}
     if run_file.is_file():
         old = json.loads(run_file.read_text())
         if old.get('digest') != settings.digest:
@@ -393,6 +406,17 @@ def run_many(bags: Sequence[Path], out_dir: Path, settings: EvalSettings, worker
             done_n += 1
             _progress(fut.result(), done_n, len(todo), t0)
     return files
+
+
+def code_version() -> str:
+    """`git describe --always --dirty` of the repository (or 'unknown')."""
+    import subprocess
+    try:
+        return subprocess.run(['git', 'describe', '--always', '--dirty'], capture_output=True,
+                              text=True, cwd=Path(__file__).resolve().parent, timeout=10,
+                              check=True).stdout.strip() or 'unknown'
+    except (OSError, subprocess.SubprocessError):
+        return 'unknown'
 
 
 def _progress(r: dict[str, Any], k: int, n: int, t0: float) -> None:

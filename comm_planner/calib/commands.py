@@ -1,0 +1,248 @@
+"""`comm-planner calibrate | evaluate | report` (docs/calibration.md).
+
+calibrate BAGS --out WEIGHTS.yaml   one model from the train scenes of every pair in BAGS (pooled)
+evaluate BAGS --out RESULTS         per-pair calibration + evaluation of every variant (tables)
+report RESULTS --out DIR            Markdown tables (ours beside the paper's) and PNG figures
+BAGS is a folder of pair bags or one pair bag (comm-planner convert-ngsim makes them).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from comm_planner.errors import BagError, CalibrationError
+
+log = logging.getLogger(__name__)
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_WEIGHTS = REPO / 'config' / 'default_weights.yaml'
+
+
+def register(subparsers: Any) -> None:
+    from comm_planner.calib.variants import MODEL_NAMES, PRIORS
+    p = subparsers.add_parser(
+        'calibrate', help='calibrate MIRL / C-MIRL weights from pair bags',
+        description='Maximum-entropy multi-agent IRL (paper 4-0): MIRL fits the functional '
+                    'weights of ego and object, then C-MIRL the social-compatibility weights, '
+                    'on the train scenes of every pair in BAGS (pooled). Writes a weights file '
+                    'atomically.')
+    p.add_argument('bags', type=Path, help='a folder of pair bags, or one pair bag')
+    p.add_argument('--out', type=Path, required=True, help='weights file to write (YAML)')
+    p.add_argument('--model', default='cmirl', choices=MODEL_NAMES,
+                   help='model variant (default cmirl)')
+    p.add_argument('--prior', choices=PRIORS, default=None,
+                   help='prior of both beliefs (default: uniform for mandatory, bimodal for '
+                        'discretionary pairs; uniform for a mix)')
+    _common(p)
+    p.add_argument('--init', type=Path, default=None,
+                   help='weights file to start from (default: the core default weights)')
+    p.set_defaults(func=cmd_calibrate)
+
+    p = subparsers.add_parser(
+        'evaluate', help='per-pair calibration and evaluation of every model variant',
+        description='For every pair in BAGS: calibrate each model variant on its train scenes '
+                    '(personalised, paper 5-5) and measure best-of-3 FDE and cross-entropy on '
+                    'train and test scenes. Uses a process pool, shows progress and resumes: '
+                    'pairs whose result file exists in RESULTS are not redone.')
+    p.add_argument('bags', type=Path, help='a folder of pair bags, or one pair bag')
+    p.add_argument('--out', type=Path, required=True, help='results folder')
+    p.add_argument('--weights', type=Path, default=None,
+                   help='start weights (default: the core default weights); with --fixed, the '
+                        'model that is evaluated as is')
+    p.add_argument('--fixed', action='store_true',
+                   help='evaluate --weights without calibrating (its model, scales and game)')
+    p.add_argument('--models', nargs='+', choices=MODEL_NAMES, default=list(MODEL_NAMES),
+                   help='variants (default: all)')
+    p.add_argument('--priors', nargs='+', choices=PRIORS, default=list(PRIORS),
+                   help='priors for the prior comparison (default: all four)')
+    p.add_argument('--refit-priors', action='store_true',
+                   help='refit MIRL under every prior (default: the other priors start C-MIRL '
+                        "from the MIRL fitted under the kind's default prior)")
+    p.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
+    _common(p)
+    p.set_defaults(func=cmd_evaluate)
+
+    p = subparsers.add_parser(
+        'report', help='tables and figures from evaluate results',
+        description="Markdown tables (our numbers beside the paper's, with the pairs and "
+                    'scenes behind each) and PNG figures: FDE per model, theta_sc by kind, and '
+                    "a case figure like the paper's vehicle-195 example.")
+    p.add_argument('results', type=Path, help='an evaluate output folder')
+    p.add_argument('--out', type=Path, required=True, help='report folder')
+    p.add_argument('--case', default=None, help='pair id of the case figure (default: the '
+                   'pair where C-MIRL gains most over MIRL in one scene)')
+    p.set_defaults(func=cmd_report)
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--pairs', nargs='+', default=None, metavar='PAIR_ID',
+                   help='only these pairs (ids or bag folder names)')
+    p.add_argument('--iterations', type=int, default=500,
+                   help='MIRL: max Adam iterations (default 500, as the paper)')
+    p.add_argument('--sc-iterations', type=int, default=500,
+                   help='C-MIRL theta_sc stage: max Adam iterations (default 500)')
+    p.add_argument('--joint-iterations', type=int, default=0,
+                   help='C-MIRL: then fine-tune all weights jointly (default 0: off)')
+    p.add_argument('--lr', type=float, default=0.05, help='Adam learning rate (default 0.05)')
+    p.add_argument('--l2', type=float, default=0.01, help='L2 weight (default 0.01)')
+    p.add_argument('--tol', type=float, default=1e-6,
+                   help='stop when the relative change of the objective stays below this '
+                        '(default 1e-6) ...')
+    p.add_argument('--patience', type=int, default=10, help='... for this many iterations')
+    p.add_argument('--core-config', type=Path, default=None,
+                   help='core YAML (lattice, features, game); default config/core.yaml')
+
+
+def _calib_config(args: argparse.Namespace) -> Any:
+    from comm_planner.calib.mirl import CalibConfig
+    return CalibConfig(iterations=args.iterations, sc_iterations=args.sc_iterations,
+                       joint_iterations=args.joint_iterations, lr=args.lr, l2=args.l2,
+                       rel_tol=args.tol, patience=args.patience)
+
+
+def select_bags(path: Path, pairs: list[str] | None) -> list[Path]:
+    """The pair bags of BAGS (a folder of bags or one bag), optionally only `pairs`."""
+    from comm_planner.io.bagio import find_pair_bags
+    if not Path(path).exists():
+        raise BagError(f'{path}: no such folder; give a folder of pair bags or one pair bag.')
+    if Path(path).is_dir() and not any(Path(path).iterdir()):
+        raise BagError(f'{path}: the folder is empty; convert NGSIM pairs into it first '
+                       '(comm-planner convert-ngsim INPUT --out FOLDER).')
+    bags = find_pair_bags(Path(path))
+    if pairs:
+        want = set(pairs)
+        bags = [b for b in bags if b.name in want]
+        missing = sorted(want - {b.name for b in bags})
+        if missing:
+            raise BagError(f'{path}: no pair bag(s) {", ".join(missing)} here.')
+    return bags
+
+
+def _command_line() -> str:
+    return 'comm-planner ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    import torch
+
+    from comm_planner.calib import evaluate as E
+    from comm_planner.calib import mirl as M
+    from comm_planner.calib.variants import default_prior, variant
+    from comm_planner.config import to_mapping
+    from comm_planner.io.weights import WeightsFile, game_settings, load_weights, save_weights
+    torch.set_num_threads(1)
+    v = variant(args.model)
+    ccfg = _calib_config(args)
+    if not args.out.parent.is_dir():
+        raise CalibrationError(f'{args.out.parent}: no such folder for --out; create it first.')
+    bags = select_bags(args.bags, args.pairs)
+    settings = E.EvalSettings(core_config=str(args.core_config or ''), calib=ccfg)
+    core = E.core_config(settings)
+    items, split, kinds = [], {}, set()
+    t0 = time.perf_counter()
+    for b in bags:
+        rec, its = E.load_items(b)
+        items += its
+        kinds.add(rec.kind)
+        split[rec.pair_id] = {'kind': rec.kind,
+                              'train': [s.index for s, sp in its if sp == 'train'],
+                              'test': [s.index for s, sp in its if sp == 'test']}
+    log.info('%d pair(s), %d scenes: computing features once per scene', len(bags), len(items))
+    prep = M.prepare(items, core.lattice, core.features)
+    log.info('features: %.1f ms per scene; %d train, %d test scenes', 1e3 *
+             float(np.mean(prep.feature_s_per_scene)), len(prep.train), len(prep.test))
+    prior = args.prior or (default_prior(next(iter(kinds))) if len(kinds) == 1 else 'uniform')
+    init = E._init_weights(settings)
+    if args.init is not None:
+        w0 = load_weights(args.init)
+        init = (w0.theta_e_array, w0.theta_o_array, w0.theta_sc_array)
+    cfg = E._game_cfg(settings, prior, v.game)
+    log.info('MIRL: up to %d iterations over %d train scenes', ccfg.iterations, len(prep.train))
+    fit = M.fit_mirl(prep.train, init[:2], cfg, ccfg, v.features)
+    log.info('MIRL: train log-likelihood %.4f -> %.4f (%d iterations, %s)', fit.start_ll,
+             fit.train_ll, fit.logs[0].iterations, fit.logs[0].stopped)
+    logs = list(fit.logs)
+    mirl_ll = fit.train_ll
+    if v.stage == 'cmirl':
+        fit = M.fit_cmirl(prep.train, fit, cfg, ccfg, v.features)
+        logs += fit.logs
+        log.info('C-MIRL: train log-likelihood %.4f -> %.4f (MIRL %.4f): theta_sc %s',
+                 fit.start_ll, fit.train_ll, mirl_ll, np.round(fit.theta_sc, 4).tolist())
+    w = (fit.theta_e, fit.theta_o, fit.theta_sc)
+    summ, _ = E.evaluate_model(prep.scenes, w, cfg, v.features)
+    for sp in ('train', 'test'):
+        if summ[sp]['n']:
+            log.info('%s: best-of-3 FDE %.3f m, H %.3f nats over %d scenes', sp,
+                     summ[sp]['fde3'], summ[sp]['h'], summ[sp]['n'])
+    feats = to_mapping(core.features)
+    if v.features == 'no_md':
+        feats = {**feats}
+    wf = WeightsFile.from_arrays(
+        args.model, fit.theta_e, fit.theta_o, fit.theta_sc, prep.scales,
+        game=game_settings(cfg, prior), lattice=to_mapping(core.lattice), features=feats,
+        provenance={'bags': [str(b) for b in bags], 'pairs': sorted(split),
+                    'split': split, 'seed': 0, 'command': _command_line(),
+                    'scenes': {'train': len(prep.train), 'test': len(prep.test),
+                               'dropped': prep.dropped},
+                    'settings': {k: v_ for k, v_ in dataclasses.asdict(ccfg).items()},
+                    'feature_variant': v.features or 'all'},
+        log={'stages': [lg.summary(every=10) for lg in logs], 'mirl_train_ll': mirl_ll,
+             'train_ll': fit.train_ll, 'evaluation': summ,
+             'seconds': round(time.perf_counter() - t0, 2)},
+        description=f'{args.model} calibrated on {len(split)} pair(s) ({", ".join(sorted(split))})'
+                    f' with prior {prior}: see provenance and log.')
+    save_weights(wf, args.out)
+    print(f'wrote {args.out} ({args.model}, {len(prep.train)} train scenes, train '
+          f'log-likelihood {fit.train_ll:.4f})')
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from comm_planner.calib import evaluate as E
+    from comm_planner.io.weights import load_weights
+    if args.workers < 1:
+        raise CalibrationError(f'--workers must be >= 1, got {args.workers}.')
+    bags = select_bags(args.bags, args.pairs)
+    init: dict[str, Any] = {}
+    game: dict[str, Any] = {}
+    if args.weights is not None:
+        wf = load_weights(args.weights)
+        init = {'theta_e': wf.theta_e_array.tolist(), 'theta_o': wf.theta_o_array.tolist(),
+                'theta_sc': wf.theta_sc_array.tolist(), 'scales': wf.scales_array.tolist()}
+        if args.fixed:
+            game = {k: x for k, x in wf.game.items() if k not in ('prior_md', 'prior_thwf')}
+    elif args.fixed:
+        raise CalibrationError('--fixed evaluates a given model: add --weights WEIGHTS.yaml.')
+    settings = E.EvalSettings(models=tuple(args.models), priors=tuple(args.priors),
+                              refit_mirl_per_prior=args.refit_priors, calib=_calib_config(args),
+                              init=init, game=game, fixed=args.fixed,
+                              core_config=str(args.core_config or ''))
+    args.out.mkdir(parents=True, exist_ok=True)
+    log.info('%d pair bag(s) -> %s (%d worker(s)); models %s; priors %s', len(bags), args.out,
+             args.workers, ', '.join(settings.models), ', '.join(settings.priors))
+    files = E.run_many(bags, args.out, settings, workers=args.workers,
+                       provenance={'command': _command_line()})
+    bad = []
+    import json
+    for f in files:
+        r = json.loads(f.read_text())
+        if r.get('error'):
+            bad.append(f'{r["pair_id"]}: {r["error"]}')
+    print(f'{len(files) - len(bad)} pair(s) evaluated into {args.out}'
+          + (f'; {len(bad)} failed:\n  ' + '\n  '.join(bad) if bad else ''))
+    return 0 if len(bad) < len(files) else 2
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from comm_planner.calib import report as R
+    out = R.write_report(args.results, args.out, case=args.case, command=_command_line())
+    print(f'wrote {out}')
+    return 0

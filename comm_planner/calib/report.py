@@ -1,0 +1,443 @@
+"""Report of an `evaluate` run: Markdown tables beside the paper's numbers, PNG figures.
+
+Tables (paper 5-5 .. 5-7): the ablation table per kind (Tables md/dis ablation), the prior table
+per kind (Tables md/dis prior), theta_sc by kind (mean, variance; paper Fig. theta_sc and 5-5's
+numbers), the nesting check (C-MIRL's train log-likelihood >= MIRL's, per pair and variant), and
+the budget (iterations, stopping, time). Every number says how many pairs and scenes it rests on:
+per pair we average over its scenes, then over the pairs of a kind.
+Figures (matplotlib, Agg): fde_per_model.png, theta_sc.png, case.png (the vehicle-195-like case).
+"""
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from comm_planner.calib.evaluate import load_results
+from comm_planner.calib.variants import PRIORS, VARIANTS
+from comm_planner.io.weights import SC_NAMES, atomic_write_text
+
+KINDS = ('mandatory', 'discretionary')
+# The paper's numbers (Tables md/dis ablation and md/dis prior; 24 mandatory and 16
+# discretionary US-101 pairs): FDE train, FDE test [m], H [nats].
+PAPER_ABLATION: dict[str, dict[str, tuple[float, float, float] | None]] = {
+    'mandatory': {
+        'mirl': (1.748, 1.715, 2.945), 'mirl_no_md': None, 'cmirl': (1.400, 1.463, 2.570),
+        'no_pride': (1.549, 1.589, 2.630), 'no_inquiry': (1.582, 1.574, 2.689),
+        'minkl': (1.566, 1.525, 2.678), 'maxkl': (1.506, 1.496, 2.599),
+        'no_expression': (1.420, 1.496, 2.573), 'no_listening': (1.521, 1.526, 2.651)},
+    'discretionary': {
+        'mirl': (1.136, 1.132, 2.549), 'mirl_no_md': (1.137, 1.146, 2.499),
+        'cmirl': (1.005, 1.068, 2.359), 'no_pride': (1.024, 1.057, 2.389),
+        'no_inquiry': (1.085, 1.123, 2.459), 'minkl': (1.068, 1.076, 2.421),
+        'maxkl': (1.006, 1.039, 2.365), 'no_expression': (0.991, 1.042, 2.335),
+        'no_listening': (1.020, 1.057, 2.395)},
+}
+PAPER_PRIOR = {
+    'mandatory': {'uniform': (1.400, 1.463, 2.570), 'normal': (1.554, 1.633, 2.682),
+                  'bimodal': (1.447, 1.5, 2.621), 'beta': (1.452, 1.505, 2.622)},
+    'discretionary': {'uniform': (1.04, 1.041, 2.39), 'normal': (1.13, 1.116, 2.469),
+                      'bimodal': (1.005, 1.068, 2.359), 'beta': (1.008, 1.068, 2.358)},
+}
+# 5-5: theta_pride mean / variance, theta_inquiry mean (variance not given)
+PAPER_SC = {'mandatory': {'pride': (-0.141, 0.056), 'inquiry': (-0.006, None)},
+            'discretionary': {'pride': (-0.184, 0.031), 'inquiry': (-0.026, None)}}
+PAPER_N = {'mandatory': 24, 'discretionary': 16}
+
+
+def _tab(kind: str) -> str:
+    return 'md' if kind == 'mandatory' else 'dis'
+
+
+def _ok(pairs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [p for p in pairs if not p.get('error')]
+
+
+def aggregate(pairs: Sequence[dict[str, Any]], kind: str, key_of: Any) -> dict[str, Any] | None:
+    """Mean over the pairs of `kind` of the per-pair means of one model; with counts.
+
+    key_of(pair) -> the model key in that pair's result (e.g. 'cmirl@bimodal') or None.
+    """
+    rows = []
+    for p in _ok(pairs):
+        if p['kind'] != kind:
+            continue
+        k = key_of(p)
+        if k is None or k not in p['models']:
+            continue
+        rows.append(p['models'][k])
+    if not rows:
+        return None
+    out: dict[str, Any] = {'pairs': len(rows)}
+    for sp in ('train', 'test'):
+        vals = [r[sp] for r in rows if r[sp]['n']]
+        out[f'scenes_{sp}'] = int(sum(v['n'] for v in vals))
+        out[f'pairs_{sp}'] = len(vals)
+        for m in ('fde3', 'h', 'h_obj'):
+            out[f'{m}_{sp}'] = float(np.mean([v[m] for v in vals])) if vals else math.nan
+    return out
+
+
+def _f(x: float | None, nd: int = 3) -> str:
+    return '–' if x is None or (isinstance(x, float) and math.isnan(x)) else f'{x:.{nd}f}'
+
+
+def ablation_table(pairs: Sequence[dict[str, Any]], kind: str) -> str:
+    head = ('| Model | FDE tr (ours) | FDE te (ours) | H te (ours) | H tr (ours) | '
+            'FDE tr (paper) | FDE te (paper) | H (paper) | pairs | scenes tr / te |\n'
+            '|---|---|---|---|---|---|---|---|---|---|\n')
+    lines = []
+    for name, v in VARIANTS.items():
+        a = aggregate(pairs, kind, lambda p, n=name: f'{n}@{p["base_prior"]}')
+        if a is None:
+            continue
+        pp = PAPER_ABLATION[kind].get(name)
+        lines.append(f'| {v.label} | {_f(a["fde3_train"])} | {_f(a["fde3_test"])} | '
+                     f'{_f(a["h_test"])} | {_f(a["h_train"])} | '
+                     + (' | '.join(_f(x) for x in pp) if pp else '– | – | –')
+                     + f' | {a["pairs"]} | {a["scenes_train"]} / {a["scenes_test"]} |')
+    return head + '\n'.join(lines) + '\n' if lines else ''
+
+
+def prior_table(pairs: Sequence[dict[str, Any]], kind: str) -> str:
+    head = ('| Prior (C-MIRL) | FDE tr (ours) | FDE te (ours) | H te (ours) | FDE tr (paper) | '
+            'FDE te (paper) | H (paper) | pairs | scenes tr / te |\n'
+            '|---|---|---|---|---|---|---|---|---|\n')
+    lines = []
+    for prior in PRIORS:
+        a = aggregate(pairs, kind, lambda p, q=prior: f'cmirl@{q}')
+        if a is None:
+            continue
+        pp = PAPER_PRIOR[kind][prior]
+        lines.append(f'| {prior} | {_f(a["fde3_train"])} | {_f(a["fde3_test"])} | '
+                     f'{_f(a["h_test"])} | ' + ' | '.join(_f(x) for x in pp)
+                     + f' | {a["pairs"]} | {a["scenes_train"]} / {a["scenes_test"]} |')
+    return head + '\n'.join(lines) + '\n' if lines else ''
+
+
+def theta_sc_by_kind(pairs: Sequence[dict[str, Any]]) -> dict[str, dict[str, list[float]]]:
+    out: dict[str, dict[str, list[float]]] = {k: {n: [] for n in SC_NAMES} for k in KINDS}
+    for p in _ok(pairs):
+        m = p['models'].get(f'cmirl@{p["base_prior"]}')
+        if m is None:
+            continue
+        for n in SC_NAMES:
+            out[p['kind']][n].append(float(m['theta_sc'][n]))
+    return out
+
+
+def theta_sc_table(pairs: Sequence[dict[str, Any]]) -> str:
+    sc = theta_sc_by_kind(pairs)
+    lines = ['| kind | pairs | ' + ' | '.join(f'θ_{n} mean (var)' for n in SC_NAMES)
+             + ' | paper θ_pride mean (var) | paper θ_inquiry mean |',
+             '|---|---|' + '---|' * len(SC_NAMES) + '---|---|']
+    for k in KINDS:
+        n = len(sc[k]['si'])
+        if not n:
+            continue
+        cells = [f'{np.mean(sc[k][x]):.3f} ({np.var(sc[k][x]):.3f})' for x in SC_NAMES]
+        pp = PAPER_SC[k]
+        lines.append(f'| {k} | {n} | ' + ' | '.join(cells)
+                     + f' | {pp["pride"][0]:.3f} ({pp["pride"][1]:.3f}) | '
+                     f'{pp["inquiry"][0]:.3f} |')
+    return '\n'.join(lines) + '\n'
+
+
+def nesting_table(pairs: Sequence[dict[str, Any]]) -> tuple[str, int]:
+    """Per C-MIRL variant: pairs where train LL >= MIRL's, and the smallest gain. (table, bad)"""
+    lines = ['| C-MIRL variant @ prior | pairs | LL >= MIRL | min gain | mean gain |',
+             '|---|---|---|---|---|']
+    stats: dict[str, list[float]] = {}
+    for p in _ok(pairs):
+        for key, m in p['models'].items():
+            if 'mirl_train_ll' in m:
+                stats.setdefault(key.split('@')[0] + ('' if key.endswith(p['base_prior'])
+                                                      else '@' + key.split('@')[1]),
+                                 []).append(m['train_ll'] - m['mirl_train_ll'])
+    bad = 0
+    for key in sorted(stats):
+        g = np.asarray(stats[key])
+        n_ok = int((g >= -1e-9).sum())
+        bad += len(g) - n_ok
+        lines.append(f'| {key} | {len(g)} | {n_ok} | {g.min():.2e} | {g.mean():.4f} |')
+    return '\n'.join(lines) + '\n', bad
+
+
+def budget_text(run: dict[str, Any], pairs: Sequence[dict[str, Any]]) -> str:
+    c = run['settings']['calib']
+    ok = _ok(pairs)
+    mirl_logs = [lg for p in ok for m in p['models'].values() for lg in m.get('log', [])
+                 if lg['stage'] == 'mirl']
+    sc_logs = [lg for p in ok for m in p['models'].values() for lg in m.get('log', [])
+               if lg['stage'] == 'cmirl_sc']
+    total = sum(p['timing']['total_s'] for p in ok)
+    feat = [p['timing']['features_s_per_scene'] for p in ok]
+    ep = [p['timing']['mirl_epoch_s'] for p in ok if p['timing'].get('mirl_epoch_s')]
+    txt = [f'- MIRL: at most **{c["iterations"]}** Adam iterations (paper: 500), lr {c["lr"]}, '
+           f'L2 {c["l2"]}, stop when |ΔJ|/|J| < {c["rel_tol"]} for {c["patience"]} '
+           f'iterations; start = {c.get("init_scale", 0.1)} × default weights. '
+           f'{sum(lg["stopped"] == "tolerance" for lg in mirl_logs)} of {len(mirl_logs)} MIRL '
+           'fits stopped on the tolerance, the rest at the iteration cap.',
+           f'- C-MIRL θ_sc stage: at most {c["sc_iterations"]} iterations; '
+           f'{sum(lg["stopped"] == "tolerance" for lg in sc_logs)} of {len(sc_logs)} stopped on '
+           f'the tolerance. Joint fine-tuning iterations: {c["joint_iterations"]}.',
+           f'- MIRL refitted under every prior: {run["settings"]["refit_mirl_per_prior"]} '
+           '(False: the other priors start C-MIRL from the MIRL weights fitted under the '
+           "kind's default prior).",
+           f'- Compute: {total / 60:.1f} CPU-minutes over {len(ok)} pairs; features '
+           f'{1e3 * np.mean(feat):.1f} ms per scene; MIRL epoch (train scenes, forward + '
+           f'backward) median {np.median(ep):.3f} s.' if ok and ep else '- Compute: –']
+    return '\n'.join(txt) + '\n'
+
+
+def improvement(pairs: Sequence[dict[str, Any]], kind: str) -> str:
+    m = aggregate(pairs, kind, lambda p: f'mirl@{p["base_prior"]}')
+    c = aggregate(pairs, kind, lambda p: f'cmirl@{p["base_prior"]}')
+    if not m or not c:
+        return ''
+    tr = 100 * (m['fde3_train'] - c['fde3_train']) / m['fde3_train']
+    te = 100 * (m['fde3_test'] - c['fde3_test']) / m['fde3_test'] if m['fde3_test'] else math.nan
+    return (f'C-MIRL vs MIRL ({kind}, {c["pairs"]} pairs): FDE train {tr:+.1f} %, test '
+            f'{te:+.1f} % (positive = C-MIRL better; paper, mandatory: +19.9 % / +14.7 %).\n')
+
+
+# ---- figures ----------------------------------------------------------------------------------
+
+def _plt() -> Any:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def fig_fde(pairs: Sequence[dict[str, Any]], path: Path) -> None:
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    names = list(VARIANTS)
+    for ax, kind in zip(axes, KINDS):
+        aggs = [aggregate(pairs, kind, lambda p, n=n: f'{n}@{p["base_prior"]}') for n in names]
+        x = np.arange(len(names))
+        tr = [a['fde3_train'] if a else np.nan for a in aggs]
+        te = [a['fde3_test'] if a else np.nan for a in aggs]
+        ax.bar(x - 0.2, tr, 0.4, label='train (ours)')
+        ax.bar(x + 0.2, te, 0.4, label='test (ours)')
+        pp = [PAPER_ABLATION[kind].get(n) for n in names]
+        ax.plot(x - 0.2, [p[0] if p else np.nan for p in pp], 'k_', ms=14, mew=2,
+                label='paper train')
+        ax.plot(x + 0.2, [p[1] if p else np.nan for p in pp], 'r_', ms=14, mew=2,
+                label='paper test')
+        n_p = next((a['pairs'] for a in aggs if a), 0)
+        ax.set_title(f'{kind} ({n_p} pairs)')
+        ax.set_xticks(x, [VARIANTS[n].label.replace(' Affordance', ' aff.') for n in names],
+                      rotation=40, ha='right', fontsize=8)
+        ax.set_ylabel('best-of-3 FDE [m]')
+        ax.grid(axis='y', alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_theta_sc(pairs: Sequence[dict[str, Any]], path: Path) -> None:
+    plt = _plt()
+    sc = theta_sc_by_kind(pairs)
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    pos = np.arange(len(SC_NAMES))
+    for j, (kind, col) in enumerate(zip(KINDS, ('tab:red', 'tab:blue'))):
+        data = [sc[kind][n] for n in SC_NAMES]
+        if not data[0]:
+            continue
+        bp = ax.boxplot(data, positions=pos + (j - 0.5) * 0.35, widths=0.3, patch_artist=True,
+                        showfliers=False)
+        for b in bp['boxes']:
+            b.set_facecolor(col)
+            b.set_alpha(0.35)
+        for i, d in enumerate(data):
+            ax.plot(np.full(len(d), pos[i] + (j - 0.5) * 0.35), d, '.', color=col, alpha=0.7,
+                    label=f'{kind} ({len(d)} pairs)' if i == 0 else None)
+    ax.set_xticks(pos, [f'θ_{n}' for n in SC_NAMES])
+    ax.axhline(0, color='k', lw=0.5)
+    ax.set_ylabel('calibrated weight')
+    ax.set_title('C-MIRL θ_sc per pair, by kind')
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def pick_case(pairs: Sequence[dict[str, Any]], case: str | None) -> dict[str, Any] | None:
+    ok = [p for p in _ok(pairs) if 'case' in p]
+    if case is not None:
+        for p in ok:
+            if p['pair_id'] == case:
+                return p
+        return None
+    if not ok:
+        return None
+    return max(ok, key=lambda p: p['case']['detail']['fde_gain_m'])
+
+
+def fig_case(p: dict[str, Any], path: Path) -> None:
+    plt = _plt()
+    c = p['case']
+    rows = c['scenes']
+    t = np.array([r['t0_s'] for r in rows])
+    t = t - t.min()
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    ax = axes[0, 0]
+    for key, lab, st in (('human', 'human (t0+3 s)', 'k-'), ('mirl', 'MIRL', 'b--'),
+                         ('cmirl', 'C-MIRL', 'r-.')):
+        ax.plot(t, [r[f'{key}_y'] for r in rows], st, label=f'y {lab}')
+    ax.set_xlabel('scene start t0 [s]')
+    ax.set_ylabel('lateral position at t0 + 3 s [m]')
+    ax.legend(fontsize=8)
+    ax.set_title(f'{p["pair_id"]} ({p["kind"]}): top-1 candidates vs human')
+    ax = axes[0, 1]
+    for key, lab, st in (('human', 'human', 'k-'), ('mirl', 'MIRL', 'b--'),
+                         ('cmirl', 'C-MIRL', 'r-.')):
+        ax.plot(t, [r[f'{key}_v'] for r in rows], st, label=f'v {lab}')
+    ax2 = ax.twinx()
+    ax2.plot(t, [r['fde3_mirl'] for r in rows], 'b:', alpha=0.6, label='FDE3 MIRL')
+    ax2.plot(t, [r['fde3_cmirl'] for r in rows], 'r:', alpha=0.6, label='FDE3 C-MIRL')
+    ax2.set_ylabel('best-of-3 FDE [m]')
+    ax.set_xlabel('scene start t0 [s]')
+    ax.set_ylabel('speed at t0 + 3 s [m/s]')
+    ax.legend(fontsize=8, loc='upper left')
+    ax2.legend(fontsize=8, loc='upper right')
+    d = c['detail']
+    # marginal over the object's lateral offsets: one point per terminal speed
+    v_all = np.round(np.asarray(d['obj_end_v']), 6)
+    v = np.unique(v_all)
+    for ax, key in ((axes[1, 0], 'cmirl'), (axes[1, 1], 'mirl')):
+        m = d[key]
+        pq = np.asarray(m['p_obj_by_thwf'])
+        for q, th in enumerate(d['thwf_bins']):
+            ax.plot(v, [pq[q][v_all == x].sum() for x in v], 'o-', ms=3,
+                    label=f'θ_THWF = {th:.1f}')
+        ax.set_xlabel('object terminal speed [m/s] (summed over lateral offsets)')
+        ax.set_ylabel('P_L1(v_O | ζ_E*, θ_md*, θ_THWF)')
+        ax.set_title(f'{"C-MIRL" if key == "cmirl" else "MIRL"} action {m["label"]} at scene '
+                     f't0 = {d["t0_s"] - rows[0]["t0_s"]:.1f} s (θ_md* = '
+                     f'{m["theta_md_perceived"]:.2f})', fontsize=9)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def case_tables(p: dict[str, Any]) -> str:
+    d = p['case']['detail']
+    from comm_planner.core.features import FEATURE_NAMES
+    head = '| algo | traj | ' + ' | '.join(f'R_{n}' for n in FEATURE_NAMES) + ' |\n' \
+        + '|---|---|' + '---|' * len(FEATURE_NAMES) + '\n'
+    rows = [f'| {k.upper().replace("CMIRL", "C-MIRL")} | {d[k]["label"]} | '
+            + ' | '.join(f'{d[k]["functional"][n]:.3f}' for n in FEATURE_NAMES) + ' |'
+            for k in ('cmirl', 'mirl')]
+    head2 = '| algo | traj | ' + ' | '.join(f'θ_{n} R_{n}' for n in SC_NAMES) + ' |\n' \
+        + '|---|---|' + '---|' * len(SC_NAMES) + '\n'
+    rows2 = [f'| {k.upper().replace("CMIRL", "C-MIRL")} | {d[k]["label"]} | '
+             + ' | '.join(f'{d[k]["social"][n]:.3f}' for n in SC_NAMES) + ' |'
+             for k in ('cmirl', 'mirl')]
+    return (head + '\n'.join(rows) + '\n\n' + head2 + '\n'.join(rows2) + '\n')
+
+
+# ---- the report -------------------------------------------------------------------------------
+
+def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None = None,
+                 command: str = '') -> Path:
+    """Write out_dir/README.md (tables) and the PNG figures; returns the Markdown path."""
+    run, pairs = load_results(Path(results_dir))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ok, failed = _ok(pairs), [p for p in pairs if p.get('error')]
+    kinds_n = {k: sum(p['kind'] == k for p in ok) for k in KINDS}
+    md = ["# Calibration results: our numbers beside the paper's", '',
+          f'Generated by `{command or "comm-planner report"}` from `{results_dir}` (made by '
+          f'`{run.get("command", "comm-planner evaluate")}`).', '',
+          f'Pairs evaluated: **{len(ok)}** ({kinds_n["mandatory"]} mandatory, '
+          f'{kinds_n["discretionary"]} discretionary); failed: {len(failed)}. The paper: '
+          f'{PAPER_N["mandatory"]} mandatory and {PAPER_N["discretionary"]} discretionary '
+          'US-101 pairs, 35 train / 15 test scenes each.', '',
+          'Per pair we average over its scenes, then over the pairs of a kind. FDE = best-of-3 '
+          "final displacement error at t0 + 3 s [m]; H = mean −log P of the human's matched "
+          'ego candidate [nats] (35 candidates: uniform = 3.555). The paper reports one H per '
+          'model; we give test and train.', '',
+          '## Budget', '', budget_text(run, pairs)]
+    for kind in KINDS:
+        t = ablation_table(pairs, kind)
+        if t:
+            prior_note = 'uniform' if kind == 'mandatory' else 'bimodal'
+            md += [f'## Models, {kind} lane changes (paper Table {_tab(kind)} ablation)', '',
+                   f"Prior: {prior_note} (the paper's choice for {kind}).", '', t,
+                   improvement(pairs, kind), '']
+    for kind in KINDS:
+        t = prior_table(pairs, kind)
+        if t:
+            md += [f'## Priors, {kind} lane changes (paper Table {_tab(kind)} prior)', '', t, '']
+    md += ['## Calibrated θ_sc by kind (paper 5-5, Fig. θ_sc)', '', theta_sc_table(pairs), '',
+           '![theta_sc](theta_sc.png)', '']
+    nest, bad = nesting_table(pairs)
+    md += ['## Sanity: C-MIRL nests MIRL', '',
+           "Started at θ_sc = [1, 0, 0, 0] with MIRL's θ_E, θ_O, C-MIRL's train log-likelihood "
+           '(mean per scene, ego + object) can only be equal or better. Gain = C-MIRL − MIRL.',
+           '', nest, f'Pairs × variants with a worse value: **{bad}**.', '',
+           '## FDE per model', '', '![fde](fde_per_model.png)', '']
+    fig_fde(pairs, out / 'fde_per_model.png')
+    fig_theta_sc(pairs, out / 'theta_sc.png')
+    p = pick_case(pairs, case)
+    if p is not None:
+        fig_case(p, out / 'case.png')
+        d = p['case']['detail']
+        md += [f'## Case: pair {p["pair_id"]} ({p["kind"]}), like the paper\'s vehicle 195', '',
+               f'Scene at t0 = {d["t0_s"]:.1f} s ({d["split"]}), where C-MIRL\'s best-of-3 FDE '
+               f'is {d["fde_gain_m"]:.2f} m lower than MIRL\'s; v0 = {d["v0_mps"]:.2f} m/s. '
+               "Top: top-1 candidates of each scene vs the human. Bottom: the object's response "
+               "distribution per θ_THWF bin given each model's chosen ego action, at the "
+               'perceived θ_md.', '', '![case](case.png)', '',
+               'Weighted functional rewards and social-compatibility rewards of the chosen '
+               'actions (paper Tables 3 and 4):', '', case_tables(p), '']
+    if failed:
+        md += ['## Pairs left out', ''] + [f'- {f["pair_id"]}: {f["error"]}' for f in failed]
+        md += ['']
+    md += ['## Per pair', '', per_pair_table(pairs), '']
+    path = out / 'README.md'
+    atomic_write_text(path, '\n'.join(md))
+    atomic_write_text(out / 'summary.json', json.dumps(summary(pairs), indent=1))
+    return path
+
+
+def per_pair_table(pairs: Sequence[dict[str, Any]]) -> str:
+    lines = ['| pair | kind | prior | scenes tr/te | MIRL FDE tr / te | C-MIRL FDE tr / te | '
+             'MIRL H te | C-MIRL H te | θ_sc (si, pride, inquiry, benef) |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for p in sorted(_ok(pairs), key=lambda p: p['pair_id']):
+        bp = p['base_prior']
+        m, c = p['models'].get(f'mirl@{bp}'), p['models'].get(f'cmirl@{bp}')
+        if not m or not c:
+            continue
+        lines.append(f'| {p["pair_id"]} | {p["kind"]} | {bp} | {p["n_train"]}/{p["n_test"]} | '
+                     f'{_f(m["train"]["fde3"])} / {_f(m["test"]["fde3"])} | '
+                     f'{_f(c["train"]["fde3"])} / {_f(c["test"]["fde3"])} | '
+                     f'{_f(m["test"]["h"])} | {_f(c["test"]["h"])} | '
+                     + ', '.join(f'{c["theta_sc"][n]:.3f}' for n in SC_NAMES) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def summary(pairs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Machine-readable aggregates (for docs and tests)."""
+    out: dict[str, Any] = {}
+    for kind in KINDS:
+        out[kind] = {}
+        for name in VARIANTS:
+            a = aggregate(pairs, kind, lambda p, n=name: f'{n}@{p["base_prior"]}')
+            if a:
+                out[kind][name] = a
+        for prior in PRIORS:
+            a = aggregate(pairs, kind, lambda p, q=prior: f'cmirl@{q}')
+            if a:
+                out[kind][f'cmirl@{prior}'] = a
+    return out
