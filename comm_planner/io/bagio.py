@@ -160,13 +160,13 @@ def pair_messages(pd: PairData) -> Iterator[tuple[int, Any]]:
 def check_out_dir(out_dir: Path) -> None:
     """Create `out_dir` if needed and check that it is writable (clear BagError otherwise)."""
     out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise BagError(f'{out_dir}: exists and is not a folder; choose another --out.')
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise BagError(f'{out_dir}: cannot create the output folder ({exc.strerror}); choose '
                        'another --out.') from exc
-    if not out_dir.is_dir():
-        raise BagError(f'{out_dir}: exists and is not a folder; choose another --out.')
     if not os.access(out_dir, os.W_OK | os.X_OK):
         raise BagError(f'{out_dir}: output folder is not writable; choose another --out.')
 
