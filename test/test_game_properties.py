@@ -188,3 +188,19 @@ def test_fixed_weights_get_no_gradient():
     assert w.theta_e.grad[i_coll] == 0 and w.theta_o.grad[i_coll] == 0
     assert w.theta_e.grad[4] == 0 and w.theta_o.grad[7] == 0
     assert torch.isfinite(w.theta_e.grad).all() and math.isfinite(float(w.theta_sc.grad.sum()))
+
+
+def test_planner_then_calibration_on_the_same_config_and_tensors():
+    """Constants and scene tensors first built under inference_mode (the planner) must still
+    serve autograd afterwards (calibration): no 'inference tensors' error, finite gradients."""
+    from comm_planner.core.game import GameConfig
+    from game_cases import random_features
+    feat = random_features(np.random.default_rng(5), 3, 2, 2)
+    cfg = GameConfig()
+    with torch.inference_mode():
+        t = to_tensors(feat, np.ones(9))
+        play(t, Weights(np.zeros(9), np.zeros(9), np.ones(4)), cfg)
+    w = Weights(*(torch.zeros(n, dtype=torch.float64, requires_grad=True) for n in (9, 9, 4)))
+    r = play(t, w, cfg)
+    r.log_p_ego[0].backward()
+    assert torch.isfinite(w.theta_sc.grad).all()

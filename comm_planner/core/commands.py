@@ -10,10 +10,15 @@ import json
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from comm_planner.errors import ConfigError
+
+if TYPE_CHECKING:
+    from comm_planner.core.plan import Plan
+    from comm_planner.core.scene import Scene
 
 log = logging.getLogger('comm_planner.core')
 
@@ -84,7 +89,7 @@ def run_plan_scene(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_plan(plan, scene, source: str, n_obj: int) -> None:
+def _print_plan(plan: Plan, scene: Scene, source: str, n_obj: int) -> None:
     out = print
     n_e = plan.probs.size
     out(f'pair {plan.pair_id} scene {plan.scene_index} ({scene.kind}), t0 = {scene.t0_s:.1f} s: '

@@ -128,7 +128,15 @@ class GameConfig:
 
     @cached_property
     def _consts(self) -> dict[str, torch.Tensor]:
-        """Torch constants of the bins and priors (built once per config)."""
+        """Torch constants of the bins and priors (built once per config).
+
+        Built as normal tensors even when first needed under torch.inference_mode(), so that a
+        config used by the planner can later be used with autograd (calibration).
+        """
+        with torch.inference_mode(False):
+            return self._build_consts()
+
+    def _build_consts(self) -> dict[str, torch.Tensor]:
         p0_md = torch.as_tensor(self.p0_md, dtype=DTYPE)
         p0_thwf = torch.as_tensor(self.p0_thwf, dtype=DTYPE)
         return {
@@ -178,6 +186,13 @@ class Weights:
         self.theta_o = _as_vector(self.theta_o, FEATURE_NAMES, 'theta_o')
         self.theta_sc = _as_vector(self.theta_sc, SC_NAMES, 'theta_sc')
 
+    @classmethod
+    def from_values(cls, theta_e: Any, theta_o: Any, theta_sc: Any) -> Weights:
+        """Weights from tensors, arrays, sequences or name -> value mappings (typed entry)."""
+        return cls(_as_vector(theta_e, FEATURE_NAMES, 'theta_e'),
+                   _as_vector(theta_o, FEATURE_NAMES, 'theta_o'),
+                   _as_vector(theta_sc, SC_NAMES, 'theta_sc'))
+
     def to_mappings(self) -> dict[str, dict[str, float]]:
         """{'theta_e': {name: value}, 'theta_o': ..., 'theta_sc': ...} (plain floats)."""
         return {
@@ -206,7 +221,7 @@ def default_weights() -> Weights:
                'thwf_risk': -2.0, 'thwb_risk': -0.5, 'collision': COLLISION_WEIGHT,
                'social_impact': -0.5, 'md': 0.0}
     theta_sc = {'si': 1.0, 'pride': 1.0, 'inquiry': 1.0, 'benef': 0.0}
-    return Weights(theta_e, theta_o, theta_sc)
+    return Weights.from_values(theta_e, theta_o, theta_sc)
 
 
 _CAP = torch.full((N_FEATURES,), math.inf, dtype=DTYPE)
@@ -318,14 +333,15 @@ def to_tensors(features: SceneFeatures, scales: Any) -> SceneTensors:
     def t(a: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.ascontiguousarray(a), dtype=DTYPE)
 
-    return SceneTensors(
-        f_e0=t(f_ego_l0 / sc), f_e=t(f_ego / sc), f_o=t(f_obj / sc),
-        neg_thw_lead=t(-thw_lead), neg_thw_delta=t(-(thw_ego - thw_lead)),
-        next_front=t(nxt['next_d_front'] / sc[I_THWF]),
-        next_rear=t(nxt['next_rear'] / sc[I_THWB]),
-        next_md=t(nxt['next_md'] / sc[I_MD]),
-        c_ex=t(c_cf + c_lc), c_li=t(c_if[:, None] * (c_cf - c_lc)),
-        inv_scale_thwf=float(1.0 / sc[I_THWF]))
+    with torch.inference_mode(False):   # cached tensors must serve autograd too
+        return SceneTensors(
+            f_e0=t(f_ego_l0 / sc), f_e=t(f_ego / sc), f_o=t(f_obj / sc),
+            neg_thw_lead=t(-thw_lead), neg_thw_delta=t(-(thw_ego - thw_lead)),
+            next_front=t(nxt['next_d_front'] / sc[I_THWF]),
+            next_rear=t(nxt['next_rear'] / sc[I_THWB]),
+            next_md=t(nxt['next_md'] / sc[I_MD]),
+            c_ex=t(c_cf + c_lc), c_li=t(c_if[:, None] * (c_cf - c_lc)),
+            inv_scale_thwf=float(1.0 / sc[I_THWF]))
 
 
 # --------------------------------------------------------------------------------------------

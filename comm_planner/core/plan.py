@@ -81,7 +81,7 @@ def from_weights_file(wf: Any, base: CoreConfig | None = None
     features = from_mapping(FeatureConfig, {**to_mapping(base.features), **dict(wf.features)},
                             f'{where}: features')
     game = apply_game_settings(base.game, dict(wf.game))
-    weights = Weights(wf.theta_e, wf.theta_o, wf.theta_sc)
+    weights = Weights.from_values(wf.theta_e, wf.theta_o, wf.theta_sc)
     return weights, CoreConfig(lattice, features, game), scales_vector(wf.scales)
 
 
