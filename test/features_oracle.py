@@ -133,9 +133,10 @@ def oracle_features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig) -> dict[
            if lc.next_lateral_fractions[k // len(lc.next_speed_offsets_mps)] == 1.0]
     for e in range(nE):
         out['f_ego_l0'][e] = ego_vs(e, cv_x, [o0.y_m] * n_t, [o0.vx_mps] * n_t)[0]
-        v_lk = ego.vx_mps[e, -1] if lo is None else min(ego.vx_mps[e, -1], lo[-1, 2])
+        v_e = ego.terminal_speed_mps[e]
+        v_lk = v_e if lo is None else min(v_e, lo[-1, 2])
         v_lc = fc.v_desired_mps if lt is None else min(fc.v_desired_mps, lt[-1, 2])
-        out['c_if'][e] = min(1.0, v_lk / v_lc) if v_lc > 0 else 1.0
+        out['c_if'][e] = 1.0 if v_lk >= v_lc else v_lk / v_lc
         # LK next: front risk to FV1 continued at constant speed
         risk_lk = 0.0
         for k in lk:
@@ -157,10 +158,10 @@ def oracle_features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig) -> dict[
                 xe, ye, ve = ego.x_m[e, t], ego.y_m[e, t], ego.vx_mps[e, t]
                 w = w_of(ye)
                 virt = _thw(xe, LE, ox[t], ov[t], fc)
-                lead = virt if w > fc.obj_lead_switch else None
+                lead = virt if w > fc.obj_lead_switch + 1e-9 else None
                 if lt is not None:
                     lead = _min(lead, _thw(lt[t, 0], lt[t, 3], ox[t], ov[t], fc))
-                rear = _thw(ox[t], LO, xe, ve, fc) if w > fc.obj_lead_switch else None
+                rear = _thw(ox[t], LO, xe, ve, fc) if w > fc.obj_lead_switch + 1e-9 else None
                 out['thw_obj_lead'][e, o, t] = _capped(lead, fc)
                 out['thw_obj_ego'][e, o, t] = _capped(virt, fc)
                 rf += _risk(lead, fc)

@@ -31,13 +31,16 @@ Modelling choices (the lead's spec leaves these open; all parameters in FeatureC
 config/core.yaml):
 - Lanes: the origin lane holds FV1; the target lane holds the object and FV2. At each sample the
   ego's front (rear) vehicle in a lane is the nearest vehicle of that lane whose front bumper is
-  ahead of (not ahead of) the ego's front bumper; its THW is the minimum over them. The ego's
+  strictly ahead of (behind) the ego's front bumper (level bumpers: neither); its THW is the
+  minimum over them. The ego's
   THWF / THWB risks blend the lanes by lateral progress: (1 - w_t) origin + w_t target. So if the
   ego ends behind the object, the object is its target-lane leader (a yielding merge) rather than
   a "rear vehicle at negative gap". A negative gap (boxes overlapping) gives THW = 0.
 - The object's actual leader: the ego where w_t > obj_lead_switch (0.5) and the ego is ahead,
   or FV2, whichever is nearer (THW minimum). The object's rear vehicle: the ego where
-  w_t > obj_lead_switch and the ego is not ahead, else none (cap).
+  w_t > obj_lead_switch and the ego is behind it, else none (cap). "w_t > switch" is tested as
+  w_t > switch + 1e-9 (W_TIE_TOL): a quintic from rest at the lane centre passes w = 0.5
+  exactly at the sample T / 2, and round-off must not decide which side it is on.
 - thw_obj_ego, the virtual headway, maps the ego into the target lane regardless of w_t; when
   the ego is not ahead of the object there is no virtual leader (cap).
 - Social impact: the ego's on the object (object behind, weight w_t) and, symmetrically, the
@@ -84,6 +87,9 @@ I_THWB = FEATURE_NAMES.index('thwb_risk')
 I_COLLISION = FEATURE_NAMES.index('collision')
 I_SOCIAL = FEATURE_NAMES.index('social_impact')
 I_MD = FEATURE_NAMES.index('md')
+# A lane change from rest at the lane centre reaches w = 0.5 exactly at T / 2 (a sample):
+# "in the target lane" needs w > obj_lead_switch + W_TIE_TOL, so that round-off cannot decide.
+W_TIE_TOL = 1e-9
 NEXT_CHUNK = 5   # ego candidates per chunk of the next-horizon evaluation (cache size)
 
 
@@ -366,14 +372,17 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     next_rear = np.empty((nE, nO))
     z_T = np.empty((nE, nO, x_e.shape[1]))
     ahead_T = np.empty((nE, nO, x_e.shape[1]), dtype=bool)
+    behind_T = np.empty_like(ahead_T)
     # One exponential serves both roles of the object: where its front bumper is ahead of the
-    # ego's (d > 0) it is the ego's leader, THW (d - L_O) / v_E, else its follower, THW
-    # (-d - L_E) / v_O; the other expression is then negative, so max(.) then clip to [0, cap]
-    # gives the right headway in both cases (0 for overlapping boxes).
+    # ego's (d > 0) it is the ego's leader, THW (d - L_O) / v_E; where behind (d < 0) its
+    # follower, THW (-d - L_E) / v_O. The other expression is then negative, so max(.) then
+    # clip to [0, cap] gives the right headway in both cases (0 for overlapping boxes); the
+    # masks then pick the role (level bumpers, d = 0: neither).
     for s in range(0, nE, chunk):
         sl = slice(s, min(s + chunk, nE))
         d = x_o - x_e[sl, None]                     # x_O - x_E, (c, nO, nLC, n_t)
         ahead = d > 0.0
+        behind = d < 0.0                            # level bumpers: neither role
         z = d - len_o
         z *= inv_v_e[sl, None]
         np.subtract(-ego_len, d, out=d)
@@ -382,16 +391,17 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
         np.clip(z, 0.0, cap, out=z)
         z_T[sl] = z[..., -1]
         ahead_T[sl] = ahead[..., -1]
+        behind_T[sl] = behind[..., -1]
         np.negative(z, out=z)
         np.exp(z, out=z)                            # exp(-THW) of the object (either role)
         np.multiply(z, ahead, out=d)
         np.maximum(d, risk_f_lt[sl] if lt_n is not None else ecap, out=d)
         risk_lc[sl] = d.sum(-1).mean(-1)
-        np.multiply(z, ~ahead, out=d)
+        np.multiply(z, behind, out=d)
         np.maximum(d, risk_r_lt[sl] if lt_n is not None else ecap, out=d)
         next_rear[sl] = d.sum(-1).mean(-1)
     front_T = np.minimum(np.where(ahead_T, z_T, np.inf), front_lt_T)
-    rear_T = np.minimum(np.where(ahead_T, np.inf, z_T), rear_lt_T)
+    rear_T = np.minimum(np.where(behind_T, z_T, np.inf), rear_lt_T)
     # C_CF at the next end uses uncapped headways (no vehicle -> factor 1)
     c_cf = _sigmoid_thw(rear_T, fc) * _sigmoid_thw(front_T, fc)               # (nE, nO, nLC)
     md = (np.exp(c_cf) * (w_end * u_end)[:, None, :]).mean(-1)
@@ -447,7 +457,7 @@ def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
     f_ego_l0 = _ego_block(ev, w, kin_e, ov0, lt, lo, l_c, fc).f[:, 0, :]
 
     # object features (nE, nO, 9)
-    in_target = w > fc.obj_lead_switch                                      # (nE, 1, n_t)
+    in_target = w > fc.obj_lead_switch + W_TIE_TOL                          # (nE, 1, n_t)
     thw_lead = np.where(in_target, blk.thw_obj_ego, np.inf)
     if lt is not None:
         thw_lead = np.minimum(thw_lead, _thw(lt, ov, floor))
@@ -466,10 +476,10 @@ def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
     f_obj[..., I_MD] = 0.0
 
     # incentive condition (sec 3-4), (nE,)
-    v_e_T = ego.vx_mps[:, -1]
+    v_e_T = ego.terminal_speed_mps
     v_lk = np.minimum(v_e_T, lo.v[-1]) if lo is not None else v_e_T
     v_lc = min(fc.v_desired_mps, float(lt.v[-1])) if lt is not None else fc.v_desired_mps
-    c_if = (np.minimum(1.0, v_lk / v_lc) if v_lc > 0 else np.ones(nE))
+    c_if = np.divide(v_lk, v_lc, out=np.ones(nE), where=v_lk < v_lc)   # min(1, v_LK / v_LC)
 
     next_d_front, next_rear, next_md = _next_block(ego, scene, lc, scene.ego.length_m, ov, lt,
                                                    lo, l_c, fc)
