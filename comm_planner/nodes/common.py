@@ -82,8 +82,12 @@ class StatusReporter:
         self.input_age_s = input_age_s
         if changed:
             log = self.node.get_logger()
-            (log.info if level == OK else log.warning if level == WARN else log.error)(
-                f'status: {message}')
+            if level == OK:   # one call per severity: rclpy keys log calls by call site
+                log.info(f'status: {message}')
+            elif level == WARN:
+                log.warning(f'status: {message}')
+            else:
+                log.error(f'status: {message}')
             self.publish()
 
     def publish(self) -> None:
@@ -99,6 +103,27 @@ class StatusReporter:
             self.pub.publish(msg)
         except Exception:   # context shut down between timer and publish  # noqa: BLE001
             pass
+
+
+def guarded(fn: Callable[..., None]) -> Callable[..., None]:
+    """Wrap a callback so that an unexpected exception is logged (throttled) and the node lives.
+
+    A bad message must never kill a node; expected problems are handled in the callbacks, this
+    catches the rest (it is a bug then: the traceback's last line is logged).
+    """
+    import functools
+    import traceback
+
+    @functools.wraps(fn)
+    def wrapper(self: Node, *args: object) -> None:
+        try:
+            fn(self, *args)
+        except Exception as exc:  # noqa: BLE001 - survive, report
+            tb = traceback.format_exc().strip().splitlines()
+            where = tb[-3].strip() if len(tb) >= 3 else ''
+            self.get_logger().error(f'{fn.__name__} failed: {type(exc).__name__}: {exc} '
+                                    f'({where})', throttle_duration_sec=5.0)
+    return wrapper
 
 
 def run_node(factory: Callable[[], Node], argv: list[str] | None = None) -> int:

@@ -11,8 +11,12 @@ theta_thwf (ego's belief over the object's headway preference, 4 bins over [-4, 
 from __future__ import annotations
 
 import array
+import dataclasses
+import hashlib
 import importlib
 import math
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -58,3 +62,538 @@ def msg_to_yaml(msg: Any) -> str:
 
 def finite_or_nan(x: float) -> float:
     return float(x) if math.isfinite(x) else math.nan
+
+
+# -- input checks ------------------------------------------------------------------------------
+# Plausibility limits of a scene state (beyond them the state is a sensor / log error).
+SPEED_RANGE_MPS = (-1.0, 70.0)      # longitudinal speed [m/s]
+LAT_SPEED_LIMIT_MPS = 10.0          # |vy| [m/s]
+ACCEL_LIMIT_MPS2 = 20.0             # |ax|, |ay| [m/s^2]
+POSITION_LIMIT_M = 1.0e6            # |x|, |y| [m]
+LANE_WIDTH_RANGE_M = (2.0, 7.0)     # [m]
+SIZE_RANGE_M = (0.5, 30.0)          # vehicle length / width [m]
+
+
+def check_vehicle(v: Any, what: str) -> str:
+    """Reason why vehicle state `v` (VehicleState msg) cannot be planned with ('' if fine)."""
+    if not v.valid:
+        return f'{what} missing (valid=false)'
+    for name in ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2', 'length_m', 'width_m'):
+        value = getattr(v, name)
+        if not math.isfinite(value):
+            return f'{what}.{name} is {value}'
+    if abs(v.x_m) > POSITION_LIMIT_M or abs(v.y_m) > POSITION_LIMIT_M:
+        return f'{what} position ({v.x_m:.1f}, {v.y_m:.1f}) m out of range'
+    if not SPEED_RANGE_MPS[0] <= v.vx_mps <= SPEED_RANGE_MPS[1]:
+        return f'{what}.vx_mps = {v.vx_mps:.2f} outside {SPEED_RANGE_MPS} m/s'
+    if abs(v.vy_mps) > LAT_SPEED_LIMIT_MPS:
+        return f'{what}.vy_mps = {v.vy_mps:.2f} beyond +-{LAT_SPEED_LIMIT_MPS} m/s'
+    if max(abs(v.ax_mps2), abs(v.ay_mps2)) > ACCEL_LIMIT_MPS2:
+        return f'{what} acceleration ({v.ax_mps2:.1f}, {v.ay_mps2:.1f}) m/s^2 beyond ' \
+               f'+-{ACCEL_LIMIT_MPS2}'
+    for name in ('length_m', 'width_m'):
+        value = getattr(v, name)
+        if not SIZE_RANGE_M[0] <= value <= SIZE_RANGE_M[1]:
+            return f'{what}.{name} = {value:.2f} outside {SIZE_RANGE_M} m'
+    return ''
+
+
+def check_state(msg: Any) -> str:
+    """Reason why a SceneState cannot be planned with ('' if fine). Missing leaders are fine."""
+    if msg.kind not in ('mandatory', 'discretionary'):
+        return f'kind {msg.kind!r} is neither mandatory nor discretionary'
+    for what in ('ego', 'object'):
+        reason = check_vehicle(getattr(msg, what), what)
+        if reason:
+            return reason
+    for what in ('lead_target', 'lead_origin'):
+        v = getattr(msg, what)
+        if v.valid:
+            reason = check_vehicle(v, what)
+            if reason:
+                return reason
+    for name in ('origin_center_y_m', 'target_center_y_m', 'lane_width_m'):
+        if not math.isfinite(getattr(msg, name)):
+            return f'{name} is {getattr(msg, name)}'
+    if not LANE_WIDTH_RANGE_M[0] <= msg.lane_width_m <= LANE_WIDTH_RANGE_M[1]:
+        return f'lane_width_m = {msg.lane_width_m:.2f} outside {LANE_WIDTH_RANGE_M} m'
+    if msg.origin_center_y_m == msg.target_center_y_m:
+        return 'origin and target lane centres coincide'
+    for name in ('origin_lane_end_x_m', 'target_lane_end_x_m'):
+        value = getattr(msg, name)
+        if math.isnan(value) or value == -math.inf:
+            return f'{name} is {value} (use +inf for a through lane)'
+    return ''
+
+
+def check_stamp(t_ns: int, last_ns: int | None, same_pair: bool, now_ns: int | None,
+                future_tolerance_s: float) -> str:
+    """Reason to reject a message stamped `t_ns` ('' to accept).
+
+    now_ns: the node clock (None: do not compare stamps with the clock). A stamp more than
+    `future_tolerance_s` ahead of the clock is 'from the future'. A stamp not newer than the
+    newest accepted one of the same pair is 'out of order', unless the clock itself went back
+    behind that stamp (a replay that restarted or looped: accepted, history starts afresh).
+    """
+    if now_ns is not None and t_ns > now_ns + future_tolerance_s * 1e9:
+        return (f'from the future: stamp {(t_ns - now_ns) * 1e-9:.2f} s ahead of the clock '
+                f'(> future_tolerance_s {future_tolerance_s})')
+    if last_ns is not None and t_ns <= last_ns:
+        restarted = now_ns is not None and now_ns < last_ns
+        if (same_pair or now_ns is not None) and not restarted:
+            return (f'out of order: stamp {(last_ns - t_ns) * 1e-9:.2f} s older than the newest '
+                    'accepted one')
+    return ''
+
+
+# -- beliefs -------------------------------------------------------------------------------------
+def _log(p: np.ndarray) -> Any:
+    import torch
+    with np.errstate(divide='ignore'):
+        return torch.as_tensor(np.log(np.asarray(p, dtype=np.float64)))
+
+
+def entropy_nats(p: np.ndarray) -> float:
+    """H(p) [nats] by the core's info.entropy (zero mass handled there)."""
+    from comm_planner.core import info
+    return float(info.entropy(_log(p)))
+
+
+def kl_nats(p: np.ndarray, q: np.ndarray) -> float:
+    """KL(p || q) [nats] by the core's info.kl."""
+    from comm_planner.core import info
+    return float(info.kl(_log(p), _log(q)))
+
+
+def belief_msg(name: str, centers: np.ndarray, edges: np.ndarray, prior: np.ndarray,
+               posterior: np.ndarray, kl: float | None = None) -> Any:
+    """Belief message of one histogram; kl defaults to KL(posterior || prior)."""
+    from comm_planner_msgs.msg import Belief
+    b = Belief()
+    b.name = name
+    b.bin_centers = [float(x) for x in centers]
+    b.bin_edges = [float(x) for x in edges]
+    b.prior = [float(x) for x in prior]
+    b.posterior = [float(x) for x in posterior]
+    b.kl_nats = float(kl_nats(posterior, prior) if kl is None else kl)
+    b.entropy_nats = entropy_nats(posterior)
+    return b
+
+
+def check_belief(b: Any, n_bins: int, what: str) -> str:
+    """Reason why a Belief message is unusable ('' if fine)."""
+    for name in ('prior', 'posterior'):
+        p = np.asarray(getattr(b, name), dtype=float)
+        if p.shape != (n_bins,):
+            return f'{what}.{name} has {p.size} bins, the game has {n_bins}'
+        if not np.isfinite(p).all() or (p < 0).any() or abs(p.sum() - 1.0) > 1e-6:
+            return f'{what}.{name} is not a probability vector'
+    return ''
+
+
+# -- the model the planner and the belief updater play ---------------------------------------
+@dataclass
+class Model:
+    """Weights file + core configuration, loaded once per node."""
+
+    path: str
+    name: str
+    weights_id: str
+    weights: Any          # core.game.Weights
+    game: Any             # core.game.GameConfig
+    lattice: Any          # core.lattice.LatticeConfig
+    features: Any         # core.features.FeatureConfig
+    scales: np.ndarray    # (9,)
+    theta_sc: np.ndarray  # (4,)
+    core: Any = None      # core.plan.CoreConfig
+
+    @property
+    def n_ego(self) -> int:
+        return len(self.lattice.ego_lateral_fractions) * len(self.lattice.ego_speed_offsets_mps)
+
+    @property
+    def n_obj(self) -> int:
+        return len(self.lattice.obj_lateral_offsets_m) * len(self.lattice.obj_speed_offsets_mps)
+
+    @property
+    def n_t(self) -> int:
+        return int(round(self.lattice.horizon_s / self.lattice.dt_s)) + 1
+
+
+def default_weights_path() -> Path:
+    return Path(__file__).resolve().parent.parent.parent / 'config' / 'default_weights.yaml'
+
+
+def load_model(path: str | Path | None) -> Model:
+    """Load and validate a weights file (WeightsError with the reason when it is unusable)."""
+    from comm_planner.core.plan import from_weights_file
+    from comm_planner.io.weights import load_weights
+    p = Path(path) if path else default_weights_path()
+    wf = load_weights(p)
+    weights, core_cfg, scales = from_weights_file(wf)
+    digest = hashlib.sha256(p.read_bytes()).hexdigest()[:12]
+    return Model(str(p), wf.model, digest, weights, core_cfg.game, core_cfg.lattice,
+                 core_cfg.features, np.asarray(scales, dtype=np.float64), wf.theta_sc_array,
+                 core_cfg)
+
+
+def game_with_priors(game: Any, prior_md: np.ndarray | None, prior_thwf: np.ndarray | None
+                     ) -> Any:
+    """GameConfig with explicit (custom) priors, e.g. carried forward by the belief updater."""
+    from comm_planner.core.priors import PriorConfig
+    changes = {}
+    if prior_md is not None:
+        changes['prior_md'] = PriorConfig('custom', probs=tuple(float(x) for x in prior_md))
+    if prior_thwf is not None:
+        changes['prior_thwf'] = PriorConfig('custom', probs=tuple(float(x) for x in prior_thwf))
+    return dataclasses.replace(game, **changes) if changes else game
+
+
+def priors_from_beliefs(b: Any) -> tuple[np.ndarray, np.ndarray]:
+    return (np.asarray(b.theta_md.prior, dtype=np.float64),
+            np.asarray(b.theta_thwf.prior, dtype=np.float64))
+
+
+# -- SceneState -> core Scene --------------------------------------------------------------------
+def vehicle_state(v: Any) -> Any:
+    """VehicleState msg -> core VehicleState (SceneError on NaN)."""
+    from comm_planner.core.scene import VehicleState
+    return VehicleState(x_m=float(v.x_m), y_m=float(v.y_m), vx_mps=float(v.vx_mps),
+                        vy_mps=float(v.vy_mps), ax_mps2=float(v.ax_mps2),
+                        ay_mps2=float(v.ay_mps2), length_m=float(v.length_m),
+                        width_m=float(v.width_m))
+
+
+def road(msg: Any) -> Any:
+    from comm_planner.core.scene import Road
+    return Road(origin_center_y_m=float(msg.origin_center_y_m),
+                target_center_y_m=float(msg.target_center_y_m),
+                lane_width_m=float(msg.lane_width_m),
+                origin_lane_end_x_m=float(msg.origin_lane_end_x_m),
+                target_lane_end_x_m=float(msg.target_lane_end_x_m))
+
+
+def _leader(v: Any) -> tuple[float, float, float, float] | None:
+    return (float(v.x_m), float(v.y_m), float(v.vx_mps), float(v.length_m)) if v.valid else None
+
+
+def scene_from_msg(msg: Any, model: Model) -> tuple[Any, str]:
+    """(core Scene, '') for a plannable SceneState, else (None, reason).
+
+    Online scene: the state at the message's stamp, leaders extrapolated at constant speed
+    (io.scenes.scene_from_snapshot). Missing leaders are allowed (planned without them).
+    """
+    from comm_planner.errors import SceneError
+    from comm_planner.io.scenes import scene_from_snapshot
+    reason = check_state(msg)
+    if reason:
+        return None, reason
+    try:
+        scene = scene_from_snapshot(
+            pair_id=msg.pair_id, index=int(msg.frame),
+            t0_s=(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9), kind=msg.kind,
+            ego=vehicle_state(msg.ego), obj=vehicle_state(msg.object), road=road(msg),
+            lead_target=_leader(msg.lead_target), lead_origin=_leader(msg.lead_origin),
+            n_t=model.n_t, dt_s=model.lattice.dt_s)
+    except SceneError as exc:
+        return None, str(exc)
+    return scene, ''
+
+
+def observed_scene(window: list[Any], model: Model) -> Any:
+    """Core Scene that starts at window[0] with the observed motion of the window as the
+    humans' futures and the leaders' observed tracks (gaps extrapolated, io.scenes.fill_track).
+    """
+    from comm_planner.core.scene import Scene
+    from comm_planner.io.scenes import fill_track
+    m0 = window[0]
+    n = len(window)
+    frames = np.arange(n)
+
+    def track(role: str) -> np.ndarray | None:
+        vs = [getattr(m, role) for m in window]
+        return fill_track(frames, np.array([v.valid for v in vs]),
+                          *(np.array([getattr(v, f) for v in vs], dtype=np.float64)
+                            for f in ('x_m', 'y_m', 'vx_mps', 'length_m')), 0, n)
+
+    def xy(role: str) -> np.ndarray:
+        return np.array([[getattr(m, role).x_m, getattr(m, role).y_m] for m in window])
+
+    return Scene(pair_id=m0.pair_id, index=int(m0.frame),
+                 t0_s=m0.header.stamp.sec + m0.header.stamp.nanosec * 1e-9, kind=m0.kind,
+                 ego=vehicle_state(m0.ego), obj=vehicle_state(m0.object), road=road(m0),
+                 lead_target=track('lead_target'), lead_origin=track('lead_origin'),
+                 ego_future=xy('ego'), obj_future=xy('object'))
+
+
+def observed_beliefs(window: list[Any], model: Model, prior_md: np.ndarray,
+                     prior_thwf: np.ndarray) -> dict[str, Any]:
+    """Beliefs after observing the motion of `window` (n_t states of one pair, t - T .. t).
+
+    mu(theta_md | zeta_E*) and the ego's posterior over theta_THWF after zeta_O* (eq:preju),
+    zeta_E*, zeta_O* = the candidates matched to the observed motion (core.features), from the
+    core game (core.game.play / prejudice) with the given priors.
+    """
+    import torch
+
+    from comm_planner.core import game as core_game
+    from comm_planner.core.features import compute_features
+    scene = observed_scene(window, model)
+    feats = compute_features(scene, model.lattice, model.features)
+    cfg = game_with_priors(model.game, prior_md, prior_thwf)
+    with torch.inference_mode():
+        res = core_game.play(core_game.to_tensors(feats, model.scales), model.weights, cfg)
+        he, ho = int(feats.human_ego), int(feats.human_obj)
+        log_post, kl = core_game.prejudice(res, he, ho)
+        post_md = torch.exp(res.log_mu_md[he]).numpy().copy()
+        post_thwf = torch.exp(log_post).numpy().copy()
+    return {'prior_md': np.asarray(cfg.p0_md), 'post_md': post_md,
+            'prior_thwf': np.asarray(cfg.p0_thwf), 'post_thwf': post_thwf,
+            'prejudice': float(kl), 'human_ego': he, 'human_obj': ho}
+
+
+def flatten_towards(post: np.ndarray, p0: np.ndarray, forgetting: float) -> np.ndarray:
+    """Next prior of the recursive mode: p ∝ post^(1 - f) p0^f (geometric forgetting)."""
+    import torch
+
+    from comm_planner.core import info
+    if forgetting >= 1.0:
+        return np.asarray(p0, dtype=np.float64).copy()
+    log_p = (1.0 - forgetting) * _log(post) + forgetting * _log(p0)
+    return torch.exp(info.log_normalize(log_p)).numpy().copy()
+
+
+def warm_up(model: Model) -> None:
+    """Run the core once on a synthetic scene so the first real cycle is not slowed by lazy
+    initialisation (torch kernels, caches)."""
+    import torch
+
+    from comm_planner.core import game as core_game
+    from comm_planner.core.features import compute_features
+    from comm_planner.core.scene import Road, Scene, VehicleState
+    torch.set_num_threads(1)   # small tensors: intra-op threads only add overhead (core.plan)
+    scene = Scene(pair_id='warm-up', index=0, t0_s=0.0, kind='discretionary',
+                  ego=VehicleState(100.0, 5.4, 15.0), obj=VehicleState(90.0, 9.0, 16.0),
+                  road=Road(5.4, 9.0, 3.6))
+    feats = compute_features(scene, model.lattice, model.features)
+    with torch.inference_mode():
+        core_game.play(core_game.to_tensors(feats, model.scales), model.weights, model.game)
+
+
+# -- planning ----------------------------------------------------------------------------------
+def plan(scene: Any, model: Model, priors: tuple[np.ndarray, np.ndarray] | None,
+         top_k: int) -> tuple[Any, np.ndarray, Any]:
+    """What core.plan.plan_scene computes (same calls: prepare_scene, play, summarise), plus
+    the prejudice of the chosen action after every object candidate (core.game.prejudice),
+    which the planes' bounds come from and the Decision carries to comm_monitor.
+
+    Returns (Plan, obj_prejudice (O,), SceneFeatures (lattices, for the markers)). The beliefs' priors replace the weights file's when given.
+    """
+    import torch
+
+    from comm_planner.core import game as core_game
+    from comm_planner.core.plan import prepare_scene, summarise
+    game_cfg = model.game if priors is None else game_with_priors(model.game, *priors)
+    prep = prepare_scene(scene, model.core, model.scales)
+    with torch.inference_mode():
+        result = core_game.play(prep.tensors, model.weights, game_cfg)
+        p = summarise(prep, result, model.weights, game_cfg, None, top_k)
+        _, kl_o = core_game.prejudice(result, p.chosen)
+    return p, kl_o.numpy().copy(), prep.features
+
+
+def _stamped_header(msg: Any, frame_id: str) -> Any:
+    from std_msgs.msg import Header
+    return Header(stamp=msg.header.stamp, frame_id=frame_id)
+
+
+def path_msg(state: Any, p: Any, frame_id: str) -> Any:
+    """nav_msgs/Path of the chosen trajectory; pose stamps = state stamp + t [s]."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path as PathMsg
+    from comm_planner.nodes.common import ns_to_stamp, stamp_ns
+    path = PathMsg(header=_stamped_header(state, frame_id))
+    t0 = stamp_ns(state.header.stamp)
+    x, y = np.asarray(p.path_x_m), np.asarray(p.path_y_m)
+    yaw = np.arctan2(np.gradient(y), np.gradient(x)) if len(x) > 1 else np.zeros_like(x)
+    for k in range(len(x)):
+        ps = PoseStamped()
+        ps.header.stamp = ns_to_stamp(t0 + int(round(float(p.t_s[k]) * 1e9)))
+        ps.header.frame_id = frame_id
+        ps.pose.position.x, ps.pose.position.y = float(x[k]), float(y[k])
+        ps.pose.orientation.z = math.sin(0.5 * float(yaw[k]))
+        ps.pose.orientation.w = math.cos(0.5 * float(yaw[k]))
+        path.poses.append(ps)
+    return path
+
+
+def decision_msg(state: Any, p: Any, obj_prejudice: np.ndarray, model: Model, frame_id: str,
+                 compute_s: float) -> Any:
+    """Decision of a plan (core.plan.Plan) for scene state `state`."""
+    from comm_planner_msgs.msg import Decision, Utilities
+    d = Decision()
+    d.header = _stamped_header(state, frame_id)
+    d.pair_id = state.pair_id
+    d.valid = True
+    d.status = 'ok'
+    d.path = path_msg(state, p, frame_id)
+    d.path_speed_mps = [float(v) for v in p.path_vx_mps]
+    d.n_candidates = int(len(p.probs))
+    d.chosen_index = int(p.chosen)
+    d.chosen_probability = float(p.probs[p.chosen])
+    d.top_indices = [int(i) for i in p.top_indices]
+    d.top_probabilities = [float(v) for v in p.top_probs]
+    d.top_lateral_fraction = [float(p.lateral_target[i]) for i in p.top_indices]
+    d.top_terminal_speed_mps = [float(p.terminal_speed_mps[i]) for i in p.top_indices]
+    d.entropy_nats = float(p.entropy_nats)
+    u = p.chosen_utilities
+    d.chosen = Utilities(r_si=float(u['si']), r_pride=float(u['pride']),
+                         r_inquiry=float(u['inquiry']), r_benef=float(u['benef']))
+    d.theta_sc = [float(v) for v in p.theta_sc]
+    d.feature_names = list(p.feature_names)
+    d.functional_rewards = [float(v) for v in p.functional]
+    d.compute_time_s = float(compute_s)
+    d.weights_id = model.weights_id
+    sc = list(p.sc_names)
+    d.candidate_pride = [float(v) for v in p.utilities[:, sc.index('pride')]]
+    d.candidate_inquiry = [float(v) for v in p.utilities[:, sc.index('inquiry')]]
+    d.obj_prejudice_nats = [float(v) for v in obj_prejudice]
+    d.prejudice_nats = float(p.prejudice_nats)
+    d.prejudice_source = p.prejudice_source
+    return d
+
+
+def refusal_msg(state: Any, reason: str, model: Model | None) -> Any:
+    """Decision with valid=false: no plan for this state, and why."""
+    from comm_planner_msgs.msg import Decision
+    d = Decision()
+    d.header = state.header
+    d.pair_id = state.pair_id
+    d.valid = False
+    d.status = reason
+    d.path.header = state.header
+    d.weights_id = model.weights_id if model is not None else ''
+    return d
+
+
+def planes_from_decision(d: Any) -> Any:
+    """core.planes.Planes of a valid Decision (the planner's utilities of every candidate)."""
+    from comm_planner.core.planes import compute_planes
+    return compute_planes(np.asarray(d.candidate_pride), np.asarray(d.candidate_inquiry),
+                          int(d.chosen_index), np.asarray(d.obj_prejudice_nats),
+                          float(d.prejudice_nats))
+
+
+def planes_msg(d: Any, planes: Any | None, status_text: str = '') -> Any:
+    """CommPlanes for decision `d`; planes None -> valid=false with NaN values."""
+    from comm_planner_msgs.msg import CommPlanes
+    c = CommPlanes()
+    c.header = d.header
+    c.pair_id = d.pair_id
+    c.valid = planes is not None
+    values = planes.as_dict() if planes is not None else {}
+    for name in ('pride', 'inquiry', 'prejudice', 'pride_min', 'pride_max', 'inquiry_min',
+                 'inquiry_max', 'prejudice_min', 'prejudice_max', 'pi_tendency', 'pi_intensity',
+                 'pp_tendency', 'pp_intensity'):
+        setattr(c, name, float(values.get(name, math.nan)))
+    return c
+
+
+# -- markers (RViz / Foxglove) -------------------------------------------------------------------
+def _color(r: float, g: float, b: float, a: float = 1.0) -> Any:
+    from std_msgs.msg import ColorRGBA
+    return ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a))
+
+
+def _strip(header: Any, ns: str, mid: int, x: np.ndarray, y: np.ndarray, width_m: float,
+           color: Any) -> Any:
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker
+    m = Marker(header=header, ns=ns, id=mid, type=Marker.LINE_STRIP, action=Marker.ADD)
+    m.pose.orientation.w = 1.0
+    m.scale.x = float(width_m)
+    m.color = color
+    m.points = [Point(x=float(a), y=float(b), z=0.0) for a, b in zip(x, y)]
+    return m
+
+
+def _box(header: Any, ns: str, mid: int, v: Any, color: Any) -> Any:
+    from visualization_msgs.msg import Marker
+    m = Marker(header=header, ns=ns, id=mid, type=Marker.CUBE, action=Marker.ADD)
+    m.pose.position.x = float(v.x_m - 0.5 * v.length_m)   # x is the front bumper
+    m.pose.position.y = float(v.y_m)
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = float(v.length_m), float(v.width_m), 1.5
+    m.color = color
+    return m
+
+
+def plan_markers(state: Any, p: Any, feats: Any, frame_id: str) -> Any:
+    """MarkerArray: ego lattice coloured by P(zeta_E | x0) (blue = unlikely, red = likely),
+    the chosen trajectory (green, thick), the object's predicted responses P(zeta_O | zeta_E*)
+    (orange, alpha = probability), and the vehicles at t0 (boxes)."""
+    from visualization_msgs.msg import Marker, MarkerArray
+    header = _stamped_header(state, frame_id)
+    out = MarkerArray()
+    out.markers.append(Marker(header=header, action=Marker.DELETEALL))
+    probs = np.asarray(p.probs)
+    rel = probs / probs.max() if probs.max() > 0 else probs
+    ego = feats.ego
+    for i in range(ego.n):
+        out.markers.append(_strip(header, 'lattice', i, ego.x_m[i], ego.y_m[i], 0.08,
+                                  _color(rel[i], 0.2, 1.0 - rel[i], 0.25 + 0.75 * rel[i])))
+    out.markers.append(_strip(header, 'chosen', 0, p.path_x_m, p.path_y_m, 0.35,
+                              _color(0.1, 0.9, 0.2)))
+    po = np.asarray(p.obj_probs)
+    rel_o = po / po.max() if po.max() > 0 else po
+    obj = feats.obj
+    for j in range(obj.n):
+        out.markers.append(_strip(header, 'object_responses', j, obj.x_m[j], obj.y_m[j], 0.08,
+                                  _color(1.0, 0.55, 0.0, 0.1 + 0.9 * rel_o[j])))
+    for k, (role, col) in enumerate((('ego', _color(0.1, 0.9, 0.2, 0.8)),
+                                     ('object', _color(1.0, 0.55, 0.0, 0.8)),
+                                     ('lead_target', _color(0.6, 0.6, 0.6, 0.8)),
+                                     ('lead_origin', _color(0.6, 0.6, 0.6, 0.8)))):
+        v = getattr(state, role)
+        if v.valid:
+            out.markers.append(_box(header, 'vehicles', k, v, col))
+    return out
+
+
+def planes_markers(c: Any, frame_id: str) -> Any:
+    """MarkerArray of the plane points: the P-I and P-P unit squares (normalised by the bounds)
+    side by side at the origin of `frame_id`, a sphere at (pride_n, inquiry_n) and at
+    (pride_n, prejudice_n), and a text with the values."""
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from comm_planner.core.planes import normalise
+    header = _stamped_header(c, frame_id)
+    out = MarkerArray()
+    if not c.valid:
+        out.markers.append(Marker(header=header, action=Marker.DELETEALL))
+        return out
+    p_n = normalise(c.pride, c.pride_min, c.pride_max)
+    pts = ((0.0, normalise(c.inquiry, c.inquiry_min, c.inquiry_max), 'P-I'),
+           (1.5, normalise(c.prejudice, c.prejudice_min, c.prejudice_max), 'P-P'))
+    for k, (x0, b_n, label) in enumerate(pts):
+        sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], dtype=float)
+        out.markers.append(_strip(header, 'planes_frame', k, x0 + sq[:, 0], sq[:, 1], 0.01,
+                                  _color(0.8, 0.8, 0.8)))
+        m = Marker(header=header, ns='planes_point', id=k, type=Marker.SPHERE, action=Marker.ADD)
+        m.pose.position = Point(x=x0 + p_n, y=b_n, z=0.0)
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = 0.06
+        m.color = _color(0.9, 0.1, 0.1)
+        out.markers.append(m)
+        t = Marker(header=header, ns='planes_text', id=k, type=Marker.TEXT_VIEW_FACING,
+                   action=Marker.ADD)
+        t.pose.position = Point(x=x0 + 0.5, y=1.15, z=0.0)
+        t.pose.orientation.w = 1.0
+        t.scale.z = 0.08
+        t.color = _color(1.0, 1.0, 1.0)
+        t.text = (f'P-I  tendency {c.pi_tendency:+.2f}  intensity {c.pi_intensity:.2f}'
+                  if label == 'P-I' else
+                  f'P-P  tendency {c.pp_tendency:+.2f}  intensity {c.pp_intensity:.2f}')
+        out.markers.append(t)
+    return out

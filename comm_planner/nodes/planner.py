@@ -1,0 +1,229 @@
+"""planner: the level-2 persuasion planner node (paper 3-3), thin over core.plan.plan_scene.
+
+Loads the weights file (`weights_path`; refuses to start on a missing or invalid file, with the
+reason), keeps the newest scene state and beliefs, and plans the newest state as soon as it
+arrives (and from a `rate_hz` cycle timer, which also watches for stale input). It never plans
+on invalid or stale input: such a cycle publishes a Decision with valid=false and the reason,
+and the reason goes to `status` (PlannerStatus) as well.
+
+Input checks (each reason logged once per 5 s, the node keeps running):
+  invalid   NaN / inf / out-of-range state, missing ego or object (nodes/convert.check_state);
+  future    header stamp more than `future_tolerance_s` ahead of the node's clock;
+  past      stamp older than the newest accepted one (out of order);
+  stale     newest input older than `max_input_age_s` (stamp vs clock, or time since receipt);
+  beliefs   no fresh Beliefs (valid, stamp within max_input_age_s of the state) when
+            `require_beliefs` is set.
+
+Publishes: decision (Decision), planned_path (nav_msgs/Path), status (PlannerStatus),
+markers (visualization_msgs/MarkerArray).   Subscribes: scene_state, beliefs.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from rclpy.node import Node
+
+from comm_planner.errors import CommPlannerError, ConfigError
+from comm_planner.nodes import convert
+from comm_planner.nodes.common import (ERROR, LATEST_QOS, OK, STREAM_QOS, WARN, StatusReporter,
+                                       guarded, stamp_ns, steady_clock)
+from comm_planner.nodes.params import Param, ParamSet, Throttle
+
+PARAMS = (
+    Param('weights_path', '', 'weights file (comm_planner.weights/1 YAML); empty = the shipped '
+          'config/default_weights.yaml.', read_only=True),
+    Param('rate_hz', 10.0, 'planning cycle rate [Hz] (stale-input watch and re-planning).',
+          min=0.1, max=100.0, read_only=True),
+    Param('plan_on_arrival', True, 'plan a new scene state as soon as it arrives (lowest '
+          'latency); false = plan only on the cycle timer.'),
+    Param('max_input_age_s', 0.35, 'input older than this is stale: no plan [s].',
+          min=0.01, max=600.0),
+    Param('future_tolerance_s', 0.5, 'stamps further ahead of the clock are rejected [s].',
+          min=0.0, max=60.0),
+    Param('stamp_check', 'clock', 'age of an input: stamp vs the node clock (use with '
+          'use_sim_time or live stamps), or time since receipt only.',
+          choices=('clock', 'receipt')),
+    Param('require_beliefs', True, 'plan only with fresh beliefs from belief_updater.'),
+    Param('beliefs_wait_s', 0.2, 'how long a new state waits for its first fresh beliefs [s].',
+          min=0.0, max=10.0),
+    Param('use_belief_priors', True, 'plan with the priors the beliefs carry (recursive belief '
+          'mode carries the posterior forward); false = the weights file priors.'),
+    Param('top_k', 5, 'number of most probable candidates reported in the decision.',
+          min=1, max=100),
+    Param('publish_markers', True, 'publish the lattice / chosen path / responses markers.'),
+    Param('frame_id', 'road', 'frame of the published path and markers.'),
+)
+
+
+@dataclass
+class Input:
+    """The newest scene state as received: message, core scene (None if invalid), reason."""
+
+    msg: Any
+    scene: Any
+    reason: str
+    received_s: float   # time.monotonic() at receipt
+    planned: bool = False
+
+
+class Planner(Node):
+    def __init__(self) -> None:
+        super().__init__('planner')
+        from comm_planner_msgs.msg import Beliefs, Decision, SceneState
+        from nav_msgs.msg import Path
+        from visualization_msgs.msg import MarkerArray
+        self.p = ParamSet(self, PARAMS)
+        self.status = StatusReporter(self)
+        self.throttle = Throttle(self)
+        try:
+            self.model = convert.load_model(self.p['weights_path'] or None)
+        except CommPlannerError as exc:
+            self.get_logger().error(f'cannot start: {exc}')
+            raise
+        self.get_logger().info(f'weights {self.model.path} (model {self.model.name}, id '
+                               f'{self.model.weights_id}); lattice {self.model.n_ego} ego x '
+                               f'{self.model.n_obj} object candidates')
+        convert.warm_up(self.model)
+        self.pub_decision = self.create_publisher(Decision, 'decision', STREAM_QOS)
+        self.pub_path = self.create_publisher(Path, 'planned_path', STREAM_QOS)
+        self.pub_markers = self.create_publisher(MarkerArray, 'markers', LATEST_QOS)
+        self.state: Input | None = None
+        self.beliefs: Any = None
+        self.cycles = 0
+        self.plans = 0
+        self.status.age_from(self.input_age_s)
+        self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, STREAM_QOS)
+        self.create_subscription(SceneState, 'scene_state', self.on_state, STREAM_QOS)
+        self.create_timer(1.0 / self.p['rate_hz'], self.on_cycle, clock=steady_clock())
+        self.status.set(OK, 'waiting for scene_state')
+
+    # -- input --------------------------------------------------------------------------------
+    def clock_age_s(self, stamp: Any) -> float:
+        return (self.get_clock().now().nanoseconds - stamp_ns(stamp)) * 1e-9
+
+    def input_age_s(self) -> float:
+        if self.state is None:
+            return math.nan
+        age = time.monotonic() - self.state.received_s
+        if self.p['stamp_check'] == 'clock':
+            age = max(age, self.clock_age_s(self.state.msg.header.stamp))
+        return age
+
+    @guarded
+    def on_state(self, msg: Any) -> None:
+        t_ns = stamp_ns(msg.header.stamp)
+        last = self.state.msg if self.state is not None else None
+        reason = convert.check_stamp(
+            t_ns, None if last is None else stamp_ns(last.header.stamp),
+            last is not None and last.pair_id == msg.pair_id,
+            self.get_clock().now().nanoseconds if self.p['stamp_check'] == 'clock' else None,
+            self.p['future_tolerance_s'])
+        if reason:   # keep the newest good state; answer this one
+            self.refuse(msg, reason)
+            return
+        scene, reason = convert.scene_from_msg(msg, self.model)
+        self.state = Input(msg, scene, reason, time.monotonic())
+        if self.p['plan_on_arrival']:
+            self.try_plan()
+
+    @guarded
+    def on_beliefs(self, msg: Any) -> None:
+        self.beliefs = msg
+        if self.state is not None and not self.state.planned and self.p['plan_on_arrival']:
+            self.try_plan()
+
+    # -- cycle ----------------------------------------------------------------------------------
+    @guarded
+    def on_cycle(self) -> None:
+        s = self.state
+        if s is None:
+            return
+        if not s.planned:
+            self.try_plan(timer=True)
+        elif self.input_age_s() > self.p['max_input_age_s']:
+            self.status.set(WARN, f'stale input: newest scene_state is {self.input_age_s():.2f} '
+                                  f's old (> max_input_age_s {self.p["max_input_age_s"]}); '
+                                  'no plan published', plan_published=False)
+
+    def beliefs_problem(self, state_msg: Any) -> str | None:
+        """Why the current beliefs cannot be used for this state (None = usable)."""
+        if not self.p['require_beliefs']:
+            return None
+        b = self.beliefs
+        if b is None:
+            return 'no beliefs received yet (is belief_updater running?)'
+        if not b.valid:
+            return f'beliefs invalid: {b.status}'
+        lag_s = (stamp_ns(state_msg.header.stamp) - stamp_ns(b.header.stamp)) * 1e-9
+        if lag_s > self.p['max_input_age_s'] or lag_s < -self.p['max_input_age_s']:
+            return (f'stale beliefs: {lag_s:.2f} s apart from the scene state (> '
+                    f'max_input_age_s {self.p["max_input_age_s"]})')
+        return None
+
+    def try_plan(self, timer: bool = False) -> None:
+        s = self.state
+        if s is None or s.planned:
+            return
+        if s.reason:
+            s.planned = True
+            self.refuse(s.msg, f'invalid input: {s.reason}')
+            return
+        age = self.input_age_s()
+        if age > self.p['max_input_age_s']:
+            s.planned = True
+            self.refuse(s.msg, f'stale input: scene_state is {age:.2f} s old (> '
+                               f'max_input_age_s {self.p["max_input_age_s"]})')
+            return
+        problem = self.beliefs_problem(s.msg)
+        if problem and time.monotonic() - s.received_s < self.p['beliefs_wait_s']:
+            return   # wait a little for the beliefs of the first states
+        if problem:
+            s.planned = True
+            self.refuse(s.msg, problem)
+            return
+        s.planned = True
+        self.plan(s)
+
+    def plan(self, s: Input) -> None:
+        t0 = time.perf_counter()
+        try:
+            priors = (convert.priors_from_beliefs(self.beliefs)
+                      if self.p['use_belief_priors'] and self.beliefs is not None else None)
+            result, obj_prej, feats = convert.plan(s.scene, self.model, priors, self.p['top_k'])
+        except (CommPlannerError, ValueError, RuntimeError) as exc:
+            self.refuse(s.msg, f'planning failed: {exc}')
+            return
+        dt = time.perf_counter() - t0
+        decision = convert.decision_msg(s.msg, result, obj_prej, self.model, self.p['frame_id'],
+                                        dt)
+        self.pub_decision.publish(decision)
+        self.pub_path.publish(decision.path)
+        if self.p['publish_markers']:
+            self.pub_markers.publish(convert.plan_markers(s.msg, result, feats,
+                                                                  self.p['frame_id']))
+        self.plans += 1
+        self.status.set(OK, 'planning', plan_published=True, input_age_s=self.input_age_s())
+
+    def refuse(self, msg: Any, reason: str) -> None:
+        """No plan for this state: Decision(valid=false, status=reason) and the status topic."""
+        self.throttle.warn(reason.split(':')[0], f'no plan for {msg.pair_id} frame {msg.frame}: '
+                                                 f'{reason}')
+        self.pub_decision.publish(convert.refusal_msg(msg, reason, self.model))
+        level = ERROR if reason.startswith('planning failed') else WARN
+        self.status.set(level, f'no plan published: {reason}', plan_published=False,
+                        input_age_s=self.input_age_s())
+
+
+def main(args: list[str] | None = None) -> int:
+    from comm_planner.nodes.common import run_node
+    return run_node(Planner, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
+
+
+__all__ = ['Planner', 'PARAMS', 'ConfigError', 'main']

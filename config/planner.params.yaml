@@ -1,0 +1,15 @@
+# planner (comm_planner/nodes/planner.py)
+planner:
+  ros__parameters:
+    weights_path: ''           # '' = config/default_weights.yaml (read-only; checked at start)
+    rate_hz: 10.0              # planning cycle (stale-input watch, re-planning) (read-only)
+    plan_on_arrival: true      # plan each new scene state at once (lowest latency)
+    max_input_age_s: 0.35      # older input is stale: no plan [s]
+    future_tolerance_s: 0.5    # stamps further ahead of the clock are rejected [s]
+    stamp_check: clock         # clock (sim time / live stamps) | receipt
+    require_beliefs: true      # plan only with fresh beliefs
+    beliefs_wait_s: 0.2        # a new state waits this long for its first fresh beliefs [s]
+    use_belief_priors: true    # plan with the priors the beliefs carry (recursive mode)
+    top_k: 5
+    publish_markers: true
+    frame_id: road
