@@ -420,7 +420,9 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     # 3. vf = sum_t exp(-((1 - p_lc) THW_O + p_lc THW'_O)) / scale_thwf.
     expo = torch.addcmul(t.neg_thw_lead.unsqueeze(1), p_lc.unsqueeze(-1),
                          t.neg_thw_delta.unsqueeze(1))                          # (E, M, O, T)
-    vf = torch.exp(expo).sum(-1) * t.inv_scale_thwf                             # (E, M, O)
+    # in place: the largest tensor of the game (E*M*O*T); autograd-safe (addcmul's backward
+    # does not need its output, exp_'s backward uses its result)
+    vf = torch.exp_(expo).sum(-1) * t.inv_scale_thwf                            # (E, M, O)
 
     # 4. level-1: R_O = theta_O (thwf slot -> theta_thwf[q]) . F_O with the virtual thwf feature.
     base_o = t.f_o @ (th_o * _NOT_THWF)                 # (E, O)

@@ -1,0 +1,209 @@
+"""Benchmark of the core planning cycle (issue 4): features + level-2 game + planes.
+
+Prints, over the scenes of the shipped bags (bags/*/pair.yaml, default lattice 35 x 33 x 33):
+  * one full planning cycle (core.plan.prepare_scene + plan_prepared): median / p95 [ms]
+    (target <= 100 ms median);
+  * the weight-dependent game alone, features cached (core.game.play, inference mode):
+    median / p95 [ms] (target <= 10 ms median), with 1 and with the default torch threads;
+    also play + summarise (beliefs, planes) and forward + backward (what calibration pays);
+  * the naive loop oracle (test/oracle.py) on a few scenes and the speed-up of play() over it,
+    measured in the same run;
+  * peak memory (max RSS of the process, and the growth during the timed loops);
+  * where the time goes: torch profiler table of play(), cProfile of a full cycle, and the
+    per-op dispatch floor (number of torch ops in play() x the cost of a trivial op).
+
+Usage: .venv/bin/python bench/bench_game.py [--bags DIR] [--scenes-per-pair N] [--repeat R]
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import os
+import pstats
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / 'test'))
+
+from comm_planner.core.features import compute_features, feature_scales  # noqa: E402
+from comm_planner.core.game import default_weights, play  # noqa: E402
+from comm_planner.core.plan import (CoreConfig, load_core_config, plan_prepared,  # noqa: E402
+                                    prepare_scene, summarise)
+from comm_planner.io.scenes import load_pair  # noqa: E402
+
+
+def rss_mib() -> float:
+    """Peak resident set size of this process so far [MiB] (Linux: ru_maxrss in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def stats_ms(xs: list[float]) -> str:
+    a = np.asarray(xs) * 1e3
+    return (f'median {np.median(a):7.2f} ms   p95 {np.percentile(a, 95):7.2f} ms   '
+            f'min {a.min():6.2f}   max {a.max():7.2f}   (n = {a.size})')
+
+
+def timed(fn, repeat: int) -> list[float]:
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--bags', type=Path, default=REPO / 'bags')
+    ap.add_argument('--scenes-per-pair', type=int, default=0, help='0 = all scenes')
+    ap.add_argument('--repeat', type=int, default=5, help='game timings per scene')
+    ap.add_argument('--oracle-scenes', type=int, default=3)
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(1)
+    cfg: CoreConfig = load_core_config()
+    w = default_weights()
+    bag_dirs = sorted(p.parent for p in args.bags.glob('*/pair.yaml'))
+    if not bag_dirs:
+        print(f'no pair bags under {args.bags}', file=sys.stderr)
+        return 2
+    print(f'machine: {torch.get_num_threads()} torch thread(s) used of '
+          f'{torch.get_num_interop_threads()} interop, torch {torch.__version__}, '
+          f'numpy {np.__version__}, python {sys.version.split()[0]}, {os.cpu_count()} CPUs, '
+          f'load average {os.getloadavg()[0]:.1f} (shared machine: medians include contention, '
+          'min is the uncontended figure)')
+    scenes = []
+    for d in bag_dirs:
+        pair = load_pair(d)
+        idx = range(pair.n_scenes) if args.scenes_per_pair <= 0 else \
+            np.linspace(0, pair.n_scenes - 1, args.scenes_per_pair).round().astype(int)
+        sc = [pair.scene(int(i)) for i in idx]
+        # scales over the whole pair (as a calibration set would fix them); not timed
+        scales = feature_scales([compute_features(s, cfg.lattice, cfg.features)
+                                 for s in (pair.scene(i) for i in range(pair.n_scenes))])
+        scenes += [(s, scales) for s in sc]
+    print(f'scenes: {len(scenes)} from {len(bag_dirs)} pairs '
+          f'({", ".join(d.name for d in bag_dirs)}); lattice {cfg.lattice.n_ego} ego x '
+          f'{cfg.lattice.n_obj} object x {cfg.lattice.n_next} next, '
+          f'{cfg.game.md_bins.n} x {cfg.game.thwf_bins.n} bins, {cfg.lattice.n_t} samples')
+    rss0 = rss_mib()
+
+    # warm-up
+    for s, scales in scenes[:3]:
+        plan_prepared(prepare_scene(s, cfg, scales), w, cfg.game)
+
+    # ---- full cycle -----------------------------------------------------------------------
+    full, feat_t, preps = [], [], []
+    for s, scales in scenes:
+        t0 = time.perf_counter()
+        prep = prepare_scene(s, cfg, scales)
+        plan_prepared(prep, w, cfg.game, observed_obj=prep.features.human_obj)
+        full.append(time.perf_counter() - t0)
+        feat_t.append(prep.features_s)
+        preps.append(prep)
+    print('\nfull planning cycle (features + game + beliefs + planes), 1 thread:')
+    print('  ' + stats_ms(full) + '   target <= 100 ms median')
+    print('  of which features + tensors: ' + stats_ms(feat_t))
+
+    # ---- game alone, features cached ----------------------------------------------------------
+    def game_times(threads: int) -> tuple[list[float], list[float]]:
+        torch.set_num_threads(threads)
+        g, gs = [], []
+        with torch.inference_mode():
+            for p in preps:
+                g += timed(lambda p=p: play(p.tensors, w, cfg.game), args.repeat)
+                gs += timed(lambda p=p: summarise(p, play(p.tensors, w, cfg.game), w, cfg.game),
+                            1)
+        return g, gs
+
+    g1, gs1 = game_times(1)
+    print('\nweight-dependent game alone, features cached (play, inference mode):')
+    print('  1 thread:  ' + stats_ms(g1) + '   target <= 10 ms median')
+    print('  play + beliefs + planes (summarise), 1 thread: ' + stats_ms(gs1))
+    n_default = max(2, torch.get_num_interop_threads())
+    g2, _ = game_times(n_default)
+    print(f'  {n_default} threads: ' + stats_ms(g2))
+    torch.set_num_threads(1)
+
+    # forward + backward (what one calibration step costs per scene)
+    fb = []
+    for p in preps[: min(len(preps), 60)]:
+        wt = type(w)(*(x.clone().requires_grad_(True) for x in (w.theta_e, w.theta_o,
+                                                                 w.theta_sc)))
+
+        def step(p=p, wt=wt):
+            r = play(p.tensors, wt, cfg.game)
+            loss = -(r.log_p_ego[0] + r.log_p_obj_given_ego[0, 0])
+            loss.backward()
+        fb += timed(step, 2)
+    print('  forward + backward (autograd, calibration step per scene), 1 thread: ' +
+          stats_ms(fb))
+    rss1 = rss_mib()
+
+    # ---- oracle speed-up ----------------------------------------------------------------------
+    from oracle import oracle_play
+    gc = cfg.game
+    o_t, v_t = [], []
+    for p in preps[: args.oracle_scenes]:
+        t0 = time.perf_counter()
+        oracle_play(p.features, p.scales, w.theta_e.numpy(), w.theta_o.numpy(),
+                    w.theta_sc.numpy(), gc.md_centers, gc.thwf_centers, gc.p0_md, gc.p0_thwf)
+        o_t.append(time.perf_counter() - t0)
+        with torch.inference_mode():
+            v_t += timed(lambda p=p: play(p.tensors, w, gc), args.repeat)
+    o_med, v_med = statistics.median(o_t), statistics.median(v_t)
+    print(f'\nnaive oracle (test/oracle.py) on {len(o_t)} scenes: median {o_med * 1e3:.0f} ms; '
+          f'vectorised play on the same scenes: median {v_med * 1e3:.2f} ms; '
+          f'speed-up x{o_med / v_med:.0f}')
+
+    print(f'load average now {os.getloadavg()[0]:.1f}')
+    print(f'\npeak memory (max RSS): {rss_mib():.0f} MiB for the whole process '
+          f'(after loading bags and features: {rss0:.0f} MiB; growth during the timed cycles '
+          f'and game loops: {rss1 - rss0:.1f} MiB)')
+    t = preps[0].tensors
+    nbytes = sum(getattr(t, f).numel() * 8 for f in ('f_e0', 'f_e', 'f_o', 'neg_thw_lead',
+                                                      'neg_thw_delta', 'next_front', 'next_rear',
+                                                      'next_md', 'c_ex', 'c_li'))
+    print(f'  cached SceneTensors of one scene: {nbytes / 2**20:.2f} MiB')
+
+    # ---- profile ------------------------------------------------------------------------------
+    p0 = preps[len(preps) // 2]
+    from torch.profiler import ProfilerActivity, profile
+    with torch.inference_mode(), profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(20):
+            play(p0.tensors, w, cfg.game)
+    events = prof.key_averages()
+    n_ops = sum(e.count for e in events if e.key.startswith('aten::')) / 20
+    print('\nwhere the time of play() goes (torch profiler, 20 calls, top ops by self CPU):')
+    print(events.table(sort_by='self_cpu_time_total', row_limit=12))
+    a = torch.zeros(4, dtype=torch.float64)
+    with torch.inference_mode():
+        op_t = statistics.median(timed(lambda: a + a, 2000))
+    print(f'dispatch floor: ~{n_ops:.0f} aten ops per play() (incl. views) x {op_t * 1e6:.1f} us '
+          f'per trivial op = {n_ops * op_t * 1e3:.2f} ms; the rest is arithmetic on the '
+          f'(35, 6, 33, 31) virtual-feature tensor and the (35, 6, 4, 33) level-1 tensors.')
+
+    pr = cProfile.Profile()
+    pr.enable()
+    for _ in range(5):
+        prep = prepare_scene(p0.scene, cfg, p0.scales)
+        plan_prepared(prep, w, cfg.game)
+    pr.disable()
+    buf = io.StringIO()
+    pstats.Stats(pr, stream=buf).sort_stats('cumulative').print_stats(18)
+    print('full cycle, cProfile (5 cycles, by cumulative time):')
+    print('\n'.join(line for line in buf.getvalue().splitlines()[6:] if line.strip()))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
