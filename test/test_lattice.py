@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from comm_planner.config import from_mapping, load_yaml
 from comm_planner.core.lattice import (LatticeConfig, end_states, quartic_longitudinal,
-                                       quintic_lateral, sample_ego, sample_next, sample_object)
+                                       quintic_lateral, sample_ego, sample_next,
+                                       sample_next_rows, sample_object)
 from comm_planner.core.scene import Road, Scene, VehicleState
 from comm_planner.errors import ConfigError, SceneError
 
@@ -99,6 +100,21 @@ def test_default_sizes_and_ordering_follow_the_paper():
     # the same end states given as an array
     again = sample_next(end_states(ego), sc, cfg)
     np.testing.assert_array_equal(again.x_m, nxt.x_m)
+
+
+def test_next_rows_equal_the_next_lattice_rows():
+    cfg = LatticeConfig()
+    sc = scene(ego=VehicleState(x_m=3.0, y_m=2.4, vx_mps=12.0, vy_mps=0.3, ax_mps2=-0.8))
+    ego = sample_ego(sc, cfg)
+    nxt = sample_next(ego, sc, cfg)
+    shape = (ego.n, cfg.n_next, cfg.n_t)
+    for frac, rows in ((0.0, cfg.next_lk), (1.0, cfg.next_lc)):
+        x, vx, y_end = sample_next_rows(ego, sc, cfg, frac)
+        np.testing.assert_allclose(x, nxt.x_m.reshape(shape)[:, rows], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(vx, nxt.vx_mps.reshape(shape)[:, rows], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(y_end, nxt.y_m.reshape(shape)[:, rows, -1], atol=1e-12)
+    with pytest.raises(ConfigError, match='not in lattice.next_lateral_fractions'):
+        sample_next_rows(ego, sc, cfg, 0.25)
 
 
 def test_lane_centre_reference_and_left_change():

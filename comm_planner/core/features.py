@@ -70,8 +70,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.special import expit
 
-from comm_planner.core.lattice import (LatticeConfig, Trajectories, sample_ego, sample_next,
-                                       sample_object)
+from comm_planner.core.lattice import (LatticeConfig, Trajectories, sample_ego,
+                                       sample_next_rows, sample_object)
 from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError, SceneError
 
@@ -330,26 +330,20 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     loop, not a per-candidate one: the arithmetic inside is fully vectorised).
     """
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
-    nxt = sample_next(ego, scene, lc)
     nE, n_t = ego.n, lc.n_t
-    shape = (nE, lc.n_next, n_t)
     tau = lc.t_s
-    lk, lcr = lc.next_lk, lc.next_lc
-    x = nxt.x_m.reshape(shape)
-    v = nxt.vx_mps.reshape(shape)
     lt_n, lo_n = _extrapolate(lt, tau), _extrapolate(lo, tau)
     # LK: front risk to FV1 (object-independent), (nE,)
     if lo_n is not None:
-        ev_lk = _Agent(x[:, lk], 0.0, v[:, lk], ego_len, 0.0)
-        risk_lk = _risk_sum(_thw(lo_n, ev_lk, floor), cap).mean(-1)
+        x_k, v_k, _ = sample_next_rows(ego, scene, lc, 0.0)
+        risk_lk = _risk_sum(_thw(lo_n, _Agent(x_k, 0.0, v_k, ego_len, 0.0), floor),
+                            cap).mean(-1)
     else:
         risk_lk = np.full(nE, n_t * math.exp(-cap))
     # LC: ego (nE, nLC, n_t) against FV2 (object-independent) and the object continued at
     # constant speed from its candidate's end, (nO, n_t)
-    x_e = np.ascontiguousarray(x[:, lcr])
-    v_e = v[:, lcr]
+    x_e, v_e, y_end = sample_next_rows(ego, scene, lc, 1.0)
     inv_v_e = 1.0 / np.maximum(v_e, floor)
-    y_end = nxt.y_m.reshape(shape)[:, lcr, -1]                                 # (nE, nLC)
     y0, yc = scene.road.origin_center_y_m, scene.road.target_center_y_m
     w_end = np.clip((y_end - y0) / (yc - y0), 0.0, 1.0)
     u_end = _urgency(x_e[..., -1], l_c, fc)

@@ -334,3 +334,33 @@ def sample_next(ego_end_states: np.ndarray | Trajectories, scene: Scene,
                         ay_mps2=out.ay_mps2, jx_mps3=out.jx_mps3,
                         lateral_target=out.lateral_target,
                         terminal_speed_mps=out.terminal_speed_mps)
+
+
+def sample_next_rows(ego_end_states: np.ndarray | Trajectories, scene: Scene,
+                     cfg: LatticeConfig | None, fraction: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The next-horizon rows of one lateral fraction, only what the features need.
+
+    Equal to sample_next's rows k with next_lateral_fractions[k // n_speeds] == fraction:
+    returns x [m] and vx [m/s] (nE, n_speeds, n_t) and the end lateral position y(T) [m]
+    (nE, n_speeds). The features call this instead of sample_next (a third of the rows and
+    three of the eight arrays).
+    """
+    cfg = _check_cfg(cfg)
+    if isinstance(ego_end_states, Trajectories):
+        ego_end_states = end_states(ego_end_states)
+    s = np.asarray(ego_end_states, dtype=np.float64)
+    if s.ndim != 2 or s.shape[1] != 6 or s.shape[0] == 0 or not np.isfinite(s).all():
+        raise SceneError(f'ego_end_states must be a finite (nE >= 1, 6) array, got {s.shape}.')
+    if fraction not in cfg.next_lateral_fractions:
+        raise ConfigError(f'lateral fraction {fraction} is not in lattice.next_lateral_fractions '
+                          f'{list(cfg.next_lateral_fractions)}.')
+    road = scene.road
+    y_T = road.origin_center_y_m + fraction * (road.target_center_y_m - road.origin_center_y_m)
+    v_T = np.maximum(s[:, 2:3] + np.asarray(cfg.next_speed_offsets_mps)[None, :],
+                     cfg.min_speed_mps)
+    x, vx, _, _ = quartic_longitudinal(s[:, 0:1], s[:, 2:3], s[:, 4:5], v_T, cfg.horizon_s,
+                                       cfg.t_s)
+    y_end, _, _ = quintic_lateral(s[:, 1:2], s[:, 3:4], s[:, 5:6], np.full_like(v_T, y_T),
+                                  cfg.horizon_s, np.array([cfg.horizon_s]))
+    return x, vx, y_end[..., 0]
