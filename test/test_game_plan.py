@@ -104,6 +104,8 @@ def test_plan_scene_is_consistent_with_the_game(scene, scales):
     assert plan.theta_md.posterior.sum() == pytest.approx(1.0)
     assert plan.prejudice_source == 'observed'
     assert plan.prejudice_nats == pytest.approx(plan.theta_thwf.kl_nats, abs=1e-14)
+    assert plan.prejudice_nats == plan.obj_prejudice_nats[feats.human_obj]
+    assert plan.planes.prejudice_min == plan.obj_prejudice_nats.min()
     pl = plan.planes
     assert pl.pride_min <= pl.pride <= pl.pride_max
     assert pl.inquiry_min <= pl.inquiry <= pl.inquiry_max

@@ -140,6 +140,7 @@ class Plan:
     theta_thwf: BeliefOut               # ego's belief over the object's THWF preference
     prejudice_nats: float               # eq:preju (observed) or its expectation
     prejudice_source: str               # 'observed' | 'expected'
+    obj_prejudice_nats: np.ndarray      # (O,) prejudice after each object candidate (bounds)
     observed_obj: int | None
     planes: Planes
     human_ego: int | None               # matched candidates of the logged humans (offline)
@@ -221,7 +222,8 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
         theta_md=_belief('theta_md', game_cfg.md_bins, result.log_p0_md,
                          result.log_mu_md[chosen]),
         theta_thwf=_belief('theta_thwf', game_cfg.thwf_bins, result.log_p0_thwf, log_post_thwf),
-        prejudice_nats=prej, prejudice_source=source, observed_obj=observed_obj, planes=planes,
+        prejudice_nats=prej, prejudice_source=source, obj_prejudice_nats=kl_o,
+        observed_obj=observed_obj, planes=planes,
         human_ego=prep.features.human_ego, human_obj=prep.features.human_obj,
         features_s=prep.features_s, game_s=game_s)
 
