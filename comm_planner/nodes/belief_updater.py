@@ -26,12 +26,17 @@ from typing import Any
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from comm_planner.errors import CommPlannerError
 from comm_planner.nodes import convert
 from comm_planner.nodes.common import (OK, STREAM_QOS, WARN, StatusReporter, guarded, run_node,
                                        stamp_ns)
 from comm_planner.nodes.params import Param, ParamSet, Throttle
+
+WINDOW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 
 PARAMS = (
     Param('weights_path', '', 'weights file (as the planner); empty = the shipped '
@@ -67,7 +72,8 @@ class BeliefUpdater(Node):
         self.history: deque = deque(maxlen=4 * self.model.n_t)
         convert.warm_up(self.model)
         self.pub = self.create_publisher(Beliefs, 'beliefs', STREAM_QOS)
-        self.create_subscription(SceneState, 'scene_state', self.on_state, STREAM_QOS)
+        # deep queue: every frame belongs to an observed window, none may be dropped in a burst
+        self.create_subscription(SceneState, 'scene_state', self.on_state, WINDOW_QOS)
         self.status.set(OK, f'waiting for scene_state (mode {self.p["mode"]})')
 
     def _on_change(self, changed: dict) -> None:
@@ -88,7 +94,8 @@ class BeliefUpdater(Node):
             self.throttle.warn(reason.split(':')[0], f'{msg.pair_id} frame {msg.frame}: {reason}')
             self.publish(msg, None, reason)
             return
-        if last is not None and (last.pair_id != msg.pair_id or t_ns <= stamp_ns(last.header.stamp)):
+        if last is not None and (last.pair_id != msg.pair_id
+                                 or t_ns <= stamp_ns(last.header.stamp)):
             self.history.clear()   # another pair, or the replay restarted
             self.prior_md, self.prior_thwf = self.p0_md.copy(), self.p0_thwf.copy()
         self.history.append(msg)   # stale states still belong to the observed motion

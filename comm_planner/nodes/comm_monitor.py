@@ -118,7 +118,8 @@ class CommMonitor(Node):
         self.recorder = None
         if self.p['record_path']:
             try:
-                self.recorder = Recorder(self, self.p['record_path'], list(self.p['record_topics']))
+                self.recorder = Recorder(self, self.p['record_path'],
+                                         list(self.p['record_topics']))
             except CommPlannerError:
                 raise
             except Exception as exc:  # noqa: BLE001 - rosbags raises its own types

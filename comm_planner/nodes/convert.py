@@ -387,7 +387,8 @@ def plan(scene: Any, model: Model, priors: tuple[np.ndarray, np.ndarray] | None,
     the prejudice of the chosen action after every object candidate (core.game.prejudice),
     which the planes' bounds come from and the Decision carries to comm_monitor.
 
-    Returns (Plan, obj_prejudice (O,), SceneFeatures (lattices, for the markers)). The beliefs' priors replace the weights file's when given.
+    Returns (Plan, obj_prejudice (O,), SceneFeatures (lattices, for the markers)). The
+    beliefs' priors replace the weights file's when given.
     """
     import torch
 

@@ -9,7 +9,7 @@ Can loop, pause (parameter `paused`), select pairs (`pairs`) from a folder of ba
 what it plays on the log and on `status`.
 
 Publishes: scene_state (SceneState), /clock (Clock), status (PlannerStatus).
-Subscribes: decision (Decision) only when as_fast_as_planner is set.
+Subscribes: decision (Decision), beliefs (Beliefs): used when as_fast_as_planner is set.
 """
 from __future__ import annotations
 
@@ -102,6 +102,11 @@ PARAMS = (
     Param('as_fast_as_planner', False,
           'publish the next frame as soon as the planner has answered the previous one '
           '(ignores rate).'),
+    Param('sync_topics', ['decision', 'beliefs'],
+          'as_fast_as_planner: wait for a message with the frame stamp on each of these topics '
+          '(those that have a publisher) before the next frame.', read_only=True,
+          check=lambda v, _: None if set(v) <= {'decision', 'beliefs'} else
+          'sync_topics may hold decision and beliefs only.'),
     Param('planner_timeout_s', 2.0,
           'as_fast_as_planner: wall time to wait for the decision before going on.',
           min=0.01, max=60.0),
@@ -123,7 +128,7 @@ class PerceptionReplay(Node):
 
     def __init__(self) -> None:
         super().__init__('perception_replay')
-        from comm_planner_msgs.msg import Decision, SceneState
+        from comm_planner_msgs.msg import Beliefs, Decision, SceneState
         from rosgraph_msgs.msg import Clock
         self._clock_cls = Clock
         self.p = ParamSet(self, PARAMS, self._on_change)
@@ -133,7 +138,12 @@ class PerceptionReplay(Node):
                           if self.p['publish_clock'] else None)
         self._answered = threading.Event()
         self._waiting_ns = -1
-        self.create_subscription(Decision, 'decision', self._on_decision, STREAM_QOS)
+        self._seen: set[str] = set()
+        self._sync_subs = {}
+        for topic in self.p['sync_topics']:
+            cls = Decision if topic == 'decision' else Beliefs
+            self._sync_subs[topic] = self.create_subscription(
+                cls, topic, lambda m, t=topic: self._on_answer(t, m), STREAM_QOS)
         self.bags = find_bags(self.p['bag'])
         self._wake = threading.Event()
         self.done = False
@@ -152,8 +162,12 @@ class PerceptionReplay(Node):
         self.get_logger().info(f'parameters changed: {changed}')
         self._wake.set()
 
-    def _on_decision(self, msg) -> None:
-        if stamp_ns(msg.header.stamp) == self._waiting_ns:
+    def _on_answer(self, topic: str, msg) -> None:
+        if stamp_ns(msg.header.stamp) != self._waiting_ns:
+            return
+        self._seen.add(topic)
+        want = {t for t, sub in self._sync_subs.items() if self.count_publishers(t) > 0}
+        if want <= self._seen:
             self._answered.set()
 
     # -- playback -----------------------------------------------------------------------------
@@ -244,6 +258,7 @@ class PerceptionReplay(Node):
 
     def _publish(self, t_ns: int, raw: bytes) -> None:
         self._answered.clear()
+        self._seen = set()
         self._waiting_ns = t_ns
         if self.clock_pub is not None:
             self.clock_pub.publish(self._clock_cls(clock=ns_to_stamp(t_ns)))

@@ -1,0 +1,109 @@
+"""The node suite across processes over real DDS: replay -> belief_updater -> planner -> monitor.
+
+For every scene of a replayed shipped bag, the plane values comm_monitor publishes equal what
+the pure core (core.plan.plan_scene) computes offline for the same scene (the online scene of
+the scene's start frame: its state, leaders extrapolated at constant speed), within 1e-9.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from nodes_support import Probe, scene_state_msgs, smallest_bag, start_nodes, write_weights
+
+from comm_planner.nodes.common import stamp_ns
+
+pytestmark = pytest.mark.ros
+
+PLANE_FIELDS = ('pride', 'inquiry', 'prejudice', 'pride_min', 'pride_max', 'inquiry_min',
+                'inquiry_max', 'prejudice_min', 'prejudice_max', 'pi_tendency', 'pi_intensity',
+                'pp_tendency', 'pp_intensity')
+
+
+def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
+    from comm_planner_msgs.msg import Beliefs, CommPlanes, Decision, SceneState
+
+    from comm_planner.core.plan import plan_scene
+    from comm_planner.io.bagio import load_record
+    from comm_planner.nodes import convert
+    from comm_planner.nodes.runner import ProcessGroup
+
+    bag = smallest_bag()
+    weights = write_weights(tmp_path / 'weights.yaml', bag)
+    frames = scene_state_msgs(bag)
+    record = load_record(bag)
+
+    probe = Probe(ros_env.domain_id)
+    states = probe.collect('scene_state', SceneState)
+    beliefs = probe.collect('beliefs', Beliefs)
+    decisions = probe.collect('decision', Decision)
+    planes = probe.collect('comm_planes', CommPlanes)
+    lines: list[str] = []
+    group = ProcessGroup(lambda name, line: lines.append(f'[{name}] {line}'))
+    common = {'use_sim_time': True, 'weights_path': str(weights), 'max_input_age_s': 30.0}
+    try:
+        start_nodes(group, ['belief_updater', 'planner', 'comm_monitor'], {
+            'belief_updater': common,
+            'planner': {**common, 'beliefs_wait_s': 5.0},
+            'comm_monitor': {'use_sim_time': True}})
+        # discovery: every node's subscriptions and publishers are matched with the probe's
+        n = probe.node
+        probe.spin_until(lambda: n.count_subscribers('scene_state') >= 3
+                         and n.count_subscribers('decision') >= 2
+                         and n.count_publishers('comm_planes') >= 1
+                         and n.count_publishers('beliefs') >= 1, 90.0, 'node discovery')
+        start_nodes(group, ['perception_replay'], {'perception_replay': {
+            'bag': str(bag), 'as_fast_as_planner': True, 'planner_timeout_s': 20.0,
+            'wait_for_subscribers': 3}})
+        probe.spin_until(lambda: len(planes) >= len(frames), 600.0,
+                         f'plane values for all {len(frames)} frames')
+        probe.spin_until(lambda: not group.alive('perception_replay'), 30.0,
+                         'perception_replay to end at the end of the bag')
+        assert group.returncode('perception_replay') == 0
+        for name in ('belief_updater', 'planner', 'comm_monitor'):
+            assert group.alive(name), f'{name} died: {group.children[name].lines[-5:]}'
+    finally:
+        codes = group.stop()
+        probe.close()
+    assert all(c == 0 for c in codes.values()), (codes, lines[-30:])
+
+    # every frame went through the whole pipeline, in order, with valid plans
+    stamps = [t for t, _ in frames]
+    assert [stamp_ns(m.header.stamp) for m in states] == stamps
+    assert [stamp_ns(m.header.stamp) for m in decisions] == stamps
+    bad = [(d.pair_id, d.status) for d in decisions if not d.valid]
+    assert not bad, bad
+    by_stamp = {stamp_ns(c.header.stamp): c for c in planes}
+    assert set(by_stamp) == set(stamps)
+
+    # beliefs: probability vectors; prejudice = KL(theta_thwf posterior || prior) >= 0;
+    # after the first 3 s the observed motion moves the posteriors off the priors
+    moved = 0
+    for b in beliefs:
+        assert b.valid, b.status
+        for bel in (b.theta_md, b.theta_thwf):
+            for p in (bel.prior, bel.posterior):
+                assert abs(sum(p) - 1.0) < 1e-9 and min(p) >= 0.0
+        assert b.prejudice_nats >= 0.0
+        assert b.prejudice_nats == pytest.approx(b.theta_thwf.kl_nats, abs=1e-12)
+        moved += max(np.abs(np.subtract(bel.posterior, bel.prior)).max()
+                     for bel in (b.theta_md, b.theta_thwf)) > 1e-6
+    assert moved >= len(beliefs) - 31, (moved, len(beliefs))
+
+    # the equality with the offline core, for every scene of the pair
+    model = convert.load_model(weights)
+    msg_at = {t: m for t, m in frames}
+    for s in record.scenes:
+        t = int(s['start_stamp_ns'])
+        scene, reason = convert.scene_from_msg(msg_at[t], model)
+        assert not reason, reason
+        offline = plan_scene(scene, model.weights, model.core, model.scales).planes
+        online = by_stamp[t]
+        assert online.valid and online.pair_id == record.pair_id
+        for name in PLANE_FIELDS:
+            want, got = getattr(offline, name), getattr(online, name)
+            assert math.isfinite(got)
+            assert abs(got - want) <= 1e-9, (s['index'], name, got, want)
+    # the monitor printed one compact line per cycle
+    assert sum(1 for line in lines if line.startswith('[comm_monitor] PI ')) == len(frames)
