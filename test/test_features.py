@@ -289,6 +289,19 @@ def test_vectorised_features_equal_the_naive_oracle(sc):
                                    err_msg=name)
 
 
+def test_a_leader_that_changes_mid_horizon_equals_the_oracle():
+    # FV2 is replaced at t = 1.5 s by a longer vehicle further ahead (a new leader id)
+    lt = lead(25.0, 18.0, Y_C)
+    lt[15:] = lead(40.0, 22.0, Y_C, 12.0)[15:]
+    sc = make_scene(obj=VehicleState(x_m=-12.0, y_m=Y_C, vx_mps=21.0), lead_target=lt,
+                    lead_origin=lead(35.0, 16.0, Y_O))
+    fc = FeatureConfig()
+    sf, ref = compute_features(sc, SMALL, fc), oracle_features(sc, SMALL, fc)
+    for name, expect in ref.items():
+        np.testing.assert_allclose(getattr(sf, name), expect, rtol=1e-10, atol=1e-10,
+                                   err_msg=name)
+
+
 @settings(max_examples=25, deadline=None)
 @given(sc=scenes())
 def test_conditions_are_bounded(sc):

@@ -246,7 +246,7 @@ def _leader(arr: np.ndarray | None, fc: FeatureConfig) -> _Agent | None:
     if arr is None:
         return None
     a = np.asarray(arr, dtype=np.float64)
-    return _Agent(a[:, 0], a[:, 1], a[:, 2], float(a[0, 3]), fc.leader_width_m)
+    return _Agent(a[:, 0], a[:, 1], a[:, 2], a[:, 3], fc.leader_width_m)   # length per sample
 
 
 def _extrapolate(lead: _Agent | None, tau: np.ndarray) -> _Agent | None:
@@ -254,7 +254,7 @@ def _extrapolate(lead: _Agent | None, tau: np.ndarray) -> _Agent | None:
     if lead is None:
         return None
     return _Agent(lead.x[-1] + lead.v[-1] * tau, np.full_like(tau, lead.y[-1]),
-                  np.full_like(tau, lead.v[-1]), lead.length, lead.width)
+                  np.full_like(tau, lead.v[-1]), float(np.asarray(lead.length)[-1]), lead.width)
 
 
 # ---------------------------------------------------------------------------------------------
