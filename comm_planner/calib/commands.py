@@ -44,6 +44,8 @@ def register(subparsers: Any) -> None:
     _common(p)
     p.add_argument('--init', type=Path, default=None,
                    help='weights file to start from (default: the core default weights)')
+    p.add_argument('--description', default=None,
+                   help="text for the weights file's description (default: generated)")
     p.set_defaults(func=cmd_calibrate)
 
     p = subparsers.add_parser(
@@ -197,8 +199,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         log={'stages': [lg.summary(every=10) for lg in logs], 'mirl_train_ll': mirl_ll,
              'train_ll': fit.train_ll, 'evaluation': summ,
              'seconds': round(time.perf_counter() - t0, 2)},
-        description=f'{args.model} calibrated on {len(split)} pair(s) ({", ".join(sorted(split))})'
-                    f' with prior {prior}: see provenance and log.')
+        description=args.description or
+        f'{args.model} calibrated on {len(split)} pair(s) ({", ".join(sorted(split))}) with prior '
+        f'{prior}: see provenance and log.')
     save_weights(wf, args.out)
     print(f'wrote {args.out} ({args.model}, {len(prep.train)} train scenes, train '
           f'log-likelihood {fit.train_ll:.4f})')
@@ -214,7 +217,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     init: dict[str, Any] = {}
     game: dict[str, Any] = {}
     if args.weights is not None:
-        wf = load_weights(args.weights)
+        # with --fixed the file's model is what is evaluated: it must be one of --models
+        # (as start weights any model will do; the default weights go with every variant)
+        wf = load_weights(args.weights,
+                          models=tuple(args.models) + ('default',) if args.fixed else None)
         init = {'theta_e': wf.theta_e_array.tolist(), 'theta_o': wf.theta_o_array.tolist(),
                 'theta_sc': wf.theta_sc_array.tolist(), 'scales': wf.scales_array.tolist()}
         if args.fixed:

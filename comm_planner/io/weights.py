@@ -312,6 +312,7 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)       # mkstemp makes 0600; weights and results are shared files
         os.replace(tmp, p)
     except BaseException:
         try:
