@@ -65,8 +65,7 @@ def _convert(inputs, out: Path, seed: int = 0) -> list[bagio.PairRecord]:
     bagio.check_out_dir(out)
     records = []
     for pd in conv.pairs:
-        bagio.write_pair_bag(pd, out, seed)
-        records.append(bagio.load_record(out / pd.spec.pair_id))
+        records.append(bagio.write_pair_bag(pd, out, seed))
     bagio.write_index(out, records, conv.rejects.as_dict(), conv.rows_read,
                       [str(i) for i in inputs], seed)
     return conv

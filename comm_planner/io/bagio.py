@@ -32,8 +32,17 @@ INDEX_FORMAT = 'comm_planner.bag_index/1'
 RECORD_NAME = 'pair.yaml'
 INDEX_NAME = 'index.yaml'
 FRAME_ID = 'road'
-MSG_TO_ROLE = {'ego': 'ego', 'object': 'object', 'lead_target': 'lead_target',
-               'lead_origin': 'lead_origin'}
+# libyaml when present (same bytes as the pure-Python dumper, ~10x faster)
+_Dumper = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+_Loader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
+def dump_yaml(data: Any) -> str:
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, allow_unicode=True, width=99)
+
+
+def load_yaml_text(text: str) -> Any:
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a safe loader
 
 
 @dataclass
@@ -171,8 +180,10 @@ def check_out_dir(out_dir: Path) -> None:
         raise BagError(f'{out_dir}: output folder is not writable; choose another --out.')
 
 
-def write_pair_bag(pd: PairData, out_dir: Path, seed: int, force: bool = False) -> Path:
-    """Write `<out_dir>/<pair_id>/` atomically; refuse to replace an existing one unless force."""
+def write_pair_bag(pd: PairData, out_dir: Path, seed: int, force: bool = False) -> PairRecord:
+    """Write `<out_dir>/<pair_id>/` atomically; refuse to replace an existing one unless force.
+
+    Returns the PairRecord written to its pair.yaml."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     out_dir = Path(out_dir)
@@ -193,7 +204,7 @@ def write_pair_bag(pd: PairData, out_dir: Path, seed: int, force: bool = False) 
             writer.write(conn, t, store.serialize_cdr(msg, SCENE_STATE))
         writer.close()
         record = make_record(pd, seed)
-        text = yaml.safe_dump(asdict(record), sort_keys=False, allow_unicode=True, width=99)
+        text = dump_yaml(asdict(record))
         (bag_path / RECORD_NAME).write_text(text, encoding='utf-8')
         if final.exists():
             old = out_dir / f'.replaced-{pd.spec.pair_id}'
@@ -210,7 +221,7 @@ def write_pair_bag(pd: PairData, out_dir: Path, seed: int, force: bool = False) 
     finally:
         if stage.exists():
             shutil.rmtree(stage, ignore_errors=True)
-    return final
+    return record
 
 
 def write_index(out_dir: Path, records: list[PairRecord], rejects: dict[str, int],
@@ -228,7 +239,7 @@ def write_index(out_dir: Path, records: list[PairRecord], rejects: dict[str, int
         'rejects': dict(rejects),
     }
     tmp = out_dir / f'.partial-{INDEX_NAME}'
-    tmp.write_text(yaml.safe_dump(data, sort_keys=False, width=99), encoding='utf-8')
+    tmp.write_text(dump_yaml(data), encoding='utf-8')
     tmp.replace(out_dir / INDEX_NAME)
     return out_dir / INDEX_NAME
 
@@ -259,7 +270,7 @@ def load_record(bag_dir: Path) -> PairRecord:
         raise BagError(f'{bag_dir}: no {RECORD_NAME}; this is not a comm_planner pair bag (or '
                        'it was not completely written). Convert it again.')
     try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+        data = load_yaml_text(path.read_text(encoding='utf-8'))
     except yaml.YAMLError as exc:
         raise BagError(f'{path}: not valid YAML ({exc}).') from exc
     return PairRecord.from_dict(data, str(path))

@@ -75,8 +75,7 @@ def run_convert(args: argparse.Namespace) -> int:
                        'overwriting (use --force to replace them).')
     records = []
     for i, pd in enumerate(pairs, 1):
-        bagio.write_pair_bag(pd, args.out, args.seed, force=args.force)
-        records.append(bagio.load_record(args.out / pd.spec.pair_id))
+        records.append(bagio.write_pair_bag(pd, args.out, args.seed, force=args.force))
         if len(pairs) >= 20 and i % 10 == 0:
             log.info('%d / %d pair bags written', i, len(pairs))
     bagio.write_index(args.out, records, conv.rejects.as_dict(), conv.rows_read,
@@ -98,7 +97,7 @@ def run_bag_info(args: argparse.Namespace) -> int:
     rows = []
     for bag in bags:
         rec = bagio.load_record(bag)
-        meta = yaml.safe_load((bag / 'metadata.yaml').read_text(encoding='utf-8'))
+        meta = bagio.load_yaml_text((bag / 'metadata.yaml').read_text(encoding='utf-8'))
         info = meta.get('rosbag2_bagfile_information', {})
         topics = {t['topic_metadata']['name']: t['message_count']
                   for t in info.get('topics_with_message_count', [])}

@@ -163,6 +163,17 @@ class TrackIndex:
         self.rejects = rejects
         self.groups = _group_index(tracks)
         self._smooth: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        c = tracks.cols
+        self._by_time = np.lexsort((c['frame'], c['period']))   # rows by (period, frame)
+        self._time_key = (c['period'][self._by_time].astype(np.int64) * (1 << 40)
+                          + c['frame'][self._by_time])
+
+    def rows_between(self, period: int, lo: int, hi: int) -> np.ndarray:
+        """Row indices of every vehicle of `period` with lo <= frame <= hi."""
+        base = int(period) * (1 << 40)
+        a = int(np.searchsorted(self._time_key, base + lo, side='left'))
+        b = int(np.searchsorted(self._time_key, base + hi, side='right'))
+        return self._by_time[a:b]
 
     def rows(self, period: int, vid: int) -> np.ndarray | None:
         return self.groups.get((period, vid))
@@ -280,8 +291,7 @@ def build_pair(spec: PairSpec, index: TrackIndex, seed: int, rejects: Rejects,
         return None
     # further vehicles near the ego, per frame (all rows of the period at the window's frames)
     role_ids = {spec.ego_id, spec.object_id, spec.lead_target_id, spec.lead_origin_id}
-    in_period = np.flatnonzero((c['period'] == pcode) & (c['frame'] >= frames[0])
-                               & (c['frame'] <= frames[-1]))
+    in_period = index.rows_between(pcode, int(frames[0]), int(frames[-1]))
     cand = in_period[~np.isin(c['vid'][in_period], list(role_ids))]
     kpos = np.searchsorted(frames, c['frame'][cand])
     kpos_c = np.minimum(kpos, len(frames) - 1)
@@ -542,15 +552,20 @@ def read_official(paths: list[Path], location: str, rejects: Rejects,
     periods = scan.periods
     n_rows = len(scan)
     del scan
-    buf = ngsim._ColumnBuffer()
+    parts = []
     for fcode, path in enumerate(paths):
-        for lineno, v in ngsim.collect_official(path, location, wanted):
-            v['period'] = code_of[v.pop('offset_ms')]
-            v['line'] = lineno
-            v['file'] = fcode
-            assumed = v.pop('size_assumed')
-            buf.append(v, assumed)
-    cols, assumed = buf.finish()
+        for cols in ngsim.collect_official(path, location, wanted):
+            cols['period'] = np.array([code_of[o] for o in cols.pop('offset_ms').tolist()],
+                                      np.int32)
+            cols['file'] = np.full(len(cols['vid']), fcode, np.int32)
+            parts.append(cols)
+    if parts:
+        cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    else:
+        cols = {k: np.zeros(0, dt) for k, dt in ngsim.TRACK_DTYPES.items()}
+        cols['size_assumed'] = np.zeros(0, bool)
+    assumed = cols.pop('size_assumed')
+    cols = {k: cols[k].astype(dt) for k, dt in ngsim.TRACK_DTYPES.items()}
     full = Tracks(location, periods, files, cols, assumed)
     return ngsim.dedupe(full, Rejects(), ', '.join(files)), specs, ends, n_rows
 

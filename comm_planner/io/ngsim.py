@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import gzip
 import io
+import itertools
 import math
 import re
 from collections import Counter
@@ -446,13 +447,64 @@ def sniff_official(path: Path, first_line: str) -> OfficialFormat:
                          + ', '.join(OFFICIAL_18) + '.')
 
 
-def iter_official_cells(path: Path, location: str, rejects: Rejects,
-                        progress: Callable[[int], None] | None = None
-                        ) -> Iterator[tuple[int, list[str], OfficialFormat]]:
-    """Stream the rows of `location` of one official NGSIM file as (line number, cells, format).
+CHUNK_LINES = 50_000
+
+
+@dataclass
+class Chunk:
+    """Rows of one location from a block of lines: line numbers (n,) and cell lists (n)."""
+
+    lines: np.ndarray
+    cells: list[list[str]]
+    fmt: OfficialFormat
+    _by_column: list[tuple[str, ...]] | None = None
+
+    def text_column(self, j: int) -> tuple[str, ...]:
+        if self._by_column is None:
+            self._by_column = list(zip(*self.cells))
+        return self._by_column[j]
+
+    def __len__(self) -> int:
+        return len(self.cells)
+
+    def column(self, path: Path, canon: str, select: np.ndarray | None = None) -> np.ndarray:
+        """One column as float64 (NaN for empty optional cells), validated.
+
+        Vectorised through numpy; on any failure the cells are re-checked one by one, which
+        raises InputDataError naming file, line and column.
+        """
+        j = self.fmt.colmap[canon]
+        kind = FIELDS[canon][0]
+        col = self.text_column(j)
+        text = col if select is None else [col[i] for i in select]
+        try:
+            if kind in ('fo', 'io'):
+                text = [t if t.strip() else 'nan' for t in text]
+            arr = np.array(text, dtype=np.float64)
+            bad = ~np.isfinite(arr)
+            if kind in ('fo', 'io'):
+                bad &= ~np.isnan(arr)
+            if kind in ('i', 'io'):
+                bad |= np.isfinite(arr) & (arr != np.round(arr))
+            if bad.any():
+                raise ValueError
+        except ValueError:
+            lines = self.lines if select is None else self.lines[select]
+            names = _names(self.fmt)
+            for ln, t in zip(lines, col if select is None else [col[i] for i in select]):
+                _cell(path, int(ln), names[j], j + 1, t, kind)
+            raise AssertionError('unreachable: a cell failed in bulk but not alone') from None
+        if kind == 'io':
+            arr = np.where(np.isnan(arr), 0.0, arr)
+        return arr
+
+
+def iter_official_chunks(path: Path, location: str, rejects: Rejects,
+                         progress: Callable[[int], None] | None = None) -> Iterator[Chunk]:
+    """Stream the rows of `location` of one official NGSIM file in blocks of CHUNK_LINES lines.
 
     Rows of other locations are counted (not yielded); a row with the wrong number of cells is
-    an InputDataError (a short last line: truncated file). Memory: one line at a time.
+    an InputDataError (a short last line: truncated file). Memory: one block at a time.
     """
     path = Path(path)
     if location not in LOCATIONS:
@@ -465,39 +517,65 @@ def iter_official_cells(path: Path, location: str, rejects: Rejects,
         except StopIteration:
             raise InputDataError(f'{path}: empty file.') from None
         fmt = sniff_official(path, first)
-        start = 2 if fmt.header else 1
+        lineno = 2 if fmt.header else 1
         body = lines if fmt.header else _chain_first(first, lines)
         loc_j = fmt.colmap.get('location')
         seen_locations: Counter[str] = Counter()
         n_yield = 0
-        delim = fmt.delimiter
-        width = fmt.width
-        for lineno, raw in enumerate(body, start):
+        delim, width = fmt.delimiter, fmt.width
+        done = False
+        while not done:
+            block = list(itertools.islice(body, CHUNK_LINES))
+            done = len(block) < CHUNK_LINES
+            if not block:
+                break
+            linenos = np.arange(lineno, lineno + len(block))
+            lineno += len(block)
             if delim:
-                cells = raw.rstrip('\r\n').split(delim)
-                if '"' in raw:
-                    cells = next(csv.reader([raw]))
+                if any('"' in ln for ln in block):
+                    cells = list(csv.reader(block))
+                else:
+                    cells = [ln.rstrip('\r\n').split(delim) for ln in block]
             else:
-                cells = raw.split()
-            if len(cells) != width:
-                if not cells or cells == ['']:
-                    continue
-                _check_width(path, lineno, cells, width, not raw.endswith('\n'))
+                cells = [ln.split() for ln in block]
+            lens = np.fromiter(map(len, cells), dtype=np.int64, count=len(cells))
+            if (lens != width).any():
+                keep = np.ones(len(cells), bool)
+                for i in np.flatnonzero(lens != width):
+                    if not cells[i] or cells[i] == ['']:
+                        keep[i] = False
+                        continue
+                    last = done and i == len(block) - 1 and not block[i].endswith('\n')
+                    _check_width(path, int(linenos[i]), cells[i], width, last)
+                cells = [c for c, k in zip(cells, keep) if k]
+                linenos = linenos[keep]
             if loc_j is not None:
-                loc = cells[loc_j].strip().lower()
-                if loc != location:
-                    seen_locations[loc] += 1
-                    continue
-            n_yield += 1
-            if progress is not None and lineno % 500_000 == 0:
-                progress(lineno)
-            yield lineno, cells, fmt
+                locs = [c[loc_j].strip().lower() for c in cells]
+                mine = np.fromiter((x == location for x in locs), dtype=bool, count=len(locs))
+                if not mine.all():
+                    seen_locations.update(x for x, m in zip(locs, mine) if not m)
+                    cells = [c for c, m in zip(cells, mine) if m]
+                    linenos = linenos[mine]
+            if cells:
+                n_yield += len(cells)
+                yield Chunk(linenos, cells, fmt)
+            if progress is not None and (lineno - 1) // 1_000_000 != \
+                    (lineno - 1 - len(block)) // 1_000_000:
+                progress(lineno - 1)
         for loc, n in sorted(seen_locations.items()):
             rejects.add(f'skipped row: location {loc} (not {location})', n, str(path))
         if n_yield == 0:
             have = ', '.join(sorted(seen_locations)) or 'none'
             raise InputDataError(f'{path}: no rows for location {location!r} (locations in the '
                                  f'file: {have}); pass --location.')
+
+
+def iter_official_cells(path: Path, location: str, rejects: Rejects
+                        ) -> Iterator[tuple[int, list[str], OfficialFormat]]:
+    """Row by row view of iter_official_chunks: (line number, cells, format)."""
+    for chunk in iter_official_chunks(path, location, rejects):
+        for ln, cells in zip(chunk.lines, chunk.cells):
+            yield int(ln), cells, chunk.fmt
 
 
 def _names(fmt: OfficialFormat) -> list[str]:
@@ -523,6 +601,25 @@ def parse_official_row(path: Path, lineno: int, cells: list[str], fmt: OfficialF
     return v
 
 
+def chunk_to_track_columns(path: Path, chunk: Chunk, select: np.ndarray | None = None
+                           ) -> dict[str, np.ndarray]:
+    """Every required column of (selected rows of) a chunk, validated, SI, TRACK_DTYPES names;
+    plus 'offset_ms', 'line' and 'size_assumed'. Sentinel time headways become +inf."""
+    out: dict[str, np.ndarray] = {}
+    for canon, tcol in _CANON_TO_TRACK.items():
+        arr = chunk.column(path, canon, select)
+        if FIELDS[canon][1]:
+            arr = arr * FT_M
+        out[tcol] = arr.astype(TRACK_DTYPES[tcol]) if TRACK_DTYPES[tcol] is not np.float64 \
+            else arr
+    out['size_assumed'] = ~((out['length_m'] > 0) & (out['width_m'] > 0))
+    out['time_headway_s'] = np.where(out['time_headway_s'] == TIME_HEADWAY_SENTINEL_S,
+                                     np.inf, out['time_headway_s'])
+    out['offset_ms'] = out['t_ms'] - 100 * out['frame']
+    out['line'] = chunk.lines if select is None else chunk.lines[select]
+    return out
+
+
 # pass-1 columns of the official scan (compact: about 30 bytes a row)
 SCAN_DTYPES = {'offset_ms': np.int64, 'vid': np.int32, 'frame': np.int32, 'lane': np.int8,
                'preceding': np.int32, 'following': np.int32, 'x_m': np.float32,
@@ -534,78 +631,38 @@ def scan_official(path: Path, location: str, rejects: Rejects,
     """Pass 1 over an official file: validate every required cell, keep compact columns.
 
     Returns SCAN_DTYPES columns for every row of `location` (feet -> m for x_m = Local_Y).
-    Counts 9999.99 time-headway sentinels. Memory: about 30 bytes a row, in numpy chunks.
+    Counts 9999.99 time-headway sentinels. Memory: about 30 bytes a row plus one block.
     """
     path = Path(path)
-    chunks: list[dict[str, np.ndarray]] = []
-    buf: dict[str, list] = {k: [] for k in SCAN_DTYPES}
-    prepared = False
+    parts: list[dict[str, np.ndarray]] = []
     n_sentinel = 0
     first_sentinel = ''
-
-    def flush() -> None:
-        if buf['vid']:
-            chunks.append({k: np.asarray(buf[k], dtype=SCAN_DTYPES[k]) for k in SCAN_DTYPES})
-            for k in buf:
-                buf[k].clear()
-
-    for lineno, cells, fmt in iter_official_cells(path, location, rejects, progress):
-        if not prepared:
-            cm = fmt.colmap
-            names = _names(fmt)
-            req = [(cm[c], FIELDS[c][0]) for c in REQUIRED]
-            j_vid, j_fr, j_t, j_y, j_lane, j_pre, j_fol, j_th = (
-                cm[c] for c in ('vehicle_id', 'frame_id', 'global_time', 'local_y', 'lane_id',
-                                'preceding', 'following', 'time_headway'))
-            prepared = True
-        try:
-            for j, kind in req:   # validate every required cell (fast path)
-                x = float(cells[j])
-                if x != x or x in (math.inf, -math.inf) or (kind == 'i' and x != int(x)):
-                    raise ValueError
-            vid = int(cells[j_vid])
-            frame = int(cells[j_fr])
-            t = int(cells[j_t])
-        except ValueError:
-            for j, kind in req:   # slow path: the exact message (file, line, column)
-                _cell(path, lineno, names[j], j + 1, cells[j], kind)
-            vid, frame, t = (int(float(cells[j])) for j in (j_vid, j_fr, j_t))
-        if float(cells[j_th]) == TIME_HEADWAY_SENTINEL_S:
-            n_sentinel += 1
-            first_sentinel = first_sentinel or f'{path}:{lineno}'
-        buf['offset_ms'].append(t - 100 * frame)
-        buf['vid'].append(vid)
-        buf['frame'].append(frame)
-        buf['lane'].append(int(float(cells[j_lane])))
-        buf['preceding'].append(int(float(cells[j_pre])))
-        buf['following'].append(int(float(cells[j_fol])))
-        buf['x_m'].append(float(cells[j_y]) * FT_M)
-        buf['line'].append(lineno)
-        if len(buf['vid']) >= 100_000:
-            flush()
-    flush()
+    for chunk in iter_official_chunks(path, location, rejects, progress):
+        full = chunk_to_track_columns(path, chunk)
+        sent = np.isinf(full['time_headway_s'])
+        if sent.any():
+            n_sentinel += int(sent.sum())
+            first_sentinel = first_sentinel or f'{path}:{int(chunk.lines[np.argmax(sent)])}'
+        parts.append({k: full[k].astype(dt) for k, dt in SCAN_DTYPES.items()})
     rejects.add('repaired: time_headway 9999.99 sentinel -> inf', n_sentinel, first_sentinel)
-    return {k: np.concatenate([c[k] for c in chunks]) for k in SCAN_DTYPES}
+    return {k: np.concatenate([c[k] for c in parts]) for k in SCAN_DTYPES}
 
 
 def collect_official(path: Path, location: str, wanted: dict[tuple[int, int], tuple[int, int]]
-                     ) -> Iterator[tuple[int, dict]]:
-    """Pass 2: the full rows of (offset_ms, vid) within the wanted frame range [lo, hi]."""
+                     ) -> Iterator[dict[str, np.ndarray]]:
+    """Pass 2: full columns (chunk_to_track_columns) of the rows of (offset_ms, vid) whose
+    frame is in the wanted range [lo, hi]."""
     sink = Rejects()   # pass 1 counted everything already
-    for lineno, cells, fmt in iter_official_cells(path, location, sink):
-        cm = fmt.colmap
-        try:
-            vid = int(cells[cm['vehicle_id']])
-            frame = int(cells[cm['frame_id']])
-            off = int(cells[cm['global_time']]) - 100 * frame
-        except ValueError:
-            vid = int(float(cells[cm['vehicle_id']]))
-            frame = int(float(cells[cm['frame_id']]))
-            off = int(float(cells[cm['global_time']])) - 100 * frame
-        rng = wanted.get((off, vid))
-        if rng is None or not rng[0] <= frame <= rng[1]:
-            continue
-        yield lineno, parse_official_row(path, lineno, cells, fmt)
+    for chunk in iter_official_chunks(path, location, sink):
+        vid = chunk.column(path, 'vehicle_id').astype(np.int64)
+        frame = chunk.column(path, 'frame_id').astype(np.int64)
+        off = chunk.column(path, 'global_time').astype(np.int64) - 100 * frame
+        sel = np.fromiter(
+            ((r := wanted.get((o, v))) is not None and r[0] <= f <= r[1]
+             for o, v, f in zip(off.tolist(), vid.tolist(), frame.tolist())),
+            dtype=bool, count=len(vid))
+        if sel.any():
+            yield chunk_to_track_columns(path, chunk, np.flatnonzero(sel))
 
 
 def _chain_first(first: str, rest: Iterator[str]) -> Iterator[str]:
