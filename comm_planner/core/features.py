@@ -162,7 +162,7 @@ class _Agent(NamedTuple):
     """Broadcastable arrays of one vehicle (or a set of candidates)."""
 
     x: np.ndarray
-    y: np.ndarray
+    y: float | np.ndarray           # only used for collisions
     v: np.ndarray
     length: float | np.ndarray
     width: float | np.ndarray
@@ -253,7 +253,7 @@ def _extrapolate(lead: _Agent | None, tau: np.ndarray) -> _Agent | None:
     """Constant-speed continuation of a leader from its last sample, tau = 0 .. T."""
     if lead is None:
         return None
-    return _Agent(lead.x[-1] + lead.v[-1] * tau, np.full_like(tau, lead.y[-1]),
+    return _Agent(lead.x[-1] + lead.v[-1] * tau, np.full_like(tau, np.asarray(lead.y)[-1]),
                   np.full_like(tau, lead.v[-1]), float(np.asarray(lead.length)[-1]), lead.width)
 
 
@@ -355,8 +355,8 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
         risk_r_lt = np.exp(-np.minimum(thw_r_lt, cap))[:, None]
         front_lt_T, rear_lt_T = thw_f_lt[:, None, :, -1], thw_r_lt[:, None, :, -1]
     else:
-        risk_f_lt = risk_r_lt = ecap
-        front_lt_T = rear_lt_T = np.inf
+        risk_f_lt = risk_r_lt = np.full((1, 1, 1, 1), ecap)
+        front_lt_T = rear_lt_T = np.full((1, 1, 1), np.inf)
     x_oT, v_oT = ov.x[0, :, -1], ov.v[0, :, -1]
     x_o = (x_oT[:, None] + v_oT[:, None] * tau)[None, :, None, :]             # (1, nO, 1, n_t)
     inv_v_o = (1.0 / np.maximum(v_oT, floor))[None, :, None, None]
