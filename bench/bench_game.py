@@ -23,6 +23,7 @@ import os
 import pstats
 import resource
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -61,13 +62,35 @@ def timed(fn, repeat: int) -> list[float]:
     return out
 
 
+def memory_probe(bag_dir: Path) -> int:
+    """One fresh process, one scene planned 20 times: peak RSS growth of the planning cycle."""
+    torch.set_num_threads(1)
+    cfg = load_core_config()
+    w = default_weights()
+    pair = load_pair(bag_dir)
+    scene = pair.scene(pair.n_scenes // 2)
+    scales = feature_scales([compute_features(scene, cfg.lattice, cfg.features)])
+    before = rss_mib()
+    for _ in range(20):
+        prep = prepare_scene(scene, cfg, scales)
+        plan_prepared(prep, w, cfg.game, observed_obj=prep.features.human_obj)
+    after = rss_mib()
+    print(f'one planning cycle at a time (fresh process, 20 cycles): max RSS {after:.0f} MiB, '
+          f'of which {after - before:.1f} MiB above the loaded process ({before:.0f} MiB: '
+          'python, torch, numpy, one pair)')
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--bags', type=Path, default=REPO / 'bags')
     ap.add_argument('--scenes-per-pair', type=int, default=0, help='0 = all scenes')
     ap.add_argument('--repeat', type=int, default=5, help='game timings per scene')
     ap.add_argument('--oracle-scenes', type=int, default=3)
+    ap.add_argument('--memory-probe', type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.memory_probe is not None:
+        return memory_probe(args.memory_probe)
 
     torch.set_num_threads(1)
     cfg: CoreConfig = load_core_config()
@@ -166,14 +189,19 @@ def main(argv: list[str] | None = None) -> int:
           f'speed-up x{o_med / v_med:.0f}')
 
     print(f'load average now {os.getloadavg()[0]:.1f}')
-    print(f'\npeak memory (max RSS): {rss_mib():.0f} MiB for the whole process '
-          f'(after loading bags and features: {rss0:.0f} MiB; growth during the timed cycles '
-          f'and game loops: {rss1 - rss0:.1f} MiB)')
+    probe = subprocess.run([sys.executable, __file__, '--memory-probe', str(bag_dirs[0])],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    print(f'\npeak memory: {probe}')
     t = preps[0].tensors
-    nbytes = sum(getattr(t, f).numel() * 8 for f in ('f_e0', 'f_e', 'f_o', 'neg_thw_lead',
-                                                      'neg_thw_delta', 'next_front', 'next_rear',
-                                                      'next_md', 'c_ex', 'c_li'))
-    print(f'  cached SceneTensors of one scene: {nbytes / 2**20:.2f} MiB')
+    n_t = sum(getattr(t, f).numel() * 8 for f in ('f_e0', 'f_e', 'f_o', 'neg_thw_lead',
+                                                   'neg_thw_delta', 'next_front', 'next_rear',
+                                                   'next_md', 'c_ex', 'c_li'))
+    f = preps[0].features
+    n_f = sum(v.nbytes for v in vars(f).values() if isinstance(v, np.ndarray)) + sum(
+        v.nbytes for tr in (f.ego, f.obj) for v in vars(tr).values() if isinstance(v, np.ndarray))
+    print(f'  cache per scene: SceneFeatures {n_f / 2**20:.2f} MiB + SceneTensors '
+          f'{n_t / 2**20:.2f} MiB; this process (all {len(preps)} scenes cached): max RSS '
+          f'{rss_mib():.0f} MiB ({rss0:.0f} MiB before the timed loops, +{rss1 - rss0:.0f} MiB)')
 
     # ---- profile ------------------------------------------------------------------------------
     p0 = preps[len(preps) // 2]
