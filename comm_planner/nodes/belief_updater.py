@@ -91,7 +91,7 @@ class BeliefUpdater(Node):
         if not reason:
             reason = convert.check_state(msg)
         if reason:
-            self.throttle.warn(reason.split(':')[0], f'{msg.pair_id} frame {msg.frame}: {reason}')
+            self.throttle.warn(None, f'{msg.pair_id}: {reason}')
             self.publish(msg, None, reason)
             return
         if last is not None and (last.pair_id != msg.pair_id
@@ -162,7 +162,7 @@ class BeliefUpdater(Node):
         b.prejudice_nats = float(out['prejudice'])
         self.pub.publish(b)
         if reason:
-            self.status.set(WARN, f'invalid input: {reason}')
+            self.status.set(WARN, f'invalid input: {reason}', log=False)   # logged throttled
         else:
             self.status.set(OK, b.status, input_age_s=math.nan)
 

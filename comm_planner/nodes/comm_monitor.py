@@ -158,7 +158,8 @@ class CommMonitor(Node):
             self.valid += 1
             self.status.set(OK, 'publishing plane values')
         else:
-            self.status.set(WARN, f'no plane values: {why}')
+            self.throttle.warn(None, f'no plane values: {why}')
+            self.status.set(WARN, f'no plane values: {why}', log=False)
         if self.p['print']:
             print(self.line(d, c, b, why), flush=True)
 

@@ -75,19 +75,23 @@ class StatusReporter:
         self._age_fn = fn
 
     def set(self, level: int, message: str, plan_published: bool = False,
-            input_age_s: float = math.nan) -> None:
+            input_age_s: float = math.nan, log: bool = True) -> None:
+        """Set the state; publish (and log, unless log=False: the caller logs throttled) when
+        it changed."""
         changed = (level, message) != (self.level, self.message)
         self.level, self.message = level, message
         self.plan_published = plan_published
         self.input_age_s = input_age_s
-        if changed:
-            log = self.node.get_logger()
+        if changed and not log:
+            self.publish()
+        elif changed:
+            logger = self.node.get_logger()
             if level == OK:   # one call per severity: rclpy keys log calls by call site
-                log.info(f'status: {message}')
+                logger.info(f'status: {message}')
             elif level == WARN:
-                log.warning(f'status: {message}')
+                logger.warning(f'status: {message}')
             else:
-                log.error(f'status: {message}')
+                logger.error(f'status: {message}')
             self.publish()
 
     def publish(self) -> None:

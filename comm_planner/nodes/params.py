@@ -14,6 +14,7 @@ reason is logged at most once per period, so a bad stream cannot flood the log).
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -156,7 +157,11 @@ class Throttle:
         self._last: dict[str, float] = {}
         self._suppressed: dict[str, int] = {}
 
-    def warn(self, key: str, text: str) -> None:
+    def warn(self, key: str | None, text: str) -> None:
+        """Log `text` unless `key` was logged within the period. key None: the text with its
+        numbers masked (so '0.41 s old' and '0.52 s old' count as one reason)."""
+        if key is None:
+            key = re.sub(r'[-+]?\d+(\.\d+)?(e[-+]?\d+)?', '#', text)
         now = time.monotonic()
         last = self._last.get(key)
         if last is not None and now - last < self.period_s:

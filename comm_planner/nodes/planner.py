@@ -20,6 +20,7 @@ markers (visualization_msgs/MarkerArray).   Subscribes: scene_state, beliefs.
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -47,7 +48,7 @@ PARAMS = (
           'use_sim_time or live stamps), or time since receipt only.',
           choices=('clock', 'receipt')),
     Param('require_beliefs', True, 'plan only with fresh beliefs from belief_updater.'),
-    Param('beliefs_wait_s', 0.2, 'how long a new state waits for its first fresh beliefs [s].',
+    Param('beliefs_wait_s', 0.2, 'at start-up, how long a state waits for the first beliefs [s].',
           min=0.0, max=10.0),
     Param('use_belief_priors', True, 'plan with the priors the beliefs carry (recursive belief '
           'mode carries the posterior forward); false = the weights file priors.'),
@@ -125,6 +126,10 @@ class Planner(Node):
             self.refuse(msg, reason)
             return
         scene, reason = convert.scene_from_msg(msg, self.model)
+        if self.state is not None and not self.state.planned:   # never silently dropped
+            self.state.planned = True
+            self.refuse(self.state.msg, 'skipped: a newer scene_state arrived before this one '
+                                        'could be planned (waiting for beliefs, or busy)')
         self.state = Input(msg, scene, reason, time.monotonic())
         if self.p['plan_on_arrival']:
             self.try_plan()
@@ -144,9 +149,10 @@ class Planner(Node):
         if not s.planned:
             self.try_plan(timer=True)
         elif self.input_age_s() > self.p['max_input_age_s']:
-            self.status.set(WARN, f'stale input: newest scene_state is {self.input_age_s():.2f} '
-                                  f's old (> max_input_age_s {self.p["max_input_age_s"]}); '
-                                  'no plan published', plan_published=False)
+            reason = (f'stale input: newest scene_state is {self.input_age_s():.2f} s old (> '
+                      f'max_input_age_s {self.p["max_input_age_s"]}); no plan published')
+            self.throttle.warn('stale input', reason)
+            self.status.set(WARN, reason, plan_published=False, log=False)
 
     def beliefs_problem(self, state_msg: Any) -> str | None:
         """Why the current beliefs cannot be used for this state (None = usable)."""
@@ -178,8 +184,9 @@ class Planner(Node):
                                f'max_input_age_s {self.p["max_input_age_s"]})')
             return
         problem = self.beliefs_problem(s.msg)
-        if problem and time.monotonic() - s.received_s < self.p['beliefs_wait_s']:
-            return   # wait a little for the beliefs of the first states
+        if problem and self.beliefs is None and \
+                time.monotonic() - s.received_s < self.p['beliefs_wait_s']:
+            return   # start-up: wait a little for the first beliefs
         if problem:
             s.planned = True
             self.refuse(s.msg, problem)
@@ -209,12 +216,12 @@ class Planner(Node):
 
     def refuse(self, msg: Any, reason: str) -> None:
         """No plan for this state: Decision(valid=false, status=reason) and the status topic."""
-        self.throttle.warn(reason.split(':')[0], f'no plan for {msg.pair_id} frame {msg.frame}: '
-                                                 f'{reason}')
+        self.throttle.warn(re.sub(r'[-+]?\d+(\.\d+)?', '#', reason),
+                           f'no plan for {msg.pair_id} frame {msg.frame}: {reason}')
         self.pub_decision.publish(convert.refusal_msg(msg, reason, self.model))
         level = ERROR if reason.startswith('planning failed') else WARN
         self.status.set(level, f'no plan published: {reason}', plan_published=False,
-                        input_age_s=self.input_age_s())
+                        input_age_s=self.input_age_s(), log=False)
 
 
 def main(args: list[str] | None = None) -> int:
