@@ -47,5 +47,4 @@ pairs:
   ego_id: 1377
   object_id: 1380
 rejects:
-  'repaired: frame gap (track smoothed in separate segments)': 2
   'repaired: time_headway 9999.99 sentinel -> inf': 9

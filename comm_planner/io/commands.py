@@ -53,20 +53,20 @@ def run_convert(args: argparse.Namespace) -> int:
                              f'{", ".join(LOCATIONS)}.')
     bagio.check_out_dir(args.out)
     t0 = time.perf_counter()
-    conv = extract.convert_inputs(args.inputs, args.location, args.seed, progress=_progress)
-    pairs = conv.pairs
+    plan = extract.plan_inputs(args.inputs, args.location, progress=_progress)
+    jobs = plan.jobs
     if args.pairs:
         wanted = [s.strip() for s in args.pairs.split(',') if s.strip()]
-        have = {p.spec.pair_id for p in pairs}
+        have = {j.spec.pair_id for j in jobs}
         unknown = [w for w in wanted if w not in have]
         if unknown:
             raise InputDataError(f'--pairs: {", ".join(unknown)} not among the converted pairs '
                                  f'({len(have)} pairs: {", ".join(sorted(have)[:8])}, ...).')
-        pairs = [p for p in pairs if p.spec.pair_id in wanted]
-    if not pairs:
-        raise InputDataError('no lane-change pair could be built from the input; see the '
-                             f'rejects: {conv.rejects.as_dict()}.')
-    existing = [p.spec.pair_id for p in pairs if (args.out / p.spec.pair_id).exists()]
+        jobs = [j for j in jobs if j.spec.pair_id in wanted]
+    if not jobs:
+        raise InputDataError('no lane-change pair found in the input; see the rejects: '
+                             f'{plan.rejects.as_dict()}.')
+    existing = [j.spec.pair_id for j in jobs if (args.out / j.spec.pair_id).exists()]
     if (args.out / bagio.INDEX_NAME).exists():
         existing.append(bagio.INDEX_NAME)
     if existing and not args.force:
@@ -74,20 +74,25 @@ def run_convert(args: argparse.Namespace) -> int:
                        f'{" ..." if len(existing) > 5 else ""} exist(s) already, not '
                        'overwriting (use --force to replace them).')
     records = []
-    for i, pd in enumerate(pairs, 1):
-        records.append(bagio.write_pair_bag(pd, args.out, args.seed, force=args.force))
-        if len(pairs) >= 20 and i % 10 == 0:
-            log.info('%d / %d pair bags written', i, len(pairs))
-    bagio.write_index(args.out, records, conv.rejects.as_dict(), conv.rows_read,
+    for i, job in enumerate(jobs, 1):
+        pd = job.build(args.seed, plan.rejects)
+        if pd is not None:
+            records.append(bagio.write_pair_bag(pd, args.out, args.seed, force=args.force))
+        if len(jobs) >= 20 and i % max(10, len(jobs) // 10) == 0:
+            log.info('%d / %d pairs done', i, len(jobs))
+    if not records:
+        raise InputDataError('no pair gave a full 3 s scene; see the rejects: '
+                             f'{plan.rejects.as_dict()}.')
+    bagio.write_index(args.out, records, plan.rejects.as_dict(), plan.rows_read,
                       [str(p) for p in args.inputs], args.seed)
     kinds = Counter(r.kind for r in records)
     n_sc = sum(r.n_scenes for r in records)
     short = sum(r.n_scenes < r.counts['scenes_wanted'] for r in records)
     print(f'{len(records)} pairs ({", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))}), '
           f'{n_sc} scenes ({short} pairs with fewer than 50), '
-          f'{sum(r.counts["messages"] for r in records)} messages, from {conv.rows_read} rows '
+          f'{sum(r.counts["messages"] for r in records)} messages, from {plan.rows_read} rows '
           f'in {time.perf_counter() - t0:.1f} s -> {args.out}')
-    for reason, n in conv.rejects.as_dict().items():
+    for reason, n in plan.rejects.as_dict().items():
         print(f'  {n:8d}  {reason}')
     return 0
 

@@ -572,6 +572,29 @@ def read_official(paths: list[Path], location: str, rejects: Rejects,
 
 # ----------------------------------------------------------------------------- driver
 @dataclass
+class Job:
+    """One pair to build: its spec, the rows it is built from and the observed lane ends."""
+
+    spec: PairSpec
+    index: TrackIndex
+    ends: dict[int, float] | None = None
+
+    def build(self, seed: int, rejects: Rejects) -> PairData | None:
+        return build_pair(self.spec, self.index, seed, rejects, self.ends)
+
+
+@dataclass
+class Plan:
+    """Every pair of the inputs, not yet built (pairs are built and written one at a time, so
+    memory does not grow with the number of pairs)."""
+
+    jobs: list[Job]
+    rejects: Rejects
+    rows_read: int
+    inputs: list[str]
+
+
+@dataclass
 class Conversion:
     pairs: list[PairData]
     rejects: Rejects
@@ -579,11 +602,11 @@ class Conversion:
     inputs: list[str]
 
 
-def convert_inputs(inputs: list[Path], location: str, seed: int, rejects: Rejects | None = None,
-                   progress: Callable[[str, int], None] | None = None) -> Conversion:
-    """Read every input (pair-extract folders and/or official files) and build its pairs."""
+def plan_inputs(inputs: list[Path], location: str, rejects: Rejects | None = None,
+                progress: Callable[[str, int], None] | None = None) -> Plan:
+    """Read every input (pair-extract folders and/or official files) and list its pairs."""
     rejects = rejects or Rejects()
-    pairs: list[PairData] = []
+    jobs: list[Job] = []
     rows = 0
     official = [Path(p) for p in inputs if not ngsim.is_extract_folder(Path(p))]
     for p in official:
@@ -597,22 +620,26 @@ def convert_inputs(inputs: list[Path], location: str, seed: int, rejects: Reject
         rows += len(tracks)
         index = TrackIndex(tracks, rejects)
         files = [str(folder / 'pairs.csv'), tracks.files[0]]
-        for spec in specs_from_extract(ex_pairs, tracks, files, rejects):
-            pd_ = build_pair(spec, index, seed, rejects)
-            if pd_ is not None:
-                pairs.append(pd_)
+        jobs += [Job(spec, index) for spec in specs_from_extract(ex_pairs, tracks, files,
+                                                                 rejects)]
     if official:
         tracks, specs, ends, n_rows = read_official(official, location, rejects, progress)
         rows += n_rows
         index = TrackIndex(tracks, rejects)
-        for spec in specs:
-            pd_ = build_pair(spec, index, seed, rejects,
-                             ends.get(tracks.periods.index(spec.period)))
-            if pd_ is not None:
-                pairs.append(pd_)
-    ids = [p.spec.pair_id for p in pairs]
-    dup = sorted({i for i in ids if ids.count(i) > 1})
+        jobs += [Job(spec, index, ends.get(tracks.periods.index(spec.period)))
+                 for spec in specs]
+    ids = [j.spec.pair_id for j in jobs]
+    seen: set[str] = set()
+    dup = sorted({i for i in ids if i in seen or seen.add(i)})
     if dup:
-        raise InputDataError(f'pair id(s) {", ".join(dup)} come from more than one input; '
+        raise InputDataError(f'pair id(s) {", ".join(dup[:5])} come from more than one input; '
                              'convert those inputs into separate output folders.')
-    return Conversion(pairs, rejects, rows, [str(p) for p in inputs])
+    return Plan(jobs, rejects, rows, [str(p) for p in inputs])
+
+
+def convert_inputs(inputs: list[Path], location: str, seed: int, rejects: Rejects | None = None,
+                   progress: Callable[[str, int], None] | None = None) -> Conversion:
+    """plan_inputs + every pair built (in memory: for tests and small inputs)."""
+    plan = plan_inputs(inputs, location, rejects, progress)
+    pairs = [pd for job in plan.jobs if (pd := job.build(seed, plan.rejects)) is not None]
+    return Conversion(pairs, plan.rejects, plan.rows_read, plan.inputs)

@@ -447,7 +447,7 @@ def sniff_official(path: Path, first_line: str) -> OfficialFormat:
                          + ', '.join(OFFICIAL_18) + '.')
 
 
-CHUNK_LINES = 50_000
+CHUNK_LINES = 10_000   # lines per parsing block (~15 MB of Python strings at 25 columns)
 
 
 @dataclass
