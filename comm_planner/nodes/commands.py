@@ -180,7 +180,9 @@ class Watcher:
 
 def summarize(w: Watcher, wall_s: float) -> str:
     valid = [p for p in w.planes if p.valid]
-    lines = [f'summary: {w.states} scene states, {w.decisions} decisions ({w.plans} plans), '
+    played = w.status.get('perception_replay', '')
+    played = played.split('finished: ')[1].split(' frames')[0] if 'finished: ' in played else '?'
+    lines = [f'summary: {played} frames played, {w.decisions} decisions ({w.plans} plans), '
              f'{len(w.planes)} plane values ({len(valid)} valid) in {wall_s:.1f} s']
     if w.no_plan_reasons:
         lines.append('  no plan: ' + ', '.join(f'{k} x{v}' for k, v in w.no_plan_reasons.items()))

@@ -1,0 +1,69 @@
+"""`comm-planner run` (the README's main job), `echo` and `plot-planes`, as a user runs them."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from nodes_support import REPO, Probe, smallest_bag, write_weights
+
+pytestmark = pytest.mark.ros
+
+
+def cli(env: dict, *args: str, timeout_s: float = 600.0) -> subprocess.CompletedProcess:
+    from comm_planner.nodes.runner import child_env
+    return subprocess.run([sys.executable, '-m', 'comm_planner.cli', *args],
+                          env={**child_env(), **env}, capture_output=True, text=True,
+                          timeout=timeout_s, cwd=REPO)
+
+
+def test_run_once_shows_planes_records_and_stops_on_its_own(ros_env, tmp_path):
+    from comm_planner.io.bagio import load_record
+    from comm_planner.nodes.commands import read_planes
+    bag = smallest_bag()
+    n_frames = load_record(bag).counts['messages']
+    weights = write_weights(tmp_path / 'w.yaml', bag)
+    rec = tmp_path / 'rec'
+    proc = cli(ros_env.env, 'run', '--bag', str(bag), '--once', '--as-fast', '--weights',
+               str(weights), '--record', str(rec), '--quiet')
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    lines = proc.stdout.splitlines()
+    pi = [ln for ln in lines if ln.startswith('PI ')]
+    assert len(pi) == n_frames
+    assert sum('P-I pride' in ln and 'P-P prejudice' in ln for ln in pi) == n_frames
+    summary = next(ln for ln in lines if ln.startswith('summary:'))
+    assert f'{n_frames} frames played, {n_frames} decisions ({n_frames} plans)' in summary
+    # the recording holds the planes of every frame, readable offline
+    rows = read_planes(rec)
+    assert len(rows) == n_frames and all(r['valid'] for r in rows)
+    png = tmp_path / 'planes.png'
+    out = cli(ros_env.env, 'plot-planes', str(rec), '--out', str(png))
+    assert out.returncode == 0, out.stderr
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b'\x89PNG'
+
+
+def test_echo_prints_messages_as_yaml(ros_env):
+    import yaml
+    from comm_planner_msgs.msg import CommPlanes
+    probe = Probe(ros_env.domain_id)
+    try:
+        pub = probe.publisher('comm_planes', CommPlanes)
+        from comm_planner.nodes.runner import child_env
+        echo = subprocess.Popen([sys.executable, '-m', 'comm_planner.cli', 'echo', 'comm_planes',
+                                 '--count', '2', '--timeout', '120'],
+                                env={**child_env(), **ros_env.env}, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, cwd=REPO)
+        probe.spin_until(lambda: pub.get_subscription_count() > 0, 90.0, 'the echo subscriber')
+        msg = CommPlanes(pair_id='S999', valid=True, pride=0.25, inquiry=0.5,
+                         pi_tendency=float('nan'))
+        for _ in range(2):
+            pub.publish(msg)
+        out, err = echo.communicate(timeout=120)
+    finally:
+        probe.close()
+    assert echo.returncode == 0, err
+    docs = [d for d in yaml.safe_load_all(out) if d]
+    assert len(docs) == 2
+    assert docs[0]['pair_id'] == 'S999' and docs[0]['pride'] == 0.25
+    assert docs[0]['inquiry'] == 0.5 and docs[0]['pi_tendency'] != docs[0]['pi_tendency']
+    assert docs[0]['header']['stamp'] == {'sec': 0, 'nanosec': 0}
