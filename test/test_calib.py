@@ -135,6 +135,7 @@ def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_calibrate_two_pairs_writes_a_loadable_weights_file(calibrated: Path) -> None:
     wf = load_weights(calibrated, models=('cmirl',))
     stages = {s['stage']: s for s in wf.log['stages']}
@@ -180,6 +181,7 @@ def test_bad_bag_inputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     assert not (tmp_path / 'w.yaml').exists()       # a failed run leaves no weights file
 
 
+@pytest.mark.slow
 def test_weights_of_another_model_or_format(calibrated: Path, tmp_path: Path,
                                             capsys: pytest.CaptureFixture[str]) -> None:
     args = ['evaluate', str(BAGS), '--pairs', 'S001', '--out', str(tmp_path / 'r'),
@@ -193,6 +195,7 @@ def test_weights_of_another_model_or_format(calibrated: Path, tmp_path: Path,
     assert 'older than' in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_evaluate_resumes_and_report(tmp_path: Path, calibrated: Path) -> None:
     out = tmp_path / 'res'
     settings = E.EvalSettings(models=('mirl', 'cmirl', 'no_pride'), priors=('bimodal',),
@@ -212,9 +215,17 @@ def test_evaluate_resumes_and_report(tmp_path: Path, calibrated: Path) -> None:
     other = dataclasses.replace(settings, priors=('uniform',))
     with pytest.raises(CalibrationError, match='other settings'):
         E.run_many([BAGS / 'S001'], out, other, workers=1)
-    assert main(['report', str(out), '--out', str(tmp_path / 'rep')]) == 0
+    # extra variants on the same MIRL (--mirl-from): C-MIRL is reproduced bit for bit
+    diag = tmp_path / 'diag'
+    d_settings = dataclasses.replace(settings, models=('mirl', 'cmirl', 'mirl_si'), priors=(),
+                                     mirl_from=str(out))
+    d = json.loads(E.run_many([BAGS / 'S001'], diag, d_settings, workers=1)[0].read_text())
+    assert d['models']['cmirl@bimodal']['theta_sc'] == r['models']['cmirl@bimodal']['theta_sc']
+    assert d['models']['mirl_si@bimodal']['theta_sc']['pride'] == 0.0
+    assert main(['report', str(out), '--out', str(tmp_path / 'rep'), '--extra', str(diag)]) == 0
     text = (tmp_path / 'rep' / 'README.md').read_text()
     assert '| C-MIRL |' in text and '1.005' in text          # ours beside the paper's
+    assert 'MIRL + fitted θ_SI' in text
     assert 'with a worse value: **0**' in text
     for png in ('fde_per_model.png', 'theta_sc.png', 'case.png'):
         assert (tmp_path / 'rep' / png).read_bytes()[:4] == b'\x89PNG'

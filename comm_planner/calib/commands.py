@@ -27,7 +27,7 @@ DEFAULT_WEIGHTS = REPO / 'config' / 'default_weights.yaml'
 
 
 def register(subparsers: Any) -> None:
-    from comm_planner.calib.variants import MODEL_NAMES, PRIORS
+    from comm_planner.calib.variants import MODEL_NAMES, PAPER_MODELS, PRIORS
     p = subparsers.add_parser(
         'calibrate', help='calibrate MIRL / C-MIRL weights from pair bags',
         description='Maximum-entropy multi-agent IRL (paper 4-0): MIRL fits the functional '
@@ -61,13 +61,17 @@ def register(subparsers: Any) -> None:
                         'model that is evaluated as is')
     p.add_argument('--fixed', action='store_true',
                    help='evaluate --weights without calibrating (its model, scales and game)')
-    p.add_argument('--models', nargs='+', choices=MODEL_NAMES, default=list(MODEL_NAMES),
-                   help='variants (default: all)')
-    p.add_argument('--priors', nargs='+', choices=PRIORS, default=list(PRIORS),
-                   help='priors for the prior comparison (default: all four)')
+    p.add_argument('--models', nargs='+', choices=MODEL_NAMES, default=list(PAPER_MODELS),
+                   help="variants (default: the paper's nine; mirl_si is a diagnostic)")
+    p.add_argument('--priors', nargs='*', choices=PRIORS, default=list(PRIORS),
+                   help='priors for the prior comparison (default: all four; none: only the '
+                        "kind's default prior)")
     p.add_argument('--refit-priors', action='store_true',
                    help='refit MIRL under every prior (default: the other priors start C-MIRL '
                         "from the MIRL fitted under the kind's default prior)")
+    p.add_argument('--mirl-from', type=Path, default=None, metavar='RESULTS',
+                   help="take each pair's MIRL weights from an earlier evaluate folder instead "
+                        'of refitting (for extra C-MIRL variants on the same MIRL)')
     p.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
     _common(p)
     p.set_defaults(func=cmd_evaluate)
@@ -81,6 +85,11 @@ def register(subparsers: Any) -> None:
     p.add_argument('--out', type=Path, required=True, help='report folder')
     p.add_argument('--case', default=None, help='pair id of the case figure (default: the '
                    'pair where C-MIRL gains most over MIRL in one scene)')
+    p.add_argument('--extra', type=Path, nargs='+', default=[], metavar='RESULTS',
+                   help='further evaluate folders whose models are added (e.g. a diagnostic '
+                        'run made with --mirl-from RESULTS)')
+    p.add_argument('--notes', type=Path, default=None,
+                   help='a Markdown file placed after the summary (discussion)')
     p.set_defaults(func=cmd_report)
 
 
@@ -230,7 +239,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     settings = E.EvalSettings(models=tuple(args.models), priors=tuple(args.priors),
                               refit_mirl_per_prior=args.refit_priors, calib=_calib_config(args),
                               init=init, game=game, fixed=args.fixed,
-                              core_config=str(args.core_config or ''))
+                              core_config=str(args.core_config or ''),
+                              mirl_from=str(args.mirl_from or ''))
     args.out.mkdir(parents=True, exist_ok=True)
     log.info('%d pair bag(s) -> %s (%d worker(s)); models %s; priors %s', len(bags), args.out,
              args.workers, ', '.join(settings.models), ', '.join(settings.priors))
@@ -249,6 +259,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from comm_planner.calib import report as R
-    out = R.write_report(args.results, args.out, case=args.case, command=_command_line())
+    out = R.write_report(args.results, args.out, case=args.case, command=_command_line(),
+                         notes=args.notes, extra=args.extra)
     print(f'wrote {out}')
     return 0

@@ -37,7 +37,7 @@ import torch
 
 from comm_planner.calib import mirl as M
 from comm_planner.calib.variants import (
-    PRIORS, VARIANTS, check_prior, default_prior, variant)
+    PAPER_MODELS, PRIORS, VARIANTS, check_prior, default_prior, variant)
 from comm_planner.core import game as G
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError, CommPlannerError
@@ -55,7 +55,7 @@ TOP_K = 3
 class EvalSettings:
     """What `evaluate` computes (recorded in every result file; resume needs the same)."""
 
-    models: tuple[str, ...] = tuple(VARIANTS)
+    models: tuple[str, ...] = PAPER_MODELS
     priors: tuple[str, ...] = PRIORS          # C-MIRL (and MIRL) under each prior
     refit_mirl_per_prior: bool = True         # False: other priors reuse the default-prior MIRL
     calib: M.CalibConfig = M.CalibConfig()
@@ -63,6 +63,7 @@ class EvalSettings:
     game: dict[str, Any] = field(default_factory=dict)   # base game settings (weights format)
     fixed: bool = False                       # True: evaluate `init` as is (no calibration)
     core_config: str = ''                     # core YAML (lattice, features, game); '' = repo's
+    mirl_from: str = ''                       # results folder: take MIRL's weights from it
 
     def __post_init__(self) -> None:
         for m in self.models:
@@ -71,7 +72,10 @@ class EvalSettings:
             check_prior(p)
 
     def to_json(self) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self), default=_json_default))
+        d = json.loads(json.dumps(dataclasses.asdict(self), default=_json_default))
+        if not d['mirl_from']:      # absent unless used (keeps older digests, so resume works)
+            del d['mirl_from']
+        return d
 
     @property
     def digest(self) -> str:
@@ -232,6 +236,9 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
             if settings.fixed:
                 fit = None
                 w_m = (init[0], init[1], np.asarray(M.SC_MIRL))
+            elif settings.mirl_from and (is_base or settings.refit_mirl_per_prior):
+                fit = _mirl_from(settings.mirl_from, rec.pair_id, prior, train, cfg_p)
+                w_m = (fit.theta_e, fit.theta_o, fit.theta_sc)
             elif is_base or settings.refit_mirl_per_prior:
                 fit = M.fit_mirl(train, init[:2], cfg_p, settings.calib)
                 w_m = (fit.theta_e, fit.theta_o, fit.theta_sc)
@@ -275,6 +282,21 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
           for lg in m.get('log', []) if lg['stage'] == 'mirl' and lg['iterations']]
     out['timing']['mirl_epoch_s'] = float(np.median(ep)) if ep else None
     return out
+
+
+def _mirl_from(results_dir: str, pair_id: str, prior: str, train: Sequence[M.CalibScene],
+               cfg: G.GameConfig) -> M.FitResult:
+    """MIRL's weights of `pair_id` under `prior` from an earlier evaluate run (no refit)."""
+    f = Path(results_dir) / 'pairs' / f'{pair_id}.json'
+    if not f.is_file():
+        raise CalibrationError(f'{f}: no earlier result of pair {pair_id} to take MIRL from.')
+    m = json.loads(f.read_text()).get('models', {}).get(f'mirl@{prior}')
+    if m is None:
+        raise CalibrationError(f'{f}: no mirl@{prior} weights to take MIRL from.')
+    w = (np.array([m['theta_e'][k] for k in FEATURE_NAMES]),
+         np.array([m['theta_o'][k] for k in FEATURE_NAMES]), np.asarray(M.SC_MIRL))
+    le, lo = M.train_loglik(train, w, M.mirl_game_config(cfg))
+    return M.FitResult(w[0], w[1], w[2], [], le + lo, le + lo)
 
 
 def _label(lateral_fraction: float, dv: float) -> str:

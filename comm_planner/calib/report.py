@@ -348,9 +348,23 @@ def case_tables(p: dict[str, Any]) -> str:
 # ---- the report -------------------------------------------------------------------------------
 
 def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None = None,
-                 command: str = '') -> Path:
-    """Write out_dir/README.md (tables) and the PNG figures; returns the Markdown path."""
+                 command: str = '', notes: str | Path | None = None,
+                 extra: Sequence[str | Path] = ()) -> Path:
+    """Write out_dir/README.md (tables) and the PNG figures; returns the Markdown path.
+
+    notes: a Markdown file whose text is placed after the summary (hand-written discussion).
+    extra: further evaluate folders (e.g. diagnostic variants run with --mirl-from) whose model
+    entries are added to the same pairs (entries already present are kept).
+    """
     run, pairs = load_results(Path(results_dir))
+    for ex in extra:
+        _, more = load_results(Path(ex))
+        by_id = {p['pair_id']: p for p in more if not p.get('error')}
+        for p in pairs:
+            q = by_id.get(p['pair_id'])
+            if q is not None and not p.get('error'):
+                for k, m in q['models'].items():
+                    p['models'].setdefault(k, m)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ok, failed = _ok(pairs), [p for p in pairs if p.get('error')]
@@ -367,6 +381,12 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
           'ego candidate [nats] (35 candidates: uniform = 3.555). The paper reports one H per '
           'model; we give test and train.', '',
           '## Budget', '', budget_text(run, pairs)]
+    if notes is not None:
+        p_notes = Path(notes)
+        if not p_notes.is_file():
+            from comm_planner.errors import CalibrationError
+            raise CalibrationError(f'{p_notes}: no such notes file for --notes.')
+        md += [p_notes.read_text(encoding='utf-8'), '']
     for kind in KINDS:
         t = ablation_table(pairs, kind)
         if t:

@@ -10,6 +10,9 @@ Each variant is (stage, game switches, feature variant):
     maxkl           inquiry = maximum KL over pairs of theta_THWF bins
     no_expression   C-MIRL without the expression affordance (factor e^0 = 1)
     no_listening    C-MIRL without the listening affordance
+    mirl_si         diagnostic (not in the paper): C-MIRL's theta_sc stage with only R_SI on,
+                    i.e. MIRL plus a fitted temperature theta_SI; separates what C-MIRL gains
+                    from the communication utilities from what it gains by rescaling MIRL
 Priors (both beliefs): uniform, normal, bimodal, beta (core/priors.py); the paper's choice is
 uniform for mandatory and bimodal for discretionary lane changes (5-5).
 """
@@ -45,8 +48,11 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
             label='W/o Expression Affordance'),
     Variant('no_listening', 'cmirl', {'listening_affordance': False},
             label='W/o Listening Affordance'),
+    Variant('mirl_si', 'cmirl', {'use_pride': False, 'use_inquiry': False, 'use_benef': False},
+            label='MIRL + fitted θ_SI (diagnostic)'),
 )}
 MODEL_NAMES = tuple(VARIANTS)
+PAPER_MODELS = MODEL_NAMES[:-1]       # the paper's rows (evaluate's default)
 
 
 def variant(name: str) -> Variant:
