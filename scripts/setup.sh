@@ -83,7 +83,10 @@ if [[ -f "$lock_stamp" && "$(cat "$lock_stamp")" == "$lock_digest" ]]; then
   step "wheels: up to date (requirements.lock unchanged)"
 else
   step "wheels: installing requirements.lock ($(grep -c '==' "$lock") pinned distributions)"
-  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$lock"
+  # --no-compile: bytecode is written on first import instead (torch alone has ~15k modules).
+  # The filter drops pip's per-package notes about local index folders that lack a package.
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-compile -r "$lock" \
+    2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
   "$venv/bin/python" -m pip check
   echo "$lock_digest" > "$lock_stamp"
 fi

@@ -19,12 +19,14 @@ EXE = Path(sys.executable).parent / 'comm-planner'
 MISSING = '/nonexistent/comm_planner_test/no_such_input'
 # Subcommands that read a file or folder, and an invocation that names a missing one.
 FILE_INVOCATIONS = {
-    'plot-planes': ['plot-planes', MISSING, '--out', '{tmp}/planes.png'],
-    'run': ['run', '--bag', MISSING, '--once', '--timeout', '20'],
+    'convert-ngsim': ['convert-ngsim', MISSING, '--out', '{tmp}/bags'],
     'bag-info': ['bag-info', MISSING],
-    'echo-bag': ['echo-bag', MISSING],
-    'plan-scene': ['plan-scene', MISSING],
-    'evaluate': ['evaluate', '--bags', MISSING],
+    'plan-scene': ['plan-scene', MISSING, '--scene', '0'],
+    'calibrate': ['calibrate', MISSING, '--out', '{tmp}/weights.yaml'],
+    'evaluate': ['evaluate', MISSING, '--out', '{tmp}/results'],
+    'report': ['report', MISSING, '--out', '{tmp}/report'],
+    'run': ['run', '--bag', MISSING, '--once', '--timeout', '20'],
+    'plot-planes': ['plot-planes', MISSING, '--out', '{tmp}/planes.png'],
 }
 
 
@@ -70,10 +72,14 @@ def test_help_lists_every_subcommand_with_its_explanation() -> None:
 
 
 @pytest.mark.parametrize('name', sorted(subcommands()))
-def test_each_subcommand_has_help(name: str) -> None:
-    proc = cli(name, '--help')
-    assert proc.returncode == 0, proc.stderr
-    assert f'usage: comm-planner {name}' in proc.stdout
+def test_each_subcommand_has_help(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """In-process (one start of the command costs seconds): `comm-planner NAME --help`."""
+    with pytest.raises(SystemExit) as exit_info:
+        build_parser().parse_args([name, '--help'])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    assert f'usage: comm-planner {name}' in out
+    assert len(out.splitlines()) > 3, f'{name} --help explains nothing:\n{out}'
 
 
 def test_no_subcommand_prints_usage_and_fails() -> None:

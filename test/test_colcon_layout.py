@@ -50,7 +50,8 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
            '--cmake-args', f'-DPython3_EXECUTABLE={sys.executable}', '-DBUILD_TESTING=OFF',
            f'-DCMAKE_PROJECT_INCLUDE={REPO / "msg_defs" / "cmake" / "pip_only_fix.cmake"}']
     proc = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, f'colcon build failed:\n{proc.stdout[-6000:]}{proc.stderr[-3000:]}'
+    assert proc.returncode == 0, \
+        f'colcon build failed:\n{proc.stdout[-6000:]}{proc.stderr[-3000:]}'
     return ws
 
 
