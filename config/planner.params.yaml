@@ -12,4 +12,5 @@ planner:
     use_belief_priors: true    # plan with the priors the beliefs carry (recursive mode)
     top_k: 5
     publish_markers: true
+    markers_every: 5           # markers with every 5th plan (2 Hz at 10 Hz planning)
     frame_id: road

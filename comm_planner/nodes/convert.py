@@ -540,8 +540,9 @@ def plan_markers(state: Any, p: Any, feats: Any, frame_id: str) -> Any:
     probs = np.asarray(p.probs)
     rel = probs / probs.max() if probs.max() > 0 else probs
     ego = feats.ego
+    every = slice(None, None, 3)   # every 3rd sample (0.3 s) is enough to draw the lattices
     for i in range(ego.n):
-        out.markers.append(_strip(header, 'lattice', i, ego.x_m[i], ego.y_m[i], 0.08,
+        out.markers.append(_strip(header, 'lattice', i, ego.x_m[i, every], ego.y_m[i, every], 0.08,
                                   _color(rel[i], 0.2, 1.0 - rel[i], 0.25 + 0.75 * rel[i])))
     out.markers.append(_strip(header, 'chosen', 0, p.path_x_m, p.path_y_m, 0.35,
                               _color(0.1, 0.9, 0.2)))
@@ -549,7 +550,8 @@ def plan_markers(state: Any, p: Any, feats: Any, frame_id: str) -> Any:
     rel_o = po / po.max() if po.max() > 0 else po
     obj = feats.obj
     for j in range(obj.n):
-        out.markers.append(_strip(header, 'object_responses', j, obj.x_m[j], obj.y_m[j], 0.08,
+        out.markers.append(_strip(header, 'object_responses', j, obj.x_m[j, every],
+                                  obj.y_m[j, every], 0.08,
                                   _color(1.0, 0.55, 0.0, 0.1 + 0.9 * rel_o[j])))
     for k, (role, col) in enumerate((('ego', _color(0.1, 0.9, 0.2, 0.8)),
                                      ('object', _color(1.0, 0.55, 0.0, 0.8)),

@@ -55,6 +55,8 @@ PARAMS = (
     Param('top_k', 5, 'number of most probable candidates reported in the decision.',
           min=1, max=100),
     Param('publish_markers', True, 'publish the lattice / chosen path / responses markers.'),
+    Param('markers_every', 5, 'publish the markers with every n-th plan (building them costs '
+          'about a third of a cycle; 5 = 2 Hz at 10 Hz planning).', min=1, max=1000),
     Param('frame_id', 'road', 'frame of the published path and markers.'),
 )
 
@@ -208,7 +210,7 @@ class Planner(Node):
                                         dt)
         self.pub_decision.publish(decision)
         self.pub_path.publish(decision.path)
-        if self.p['publish_markers']:
+        if self.p['publish_markers'] and self.plans % self.p['markers_every'] == 0:
             self.pub_markers.publish(convert.plan_markers(s.msg, result, feats,
                                                                   self.p['frame_id']))
         self.plans += 1
