@@ -37,7 +37,10 @@ step() { echo "== setup [$((SECONDS - t_start)) s]: $*"; }
 # ---- 1. system packages ---------------------------------------------------------------------
 # Debian/Ubuntu package that provides each missing prerequisite.
 missing=()
-command -v "$python" > /dev/null || missing+=(python3.11)
+if ! command -v "$python" > /dev/null; then
+  [[ -z ${PYTHON:-} ]] || { echo "setup.sh: PYTHON=$PYTHON: no such command" >&2; exit 1; }
+  missing+=(python3.11)
+fi
 command -v cmake > /dev/null || missing+=(cmake)
 command -v gcc > /dev/null || missing+=(gcc)
 command -v g++ > /dev/null || missing+=(g++)
@@ -60,6 +63,7 @@ if ((${#missing[@]})); then
     exit 1
   fi
 fi
+command -v "$python" > /dev/null || { echo "setup.sh: $python not found after installing" >&2; exit 1; }
 "$python" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || {
   echo "setup.sh: $python is $("$python" --version 2>&1), but the ROS 2 Jazzy wheels need" \
        "Python 3.11; set PYTHON=/path/to/python3.11" >&2; exit 1; }
