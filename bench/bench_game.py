@@ -43,7 +43,14 @@ from comm_planner.io.scenes import load_pair  # noqa: E402
 
 
 def rss_mib() -> float:
-    """Peak resident set size of this process so far [MiB] (Linux: ru_maxrss in KiB)."""
+    """Peak resident set size of this process so far [MiB]: VmHWM of /proc/self/status (reset by
+    exec, unlike ru_maxrss, which a spawned child inherits from its parent), else ru_maxrss."""
+    try:
+        for line in Path('/proc/self/status').read_text().splitlines():
+            if line.startswith('VmHWM:'):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
