@@ -259,3 +259,21 @@ def test_all_shared_pairs_round_trip(shared_dir, tmp_path):
                 assert sum(len(m.others) for _, m in msgs) == len(pd.others_vid)
             n_pairs += 1
     assert n_pairs == len(conv.pairs) == 44
+
+
+def test_period_batches_give_the_same_bags(tmp_path):
+    """Pass 2 in batches of periods (bounded memory) writes the same bytes as one batch."""
+    outs = {}
+    for name, limit in (('one', 10**9), ('many', 1)):
+        plan = extract.plan_inputs([COMBINED], 'us-101', max_rows=limit)
+        sources = {id(j.source) for j in plan.jobs}
+        assert len(sources) == (1 if name == 'one' else 3)
+        out = tmp_path / name
+        out.mkdir()
+        for _job, pd in plan.build_all(0):
+            bagio.write_pair_bag(pd, out, 0)
+        outs[name] = out
+    files = sorted(p.relative_to(outs['one']) for p in outs['one'].rglob('*') if p.is_file())
+    assert len(files) == 12
+    for rel in files:
+        assert (outs['one'] / rel).read_bytes() == (outs['many'] / rel).read_bytes()

@@ -74,8 +74,7 @@ def run_convert(args: argparse.Namespace) -> int:
                        f'{" ..." if len(existing) > 5 else ""} exist(s) already, not '
                        'overwriting (use --force to replace them).')
     records = []
-    for i, job in enumerate(jobs, 1):
-        pd = job.build(args.seed, plan.rejects)
+    for i, (_job, pd) in enumerate(plan.build_all(args.seed, jobs), 1):
         if pd is not None:
             records.append(bagio.write_pair_bag(pd, args.out, args.seed, force=args.force))
         if len(jobs) >= 20 and i % max(10, len(jobs) // 10) == 0:

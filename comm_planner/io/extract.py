@@ -13,7 +13,7 @@ giving smoothed x, y and their first/second derivatives vx, vy, ax, ay [m, m/s, 
 from __future__ import annotations
 
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -524,16 +524,25 @@ def _wanted_rows(scan: Tracks, specs: list[PairSpec]) -> dict[tuple[int, int], t
     return wanted
 
 
-def read_official(paths: list[Path], location: str, rejects: Rejects,
-                  progress: Callable[[str, int], None] | None = None
-                  ) -> tuple[Tracks, list[PairSpec], dict[int, dict[int, float]], int]:
-    """Official NGSIM files -> (full rows of the pairs' vehicles, pair specs, lane ends, rows).
+@dataclass
+class OfficialScan:
+    """Pass-1 result over official files: the pairs and what pass 2 must collect."""
 
-    Two passes keep memory bounded by the compact scan (about 30 bytes per row of `location`)
-    plus the full rows of the vehicles near the pairs: pass 1 validates every row and finds the
-    pairs from Lane_ID / Preceding / Following; pass 2 collects full rows of only those
-    vehicles over the pairs' windows (with a smoothing margin).
-    """
+    paths: list[Path]
+    location: str
+    specs: list[PairSpec]
+    ends: dict[int, dict[int, float]]
+    periods: list[str]
+    offsets: list[int]
+    wanted: dict[tuple[int, int], tuple[int, int]]   # (period code, vid) -> frame range
+    period_rows: dict[int, int]                       # rows of `location` per period code
+    n_rows: int
+
+
+def scan_official_pairs(paths: list[Path], location: str, rejects: Rejects,
+                        progress: Callable[[str, int], None] | None = None) -> OfficialScan:
+    """Pass 1: validate every row (compact columns, about 30 bytes a row), find the pairs from
+    Lane_ID / Preceding / Following, and list the rows pass 2 must collect."""
     if location not in ngsim.LOCATIONS:
         raise InputDataError(f'unknown location {location!r}; NGSIM locations are '
                              f'{", ".join(ngsim.LOCATIONS)}.')
@@ -543,18 +552,21 @@ def read_official(paths: list[Path], location: str, rejects: Rejects,
     paths = [Path(p) for p in paths]
     layout = SITES[location]
     scan, offsets = _official_scan(paths, location, rejects, progress)
-    files = [str(p) for p in paths]
-    specs = find_pairs(scan, layout, rejects, files)
-    ends = observed_lane_ends(scan, layout)
-    wanted_codes = _wanted_rows(scan, specs)
-    wanted = {(offsets[p], vid): rng for (p, vid), rng in wanted_codes.items()}
-    code_of = {o: i for i, o in enumerate(offsets)}
-    periods = scan.periods
-    n_rows = len(scan)
-    del scan
+    specs = find_pairs(scan, layout, rejects, [str(p) for p in paths])
+    p_codes, p_counts = np.unique(scan.cols['period'], return_counts=True)
+    return OfficialScan(paths, location, specs, observed_lane_ends(scan, layout), scan.periods,
+                        offsets, _wanted_rows(scan, specs),
+                        {int(p): int(n) for p, n in zip(p_codes, p_counts)}, len(scan))
+
+
+def collect_tracks(scan: OfficialScan, periods: set[int] | None = None) -> Tracks:
+    """Pass 2: the full rows (SI) of the pairs' vehicles, optionally of some periods only."""
+    wanted = {(scan.offsets[p], vid): rng for (p, vid), rng in scan.wanted.items()
+              if periods is None or p in periods}
+    code_of = {o: i for i, o in enumerate(scan.offsets)}
     parts = []
-    for fcode, path in enumerate(paths):
-        for cols in ngsim.collect_official(path, location, wanted):
+    for fcode, path in enumerate(scan.paths):
+        for cols in ngsim.collect_official(path, scan.location, wanted):
             cols['period'] = np.array([code_of[o] for o in cols.pop('offset_ms').tolist()],
                                       np.int32)
             cols['file'] = np.full(len(cols['vid']), fcode, np.int32)
@@ -566,32 +578,72 @@ def read_official(paths: list[Path], location: str, rejects: Rejects,
         cols['size_assumed'] = np.zeros(0, bool)
     assumed = cols.pop('size_assumed')
     cols = {k: cols[k].astype(dt) for k, dt in ngsim.TRACK_DTYPES.items()}
-    full = Tracks(location, periods, files, cols, assumed)
-    return ngsim.dedupe(full, Rejects(), ', '.join(files)), specs, ends, n_rows
+    files = [str(p) for p in scan.paths]
+    full = Tracks(scan.location, scan.periods, files, cols, assumed)
+    return ngsim.dedupe(full, Rejects(), ', '.join(files))   # duplicates counted in pass 1
+
+
+def read_official(paths: list[Path], location: str, rejects: Rejects,
+                  progress: Callable[[str, int], None] | None = None
+                  ) -> tuple[Tracks, list[PairSpec], dict[int, dict[int, float]], int]:
+    """Official NGSIM files -> (full rows of the pairs' vehicles, pair specs, lane ends, rows),
+    all periods at once (pass 1 + pass 2)."""
+    scan = scan_official_pairs(paths, location, rejects, progress)
+    return collect_tracks(scan), scan.specs, scan.ends, scan.n_rows
 
 
 # ----------------------------------------------------------------------------- driver
+MAX_ROWS_IN_MEMORY = 1_500_000   # periods are collected in batches of at most this many rows
+
+
+class _Source:
+    """The TrackIndex a job is built from: given, or collected on first use (one batch of
+    periods of official files) and released after the batch's last pair."""
+
+    def __init__(self, index: TrackIndex | None = None, scan: OfficialScan | None = None,
+                 periods: set[int] | None = None, rejects: Rejects | None = None) -> None:
+        self._index, self._scan, self._periods, self._rejects = index, scan, periods, rejects
+
+    def get(self) -> TrackIndex:
+        if self._index is None:
+            assert self._scan is not None and self._rejects is not None
+            self._index = TrackIndex(collect_tracks(self._scan, self._periods), self._rejects)
+        return self._index
+
+    def release(self) -> None:
+        if self._scan is not None:
+            self._index = None
+
+
 @dataclass
 class Job:
-    """One pair to build: its spec, the rows it is built from and the observed lane ends."""
+    """One pair to build: its spec, where its rows come from and the observed lane ends."""
 
     spec: PairSpec
-    index: TrackIndex
+    source: _Source
     ends: dict[int, float] | None = None
 
     def build(self, seed: int, rejects: Rejects) -> PairData | None:
-        return build_pair(self.spec, self.index, seed, rejects, self.ends)
+        return build_pair(self.spec, self.source.get(), seed, rejects, self.ends)
 
 
 @dataclass
 class Plan:
-    """Every pair of the inputs, not yet built (pairs are built and written one at a time, so
-    memory does not grow with the number of pairs)."""
+    """Every pair of the inputs, not yet built. `build_all` builds them one at a time, in
+    batches of periods, so memory grows neither with the number of pairs nor with the file."""
 
     jobs: list[Job]
     rejects: Rejects
     rows_read: int
     inputs: list[str]
+
+    def build_all(self, seed: int, jobs: list[Job] | None = None
+                  ) -> Iterator[tuple[Job, PairData | None]]:
+        jobs = self.jobs if jobs is None else jobs
+        for i, job in enumerate(jobs):
+            yield job, job.build(seed, self.rejects)
+            if i + 1 == len(jobs) or jobs[i + 1].source is not job.source:
+                job.source.release()
 
 
 @dataclass
@@ -602,8 +654,21 @@ class Conversion:
     inputs: list[str]
 
 
+def _batches(period_rows: dict[int, int], limit: int) -> list[set[int]]:
+    out: list[set[int]] = []
+    total = limit + 1
+    for p in sorted(period_rows):
+        if total + period_rows[p] > limit:
+            out.append(set())
+            total = 0
+        out[-1].add(p)
+        total += period_rows[p]
+    return out
+
+
 def plan_inputs(inputs: list[Path], location: str, rejects: Rejects | None = None,
-                progress: Callable[[str, int], None] | None = None) -> Plan:
+                progress: Callable[[str, int], None] | None = None,
+                max_rows: int = MAX_ROWS_IN_MEMORY) -> Plan:
     """Read every input (pair-extract folders and/or official files) and list its pairs."""
     rejects = rejects or Rejects()
     jobs: list[Job] = []
@@ -618,16 +683,19 @@ def plan_inputs(inputs: list[Path], location: str, rejects: Rejects | None = Non
     for folder in [Path(p) for p in inputs if ngsim.is_extract_folder(Path(p))]:
         ex_pairs, tracks = ngsim.read_extract_folder(folder, rejects)
         rows += len(tracks)
-        index = TrackIndex(tracks, rejects)
+        source = _Source(TrackIndex(tracks, rejects))
         files = [str(folder / 'pairs.csv'), tracks.files[0]]
-        jobs += [Job(spec, index) for spec in specs_from_extract(ex_pairs, tracks, files,
-                                                                 rejects)]
+        jobs += [Job(spec, source) for spec in specs_from_extract(ex_pairs, tracks, files,
+                                                                  rejects)]
     if official:
-        tracks, specs, ends, n_rows = read_official(official, location, rejects, progress)
-        rows += n_rows
-        index = TrackIndex(tracks, rejects)
-        jobs += [Job(spec, index, ends.get(tracks.periods.index(spec.period)))
-                 for spec in specs]
+        scan = scan_official_pairs(official, location, rejects, progress)
+        rows += scan.n_rows
+        for batch in _batches(scan.period_rows, max_rows):
+            source = _Source(scan=scan, periods=batch, rejects=rejects)
+            for spec in scan.specs:
+                p = scan.periods.index(spec.period)
+                if p in batch:
+                    jobs.append(Job(spec, source, scan.ends.get(p)))
     ids = [j.spec.pair_id for j in jobs]
     seen: set[str] = set()
     dup = sorted({i for i in ids if i in seen or seen.add(i)})
@@ -641,5 +709,5 @@ def convert_inputs(inputs: list[Path], location: str, seed: int, rejects: Reject
                    progress: Callable[[str, int], None] | None = None) -> Conversion:
     """plan_inputs + every pair built (in memory: for tests and small inputs)."""
     plan = plan_inputs(inputs, location, rejects, progress)
-    pairs = [pd for job in plan.jobs if (pd := job.build(seed, plan.rejects)) is not None]
+    pairs = [pd for _job, pd in plan.build_all(seed) if pd is not None]
     return Conversion(pairs, plan.rejects, plan.rows_read, plan.inputs)
