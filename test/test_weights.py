@@ -139,8 +139,10 @@ def test_save_into_missing_folder(tmp_path: Path) -> None:
 
 def test_shipped_default_weights_load() -> None:
     p = REPO / 'config' / 'default_weights.yaml'
-    if not p.is_file():
-        pytest.skip('config/default_weights.yaml not written yet')
     wf = W.load_weights(p)
     assert set(wf.theta_e) == set(FEATURE_NAMES)
-    assert wf.description
+    assert 'shipped sample' in wf.description
+    assert wf.provenance['pairs'] == sorted(d.name for d in (REPO / 'bags').iterdir()
+                                            if (d / 'pair.yaml').is_file())
+    assert wf.theta_e['collision'] == -10.0
+    assert wf.log['train_ll'] >= wf.log['mirl_train_ll']     # C-MIRL nests MIRL
