@@ -47,4 +47,5 @@ pairs:
   ego_id: 1377
   object_id: 1380
 rejects:
+  'not used: row in no pair (outside the windows, or beyond 100 m of the ego)': 5725
   'repaired: time_headway 9999.99 sentinel -> inf': 9

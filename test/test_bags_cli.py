@@ -83,3 +83,14 @@ def test_installed_style_invocation(tmp_path):
                        capture_output=True, text=True, cwd=REPO, timeout=120)
     assert r.returncode == 2
     assert r.stderr.strip().splitlines()[-1].startswith('comm-planner convert-ngsim: error:')
+
+
+def test_unused_rows_are_counted(tmp_path, capsys):
+    """Rows that go into no written pair are reported, never dropped silently."""
+    assert main(['convert-ngsim', str(EXTRACT), '--out', str(tmp_path / 'a')]) == 0
+    assert 'not used' not in capsys.readouterr().out   # the fixture holds only pair rows
+    assert main(['convert-ngsim', str(EXTRACT), '--out', str(tmp_path / 'b'),
+                 '--pairs', 'S002']) == 0
+    out = capsys.readouterr().out
+    n_s001_only = 2 * 151   # ego 124 and object 125 of S001, 151 frames each
+    assert f'{n_s001_only:8d}  not used: row in no pair' in out

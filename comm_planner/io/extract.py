@@ -112,6 +112,7 @@ class Series:
     lane: np.ndarray
     values: dict[str, np.ndarray]
     size_assumed: bool = False
+    rows: np.ndarray | None = None   # source row indices of the valid entries
 
 
 @dataclass
@@ -167,6 +168,7 @@ class TrackIndex:
         self._by_time = np.lexsort((c['frame'], c['period']))   # rows by (period, frame)
         self._time_key = (c['period'][self._by_time].astype(np.int64) * (1 << 40)
                           + c['frame'][self._by_time])
+        self.used = np.zeros(len(tracks), bool)   # rows that went into a written pair
 
     def rows_between(self, period: int, lo: int, hi: int) -> np.ndarray:
         """Row indices of every vehicle of `period` with lo <= frame <= hi."""
@@ -196,6 +198,7 @@ class TrackIndex:
         valid = np.zeros(n, bool)
         idx = self.rows(period, vid) if vid > 0 else None
         assumed = False
+        rows = np.zeros(0, np.int64)
         if idx is not None:
             c = self.tracks.cols
             vf = c['frame'][idx]
@@ -218,7 +221,7 @@ class TrackIndex:
             vals['width_m'][hit] = np.where(sa, DEFAULT_WIDTH_M, width)
             lane[hit] = c['lane'][rows]
             valid = hit
-        return Series(vid, valid, lane, vals, assumed)
+        return Series(vid, valid, lane, vals, assumed, rows)
 
 
 def cut_scenes(pair_id: str, frames: np.ndarray, t_ns: np.ndarray, ego_valid: np.ndarray,
@@ -318,6 +321,9 @@ def build_pair(spec: PairSpec, index: TrackIndex, seed: int, rejects: Rejects,
         rejects.add('rejected pair: no full 3 s scene (ego and object over 31 frames)', 1,
                     spec.pair_id)
         return None
+    for s in roles.values():
+        index.used[s.rows] = True
+    index.used[cand] = True
     return PairData(spec, frames, t_ns, roles, kpos_c.astype(np.int64), others, o_vid, road,
                     end_source, scenes, n_starts)
 
@@ -593,6 +599,7 @@ def read_official(paths: list[Path], location: str, rejects: Rejects,
 
 
 # ----------------------------------------------------------------------------- driver
+UNUSED_ROWS = 'not used: row in no pair (outside the windows, or beyond 100 m of the ego)'
 MAX_ROWS_IN_MEMORY = 1_500_000   # periods are collected in batches of at most this many rows
 
 
@@ -610,7 +617,14 @@ class _Source:
             self._index = TrackIndex(collect_tracks(self._scan, self._periods), self._rejects)
         return self._index
 
-    def release(self) -> None:
+    def finish(self, rejects: Rejects) -> None:
+        """Count the rows that went into no pair, then release collected rows."""
+        if self._index is not None:
+            n = int((~self._index.used).sum())
+            if self._scan is not None:   # rows pass 2 did not even collect
+                n += sum(self._scan.period_rows[p] for p in self._periods or ()) - \
+                    len(self._index.tracks)
+            rejects.add(UNUSED_ROWS, n)
         if self._scan is not None:
             self._index = None
 
@@ -643,7 +657,7 @@ class Plan:
         for i, job in enumerate(jobs):
             yield job, job.build(seed, self.rejects)
             if i + 1 == len(jobs) or jobs[i + 1].source is not job.source:
-                job.source.release()
+                job.source.finish(self.rejects)
 
 
 @dataclass
