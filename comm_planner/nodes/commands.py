@@ -104,9 +104,12 @@ def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         o['belief_updater']['weights_path'] = str(Path(args.weights).resolve())
     if args.record:
         o['comm_monitor']['record_path'] = str(Path(args.record).resolve())
-    if args.rate is not None and args.rate < 1.0:   # slow replays: frames arrive seldom
+    if args.rate is not None and args.rate != 1.0 and not args.as_fast:
+        # ages are on the sim clock (x rate) and since receipt (frames 0.1 s / rate apart):
+        # scale the stale threshold so that it means the same at every rate
+        r = float(args.rate)
         for n in ('planner', 'belief_updater'):
-            o[n]['max_input_age_s'] = max(0.5, 0.35 / float(args.rate))
+            o[n]['max_input_age_s'] = 0.35 * max(r, 1.0 / r)
     return o
 
 

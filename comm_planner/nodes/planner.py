@@ -94,7 +94,8 @@ class Planner(Node):
         self.pub_path = self.create_publisher(Path, 'planned_path', STREAM_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, 'markers', LATEST_QOS)
         self.state: Input | None = None
-        self.beliefs: Any = None
+        self.beliefs: Any = None          # newest valid Beliefs
+        self.beliefs_refused = ''         # why the newest beliefs were not usable
         self.cycles = 0
         self.plans = 0
         self.status.age_from(self.input_age_s)
@@ -138,6 +139,17 @@ class Planner(Node):
 
     @guarded
     def on_beliefs(self, msg: Any) -> None:
+        # invalid beliefs answer an input the planner refuses as well: keep the last valid ones
+        if not msg.valid:
+            self.beliefs_refused = msg.status
+            return
+        g = self.model.game
+        reason = (convert.check_belief(msg.theta_md, len(g.md_centers), 'theta_md')
+                  or convert.check_belief(msg.theta_thwf, len(g.thwf_centers), 'theta_thwf'))
+        if reason:
+            self.throttle.warn(None, f'beliefs unusable: {reason}')
+            self.beliefs_refused = reason
+            return
         self.beliefs = msg
         if self.state is not None and not self.state.planned and self.p['plan_on_arrival']:
             self.try_plan()
@@ -162,9 +174,8 @@ class Planner(Node):
             return None
         b = self.beliefs
         if b is None:
-            return 'no beliefs received yet (is belief_updater running?)'
-        if not b.valid:
-            return f'beliefs invalid: {b.status}'
+            return 'no beliefs received yet (is belief_updater running?)' + (
+                f'; last refused: {self.beliefs_refused}' if self.beliefs_refused else '')
         lag_s = (stamp_ns(state_msg.header.stamp) - stamp_ns(b.header.stamp)) * 1e-9
         if lag_s > self.p['max_input_age_s'] or lag_s < -self.p['max_input_age_s']:
             return (f'stale beliefs: {lag_s:.2f} s apart from the scene state (> '
