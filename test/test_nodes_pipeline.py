@@ -23,6 +23,10 @@ PLANE_FIELDS = ('pride', 'inquiry', 'prejudice', 'pride_min', 'pride_max', 'inqu
 
 def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
     from comm_planner_msgs.msg import Beliefs, CommPlanes, Decision, SceneState
+    from nav_msgs.msg import Path
+    from visualization_msgs.msg import MarkerArray
+
+    from comm_planner.nodes.common import STREAM_QOS
 
     from comm_planner.core.plan import plan_scene
     from comm_planner.io.bagio import load_record
@@ -39,6 +43,8 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
     beliefs = probe.collect('beliefs', Beliefs)
     decisions = probe.collect('decision', Decision)
     planes = probe.collect('comm_planes', CommPlanes)
+    paths = probe.collect('planned_path', Path)
+    markers = probe.collect('markers', MarkerArray, STREAM_QOS)
     lines: list[str] = []
     group = ProcessGroup(lambda name, line: lines.append(f'[{name}] {line}'))
     common = {'use_sim_time': True, 'weights_path': str(weights), 'max_input_age_s': 30.0}
@@ -105,5 +111,10 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
             want, got = getattr(offline, name), getattr(online, name)
             assert math.isfinite(got)
             assert abs(got - want) <= 1e-9, (s['index'], name, got, want)
+    # the chosen path of every plan, and markers for RViz / Foxglove from planner and monitor
+    assert [stamp_ns(p.header.stamp) for p in paths] == stamps
+    assert all(len(p.poses) == model.n_t for p in paths)
+    spaces = {m.ns for a in markers for m in a.markers}
+    assert {'lattice', 'chosen', 'object_responses', 'vehicles', 'planes_point'} <= spaces
     # the monitor printed one compact line per cycle
     assert sum(1 for line in lines if line.startswith('[comm_monitor] PI ')) == len(frames)
