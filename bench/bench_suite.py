@@ -113,9 +113,14 @@ def main() -> int:
         if m.valid:
             ok_planes.add(t)
 
+    reasons: dict[str, int] = {}
+
     def on_decision(m):
         if m.valid:
             ok_plan.add(stamp_ns(m.header.stamp))
+        else:
+            key = m.status.split(':')[0]
+            reasons[key] = reasons.get(key, 0) + 1
     from comm_planner.nodes.common import STREAM_QOS
     probe.node.create_subscription(SceneState, 'scene_state', on_state, STREAM_QOS)
     probe.node.create_subscription(CommPlanes, 'comm_planes', on_planes, STREAM_QOS)
@@ -151,6 +156,7 @@ def main() -> int:
             d.clear()
         ok_plan.clear()
         ok_planes.clear()
+        reasons.clear()
         t0 = time.monotonic()
         group.start('perception_replay', node_command(
             'perception_replay', node_params_files('perception_replay', []),
@@ -182,12 +188,14 @@ def main() -> int:
         seen = len(t_state)
         print(f'\n1x replay: {seen}/{n_frames} frames arrived, {n_plan} valid plans, '
               f'{n_planes} valid plane values; misses: {seen - min(n_plan, n_planes)} '
-              f'({wall:.1f} s wall)')
+              f'({wall:.1f} s wall, load {os.getloadavg()[0]:.2f})'
+              + (f'; no plan: {reasons}' if reasons else ''))
         if lat:
             ms = np.array(lat) * 1e3
+            p99 = np.percentile(ms, 99)
             print(f'latency scene_state -> comm_planes: p50 {np.percentile(ms, 50):.1f} ms, '
-                  f'p99 {np.percentile(ms, 99):.1f} ms, max {ms.max():.1f} ms '
-                  f'(target p99 <= 150 ms: {"met" if np.percentile(ms, 99) <= 150 else "NOT met"})')
+                  f'p90 {np.percentile(ms, 90):.1f} ms, p99 {p99:.1f} ms, max {ms.max():.1f} ms'
+                  f' (target p99 <= 150 ms: {"met" if p99 <= 150 else "NOT met"})')
         print('per node over the 1x run (CPU % of one core, peak RSS):')
         for name, (cpu, rss) in usage.items():
             print(f'  {name:15s} CPU {cpu:5.1f} %   RSS {rss:6.1f} MiB')
@@ -206,7 +214,7 @@ def main() -> int:
             miss = len(t_state) - min(n_plan, n_planes)
             p99 = np.percentile(np.array(lat) * 1e3, 99) if lat else float('nan')
             print(f'rate {rate:4.1f}x: {len(t_state)} frames, misses {miss}, '
-                  f'latency p99 {p99:.1f} ms')
+                  f'latency p99 {p99:.1f} ms' + (f'; no plan: {reasons}' if reasons else ''))
             if miss == 0 and len(t_state) == n_frames:
                 best = rate
             else:
