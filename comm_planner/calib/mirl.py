@@ -159,7 +159,7 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
     reported in `dropped`.
     """
     from comm_planner.core.features import feature_scales
-    feats: list[tuple[Scene, str, SceneFeatures]] = []
+    feats: list[tuple[Scene, str, SceneFeatures, int, int]] = []
     f_times: list[float] = []
     dropped: list[str] = []
     for scene, split in items:
@@ -175,12 +175,12 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
         if f.human_ego is None or f.human_obj is None:
             dropped.append(f'{scene.pair_id}:{scene.index}: human not matched to the lattice')
             continue
-        feats.append((scene, split, f))
+        feats.append((scene, split, f, int(f.human_ego), int(f.human_obj)))
     if not feats:
         raise CalibrationError('no usable scenes: every scene lacks logged human motion or a '
                                'lattice match (' + '; '.join(dropped[:3]) + ').')
     if scales is None:
-        scales = np.asarray(feature_scales([f for _, _, f in feats]), dtype=np.float64)
+        scales = np.asarray(feature_scales([x[2] for x in feats]), dtype=np.float64)
     scales = np.asarray(scales, dtype=np.float64)
     if scales.shape != (len(FEATURE_NAMES),) or not np.all(np.isfinite(scales)) \
             or not np.all(scales > 0):
@@ -188,7 +188,7 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
                                f'{scales.tolist()}.')
     out: list[CalibScene] = []
     t_times: list[float] = []
-    for scene, split, f in feats:
+    for scene, split, f, h_ego, h_obj in feats:
         t = time.perf_counter()
         tens = G.to_tensors(f, scales)
         t_times.append(time.perf_counter() - t)
@@ -197,8 +197,8 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
         dt = float(ego.t_s[-1] - ego.t_s[-2]) if ego.n_t > 1 else 0.1
         out.append(CalibScene(
             pair_id=scene.pair_id, index=scene.index, split=split, kind=scene.kind,
-            t0_s=float(scene.t0_s), features=f, tensors=tens, human_ego=int(f.human_ego),
-            human_obj=int(f.human_obj), human_end_xy=fut[-1].copy(),
+            t0_s=float(scene.t0_s), features=f, tensors=tens, human_ego=h_ego,
+            human_obj=h_obj, human_end_xy=fut[-1].copy(),
             human_end_v=float(np.hypot(*(fut[-1] - fut[-2])) / dt) if len(fut) > 1 else 0.0,
             ego_end_xy=np.stack([ego.x_m[:, -1], ego.y_m[:, -1]], axis=1),
             ego_end_v=np.asarray(ego.vx_mps[:, -1], dtype=np.float64),
@@ -280,7 +280,7 @@ def _r(x: float) -> float:
     return float(f'{x:.10g}')
 
 
-def _check_finite(values: dict[str, torch.Tensor], what: str, stage: str, it: int) -> None:
+def _check_finite(values: dict[str, torch.Tensor | None], what: str, stage: str, it: int) -> None:
     for k, v in values.items():
         if v is not None and not bool(torch.isfinite(v).all()):
             raise CalibrationError(f'{stage}: non-finite {what} of {k} at iteration {it} '
@@ -369,7 +369,7 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
     def closure() -> tuple[torch.Tensor, torch.Tensor]:
         wt = G.Weights(theta_e=params['theta_e'], theta_o=params['theta_o'],
                        theta_sc=w.theta_sc)
-        le = lo = 0.0
+        le = lo = torch.zeros((), dtype=torch.float64)
         for s, t in zip(train, tens, strict=True):
             a, b = scene_loglik(G.play(t, wt, cfg_m), s)
             le, lo = le + a, lo + b
@@ -435,7 +435,7 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
 
         def closure_j() -> tuple[torch.Tensor, torch.Tensor]:
             wt = G.Weights(**params_j)
-            le = lo = 0.0
+            le = lo = torch.zeros((), dtype=torch.float64)
             for s, t in zip(train, tens, strict=True):
                 a, b = scene_loglik(G.play(t, wt, cfg), s)
                 le, lo = le + a, lo + b

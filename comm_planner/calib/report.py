@@ -408,8 +408,9 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
            '## FDE per model', '', '![fde](fde_per_model.png)', '']
     fig_fde(pairs, out / 'fde_per_model.png')
     fig_theta_sc(pairs, out / 'theta_sc.png')
-    p = pick_case(pairs, case)
-    if p is not None:
+    cp = pick_case(pairs, case)
+    if cp is not None:
+        p = cp
         fig_case(p, out / 'case.png')
         d = p['case']['detail']
         md += [f'## Case: pair {p["pair_id"]} ({p["kind"]}), like the paper\'s vehicle 195', '',
