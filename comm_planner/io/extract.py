@@ -13,6 +13,7 @@ giving smoothed x, y and their first/second derivatives vx, vy, ax, ay [m, m/s, 
 from __future__ import annotations
 
 import zlib
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -488,7 +489,7 @@ def _official_scan(paths: list[Path], location: str, rejects: Rejects,
         names = [f'{n}@{o}' for n, o in zip(names, offsets)]
     period = np.searchsorted(np.sort(offsets), cols['offset_ms'])
     remap = np.array([code_of[int(o)] for o in np.sort(offsets)], np.int32)
-    tcols = {
+    tcols: dict[str, np.ndarray] = {
         'period': remap[period], 'vid': cols['vid'].astype(np.int64),
         'frame': cols['frame'].astype(np.int64), 'lane': cols['lane'].astype(np.int64),
         'preceding': cols['preceding'].astype(np.int64),
@@ -707,12 +708,11 @@ def plan_inputs(inputs: list[Path], location: str, rejects: Rejects | None = Non
         for batch in _batches(scan.period_rows, max_rows):
             source = _Source(scan=scan, periods=batch, rejects=rejects)
             for spec in scan.specs:
-                p = scan.periods.index(spec.period)
-                if p in batch:
-                    jobs.append(Job(spec, source, scan.ends.get(p)))
-    ids = [j.spec.pair_id for j in jobs]
-    seen: set[str] = set()
-    dup = sorted({i for i in ids if i in seen or seen.add(i)})
+                code = scan.periods.index(spec.period)
+                if code in batch:
+                    jobs.append(Job(spec, source, scan.ends.get(code)))
+    counts = Counter(j.spec.pair_id for j in jobs)
+    dup = sorted(i for i, n in counts.items() if n > 1)
     if dup:
         raise InputDataError(f'pair id(s) {", ".join(dup[:5])} come from more than one input; '
                              'convert those inputs into separate output folders.')

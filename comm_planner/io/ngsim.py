@@ -127,10 +127,11 @@ class _ColumnBuffer:
     def __init__(self) -> None:
         self.n = 0
         self.cap = 4096
-        self.cols = {k: np.empty(self.cap, dt) for k, dt in TRACK_DTYPES.items()}
+        self.cols: dict[str, np.ndarray] = {k: np.empty(self.cap, dt)
+                                            for k, dt in TRACK_DTYPES.items()}
         self.size_assumed = np.empty(self.cap, bool)
 
-    def append(self, row: dict[str, float], size_assumed: bool) -> None:
+    def append(self, row: dict[str, float | int], size_assumed: bool) -> None:
         if self.n == self.cap:
             self.cap *= 2
             for k in self.cols:
@@ -327,7 +328,8 @@ def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None 
             per = row[cm['period']].strip()
             if per not in periods:
                 periods.append(per)
-            values = {'period': periods.index(per), 'line': lineno, 'file': file_code}
+            values: dict[str, float | int] = {'period': periods.index(per), 'line': lineno,
+                                              'file': file_code}
             size_assumed = False
             for canon, tcol in _CANON_TO_TRACK.items():
                 kind, _feet = FIELDS[canon]

@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -161,7 +162,7 @@ def scene_from_snapshot(pair_id: str, index: int, t0_s: float, kind: str, ego: V
                  road=road, lead_target=lt, lead_origin=lo)
 
 
-def messages_to_arrays(msgs: list[tuple[int, object]], where: str
+def messages_to_arrays(msgs: list[tuple[int, Any]], where: str
                        ) -> tuple[np.ndarray, np.ndarray, dict[str, RoleArrays], np.ndarray]:
     """Per-frame arrays from decoded SceneState messages (either reader's objects)."""
     n = len(msgs)
