@@ -366,38 +366,59 @@ def read_planes(bag: str | Path, topic: str = '/comm_planes') -> list[dict[str, 
 
 
 def cmd_plot_planes(args: argparse.Namespace) -> int:
+    """P-I and P-P planes (values normalised by their bounds, as the tendency / intensity
+    diagonals are defined, core.planes) and the diagonals over time."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     import numpy as np
+
+    from comm_planner.core.planes import normalise
     rows = [r for r in read_planes(args.bag, args.topic) if r['valid']]
     if not rows:
         raise BagError(f'{args.bag}: no valid comm_planes messages to plot.')
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))
-    for pair in sorted({r['pair_id'] for r in rows}):
+    fig, axes = plt.subplots(2, 2, figsize=(10, 8.5), gridspec_kw={'height_ratios': [3, 2]})
+    pairs = sorted({r['pair_id'] for r in rows})
+    sc = None
+    for pair in pairs:
         rs = [r for r in rows if r['pair_id'] == pair]
         t = np.array([r['t_s'] for r in rs])
         t = t - t[0]
-        for ax, (xk, yk) in zip(axes, (('pride', 'inquiry'), ('pride', 'prejudice'))):
-            x = np.array([r[xk] for r in rs])
-            y = np.array([r[yk] for r in rs])
-            ax.plot(x, y, '-', lw=0.8, alpha=0.6, color='0.5')
-            sc = ax.scatter(x, y, c=t, cmap='viridis', s=14, zorder=3)
-            ax.annotate(f'{pair} start', (x[0], y[0]), fontsize=7)
-    for ax, (xk, yk, tl) in zip(axes, (('pride', 'inquiry', ('expression', 'elicitation')),
-                                       ('pride', 'prejudice', ('directive', 'compliance')))):
-        ax.set_xlabel(f'{xk} [-]')
-        ax.set_ylabel(f'{yk} [nats]')
-        lo = min(ax.get_xlim()[0], ax.get_ylim()[0])
-        hi = max(ax.get_xlim()[1], ax.get_ylim()[1])
-        ax.plot([lo, hi], [lo, hi], ':', color='0.6', lw=0.8)
-        ax.text(0.97, 0.03, f'{tl[0]} ->', transform=ax.transAxes, ha='right', fontsize=8)
-        ax.text(0.03, 0.97, f'<- {tl[1]}', transform=ax.transAxes, va='top', fontsize=8)
-        ax.set_title('P-I plane' if yk == 'inquiry' else 'P-P plane')
+        p_n = np.array([normalise(r['pride'], r['pride_min'], r['pride_max']) for r in rs])
+        for ax, key in zip(axes[0], ('inquiry', 'prejudice')):
+            b_n = np.array([normalise(r[key], r[f'{key}_min'], r[f'{key}_max']) for r in rs])
+            ax.plot(p_n, b_n, '-', lw=0.7, alpha=0.5, color='0.5')
+            sc = ax.scatter(p_n, b_n, c=t, cmap='viridis', s=14, zorder=3)
+            ax.annotate(f'{pair} start', (p_n[0], b_n[0]), fontsize=7)
+        label = f' {pair}' if len(pairs) > 1 else ''
+        axes[1][0].plot(t, [r['pi_tendency'] for r in rs], label=f'tendency{label}')
+        axes[1][0].plot(t, [r['pi_intensity'] for r in rs], '--', label=f'intensity{label}')
+        axes[1][1].plot(t, [r['pp_tendency'] for r in rs], label=f'tendency{label}')
+        axes[1][1].plot(t, [r['pp_intensity'] for r in rs], '--', label=f'intensity{label}')
+    panels = ((axes[0][0], 'inquiry', 'P-I plane', ('expression', 'elicitation')),
+              (axes[0][1], 'prejudice', 'P-P plane', ('directive', 'compliance')))
+    for ax, yk, name, ends in panels:
+        ax.set_xlim(-0.05, 1.05)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_aspect('equal')
+        ax.plot([0, 1], [0, 1], ':', color='0.6', lw=0.8)
+        ax.plot([0, 1], [1, 0], ':', color='0.6', lw=0.8)
+        ax.text(0.98, 0.02, f'{ends[0]} ->', ha='right', fontsize=8)
+        ax.text(0.02, 0.98, f'<- {ends[1]}', va='top', fontsize=8)
+        ax.set_xlabel('pride, normalised by its bounds')
+        ax.set_ylabel(f'{yk}, normalised by its bounds')
+        ax.set_title(name)
         ax.grid(alpha=0.3)
-    fig.colorbar(sc, ax=axes, label='time since start of pair [s]')
+    for ax, name in ((axes[1][0], 'P-I diagonals'), (axes[1][1], 'P-P diagonals')):
+        ax.set_xlabel('time since the start of the pair [s]')
+        ax.set_title(name)
+        ax.axhline(0.0, color='0.6', lw=0.8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.colorbar(sc, ax=list(axes[0]), label='time since the start of the pair [s]',
+                 shrink=0.8)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=150)
-    print(f'wrote {out} ({len(rows)} plane values)')
+    fig.savefig(out, dpi=120)
+    print(f'wrote {out} ({len(rows)} plane values, {len(pairs)} pair(s))')
     return 0
