@@ -1,0 +1,135 @@
+"""perception_replay (pair selection, pause, loop, /clock) and the belief_updater's recursive
+mode, each node as its own process over real DDS."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from nodes_support import BAGS, Probe, scene_state_msgs, smallest_bag, start_nodes, write_weights
+
+from comm_planner.nodes.common import stamp_ns
+
+pytestmark = pytest.mark.ros
+
+
+def set_param(probe: Probe, node: str, name: str, value: bool) -> None:
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    cli = probe.node.create_client(SetParameters, f'/{node}/set_parameters')
+    probe.spin_until(cli.service_is_ready, 60.0, f'{node} parameter service')
+    fut = cli.call_async(SetParameters.Request(parameters=[Parameter(
+        name=name, value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value))]))
+    probe.spin_until(fut.done, 30.0, 'set_parameters answer')
+    assert fut.result().results[0].successful, fut.result().results[0].reason
+
+
+def test_replay_selects_pairs_pauses_resumes_and_publishes_the_clock(ros_env, tmp_path):
+    from comm_planner_msgs.msg import SceneState
+    from rosgraph_msgs.msg import Clock
+
+    from comm_planner.nodes.runner import ProcessGroup
+    small = smallest_bag()
+    other = next(b for b in sorted(p.parent for p in BAGS.glob('*/pair.yaml')) if b != small)
+    folder = tmp_path / 'bags'
+    folder.mkdir()
+    for b in (small, other):
+        (folder / b.name).symlink_to(b)
+    n_small = len(scene_state_msgs(small))
+    probe = Probe(ros_env.domain_id)
+    states = probe.collect('scene_state', SceneState)
+    clock = probe.collect('/clock', Clock)
+    lines: list[str] = []
+    group = ProcessGroup(lambda name, line: lines.append(line))
+    try:
+        start_nodes(group, ['perception_replay'], {'perception_replay': {
+            'bag': str(folder), 'pairs': [small.name], 'rate': 20.0, 'paused': True,
+            'wait_for_subscribers': 1}})
+        probe.spin_until(lambda: probe.node.count_publishers('scene_state') >= 1, 60.0,
+                         'the replay publisher')
+        probe.spin_for(1.5)
+        assert states == []   # paused from the start
+        set_param(probe, 'perception_replay', 'paused', False)
+        probe.spin_until(lambda: len(states) >= 20, 60.0, 'frames after resuming')
+        set_param(probe, 'perception_replay', 'paused', True)
+        probe.spin_for(0.5)   # frames in flight when the pause took effect
+        held = len(states)
+        probe.spin_for(1.0)
+        assert len(states) == held < n_small
+        set_param(probe, 'perception_replay', 'paused', False)
+        probe.spin_until(lambda: not group.alive('perception_replay'), 120.0,
+                         'the end of the selected pair')
+    finally:
+        group.stop()
+        probe.close()
+    assert group.returncode('perception_replay') == 0
+    assert len(states) == n_small and {m.pair_id for m in states} == {small.name}
+    stamps = [stamp_ns(m.header.stamp) for m in states]
+    assert stamps == sorted(stamps)
+    assert {stamp_ns(c.clock) for c in clock} <= set(stamps) and len(clock) > 0
+    assert any(f'playing {small.name}' in ln for ln in lines)
+    assert not any(f'playing {other.name}' in ln for ln in lines)
+
+
+def test_replay_loops(ros_env):
+    from comm_planner_msgs.msg import SceneState
+
+    from comm_planner.nodes.runner import ProcessGroup
+    bag = smallest_bag()
+    n = len(scene_state_msgs(bag))
+    probe = Probe(ros_env.domain_id)
+    states = probe.collect('scene_state', SceneState)
+    group = ProcessGroup(lambda name, line: None)
+    try:
+        start_nodes(group, ['perception_replay'], {'perception_replay': {
+            'bag': str(bag), 'rate': 50.0, 'loop': True, 'wait_for_subscribers': 1}})
+        probe.spin_until(lambda: len(states) > n + 10, 120.0, 'a second pass')
+        assert group.alive('perception_replay')
+    finally:
+        codes = group.stop()
+        probe.close()
+    assert codes['perception_replay'] == 0
+    stamps = [stamp_ns(m.header.stamp) for m in states]
+    backs = [i for i in range(1, len(stamps)) if stamps[i] < stamps[i - 1]]
+    first = stamp_ns(scene_state_msgs(bag)[0][1].header.stamp)
+    assert len(backs) == 1 and stamps[backs[0]] == first   # the second pass starts over
+    assert backs[0] >= n - 1   # after a full first pass
+
+
+def test_recursive_beliefs_carry_the_flattened_posterior_forward(ros_env, tmp_path):
+    from comm_planner_msgs.msg import Beliefs
+
+    from comm_planner.nodes import convert
+    from comm_planner.nodes.runner import ProcessGroup
+    bag = smallest_bag()
+    weights = write_weights(tmp_path / 'w.yaml', bag)
+    frames = [m for _, m in scene_state_msgs(bag)][:40]
+    f = 0.25
+    probe = Probe(ros_env.domain_id)
+    beliefs = probe.collect('beliefs', Beliefs)
+    pub = probe.publisher('scene_state', type(frames[0]))
+    group = ProcessGroup(lambda name, line: None)
+    try:
+        start_nodes(group, ['belief_updater'], {'belief_updater': {
+            'weights_path': str(weights), 'mode': 'recursive', 'forgetting': f,
+            'stamp_check': 'receipt'}})
+        probe.spin_until(lambda: pub.get_subscription_count() >= 1
+                         and probe.node.count_publishers('beliefs') >= 1, 60.0, 'discovery')
+        for k, m in enumerate(frames):
+            pub.publish(m)
+            probe.spin_until(lambda k=k: len(beliefs) > k, 60.0, f'beliefs of frame {k}')
+    finally:
+        group.stop()
+        probe.close()
+    p0 = np.full(6, 1.0 / 6.0)
+    assert all(b.valid for b in beliefs)
+    # prior only for the first 30 frames (no full 3 s window yet)
+    for b in beliefs[:30]:
+        np.testing.assert_allclose(b.theta_md.prior, p0, atol=1e-15)
+        np.testing.assert_allclose(b.theta_md.posterior, b.theta_md.prior, atol=1e-15)
+    # then each window's prior is the last posterior flattened towards the prior
+    for prev, b in zip(beliefs[30:], beliefs[31:]):
+        for name in ('theta_md', 'theta_thwf'):
+            want = convert.flatten_towards(np.asarray(getattr(prev, name).posterior),
+                                           np.asarray(getattr(beliefs[0], name).prior), f)
+            np.testing.assert_allclose(getattr(b, name).prior, want, atol=1e-12)
+    assert any(np.abs(np.subtract(b.theta_thwf.prior, beliefs[0].theta_thwf.prior)).max() > 1e-6
+               for b in beliefs[31:])
