@@ -523,11 +523,16 @@ def _wanted_rows(scan: Tracks, specs: list[PairSpec]) -> dict[tuple[int, int], t
         rows = by_period[p]
         rows = rows[(c['frame'][rows] >= s.start_frame) & (c['frame'][rows] <= s.end_frame)]
         ego = rows[c['vid'][rows] == s.ego_id]
-        ego_x = dict(zip(c['frame'][ego].tolist(), c['x_m'][ego].tolist()))
-        for r in rows[~np.isin(c['vid'][rows], role_ids)]:
-            fx = ego_x.get(int(c['frame'][r]))
-            if fx is not None and abs(float(c['x_m'][r]) - fx) <= OTHERS_RANGE_M + 1.0:
-                want(p, int(c['vid'][r]), lo, hi)
+        ego = ego[np.argsort(c['frame'][ego], kind='stable')]
+        ef, ex = c['frame'][ego], c['x_m'][ego]
+        rest = rows[~np.isin(c['vid'][rows], role_ids)]
+        if len(ef) == 0 or len(rest) == 0:
+            continue
+        pos = np.minimum(np.searchsorted(ef, c['frame'][rest]), len(ef) - 1)
+        near = (ef[pos] == c['frame'][rest]) & \
+            (np.abs(c['x_m'][rest] - ex[pos]) <= OTHERS_RANGE_M + 1.0)
+        for vid in np.unique(c['vid'][rest[near]]).tolist():
+            want(p, int(vid), lo, hi)
     return wanted
 
 
