@@ -186,8 +186,9 @@ def main() -> int:
         wall, n_plan, n_planes, lat = safe_replay(1.0)
         usage = sampler.stop()
         seen = len(t_state)
+        miss_1x = seen - min(n_plan, n_planes) + (n_frames - seen)
         print(f'\n1x replay: {seen}/{n_frames} frames arrived, {n_plan} valid plans, '
-              f'{n_planes} valid plane values; misses: {seen - min(n_plan, n_planes)} '
+              f'{n_planes} valid plane values; misses: {miss_1x} '
               f'({wall:.1f} s wall, load {os.getloadavg()[0]:.2f})'
               + (f'; no plan: {reasons}' if reasons else ''))
         if lat:
@@ -207,7 +208,7 @@ def main() -> int:
               f' (= {fps / 10:.1f}x the 10 Hz log), {n_planes} valid plane values')
 
         # fastest sustained timed rate: scale max_input_age_s to the rate (sim seconds)
-        best = 1.0 if seen - min(n_plan, n_planes) == 0 else 0.0
+        best = 1.0 if miss_1x == 0 else 0.0
         for rate in sorted(args.rates):
             set_age(BASE_AGE_S * rate)
             wall, n_plan, n_planes, lat = safe_replay(rate)
@@ -219,8 +220,9 @@ def main() -> int:
                 best = rate
             else:
                 break
-        print(f'\nfastest sustained replay rate (no frame missed): {best:g}x '
-              f'(of the rates tried: {", ".join(f"{r:g}" for r in sorted(args.rates))})')
+        print('\nfastest sustained replay rate (no frame missed): '
+              + (f'{best:g}x' if best else 'none (1x already misses frames)')
+              + f' (rates tried: 1, {", ".join(f"{r:g}" for r in sorted(args.rates))})')
     finally:
         group.stop()
         probe.close()

@@ -26,17 +26,12 @@ from typing import Any
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from comm_planner.errors import CommPlannerError
 from comm_planner.nodes import convert
-from comm_planner.nodes.common import (OK, STREAM_QOS, WARN, StatusReporter, guarded, run_node,
-                                       stamp_ns)
+from comm_planner.nodes.common import (INPUT_QOS, OK, STREAM_QOS, WARN, StatusReporter, guarded,
+                                       run_node, stamp_ns)
 from comm_planner.nodes.params import Param, ParamSet, Throttle
-
-WINDOW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
 
 PARAMS = (
     Param('weights_path', '', 'weights file (as the planner); empty = the shipped '
@@ -73,7 +68,7 @@ class BeliefUpdater(Node):
         convert.warm_up(self.model)
         self.pub = self.create_publisher(Beliefs, 'beliefs', STREAM_QOS)
         # deep queue: every frame belongs to an observed window, none may be dropped in a burst
-        self.create_subscription(SceneState, 'scene_state', self.on_state, WINDOW_QOS)
+        self.create_subscription(SceneState, 'scene_state', self.on_state, INPUT_QOS)
         self.status.set(OK, f'waiting for scene_state (mode {self.p["mode"]})')
 
     def _on_change(self, changed: dict) -> None:

@@ -28,7 +28,7 @@ from rclpy.node import Node
 
 from comm_planner.errors import CommPlannerError, ConfigError
 from comm_planner.nodes import convert
-from comm_planner.nodes.common import (LATEST_QOS, OK, STATUS_QOS, STREAM_QOS, WARN,
+from comm_planner.nodes.common import (INPUT_QOS, LATEST_QOS, OK, STATUS_QOS, STREAM_QOS, WARN,
                                        StatusReporter, guarded, run_node, stamp_ns)
 from comm_planner.nodes.params import Param, ParamSet, Throttle
 
@@ -125,8 +125,8 @@ class CommMonitor(Node):
             except Exception as exc:  # noqa: BLE001 - rosbags raises its own types
                 raise ConfigError(f'cannot record to {self.p["record_path"]}: {exc}') from exc
             self.get_logger().info(f'recording to {self.p["record_path"]}')
-        self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, STREAM_QOS)
-        self.create_subscription(Decision, 'decision', self.on_decision, STREAM_QOS)
+        self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, INPUT_QOS)
+        self.create_subscription(Decision, 'decision', self.on_decision, INPUT_QOS)
         self.status.set(OK, 'waiting for decision')
 
     @guarded

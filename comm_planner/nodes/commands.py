@@ -121,7 +121,8 @@ class Watcher:
         from comm_planner_msgs.msg import CommPlanes, Decision, PlannerStatus, SceneState
         from rclpy.executors import SingleThreadedExecutor
 
-        from comm_planner.nodes.common import STATUS_QOS, STREAM_QOS
+        from comm_planner.nodes.common import INPUT_QOS as STREAM_QOS
+        from comm_planner.nodes.common import STATUS_QOS
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, args=[])
         self.node = rclpy.create_node('comm_planner_run', context=self.ctx)

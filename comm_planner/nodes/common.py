@@ -4,7 +4,7 @@ Topic names (relative, remappable with `--ros-args -r scene_state:=...`):
 
 | topic          | type                               | QoS                                  |
 |----------------|------------------------------------|--------------------------------------|
-| scene_state    | comm_planner_msgs/msg/SceneState   | reliable, keep last 10, volatile     |
+| scene_state    | comm_planner_msgs/msg/SceneState   | reliable, keep last 10, volatile (*) |
 | beliefs        | comm_planner_msgs/msg/Beliefs      | reliable, keep last 10, volatile     |
 | decision       | comm_planner_msgs/msg/Decision     | reliable, keep last 10, volatile     |
 | planned_path   | nav_msgs/msg/Path                  | reliable, keep last 10, volatile     |
@@ -12,6 +12,8 @@ Topic names (relative, remappable with `--ros-args -r scene_state:=...`):
 | status         | comm_planner_msgs/msg/PlannerStatus| reliable, keep last 10, transient    |
 | markers        | visualization_msgs/msg/MarkerArray | reliable, keep last 1, volatile      |
 | /clock         | rosgraph_msgs/msg/Clock            | reliable, keep last 1 (as rclpy)     |
+
+(*) subscriptions to the inputs (scene_state, beliefs, decision) keep the last 100 (INPUT_QOS).
 """
 from __future__ import annotations
 
@@ -35,6 +37,11 @@ STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# inputs: deep, so that a node starved of CPU for a while still answers every message (a stale
+# one with a cheap refusal) instead of DDS dropping it silently
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)

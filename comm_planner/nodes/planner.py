@@ -29,8 +29,8 @@ from rclpy.node import Node
 
 from comm_planner.errors import CommPlannerError, ConfigError
 from comm_planner.nodes import convert
-from comm_planner.nodes.common import (ERROR, LATEST_QOS, OK, STREAM_QOS, WARN, StatusReporter,
-                                       guarded, stamp_ns, steady_clock)
+from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STREAM_QOS, WARN,
+                                       StatusReporter, guarded, stamp_ns, steady_clock)
 from comm_planner.nodes.params import Param, ParamSet, Throttle
 
 PARAMS = (
@@ -99,8 +99,8 @@ class Planner(Node):
         self.cycles = 0
         self.plans = 0
         self.status.age_from(self.input_age_s)
-        self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, STREAM_QOS)
-        self.create_subscription(SceneState, 'scene_state', self.on_state, STREAM_QOS)
+        self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, INPUT_QOS)
+        self.create_subscription(SceneState, 'scene_state', self.on_state, INPUT_QOS)
         self.create_timer(1.0 / self.p['rate_hz'], self.on_cycle, clock=steady_clock())
         self.status.set(OK, 'waiting for scene_state')
 
