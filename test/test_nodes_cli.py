@@ -67,3 +67,14 @@ def test_echo_prints_messages_as_yaml(ros_env):
     assert docs[0]['pair_id'] == 'S999' and docs[0]['pride'] == 0.25
     assert docs[0]['inquiry'] == 0.5 and docs[0]['pi_tendency'] != docs[0]['pi_tendency']
     assert docs[0]['header']['stamp'] == {'sec': 0, 'nanosec': 0}
+
+
+def test_run_stops_with_the_reason_when_a_node_cannot_start(ros_env, tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('format: comm_planner.weights/0\n')
+    proc = cli(ros_env.env, 'run', '--bag', str(smallest_bag()), '--weights', str(bad),
+               '--quiet', timeout_s=180.0)
+    assert proc.returncode == 2
+    assert 'exited with status 2 during start-up' in proc.stderr
+    assert 'older than' in proc.stderr and str(bad) in proc.stderr
+    assert 'Traceback' not in proc.stderr

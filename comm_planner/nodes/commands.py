@@ -263,7 +263,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print('comm-planner run: interrupted, stopping the nodes', file=sys.stderr, flush=True)
     finally:
         codes = group.stop(['perception_replay', 'comm_monitor', 'planner', 'belief_updater'])
-        print(summarize(watcher, time.monotonic() - t0), flush=True)
+        if 'perception_replay' in group.children:   # it ran: say what came out
+            print(summarize(watcher, time.monotonic() - t0), flush=True)
         watcher.close()
     bad = {n: c for n, c in codes.items() if c not in (0, None, -2, 130)}
     if bad:

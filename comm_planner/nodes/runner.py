@@ -111,7 +111,7 @@ class ProcessGroup:
 
     def stop(self, names: list[str] | None = None, grace_s: float = 5.0) -> dict[str, int]:
         """SIGINT each, wait, then SIGTERM, then SIGKILL. Returns the exit codes."""
-        names = names or list(self.children)
+        names = [n for n in (names or list(self.children)) if n in self.children]
         live = [self.children[n] for n in names if self.alive(n)]
         for c in live:
             c.proc.send_signal(signal.SIGINT)
