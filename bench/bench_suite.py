@@ -73,7 +73,7 @@ def main() -> int:
     ap.add_argument('--bag', default=str(REPO / 'bags' / 'S001'))
     ap.add_argument('--weights', default=None, help='weights file (default: the shipped one, '
                     'else the core defaults with scales from the bag)')
-    ap.add_argument('--rates', type=float, nargs='*', default=[2.0, 3.0, 4.0, 6.0, 8.0])
+    ap.add_argument('--rates', type=float, nargs='*', default=[1.5, 2.0, 3.0, 4.0, 6.0, 8.0])
     args = ap.parse_args()
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('ROS_DOMAIN_ID', '40')

@@ -65,7 +65,7 @@ class BeliefUpdater(Node):
         self.p0_thwf = np.asarray(g.p0_thwf, dtype=np.float64)
         self.prior_md, self.prior_thwf = self.p0_md.copy(), self.p0_thwf.copy()
         self.history: deque = deque(maxlen=4 * self.model.n_t)
-        convert.warm_up(self.model)
+        convert.warm_up(self.model, beliefs=True)
         self.pub = self.create_publisher(Beliefs, 'beliefs', STREAM_QOS)
         # deep queue: every frame belongs to an observed window, none may be dropped in a burst
         self.create_subscription(SceneState, 'scene_state', self.on_state, INPUT_QOS)

@@ -363,21 +363,46 @@ def flatten_towards(post: np.ndarray, p0: np.ndarray, forgetting: float) -> np.n
     return torch.exp(info.log_normalize(log_p)).numpy().copy()
 
 
-def warm_up(model: Model) -> None:
-    """Run the core once on a synthetic scene so the first real cycle is not slowed by lazy
-    initialisation (torch kernels, caches)."""
-    import torch
+def synthetic_state(k: int = 0) -> Any:
+    """A plausible SceneState (two lanes, object behind in the target lane, leader ahead) at
+    frame k, 10 Hz; for warming up and self-checks."""
+    from comm_planner_msgs.msg import SceneState
 
-    from comm_planner.core import game as core_game
-    from comm_planner.core.features import compute_features
-    from comm_planner.core.scene import Road, Scene, VehicleState
+    from comm_planner.nodes.common import ns_to_stamp
+    m = SceneState()
+    m.header.stamp = ns_to_stamp(1_000_000_000 + k * 100_000_000)
+    m.header.frame_id = 'road'
+    m.pair_id, m.frame, m.kind = 'warm-up', k, 'discretionary'
+    t = 0.1 * k
+    for v, (vid, x, y, vx) in ((m.ego, (1, 100.0, 5.4, 15.0)), (m.object, (2, 90.0, 9.0, 16.0)),
+                               (m.lead_target, (3, 130.0, 9.0, 16.0))):
+        v.id, v.valid, v.x_m, v.y_m, v.vx_mps = vid, True, x + vx * t, y, vx
+        v.x_raw_m, v.y_raw_m, v.v_raw_mps, v.length_m, v.width_m = v.x_m, y, vx, 4.8, 1.9
+    m.lead_origin.valid = False
+    m.origin_center_y_m, m.target_center_y_m, m.lane_width_m = 5.4, 9.0, 3.6
+    m.origin_lane_end_x_m = m.target_lane_end_x_m = math.inf
+    return m
+
+
+def warm_up(model: Model, beliefs: bool = False) -> None:
+    """Run the node's whole cycle once on synthetic states, so that the first real frames are
+    not slowed by lazy imports and initialisation (torch kernels, caches): a stall of a second
+    at the first frame makes the following ones stale."""
+    import torch
     torch.set_num_threads(1)   # small tensors: intra-op threads only add overhead (core.plan)
-    scene = Scene(pair_id='warm-up', index=0, t0_s=0.0, kind='discretionary',
-                  ego=VehicleState(100.0, 5.4, 15.0), obj=VehicleState(90.0, 9.0, 16.0),
-                  road=Road(5.4, 9.0, 3.6))
-    feats = compute_features(scene, model.lattice, model.features)
-    with torch.inference_mode():
-        core_game.play(core_game.to_tensors(feats, model.scales), model.weights, model.game)
+    if beliefs:
+        window = [synthetic_state(k) for k in range(model.n_t)]
+        observed_beliefs(window, model, np.asarray(model.game.p0_md),
+                         np.asarray(model.game.p0_thwf))
+        return
+    msg = synthetic_state()
+    scene, reason = scene_from_msg(msg, model)
+    if reason:
+        raise AssertionError(f'warm-up state refused: {reason}')
+    p, kl_o, feats = plan(scene, model, None, 3)
+    d = decision_msg(msg, p, kl_o, model, 'road', 0.0)
+    plan_markers(msg, p, feats, 'road')
+    planes_markers(planes_msg(d, planes_from_decision(d)), 'comm_planes')
 
 
 # -- planning ----------------------------------------------------------------------------------
