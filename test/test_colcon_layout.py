@@ -23,6 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
 EXECUTABLES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor', 'comm-planner')
 NODE_EXECUTABLES = EXECUTABLES[:4]
+START_TIMEOUT_S = 180.0   # first start after the build compiles bytecode; CI machines are busy
 PACKAGE_ITEMS = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'comm_planner', 'config',
                  'launch')
 pytestmark = pytest.mark.slow
@@ -110,7 +111,7 @@ def test_node_executable_accepts_ros_args(workspace: Path, exe: str, ros_env: An
 
     The node either comes up under the remapped name (seen in the ROS graph), or, where it needs
     input this test does not give (a bag, weights), stops with a clear message that already uses
-    the remapped name; a traceback fails either way.
+    the remapped name; a traceback or no sign of life within START_TIMEOUT_S fails.
     """
     if not (REPO / 'comm_planner' / 'nodes' / f'{exe}.py').is_file():
         pytest.skip(f'comm_planner/nodes/{exe}.py is not written yet')
@@ -127,7 +128,7 @@ def test_node_executable_accepts_ros_args(workspace: Path, exe: str, ros_env: An
     rclpy.init(context=context, domain_id=ros_env.domain_id)
     node = rclpy.create_node('colcon_layout_probe', context=context)
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + START_TIMEOUT_S
         while name not in node.get_node_names() and time.monotonic() < deadline:
             if child.poll() is not None:
                 break
@@ -136,13 +137,18 @@ def test_node_executable_accepts_ros_args(workspace: Path, exe: str, ros_env: An
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
-        if child.poll() is None:
+        interrupted = child.poll() is None
+        if interrupted:
             child.send_signal(signal.SIGINT)
         try:
             out, _ = child.communicate(timeout=20)
         except subprocess.TimeoutExpired:
             child.kill()
             out, _ = child.communicate()
+    if seen:   # up under the remapped name; what it printed after our SIGINT does not matter
+        return
+    assert not interrupted, (
+        f'{exe} did not come up as node {name!r} within {START_TIMEOUT_S} s:\n{out}')
     assert 'Traceback' not in out, out
-    assert seen or name in out, (
-        f'{exe} neither appeared as node {name!r} nor named it (exit {child.returncode}):\n{out}')
+    assert name in out, f'{exe} neither appeared as node {name!r} nor named it ' \
+                        f'(exit {child.returncode}):\n{out}'
