@@ -27,7 +27,8 @@ def from_mapping(cls: type[T], data: dict[str, Any] | None, where: str = '') -> 
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f'{where or cls.__name__}: expected a mapping, got {type(data).__name__}.')
+        raise ConfigError(f'{where or cls.__name__}: expected a mapping, '
+                          f'got {type(data).__name__}.')
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(data) - set(fields))
     if unknown:
