@@ -408,24 +408,15 @@ def warm_up(model: Model, beliefs: bool = False) -> None:
 # -- planning ----------------------------------------------------------------------------------
 def plan(scene: Any, model: Model, priors: tuple[np.ndarray, np.ndarray] | None,
          top_k: int) -> tuple[Any, np.ndarray, Any]:
-    """What core.plan.plan_scene computes (same calls: prepare_scene, play, summarise), plus
-    the prejudice of the chosen action after every object candidate (core.game.prejudice),
-    which the planes' bounds come from and the Decision carries to comm_monitor.
-
-    Returns (Plan, obj_prejudice (O,), SceneFeatures (lattices, for the markers)). The
-    beliefs' priors replace the weights file's when given.
-    """
-    import torch
-
-    from comm_planner.core import game as core_game
-    from comm_planner.core.plan import prepare_scene, summarise
+    """core.plan.plan_prepared on `scene`; the beliefs' priors replace the weights file's when
+    given. Returns (Plan, the chosen action's prejudice after every object candidate (O,),
+    which the planes' bounds come from and the Decision carries to comm_monitor,
+    SceneFeatures (lattices, for the markers))."""
+    from comm_planner.core.plan import plan_prepared, prepare_scene
     game_cfg = model.game if priors is None else game_with_priors(model.game, *priors)
     prep = prepare_scene(scene, model.core, model.scales)
-    with torch.inference_mode():
-        result = core_game.play(prep.tensors, model.weights, game_cfg)
-        p = summarise(prep, result, model.weights, game_cfg, None, top_k)
-        _, kl_o = core_game.prejudice(result, p.chosen)
-    return p, kl_o.numpy().copy(), prep.features
+    p = plan_prepared(prep, model.weights, game_cfg, None, top_k)
+    return p, np.asarray(p.obj_prejudice_nats), prep.features
 
 
 def _stamped_header(msg: Any, frame_id: str) -> Any:
