@@ -188,7 +188,8 @@ def budget_text(run: dict[str, Any], pairs: Sequence[dict[str, Any]]) -> str:
            f'- MIRL refitted under every prior: {run["settings"]["refit_mirl_per_prior"]} '
            '(False: the other priors start C-MIRL from the MIRL weights fitted under the '
            "kind's default prior).",
-           f'- Compute: {total / 60:.1f} CPU-minutes over {len(ok)} pairs; features '
+           f'- Compute: {total / 60:.1f} worker-minutes (wall time summed over {len(ok)} '
+           'pairs); features '
            f'{1e3 * np.mean(feat):.1f} ms per scene; MIRL epoch (train scenes, forward + '
            f'backward) median {np.median(ep):.3f} s.' if ok and ep else '- Compute: –']
     return '\n'.join(txt) + '\n'
@@ -414,7 +415,8 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
         fig_case(p, out / 'case.png')
         d = p['case']['detail']
         md += [f'## Case: pair {p["pair_id"]} ({p["kind"]}), like the paper\'s vehicle 195', '',
-               f'Scene at t0 = {d["t0_s"]:.1f} s ({d["split"]}), where C-MIRL\'s best-of-3 FDE '
+               f'Scene at t0 = {d["t0_s"] - p["case"]["scenes"][0]["t0_s"]:.1f} s after the '
+               f'first scene ({d["split"]}), where C-MIRL\'s best-of-3 FDE '
                f'is {d["fde_gain_m"]:.2f} m lower than MIRL\'s; v0 = {d["v0_mps"]:.2f} m/s. '
                "Top: top-1 candidates of each scene vs the human. Bottom: the object's response "
                "distribution per θ_THWF bin given each model's chosen ego action, at the "
