@@ -56,13 +56,16 @@ def test_prepare_computes_each_scene_once_with_set_scales(prepared: M.Prepared) 
     assert float(s.tensors_for('no_md').f_e[..., -1].abs().max()) == 0.0
 
 
-def test_ego_log_probs_is_play_step_6(prepared: M.Prepared, cfg: G.GameConfig) -> None:
+def test_cached_utilities_give_plays_choice(prepared: M.Prepared, cfg: G.GameConfig) -> None:
+    """C-MIRL's theta_sc stage caches F at theta_sc = [1, 0, 0, 0]; F must not depend on
+    theta_sc, so the choice from the cached F equals a full play at any theta_sc."""
     rng = np.random.default_rng(0)
     te, to = _init()
     for s in prepared.scenes[:3]:
+        cached = G.play(s.tensors, M.make_weights(te, to, M.SC_MIRL), cfg).F
         tsc = rng.normal(size=4)
         res = G.play(s.tensors, M.make_weights(te, to, tsc), cfg)
-        mine = M.ego_log_probs(res.F, torch.tensor(tsc))
+        mine = G.ego_log_probs(cached, torch.tensor(tsc))
         torch.testing.assert_close(mine, res.log_p_ego, rtol=0, atol=1e-12)
 
 

@@ -231,16 +231,6 @@ def obj_log_probs(result: Any) -> torch.Tensor:
     return result.log_p_obj_given_ego
 
 
-def ego_log_probs(utilities: torch.Tensor, theta_sc: torch.Tensor) -> torch.Tensor:
-    """(..., nE) log P(zeta_E | x0) = log_softmax(F . theta_sc) (eq:probs-e) from cached F
-    (..., nE, 4) (a leading scene axis is allowed).
-
-    This is step 6 of game.play, applied to utilities cached at fixed theta_E, theta_O (the
-    theta_sc stage of C-MIRL); test_calib checks it equals play(...).log_p_ego.
-    """
-    return torch.log_softmax(utilities @ theta_sc, dim=-1)
-
-
 def scene_loglik(result: Any, s: CalibScene) -> tuple[torch.Tensor, torch.Tensor]:
     """(L_E, L_O) of one scene: log P(human ego cand.), log P(human obj cand. | human ego)."""
     return result.log_p_ego[s.human_ego], obj_log_probs(result)[s.human_ego, s.human_obj]
@@ -417,7 +407,7 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
     anchor = {'theta_sc': torch.tensor(SC_MIRL, dtype=torch.float64)}
 
     def closure() -> tuple[torch.Tensor, torch.Tensor]:
-        le = ego_log_probs(utilities, params['theta_sc'])[rows, h_e].mean()
+        le = G.ego_log_probs(utilities, params['theta_sc'])[rows, h_e].mean()
         return le, ll_o_fixed
 
     best, rec = _adam_loop(params, closure, anchor, ccfg, ccfg.sc_iterations, 'cmirl_sc',

@@ -387,6 +387,13 @@ def _inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: tor
     return kls[..., off].max(dim=-1).values
 
 
+def ego_log_probs(utilities: torch.Tensor, theta_sc: torch.Tensor) -> torch.Tensor:
+    """(..., E) log P(zeta_E | x0) = log_softmax(F . theta_sc) over the ego candidates
+    (eq:probs-e), from utilities F (..., E, 4); a leading scene axis is allowed. Step 6 of
+    `play`; calibration's theta_sc stage applies it to F cached at fixed theta_E, theta_O."""
+    return torch.log_softmax(utilities @ theta_sc, dim=-1)
+
+
 def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     """Play the level-2 communicative game of one scene for weights `w` (paper 3-1 .. 3-4).
 
@@ -463,7 +470,7 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     big_f = torch.stack([zero if x is None else x for x in cols], dim=1)       # (E, 4)
 
     # 6. P(zeta_E | x0) ∝ exp(theta_sc . F)  (eq:probs-e)
-    log_p_ego = torch.log_softmax(big_f @ w.theta_sc, dim=0)
+    log_p_ego = ego_log_probs(big_f, w.theta_sc)
 
     n_e = t.n_ego
     return GameResult(
