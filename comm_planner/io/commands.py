@@ -11,7 +11,6 @@ from pathlib import Path
 import yaml
 
 from comm_planner.errors import BagError, InputDataError
-from comm_planner.io import bagio, extract
 from comm_planner.io.sites import LOCATIONS
 
 log = logging.getLogger('comm_planner.io')
@@ -48,6 +47,7 @@ def _progress(path: str, line: int) -> None:
 
 
 def run_convert(args: argparse.Namespace) -> int:
+    from comm_planner.io import bagio, extract   # scipy: imported only when used
     if args.location not in LOCATIONS:
         raise InputDataError(f'unknown location {args.location!r}; NGSIM locations are '
                              f'{", ".join(LOCATIONS)}.')
@@ -97,6 +97,7 @@ def run_convert(args: argparse.Namespace) -> int:
 
 
 def run_bag_info(args: argparse.Namespace) -> int:
+    from comm_planner.io import bagio
     bags = bagio.find_pair_bags(args.path)
     rows = []
     for bag in bags:
