@@ -18,7 +18,9 @@ Topic names (relative, remappable with `--ros-args -r scene_state:=...`):
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 
@@ -28,6 +30,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from comm_planner.errors import CommPlannerError
 
@@ -140,11 +143,16 @@ def guarded(fn: Callable[..., None]) -> Callable[..., None]:
 def run_node(factory: Callable[[], Node], argv: list[str] | None = None) -> int:
     """Create the node (errors during start-up: one clear line, exit 2), spin until shutdown.
 
-    SIGINT / SIGTERM shut the context down; the node's `close()` (if any) runs before exit.
-    A node sets `node.done = True` to end on its own (perception_replay at end of bag).
+    SIGINT / SIGTERM only set a stop flag that the spin loop checks every 0.1 s (rclpy's own
+    handlers are off): the interrupt then can never surface as a KeyboardInterrupt in the
+    middle of the node's `close()` (if any), which runs before exit. A node sets
+    `node.done = True` to end on its own (perception_replay at end of bag).
     """
     args = sys.argv if argv is None else argv
-    rclpy.init(args=args)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = factory()
     except CommPlannerError as exc:
@@ -154,9 +162,9 @@ def run_node(factory: Callable[[], Node], argv: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while rclpy.ok() and not getattr(node, 'done', False):
+        while not stop.is_set() and rclpy.ok() and not getattr(node, 'done', False):
             executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     finally:
         close = getattr(node, 'close', None)
@@ -165,6 +173,7 @@ def run_node(factory: Callable[[], Node], argv: list[str] | None = None) -> int:
                 close()
             except Exception as exc:  # noqa: BLE001 - report, still shut down cleanly
                 print(f'{node.get_name()}: error while closing: {exc}', file=sys.stderr)
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return int(getattr(node, 'exit_code', 0))
