@@ -10,15 +10,17 @@
 # Re-running is fast: each step is skipped when its inputs are unchanged.
 #
 # Usage: bash scripts/setup.sh [--no-main-job]
-# Environment: PYTHON (default python3.11), ROS_DOMAIN_ID (default 91 for the main job),
-#   ROS_AUTOMATIC_DISCOVERY_RANGE (default LOCALHOST), any PIP_* setting (e.g.
+# Environment: PYTHON (default python3.11), ROS_DOMAIN_ID (default 91 for the main job; DDS
+#   discovery is always LOCALHOST), any PIP_* setting (e.g.
 #   PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu where torch 2.13.0+cpu is not
 #   reachable from the default index).
 set -euo pipefail
 
-# ---- MAIN JOB: what a fresh set-up runs at the end (the lead switches this one line to
-# ---- `comm-planner run` on a shipped bag once that exists).
-MAIN_JOB=(python -m comm_planner.selfcheck)
+# ---- MAIN JOB: what a fresh set-up runs at the end: the whole node suite (perception replay,
+# ---- belief updater, planner, communication monitor as separate processes over DDS) on one
+# ---- shipped NGSIM pair, one pass, printing the P-I / P-P values of every frame and a summary.
+# ---- (`python -m comm_planner.selfcheck` round-trips every custom message between processes.)
+MAIN_JOB=(comm-planner run --bag bags/S001 --once)
 
 here=$(cd "$(dirname "$0")/.." && pwd)
 venv="$here/.venv"
@@ -118,7 +120,7 @@ fi
 
 # ---- 6. main job ------------------------------------------------------------------------------
 if ((run_main)); then
-  export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+  export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST   # DDS stays on loopback
   export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-91}
   step "main job: ${MAIN_JOB[*]}"
   (cd "$here" && PATH="$venv/bin:$PATH" "${MAIN_JOB[@]}")
