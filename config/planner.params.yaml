@@ -8,7 +8,7 @@ planner:
     future_tolerance_s: 0.5    # stamps further ahead of the clock are rejected [s]
     stamp_check: clock         # clock (sim time / live stamps) | receipt
     require_beliefs: true      # plan only with fresh beliefs
-    beliefs_wait_s: 0.2        # at start-up, a state waits this long for the first beliefs [s]
+    beliefs_wait_s: 0.2        # a state waits this long for its first beliefs (start-up, new pair, loop) [s]
     use_belief_priors: true    # plan with the priors the beliefs carry (recursive mode)
     top_k: 5
     publish_markers: true

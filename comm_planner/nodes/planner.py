@@ -48,7 +48,8 @@ PARAMS = (
           'use_sim_time or live stamps), or time since receipt only.',
           choices=('clock', 'receipt')),
     Param('require_beliefs', True, 'plan only with fresh beliefs from belief_updater.'),
-    Param('beliefs_wait_s', 0.2, 'at start-up, how long a state waits for the first beliefs [s].',
+    Param('beliefs_wait_s', 0.2, 'how long a state waits for its first beliefs (start-up, new '
+          'pair, replay looped) [s].',
           min=0.0, max=10.0),
     Param('use_belief_priors', True, 'plan with the priors the beliefs carry (recursive belief '
           'mode carries the posterior forward); false = the weights file priors.'),
@@ -182,6 +183,14 @@ class Planner(Node):
                     f'max_input_age_s {self.p["max_input_age_s"]})')
         return None
 
+    def beliefs_pending(self, state_msg: Any) -> bool:
+        """Whether the beliefs for `state_msg` may simply not have arrived yet: none so far, or
+        the newest belong to another pair or to a later time (the replay started a new pair,
+        looped or restarted). A belief updater that falls behind is not pending but stale."""
+        b = self.beliefs
+        return (b is None or b.pair_id != state_msg.pair_id
+                or stamp_ns(b.header.stamp) > stamp_ns(state_msg.header.stamp))
+
     def try_plan(self, timer: bool = False) -> None:
         s = self.state
         if s is None or s.planned:
@@ -197,9 +206,9 @@ class Planner(Node):
                                f'max_input_age_s {self.p["max_input_age_s"]})')
             return
         problem = self.beliefs_problem(s.msg)
-        if problem and self.beliefs is None and \
+        if problem and self.beliefs_pending(s.msg) and \
                 time.monotonic() - s.received_s < self.p['beliefs_wait_s']:
-            return   # start-up: wait a little for the first beliefs
+            return   # wait a little for the first beliefs of this pair / of this pass
         if problem:
             s.planned = True
             self.refuse(s.msg, problem)
