@@ -155,8 +155,8 @@ def test_calibrate_two_pairs_writes_a_loadable_weights_file(calibrated: Path) ->
     assert wf.game['prior'] == 'bimodal'          # discretionary pairs: the paper's prior
     assert all(v > 0 for v in wf.scales.values())
     # the planner side reads it back into the core's types
-    from comm_planner.core.plan import from_weights_file
-    w, core, scales = from_weights_file(wf)
+    from comm_planner.io.weights import to_core
+    w, core, scales = to_core(wf)
     assert core.game.prior_md.name == 'bimodal'
     torch.testing.assert_close(w.theta_sc, torch.tensor(wf.theta_sc_array))
 

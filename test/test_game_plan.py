@@ -14,8 +14,8 @@ from comm_planner.config import to_mapping
 from comm_planner.core.features import compute_features, feature_scales
 from comm_planner.core.game import GameConfig, default_weights, play
 from comm_planner.core.planes import compute_planes
-from comm_planner.core.plan import (CORE_YAML, CoreConfig, from_weights_file, load_core_config,
-                                    plan_prepared, plan_scene, prepare_scene)
+from comm_planner.core.plan import (CORE_YAML, CoreConfig, load_core_config, plan_prepared,
+                                    plan_scene, prepare_scene)
 from comm_planner.core.priors import PriorConfig
 from comm_planner.errors import ConfigError, SceneError
 
@@ -139,14 +139,14 @@ def test_split_api_reuses_the_features(scene, scales):
         plan_prepared(prep, default_weights(), cfg.game, observed_obj=99)
 
 
-def test_from_weights_file(scales):
-    from comm_planner.io.weights import WeightsFile
+def test_weights_file_to_core(scales):
+    from comm_planner.io.weights import WeightsFile, to_core
     w = default_weights().to_mappings()
     wf = WeightsFile.from_arrays('cmirl', list(w['theta_e'].values()),
                                  list(w['theta_o'].values()), list(w['theta_sc'].values()),
                                  scales, game={'prior': 'bimodal', 'use_benef': False},
                                  lattice={'obj_lateral_offsets_m': [0.0]})
-    weights, core, sc = from_weights_file(wf)
+    weights, core, sc = to_core(wf)
     assert core.game.prior_md.name == 'bimodal' and not core.game.use_benef
     assert core.lattice.obj_lateral_offsets_m == (0.0,)
     assert to_mapping(core.features) == to_mapping(CoreConfig().features)

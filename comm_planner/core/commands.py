@@ -54,8 +54,7 @@ def run_plan_scene(args: argparse.Namespace) -> int:
 
     from comm_planner.core.features import compute_features, feature_scales
     from comm_planner.core.game import default_weights
-    from comm_planner.core.plan import from_weights_file, load_core_config, plan_prepared, \
-        prepare_scene
+    from comm_planner.core.plan import load_core_config, plan_prepared, prepare_scene
     from comm_planner.io.scenes import load_pair
 
     if args.top < 1:
@@ -65,9 +64,9 @@ def run_plan_scene(args: argparse.Namespace) -> int:
     pair = load_pair(args.bag)
     scene = pair.scene(args.scene)
     if args.weights is not None:
-        from comm_planner.io.weights import load_weights
+        from comm_planner.io.weights import load_weights, to_core
         wf = load_weights(args.weights)
-        weights, core_cfg, scales = from_weights_file(wf, core_cfg)
+        weights, core_cfg, scales = to_core(wf, core_cfg)
         source = f'{args.weights} (model {wf.model}), scales from the file'
     else:
         weights = default_weights()

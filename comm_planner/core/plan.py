@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from comm_planner.config import from_mapping, load_yaml, to_mapping
+from comm_planner.config import from_mapping, load_yaml
 from comm_planner.core import info
 from comm_planner.core.features import (FEATURE_NAMES, FeatureConfig, SceneFeatures,
                                         compute_features)
@@ -64,25 +64,6 @@ def load_core_config(path: str | Path | None = None) -> CoreConfig:
     an unknown key anywhere is a ConfigError naming the file and the key."""
     p = Path(path) if path is not None else CORE_YAML
     return from_mapping(CoreConfig, load_yaml(p), str(p))
-
-
-def from_weights_file(wf: Any, base: CoreConfig | None = None
-                      ) -> tuple[Weights, CoreConfig, np.ndarray]:
-    """(Weights, CoreConfig, scales) of a loaded io.weights.WeightsFile.
-
-    The file's lattice / features mappings override `base` (default: config/core.yaml) key by
-    key; its game settings are applied with io.weights.apply_game_settings.
-    """
-    from comm_planner.io.weights import apply_game_settings
-    base = load_core_config() if base is None else base
-    where = f'weights file ({wf.model})'
-    lattice = from_mapping(LatticeConfig, {**to_mapping(base.lattice), **dict(wf.lattice)},
-                           f'{where}: lattice')
-    features = from_mapping(FeatureConfig, {**to_mapping(base.features), **dict(wf.features)},
-                            f'{where}: features')
-    game = apply_game_settings(base.game, dict(wf.game))
-    weights = Weights.from_values(wf.theta_e, wf.theta_o, wf.theta_sc)
-    return weights, CoreConfig(lattice, features, game), scales_vector(wf.scales)
 
 
 # --------------------------------------------------------------------------------------------

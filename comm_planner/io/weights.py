@@ -362,3 +362,26 @@ def apply_game_settings(base: Any, settings: Mapping[str, Any]) -> Any:
                                    f'{", ".join(PRIOR_NAMES)}.')
             kw[k] = PriorConfig(name)
     return dataclasses.replace(base, **kw)
+
+
+def to_core(wf: WeightsFile, base: Any = None) -> tuple[Any, Any, np.ndarray]:
+    """(core.game.Weights, core.plan.CoreConfig, scales (9,)) of a loaded weights file.
+
+    The file's lattice / features mappings override `base` (default: config/core.yaml) key by
+    key; its game settings are applied with apply_game_settings. Imports the core (torch)
+    only when called.
+    """
+    from comm_planner.config import from_mapping, to_mapping
+    from comm_planner.core.features import FeatureConfig
+    from comm_planner.core.game import Weights, scales_vector
+    from comm_planner.core.lattice import LatticeConfig
+    from comm_planner.core.plan import CoreConfig, load_core_config
+    base = load_core_config() if base is None else base
+    where = f'weights file ({wf.model})'
+    lattice = from_mapping(LatticeConfig, {**to_mapping(base.lattice), **dict(wf.lattice)},
+                           f'{where}: lattice')
+    features = from_mapping(FeatureConfig, {**to_mapping(base.features), **dict(wf.features)},
+                            f'{where}: features')
+    game = apply_game_settings(base.game, dict(wf.game))
+    weights = Weights.from_values(wf.theta_e, wf.theta_o, wf.theta_sc)
+    return weights, CoreConfig(lattice, features, game), scales_vector(wf.scales)

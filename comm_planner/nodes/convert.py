@@ -226,11 +226,10 @@ def default_weights_path() -> Path:
 
 def load_model(path: str | Path | None) -> Model:
     """Load and validate a weights file (WeightsError with the reason when it is unusable)."""
-    from comm_planner.core.plan import from_weights_file
-    from comm_planner.io.weights import load_weights
+    from comm_planner.io.weights import load_weights, to_core
     p = Path(path) if path else default_weights_path()
     wf = load_weights(p)
-    weights, core_cfg, scales = from_weights_file(wf)
+    weights, core_cfg, scales = to_core(wf)
     digest = hashlib.sha256(p.read_bytes()).hexdigest()[:12]
     return Model(str(p), wf.model, digest, weights, core_cfg.game, core_cfg.lattice,
                  core_cfg.features, np.asarray(scales, dtype=np.float64), wf.theta_sc_array,
