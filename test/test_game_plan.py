@@ -186,3 +186,37 @@ def test_plan_scene_command_json_and_errors(capsys, weights_file):
     assert 'scene 500 does not exist' in capsys.readouterr().err
     assert main(['plan-scene', str(BAG), '--scene', '1', '--weights',
                  str(weights_file.parent / 'nope.yaml')]) == 2
+
+
+def test_forget_is_geometric_flattening_towards_the_prior():
+    from comm_planner.core.plan import forget
+    post = np.array([0.7, 0.2, 0.1, 0.0])
+    p0 = np.array([0.25, 0.25, 0.25, 0.25])
+    np.testing.assert_allclose(forget(post, p0, 1.0), p0)
+    np.testing.assert_allclose(forget(post, p0, 0.0), post)
+    half = np.sqrt(post * p0)
+    np.testing.assert_allclose(forget(post, p0, 0.5), half / half.sum(), atol=1e-15)
+
+
+def test_observed_beliefs_are_the_games_posteriors_after_the_matched_motion(scene, scales):
+    """The belief updater's core call: mu(. | zeta_E*) and the theta_THWF posterior after
+    zeta_O*, for the candidates matched to the logged motion, as the game gives them."""
+    import dataclasses
+
+    from comm_planner.core.game import prejudice, to_tensors
+    from comm_planner.core.plan import observed_beliefs
+    cfg, w = CoreConfig(), default_weights()
+    out = observed_beliefs(scene, w, cfg, scales)
+    feats = compute_features(scene)
+    assert (out['human_ego'], out['human_obj']) == (feats.human_ego, feats.human_obj)
+    res = play(to_tensors(feats, scales), w, cfg.game)
+    log_post, kl = prejudice(res, feats.human_ego, feats.human_obj)
+    np.testing.assert_allclose(out['post_md'], torch.exp(res.log_mu_md[feats.human_ego]),
+                               atol=1e-12)
+    np.testing.assert_allclose(out['post_thwf'], torch.exp(log_post), atol=1e-12)
+    assert out['prejudice'] == pytest.approx(float(kl), abs=1e-12) and out['prejudice'] >= 0
+    for k in ('post_md', 'post_thwf'):
+        assert out[k].min() >= 0 and out[k].sum() == pytest.approx(1.0, abs=1e-12)
+    with pytest.raises(SceneError, match='observed motion'):
+        observed_beliefs(dataclasses.replace(scene, ego_future=None, obj_future=None), w, cfg,
+                         scales)

@@ -97,7 +97,6 @@ def test_replay_loops(ros_env):
 def test_recursive_beliefs_carry_the_flattened_posterior_forward(ros_env, tmp_path):
     from comm_planner_msgs.msg import Beliefs
 
-    from comm_planner.nodes import convert
     from comm_planner.nodes.runner import ProcessGroup
     bag = smallest_bag()
     weights = write_weights(tmp_path / 'w.yaml', bag)
@@ -128,8 +127,10 @@ def test_recursive_beliefs_carry_the_flattened_posterior_forward(ros_env, tmp_pa
     # then each window's prior is the last posterior flattened towards the prior
     for prev, b in zip(beliefs[30:], beliefs[31:]):
         for name in ('theta_md', 'theta_thwf'):
-            want = convert.flatten_towards(np.asarray(getattr(prev, name).posterior),
-                                           np.asarray(getattr(beliefs[0], name).prior), f)
+            post = np.asarray(getattr(prev, name).posterior)
+            base = np.asarray(getattr(beliefs[0], name).prior)
+            want = post ** (1.0 - f) * base ** f            # p ∝ post^(1-f) p0^f, by hand
+            want /= want.sum()
             np.testing.assert_allclose(getattr(b, name).prior, want, atol=1e-12)
     assert any(np.abs(np.subtract(b.theta_thwf.prior, beliefs[0].theta_thwf.prior)).max() > 1e-6
                for b in beliefs[31:])

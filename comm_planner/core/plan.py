@@ -226,6 +226,46 @@ def plan_scene(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any
                          observed_obj, top_k)
 
 
+# --------------------------------------------------------------------------------------------
+# beliefs from observed motion (the belief updater)
+
+def observed_beliefs(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,
+                     game_cfg: GameConfig | None = None) -> dict[str, Any]:
+    """Beliefs after observing the motion of `scene` (its ego_future / obj_future are the
+    observed window t - T .. t), with the priors of `game_cfg` (default core_cfg.game).
+
+    mu(theta_md | zeta_E*) (sec 3-1) and the ego's posterior over theta_THWF after zeta_O*
+    (eq:preju, eq:obj_clar), zeta_E*, zeta_O* = the candidates matched to the observed motion.
+    Keys: prior_md, post_md (M,), prior_thwf, post_thwf (Q,), prejudice [nats], human_ego,
+    human_obj.
+    """
+    game_cfg = core_cfg.game if game_cfg is None else game_cfg
+    feats = compute_features(scene, core_cfg.lattice, core_cfg.features)
+    if feats.human_ego is None or feats.human_obj is None:
+        raise SceneError('observed beliefs need the observed motion: give the scene ego_future '
+                         'and obj_future (the last horizon of logged positions).')
+    he, ho = int(feats.human_ego), int(feats.human_obj)
+    with torch.inference_mode():
+        res = play(to_tensors(feats, scales), weights, game_cfg)
+        log_post, kl = prejudice(res, he, ho)
+        post_md = torch.exp(res.log_mu_md[he]).numpy().copy()
+        post_thwf = torch.exp(log_post).numpy().copy()
+    return {'prior_md': np.asarray(game_cfg.p0_md), 'post_md': post_md,
+            'prior_thwf': np.asarray(game_cfg.p0_thwf), 'post_thwf': post_thwf,
+            'prejudice': float(kl), 'human_ego': he, 'human_obj': ho}
+
+
+def forget(post: np.ndarray, p0: np.ndarray, forgetting: float) -> np.ndarray:
+    """Next prior of the recursive belief mode: p ∝ post^(1 - f) p0^f (geometric forgetting
+    towards the base prior p0; f = 1 restarts from p0, f = 0 carries the posterior over)."""
+    if forgetting >= 1.0:
+        return np.asarray(p0, dtype=np.float64).copy()
+    with np.errstate(divide='ignore'):
+        log_p = torch.as_tensor((1.0 - forgetting) * np.log(np.asarray(post, dtype=np.float64))
+                                + forgetting * np.log(np.asarray(p0, dtype=np.float64)))
+    return torch.exp(info.log_normalize(log_p)).numpy().copy()
+
+
 def with_game(core_cfg: CoreConfig, **changes: Any) -> CoreConfig:
     """core_cfg with some GameConfig fields replaced (e.g. priors from the belief updater)."""
     return dataclasses.replace(core_cfg, game=dataclasses.replace(core_cfg.game, **changes))

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from rclpy.node import Node
 
+from comm_planner.core.plan import forget
 from comm_planner.errors import CommPlannerError
 from comm_planner.nodes import convert
 from comm_planner.nodes.common import (INPUT_QOS, OK, STREAM_QOS, WARN, StatusReporter, guarded,
@@ -131,8 +132,8 @@ class BeliefUpdater(Node):
         out = convert.observed_beliefs(win, self.model, prior_md, prior_thwf)
         if self.p['mode'] == 'recursive':
             f = self.p['forgetting']
-            self.prior_md = convert.flatten_towards(out['post_md'], self.p0_md, f)
-            self.prior_thwf = convert.flatten_towards(out['post_thwf'], self.p0_thwf, f)
+            self.prior_md = forget(out['post_md'], self.p0_md, f)
+            self.prior_thwf = forget(out['post_thwf'], self.p0_thwf, f)
         return out
 
     def publish(self, msg: Any, out: dict[str, Any] | None, reason: str) -> None:

@@ -327,39 +327,11 @@ def observed_scene(window: list[Any], model: Model) -> Any:
 
 def observed_beliefs(window: list[Any], model: Model, prior_md: np.ndarray,
                      prior_thwf: np.ndarray) -> dict[str, Any]:
-    """Beliefs after observing the motion of `window` (n_t states of one pair, t - T .. t).
-
-    mu(theta_md | zeta_E*) and the ego's posterior over theta_THWF after zeta_O* (eq:preju),
-    zeta_E*, zeta_O* = the candidates matched to the observed motion (core.features), from the
-    core game (core.game.play / prejudice) with the given priors.
-    """
-    import torch
-
-    from comm_planner.core import game as core_game
-    from comm_planner.core.features import compute_features
-    scene = observed_scene(window, model)
-    feats = compute_features(scene, model.lattice, model.features)
-    cfg = game_with_priors(model.game, prior_md, prior_thwf)
-    with torch.inference_mode():
-        res = core_game.play(core_game.to_tensors(feats, model.scales), model.weights, cfg)
-        he, ho = int(feats.human_ego), int(feats.human_obj)
-        log_post, kl = core_game.prejudice(res, he, ho)
-        post_md = torch.exp(res.log_mu_md[he]).numpy().copy()
-        post_thwf = torch.exp(log_post).numpy().copy()
-    return {'prior_md': np.asarray(cfg.p0_md), 'post_md': post_md,
-            'prior_thwf': np.asarray(cfg.p0_thwf), 'post_thwf': post_thwf,
-            'prejudice': float(kl), 'human_ego': he, 'human_obj': ho}
-
-
-def flatten_towards(post: np.ndarray, p0: np.ndarray, forgetting: float) -> np.ndarray:
-    """Next prior of the recursive mode: p ∝ post^(1 - f) p0^f (geometric forgetting)."""
-    import torch
-
-    from comm_planner.core import info
-    if forgetting >= 1.0:
-        return np.asarray(p0, dtype=np.float64).copy()
-    log_p = (1.0 - forgetting) * _log(post) + forgetting * _log(p0)
-    return torch.exp(info.log_normalize(log_p)).numpy().copy()
+    """core.plan.observed_beliefs for the motion of `window` (n_t states of one pair,
+    t - T .. t) with the given priors."""
+    from comm_planner.core.plan import observed_beliefs as core_observed_beliefs
+    return core_observed_beliefs(observed_scene(window, model), model.weights, model.core,
+                                 model.scales, game_with_priors(model.game, prior_md, prior_thwf))
 
 
 def synthetic_state(k: int = 0) -> Any:
