@@ -2,7 +2,7 @@
 
 Markers (pytest runs with --strict-markers, pytest.ini):
     shared_data  needs the shared data folder (NGSIM files, the paper); skipped when it is absent.
-                 Found at $COMM_PLANNER_SHARED, else <repo>/../shared, else /work/shared.
+                 Found at $COMM_PLANNER_SHARED, else <repo>/../shared.
     ros          starts rclpy / DDS participants; use the `ros_env` fixture.
     slow         takes more than ~10 s (colcon builds, ...); still part of the suite and of CI.
 
@@ -48,7 +48,7 @@ _NEXT_DOMAIN = itertools.cycle(range(_BASE, _BASE + _SPAN))
 
 def shared_dir() -> Path | None:
     """The shared data folder, or None when this machine has none."""
-    candidates = [os.environ.get('COMM_PLANNER_SHARED'), REPO.parent / 'shared', '/work/shared']
+    candidates = [os.environ.get('COMM_PLANNER_SHARED'), REPO.parent / 'shared']
     for c in candidates:
         if c and Path(c).is_dir() and any(Path(c).iterdir()):
             return Path(c)

@@ -5,7 +5,15 @@ Layout of a pair folder ``<out>/<pair_id>/``: ``metadata.yaml``, ``<pair_id>_0.m
 ``pair.yaml`` (PairRecord). ``<out>/index.yaml`` lists the pairs and the conversion counts.
 
 Writes are deterministic (no wall-clock anywhere; rosbags' MCAP writer stores only the message
-stamps) and atomic: a pair is written under ``<out>/.partial-<pair_id>/`` and renamed into place
+stamps) and reproducible across CPUs: every *derived* float written (the smoothed state
+``QUANTISED_FIELDS`` and the road geometry, in the messages and in `pair.yaml`) is first
+quantised to ``QUANTUM`` (1e-6 in its SI unit: 1 um, 1 um/s, 1 um/s^2), 300x finer than NGSIM's
+own 0.001 ft. The smoothing and the lane geometry use numpy / scipy kernels whose SIMD paths round
+the last bits of a double differently on different CPUs; quantisation maps those ulp-level
+differences onto the same grid value (docs/bags.md gives the residual chance that a value lies
+within an ulp of a grid boundary). The raw columns (``*_raw_*``, sizes) are the file's decimal
+text parsed with correct rounding and multiplied once by the exact 0.3048: IEEE-754 makes those
+the same on every CPU, and they stay bit-exact copies of the log. Writes are also atomic: a pair is written under ``<out>/.partial-<pair_id>/`` and renamed into place
 when complete, so a crashed run never leaves a folder that looks like a finished bag.
 """
 from __future__ import annotations
@@ -103,7 +111,7 @@ def make_record(pd: PairData, seed: int) -> PairRecord:
                 'cross_frame': s.cross_frame, 'cross_index': cross, 'pre_s': pre_s,
                 'post_s': post_s, 'n_frames': int(len(pd.frames)),
                 'start_stamp_ns': int(pd.t_ns[0]), 'end_stamp_ns': int(pd.t_ns[-1])},
-        road={**{k: float(v) for k, v in pd.road.items()},
+        road={**{k: float(quantise(v)) for k, v in pd.road.items()},
               'lane_end_source': pd.lane_end_source},
         scenes=[{'index': c.index, 'start_frame': c.start_frame,
                  'start_stamp_ns': c.start_stamp_ns, 'split': c.split} for c in pd.scenes],
@@ -121,6 +129,27 @@ def make_record(pd: PairData, seed: int) -> PairRecord:
 
 
 # ----------------------------------------------------------------------------- writing
+QUANTUM = 1e-6   # [SI unit of the field] resolution of the derived floats written to a bag
+QUANTISED_FIELDS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2')   # smoothed state
+_QUANTUM_INV = 1e6   # 1 / QUANTUM, exact
+
+
+def quantise(x: np.ndarray | float) -> np.ndarray:
+    """`x` on the grid of QUANTUM: rint(x * 1e6) / 1e6, elementwise (NaN and inf pass through).
+
+    Only IEEE-754 multiplication, rounding to integer and division are used: each is correctly
+    rounded, so the result is the same on every CPU for the same input, and inputs that differ by
+    a few ulps (CPU-dependent kernels upstream) land on the same grid value."""
+    a = np.asarray(x, dtype=np.float64)
+    return np.rint(a * _QUANTUM_INV) / _QUANTUM_INV
+
+
+def _quantised(s: Series) -> Series:
+    return Series(vid=s.vid, valid=s.valid, lane=s.lane, rows=s.rows, size_assumed=s.size_assumed,
+                  values={k: quantise(v) if k in QUANTISED_FIELDS else v
+                          for k, v in s.values.items()})
+
+
 def _vehicle(cls: type, vid: int, s: Series | None, k: int) -> Any:
     if s is None or not s.valid[k]:
         nan = math.nan
@@ -148,19 +177,22 @@ def pair_messages(pd: PairData) -> Iterator[tuple[int, Any]]:
     ids = {'ego': spec.ego_id, 'object': spec.object_id, 'lead_target': spec.lead_target_id,
            'lead_origin': spec.lead_origin_id}
     bounds = np.searchsorted(pd.others_k, np.arange(len(pd.frames) + 1))
+    roles = {r: _quantised(s) for r, s in pd.roles.items()}
+    others = _quantised(pd.others)
+    road = {key: float(quantise(v)) for key, v in pd.road.items()}
     for k, frame in enumerate(pd.frames):
         t = int(pd.t_ns[k])
-        others = [_vehicle(V, int(pd.others_vid[j]), pd.others, j)
-                  for j in range(bounds[k], bounds[k + 1])]
+        others_k = [_vehicle(V, int(pd.others_vid[j]), others, j)
+                    for j in range(bounds[k], bounds[k + 1])]
         msg = S(header=Header(stamp=Time(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000),
                               frame_id=FRAME_ID),
                 pair_id=spec.pair_id, frame=int(frame), kind=spec.kind,
-                ego=_vehicle(V, ids['ego'], pd.roles['ego'], k),
-                object=_vehicle(V, ids['object'], pd.roles['object'], k),
-                lead_target=_vehicle(V, ids['lead_target'], pd.roles['lead_target'], k),
-                lead_origin=_vehicle(V, ids['lead_origin'], pd.roles['lead_origin'], k),
-                others=others, origin_lane=spec.origin_lane, target_lane=spec.target_lane,
-                **{key: float(pd.road[key]) for key in (
+                ego=_vehicle(V, ids['ego'], roles['ego'], k),
+                object=_vehicle(V, ids['object'], roles['object'], k),
+                lead_target=_vehicle(V, ids['lead_target'], roles['lead_target'], k),
+                lead_origin=_vehicle(V, ids['lead_origin'], roles['lead_origin'], k),
+                others=others_k, origin_lane=spec.origin_lane, target_lane=spec.target_lane,
+                **{key: road[key] for key in (
                     'origin_center_y_m', 'target_center_y_m', 'lane_width_m',
                     'origin_lane_end_x_m', 'target_lane_end_x_m')})
         yield t, msg
