@@ -4,6 +4,12 @@ Real DDS on loopback in the test's own domain (conftest's ros_env). Nodes run as
 processes (comm_planner.nodes.runner.ProcessGroup, the same runner `comm-planner run` uses);
 the test side is one rclpy node in its own context that publishes inputs, collects outputs and
 waits for discovery with publisher / subscriber counts (never blind sleeps).
+
+Nothing a test counts can be dropped: the probe's subscriptions keep every sample (KEEP_ALL,
+RECORD_QOS), the nodes' stream publishers keep a whole pass (STREAM_DEPTH), `wait_matched`
+waits until each probe subscription has matched its publishers at the DDS level (not only the
+graph listing them), and `wait_count` fails as soon as the producer has ended and nothing more
+arrives, with the count, instead of running into a long timeout.
 """
 from __future__ import annotations
 
@@ -56,14 +62,45 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.got: dict[str, list[Any]] = {}
+        self.subs: dict[str, Any] = {}
 
     def collect(self, topic: str, cls: type, qos: Any = None) -> list[Any]:
-        from comm_planner.nodes.common import STATUS_QOS, STREAM_QOS
+        """A list that receives every message of `topic` (KEEP_ALL unless `qos` is given)."""
+        from comm_planner.nodes.common import RECORD_QOS, RECORD_STATUS_QOS
         box: list[Any] = []
         self.got[topic] = box
-        q = qos or (STATUS_QOS if topic == 'status' else STREAM_QOS)
-        self.node.create_subscription(cls, topic, box.append, q)
+        q = qos or (RECORD_STATUS_QOS if topic == 'status' else RECORD_QOS)
+        self.subs[topic] = self.node.create_subscription(cls, topic, box.append, q)
         return box
+
+    def wait_matched(self, want: dict[str, int], timeout_s: float = 120.0) -> None:
+        """Until each probe subscription `topic` has matched >= n publishers (DDS matching)."""
+        def ok() -> bool:
+            return all(self.subs[t].get_publisher_count() >= n for t, n in want.items())
+        try:
+            self.spin_until(ok, timeout_s, 'matched publishers')
+        except AssertionError:
+            got = ', '.join(f'{t} {self.subs[t].get_publisher_count()}/{n}'
+                            for t, n in want.items())
+            raise AssertionError(f'after {timeout_s} s, matched publishers: {got}') from None
+
+    def wait_count(self, box: list[Any], n: int, what: str, producer_alive: Callable[[], bool],
+                   timeout_s: float = 300.0, quiet_s: float = 10.0) -> None:
+        """Until `box` holds `n` messages. Fails fast, with the count, when the producer has
+        ended and nothing arrived for `quiet_s` (a lost message would never come), or at
+        `timeout_s`."""
+        t_end = time.monotonic() + timeout_s
+        last_n, last_t = len(box), time.monotonic()
+        while len(box) < n:
+            now = time.monotonic()
+            if len(box) != last_n:
+                last_n, last_t = len(box), now
+            if not producer_alive() and now - last_t > quiet_s:
+                raise AssertionError(f'{what}: {len(box)} of {n} arrived; the producer has '
+                                     f'ended and nothing came for {quiet_s} s')
+            if now > t_end:
+                raise AssertionError(f'{what}: {len(box)} of {n} arrived within {timeout_s} s')
+            self.executor.spin_once(timeout_sec=0.05)
 
     def publisher(self, topic: str, cls: type, qos: Any = None) -> Any:
         from comm_planner.nodes.common import LATEST_QOS, STREAM_QOS

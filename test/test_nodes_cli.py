@@ -33,6 +33,9 @@ def test_run_once_shows_planes_records_and_stops_on_its_own(ros_env, tmp_path):
     assert sum('P-I pride' in ln and 'P-P prejudice' in ln for ln in pi) == n_frames
     summary = next(ln for ln in lines if ln.startswith('summary:'))
     assert f'{n_frames} frames played, {n_frames} decisions ({n_frames} plans)' in summary
+    # the end of a finite replay is expected: the planner reports idle, not stale input
+    planner_line = next(ln for ln in lines if ln.startswith('  planner: '))
+    assert planner_line.startswith('  planner: OK: idle: input ended'), planner_line
     # the recording holds the planes of every frame, readable offline
     rows = read_planes(rec)
     assert len(rows) == n_frames and all(r['valid'] for r in rows)
@@ -78,3 +81,88 @@ def test_run_stops_with_the_reason_when_a_node_cannot_start(ros_env, tmp_path):
     assert 'exited with status 2 during start-up' in proc.stderr
     assert 'older than' in proc.stderr and str(bad) in proc.stderr
     assert 'Traceback' not in proc.stderr
+
+
+def _child_pid(parent: int, module: str, timeout_s: float = 120.0) -> int:
+    """pid of the process running `python -m <module>` whose parent is `parent` (/proc)."""
+    import os
+    import time
+    from pathlib import Path
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        for d in Path('/proc').iterdir():
+            if not d.name.isdigit():
+                continue
+            try:
+                stat = (d / 'stat').read_text()
+                cmd = (d / 'cmdline').read_bytes().split(b'\0')
+            except OSError:
+                continue
+            ppid = int(stat.rsplit(')', 1)[1].split()[1])
+            if ppid == parent and module.encode() in cmd:
+                return int(d.name)
+        time.sleep(0.1)
+    raise AssertionError(f'no child {module} of {parent} (pid {os.getpid()})')
+
+
+def _run_and_kill_planner(env: dict, tmp_path, respawn: bool) -> tuple[int, list[str], str]:
+    """`comm-planner run` at 0.5x on the smallest bag; kill -9 the planner after 15 plane lines.
+    With respawn, the bag loops and the run is interrupted (Ctrl-C) once 10 more plane lines
+    came after the kill (however long the restart takes on a loaded machine).
+    Returns (exit status, stdout lines, stderr)."""
+    import os
+    import signal
+    import threading
+    from comm_planner.nodes.runner import child_env
+    bag = smallest_bag()
+    weights = write_weights(tmp_path / 'w.yaml', bag)
+    extra = ['--respawn', '--loop'] if respawn else ['--once']
+    proc = subprocess.Popen([sys.executable, '-m', 'comm_planner.cli', 'run', '--bag', str(bag),
+                             '--rate', '0.5', '--weights', str(weights), *extra],
+                            env={**child_env(), **env}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=REPO)
+    out: list[str] = []
+    err: list[str] = []
+    threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True).start()
+    timer = threading.Timer(600.0, proc.kill)   # a hung run fails the test, never the suite
+    timer.start()
+    try:
+        assert proc.stdout is not None
+        n_pi, killed_at = 0, None
+        for line in proc.stdout:
+            out.append(line.rstrip('\n'))
+            n_pi += line.startswith('PI ')
+            if n_pi == 15 and killed_at is None:
+                os.kill(_child_pid(proc.pid, 'comm_planner.nodes.planner'), signal.SIGKILL)
+                killed_at = n_pi
+            elif respawn and killed_at is not None and n_pi >= killed_at + 10:
+                proc.send_signal(signal.SIGINT)
+                killed_at = 10**9
+        proc.wait(timeout=600)
+    finally:
+        timer.cancel()
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, out, ''.join(err)
+
+
+def test_run_shows_a_killed_node_as_dead_and_exits_1(ros_env, tmp_path):
+    """Kills: a summary that shows a dead node's last published status ('OK: planning')."""
+    rc, out, err = _run_and_kill_planner(ros_env.env, tmp_path, respawn=False)
+    assert rc == 1, (out[-10:], err[-2000:])
+    assert 'planner exited with status -9' in err
+    planner_line = next(ln for ln in out if ln.startswith('  planner: '))
+    assert planner_line.startswith('  planner: DEAD (exit status -9'), planner_line
+
+
+def test_run_respawns_a_killed_planner_and_planning_resumes(ros_env, tmp_path):
+    """--respawn: the planner is restarted, the restart is logged and counted, and valid plans
+    come again after it (10 plane lines after the kill, counted as plans in the summary)."""
+    rc, out, err = _run_and_kill_planner(ros_env.env, tmp_path, respawn=True)
+    assert rc == 0, (out[-10:], err[-2000:])
+    assert 'planner exited with status -9; respawned (restart 1)' in err
+    planner_line = next(ln for ln in out if ln.startswith('  planner: '))
+    assert '[restarted 1x]' in planner_line and 'DEAD' not in planner_line, planner_line
+    summary = next(ln for ln in out if ln.startswith('summary:'))
+    plans = int(summary.split('decisions (')[1].split(' plans')[0])
+    assert plans >= 25, summary   # the restarted planner planned again

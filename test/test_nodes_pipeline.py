@@ -58,12 +58,14 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
         probe.spin_until(lambda: n.count_subscribers('scene_state') >= 3
                          and n.count_subscribers('decision') >= 2
                          and n.count_publishers('comm_planes') >= 1
-                         and n.count_publishers('beliefs') >= 1, 90.0, 'node discovery')
+                         and n.count_publishers('beliefs') >= 1, 180.0, 'node discovery')
+        probe.wait_matched({'beliefs': 1, 'decision': 1, 'comm_planes': 1, 'planned_path': 1})
         start_nodes(group, ['perception_replay'], {'perception_replay': {
             'bag': str(bag), 'as_fast_as_planner': True, 'planner_timeout_s': 20.0,
-            'wait_for_subscribers': 3}})
-        probe.spin_until(lambda: len(planes) >= len(frames), 600.0,
-                         f'plane values for all {len(frames)} frames')
+            'wait_for_subscribers': 3, 'wait_timeout_s': 300.0}})
+        probe.wait_matched({'scene_state': 1})
+        probe.wait_count(planes, len(frames), 'plane values',
+                         lambda: group.alive('perception_replay'))
         probe.spin_until(lambda: not group.alive('perception_replay'), 30.0,
                          'perception_replay to end at the end of the bag')
         assert group.returncode('perception_replay') == 0

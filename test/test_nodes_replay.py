@@ -42,9 +42,8 @@ def test_replay_selects_pairs_pauses_resumes_and_publishes_the_clock(ros_env, tm
     try:
         start_nodes(group, ['perception_replay'], {'perception_replay': {
             'bag': str(folder), 'pairs': [small.name], 'rate': 20.0, 'paused': True,
-            'wait_for_subscribers': 1}})
-        probe.spin_until(lambda: probe.node.count_publishers('scene_state') >= 1, 60.0,
-                         'the replay publisher')
+            'wait_for_subscribers': 1, 'wait_timeout_s': 300.0}})
+        probe.wait_matched({'scene_state': 1})
         probe.spin_for(1.5)
         assert states == []   # paused from the start
         set_param(probe, 'perception_replay', 'paused', False)
@@ -55,6 +54,8 @@ def test_replay_selects_pairs_pauses_resumes_and_publishes_the_clock(ros_env, tm
         probe.spin_for(1.0)
         assert len(states) == held < n_small
         set_param(probe, 'perception_replay', 'paused', False)
+        probe.wait_count(states, n_small, f'scene states of {small.name}',
+                         lambda: group.alive('perception_replay'))
         probe.spin_until(lambda: not group.alive('perception_replay'), 120.0,
                          'the end of the selected pair')
     finally:
@@ -80,8 +81,10 @@ def test_replay_loops(ros_env):
     group = ProcessGroup(lambda name, line: None)
     try:
         start_nodes(group, ['perception_replay'], {'perception_replay': {
-            'bag': str(bag), 'rate': 50.0, 'loop': True, 'wait_for_subscribers': 1}})
-        probe.spin_until(lambda: len(states) > n + 10, 120.0, 'a second pass')
+            'bag': str(bag), 'rate': 50.0, 'loop': True, 'wait_for_subscribers': 1,
+            'wait_timeout_s': 300.0}})
+        probe.wait_count(states, n + 11, 'scene states of two passes',
+                         lambda: group.alive('perception_replay'))
         assert group.alive('perception_replay')
     finally:
         codes = group.stop()
@@ -110,8 +113,8 @@ def test_recursive_beliefs_carry_the_flattened_posterior_forward(ros_env, tmp_pa
         start_nodes(group, ['belief_updater'], {'belief_updater': {
             'weights_path': str(weights), 'mode': 'recursive', 'forgetting': f,
             'stamp_check': 'receipt'}})
-        probe.spin_until(lambda: pub.get_subscription_count() >= 1
-                         and probe.node.count_publishers('beliefs') >= 1, 60.0, 'discovery')
+        probe.spin_until(lambda: pub.get_subscription_count() >= 1, 120.0, 'discovery')
+        probe.wait_matched({'beliefs': 1})
         for k, m in enumerate(frames):
             pub.publish(m)
             probe.spin_until(lambda k=k: len(beliefs) > k, 60.0, f'beliefs of frame {k}')

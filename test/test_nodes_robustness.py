@@ -59,7 +59,8 @@ class Rig:
                               and n.count_subscribers('decision') >= 1
                               and n.count_publishers('decision') >= 1
                               and n.count_publishers('beliefs') >= 1
-                              and n.count_publishers('comm_planes') >= 1, 90.0, 'discovery')
+                              and n.count_publishers('comm_planes') >= 1, 180.0, 'discovery')
+        self.probe.wait_matched({'decision': 1, 'beliefs': 1, 'comm_planes': 1})
 
     def send(self, msg: Any, clock_ns: int | None = None) -> None:
         t = stamp_ns(msg.header.stamp) if clock_ns is None else clock_ns

@@ -13,8 +13,10 @@ the last bits of a double differently on different CPUs; quantisation maps those
 differences onto the same grid value (docs/bags.md gives the residual chance that a value lies
 within an ulp of a grid boundary). The raw columns (``*_raw_*``, sizes) are the file's decimal
 text parsed with correct rounding and multiplied once by the exact 0.3048: IEEE-754 makes those
-the same on every CPU, and they stay bit-exact copies of the log. Writes are also atomic: a pair is written under ``<out>/.partial-<pair_id>/`` and renamed into place
-when complete, so a crashed run never leaves a folder that looks like a finished bag.
+the same on every CPU, and they stay bit-exact copies of the log.
+
+Writes are also atomic: a pair is written under ``<out>/.partial-<pair_id>/`` and renamed into
+place when complete, so a crashed run never leaves a folder that looks like a finished bag.
 """
 from __future__ import annotations
 

@@ -28,7 +28,8 @@ from rclpy.node import Node
 
 from comm_planner.errors import CommPlannerError, ConfigError
 from comm_planner.nodes import convert
-from comm_planner.nodes.common import (INPUT_QOS, LATEST_QOS, OK, STATUS_QOS, STREAM_QOS, WARN,
+from comm_planner.nodes.common import (INPUT_QOS, LATEST_QOS, OK, RECORD_QOS, RECORD_STATUS_QOS,
+                                       STREAM_QOS, WARN,
                                        StatusReporter, guarded, run_node, stamp_ns)
 from comm_planner.nodes.params import Param, ParamSet, Throttle
 
@@ -86,7 +87,7 @@ class Recorder:
             type_name = RECORD_TOPICS[topic]
             name = node.resolve_topic_name(topic)
             conn = self.writer.add_connection(name, type_name, typestore=self.ts)
-            qos = STATUS_QOS if topic == 'status' else STREAM_QOS
+            qos = RECORD_STATUS_QOS if topic == 'status' else RECORD_QOS   # keep every sample
             if topic == '/clock':
                 from rclpy.qos import QoSProfile, ReliabilityPolicy
                 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)

@@ -19,6 +19,7 @@ from typing import Any
 
 from comm_planner.errors import BagError, CommPlannerError, ConfigError
 
+MAX_RESPAWNS = 5   # per node and run: a node that keeps dying (bad config) is left dead
 CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / 'config'
 
 
@@ -43,6 +44,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help='extra ROS 2 parameter file(s) (node_name: ros__parameters: ...)')
     p.add_argument('--record', default=None, metavar='DIR',
                    help='record all topics into this MCAP bag folder (comm_monitor)')
+    p.add_argument('--respawn', action='store_true',
+                   help="restart a node that dies (as launch's respawn=True); restarts are "
+                        'logged and counted in the summary')
+    p.add_argument('--respawn-delay', type=float, default=0.5, metavar='S',
+                   help='wait this long before restarting a dead node (0.5 s)')
     p.add_argument('--quiet', action='store_true', help='show only the P-I/P-P lines')
     p.add_argument('--timeout', type=float, default=0.0,
                    help='stop after this many seconds (0 = at the end of the bag)')
@@ -121,7 +127,7 @@ class Watcher:
         from comm_planner_msgs.msg import CommPlanes, Decision, PlannerStatus, SceneState
         from rclpy.executors import SingleThreadedExecutor
 
-        from comm_planner.nodes.common import INPUT_QOS as STREAM_QOS
+        from comm_planner.nodes.common import RECORD_QOS as STREAM_QOS   # counts: keep all
         from comm_planner.nodes.common import STATUS_QOS
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, args=[])
@@ -182,7 +188,10 @@ class Watcher:
         self.node.destroy_node()
 
 
-def summarize(w: Watcher, wall_s: float) -> str:
+def summarize(w: Watcher, wall_s: float, dead: dict[str, int] | None = None,
+              restarts: dict[str, int] | None = None) -> str:
+    """The end-of-run summary; a node that died (and was not respawned) is shown as dead with
+    its exit status, never with the last status it published."""
     valid = [p for p in w.planes if p.valid]
     played = w.status.get('perception_replay', '')
     played = played.split('finished: ')[1].split(' frames')[0] if 'finished: ' in played else '?'
@@ -197,8 +206,16 @@ def summarize(w: Watcher, wall_s: float) -> str:
             if xs:
                 lines.append(f'  {name:13s} mean {sum(xs) / len(xs):+.4f}  min {min(xs):+.4f}  '
                              f'max {max(xs):+.4f}')
-    for node, s in sorted(w.status.items()):
-        lines.append(f'  {node}: {s}')
+    dead = dead or {}
+    restarts = restarts or {}
+    for node in sorted(set(w.status) | set(dead)):
+        s = w.status.get(node, '(no status)')
+        extra = f' [restarted {restarts[node]}x]' if restarts.get(node) else ''
+        if node in dead:
+            lines.append(f'  {node}: DEAD (exit status {dead[node]}; its last status was '
+                         f'"{s}"){extra}')
+        else:
+            lines.append(f'  {node}: {s}{extra}')
     return '\n'.join(lines)
 
 
@@ -220,6 +237,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     watcher = Watcher()
     t0 = time.monotonic()
     rc = 0
+    dead: dict[str, int] = {}
+    restarts: dict[str, int] = {}
     try:
         for name in ('belief_updater', 'planner', 'comm_monitor'):
             group.start(name, node_command(name, node_params_files(name, args.params),
@@ -255,18 +274,29 @@ def cmd_run(args: argparse.Namespace) -> int:
                 break
             for name in ('belief_updater', 'planner', 'comm_monitor'):
                 code = group.returncode(name)
-                if code is not None and not getattr(group.children[name], 'reported', False):
-                    group.children[name].reported = True  # type: ignore[attr-defined]
+                if code is None or name in dead:
+                    continue
+                if args.respawn and restarts.get(name, 0) < MAX_RESPAWNS:
+                    time.sleep(args.respawn_delay)
+                    group.restart(name)
+                    restarts[name] = group.children[name].restarts
+                    print(f'comm-planner run: {name} exited with status {code}; respawned '
+                          f'(restart {restarts[name]})', file=sys.stderr, flush=True)
+                else:
+                    dead[name] = code
+                    why = (f'it was respawned {MAX_RESPAWNS} times already' if args.respawn
+                           else 'use --respawn to restart dead nodes')
                     print(f'comm-planner run: {name} exited with status {code}; the others '
-                          'keep running', file=sys.stderr, flush=True)
+                          f'keep running ({why})', file=sys.stderr, flush=True)
     except KeyboardInterrupt:
         print('comm-planner run: interrupted, stopping the nodes', file=sys.stderr, flush=True)
     finally:
         codes = group.stop(['perception_replay', 'comm_monitor', 'planner', 'belief_updater'])
         if 'perception_replay' in group.children:   # it ran: say what came out
-            print(summarize(watcher, time.monotonic() - t0), flush=True)
+            print(summarize(watcher, time.monotonic() - t0, dead, restarts), flush=True)
         watcher.close()
     bad = {n: c for n, c in codes.items() if c not in (0, None, -2, 130)}
+    bad.update(dead)
     if bad:
         print(f'comm-planner run: exit codes {bad}', file=sys.stderr)
     return rc or (1 if bad else 0)

@@ -2,18 +2,22 @@
 
 Topic names (relative, remappable with `--ros-args -r scene_state:=...`):
 
-| topic          | type                               | QoS                                  |
-|----------------|------------------------------------|--------------------------------------|
-| scene_state    | comm_planner_msgs/msg/SceneState   | reliable, keep last 10, volatile (*) |
-| beliefs        | comm_planner_msgs/msg/Beliefs      | reliable, keep last 10, volatile     |
-| decision       | comm_planner_msgs/msg/Decision     | reliable, keep last 10, volatile     |
-| planned_path   | nav_msgs/msg/Path                  | reliable, keep last 10, volatile     |
-| comm_planes    | comm_planner_msgs/msg/CommPlanes   | reliable, keep last 10, volatile     |
-| status         | comm_planner_msgs/msg/PlannerStatus| reliable, keep last 10, transient    |
-| markers        | visualization_msgs/msg/MarkerArray | reliable, keep last 1, volatile      |
-| /clock         | rosgraph_msgs/msg/Clock            | reliable, keep last 1 (as rclpy)     |
+| topic          | type                               | QoS                                   |
+|----------------|------------------------------------|---------------------------------------|
+| scene_state    | comm_planner_msgs/msg/SceneState   | reliable, keep last 200, volatile (*) |
+| beliefs        | comm_planner_msgs/msg/Beliefs      | reliable, keep last 200, volatile     |
+| decision       | comm_planner_msgs/msg/Decision     | reliable, keep last 200, volatile     |
+| planned_path   | nav_msgs/msg/Path                  | reliable, keep last 200, volatile     |
+| comm_planes    | comm_planner_msgs/msg/CommPlanes   | reliable, keep last 200, volatile     |
+| status         | comm_planner_msgs/msg/PlannerStatus| reliable, keep last 10, transient     |
+| markers        | visualization_msgs/msg/MarkerArray | reliable, keep last 1, volatile       |
+| /clock         | rosgraph_msgs/msg/Clock            | reliable, keep last 1 (as rclpy)      |
 
+The stream publishers keep the last STREAM_DEPTH = 200 samples: a whole pair's pass (at most
+151 frames) fits in a writer's history, so a reliable reader that falls behind (a CPU-starved
+process) still receives every sample instead of the writer overwriting unacknowledged ones.
 (*) subscriptions to the inputs (scene_state, beliefs, decision) keep the last 100 (INPUT_QOS).
+Recorders (comm_monitor's record_path) and the test probes keep all (RECORD_QOS: KEEP_ALL).
 """
 from __future__ import annotations
 
@@ -34,7 +38,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from comm_planner.errors import CommPlannerError
 
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+STREAM_DEPTH = 200   # samples: more than the frames of one pair's pass (<= 151)
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -45,6 +50,13 @@ STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+# recorders and counting probes: every sample that arrives is kept until it is taken
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+RECORD_STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)

@@ -29,8 +29,8 @@ from rclpy.node import Node
 
 from comm_planner.errors import CommPlannerError, ConfigError
 from comm_planner.nodes import convert
-from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STREAM_QOS, WARN,
-                                       StatusReporter, guarded, stamp_ns, steady_clock)
+from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STATUS_QOS, STREAM_QOS,
+                                       WARN, StatusReporter, guarded, stamp_ns, steady_clock)
 from comm_planner.nodes.params import Param, ParamSet, Throttle
 
 PARAMS = (
@@ -76,7 +76,7 @@ class Input:
 class Planner(Node):
     def __init__(self) -> None:
         super().__init__('planner')
-        from comm_planner_msgs.msg import Beliefs, Decision, SceneState
+        from comm_planner_msgs.msg import Beliefs, Decision, PlannerStatus, SceneState
         from nav_msgs.msg import Path
         from visualization_msgs.msg import MarkerArray
         self.p = ParamSet(self, PARAMS)
@@ -102,6 +102,8 @@ class Planner(Node):
         self.status.age_from(self.input_age_s)
         self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, INPUT_QOS)
         self.create_subscription(SceneState, 'scene_state', self.on_state, INPUT_QOS)
+        self.source_finished = ''         # the replay's last 'finished: ...' status, if any
+        self.create_subscription(PlannerStatus, 'status', self.on_status, STATUS_QOS)
         self.create_timer(1.0 / self.p['rate_hz'], self.on_cycle, clock=steady_clock())
         self.status.set(OK, 'waiting for scene_state')
 
@@ -155,6 +157,21 @@ class Planner(Node):
         if self.state is not None and not self.state.planned and self.p['plan_on_arrival']:
             self.try_plan()
 
+    @guarded
+    def on_status(self, msg: Any) -> None:
+        """Notes when perception_replay reports that a finite replay has ended."""
+        if msg.node == 'perception_replay':
+            self.source_finished = msg.message if msg.message.startswith('finished') else ''
+
+    def input_ended(self) -> str:
+        """Why no more input is expected ('' = it is): the replay finished, or no node publishes
+        scene_state any more."""
+        if self.source_finished:
+            return f'perception_replay {self.source_finished}'
+        if self.count_publishers('scene_state') == 0:
+            return 'no scene_state publisher'
+        return ''
+
     # -- cycle ----------------------------------------------------------------------------------
     @guarded
     def on_cycle(self) -> None:
@@ -163,6 +180,10 @@ class Planner(Node):
             return
         if not s.planned:
             self.try_plan(timer=True)
+        elif self.input_age_s() > self.p['max_input_age_s'] and self.input_ended():
+            # the end of a finite replay is expected: idle, not a warning
+            self.status.set(OK, f'idle: input ended ({self.input_ended()}); {self.plans} plans',
+                            plan_published=False)
         elif self.input_age_s() > self.p['max_input_age_s']:
             reason = (f'stale input: newest scene_state is {self.input_age_s():.2f} s old (> '
                       f'max_input_age_s {self.p["max_input_age_s"]}); no plan published')

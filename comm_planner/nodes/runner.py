@@ -93,6 +93,12 @@ class ProcessGroup:
         self.children[name] = child
         return child
 
+    def restart(self, name: str) -> Child:
+        """Start `name` again with its last command (launch's respawn); counts the restart."""
+        child = self.children[name]
+        child.restarts += 1
+        return self.start(name, child.cmd)
+
     def _forward(self, child: Child, proc: subprocess.Popen) -> None:
         assert proc.stdout is not None
         for line in proc.stdout:
