@@ -18,7 +18,7 @@ from comm_planner.errors import CommPlannerError
 
 COMMAND_MODULES = (
     'comm_planner.io.commands',      # convert-ngsim, bag-info
-    'comm_planner.core.commands',    # plan-scene
+    'comm_planner.io.plan_commands', # plan-scene
     'comm_planner.calib.commands',   # calibrate, evaluate, report
     'comm_planner.nodes.commands',   # run, echo, plot-planes
 )

@@ -2,8 +2,8 @@
 
 This is the only second copy of the game's equations (docs/design.md, "One implementation"): plain
 Python loops over candidates, bins and time samples, scalar math, no vectorisation, no torch, so
-that it shares no code path with comm_planner/core/game.py. It reads the equations from the lead's
-model reading (helpers/core_spec.md, docs/core.md) independently. Slow by design.
+that it shares no code path with comm_planner/core/game.py. It is written from the equations as
+docs/core.md states them (the paper's sections 3-1 .. 3-4), independently. Slow by design.
 
 Inputs are numpy arrays / floats; the output is a dict of numpy arrays with the same shapes as
 game.GameResult (E ego, O object candidates, M theta_md bins, Q theta_THWF bins).

@@ -24,3 +24,19 @@ def test_mypy_pure_modules() -> None:
     proc = _run('mypy', '--config-file', 'mypy.ini')
     assert proc.returncode == 0, f'mypy found problems:\n{proc.stdout}{proc.stderr}'
     assert 'Success' in proc.stdout, proc.stdout
+
+
+def test_core_imports_nothing_above_it() -> None:
+    """The pure core imports neither io, calib, nodes, the CLI nor ROS (imports run one way:
+    nodes / io / calib -> core -> config). Kills a command or any I/O moved back into core/."""
+    import ast
+    banned = ('comm_planner.io', 'comm_planner.calib', 'comm_planner.nodes', 'comm_planner.cli',
+              'rclpy', 'rosbags', 'mcap')
+    found = []
+    for path in sorted((REPO / 'comm_planner' / 'core').glob('*.py')):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ''] if isinstance(node, ast.ImportFrom) else [])
+            found += [f'{path.name}: {n}' for n in names
+                      if any(n == b or n.startswith(b + '.') for b in banned)]
+    assert not found, found

@@ -9,7 +9,7 @@ Symbols (paper -> code):
     theta_sc              theta_sc           (4,) [si, pride, inquiry, benef] (eq:probs-e)
     P(zeta_E | x0)        result.log_p_ego   (nE,) level-2 ego choice, beta = 1
     P(zeta_O | zeta_E)    result.log_p_obj   (nE, nO) level-1 object response, marginal over the
-                                             beliefs (core_spec "object demo likelihood")
+                                             beliefs (docs/core.md, "Object demo likelihood")
     L_E(s), L_O(s)        ll_ego, ll_obj     log-likelihood of the human ego candidate, and of
                                              the human object candidate given the human ego's
     J                     objective          mean over train scenes of L_E + L_O

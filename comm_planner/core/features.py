@@ -27,7 +27,7 @@ Feature definitions, per agent, per (ego candidate, object candidate), summed ov
     md (eq17)      exp(C_SF) w_T u, u = clip(1 - (L_C - x_E(T)) / L_ref, 0, 1); through lane
                    (discretionary, "similar model" of 3-1-L_0): L_C = x_E(0) + L_ref
 
-Modelling choices (the lead's spec leaves these open; all parameters in FeatureConfig and
+Modelling choices (the paper leaves these open; all parameters in FeatureConfig and
 config/core.yaml):
 - Lanes: the origin lane holds FV1; the target lane holds the object and FV2. At each sample the
   ego's front (rear) vehicle in a lane is the nearest vehicle of that lane whose front bumper is

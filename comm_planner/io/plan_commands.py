@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from comm_planner.core.plan import Plan
     from comm_planner.core.scene import Scene
 
-log = logging.getLogger('comm_planner.core')
+log = logging.getLogger('comm_planner.plan_scene')
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
