@@ -263,3 +263,5 @@ format: comm_planner.pair/1
 topic: /scene_state
 msgtype: comm_planner_msgs/msg/SceneState
 type_hash: RIHS01_159bc9c246042c07af22a5800aa0198a23fcbfb041a6fa1721558da0ef5f8c62
+digests:
+  S001.mcap: 6b4b5bf1a0ecef3dcc53c1abbb0290c2c0607ff50e099a448daec8d3b4989d55

@@ -264,3 +264,5 @@ format: comm_planner.pair/1
 topic: /scene_state
 msgtype: comm_planner_msgs/msg/SceneState
 type_hash: RIHS01_159bc9c246042c07af22a5800aa0198a23fcbfb041a6fa1721558da0ef5f8c62
+digests:
+  S002.mcap: 578844f6ea2743dff9da5946e47b1ab4fc5b428ac9325d9ffea771301d4e0806

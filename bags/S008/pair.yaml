@@ -265,3 +265,5 @@ format: comm_planner.pair/1
 topic: /scene_state
 msgtype: comm_planner_msgs/msg/SceneState
 type_hash: RIHS01_159bc9c246042c07af22a5800aa0198a23fcbfb041a6fa1721558da0ef5f8c62
+digests:
+  S008.mcap: 323d1740b49dbd157a42b6986bccedc27fa2014cded3787a0386d6eaf83d35dc

@@ -265,3 +265,5 @@ format: comm_planner.pair/1
 topic: /scene_state
 msgtype: comm_planner_msgs/msg/SceneState
 type_hash: RIHS01_159bc9c246042c07af22a5800aa0198a23fcbfb041a6fa1721558da0ef5f8c62
+digests:
+  S019.mcap: cb05a388bd83348e45f89c8e64cd6885f105a3070d4d97398b8efc8513d34835

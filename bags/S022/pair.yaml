@@ -263,3 +263,5 @@ format: comm_planner.pair/1
 topic: /scene_state
 msgtype: comm_planner_msgs/msg/SceneState
 type_hash: RIHS01_159bc9c246042c07af22a5800aa0198a23fcbfb041a6fa1721558da0ef5f8c62
+digests:
+  S022.mcap: 329d3734db78e2930726495e737ffe8535f1b4d6d80ac777e0ba0fef46e37555

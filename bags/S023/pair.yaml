@@ -263,3 +263,5 @@ format: comm_planner.pair/1
 topic: /scene_state
 msgtype: comm_planner_msgs/msg/SceneState
 type_hash: RIHS01_159bc9c246042c07af22a5800aa0198a23fcbfb041a6fa1721558da0ef5f8c62
+digests:
+  S023.mcap: b82f80e3ad8748b0bf8ff28b7017637c3afd244d31f569cfb7914f9dcfa0ed52

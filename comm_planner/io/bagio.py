@@ -72,6 +72,9 @@ class PairRecord:
     topic: str = TOPIC
     msgtype: str = SCENE_STATE
     type_hash: str = ''
+    # SHA-256 of each MCAP file as written: rosbags stores no chunk CRCs, so this is what lets
+    # bag-info detect a changed byte anywhere (empty in bags written before it existed)
+    digests: dict[str, str] = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str) -> PairRecord:
@@ -238,6 +241,7 @@ def write_pair_bag(pd: PairData, out_dir: Path, seed: int, force: bool = False) 
             writer.write(conn, t, store.serialize_cdr(msg, SCENE_STATE))
         writer.close()
         record = make_record(pd, seed)
+        record.digests = {f.name: file_sha256(f) for f in sorted(bag_path.glob('*.mcap'))}
         text = dump_yaml(asdict(record))
         (bag_path / RECORD_NAME).write_text(text, encoding='utf-8')
         if final.exists():
@@ -356,3 +360,98 @@ def read_messages_mcap(bag_dir: Path) -> list[tuple[int, Any]]:
         raise BagError(f'{bag_dir}: cannot read {f.name} with mcap ({type(exc).__name__}: '
                        f'{exc}); it is truncated or damaged.') from exc
     return out
+
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+def file_sha256(path: Path) -> str:
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, 'rb') as fh:
+        for block in iter(lambda: fh.read(1 << 20), b''):
+            h.update(block)
+    return h.hexdigest()
+
+
+def check_bag(bag_dir: Path) -> list[str]:
+    """What is wrong with a pair bag on disk ([] = intact), reading every byte of its MCAP.
+
+    Checks: metadata.yaml parses and names existing files; the SHA-256 of each MCAP equals the
+    one pair.yaml recorded at writing (where recorded); each MCAP starts and ends with the
+    magic (a truncated file loses its end); every record parses, with the chunk and data CRCs
+    validated where the writer stored them (rosbags stores the chunk CRC); the summary's
+    statistics agree with the messages actually read; the /scene_state count equals
+    metadata.yaml's and pair.yaml's."""
+    from mcap.records import Message, Statistics
+    from mcap.stream_reader import StreamReader
+
+    bag_dir = Path(bag_dir)
+    problems: list[str] = []
+    meta_path = bag_dir / 'metadata.yaml'
+    try:
+        meta = load_yaml_text(meta_path.read_text(encoding='utf-8'))
+        info = meta['rosbag2_bagfile_information']
+        files = [bag_dir / f for f in info['relative_file_paths']]
+        want = {t['topic_metadata']['name']: int(t['message_count'])
+                for t in info['topics_with_message_count']}
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+        return [f'metadata.yaml unreadable ({type(exc).__name__}: {exc})']
+    digests: dict[str, str] = {}
+    try:
+        record = load_record(bag_dir)
+        expected_msgs: int | None = int(record.counts['messages'])
+        digests = dict(record.digests or {})
+    except (BagError, KeyError, TypeError, ValueError) as exc:
+        problems.append(f'pair.yaml: {exc}')
+        expected_msgs = None
+    got: dict[int, int] = {}
+    topics: dict[int, str] = {}
+    for f in files:
+        if not f.is_file():
+            problems.append(f'{f.name}: missing (named in metadata.yaml)')
+            continue
+        size = f.stat().st_size
+        if f.name in digests and file_sha256(f) != digests[f.name]:
+            problems.append(f'{f.name}: content differs from the SHA-256 recorded in pair.yaml '
+                            'when it was written (changed or corrupted bytes)')
+        with open(f, 'rb') as fh:
+            head = fh.read(8)
+            fh.seek(max(0, size - 8))
+            tail = fh.read(8)
+            fh.seek(0)
+            if head != MCAP_MAGIC:
+                problems.append(f'{f.name}: not an MCAP file (bad leading magic)')
+                continue
+            if tail != MCAP_MAGIC:
+                problems.append(f'{f.name}: truncated ({size} bytes; the MCAP footer and '
+                                'closing magic are missing)')
+            stats: Statistics | None = None
+            try:
+                for rec in StreamReader(fh, validate_crcs=True, skip_magic=False).records:
+                    if isinstance(rec, Message):
+                        got[rec.channel_id] = got.get(rec.channel_id, 0) + 1
+                    elif isinstance(rec, Statistics):
+                        stats = rec
+                    elif type(rec).__name__ == 'Channel':
+                        topics[rec.id] = rec.topic   # type: ignore[attr-defined]
+            except Exception as exc:  # noqa: BLE001 - mcap raises many types on damage
+                problems.append(f'{f.name}: damaged after {sum(got.values())} messages '
+                                f'({type(exc).__name__}: {exc})')
+                continue
+            if stats is None:
+                if tail == MCAP_MAGIC:
+                    problems.append(f'{f.name}: no summary statistics')
+            elif stats.message_count != sum(got.values()):
+                problems.append(f'{f.name}: summary says {stats.message_count} messages, '
+                                f'{sum(got.values())} read')
+    by_topic: dict[str, int] = {}
+    for cid, n in got.items():
+        by_topic[topics.get(cid, f'channel {cid}')] = by_topic.get(
+            topics.get(cid, f'channel {cid}'), 0) + n
+    n_scene = by_topic.get(TOPIC, 0)
+    if want.get(TOPIC) is not None and want[TOPIC] != n_scene:
+        problems.append(f'{TOPIC}: metadata.yaml says {want[TOPIC]} messages, {n_scene} read')
+    if expected_msgs is not None and expected_msgs != n_scene:
+        problems.append(f'{TOPIC}: pair.yaml says {expected_msgs} messages, {n_scene} read')
+    return problems

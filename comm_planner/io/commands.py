@@ -100,7 +100,12 @@ def run_bag_info(args: argparse.Namespace) -> int:
     from comm_planner.io import bagio
     bags = bagio.find_pair_bags(args.path)
     rows = []
+    damaged: dict[str, list[str]] = {}
     for bag in bags:
+        problems = bagio.check_bag(bag)
+        if problems:
+            damaged[bag.name] = problems
+            continue
         rec = bagio.load_record(bag)
         meta = bagio.load_yaml_text((bag / 'metadata.yaml').read_text(encoding='utf-8'))
         info = meta.get('rosbag2_bagfile_information', {})
@@ -126,4 +131,13 @@ def run_bag_info(args: argparse.Namespace) -> int:
           f'{"no rejects" if not rej else "rejects/repairs:"}\n')
         for reason, n in rej.items():
             w(f'  {n:8d}  {reason}\n')
+    if damaged:
+        for name, problems in damaged.items():
+            sys.stderr.write(f'bag-info: {Path(args.path) / name if len(bags) > 1 else args.path}'
+                             f' is DAMAGED: {"; ".join(problems)}\n')
+        sys.stderr.write(f'bag-info: {len(damaged)} of {len(bags)} bag(s) damaged; convert them '
+                         'again (comm-planner convert-ngsim SOURCES --out DIR --pairs '
+                         f'{",".join(damaged)} --force) or restore them from a copy.\n')
+        return 1
+    w(f'all {len(bags)} bag(s) intact (MCAP records, CRCs and message counts checked)\n')
     return 0
