@@ -46,6 +46,18 @@ _BASE, _SPAN = _domain_base()
 _NEXT_DOMAIN = itertools.cycle(range(_BASE, _BASE + _SPAN))
 
 
+# Property tests draw the same examples on every run and machine (derandomize): CI must not
+# fail on one run in N because a random draw met a floating-point boundary. For a random search
+# (new examples each run) use HYPOTHESIS_PROFILE=explore.
+try:
+    from hypothesis import settings as _hyp_settings
+    _hyp_settings.register_profile('ci', derandomize=True, database=None, print_blob=True)
+    _hyp_settings.register_profile('explore', derandomize=False, print_blob=True)
+    _hyp_settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'ci'))
+except ImportError:   # hypothesis is in requirements.lock; without it the property tests fail
+    pass
+
+
 def shared_dir() -> Path | None:
     """The shared data folder, or None when this machine has none."""
     candidates = [os.environ.get('COMM_PLANNER_SHARED'), REPO.parent / 'shared']

@@ -141,8 +141,10 @@ class Watcher:
         self.last_planes_s = 0.0
         n = self.node
         n.create_subscription(SceneState, 'scene_state', self._on_state, STREAM_QOS)
-        n.create_subscription(Decision, 'decision', self._on_decision, STREAM_QOS)
-        n.create_subscription(CommPlanes, 'comm_planes', self._on_planes, STREAM_QOS)
+        self._sub_decision = n.create_subscription(Decision, 'decision', self._on_decision,
+                                                   STREAM_QOS)
+        self._sub_planes = n.create_subscription(CommPlanes, 'comm_planes', self._on_planes,
+                                                 STREAM_QOS)
         n.create_subscription(PlannerStatus, 'status', self._on_status, STATUS_QOS)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(n)
@@ -175,11 +177,14 @@ class Watcher:
         self.status[msg.node] = f'{("OK", "WARN", "ERROR")[min(msg.level, 2)]}: {msg.message}'
 
     def ready(self) -> bool:
-        """All nodes discovered: their subscriptions and publishers are matched."""
+        """All nodes discovered (graph counts), and the runner's own subscriptions to what it
+        counts (decision, comm_planes) matched at the DDS level."""
         n = self.node
         return (n.count_subscribers('scene_state') >= 3 and n.count_subscribers('beliefs') >= 1
                 and n.count_subscribers('decision') >= 2 and n.count_publishers('comm_planes') >= 1
-                and n.count_publishers('decision') >= 1 and n.count_publishers('beliefs') >= 1)
+                and n.count_publishers('decision') >= 1 and n.count_publishers('beliefs') >= 1
+                and self._sub_decision.get_publisher_count() >= 1
+                and self._sub_planes.get_publisher_count() >= 1)
 
     def close(self) -> None:
         import rclpy
