@@ -6,7 +6,7 @@
 #              machine taken by someone else)
 #   -r REPEAT  run the ROS tests this many times in a row; stop at the first failing run
 #              (default 1; the acceptance check is -r 5)
-# Each run uses its own ROS_DOMAIN_ID base (ROS_DOMAIN_ID, default 150, + 5 per run); DDS stays on
+# Each run uses its own ROS_DOMAIN_ID base (ROS_DOMAIN_ID, default 20, + 5 per run); DDS stays on
 # loopback. Prints one line per run (passed/failed, wall time, load average) and a final tally.
 # Exits 0 only when every run passed. Not part of .ci/run (it takes several minutes per run).
 set -uo pipefail
@@ -27,7 +27,7 @@ shift $((OPTIND - 1))
 py="$here/.venv/bin/python"
 [[ -x "$py" ]] || { echo "stress_test.sh: no $py; run bash scripts/setup.sh first" >&2; exit 1; }
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-base=${ROS_DOMAIN_ID:-150}
+base=${ROS_DOMAIN_ID:-20}
 pids=()
 cleanup() { ((${#pids[@]})) && kill "${pids[@]}" 2> /dev/null; wait 2> /dev/null; }
 trap cleanup EXIT INT TERM
