@@ -115,8 +115,9 @@ class ProcessGroup:
         c = self.children.get(name)
         return c.proc.poll() if c and c.proc else None
 
-    def stop(self, names: list[str] | None = None, grace_s: float = 5.0) -> dict[str, int]:
-        """SIGINT each, wait, then SIGTERM, then SIGKILL. Returns the exit codes."""
+    def stop(self, names: list[str] | None = None, grace_s: float = 20.0) -> dict[str, int]:
+        """SIGINT each, wait up to grace_s (a node on a loaded machine can take several seconds
+        to close its DDS participant), then SIGTERM, then SIGKILL. Returns the exit codes."""
         names = [n for n in (names or list(self.children)) if n in self.children]
         live = [self.children[n] for n in names if self.alive(n)]
         for c in live:
