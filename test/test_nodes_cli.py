@@ -166,3 +166,39 @@ def test_run_respawns_a_killed_planner_and_planning_resumes(ros_env, tmp_path):
     summary = next(ln for ln in out if ln.startswith('summary:'))
     plans = int(summary.split('decisions (')[1].split(' plans')[0])
     assert plans >= 25, summary   # the restarted planner planned again
+
+
+def test_run_stopped_with_sigterm_leaves_no_node_behind(ros_env, tmp_path):
+    """Kills: a runner that dies on SIGTERM (e.g. `timeout`) and orphans its node processes,
+    which then keep answering in the domain."""
+    import os
+    import signal
+    import time
+    from comm_planner.nodes.runner import child_env
+    bag = smallest_bag()
+    weights = write_weights(tmp_path / 'w.yaml', bag)
+    proc = subprocess.Popen([sys.executable, '-m', 'comm_planner.cli', 'run', '--bag', str(bag),
+                             '--loop', '--weights', str(weights), '--quiet'],
+                            env={**child_env(), **ros_env.env}, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, cwd=REPO)
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if line.startswith('PI '):
+                break
+        pids = [_child_pid(proc.pid, f'comm_planner.nodes.{n}')
+                for n in ('belief_updater', 'planner', 'comm_monitor', 'perception_replay')]
+        proc.send_signal(signal.SIGTERM)
+        out = proc.stdout.read()
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert 'summary:' in out
+    t_end = time.monotonic() + 30.0
+    alive = pids
+    while alive and time.monotonic() < t_end:
+        alive = [p for p in pids if os.path.exists(f'/proc/{p}')
+                 and open(f'/proc/{p}/stat').read().rsplit(')', 1)[1].split()[0] != 'Z']
+        time.sleep(0.2)
+    assert not alive, f'node processes left running after SIGTERM: {alive}'

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 import threading
 import time
@@ -238,6 +239,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         elif not args.quiet:
             print(f'[{name}] {line}', file=sys.stderr, flush=True)
 
+    def terminate(signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt   # SIGTERM / SIGHUP: stop the nodes as Ctrl-C does, never orphan
+
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, terminate)
     group = ProcessGroup(printer)
     watcher = Watcher()
     t0 = time.monotonic()
