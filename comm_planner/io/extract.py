@@ -381,8 +381,35 @@ def lateral_lane(layout: SiteLayout, lane: np.ndarray) -> np.ndarray:
     return lane
 
 
+@dataclass
+class PeriodCounts:
+    """What pair finding saw in one period: lane changes and what became of them."""
+
+    lane_changes: int = 0
+    rejected: Counter[str] = field(default_factory=Counter)
+    pairs: Counter[str] = field(default_factory=Counter)   # kind -> pairs found
+
+
+def group_order(tracks: Tracks) -> np.ndarray:
+    """Row indices sorted by (period, vid, frame) (one int64 key where the values fit)."""
+    c = tracks.cols
+    key = ngsim.row_key(c['period'], c['vid'], c['frame'])
+    if key is None:
+        return np.lexsort((c['frame'], c['vid'], c['period']))
+    return np.argsort(key, kind='stable')
+
+
+def _runs(link: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and last index of the run of each row; link[j] joins rows j and j + 1."""
+    rid = np.r_[0, np.cumsum(~link)]
+    starts = np.flatnonzero(np.r_[True, ~link])
+    ends = np.flatnonzero(np.r_[~link, True])
+    return starts[rid], ends[rid]
+
+
 def find_pairs(tracks: Tracks, layout: SiteLayout, rejects: Rejects,
-               source_files: list[str]) -> list[PairSpec]:
+               source_files: list[str], order: np.ndarray | None = None,
+               per_period: dict[int, PeriodCounts] | None = None) -> list[PairSpec]:
     """Lane-change interaction pairs in official NGSIM rows (Lane_ID, Preceding, Following).
 
     A change is a step of the lateral lane by one between consecutive frames with the lane held
@@ -390,59 +417,81 @@ def find_pairs(tracks: Tracks, layout: SiteLayout, rejects: Rejects,
     f_c (the follower in the target lane); lead_target = `Preceding` at f_c; lead_origin =
     `Preceding` at f_c - 1. Kind: mandatory when the origin lane is one of the site's ending
     lanes (US-101: 6 aux, 7 on-ramp; I-80: 7 on-ramp).
+
+    Vectorised over every vehicle of every period: rows sorted by (period, vid, frame), runs of
+    consecutive frames and of a constant lateral lane found with array differences, the window
+    [f_c - 10 s, f_c + 5 s] clipped to the consecutive run. `order` is group_order(tracks) when
+    known; `per_period` (period code -> PeriodCounts) receives the counts of each period.
     """
     c = tracks.cols
-    groups = _group_index(tracks)
+    if order is None:
+        order = group_order(tracks)
+    n = len(order)
+    if n < 2:
+        return []
+    p, vid, fr = c['period'][order], c['vid'][order], c['frame'][order]
+    lane = c['lane'][order]
+    lat = lateral_lane(layout, lane)
+    same_v = (p[1:] == p[:-1]) & (vid[1:] == vid[:-1])          # row j+1 continues row j's vehicle
+    consec = same_v & (fr[1:] - fr[:-1] == 1)                    # ... at the next frame
+    same_lat = consec & (lat[1:] == lat[:-1])
+    cstart, cend = _runs(consec)      # run of consecutive frames of one vehicle at each row
+    lstart, lend = _runs(same_lat)    # ... that also keeps its lateral lane
+    steps = np.flatnonzero(consec & (lat[1:] != lat[:-1])) + 1   # i: first row in the new lane
+    prev = steps - 1
+    jump = np.abs(lat[steps].astype(np.int64) - lat[prev]) != 1
+    held = (prev - lstart[prev] >= HOLD_FRAMES - 1) & (lend[steps] - steps >= HOLD_FRAMES - 1)
+    obj = c['following'][order[steps]]
+    okey = ngsim.row_key(p[steps], obj, np.zeros(len(steps), np.int64))
+    vkey = ngsim.row_key(p, vid, np.zeros(n, np.int64))
+    if okey is None or vkey is None:
+        have = set(zip(p.tolist(), vid.tolist()))
+        obj_rows = np.fromiter(((a, b) in have for a, b in zip(p[steps].tolist(),
+                                                               obj.tolist())), bool, len(steps))
+    else:
+        uk = np.unique(vkey)
+        pos = np.minimum(np.searchsorted(uk, okey), len(uk) - 1)
+        obj_rows = uk[pos] == okey
+    reason = np.full(len(steps), '', object)
+    reason[~obj_rows] = 'rejected pair: follower has no rows'
+    reason[obj <= 0] = 'rejected pair: no follower in the target lane at the crossing'
+    reason[~held] = 'rejected lane change: lane not held 1.0 s on both sides'
+    reason[jump] = 'rejected lane change: lane jump of more than one lane'
+    period_names = tracks.periods
+    for r in np.unique(reason[reason != '']):
+        sel = np.flatnonzero(reason == r)
+        i = steps[sel[0]]
+        rejects.add(str(r), len(sel), f'{period_names[p[i]]} vehicle {vid[i]} frame {fr[i]}')
+        if per_period is not None:
+            for code, k in zip(*np.unique(p[steps[sel]], return_counts=True)):
+                per_period.setdefault(int(code), PeriodCounts()).rejected[str(r)] += int(k)
+    if per_period is not None:
+        for code, k in zip(*np.unique(p[steps], return_counts=True)):
+            per_period.setdefault(int(code), PeriodCounts()).lane_changes += int(k)
+    ok = np.flatnonzero(reason == '')
+    st = steps[ok]
+    seg_lo = np.maximum(cstart[st], st - PRE_FRAMES)
+    seg_hi = np.minimum(cend[st], st + POST_FRAMES)
+    ch = np.r_[0, np.cumsum(same_v & (lat[1:] != lat[:-1]))]   # lane changes up to each row
+    again = ch[seg_hi] - ch[seg_lo] > 1
     specs: list[PairSpec] = []
-    for (pcode, vid), idx in sorted(groups.items()):
-        fr = c['frame'][idx]
-        lat = lateral_lane(layout, c['lane'][idx])
-        lane = c['lane'][idx]
-        steps = np.flatnonzero((np.diff(lat) != 0) & (np.diff(fr) == 1)) + 1
-        for i in steps:
-            if abs(int(lat[i]) - int(lat[i - 1])) != 1:
-                rejects.add('rejected lane change: lane jump of more than one lane', 1,
-                            f'{tracks.periods[pcode]} vehicle {vid} frame {fr[i]}')
-                continue
-            lo, hi = i - HOLD_FRAMES, i + HOLD_FRAMES
-            if lo < 0 or hi > len(idx) or (lat[lo:i] != lat[i - 1]).any() or \
-                    (lat[i:hi] != lat[i]).any() or fr[hi - 1] - fr[lo] != hi - 1 - lo:
-                rejects.add('rejected lane change: lane not held 1.0 s on both sides', 1,
-                            f'{tracks.periods[pcode]} vehicle {vid} frame {fr[i]}')
-                continue
-            row_c, row_b = idx[i], idx[i - 1]
-            obj = int(c['following'][row_c])
-            where = f'{tracks.periods[pcode]} vehicle {vid} frame {fr[i]}'
-            if obj <= 0:
-                rejects.add('rejected pair: no follower in the target lane at the crossing', 1,
-                            where)
-                continue
-            if (pcode, obj) not in groups:
-                rejects.add('rejected pair: follower has no rows', 1, where)
-                continue
-            seg_lo = i
-            while seg_lo > 0 and fr[seg_lo] - fr[seg_lo - 1] == 1 and fr[i] - fr[seg_lo - 1] <= \
-                    PRE_FRAMES:
-                seg_lo -= 1
-            seg_hi = i
-            while seg_hi + 1 < len(fr) and fr[seg_hi + 1] - fr[seg_hi] == 1 and \
-                    fr[seg_hi + 1] - fr[i] <= POST_FRAMES:
-                seg_hi += 1
-            origin, target = int(lane[i - 1]), int(lane[i])
-            kind = layout.kind_of(origin)
-            direction = 'left' if lat[i] < lat[i - 1] else 'right'
-            others_lc = np.flatnonzero(np.diff(lat[seg_lo:seg_hi + 1]) != 0).size > 1
-            period = tracks.periods[pcode]
-            specs.append(PairSpec(
-                pair_id=_official_pair_id(tracks.site, period, vid, int(fr[i])),
-                site=tracks.site, layout=layout.name, period=period, kind=kind, ego_id=vid,
-                object_id=obj, lead_target_id=int(c['preceding'][row_c]),
-                lead_origin_id=int(c['preceding'][row_b]), origin_lane=origin,
-                target_lane=target, direction=direction, cross_frame=int(fr[i]),
-                start_frame=int(fr[seg_lo]), end_frame=int(fr[seg_hi]),
-                source_files=source_files,
-                notes='ego changes lane again inside the window' if others_lc else '',
-                ambiguous=others_lc, source_format='ngsim-official'))
+    for i, lo, hi, amb, rc, rb in zip(st.tolist(), seg_lo.tolist(), seg_hi.tolist(),
+                                      again.tolist(), order[st].tolist(), order[st - 1].tolist()):
+        origin, target = int(lane[i - 1]), int(lane[i])
+        kind = layout.kind_of(origin)
+        period = period_names[p[i]]
+        v = int(vid[i])
+        specs.append(PairSpec(
+            pair_id=_official_pair_id(tracks.site, period, v, int(fr[i])),
+            site=tracks.site, layout=layout.name, period=period, kind=kind, ego_id=v,
+            object_id=int(c['following'][rc]), lead_target_id=int(c['preceding'][rc]),
+            lead_origin_id=int(c['preceding'][rb]), origin_lane=origin, target_lane=target,
+            direction='left' if lat[i] < lat[i - 1] else 'right', cross_frame=int(fr[i]),
+            start_frame=int(fr[lo]), end_frame=int(fr[hi]), source_files=source_files,
+            notes='ego changes lane again inside the window' if amb else '',
+            ambiguous=amb, source_format='ngsim-official'))
+        if per_period is not None:
+            per_period.setdefault(int(p[i]), PeriodCounts()).pairs[kind] += 1
     return specs
 
 
@@ -451,94 +500,110 @@ def _official_pair_id(site: str, period: str, vid: int, frame: int) -> str:
     return f'{clean}_v{vid}_f{frame}'
 
 
+def _scan_x(x_m: np.ndarray) -> np.ndarray:
+    """Local_Y as the pass-1 scan has always kept it (float32): lane ends and the neighbour
+    margin are computed from these values, so the bags stay what they were."""
+    return x_m.astype(np.float32).astype(np.float64)
+
+
 def observed_lane_ends(tracks: Tracks, layout: SiteLayout) -> dict[int, dict[int, float]]:
     """period code -> {lane: largest Local_Y seen in that lane} for the layout's ending lanes."""
     c = tracks.cols
     out: dict[int, dict[int, float]] = {}
     for lane in layout.observed_end_lanes:
-        sel = c['lane'] == lane
-        for p in np.unique(c['period'][sel]):
-            m = sel & (c['period'] == p)
-            out.setdefault(int(p), {})[lane] = float(c['x_m'][m].max())
+        sel = np.flatnonzero(c['lane'] == lane)
+        if not len(sel):
+            continue
+        codes, inv = np.unique(c['period'][sel], return_inverse=True)
+        top = np.full(len(codes), -np.inf)
+        np.maximum.at(top, inv, _scan_x(c['x_m'][sel]))
+        for code, x in zip(codes.tolist(), top.tolist()):
+            out.setdefault(int(code), {})[lane] = float(x)
     return out
 
 
-def _official_scan(paths: list[Path], location: str, rejects: Rejects,
-                   progress: Callable[[str, int], None] | None
-                   ) -> tuple[Tracks, list[int]]:
-    """Pass 1 over all official files: compact, deduplicated Tracks (no kinematics yet).
+def _official_table(paths: list[Path], location: str, rejects: Rejects,
+                    progress: Callable[[str, int, int], None] | None
+                    ) -> tuple[Tracks, list[int], np.ndarray]:
+    """All rows of `location` of the official files, validated, SI, deduplicated, in file order.
 
     Periods are keyed by Global_Time - 100 * Frame_ID, so reused vehicle IDs of different
-    periods (also inside one combined file) never mix. Returns (tracks, offset of each period).
+    periods (also inside one combined file) never mix. Returns (tracks, offset of each period,
+    group_order of the tracks).
     """
+    import polars as pl
     parts = []
     for fcode, path in enumerate(paths):
-        cb = (lambda n, _p=str(path): progress(_p, n)) if progress else None
-        cols = ngsim.scan_official(path, location, rejects, cb)
+        cb = (lambda n, b, _p=str(path): progress(_p, n, b)) if progress else None
+        cols = ngsim.read_official_columns(path, location, rejects, cb)
         cols['file'] = np.full(len(cols['vid']), fcode, np.int32)
         parts.append(cols)
-    cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    offsets, first = np.unique(cols['offset_ms'], return_index=True)
-    order = np.argsort(first, kind='stable')           # periods in order of appearance
-    offsets = offsets[order]
-    code_of = {int(o): i for i, o in enumerate(offsets)}
+    cols = {}
+    for k in list(parts[0]):   # column by column: about 1x the final memory
+        cols[k] = np.concatenate([p.pop(k) for p in parts]) if len(parts) > 1 else parts[0][k]
+    off = cols.pop('offset_ms')
+    offsets = pl.Series(off).unique(maintain_order=True).to_numpy()   # order of appearance
+    srt = np.argsort(offsets)
+    code = srt[np.searchsorted(offsets[srt], off)].astype(np.int32)
+    del off
     names = []
-    for o, f in zip(offsets, first[order]):
-        names.append(ngsim.period_name(location, int(o), Path(paths[int(cols['file'][f])])))
+    for i, o in enumerate(offsets.tolist()):
+        f = int(cols['file'][int(np.argmax(code == i))])
+        names.append(ngsim.period_name(location, int(o), Path(paths[f])))
     if len(set(names)) != len(names):   # two offsets mapped to one file name
-        names = [f'{n}@{o}' for n, o in zip(names, offsets)]
-    period = np.searchsorted(np.sort(offsets), cols['offset_ms'])
-    remap = np.array([code_of[int(o)] for o in np.sort(offsets)], np.int32)
-    tcols: dict[str, np.ndarray] = {
-        'period': remap[period], 'vid': cols['vid'].astype(np.int64),
-        'frame': cols['frame'].astype(np.int64), 'lane': cols['lane'].astype(np.int64),
-        'preceding': cols['preceding'].astype(np.int64),
-        'following': cols['following'].astype(np.int64),
-        'x_m': cols['x_m'].astype(np.float64), 'line': cols['line'].astype(np.int64),
-        'file': cols['file'],
-    }
-    tracks = Tracks(location, names, [str(p) for p in paths], tcols,
-                    np.zeros(len(tcols['vid']), bool))
-    return ngsim.dedupe(tracks, rejects, ', '.join(str(p) for p in paths)), [int(o) for o in
-                                                                             offsets]
+        names = [f'{n}@{o}' for n, o in zip(names, offsets.tolist())]
+    cols['period'] = code
+    assumed = cols.pop('size_assumed')
+    tcols = {k: cols.pop(k) for k in ngsim.TRACK_DTYPES}
+    tracks = Tracks(location, names, [str(p) for p in paths], tcols, assumed)
+    tracks, order = ngsim.dedupe_ordered(tracks, rejects, ', '.join(str(p) for p in paths))
+    return tracks, [int(o) for o in offsets.tolist()], order
 
 
-def _wanted_rows(scan: Tracks, specs: list[PairSpec]) -> dict[tuple[int, int], tuple[int, int]]:
-    """(period code, vid) -> frame range whose full rows pass 2 must collect."""
-    c = scan.cols
-    wanted: dict[tuple[int, int], tuple[int, int]] = {}
-
-    def want(p: int, vid: int, lo: int, hi: int) -> None:
-        old = wanted.get((p, vid))
-        wanted[(p, vid)] = (lo, hi) if old is None else (min(lo, old[0]), max(hi, old[1]))
-
-    by_period = {int(p): np.flatnonzero(c['period'] == p) for p in np.unique(c['period'])}
-    for s in specs:
-        p = scan.periods.index(s.period)
-        lo, hi = s.start_frame - SG_WINDOW, s.end_frame + SG_WINDOW
-        role_ids = [v for v in (s.ego_id, s.object_id, s.lead_target_id, s.lead_origin_id)
-                    if v > 0]
-        for vid in role_ids:
-            want(p, vid, lo, hi)
-        rows = by_period[p]
-        rows = rows[(c['frame'][rows] >= s.start_frame) & (c['frame'][rows] <= s.end_frame)]
-        ego = rows[c['vid'][rows] == s.ego_id]
-        ego = ego[np.argsort(c['frame'][ego], kind='stable')]
-        ef, ex = c['frame'][ego], c['x_m'][ego]
-        rest = rows[~np.isin(c['vid'][rows], role_ids)]
-        if len(ef) == 0 or len(rest) == 0:
-            continue
-        pos = np.minimum(np.searchsorted(ef, c['frame'][rest]), len(ef) - 1)
-        near = (ef[pos] == c['frame'][rest]) & \
-            (np.abs(c['x_m'][rest] - ex[pos]) <= OTHERS_RANGE_M + 1.0)
-        for vid in np.unique(c['vid'][rest[near]]).tolist():
-            want(p, int(vid), lo, hi)
-    return wanted
+def _wanted_mask(tracks: Tracks, order: np.ndarray, specs: list[PairSpec]) -> np.ndarray:
+    """Rows the pairs need: the role vehicles and every vehicle within 100 m (+1 m margin) of
+    the ego at a frame of the window, each over the hull of the windows it is needed for, plus
+    a smoothing margin of SG_WINDOW frames on each side. Joins on the columnar table."""
+    import polars as pl
+    c = tracks.cols
+    mask = np.zeros(len(tracks), bool)
+    if not specs:
+        return mask
+    code = {name: i for i, name in enumerate(tracks.periods)}
+    sp = pl.DataFrame({
+        'spec': np.arange(len(specs)), 'period': [code[s.period] for s in specs],
+        'ego': [s.ego_id for s in specs], 'object': [s.object_id for s in specs],
+        'lt': [s.lead_target_id for s in specs], 'lo_': [s.lead_origin_id for s in specs],
+        'start': [s.start_frame for s in specs], 'end': [s.end_frame for s in specs]},
+        schema_overrides={'period': pl.Int32})
+    rows = pl.DataFrame({'row': np.arange(len(tracks)), 'period': c['period'], 'vid': c['vid'],
+                         'frame': c['frame'], 'x': _scan_x(c['x_m'])})
+    roles = pl.concat([sp.select('spec', 'period', 'start', 'end', pl.col(r).alias('vid'))
+                       for r in ('ego', 'object', 'lt', 'lo_')]).filter(pl.col('vid') > 0)
+    wanted = [roles.select('period', 'vid', 'start', 'end')]
+    step = 512   # specs per join: bounds the joined rows (window frames x vehicles)
+    for a in range(0, len(specs), step):
+        part = sp.slice(a, step)
+        ego = part.join(rows, left_on=['period', 'ego'], right_on=['period', 'vid']) \
+            .filter(pl.col('frame').is_between(pl.col('start'), pl.col('end'))) \
+            .select('spec', 'period', 'start', 'end', 'frame', pl.col('x').alias('ex'))
+        near = ego.join(rows, on=['period', 'frame']) \
+            .filter((pl.col('x') - pl.col('ex')).abs() <= OTHERS_RANGE_M + 1.0) \
+            .select('spec', 'period', 'start', 'end', 'vid').unique()
+        near = near.join(roles.select('spec', 'vid'), on=['spec', 'vid'], how='anti')
+        wanted.append(near.select('period', 'vid', 'start', 'end'))
+    hull = pl.concat(wanted).group_by('period', 'vid').agg(
+        (pl.col('start').min() - SG_WINDOW).alias('lo'), (pl.col('end').max() + SG_WINDOW)
+        .alias('hi'))
+    hit = rows.select('row', 'period', 'vid', 'frame').join(hull, on=['period', 'vid']) \
+        .filter(pl.col('frame').is_between(pl.col('lo'), pl.col('hi'))).get_column('row')
+    mask[hit.to_numpy()] = True
+    return mask
 
 
 @dataclass
 class OfficialScan:
-    """Pass-1 result over official files: the pairs and what pass 2 must collect."""
+    """The official files read: the pairs and the rows they need (all periods)."""
 
     paths: list[Path]
     location: str
@@ -546,15 +611,17 @@ class OfficialScan:
     ends: dict[int, dict[int, float]]
     periods: list[str]
     offsets: list[int]
-    wanted: dict[tuple[int, int], tuple[int, int]]   # (period code, vid) -> frame range
+    tracks: Tracks                                    # the rows the pairs need, file order
     period_rows: dict[int, int]                       # rows of `location` per period code
     n_rows: int
+    per_period: dict[int, PeriodCounts] = field(default_factory=dict)
 
 
 def scan_official_pairs(paths: list[Path], location: str, rejects: Rejects,
-                        progress: Callable[[str, int], None] | None = None) -> OfficialScan:
-    """Pass 1: validate every row (compact columns, about 30 bytes a row), find the pairs from
-    Lane_ID / Preceding / Following, and list the rows pass 2 must collect."""
+                        progress: Callable[[str, int, int], None] | None = None
+                        ) -> OfficialScan:
+    """Read the official files once (columnar, validated), find the pairs from Lane_ID /
+    Preceding / Following, and keep only the rows the pairs need."""
     if location not in ngsim.LOCATIONS:
         raise InputDataError(f'unknown location {location!r}; NGSIM locations are '
                              f'{", ".join(ngsim.LOCATIONS)}.')
@@ -563,43 +630,32 @@ def scan_official_pairs(paths: list[Path], location: str, rejects: Rejects,
                              f'extracted for the freeways {", ".join(FREEWAYS)} only.')
     paths = [Path(p) for p in paths]
     layout = SITES[location]
-    scan, offsets = _official_scan(paths, location, rejects, progress)
-    specs = find_pairs(scan, layout, rejects, [str(p) for p in paths])
-    p_codes, p_counts = np.unique(scan.cols['period'], return_counts=True)
-    return OfficialScan(paths, location, specs, observed_lane_ends(scan, layout), scan.periods,
-                        offsets, _wanted_rows(scan, specs),
-                        {int(p): int(n) for p, n in zip(p_codes, p_counts)}, len(scan))
+    table, offsets, order = _official_table(paths, location, rejects, progress)
+    per_period: dict[int, PeriodCounts] = {}
+    specs = find_pairs(table, layout, rejects, [str(p) for p in paths], order, per_period)
+    counts = np.bincount(table.cols['period'], minlength=len(table.periods))
+    ends = observed_lane_ends(table, layout)
+    need = _wanted_mask(table, order, specs)
+    del order
+    n_rows = len(table)
+    table = table.select(need)
+    return OfficialScan(paths, location, specs, ends, table.periods, offsets, table,
+                        {i: int(n) for i, n in enumerate(counts.tolist()) if n}, n_rows,
+                        per_period)
 
 
 def collect_tracks(scan: OfficialScan, periods: set[int] | None = None) -> Tracks:
-    """Pass 2: the full rows (SI) of the pairs' vehicles, optionally of some periods only."""
-    wanted = {(scan.offsets[p], vid): rng for (p, vid), rng in scan.wanted.items()
-              if periods is None or p in periods}
-    code_of = {o: i for i, o in enumerate(scan.offsets)}
-    parts = []
-    for fcode, path in enumerate(scan.paths):
-        for cols in ngsim.collect_official(path, scan.location, wanted):
-            cols['period'] = np.array([code_of[o] for o in cols.pop('offset_ms').tolist()],
-                                      np.int32)
-            cols['file'] = np.full(len(cols['vid']), fcode, np.int32)
-            parts.append(cols)
-    if parts:
-        cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    else:
-        cols = {k: np.zeros(0, dt) for k, dt in ngsim.TRACK_DTYPES.items()}
-        cols['size_assumed'] = np.zeros(0, bool)
-    assumed = cols.pop('size_assumed')
-    cols = {k: cols[k].astype(dt) for k, dt in ngsim.TRACK_DTYPES.items()}
-    files = [str(p) for p in scan.paths]
-    full = Tracks(scan.location, scan.periods, files, cols, assumed)
-    return ngsim.dedupe(full, Rejects(), ', '.join(files))   # duplicates counted in pass 1
+    """The full rows (SI) of the pairs' vehicles, optionally of some periods only."""
+    if periods is None:
+        return scan.tracks
+    return scan.tracks.select(np.isin(scan.tracks.cols['period'], sorted(periods)))
 
 
 def read_official(paths: list[Path], location: str, rejects: Rejects,
-                  progress: Callable[[str, int], None] | None = None
+                  progress: Callable[[str, int, int], None] | None = None
                   ) -> tuple[Tracks, list[PairSpec], dict[int, dict[int, float]], int]:
     """Official NGSIM files -> (full rows of the pairs' vehicles, pair specs, lane ends, rows),
-    all periods at once (pass 1 + pass 2)."""
+    all periods at once."""
     scan = scan_official_pairs(paths, location, rejects, progress)
     return collect_tracks(scan), scan.specs, scan.ends, scan.n_rows
 

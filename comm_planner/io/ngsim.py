@@ -19,9 +19,9 @@ from __future__ import annotations
 import csv
 import gzip
 import io
-import itertools
 import math
 import re
+import zlib
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -351,29 +351,62 @@ def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None 
     return dedupe(tracks, rejects, str(path))
 
 
-def dedupe(tracks: Tracks, rejects: Rejects, where: str) -> Tracks:
+def row_key(period: np.ndarray, vid: np.ndarray, frame: np.ndarray) -> np.ndarray | None:
+    """(period, vid, frame) as one sortable int64 (19 + 22 + 22 bits), or None where a value
+    does not fit (the caller then sorts on the three columns)."""
+    if len(period) == 0:
+        return np.zeros(0, np.int64)
+    for a, bits in ((period, 19), (vid, 22), (frame, 22)):
+        if int(a.min()) < 0 or int(a.max()) >= 1 << bits:
+            return None
+    return (period.astype(np.int64) << 44) | (vid.astype(np.int64) << 22) | \
+        frame.astype(np.int64)
+
+
+def dedupe_ordered(tracks: Tracks, rejects: Rejects, where: str) -> tuple[Tracks, np.ndarray]:
     """Drop repeated (period, vid, frame) rows: identical copies and conflicting ones (counted;
-    of conflicting rows the first in the file is kept)."""
+    of conflicting rows the first in the file is kept). Rows keep their file order.
+
+    Returns (tracks, order) where order lists the rows of the result sorted by (period, vid,
+    frame), ready for grouping by vehicle.
+    """
     c = tracks.cols
-    if len(tracks) == 0:
-        return tracks
-    order = np.lexsort((c['line'], c['file'], c['frame'], c['vid'], c['period']))
-    key = np.stack([c['period'][order], c['vid'][order], c['frame'][order]], axis=1)
-    same = np.zeros(len(order), bool)
-    same[1:] = (key[1:] == key[:-1]).all(axis=1)
-    if same.any():
-        vals = np.stack([c[k][order] for k in ('x_m', 'y_m', 'v_mps', 'a_mps2', 'lane',
-                                               'preceding', 'following') if k in c], 1)
-        identical = np.zeros(len(order), bool)
-        identical[1:] = np.isclose(vals[1:], vals[:-1], rtol=0, atol=1e-9).all(axis=1)
-        first = c['line'][order][np.argmax(same)]
-        rejects.add('rejected row: duplicate (identical)', int((same & identical).sum()),
-                    f'{where}:{first}')
-        rejects.add('rejected row: duplicate (conflicting values, first kept)',
-                    int((same & ~identical).sum()), f'{where}:{first}')
-    keep = order[~same]
-    keep.sort()
-    return tracks.select(keep)
+    n = len(tracks)
+    if n == 0:
+        return tracks, np.zeros(0, np.int64)
+    key = row_key(c['period'], c['vid'], c['frame'])
+    fileorder = (c['file'].astype(np.int64) << 40) | c['line']
+    if key is None or not (np.diff(fileorder) > 0).all():
+        order = np.lexsort((c['line'], c['file'], c['frame'], c['vid'], c['period']))
+        ks = np.stack([c['period'][order], c['vid'][order], c['frame'][order]], axis=1)
+        same = np.zeros(n, bool)
+        same[1:] = (ks[1:] == ks[:-1]).all(axis=1)
+    else:   # rows in file order: a stable sort on the one key keeps the first copy first
+        order = np.argsort(key, kind='stable')
+        ks1 = key[order]
+        same = np.zeros(n, bool)
+        same[1:] = ks1[1:] == ks1[:-1]
+    if not same.any():
+        return tracks, order
+    dup = np.flatnonzero(same)
+    vals = np.stack([c[k][order[dup]] - c[k][order[dup - 1]]
+                     for k in ('x_m', 'y_m', 'v_mps', 'a_mps2', 'lane', 'preceding',
+                               'following') if k in c], 1)
+    identical = (np.abs(vals) <= 1e-9).all(axis=1)
+    first = c['line'][order][dup[0]]
+    rejects.add('rejected row: duplicate (identical)', int(identical.sum()), f'{where}:{first}')
+    rejects.add('rejected row: duplicate (conflicting values, first kept)',
+                int((~identical).sum()), f'{where}:{first}')
+    keep_sorted = order[~same]
+    keep = np.sort(keep_sorted)
+    pos = np.empty(n, np.int64)
+    pos[keep] = np.arange(len(keep))
+    return tracks.select(keep), pos[keep_sorted]
+
+
+def dedupe(tracks: Tracks, rejects: Rejects, where: str) -> Tracks:
+    """dedupe_ordered without the order."""
+    return dedupe_ordered(tracks, rejects, where)[0]
 
 
 def read_extract_folder(folder: Path, rejects: Rejects) -> tuple[list[ExtractPair], Tracks]:
@@ -449,224 +482,336 @@ def sniff_official(path: Path, first_line: str) -> OfficialFormat:
                          + ', '.join(OFFICIAL_18) + '.')
 
 
-CHUNK_LINES = 10_000   # lines per parsing block (~15 MB of Python strings at 25 columns)
-
-
-@dataclass
-class Chunk:
-    """Rows of one location from a block of lines: line numbers (n,) and cell lists (n)."""
-
-    lines: np.ndarray
-    cells: list[list[str]]
-    fmt: OfficialFormat
-    _by_column: list[tuple[str, ...]] | None = None
-
-    def text_column(self, j: int) -> tuple[str, ...]:
-        if self._by_column is None:
-            self._by_column = list(zip(*self.cells))
-        return self._by_column[j]
-
-    def __len__(self) -> int:
-        return len(self.cells)
-
-    def column(self, path: Path, canon: str, select: np.ndarray | None = None) -> np.ndarray:
-        """One column as float64 (NaN for empty optional cells), validated.
-
-        Vectorised through numpy; on any failure the cells are re-checked one by one, which
-        raises InputDataError naming file, line and column.
-        """
-        j = self.fmt.colmap[canon]
-        kind = FIELDS[canon][0]
-        col = self.text_column(j)
-        text = col if select is None else [col[i] for i in select]
-        try:
-            if kind in ('fo', 'io'):
-                text = [t if t.strip() else 'nan' for t in text]
-            arr = np.array(text, dtype=np.float64)
-            bad = ~np.isfinite(arr)
-            if kind in ('fo', 'io'):
-                bad &= ~np.isnan(arr)
-            if kind in ('i', 'io'):
-                bad |= np.isfinite(arr) & (arr != np.round(arr))
-            if bad.any():
-                raise ValueError
-        except ValueError:
-            lines = self.lines if select is None else self.lines[select]
-            names = _names(self.fmt)
-            for ln, t in zip(lines, col if select is None else [col[i] for i in select]):
-                _cell(path, int(ln), names[j], j + 1, t, kind)
-            raise AssertionError('unreachable: a cell failed in bulk but not alone') from None
-        if kind == 'io':
-            arr = np.where(np.isnan(arr), 0.0, arr)
-        return arr
-
-
-def iter_official_chunks(path: Path, location: str, rejects: Rejects,
-                         progress: Callable[[int], None] | None = None) -> Iterator[Chunk]:
-    """Stream the rows of `location` of one official NGSIM file in blocks of CHUNK_LINES lines.
-
-    Rows of other locations are counted (not yielded); a row with the wrong number of cells is
-    an InputDataError (a short last line: truncated file). Memory: one block at a time.
-    """
-    path = Path(path)
-    if location not in LOCATIONS:
-        raise InputDataError(f'unknown location {location!r}; NGSIM locations are '
-                             f'{", ".join(LOCATIONS)}.')
-    with open_text(path) as fh:
-        lines = _lines(path, fh)
-        try:
-            first = next(lines)
-        except StopIteration:
-            raise InputDataError(f'{path}: empty file.') from None
-        fmt = sniff_official(path, first)
-        lineno = 2 if fmt.header else 1
-        body = lines if fmt.header else _chain_first(first, lines)
-        loc_j = fmt.colmap.get('location')
-        seen_locations: Counter[str] = Counter()
-        n_yield = 0
-        delim, width = fmt.delimiter, fmt.width
-        done = False
-        while not done:
-            block = list(itertools.islice(body, CHUNK_LINES))
-            done = len(block) < CHUNK_LINES
-            if not block:
-                break
-            linenos = np.arange(lineno, lineno + len(block))
-            lineno += len(block)
-            if delim:
-                if any('"' in ln for ln in block):
-                    cells = list(csv.reader(block))
-                else:
-                    cells = [ln.rstrip('\r\n').split(delim) for ln in block]
-            else:
-                cells = [ln.split() for ln in block]
-            lens = np.fromiter(map(len, cells), dtype=np.int64, count=len(cells))
-            if (lens != width).any():
-                keep = np.ones(len(cells), bool)
-                for i in np.flatnonzero(lens != width):
-                    if not cells[i] or cells[i] == ['']:
-                        keep[i] = False
-                        continue
-                    last = done and i == len(block) - 1 and not block[i].endswith('\n')
-                    _check_width(path, int(linenos[i]), cells[i], width, last)
-                cells = [c for c, k in zip(cells, keep) if k]
-                linenos = linenos[keep]
-            if loc_j is not None:
-                locs = [c[loc_j].strip().lower() for c in cells]
-                mine = np.fromiter((x == location for x in locs), dtype=bool, count=len(locs))
-                if not mine.all():
-                    seen_locations.update(x for x, m in zip(locs, mine) if not m)
-                    cells = [c for c, m in zip(cells, mine) if m]
-                    linenos = linenos[mine]
-            if cells:
-                n_yield += len(cells)
-                yield Chunk(linenos, cells, fmt)
-            if progress is not None and (lineno - 1) // 1_000_000 != \
-                    (lineno - 1 - len(block)) // 1_000_000:
-                progress(lineno - 1)
-        for loc, n in sorted(seen_locations.items()):
-            rejects.add(f'skipped row: location {loc} (not {location})', n, str(path))
-        if n_yield == 0:
-            have = ', '.join(sorted(seen_locations)) or 'none'
-            raise InputDataError(f'{path}: no rows for location {location!r} (locations in the '
-                                 f'file: {have}); pass --location.')
-
-
-def iter_official_cells(path: Path, location: str, rejects: Rejects
-                        ) -> Iterator[tuple[int, list[str], OfficialFormat]]:
-    """Row by row view of iter_official_chunks: (line number, cells, format)."""
-    for chunk in iter_official_chunks(path, location, rejects):
-        for ln, cells in zip(chunk.lines, chunk.cells):
-            yield int(ln), cells, chunk.fmt
+# ----------------------------------------------------------------------------- columnar reader
+# Engine: polars (Rust, multi-threaded CSV parser; reads a byte block straight into typed
+# columns). The file is read in blocks of CHUNK_BYTES ending at a line end, so memory stays
+# bounded by one block plus the kept columns of `location`; rows of other locations are dropped
+# block by block before any of their other columns is kept.
+CHUNK_BYTES = 32 << 20
+_WS = re.compile(rb'[ \t]+')
+_WS_EDGE = re.compile(rb'(?m)^[ \t]+|[ \t]+(?=\r?$)')
+_PROGRESS_BYTES = 8 << 20
+NL = b'\n'
 
 
 def _names(fmt: OfficialFormat) -> list[str]:
     return fmt.header or list(OFFICIAL_18)
 
 
-def parse_official_row(path: Path, lineno: int, cells: list[str], fmt: OfficialFormat
-                       ) -> dict:
-    """All columns of one official row, validated, in SI with road-frame names (TRACK_DTYPES);
-    also 'offset_ms' (Global_Time - 100 * Frame_ID, the period key) and 'size_assumed'."""
-    names = _names(fmt)
-    v: dict = {}
-    for canon, tcol in _CANON_TO_TRACK.items():
-        kind, feet = FIELDS[canon]
-        j = fmt.colmap[canon]
-        x = _cell(path, lineno, names[j], j + 1, cells[j], kind)
-        v[tcol] = x * FT_M if feet else x
-    v['size_assumed'] = (math.isnan(v['length_m']) or math.isnan(v['width_m'])
-                         or v['length_m'] <= 0 or v['width_m'] <= 0)
-    if v['time_headway_s'] == TIME_HEADWAY_SENTINEL_S:
-        v['time_headway_s'] = math.inf
-    v['offset_ms'] = v['t_ms'] - 100 * v['frame']
-    return v
+class _BlockError(Exception):
+    """The fast typed parse of a block failed: re-read it cell by cell (strings)."""
 
 
-def chunk_to_track_columns(path: Path, chunk: Chunk, select: np.ndarray | None = None
-                           ) -> dict[str, np.ndarray]:
-    """Every required column of (selected rows of) a chunk, validated, SI, TRACK_DTYPES names;
-    plus 'offset_ms', 'line' and 'size_assumed'. Sentinel time headways become +inf."""
+@dataclass
+class _Block:
+    """One block of complete lines of an official file (separators already commas)."""
+
+    data: bytes
+    first_line: int          # file line number of the block's first line
+    lines: np.ndarray | None = None   # line numbers when empty lines were dropped
+    eof: bool = False        # the block holds the file's last line
+    newline_end: bool = True  # the file's last line ends with a newline
+
+
+def _block_lines(block: _Block) -> np.ndarray:
+    if block.lines is not None:
+        return block.lines
+    n = block.data.count(b'\n') + (0 if block.data.endswith(b'\n') else 1)
+    return np.arange(block.first_line, block.first_line + n, dtype=np.int64)
+
+
+def _drop_empty_lines(block: _Block) -> _Block:
+    """Empty lines are skipped (they still count in the line numbers)."""
+    parts = block.data.split(b'\n')
+    if parts and parts[-1] == b'':
+        parts.pop()
+    keep = np.fromiter((bool(p.strip(b'\r')) for p in parts), bool, count=len(parts))
+    lines = np.arange(block.first_line, block.first_line + len(parts), dtype=np.int64)[keep]
+    data = b'\n'.join(p for p, k in zip(parts, keep) if k)
+    return _Block(data + b'\n' if data else b'', block.first_line, lines, block.eof,
+                  block.newline_end)
+
+
+def _check_block_widths(path: Path, block: _Block, fmt: OfficialFormat) -> None:
+    """Every line has fmt.width cells (else the error of the first bad line; a short last line
+    of the file is called truncated). Fast path: count the separators of the whole block."""
+    lines = _block_lines(block)
+    if b'"' not in block.data and block.data.count(b',') == (fmt.width - 1) * len(lines):
+        return   # and polars refuses any line with more cells, so none has fewer
+    text = block.data.decode('utf-8', errors='replace')
+    rows = list(csv.reader(text.splitlines())) if '"' in text else \
+        [ln.split(',') for ln in text.splitlines()]
+    for i, (ln, cells) in enumerate(zip(lines, rows)):
+        if len(cells) != fmt.width:
+            last = block.eof and i == len(rows) - 1 and not block.newline_end
+            _check_width(path, int(ln), cells, fmt.width, last)
+
+
+def _iter_blocks(path: Path, fmt: OfficialFormat, whitespace: bool,
+                 progress: Callable[[int, int], None] | None) -> Iterator[_Block]:
+    """Blocks of whole lines after the header, as comma-separated bytes (a whitespace
+    separated file has its runs of blanks turned into single commas)."""
+    try:
+        raw = open(path, 'rb')
+        with open(path, 'rb') as fh:
+            gz = fh.read(2) == b'\x1f\x8b'
+        fh_: IO[bytes] = gzip.open(raw, 'rb') if gz else raw   # type: ignore[assignment]
+    except OSError as exc:
+        raise InputDataError(f'{path}: cannot read ({exc.strerror or exc}).') from exc
+    lineno = 1
+    with raw, fh_:
+        rest = b''
+        if fmt.header is not None:   # skip the header line
+            while b'\n' not in rest:
+                more = fh_.read(1 << 16)
+                if not more:
+                    return
+                rest += more
+            rest = rest[rest.index(b'\n') + 1:]
+            lineno = 2
+        last_report = 0
+        while True:
+            try:
+                more = fh_.read(CHUNK_BYTES)
+            except (EOFError, gzip.BadGzipFile, OSError, zlib.error) as exc:
+                done = lineno - 1 + rest.count(NL)
+                raise InputDataError(
+                    f'{path}: truncated or corrupt compressed file after line {done} '
+                    f'({exc}); download it again.') from exc
+            eof = not more
+            data = rest + more
+            if eof:
+                rest = b''
+                if not data:
+                    break
+            else:
+                cut = data.rfind(b'\n') + 1
+                if cut == 0:
+                    rest = data
+                    continue
+                data, rest = data[:cut], data[cut:]
+            if whitespace:
+                data = _WS.sub(b',', _WS_EDGE.sub(b'', data))
+            block = _Block(data, lineno, None, eof, data.endswith(b'\n'))
+            if data.startswith(b'\n') or b'\n\n' in data or b'\n\r\n' in data or \
+                    data.startswith(b'\r\n'):
+                n_lines = data.count(b'\n') + (0 if data.endswith(b'\n') else 1)
+                block = _drop_empty_lines(block)
+            else:
+                n_lines = len(_block_lines(block))
+            lineno += n_lines
+            if len(block.data):
+                yield block
+            if progress is not None:
+                pos = raw.tell()
+                if pos - last_report >= _PROGRESS_BYTES or eof:
+                    progress(lineno - 1, pos)
+                    last_report = pos
+            if eof:
+                break
+
+
+_INT_KINDS = ('i', 'io')
+
+
+def _column_plan(fmt: OfficialFormat) -> list[tuple[str, int]]:
+    """(canonical name, file column index) of the columns the reader keeps."""
+    cols = [(c, fmt.colmap[c]) for c in _CANON_TO_TRACK]
+    if fmt.has_location:
+        cols.append(('location', fmt.colmap['location']))
+    return sorted(cols, key=lambda x: x[1])
+
+
+def _parse_typed(block: _Block, fmt: OfficialFormat, location: str
+                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Fast path: polars parses the kept columns as typed numbers. Returns (columns of the rows
+    of `location`, their mask); raises _BlockError on anything it cannot vouch for."""
+    import polars as pl
+    plan = _column_plan(fmt)
+    overrides = {}
+    for canon, j in plan:
+        if canon == 'location':
+            overrides[f'column_{j}'] = pl.String
+        else:
+            overrides[f'column_{j}'] = pl.Int64 if FIELDS[canon][0] in _INT_KINDS \
+                else pl.Float64
+    try:
+        df = pl.read_csv(block.data, has_header=False, columns=[j for _, j in plan],
+                         schema_overrides=overrides, infer_schema=False, quote_char='"',
+                         )
+    except pl.exceptions.PolarsError as exc:   # a cell polars cannot parse: find it below
+        raise _BlockError(str(exc)) from None
+    if df.width != len(plan) or df.height != len(_block_lines(block)):
+        raise _BlockError('shape')
+    mask = None
+    if fmt.has_location:
+        loc = df.get_column(f'column_{fmt.colmap["location"]}')
+        mask = (loc.str.strip_chars().str.to_lowercase() == location).fill_null(False)
+        mask = mask.to_numpy()
     out: dict[str, np.ndarray] = {}
-    for canon, tcol in _CANON_TO_TRACK.items():
-        arr = chunk.column(path, canon, select)
+    for canon, j in plan:
+        if canon == 'location':
+            continue
+        s = df.get_column(f'column_{j}')
+        arr = s.to_numpy()
+        if mask is not None and not mask.all():
+            arr = arr[mask]
+            nulls = s.is_null().to_numpy()[mask].any()
+        else:
+            nulls = s.null_count() > 0
+        kind = FIELDS[canon][0]
+        if nulls and kind not in ('fo', 'io'):
+            raise _BlockError('empty cell')
+        if kind in _INT_KINDS:
+            if nulls:   # optional integer: empty -> 0
+                arr = np.where(np.isnan(arr.astype(np.float64)), 0, arr)
+            arr = arr.astype(np.float64)
+        else:
+            arr = np.asarray(arr, np.float64)
+            fin = np.isfinite(arr)
+            if not fin.all() and not (kind == 'fo' and (fin | np.isnan(arr)).all()):
+                raise _BlockError('non-finite')
+        out[canon] = arr
+    return out, (np.ones(df.height, bool) if mask is None else mask)
+
+
+def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str
+                   ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Slow path: every kept cell as text, validated cell by cell (vectorised), so that the
+    first bad cell of the block is reported with file, line and column."""
+    import polars as pl
+    lines = _block_lines(block)
+    try:
+        block.data.decode('utf-8')
+    except UnicodeDecodeError as exc:
+        at = int(lines[block.data[:exc.start].count(b'\n')])
+        raise InputDataError(f'{path}: line {at}: not UTF-8 text ({exc.reason}).') from None
+    _check_block_widths(path, block, fmt)
+    plan = _column_plan(fmt)
+    df = pl.read_csv(block.data, has_header=False, columns=[j for _, j in plan],
+                     infer_schema=False, quote_char='"')
+    names = _names(fmt)
+    if fmt.has_location:
+        loc = df.get_column(f'column_{fmt.colmap["location"]}')
+        mask = (loc.str.strip_chars().str.to_lowercase() == location).fill_null(False)
+        mask = mask.to_numpy()
+    else:
+        mask = np.ones(df.height, bool)
+    df = df.filter(pl.Series(mask))
+    rows_lines = lines[mask]
+    out: dict[str, np.ndarray] = {}
+    first_bad: tuple[int, int, str] | None = None   # (row, column index, message)
+    for canon, j in plan:
+        if canon == 'location':
+            continue
+        kind = FIELDS[canon][0]
+        text = df.get_column(f'column_{j}').fill_null('').str.strip_chars()
+        empty = (text == '').to_numpy()
+        num = text.cast(pl.Float64, strict=False).to_numpy().astype(np.float64)
+        unparsable = np.isnan(num) & ~empty & ~text.str.to_lowercase().str.contains(
+            r'^[+-]?nan$').to_numpy()
+        bad_msg = np.zeros(len(num), np.int8)   # 1 empty, 2 not a number, 3 not finite, 4 int
+        if kind not in ('fo', 'io'):
+            bad_msg[empty] = 1
+        bad_msg[unparsable] = 2
+        finite = np.isfinite(num)
+        bad_msg[(bad_msg == 0) & ~empty & ~finite] = 3
+        if kind in _INT_KINDS:
+            bad_msg[(bad_msg == 0) & finite & (num != np.round(num))] = 4
+        if bad_msg.any():
+            r = int(np.argmax(bad_msg > 0))
+            if first_bad is None or (r, j) < first_bad[:2]:
+                s = text[r]
+                where = f'{path}: line {int(rows_lines[r])}, column {j + 1} ({names[j]}): '
+                msg = {1: 'empty cell; every row needs a value here.',
+                       2: f'{s!r} is not a number.', 3: f'{s!r} is not a finite number.',
+                       4: f'{s!r} should be an integer.'}[int(bad_msg[r])]
+                first_bad = (r, j, where + msg)
+        if kind == 'io':
+            num = np.where(empty, 0.0, num)
+        elif kind == 'fo':
+            num = np.where(empty, np.nan, num)
+        out[canon] = num
+    if first_bad is not None:
+        raise InputDataError(first_bad[2])
+    return out, mask
+
+
+def read_official_columns(path: Path, location: str, rejects: Rejects,
+                          progress: Callable[[int, int], None] | None = None
+                          ) -> dict[str, np.ndarray]:
+    """Every row of `location` of one official NGSIM file as validated SI columns.
+
+    Returns TRACK_DTYPES columns (without period / file) in file order plus 'offset_ms'
+    (Global_Time - 100 * Frame_ID, the period key) and 'size_assumed'. Rows of other locations
+    are counted as skipped; 9999.99 time headways become +inf (counted); a bad cell raises
+    InputDataError naming file, line and column; a wrong number of cells too (a short last line:
+    truncated file). progress(lines read, bytes read) is called every few MB.
+    """
+    path = Path(path)
+    if location not in LOCATIONS:
+        raise InputDataError(f'unknown location {location!r}; NGSIM locations are '
+                             f'{", ".join(LOCATIONS)}.')
+    with open_text(path) as fh:
+        first = next(_lines(path, fh), None)
+    if first is None:
+        raise InputDataError(f'{path}: empty file.')
+    fmt = sniff_official(path, first)
+    whitespace = fmt.delimiter is None
+    if whitespace:
+        fmt = OfficialFormat(',', fmt.header, fmt.colmap, fmt.width, fmt.has_location)
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in (*_CANON_TO_TRACK, 'line')}
+    n_rows = n_sentinel = 0
+    first_sentinel = ''
+    seen: Counter[str] = Counter()
+    loc_j = fmt.colmap.get('location')
+    for block in _iter_blocks(path, fmt, whitespace, progress):
+        try:
+            _check_block_widths(path, block, fmt)
+            cols, mask = _parse_typed(block, fmt, location)
+        except _BlockError:
+            cols, mask = _parse_strings(path, block, fmt, location)
+        lines = _block_lines(block)
+        if loc_j is not None and not mask.all():
+            _count_locations(block, loc_j, ~mask, seen)
+        lines = lines[mask]
+        th = cols['time_headway']
+        sent = th == TIME_HEADWAY_SENTINEL_S
+        if sent.any():
+            n_sentinel += int(sent.sum())
+            first_sentinel = first_sentinel or f'{path}:{int(lines[np.argmax(sent)])}'
+        for k in _CANON_TO_TRACK:
+            parts[k].append(cols[k])
+        parts['line'].append(lines)
+        n_rows += len(lines)
+    for loc, n in sorted(seen.items()):
+        rejects.add(f'skipped row: location {loc} (not {location})', n, str(path))
+    if n_rows == 0:
+        have = ', '.join(sorted(seen)) or 'none'
+        raise InputDataError(f'{path}: no rows for location {location!r} (locations in the '
+                             f'file: {have}); pass --location.')
+    rejects.add('repaired: time_headway 9999.99 sentinel -> inf', n_sentinel, first_sentinel)
+    out: dict[str, np.ndarray] = {}
+    for canon, tcol in _CANON_TO_TRACK.items():   # column by column: ~1x the final memory
+        arr = np.concatenate(parts.pop(canon))
         if FIELDS[canon][1]:
             arr = arr * FT_M
         out[tcol] = arr.astype(TRACK_DTYPES[tcol]) if TRACK_DTYPES[tcol] is not np.float64 \
             else arr
-    out['size_assumed'] = ~((out['length_m'] > 0) & (out['width_m'] > 0))
+    out['line'] = np.concatenate(parts.pop('line'))
     out['time_headway_s'] = np.where(out['time_headway_s'] == TIME_HEADWAY_SENTINEL_S,
                                      np.inf, out['time_headway_s'])
+    out['size_assumed'] = ~((out['length_m'] > 0) & (out['width_m'] > 0))
     out['offset_ms'] = out['t_ms'] - 100 * out['frame']
-    out['line'] = chunk.lines if select is None else chunk.lines[select]
     return out
 
 
-# pass-1 columns of the official scan (compact: about 30 bytes a row)
-SCAN_DTYPES = {'offset_ms': np.int64, 'vid': np.int32, 'frame': np.int32, 'lane': np.int8,
-               'preceding': np.int32, 'following': np.int32, 'x_m': np.float32,
-               'line': np.int32}
-
-
-def scan_official(path: Path, location: str, rejects: Rejects,
-                  progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
-    """Pass 1 over an official file: validate every required cell, keep compact columns.
-
-    Returns SCAN_DTYPES columns for every row of `location` (feet -> m for x_m = Local_Y).
-    Counts 9999.99 time-headway sentinels. Memory: about 30 bytes a row plus one block.
-    """
-    path = Path(path)
-    parts: list[dict[str, np.ndarray]] = []
-    n_sentinel = 0
-    first_sentinel = ''
-    for chunk in iter_official_chunks(path, location, rejects, progress):
-        full = chunk_to_track_columns(path, chunk)
-        sent = np.isinf(full['time_headway_s'])
-        if sent.any():
-            n_sentinel += int(sent.sum())
-            first_sentinel = first_sentinel or f'{path}:{int(chunk.lines[np.argmax(sent)])}'
-        parts.append({k: full[k].astype(dt) for k, dt in SCAN_DTYPES.items()})
-    rejects.add('repaired: time_headway 9999.99 sentinel -> inf', n_sentinel, first_sentinel)
-    return {k: np.concatenate([c[k] for c in parts]) for k in SCAN_DTYPES}
-
-
-def collect_official(path: Path, location: str, wanted: dict[tuple[int, int], tuple[int, int]]
-                     ) -> Iterator[dict[str, np.ndarray]]:
-    """Pass 2: full columns (chunk_to_track_columns) of the rows of (offset_ms, vid) whose
-    frame is in the wanted range [lo, hi]."""
-    sink = Rejects()   # pass 1 counted everything already
-    for chunk in iter_official_chunks(path, location, sink):
-        vid = chunk.column(path, 'vehicle_id').astype(np.int64)
-        frame = chunk.column(path, 'frame_id').astype(np.int64)
-        off = chunk.column(path, 'global_time').astype(np.int64) - 100 * frame
-        sel = np.fromiter(
-            ((r := wanted.get((o, v))) is not None and r[0] <= f <= r[1]
-             for o, v, f in zip(off.tolist(), vid.tolist(), frame.tolist())),
-            dtype=bool, count=len(vid))
-        if sel.any():
-            yield chunk_to_track_columns(path, chunk, np.flatnonzero(sel))
-
-
-def _chain_first(first: str, rest: Iterator[str]) -> Iterator[str]:
-    yield first
-    yield from rest
+def _count_locations(block: _Block, loc_j: int, other: np.ndarray, seen: Counter[str]) -> None:
+    """Count the rows of other locations of a block (by name, as the skip reasons say)."""
+    import polars as pl
+    df = pl.read_csv(block.data, has_header=False, columns=[loc_j], infer_schema=False,
+                     quote_char='"')
+    loc = df.get_column(df.columns[0]).fill_null('').str.strip_chars().str.to_lowercase()
+    vc = loc.filter(pl.Series(other)).value_counts()
+    for name, n in vc.iter_rows():
+        seen[name] += int(n)
