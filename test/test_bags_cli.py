@@ -43,7 +43,7 @@ def test_existing_output_needs_force(tmp_path, capsys):
 def test_pair_selection(tmp_path, capsys):
     out = tmp_path / 'bags'
     assert main(['convert-ngsim', str(EXTRACT), '--out', str(out), '--pairs', 'S002']) == 0
-    assert sorted(p.name for p in out.iterdir()) == ['S002', 'index.yaml']
+    assert sorted(p.name for p in out.iterdir()) == ['S002', 'index.yaml', 'summary.yaml']
     assert main(['convert-ngsim', str(EXTRACT), '--out', str(out), '--pairs', 'S9']) == 2
     assert 'S9 not among the converted pairs' in capsys.readouterr().err
 

@@ -21,13 +21,17 @@ EXTRACT = FIX / 'ngsim_extract'
 FT = 0.3048
 
 
-def official_rows(path: Path, location: str = 'us-101') -> dict[tuple, dict]:
-    """(period offset, vid, frame) -> parsed row, through the public streaming API."""
+def _rows(cols: dict[str, np.ndarray]) -> dict[tuple, dict]:
     out = {}
-    for lineno, cells, fmt in ngsim.iter_official_cells(path, location, Rejects()):
-        v = ngsim.parse_official_row(path, lineno, cells, fmt)
+    for i in range(len(cols['vid'])):
+        v = {k: a[i].item() for k, a in cols.items()}
         out[(v['offset_ms'], v['vid'], v['frame'])] = v
     return out
+
+
+def official_rows(path: Path, location: str = 'us-101') -> dict[tuple, dict]:
+    """(period offset, vid, frame) -> parsed row, through the columnar reader."""
+    return _rows(ngsim.read_official_columns(path, location, Rejects()))
 
 
 def extract_rows() -> dict[tuple, dict]:
@@ -55,10 +59,7 @@ def test_official_formats_give_the_extract_rows_in_si():
 
 def test_combined_csv_filters_location_and_matches_the_txt():
     rej = Rejects()
-    comb = {}
-    for lineno, cells, fmt in ngsim.iter_official_cells(COMBINED, 'us-101', rej):
-        v = ngsim.parse_official_row(COMBINED, lineno, cells, fmt)
-        comb[(v['offset_ms'], v['vid'], v['frame'])] = v
+    comb = _rows(ngsim.read_official_columns(COMBINED, 'us-101', rej))
     assert rej.as_dict() == {'skipped row: location i-80 (not us-101)': 3}
     txt = official_rows(PERIOD_TXT)
     assert set(txt) <= set(comb)
@@ -113,8 +114,7 @@ def _write(tmp: Path, name: str, text: str) -> Path:
 
 
 def _consume(path: Path, location: str = 'us-101') -> None:
-    for lineno, cells, fmt in ngsim.iter_official_cells(path, location, Rejects()):
-        ngsim.parse_official_row(path, lineno, cells, fmt)
+    ngsim.read_official_columns(path, location, Rejects())
 
 
 def test_missing_column_is_named(tmp_path):
@@ -137,7 +137,7 @@ def test_non_numeric_cell_names_file_line_column(tmp_path):
                        match=r"bad\.csv: line 8, column 6 \(Local_Y\): '12\.3x' is not a number"):
         _consume(p)
     with pytest.raises(InputDataError, match=r'line 8, column 6 \(Local_Y\)'):
-        ngsim.scan_official(p, 'us-101', Rejects())
+        extract.read_official([p], 'us-101', Rejects())
 
 
 def test_non_numeric_cell_in_whitespace_file(tmp_path):
@@ -147,7 +147,7 @@ def test_non_numeric_cell_in_whitespace_file(tmp_path):
     lines[2] = '  '.join(cells)
     p = _write(tmp_path, 'trajectories-x.txt', '\n'.join(lines) + '\n')
     with pytest.raises(InputDataError, match=r"line 3, column 12 \(v_Vel\): 'fast'"):
-        ngsim.scan_official(p, 'us-101', Rejects())
+        extract.read_official([p], 'us-101', Rejects())
 
 
 def test_unknown_location_and_absent_location():

@@ -42,18 +42,108 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.set_defaults(func=run_bag_info)
 
 
-def _progress(path: str, line: int) -> None:
-    log.info('%s: %d lines read', path, line)
+SUMMARY_NAME = 'summary.yaml'
+
+
+class Progress:
+    """Progress of a long conversion: a tqdm bar on a terminal (rows read, then pairs and bags
+    with their ETA), plain log lines (every tenth) when the output is not a terminal."""
+
+    def __init__(self, inputs: list[Path], stream=None) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = bool(getattr(self.stream, 'isatty', lambda: False)())
+        files = [Path(p) for p in inputs if Path(p).is_file()]
+        for d in [Path(p) for p in inputs if Path(p).is_dir()]:
+            if not (d / 'pairs.csv').is_file():
+                files += [f for pat in ('*.txt', '*.csv', '*.txt.gz', '*.csv.gz')
+                          for f in d.glob(pat) if f.is_file()]
+        self.total_bytes = sum(Path(p).stat().st_size for p in files)
+        self._done: dict[str, int] = {}
+        self._bar = None
+        self._next_line = 0.1
+        self._t0 = time.perf_counter()
+
+    def _tqdm(self, **kw):
+        from tqdm import tqdm
+        return tqdm(file=self.stream, dynamic_ncols=True, **kw)
+
+    def read(self, path: str, lines: int, nbytes: int) -> None:
+        """Callback of the reader: `lines` lines / `nbytes` bytes of `path` read so far."""
+        self._done[path] = nbytes
+        done = sum(self._done.values())
+        if self.tty:
+            if self._bar is None:
+                self._bar = self._tqdm(total=self.total_bytes or None, unit='B',
+                                       unit_scale=True, desc='read')
+            self._bar.set_postfix_str(f'{Path(path).name}: {lines:,} rows', refresh=False)
+            self._bar.update(done - self._bar.n)
+        elif self.total_bytes and done >= self._next_line * self.total_bytes:
+            log.info('read %.0f %% (%s: %d lines)', 100 * done / self.total_bytes,
+                     Path(path).name, lines)
+            while self._next_line * self.total_bytes <= done:
+                self._next_line += 0.1
+
+    def start_pairs(self, n: int) -> None:
+        if self._bar is not None:
+            self._bar.close()
+        self._n, self._bags, self._next_line = n, 0, 0.1
+        self._t1 = time.perf_counter()
+        self._bar = self._tqdm(total=n, unit='pair', desc='pairs') if self.tty else None
+
+    def pair(self, i: int, wrote: bool) -> None:
+        self._bags += wrote
+        if self._bar is not None:
+            self._bar.set_postfix_str(f'{self._bags} bags', refresh=False)
+            self._bar.update(1)
+        elif self._n >= 20 and i >= self._next_line * self._n:
+            el = time.perf_counter() - self._t1
+            log.info('%d / %d pairs, %d bags, ETA %.0f s', i, self._n, self._bags,
+                     el / i * (self._n - i))
+            while self._next_line * self._n <= i:
+                self._next_line += 0.1
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+def summary_text(periods: list[dict]) -> str:
+    """The per-site / period summary as printed lines."""
+    out = []
+    for s in periods:
+        found = sum(s['pairs_found'].values())
+        kept = s['pairs_kept']
+        lc = s['lane_changes_found']
+        rej = {**s['lane_changes_rejected'], **s['pairs_rejected']}
+        out.append(
+            f'{s["site"]} {s["period"]} ({s["source"]}): {s["rows"]} rows, '
+            + (f'{lc} lane changes, ' if lc is not None else '')
+            + f'{found} pairs found, {sum(kept.values())} kept ('
+            + ', '.join(f'{n} {k}' for k, n in kept.items()) + '), '
+            + f'{s["scenes"]["total"]} scenes (per pair {s["scenes"]["per_pair_min"]}..'
+            + f'{s["scenes"]["per_pair_max"]})'
+            + ''.join(f'\n    {n:6d}  {r}' for r, n in rej.items()))
+    return '\n'.join(out)
 
 
 def run_convert(args: argparse.Namespace) -> int:
-    from comm_planner.io import bagio, extract   # scipy: imported only when used
+    from comm_planner.io import bagio   # scipy: imported only when used
     if args.location not in LOCATIONS:
         raise InputDataError(f'unknown location {args.location!r}; NGSIM locations are '
                              f'{", ".join(LOCATIONS)}.')
     bagio.check_out_dir(args.out)
     t0 = time.perf_counter()
-    plan = extract.plan_inputs(args.inputs, args.location, progress=_progress)
+    progress = Progress(args.inputs)
+    try:
+        return _convert(args, plan_progress=progress, t0=t0)
+    finally:
+        progress.close()
+
+
+def _convert(args: argparse.Namespace, plan_progress: Progress, t0: float) -> int:
+    from comm_planner.io import bagio, extract   # scipy: imported only when used
+    plan = extract.plan_inputs(args.inputs, args.location, progress=plan_progress.read)
     jobs = plan.jobs
     if args.pairs:
         wanted = [s.strip() for s in args.pairs.split(',') if s.strip()]
@@ -74,16 +164,23 @@ def run_convert(args: argparse.Namespace) -> int:
                        f'{" ..." if len(existing) > 5 else ""} exist(s) already, not '
                        'overwriting (use --force to replace them).')
     records = []
+    plan_progress.start_pairs(len(jobs))
     for i, (_job, pd) in enumerate(plan.build_all(args.seed, jobs), 1):
         if pd is not None:
             records.append(bagio.write_pair_bag(pd, args.out, args.seed, force=args.force))
-        if len(jobs) >= 20 and i % max(10, len(jobs) // 10) == 0:
-            log.info('%d / %d pairs done', i, len(jobs))
+        plan_progress.pair(i, pd is not None)
+    plan_progress.close()
     if not records:
         raise InputDataError('no pair gave a full 3 s scene; see the rejects: '
                              f'{plan.rejects.as_dict()}.')
     bagio.write_index(args.out, records, plan.rejects.as_dict(), plan.rows_read,
                       [str(p) for p in args.inputs], args.seed)
+    periods = [s for s in plan.summary() if not args.pairs or sum(s['pairs_kept'].values())]
+    text = yaml.safe_dump({'format': 'comm_planner/conversion-summary/1', 'seed': args.seed,
+                           'periods': periods}, sort_keys=False)
+    tmp = args.out / f'.{SUMMARY_NAME}.partial'
+    tmp.write_text(text, encoding='utf-8')
+    tmp.replace(args.out / SUMMARY_NAME)
     kinds = Counter(r.kind for r in records)
     n_sc = sum(r.n_scenes for r in records)
     short = sum(r.n_scenes < r.counts['scenes_wanted'] for r in records)
@@ -93,6 +190,8 @@ def run_convert(args: argparse.Namespace) -> int:
           f'in {time.perf_counter() - t0:.1f} s -> {args.out}')
     for reason, n in plan.rejects.as_dict().items():
         print(f'  {n:8d}  {reason}')
+    print(f'per site and period ({args.out / SUMMARY_NAME}):')
+    print(summary_text(periods))
     return 0
 
 

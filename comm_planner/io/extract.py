@@ -704,6 +704,38 @@ class Job:
 
 
 @dataclass
+class PeriodSummary:
+    """What the conversion did with one period of one site (the summary's entries)."""
+
+    site: str
+    period: str
+    source: str                       # ngsim-official / pair-extract
+    rows: int = 0
+    lane_changes: int | None = None   # None: the pairs were given (pair extract)
+    rejected_lane_changes: Counter[str] = field(default_factory=Counter)
+    pairs_found: Counter[str] = field(default_factory=Counter)     # kind -> n
+    pairs_written: Counter[str] = field(default_factory=Counter)   # kind -> n
+    rejected_pairs: Counter[str] = field(default_factory=Counter)  # reason -> n
+    scenes: list[int] = field(default_factory=list)                # per written pair
+
+    def as_dict(self) -> dict:
+        sc = sorted(self.scenes)
+        return {
+            'site': self.site, 'period': self.period, 'source': self.source,
+            'rows': int(self.rows),
+            'lane_changes_found': self.lane_changes,
+            'lane_changes_rejected': dict(sorted(self.rejected_lane_changes.items())),
+            'pairs_found': dict(sorted(self.pairs_found.items())),
+            'pairs_kept': dict(sorted(self.pairs_written.items())),
+            'pairs_rejected': dict(sorted(self.rejected_pairs.items())),
+            'scenes': {'total': int(sum(sc)), 'per_pair_min': sc[0] if sc else 0,
+                       'per_pair_median': float(np.median(sc)) if sc else 0.0,
+                       'per_pair_max': sc[-1] if sc else 0,
+                       f'pairs_with_fewer_than_{MAX_SCENES}': sum(s < MAX_SCENES for s in sc)},
+        }
+
+
+@dataclass
 class Plan:
     """Every pair of the inputs, not yet built. `build_all` builds them one at a time, in
     batches of periods, so memory grows neither with the number of pairs nor with the file."""
@@ -712,14 +744,32 @@ class Plan:
     rejects: Rejects
     rows_read: int
     inputs: list[str]
+    periods: dict[tuple[str, str, str], PeriodSummary] = field(default_factory=dict)
 
     def build_all(self, seed: int, jobs: list[Job] | None = None
                   ) -> Iterator[tuple[Job, PairData | None]]:
         jobs = self.jobs if jobs is None else jobs
         for i, job in enumerate(jobs):
-            yield job, job.build(seed, self.rejects)
+            local = Rejects()
+            pd = job.build(seed, local)
+            self.rejects.update(local)
+            summ = self.periods.get((job.spec.site, job.spec.period, job.spec.source_format))
+            if summ is not None:
+                if pd is None:
+                    for reason, n in local.counts.items():
+                        if reason.startswith('rejected pair'):
+                            summ.rejected_pairs[reason] += n
+                else:
+                    summ.pairs_written[job.spec.kind] += 1
+                    summ.scenes.append(len(pd.scenes))
+            yield job, pd
             if i + 1 == len(jobs) or jobs[i + 1].source is not job.source:
                 job.source.finish(self.rejects)
+
+    def summary(self) -> list[dict]:
+        """Per site and period: lane changes found / rejected (by reason), pairs found, kept
+        and rejected (by reason) per kind, scenes per pair."""
+        return [self.periods[k].as_dict() for k in sorted(self.periods)]
 
 
 @dataclass
@@ -742,46 +792,78 @@ def _batches(period_rows: dict[int, int], limit: int) -> list[set[int]]:
     return out
 
 
+OFFICIAL_PATTERNS = ('*.txt', '*.csv', '*.txt.gz', '*.csv.gz')
+
+
+def official_files_in(folder: Path) -> list[Path]:
+    """The NGSIM trajectory files of a folder (per-period .txt / .csv, the combined CSV)."""
+    found = sorted({p for pat in OFFICIAL_PATTERNS for p in Path(folder).glob(pat)
+                    if p.is_file() and p.name.lower() not in ('pairs.csv', 'tracks.csv',
+                                                              'tracks.csv.gz')})
+    if not found:
+        raise InputDataError(f'{folder}: a folder with neither pairs.csv (pair extract) nor '
+                             'NGSIM trajectory files (trajectories-*.txt, *.csv, .gz); give '
+                             'NGSIM trajectory files or a pair-extract folder (pairs.csv + '
+                             'tracks.csv.gz).')
+    return found
+
+
 def plan_inputs(inputs: list[Path], location: str, rejects: Rejects | None = None,
-                progress: Callable[[str, int], None] | None = None,
+                progress: Callable[[str, int, int], None] | None = None,
                 max_rows: int = MAX_ROWS_IN_MEMORY) -> Plan:
-    """Read every input (pair-extract folders and/or official files) and list its pairs."""
+    """Read every input (pair-extract folders, official files, folders of official files) and
+    list its pairs."""
     rejects = rejects or Rejects()
     jobs: list[Job] = []
     rows = 0
-    official = [Path(p) for p in inputs if not ngsim.is_extract_folder(Path(p))]
-    for p in official:
-        if not Path(p).exists():
+    periods: dict[tuple[str, str, str], PeriodSummary] = {}
+    official: list[Path] = []
+    for p in [Path(p) for p in inputs if not ngsim.is_extract_folder(Path(p))]:
+        if not p.exists():
             raise InputDataError(f'{p}: no such file or folder.')
-        if Path(p).is_dir():
-            raise InputDataError(f'{p}: a folder without pairs.csv; give NGSIM trajectory files '
-                                 'or a pair-extract folder (pairs.csv + tracks.csv.gz).')
+        official += official_files_in(p) if p.is_dir() else [p]
     for folder in [Path(p) for p in inputs if ngsim.is_extract_folder(Path(p))]:
         ex_pairs, tracks = ngsim.read_extract_folder(folder, rejects)
         rows += len(tracks)
         source = _Source(TrackIndex(tracks, rejects))
         files = [str(folder / 'pairs.csv'), tracks.files[0]]
-        jobs += [Job(spec, source) for spec in specs_from_extract(ex_pairs, tracks, files,
-                                                                  rejects)]
+        specs = specs_from_extract(ex_pairs, tracks, files, rejects)
+        jobs += [Job(spec, source) for spec in specs]
+        n_rows = np.bincount(tracks.cols['period'], minlength=len(tracks.periods))
+        for code, name in enumerate(tracks.periods):
+            periods.setdefault((tracks.site, name, 'pair-extract'), PeriodSummary(
+                tracks.site, name, 'pair-extract')).rows += int(n_rows[code])
+        for spec in specs:
+            periods[(spec.site, spec.period, 'pair-extract')].pairs_found[spec.kind] += 1
     if official:
         scan = scan_official_pairs(official, location, rejects, progress)
         rows += scan.n_rows
+        for code, name in enumerate(scan.periods):
+            s = periods.setdefault((location, name, 'ngsim-official'),
+                                   PeriodSummary(location, name, 'ngsim-official'))
+            s.rows += scan.period_rows.get(code, 0)
+            pc = scan.per_period.get(code, PeriodCounts())
+            s.lane_changes = (s.lane_changes or 0) + pc.lane_changes
+            s.rejected_lane_changes.update(pc.rejected)
+            s.pairs_found.update(pc.pairs)
+        code_of = {name: i for i, name in enumerate(scan.periods)}
+        by_code: dict[int, list[PairSpec]] = {}
+        for spec in scan.specs:
+            by_code.setdefault(code_of[spec.period], []).append(spec)
         for batch in _batches(scan.period_rows, max_rows):
             source = _Source(scan=scan, periods=batch, rejects=rejects)
-            for spec in scan.specs:
-                code = scan.periods.index(spec.period)
-                if code in batch:
-                    jobs.append(Job(spec, source, scan.ends.get(code)))
+            for code in sorted(batch):
+                jobs += [Job(spec, source, scan.ends.get(code)) for spec in by_code.get(code, [])]
     counts = Counter(j.spec.pair_id for j in jobs)
     dup = sorted(i for i, n in counts.items() if n > 1)
     if dup:
         raise InputDataError(f'pair id(s) {", ".join(dup[:5])} come from more than one input; '
                              'convert those inputs into separate output folders.')
-    return Plan(jobs, rejects, rows, [str(p) for p in inputs])
+    return Plan(jobs, rejects, rows, [str(p) for p in inputs], periods)
 
 
 def convert_inputs(inputs: list[Path], location: str, seed: int, rejects: Rejects | None = None,
-                   progress: Callable[[str, int], None] | None = None) -> Conversion:
+                   progress: Callable[[str, int, int], None] | None = None) -> Conversion:
     """plan_inputs + every pair built (in memory: for tests and small inputs)."""
     plan = plan_inputs(inputs, location, rejects, progress)
     pairs = [pd for _job, pd in plan.build_all(seed) if pd is not None]
