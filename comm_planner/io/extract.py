@@ -542,14 +542,13 @@ def _official_table(paths: list[Path], location: str, rejects: Rejects,
     for k in list(parts[0]):   # column by column: about 1x the final memory
         cols[k] = np.concatenate([p.pop(k) for p in parts]) if len(parts) > 1 else parts[0][k]
     off = cols.pop('offset_ms')
-    offsets = pl.Series(off).unique(maintain_order=True).to_numpy()   # order of appearance
+    first = pl.Series(off).arg_unique().to_numpy()   # first row of each period, in file order
+    offsets = off[first]
     srt = np.argsort(offsets)
     code = srt[np.searchsorted(offsets[srt], off)].astype(np.int32)
     del off
-    names = []
-    for i, o in enumerate(offsets.tolist()):
-        f = int(cols['file'][int(np.argmax(code == i))])
-        names.append(ngsim.period_name(location, int(o), Path(paths[f])))
+    names = [ngsim.period_name(location, int(o), Path(paths[int(cols['file'][r])]))
+             for o, r in zip(offsets.tolist(), first.tolist())]
     if len(set(names)) != len(names):   # two offsets mapped to one file name
         names = [f'{n}@{o}' for n, o in zip(names, offsets.tolist())]
     cols['period'] = code

@@ -559,11 +559,21 @@ def _iter_blocks(path: Path, fmt: OfficialFormat, whitespace: bool,
     except OSError as exc:
         raise InputDataError(f'{path}: cannot read ({exc.strerror or exc}).') from exc
     lineno = 1
+
+    def read(n: int) -> bytes:
+        try:
+            return fh_.read(n)
+        except (EOFError, gzip.BadGzipFile, OSError, zlib.error) as exc:
+            done = lineno - 1 + rest.count(NL)
+            raise InputDataError(
+                f'{path}: truncated or corrupt compressed file after line {done} '
+                f'({exc}); download it again.') from exc
+
     with raw, fh_:
         rest = b''
         if fmt.header is not None:   # skip the header line
             while b'\n' not in rest:
-                more = fh_.read(1 << 16)
+                more = read(1 << 16)
                 if not more:
                     return
                 rest += more
@@ -571,13 +581,7 @@ def _iter_blocks(path: Path, fmt: OfficialFormat, whitespace: bool,
             lineno = 2
         last_report = 0
         while True:
-            try:
-                more = fh_.read(CHUNK_BYTES)
-            except (EOFError, gzip.BadGzipFile, OSError, zlib.error) as exc:
-                done = lineno - 1 + rest.count(NL)
-                raise InputDataError(
-                    f'{path}: truncated or corrupt compressed file after line {done} '
-                    f'({exc}); download it again.') from exc
+            more = read(CHUNK_BYTES)
             eof = not more
             data = rest + more
             if eof:
@@ -622,10 +626,20 @@ def _column_plan(fmt: OfficialFormat) -> list[tuple[str, int]]:
     return sorted(cols, key=lambda x: x[1])
 
 
+def _other_locations(loc, mask: np.ndarray) -> Counter[str]:
+    """Rows of other locations of a block, by name (the skip reasons name them)."""
+    import polars as pl
+    if mask.all():
+        return Counter()
+    names = loc.filter(pl.Series(~mask)).fill_null('').str.strip_chars().str.to_lowercase()
+    return Counter({str(k): int(n) for k, n in names.value_counts().iter_rows()})
+
+
 def _parse_typed(block: _Block, fmt: OfficialFormat, location: str
-                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+                 ) -> tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]:
     """Fast path: polars parses the kept columns as typed numbers. Returns (columns of the rows
-    of `location`, their mask); raises _BlockError on anything it cannot vouch for."""
+    of `location`, their mask, rows of other locations by name); raises _BlockError on
+    anything it cannot vouch for."""
     import polars as pl
     plan = _column_plan(fmt)
     overrides = {}
@@ -644,10 +658,12 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str
     if df.width != len(plan) or df.height != len(_block_lines(block)):
         raise _BlockError('shape')
     mask = None
+    others: Counter[str] = Counter()
     if fmt.has_location:
         loc = df.get_column(f'column_{fmt.colmap["location"]}')
         mask = (loc.str.strip_chars().str.to_lowercase() == location).fill_null(False)
         mask = mask.to_numpy()
+        others = _other_locations(loc, mask)
     out: dict[str, np.ndarray] = {}
     for canon, j in plan:
         if canon == 'location':
@@ -672,11 +688,11 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str
             if not fin.all() and not (kind == 'fo' and (fin | np.isnan(arr)).all()):
                 raise _BlockError('non-finite')
         out[canon] = arr
-    return out, (np.ones(df.height, bool) if mask is None else mask)
+    return out, (np.ones(df.height, bool) if mask is None else mask), others
 
 
 def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str
-                   ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+                   ) -> tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]:
     """Slow path: every kept cell as text, validated cell by cell (vectorised), so that the
     first bad cell of the block is reported with file, line and column."""
     import polars as pl
@@ -695,8 +711,10 @@ def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str
         loc = df.get_column(f'column_{fmt.colmap["location"]}')
         mask = (loc.str.strip_chars().str.to_lowercase() == location).fill_null(False)
         mask = mask.to_numpy()
+        others = _other_locations(loc, mask)
     else:
         mask = np.ones(df.height, bool)
+        others = Counter()
     df = df.filter(pl.Series(mask))
     rows_lines = lines[mask]
     out: dict[str, np.ndarray] = {}
@@ -734,7 +752,7 @@ def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str
         out[canon] = num
     if first_bad is not None:
         raise InputDataError(first_bad[2])
-    return out, mask
+    return out, mask, others
 
 
 def read_official_columns(path: Path, location: str, rejects: Rejects,
@@ -764,17 +782,14 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
     n_rows = n_sentinel = 0
     first_sentinel = ''
     seen: Counter[str] = Counter()
-    loc_j = fmt.colmap.get('location')
     for block in _iter_blocks(path, fmt, whitespace, progress):
         try:
             _check_block_widths(path, block, fmt)
-            cols, mask = _parse_typed(block, fmt, location)
+            cols, mask, others = _parse_typed(block, fmt, location)
         except _BlockError:
-            cols, mask = _parse_strings(path, block, fmt, location)
-        lines = _block_lines(block)
-        if loc_j is not None and not mask.all():
-            _count_locations(block, loc_j, ~mask, seen)
-        lines = lines[mask]
+            cols, mask, others = _parse_strings(path, block, fmt, location)
+        seen.update(others)
+        lines = _block_lines(block)[mask]
         th = cols['time_headway']
         sent = th == TIME_HEADWAY_SENTINEL_S
         if sent.any():
@@ -804,14 +819,3 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
     out['size_assumed'] = ~((out['length_m'] > 0) & (out['width_m'] > 0))
     out['offset_ms'] = out['t_ms'] - 100 * out['frame']
     return out
-
-
-def _count_locations(block: _Block, loc_j: int, other: np.ndarray, seen: Counter[str]) -> None:
-    """Count the rows of other locations of a block (by name, as the skip reasons say)."""
-    import polars as pl
-    df = pl.read_csv(block.data, has_header=False, columns=[loc_j], infer_schema=False,
-                     quote_char='"')
-    loc = df.get_column(df.columns[0]).fill_null('').str.strip_chars().str.to_lowercase()
-    vc = loc.filter(pl.Series(other)).value_counts()
-    for name, n in vc.iter_rows():
-        seen[name] += int(n)
