@@ -26,10 +26,35 @@ from comm_planner.io.extract import (
 )
 from comm_planner.io.ngsim import (
     _CANON_TO_TRACK, FIELDS, LOCATIONS, OFFICIAL_18, TIME_HEADWAY_SENTINEL_S, TRACK_DTYPES,
-    OfficialFormat, Rejects, Tracks, _cell, _check_width, _lines, dedupe, open_text,
+    OfficialFormat, Rejects, Tracks, _cell, _check_width, _lines, open_text,
     period_name, sniff_official,
 )
 from comm_planner.io.sites import FREEWAYS, FT_M, SITES, SiteLayout
+
+def dedupe(tracks: Tracks, rejects: Rejects, where: str) -> Tracks:
+    """Drop repeated (period, vid, frame) rows: identical copies and conflicting ones (counted;
+    of conflicting rows the first in the file is kept)."""
+    c = tracks.cols
+    if len(tracks) == 0:
+        return tracks
+    order = np.lexsort((c['line'], c['file'], c['frame'], c['vid'], c['period']))
+    key = np.stack([c['period'][order], c['vid'][order], c['frame'][order]], axis=1)
+    same = np.zeros(len(order), bool)
+    same[1:] = (key[1:] == key[:-1]).all(axis=1)
+    if same.any():
+        vals = np.stack([c[k][order] for k in ('x_m', 'y_m', 'v_mps', 'a_mps2', 'lane',
+                                               'preceding', 'following') if k in c], 1)
+        identical = np.zeros(len(order), bool)
+        identical[1:] = np.isclose(vals[1:], vals[:-1], rtol=0, atol=1e-9).all(axis=1)
+        first = c['line'][order][np.argmax(same)]
+        rejects.add('rejected row: duplicate (identical)', int((same & identical).sum()),
+                    f'{where}:{first}')
+        rejects.add('rejected row: duplicate (conflicting values, first kept)',
+                    int((same & ~identical).sum()), f'{where}:{first}')
+    keep = order[~same]
+    keep.sort()
+    return tracks.select(keep)
+
 
 CHUNK_LINES = 10_000   # lines per parsing block (~15 MB of Python strings at 25 columns)
 

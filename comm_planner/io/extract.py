@@ -555,6 +555,7 @@ def _official_table(paths: list[Path], location: str, rejects: Rejects,
     assumed = cols.pop('size_assumed')
     tcols = {k: cols.pop(k) for k in ngsim.TRACK_DTYPES}
     tracks = Tracks(location, names, [str(p) for p in paths], tcols, assumed)
+    del cols, parts
     tracks, order = ngsim.dedupe_ordered(tracks, rejects, ', '.join(str(p) for p in paths))
     return tracks, [int(o) for o in offsets.tolist()], order
 
@@ -637,7 +638,8 @@ def scan_official_pairs(paths: list[Path], location: str, rejects: Rejects,
     need = _wanted_mask(table, order, specs)
     del order
     n_rows = len(table)
-    table = table.select(need)
+    if not need.all():
+        table.keep_only(need)
     return OfficialScan(paths, location, specs, ends, table.periods, offsets, table,
                         {i: int(n) for i, n in enumerate(counts.tolist()) if n}, n_rows,
                         per_period)

@@ -120,6 +120,13 @@ class Tracks:
         return Tracks(self.site, self.periods, self.files,
                       {k: v[mask] for k, v in self.cols.items()}, self.size_assumed[mask])
 
+    def keep_only(self, mask: np.ndarray) -> Tracks:
+        """select() that gives up this table column by column (peak: the table + 1 column)."""
+        for k in list(self.cols):
+            self.cols[k] = self.cols[k][mask]
+        self.size_assumed = self.size_assumed[mask]
+        return self
+
 
 class _ColumnBuffer:
     """Growable columns (amortised doubling) so that streaming needs no Python row lists."""
@@ -365,7 +372,8 @@ def row_key(period: np.ndarray, vid: np.ndarray, frame: np.ndarray) -> np.ndarra
 
 def dedupe_ordered(tracks: Tracks, rejects: Rejects, where: str) -> tuple[Tracks, np.ndarray]:
     """Drop repeated (period, vid, frame) rows: identical copies and conflicting ones (counted;
-    of conflicting rows the first in the file is kept). Rows keep their file order.
+    of conflicting rows the first in the file is kept). Rows keep their file order; the
+    input table is given up (its columns are replaced column by column).
 
     Returns (tracks, order) where order lists the rows of the result sorted by (period, vid,
     frame), ready for grouping by vehicle.
@@ -401,11 +409,11 @@ def dedupe_ordered(tracks: Tracks, rejects: Rejects, where: str) -> tuple[Tracks
     keep = np.sort(keep_sorted)
     pos = np.empty(n, np.int64)
     pos[keep] = np.arange(len(keep))
-    return tracks.select(keep), pos[keep_sorted]
+    return tracks.keep_only(keep), pos[keep_sorted]
 
 
 def dedupe(tracks: Tracks, rejects: Rejects, where: str) -> Tracks:
-    """dedupe_ordered without the order."""
+    """dedupe_ordered without the order (the input table is given up)."""
     return dedupe_ordered(tracks, rejects, where)[0]
 
 
