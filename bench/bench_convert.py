@@ -7,14 +7,16 @@ Every measurement runs in a fresh child process (peak RSS = the child's ru_maxrs
    three 15-minute periods, each copy with its own Global_Time offset (so vehicle IDs recur
    across periods, as in NGSIM); default 7,400 copies = 10.0 M rows, 1.1 GB;
 2. read + find pairs (everything before the pairs are built) with the columnar reader, and with
-   the hand-written reader it replaced (test/ngsim_legacy.py) on the same file: the ratio;
+   the hand-written reader it replaced (test/ngsim_legacy.py) on the first LEGACY_COPIES copies
+   (default COPIES // 4; it is slow): the ratio of rows per second;
 3. the whole convert-ngsim (incl. building the pairs and writing the bags) on the first
-   CONVERT_COPIES copies (default COPIES // 10), with both readers, and the split of its time;
+   CONVERT_COPIES copies (default COPIES // 40), with both readers, and the split of its time
+   (building the pairs and writing the bags dominate: about 1 pair per 340 rows here);
 4. the pair-extract path on every shared/ngsim*/ folder, when present (all 44 real pairs).
    Shared folder: $COMM_PLANNER_SHARED, else ../shared next to the repository.
 
-Usage: .venv/bin/python bench/bench_convert.py [--copies 7400] [--convert-copies N]
-       [--skip-legacy] [--skip-shared]
+Usage: .venv/bin/python bench/bench_convert.py [--copies 7400] [--legacy-copies N]
+       [--convert-copies N] [--skip-legacy] [--skip-shared] [--tmp DIR]
 """
 from __future__ import annotations
 
@@ -110,7 +112,9 @@ def main() -> None:
     ap.add_argument('--copies', type=int, default=7400,
                     help='copies of the fixture periods (7,400 = 10.0 M rows)')
     ap.add_argument('--convert-copies', type=int, default=0,
-                    help='copies for the whole conversion (default copies // 10)')
+                    help='copies for the whole conversion (default copies // 40)')
+    ap.add_argument('--legacy-copies', type=int, default=0,
+                    help='copies for the hand-written reader (default copies // 4: it is slow)')
     ap.add_argument('--skip-legacy', action='store_true',
                     help='do not run the hand-written reader (no ratio)')
     ap.add_argument('--skip-shared', action='store_true')
@@ -134,14 +138,19 @@ def main() -> None:
         print(f'  read + find pairs, columnar: {p["seconds"]:.1f} s = '
               f'{n / p["seconds"]:,.0f} rows/s, {p["pairs_found"]} pairs, '
               f'peak RSS {p["peak_rss_mb"]:.0f} MB')
-        if not a.skip_legacy:
-            q = run_child('parse-legacy', [str(big)])
-            assert q['pairs_found'] == p['pairs_found'] and q['rows'] == p['rows']
-            print(f'  read + find pairs, hand-written (old): {q["seconds"]:.1f} s = '
-                  f'{n / q["seconds"]:,.0f} rows/s, peak RSS {q["peak_rss_mb"]:.0f} MB')
-            print(f'  ratio columnar / old: {q["seconds"] / p["seconds"]:.1f}x')
         big.unlink()
-        cc = a.convert_copies or max(1, a.copies // 10)
+        if not a.skip_legacy:
+            lc = a.legacy_copies or max(1, a.copies // 4)
+            mid = tmp_p / f'combined_{lc}.csv'
+            ml = make_big_csv(mid, lc)
+            q = run_child('parse-legacy', [str(mid)])
+            print(f'  read + find pairs, hand-written (old) on {ml} rows ({lc} copies): '
+                  f'{q["seconds"]:.1f} s = {ml / q["seconds"]:,.0f} rows/s, '
+                  f'peak RSS {q["peak_rss_mb"]:.0f} MB')
+            print(f'  ratio columnar / old (rows/s): '
+                  f'{(n / p["seconds"]) / (ml / q["seconds"]):.1f}x')
+            mid.unlink()
+        cc = a.convert_copies or max(1, a.copies // 40)
         small = tmp_p / f'combined_{cc}.csv'
         m = make_big_csv(small, cc)
         c = run_child('convert', [str(small)], str(tmp_p / 'out'))

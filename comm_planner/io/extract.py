@@ -684,7 +684,7 @@ class _Source:
         """Count the rows that went into no pair, then release collected rows."""
         if self._index is not None:
             n = int((~self._index.used).sum())
-            if self._scan is not None:   # rows pass 2 did not even collect
+            if self._scan is not None:   # rows no pair needed (not kept after reading)
                 n += sum(self._scan.period_rows[p] for p in self._periods or ()) - \
                     len(self._index.tracks)
             rejects.add(UNUSED_ROWS, n)
