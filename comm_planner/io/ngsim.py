@@ -11,7 +11,8 @@ Formats (see shared/notes/ngsim-formats.md and the READMEs of shared/ngsim*):
 Official files are read by a columnar reader (`read_official_columns`, on polars) in blocks
 of CHUNK_BYTES: typed columns straight from the bytes, the location filtered block by block.
 Column names are matched case-insensitively; every cell is validated and a bad one raises
-InputDataError naming file, line and column (a failing block is re-read as text to find it). Output is a columnar `Tracks` table in SI units in
+InputDataError naming file, line and column (a failing block is re-read as text to find it).
+Output is a columnar `Tracks` table in SI units in
 the road frame: ``x_m`` = Local_Y (longitudinal, front bumper), ``y_m`` = Local_X (lateral).
 
 Symbols: ft -> m factor 0.3048 (exact); t_ms NGSIM Global_Time [ms]; frame NGSIM Frame_ID (0.1 s).
