@@ -66,20 +66,21 @@ def child(mode: str, inputs: list[str], out: str) -> None:
     from comm_planner.cli import main as cli_main
     from comm_planner.io import bagio, extract
     from comm_planner.io.ngsim import Rejects
-    res: dict = {}
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    res: dict = {'cpu0': ru.ru_utime + ru.ru_stime}
     t0 = time.perf_counter()
     if mode in ('parse', 'parse-legacy'):
         reader = extract if mode == 'parse' else legacy
         _tracks, specs, _ends, n_rows = reader.read_official([Path(p) for p in inputs],
                                                              'us-101', Rejects())
-        res = {'rows': n_rows, 'pairs_found': len(specs)}
+        res.update(rows=n_rows, pairs_found=len(specs))
     elif mode == 'convert':
         import contextlib
         import io
         buf = io.StringIO()
         with contextlib.redirect_stdout(buf):
             rc = cli_main(['convert-ngsim', *inputs, '--out', out, '--force'])
-        res = {'rc': rc, 'summary': buf.getvalue().splitlines()[0]}
+        res.update(rc=rc, summary=buf.getvalue().splitlines()[0])
     else:   # convert-legacy: the old reader's plan, the same building and writing
         rej = Rejects()
         scan = legacy.scan_official_pairs([Path(p) for p in inputs], 'us-101', rej)
@@ -93,8 +94,10 @@ def child(mode: str, inputs: list[str], out: str) -> None:
             if pd is not None:
                 bagio.write_pair_bag(pd, Path(out), 0, force=True)
                 n += 1
-        res = {'pairs': n}
+        res.update(pairs=n)
     res['seconds'] = time.perf_counter() - t0
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    res['cpu_seconds'] = ru.ru_utime + ru.ru_stime - res.pop('cpu0')
     res['peak_rss_mb'] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(res))
 
@@ -137,7 +140,8 @@ def main() -> None:
         p = run_child('parse', [str(big)])
         print(f'  read + find pairs, columnar: {p["seconds"]:.1f} s = '
               f'{n / p["seconds"]:,.0f} rows/s, {p["pairs_found"]} pairs, '
-              f'peak RSS {p["peak_rss_mb"]:.0f} MB')
+              f'peak RSS {p["peak_rss_mb"]:.0f} MB; CPU {p["cpu_seconds"]:.1f} s = '
+              f'{n / p["cpu_seconds"]:,.0f} rows per CPU-second')
         big.unlink()
         if not a.skip_legacy:
             lc = a.legacy_copies or max(1, a.copies // 4)
@@ -146,9 +150,11 @@ def main() -> None:
             q = run_child('parse-legacy', [str(mid)])
             print(f'  read + find pairs, hand-written (old) on {ml} rows ({lc} copies): '
                   f'{q["seconds"]:.1f} s = {ml / q["seconds"]:,.0f} rows/s, '
-                  f'peak RSS {q["peak_rss_mb"]:.0f} MB')
-            print(f'  ratio columnar / old (rows/s): '
-                  f'{(n / p["seconds"]) / (ml / q["seconds"]):.1f}x')
+                  f'peak RSS {q["peak_rss_mb"]:.0f} MB; CPU {q["cpu_seconds"]:.1f} s = '
+                  f'{ml / q["cpu_seconds"]:,.0f} rows per CPU-second')
+            print(f'  ratio columnar / old: {(n / p["seconds"]) / (ml / q["seconds"]):.1f}x '
+                  f'(rows/s), {(n / p["cpu_seconds"]) / (ml / q["cpu_seconds"]):.1f}x '
+                  '(rows per CPU-second)')
             mid.unlink()
         cc = a.convert_copies or max(1, a.copies // 40)
         small = tmp_p / f'combined_{cc}.csv'
@@ -156,7 +162,8 @@ def main() -> None:
         c = run_child('convert', [str(small)], str(tmp_p / 'out'))
         print(f'whole convert-ngsim on {m} rows ({cc} copies), incl. writing the bags: '
               f'{c["seconds"]:.1f} s = {m / c["seconds"]:,.0f} rows/s, '
-              f'peak RSS {c["peak_rss_mb"]:.0f} MB; {c["summary"].split(" from ")[0]}')
+              f'peak RSS {c["peak_rss_mb"]:.0f} MB, CPU {c["cpu_seconds"]:.1f} s; '
+              f'{c["summary"].split(" from ")[0]}')
         pc = run_child('parse', [str(small)])
         print(f'  of which read + find pairs {pc["seconds"]:.1f} s, building the pairs and '
               f'writing the bags {c["seconds"] - pc["seconds"]:.1f} s '
@@ -165,7 +172,8 @@ def main() -> None:
         if not a.skip_legacy:
             d = run_child('convert-legacy', [str(small)], str(tmp_p / 'out_old'))
             print(f'  the same with the hand-written reader: {d["seconds"]:.1f} s = '
-                  f'{m / d["seconds"]:,.0f} rows/s (ratio {d["seconds"] / c["seconds"]:.2f}x)')
+                  f'{m / d["seconds"]:,.0f} rows/s, CPU {d["cpu_seconds"]:.1f} s '
+                  f'(ratio {d["seconds"] / c["seconds"]:.2f}x)')
         shared = sorted(shared_root().glob('ngsim*/pairs.csv'))
         if shared and not a.skip_shared:
             ins = [str(p.parent) for p in shared]

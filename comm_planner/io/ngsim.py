@@ -598,6 +598,8 @@ def _iter_blocks(path: Path, fmt: OfficialFormat, whitespace: bool,
             if eof:
                 rest = b''
                 if not data:
+                    if progress is not None:
+                        progress(lineno - 1, raw.tell())
                     break
             else:
                 cut = data.rfind(b'\n') + 1
