@@ -628,6 +628,49 @@ def _iter_blocks(path: Path, fmt: OfficialFormat, whitespace: bool,
                 break
 
 
+def _prefetch(blocks: Iterator[_Block]) -> Iterator[_Block]:
+    """Read and split the next block in a thread while the caller parses this one (polars
+    releases the GIL): the two cores overlap I/O + splitting with parsing. At most two blocks
+    are in memory; the producer's exceptions are raised here, in order."""
+    import queue
+    import threading
+    q: queue.Queue = queue.Queue(maxsize=1)
+    stop = threading.Event()
+
+    def produce() -> None:
+        try:
+            for b in blocks:
+                while not stop.is_set():
+                    try:
+                        q.put(('block', b), timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            q.put(('end', None))
+        except BaseException as exc:   # handed to the consumer
+            q.put(('error', exc))
+
+    th = threading.Thread(target=produce, name='ngsim-read', daemon=True)
+    th.start()
+    try:
+        while True:
+            kind, item = q.get()
+            if kind == 'end':
+                return
+            if kind == 'error':
+                raise item
+            yield item
+    finally:
+        stop.set()
+        while th.is_alive():
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                th.join(0.05)
+
+
 _INT_KINDS = ('i', 'io')
 
 
@@ -693,8 +736,7 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str
             raise _BlockError('empty cell')
         if kind in _INT_KINDS:
             if nulls:   # optional integer: empty -> 0
-                arr = np.where(np.isnan(arr.astype(np.float64)), 0, arr)
-            arr = arr.astype(np.float64)
+                arr = np.where(np.isnan(arr.astype(np.float64)), 0, arr).astype(np.int64)
         else:
             arr = np.asarray(arr, np.float64)
             fin = np.isfinite(arr)
@@ -795,7 +837,7 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
     n_rows = n_sentinel = 0
     first_sentinel = ''
     seen: Counter[str] = Counter()
-    for block in _iter_blocks(path, fmt, whitespace, progress):
+    for block in _prefetch(_iter_blocks(path, fmt, whitespace, progress)):
         try:
             _check_block_widths(path, block, fmt)
             cols, mask, others = _parse_typed(block, fmt, location)
