@@ -26,10 +26,99 @@ from comm_planner.io.extract import (
 )
 from comm_planner.io.ngsim import (
     _CANON_TO_TRACK, FIELDS, LOCATIONS, OFFICIAL_18, TIME_HEADWAY_SENTINEL_S, TRACK_DTYPES,
-    OfficialFormat, Rejects, Tracks, _cell, _check_width, _lines, open_text,
+    OfficialFormat, Rejects, Tracks, _cell, _check_width, _colmap, _lines, open_text,
+    EXTRACT_TRACK_COLUMNS,
     period_name, sniff_official,
 )
 from comm_planner.io.sites import FREEWAYS, FT_M, SITES, SiteLayout
+
+class _ColumnBuffer:
+    """Growable columns (amortised doubling) so that streaming needs no Python row lists."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.cap = 4096
+        self.cols: dict[str, np.ndarray] = {k: np.empty(self.cap, dt)
+                                            for k, dt in TRACK_DTYPES.items()}
+        self.size_assumed = np.empty(self.cap, bool)
+
+    def append(self, row: dict[str, float | int], size_assumed: bool) -> None:
+        if self.n == self.cap:
+            self.cap *= 2
+            for k in self.cols:
+                self.cols[k] = np.resize(self.cols[k], self.cap)
+            self.size_assumed = np.resize(self.size_assumed, self.cap)
+        i = self.n
+        for k, v in row.items():
+            self.cols[k][i] = v
+        self.size_assumed[i] = size_assumed
+        self.n += 1
+
+    def finish(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        return ({k: v[:self.n].copy() for k, v in self.cols.items()},
+                self.size_assumed[:self.n].copy())
+
+
+def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None = None,
+                        file_code: int = 0, files: list[str] | None = None) -> Tracks:
+    """Read a pair-extract `tracks.csv(.gz)` (SI units) into a Tracks table.
+
+    Duplicate (period, Vehicle_ID, Frame_ID) rows are dropped and counted; empty sizes get the
+    assumed default later (`size_assumed`); 9999.99 time headways become +inf (counted).
+    """
+    path = Path(path)
+    periods = [] if periods is None else periods
+    buf = _ColumnBuffer()
+    site = ''
+    with open_text(path) as fh:
+        reader = csv.reader(_lines(path, fh))
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise InputDataError(f'{path}: empty file.') from None
+        cm = _colmap(path, header, [c.lower() for c in EXTRACT_TRACK_COLUMNS
+                                    if c not in ('Total_Frames', 'v_Class')])
+        width = len(header)
+        pending: list[str] | None = None
+        for lineno, row in enumerate(reader, 2):
+            if pending is not None:
+                _check_width(path, lineno - 1, pending, width, False)
+            pending = row
+            if not row:
+                pending = None
+                continue
+            if len(row) != width:
+                continue   # checked on the next line (or at the end: truncated)
+            rowsite = row[cm['site']].strip().lower()
+            if site and rowsite != site:
+                raise InputDataError(f'{path}: line {lineno}, column {cm["site"] + 1} (site): '
+                                     f'{rowsite!r}; one file holds one site ({site!r}).')
+            site = rowsite
+            per = row[cm['period']].strip()
+            if per not in periods:
+                periods.append(per)
+            values: dict[str, float | int] = {'period': periods.index(per), 'line': lineno,
+                                              'file': file_code}
+            size_assumed = False
+            for canon, tcol in _CANON_TO_TRACK.items():
+                kind, _feet = FIELDS[canon]
+                j = cm[canon]
+                v = _cell(path, lineno, header[j], j + 1, row[j], kind)
+                values[tcol] = v
+            if math.isnan(values['length_m']) or math.isnan(values['width_m']):
+                size_assumed = True
+            if values['time_headway_s'] == TIME_HEADWAY_SENTINEL_S:
+                values['time_headway_s'] = math.inf
+                rejects.add('repaired: time_headway 9999.99 sentinel -> inf', 1,
+                            f'{path}:{lineno}')
+            buf.append(values, size_assumed)
+        if pending:
+            _check_width(path, lineno, pending, width, True)
+    cols, assumed = buf.finish()
+    tracks = Tracks(site or 'us-101', periods, files if files is not None else [str(path)],
+                    cols, assumed)
+    return dedupe(tracks, rejects, str(path))
+
 
 def dedupe(tracks: Tracks, rejects: Rejects, where: str) -> Tracks:
     """Drop repeated (period, vid, frame) rows: identical copies and conflicting ones (counted;

@@ -227,3 +227,46 @@ def test_block_boundaries_do_not_matter(tmp_path, monkeypatch):
     p = _edit(tmp_path, COMBINED, 1200, 6, 'x', 'bad.csv')
     assert 'line 1200, column 6 (Local_Y)' in _message(ngsim.read_official_columns, p, 'us-101',
                                                        Rejects())
+
+
+# ----------------------------------------------------------------------------- pair extract
+def _assert_same_extract(path: Path) -> None:
+    r_old, r_new = Rejects(), Rejects()
+    a = legacy.read_extract_tracks(path, r_old)
+    b = ngsim.read_extract_tracks(path, r_new)
+    assert a.site == b.site and a.periods == b.periods and a.files == b.files
+    _assert_same_table(a.cols, b.cols)
+    assert np.array_equal(a.size_assumed, b.size_assumed)
+    assert r_old.counts == r_new.counts and r_old.first == r_new.first
+
+
+def test_extract_reader_equals_the_hand_written_one(tmp_path):
+    src = FIX / 'ngsim_extract' / 'tracks.csv.gz'
+    _assert_same_extract(src)
+    text = gzip.decompress(src.read_bytes()).decode()
+    plain = tmp_path / 'tracks.csv'
+    lines = text.splitlines()
+    plain.write_text('\n'.join(lines + lines[5:9]) + '\n')   # + duplicates
+    _assert_same_extract(plain)
+    bad = tmp_path / 'bad.csv'
+    cells = lines[30].split(',')
+    cells[7] = 'north'
+    bad.write_text('\n'.join(lines[:30] + [','.join(cells)] + lines[31:]) + '\n')
+    old = _message(legacy.read_extract_tracks, bad, Rejects())
+    assert _message(ngsim.read_extract_tracks, bad, Rejects()) == old
+    assert 'line 31, column 8' in old
+    other = tmp_path / 'site.csv'
+    j = lines[0].split(',').index('site')
+    cells = lines[12].split(',')
+    cells[j] = 'i-80'
+    other.write_text('\n'.join(lines[:12] + [','.join(cells)] + lines[13:]) + '\n')
+    assert _message(ngsim.read_extract_tracks, other, Rejects()) == \
+        _message(legacy.read_extract_tracks, other, Rejects())
+
+
+@pytest.mark.shared_data
+def test_extract_reader_equals_the_hand_written_one_on_the_shared_extracts(shared_dir):
+    found = sorted(shared_dir.glob('ngsim*/tracks.csv.gz'))
+    assert found
+    for path in found:
+        _assert_same_extract(path)

@@ -131,33 +131,6 @@ class Tracks:
         return self
 
 
-class _ColumnBuffer:
-    """Growable columns (amortised doubling) so that streaming needs no Python row lists."""
-
-    def __init__(self) -> None:
-        self.n = 0
-        self.cap = 4096
-        self.cols: dict[str, np.ndarray] = {k: np.empty(self.cap, dt)
-                                            for k, dt in TRACK_DTYPES.items()}
-        self.size_assumed = np.empty(self.cap, bool)
-
-    def append(self, row: dict[str, float | int], size_assumed: bool) -> None:
-        if self.n == self.cap:
-            self.cap *= 2
-            for k in self.cols:
-                self.cols[k] = np.resize(self.cols[k], self.cap)
-            self.size_assumed = np.resize(self.size_assumed, self.cap)
-        i = self.n
-        for k, v in row.items():
-            self.cols[k][i] = v
-        self.size_assumed[i] = size_assumed
-        self.n += 1
-
-    def finish(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        return ({k: v[:self.n].copy() for k, v in self.cols.items()},
-                self.size_assumed[:self.n].copy())
-
-
 def open_text(path: Path) -> IO[str]:
     """Open a plain or gzip text file (by magic bytes), with a clear error when unreadable."""
     try:
@@ -302,62 +275,72 @@ def read_extract_pairs(path: Path) -> list[ExtractPair]:
 
 def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None = None,
                         file_code: int = 0, files: list[str] | None = None) -> Tracks:
-    """Read a pair-extract `tracks.csv(.gz)` (SI units) into a Tracks table.
+    """Read a pair-extract `tracks.csv(.gz)` (SI units) into a Tracks table (columnar, in
+    blocks, like the official files).
 
     Duplicate (period, Vehicle_ID, Frame_ID) rows are dropped and counted; empty sizes get the
     assumed default later (`size_assumed`); 9999.99 time headways become +inf (counted).
     """
+    import polars as pl
     path = Path(path)
     periods = [] if periods is None else periods
-    buf = _ColumnBuffer()
-    site = ''
     with open_text(path) as fh:
-        reader = csv.reader(_lines(path, fh))
+        first = next(_lines(path, fh), None)
+    if first is None or not first.strip():
+        raise InputDataError(f'{path}: empty file.')
+    header = next(csv.reader([first.rstrip('\r\n')]))
+    cm = _colmap(path, header, [c.lower() for c in EXTRACT_TRACK_COLUMNS
+                                if c not in ('Total_Frames', 'v_Class')])
+    missing = [c for c in _CANON_TO_TRACK if c not in cm]
+    if missing:
+        raise InputDataError(f'{path}: line 1: missing column(s) {", ".join(missing)}.')
+    fmt = OfficialFormat(',', header, cm, len(header), False)
+    texts = ('site', 'period')
+    parts: dict[str, list] = {k: [] for k in (*_CANON_TO_TRACK, 'line', 'period')}
+    site = ''
+    n_sentinel, first_sentinel = 0, ''
+    for block in _prefetch(_iter_blocks(path, fmt, False, None)):
         try:
-            header = next(reader)
-        except StopIteration:
-            raise InputDataError(f'{path}: empty file.') from None
-        cm = _colmap(path, header, [c.lower() for c in EXTRACT_TRACK_COLUMNS
-                                    if c not in ('Total_Frames', 'v_Class')])
-        width = len(header)
-        pending: list[str] | None = None
-        for lineno, row in enumerate(reader, 2):
-            if pending is not None:
-                _check_width(path, lineno - 1, pending, width, False)
-            pending = row
-            if not row:
-                pending = None
-                continue
-            if len(row) != width:
-                continue   # checked on the next line (or at the end: truncated)
-            rowsite = row[cm['site']].strip().lower()
-            if site and rowsite != site:
-                raise InputDataError(f'{path}: line {lineno}, column {cm["site"] + 1} (site): '
-                                     f'{rowsite!r}; one file holds one site ({site!r}).')
-            site = rowsite
-            per = row[cm['period']].strip()
-            if per not in periods:
-                periods.append(per)
-            values: dict[str, float | int] = {'period': periods.index(per), 'line': lineno,
-                                              'file': file_code}
-            size_assumed = False
-            for canon, tcol in _CANON_TO_TRACK.items():
-                kind, _feet = FIELDS[canon]
-                j = cm[canon]
-                v = _cell(path, lineno, header[j], j + 1, row[j], kind)
-                values[tcol] = v
-            if math.isnan(values['length_m']) or math.isnan(values['width_m']):
-                size_assumed = True
-            if values['time_headway_s'] == TIME_HEADWAY_SENTINEL_S:
-                values['time_headway_s'] = math.inf
-                rejects.add('repaired: time_headway 9999.99 sentinel -> inf', 1,
-                            f'{path}:{lineno}')
-            buf.append(values, size_assumed)
-        if pending:
-            _check_width(path, lineno, pending, width, True)
-    cols, assumed = buf.finish()
+            _check_block_widths(path, block, fmt)
+            cols, _mask, _ = _parse_typed(block, fmt, '', texts)
+        except _BlockError:
+            cols, _mask, _ = _parse_strings(path, block, fmt, '', texts)
+        lines = _block_lines(block)
+        sites = cols['site'].fill_null('').str.strip_chars().str.to_lowercase()
+        site = site or sites[0]
+        bad = (sites != site).to_numpy()
+        if bad.any():
+            r = int(np.argmax(bad))
+            raise InputDataError(f'{path}: line {int(lines[r])}, column {cm["site"] + 1} '
+                                 f'(site): {sites[r]!r}; one file holds one site ({site!r}).')
+        per = cols['period'].fill_null('').str.strip_chars()
+        for name in per.unique(maintain_order=True).to_list():
+            if name not in periods:
+                periods.append(name)
+        code = per.replace_strict({n: i for i, n in enumerate(periods)},
+                                  return_dtype=pl.Int32).to_numpy()
+        th = cols['time_headway']
+        sent = th == TIME_HEADWAY_SENTINEL_S
+        if sent.any():
+            n_sentinel += int(sent.sum())
+            first_sentinel = first_sentinel or f'{path}:{int(lines[np.argmax(sent)])}'
+        for k in _CANON_TO_TRACK:
+            parts[k].append(cols[k])
+        parts['line'].append(lines)
+        parts['period'].append(code)
+    rejects.add('repaired: time_headway 9999.99 sentinel -> inf', n_sentinel, first_sentinel)
+    out: dict[str, np.ndarray] = {}
+    for canon, tcol in _CANON_TO_TRACK.items():
+        arr = np.concatenate(parts.pop(canon)) if parts[canon] else np.zeros(0)
+        out[tcol] = arr.astype(TRACK_DTYPES[tcol])
+    out['time_headway_s'] = np.where(out['time_headway_s'] == TIME_HEADWAY_SENTINEL_S,
+                                     np.inf, out['time_headway_s'])
+    for k in ('line', 'period'):
+        out[k] = (np.concatenate(parts[k]) if parts[k] else np.zeros(0)).astype(TRACK_DTYPES[k])
+    out['file'] = np.full(len(out['vid']), file_code, np.int32)
+    assumed = np.isnan(out['length_m']) | np.isnan(out['width_m'])
     tracks = Tracks(site or 'us-101', periods, files if files is not None else [str(path)],
-                    cols, assumed)
+                    {k: out[k] for k in TRACK_DTYPES}, assumed)
     return dedupe(tracks, rejects, str(path))
 
 
@@ -674,9 +657,12 @@ def _prefetch(blocks: Iterator[_Block]) -> Iterator[_Block]:
 _INT_KINDS = ('i', 'io')
 
 
-def _column_plan(fmt: OfficialFormat) -> list[tuple[str, int]]:
-    """(canonical name, file column index) of the columns the reader keeps."""
+def _column_plan(fmt: OfficialFormat, texts: tuple[str, ...] = ()
+                 ) -> list[tuple[str, int]]:
+    """(canonical name, file column index) of the columns the reader keeps; `texts` are
+    kept as text (returned as polars Series), like `location`."""
     cols = [(c, fmt.colmap[c]) for c in _CANON_TO_TRACK]
+    cols += [(c, fmt.colmap[c]) for c in texts]
     if fmt.has_location:
         cols.append(('location', fmt.colmap['location']))
     return sorted(cols, key=lambda x: x[1])
@@ -691,16 +677,17 @@ def _other_locations(loc, mask: np.ndarray) -> Counter[str]:
     return Counter({str(k): int(n) for k, n in names.value_counts().iter_rows()})
 
 
-def _parse_typed(block: _Block, fmt: OfficialFormat, location: str
+def _parse_typed(block: _Block, fmt: OfficialFormat, location: str,
+                 texts: tuple[str, ...] = ()
                  ) -> tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]:
     """Fast path: polars parses the kept columns as typed numbers. Returns (columns of the rows
     of `location`, their mask, rows of other locations by name); raises _BlockError on
     anything it cannot vouch for."""
     import polars as pl
-    plan = _column_plan(fmt)
+    plan = _column_plan(fmt, texts)
     overrides = {}
     for canon, j in plan:
-        if canon == 'location':
+        if canon == 'location' or canon in texts:
             overrides[f'column_{j}'] = pl.String
         else:
             overrides[f'column_{j}'] = pl.Int64 if FIELDS[canon][0] in _INT_KINDS \
@@ -720,11 +707,14 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str
         mask = (loc.str.strip_chars().str.to_lowercase() == location).fill_null(False)
         mask = mask.to_numpy()
         others = _other_locations(loc, mask)
-    out: dict[str, np.ndarray] = {}
+    out: dict = {}
     for canon, j in plan:
         if canon == 'location':
             continue
         s = df.get_column(f'column_{j}')
+        if canon in texts:
+            out[canon] = s if mask is None else s.filter(pl.Series(mask))
+            continue
         arr = s.to_numpy()
         if mask is not None and not mask.all():
             arr = arr[mask]
@@ -746,7 +736,8 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str
     return out, (np.ones(df.height, bool) if mask is None else mask), others
 
 
-def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str
+def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str,
+                   texts: tuple[str, ...] = ()
                    ) -> tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]:
     """Slow path: every kept cell as text, validated cell by cell (vectorised), so that the
     first bad cell of the block is reported with file, line and column."""
@@ -758,7 +749,7 @@ def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str
         at = int(lines[block.data[:exc.start].count(b'\n')])
         raise InputDataError(f'{path}: line {at}: not UTF-8 text ({exc.reason}).') from None
     _check_block_widths(path, block, fmt)
-    plan = _column_plan(fmt)
+    plan = _column_plan(fmt, texts)
     df = pl.read_csv(block.data, has_header=False, columns=[j for _, j in plan],
                      infer_schema=False, quote_char='"')
     names = _names(fmt)
@@ -772,10 +763,13 @@ def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str
         others = Counter()
     df = df.filter(pl.Series(mask))
     rows_lines = lines[mask]
-    out: dict[str, np.ndarray] = {}
+    out: dict = {}
     first_bad: tuple[int, int, str] | None = None   # (row, column index, message)
     for canon, j in plan:
         if canon == 'location':
+            continue
+        if canon in texts:
+            out[canon] = df.get_column(f'column_{j}')
             continue
         kind = FIELDS[canon][0]
         text = df.get_column(f'column_{j}').fill_null('').str.strip_chars()
