@@ -1,6 +1,6 @@
 """NGSIM readers: the only place that knows feet, NGSIM column names and file layouts.
 
-Formats (see shared/notes/ngsim-formats.md and the READMEs of shared/ngsim*):
+Formats (docs/bags.md, "Inputs", describes them for users):
 
 - official combined "Vehicle Trajectories and Supporting Data" CSV: 25 columns with a header,
   every location in one file (filter by ``Location``), feet;
