@@ -390,6 +390,13 @@ class PeriodCounts:
     pairs: Counter[str] = field(default_factory=Counter)   # kind -> pairs found
 
 
+def _counts(per_period: dict[int, PeriodCounts], code: int) -> PeriodCounts:
+    pc = per_period.get(code)
+    if pc is None:
+        pc = per_period[code] = PeriodCounts()
+    return pc
+
+
 def group_order(tracks: Tracks) -> np.ndarray:
     """Row indices sorted by (period, vid, frame) (one int64 key where the values fit)."""
     c = tracks.cols
@@ -464,10 +471,10 @@ def find_pairs(tracks: Tracks, layout: SiteLayout, rejects: Rejects,
         rejects.add(str(r), len(sel), f'{period_names[p[i]]} vehicle {vid[i]} frame {fr[i]}')
         if per_period is not None:
             for code, k in zip(*np.unique(p[steps[sel]], return_counts=True)):
-                per_period.setdefault(int(code), PeriodCounts()).rejected[str(r)] += int(k)
+                _counts(per_period, int(code)).rejected[str(r)] += int(k)
     if per_period is not None:
         for code, k in zip(*np.unique(p[steps], return_counts=True)):
-            per_period.setdefault(int(code), PeriodCounts()).lane_changes += int(k)
+            _counts(per_period, int(code)).lane_changes += int(k)
     ok = np.flatnonzero(reason == '')
     st = steps[ok]
     seg_lo = np.maximum(cstart[st], st - PRE_FRAMES)
@@ -491,7 +498,7 @@ def find_pairs(tracks: Tracks, layout: SiteLayout, rejects: Rejects,
             notes='ego changes lane again inside the window' if amb else '',
             ambiguous=amb, source_format='ngsim-official'))
         if per_period is not None:
-            per_period.setdefault(int(p[i]), PeriodCounts()).pairs[kind] += 1
+            _counts(per_period, int(p[i])).pairs[kind] += 1
     return specs
 
 
