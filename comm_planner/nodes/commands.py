@@ -43,6 +43,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help='extra ROS 2 parameter file(s) (node_name: ros__parameters: ...)')
     p.add_argument('--record', default=None, metavar='DIR',
                    help='record all topics into this MCAP bag folder (comm_monitor)')
+    p.add_argument('--foxglove', action='store_true',
+                   help='serve every topic to Foxglove over WebSocket (foxglove_bridge node)')
+    p.add_argument('--foxglove-port', type=int, default=8765, metavar='P',
+                   help='port of the Foxglove WebSocket server (default 8765; 0 = any free)')
+    p.add_argument('--foxglove-host', default='127.0.0.1', metavar='HOST',
+                   help='address the Foxglove server binds to (default 127.0.0.1)')
     p.add_argument('--quiet', action='store_true', help='show only the P-I/P-P lines')
     p.add_argument('--timeout', type=float, default=0.0,
                    help='stop after this many seconds (0 = at the end of the bag)')
@@ -104,6 +110,10 @@ def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         o['belief_updater']['weights_path'] = str(Path(args.weights).resolve())
     if args.record:
         o['comm_monitor']['record_path'] = str(Path(args.record).resolve())
+    if getattr(args, 'foxglove', False):
+        o['foxglove_bridge'] = {'use_sim_time': True, 'host': args.foxglove_host,
+                                'port': int(args.foxglove_port)}
+        rp['wait_for_subscribers'] += 1   # the bridge sees the first frame too
     if args.rate is not None and args.rate != 1.0 and not args.as_fast:
         # ages are on the sim clock (x rate) and since receipt (frames 0.1 s / rate apart):
         # scale the stale threshold so that it means the same at every rate
@@ -210,8 +220,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         os.environ.setdefault(var, default)
     overrides = run_overrides(args)
 
+    serving: list[str] = []   # the foxglove_bridge's 'serving ... on ws://...' line
+
     def printer(name: str, line: str) -> None:
         if name == 'comm_monitor' and line.startswith('PI '):
+            print(line, flush=True)
+        elif name == 'foxglove_bridge' and line.startswith('foxglove_bridge: serving'):
+            serving.append(line)
             print(line, flush=True)
         elif not args.quiet:
             print(f'[{name}] {line}', file=sys.stderr, flush=True)
@@ -220,13 +235,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     watcher = Watcher()
     t0 = time.monotonic()
     rc = 0
+    nodes = ('belief_updater', 'planner', 'comm_monitor') + (
+        ('foxglove_bridge',) if 'foxglove_bridge' in overrides else ())
     try:
-        for name in ('belief_updater', 'planner', 'comm_monitor'):
+        for name in nodes:
             group.start(name, node_command(name, node_params_files(name, args.params),
                                            overrides[name]))
         t_end = time.monotonic() + 60.0
-        while not watcher.ready():
-            for name in ('belief_updater', 'planner', 'comm_monitor'):
+        while not (watcher.ready() and (serving or 'foxglove_bridge' not in nodes)):
+            for name in nodes:
                 code = group.returncode(name)
                 if code is not None:
                     raise CommPlannerError(f'{name} exited with status {code} during start-up:'
@@ -253,7 +270,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                         break
                     time.sleep(0.05)
                 break
-            for name in ('belief_updater', 'planner', 'comm_monitor'):
+            for name in nodes:
                 code = group.returncode(name)
                 if code is not None and not getattr(group.children[name], 'reported', False):
                     group.children[name].reported = True  # type: ignore[attr-defined]
@@ -262,7 +279,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print('comm-planner run: interrupted, stopping the nodes', file=sys.stderr, flush=True)
     finally:
-        codes = group.stop(['perception_replay', 'comm_monitor', 'planner', 'belief_updater'])
+        codes = group.stop(['perception_replay', 'comm_monitor', 'planner', 'belief_updater',
+                            'foxglove_bridge'])
         if 'perception_replay' in group.children:   # it ran: say what came out
             print(summarize(watcher, time.monotonic() - t0), flush=True)
         watcher.close()
