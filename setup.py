@@ -23,6 +23,7 @@ def _data_files() -> list[tuple[str, list[str]]]:
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),
+        (f'share/{PACKAGE}/config/foxglove', sorted(glob('config/foxglove/*.json'))),
         (f'share/{PACKAGE}/launch', sorted(glob('launch/*.launch.py'))),
     ]
     return [(dest, srcs) for dest, srcs in files if srcs]
