@@ -386,18 +386,36 @@ def read_planes(bag: str | Path, topic: str = '/comm_planes') -> list[dict[str, 
 
 
 def cmd_plot_planes(args: argparse.Namespace) -> int:
-    """P-I and P-P planes (values normalised by their bounds, as the tendency / intensity
-    diagonals are defined, core.planes) and the diagonals over time."""
+    """Draw the planes of a recording (planes_figure) into args.out."""
+    rows = [r for r in read_planes(args.bag, args.topic) if r['valid']]
+    if not rows:
+        raise BagError(f'{args.bag}: no valid comm_planes messages to plot.')
+    fig = planes_figure(rows)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    n_pairs = len({r['pair_id'] for r in rows})
+    print(f'wrote {out} ({len(rows)} plane values, {n_pairs} pair(s))')
+    return 0
+
+
+def planes_figure(rows: list[dict[str, Any]]) -> Any:
+    """The P-I and P-P planes as in the paper's plane figure, and the values over time.
+
+    Row 1: pride against inquiry (P-I) and against prejudice (P-P), each normalised by its
+    bounds (the frame the tendency / intensity diagonals are defined in, core.planes), both
+    diagonals drawn, the trajectory of each pair coloured by the time since its start.
+    Row 2: pride, inquiry, prejudice over time (raw: pride [-], inquiry and prejudice [nats]).
+    Row 3: the tendencies and intensities over time. `rows` as read_planes gives them (valid).
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     import numpy as np
 
     from comm_planner.core.planes import normalise
-    rows = [r for r in read_planes(args.bag, args.topic) if r['valid']]
-    if not rows:
-        raise BagError(f'{args.bag}: no valid comm_planes messages to plot.')
-    fig, axes = plt.subplots(2, 2, figsize=(10, 8.5), gridspec_kw={'height_ratios': [3, 2]})
+    fig, axes = plt.subplots(3, 2, figsize=(10, 12),
+                             gridspec_kw={'height_ratios': [3, 2, 2]})
     pairs = sorted({r['pair_id'] for r in rows})
     sc = None
     for pair in pairs:
@@ -411,10 +429,12 @@ def cmd_plot_planes(args: argparse.Namespace) -> int:
             sc = ax.scatter(p_n, b_n, c=t, cmap='viridis', s=14, zorder=3)
             ax.annotate(f'{pair} start', (p_n[0], b_n[0]), fontsize=7)
         label = f' {pair}' if len(pairs) > 1 else ''
-        axes[1][0].plot(t, [r['pi_tendency'] for r in rs], label=f'tendency{label}')
-        axes[1][0].plot(t, [r['pi_intensity'] for r in rs], '--', label=f'intensity{label}')
-        axes[1][1].plot(t, [r['pp_tendency'] for r in rs], label=f'tendency{label}')
-        axes[1][1].plot(t, [r['pp_intensity'] for r in rs], '--', label=f'intensity{label}')
+        for ax, key in zip(axes[1], ('inquiry', 'prejudice')):
+            ax.plot(t, [r['pride'] for r in rs], label=f'pride{label}')
+            ax.plot(t, [r[key] for r in rs], '--', label=f'{key} [nats]{label}')
+        for ax, name in zip(axes[2], ('pi', 'pp')):
+            ax.plot(t, [r[f'{name}_tendency'] for r in rs], label=f'tendency{label}')
+            ax.plot(t, [r[f'{name}_intensity'] for r in rs], '--', label=f'intensity{label}')
     panels = ((axes[0][0], 'inquiry', 'P-I plane', ('expression', 'elicitation')),
               (axes[0][1], 'prejudice', 'P-P plane', ('directive', 'compliance')))
     for ax, yk, name, ends in panels:
@@ -429,7 +449,8 @@ def cmd_plot_planes(args: argparse.Namespace) -> int:
         ax.set_ylabel(f'{yk}, normalised by its bounds')
         ax.set_title(name)
         ax.grid(alpha=0.3)
-    for ax, name in ((axes[1][0], 'P-I diagonals'), (axes[1][1], 'P-P diagonals')):
+    titles = ('P-I values', 'P-P values', 'P-I diagonals', 'P-P diagonals')
+    for ax, name in zip([*axes[1], *axes[2]], titles):
         ax.set_xlabel('time since the start of the pair [s]')
         ax.set_title(name)
         ax.axhline(0.0, color='0.6', lw=0.8)
@@ -437,8 +458,4 @@ def cmd_plot_planes(args: argparse.Namespace) -> int:
         ax.legend(fontsize=7)
     fig.colorbar(sc, ax=list(axes[0]), label='time since the start of the pair [s]',
                  shrink=0.8)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    print(f'wrote {out} ({len(rows)} plane values, {len(pairs)} pair(s))')
-    return 0
+    return fig
