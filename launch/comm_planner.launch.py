@@ -6,7 +6,8 @@ Starts the same four nodes with the same parameter files as `comm-planner run` (
 because `launch` is not on PyPI): perception_replay, belief_updater, planner, comm_monitor.
 Arguments: bag, rate, weights (planner / belief_updater weights_path; '' = shipped default),
 record (comm_monitor record_path; '' = none), as_fast (true/false), loop (true/false),
-namespace. Every node but the replay runs on sim time (/clock from the replay).
+namespace, foxglove (true/false: also start foxglove_bridge) and foxglove_port (8765).
+Every node but the replay runs on sim time (/clock from the replay).
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
@@ -38,6 +40,10 @@ def generate_launch_description() -> LaunchDescription:
                               description='replay as fast as the planner answers'),
         DeclareLaunchArgument('loop', default_value='false', description='loop the bags'),
         DeclareLaunchArgument('namespace', default_value='', description='node namespace'),
+        DeclareLaunchArgument('foxglove', default_value='false',
+                              description='serve every topic to Foxglove (foxglove_bridge)'),
+        DeclareLaunchArgument('foxglove_port', default_value='8765',
+                              description='port of the Foxglove WebSocket server'),
     ]
     ns = LaunchConfiguration('namespace')
     weights = ParameterValue(LaunchConfiguration('weights'), value_type=str)
@@ -61,6 +67,10 @@ def generate_launch_description() -> LaunchDescription:
              namespace=ns, output='screen',
              parameters=[params('comm_monitor'), sim, {
                  'record_path': ParameterValue(LaunchConfiguration('record'), value_type=str)}]),
+        Node(package='comm_planner', executable='foxglove_bridge', name='foxglove_bridge',
+             namespace=ns, output='screen', condition=IfCondition(LaunchConfiguration('foxglove')),
+             parameters=[sim, {'port': ParameterValue(LaunchConfiguration('foxglove_port'),
+                                                      value_type=int)}]),
         replay,
     ]
     # end of the bag (replay exits): shut the suite down, as `comm-planner run --once` does
