@@ -414,8 +414,9 @@ def planes_figure(rows: list[dict[str, Any]]) -> Any:
     import numpy as np
 
     from comm_planner.core.planes import normalise
-    fig, axes = plt.subplots(3, 2, figsize=(10, 12),
+    fig, axes = plt.subplots(3, 2, figsize=(10, 12), layout='constrained',
                              gridspec_kw={'height_ratios': [3, 2, 2]})
+    twins = [ax.twinx() for ax in axes[1]]   # inquiry / prejudice [nats] beside pride [-]
     pairs = sorted({r['pair_id'] for r in rows})
     sc = None
     for pair in pairs:
@@ -429,9 +430,9 @@ def planes_figure(rows: list[dict[str, Any]]) -> Any:
             sc = ax.scatter(p_n, b_n, c=t, cmap='viridis', s=14, zorder=3)
             ax.annotate(f'{pair} start', (p_n[0], b_n[0]), fontsize=7)
         label = f' {pair}' if len(pairs) > 1 else ''
-        for ax, key in zip(axes[1], ('inquiry', 'prejudice')):
+        for ax, twin, key in zip(axes[1], twins, ('inquiry', 'prejudice')):
             ax.plot(t, [r['pride'] for r in rs], label=f'pride{label}')
-            ax.plot(t, [r[key] for r in rs], '--', label=f'{key} [nats]{label}')
+            twin.plot(t, [r[key] for r in rs], '--', color='C1', label=f'{key}{label}')
         for ax, name in zip(axes[2], ('pi', 'pp')):
             ax.plot(t, [r[f'{name}_tendency'] for r in rs], label=f'tendency{label}')
             ax.plot(t, [r[f'{name}_intensity'] for r in rs], '--', label=f'intensity{label}')
@@ -455,7 +456,11 @@ def planes_figure(rows: list[dict[str, Any]]) -> Any:
         ax.set_title(name)
         ax.axhline(0.0, color='0.6', lw=0.8)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc='upper left')
+    for ax, twin, key in zip(axes[1], twins, ('inquiry', 'prejudice')):
+        ax.set_ylabel('pride [-]')
+        twin.set_ylabel(f'{key} [nats]')
+        twin.legend(fontsize=7, loc='upper right')
     fig.colorbar(sc, ax=list(axes[0]), label='time since the start of the pair [s]',
                  shrink=0.8)
     return fig
