@@ -9,8 +9,10 @@ scene states (raw CDR as stored) on `scene_state` and has one Foxglove protocol 
 (test/foxglove_support.py) subscribed to every channel:
   * latency: client receipt - publish (wall clock, one machine) of each scene state published
     at --rate-hz, p50 / p99 / max;
-  * throughput: --burst scene states published back to back (keep-all publisher), time until
-    the client has them all; messages and MB per second;
+  * throughput: --burst scene states published back to back in batches of 50 (half the
+    bridge's queue depth: a longer burst than the bridge can take is dropped at its DDS queue,
+    by design, so that a slow viewer never holds the suite back), each batch waiting until the
+    client has it; messages and MB per second;
   * CPU (% of one core, over the timed part) and peak RSS of the bridge process (psutil).
 """
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 import psutil
 
 REPO = Path(__file__).resolve().parents[1]
+BATCH = 50   # the bridge's subscriptions keep the last 100 messages (common.INPUT_QOS)
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / 'test'))
 
@@ -90,10 +93,12 @@ def main() -> int:
         n1 = len(client.payloads('/scene_state'))
         size = sum(len(r) for r in frames) / len(frames)
         t_b = time.monotonic()
-        for i in range(args.burst):
-            pub.publish(frames[i % len(frames)])
-        client.wait(lambda: len(client.payloads('/scene_state')) >= n1 + args.burst, 300.0,
-                    f'{args.burst} burst messages')
+        for i in range(0, args.burst, BATCH):   # batches of half the bridge's queue depth
+            for j in range(i, min(i + BATCH, args.burst)):
+                pub.publish(frames[j % len(frames)])
+            k = min(i + BATCH, args.burst)
+            client.wait(lambda k=k: len(client.payloads('/scene_state')) >= n1 + k, 60.0,
+                        f'{k} of the {args.burst} burst messages')
         t_burst = time.monotonic() - t_b
         rss = proc.memory_info().rss / 2**20
         client.close()
