@@ -25,7 +25,8 @@
   <exec_depend>ament_index_python</exec_depend>
 
   <!-- Python libraries (rosdep keys). rosbags, mcap and torch have no Debian package: on a real
-       ROS install, pip-install them (requirements.txt lists them). -->
+       ROS install, pip-install them (requirements.txt lists them), and foxglove-sdk for the
+       foxglove_bridge node (no rosdep key is declared for it here). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -21,7 +21,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
-EXECUTABLES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor', 'comm-planner')
+EXECUTABLES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor', 'comm-planner',
+               'foxglove_bridge')
 NODE_EXECUTABLES = EXECUTABLES[:4]
 START_TIMEOUT_S = 180.0   # first start after the build compiles bytecode; CI machines are busy
 PACKAGE_ITEMS = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'comm_planner', 'config',

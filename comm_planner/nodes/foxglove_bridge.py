@@ -158,6 +158,7 @@ class FoxgloveBridge(Node):
         return self.clock_ns if self.clock_ns is not None else \
             self.get_clock().now().nanoseconds
 
+    @guarded
     def forward(self, name: str, channel: Any, raw: bytes) -> None:
         channel.log(bytes(raw), log_time=self.log_time_ns())
         self.forwarded[name] += 1
