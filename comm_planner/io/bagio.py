@@ -5,8 +5,18 @@ Layout of a pair folder ``<out>/<pair_id>/``: ``metadata.yaml``, ``<pair_id>_0.m
 ``pair.yaml`` (PairRecord). ``<out>/index.yaml`` lists the pairs and the conversion counts.
 
 Writes are deterministic (no wall-clock anywhere; rosbags' MCAP writer stores only the message
-stamps) and atomic: a pair is written under ``<out>/.partial-<pair_id>/`` and renamed into place
-when complete, so a crashed run never leaves a folder that looks like a finished bag.
+stamps) and reproducible across CPUs: every *derived* float written (the smoothed state
+``QUANTISED_FIELDS`` and the road geometry, in the messages and in `pair.yaml`) is first
+quantised to ``QUANTUM`` (1e-6 in its SI unit: 1 um, 1 um/s, 1 um/s^2), 300x finer than NGSIM's
+own 0.001 ft. The smoothing and the lane geometry use numpy / scipy kernels whose SIMD paths round
+the last bits of a double differently on different CPUs; quantisation maps those ulp-level
+differences onto the same grid value (docs/bags.md gives the residual chance that a value lies
+within an ulp of a grid boundary). The raw columns (``*_raw_*``, sizes) are the file's decimal
+text parsed with correct rounding and multiplied once by the exact 0.3048: IEEE-754 makes those
+the same on every CPU, and they stay bit-exact copies of the log.
+
+Writes are also atomic: a pair is written under ``<out>/.partial-<pair_id>/`` and renamed into
+place when complete, so a crashed run never leaves a folder that looks like a finished bag.
 """
 from __future__ import annotations
 
@@ -62,6 +72,9 @@ class PairRecord:
     topic: str = TOPIC
     msgtype: str = SCENE_STATE
     type_hash: str = ''
+    # SHA-256 of each MCAP file as written: rosbags stores no chunk CRCs, so this is what lets
+    # bag-info detect a changed byte anywhere (empty in bags written before it existed)
+    digests: dict[str, str] = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str) -> PairRecord:
@@ -103,7 +116,7 @@ def make_record(pd: PairData, seed: int) -> PairRecord:
                 'cross_frame': s.cross_frame, 'cross_index': cross, 'pre_s': pre_s,
                 'post_s': post_s, 'n_frames': int(len(pd.frames)),
                 'start_stamp_ns': int(pd.t_ns[0]), 'end_stamp_ns': int(pd.t_ns[-1])},
-        road={**{k: float(v) for k, v in pd.road.items()},
+        road={**{k: float(quantise(v)) for k, v in pd.road.items()},
               'lane_end_source': pd.lane_end_source},
         scenes=[{'index': c.index, 'start_frame': c.start_frame,
                  'start_stamp_ns': c.start_stamp_ns, 'split': c.split} for c in pd.scenes],
@@ -121,6 +134,27 @@ def make_record(pd: PairData, seed: int) -> PairRecord:
 
 
 # ----------------------------------------------------------------------------- writing
+QUANTUM = 1e-6   # [SI unit of the field] resolution of the derived floats written to a bag
+QUANTISED_FIELDS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2')   # smoothed state
+_QUANTUM_INV = 1e6   # 1 / QUANTUM, exact
+
+
+def quantise(x: np.ndarray | float) -> np.ndarray:
+    """`x` on the grid of QUANTUM: rint(x * 1e6) / 1e6, elementwise (NaN and inf pass through).
+
+    Only IEEE-754 multiplication, rounding to integer and division are used: each is correctly
+    rounded, so the result is the same on every CPU for the same input, and inputs that differ by
+    a few ulps (CPU-dependent kernels upstream) land on the same grid value."""
+    a = np.asarray(x, dtype=np.float64)
+    return np.rint(a * _QUANTUM_INV) / _QUANTUM_INV
+
+
+def _quantised(s: Series) -> Series:
+    return Series(vid=s.vid, valid=s.valid, lane=s.lane, rows=s.rows, size_assumed=s.size_assumed,
+                  values={k: quantise(v) if k in QUANTISED_FIELDS else v
+                          for k, v in s.values.items()})
+
+
 def _vehicle(cls: type, vid: int, s: Series | None, k: int) -> Any:
     if s is None or not s.valid[k]:
         nan = math.nan
@@ -148,19 +182,22 @@ def pair_messages(pd: PairData) -> Iterator[tuple[int, Any]]:
     ids = {'ego': spec.ego_id, 'object': spec.object_id, 'lead_target': spec.lead_target_id,
            'lead_origin': spec.lead_origin_id}
     bounds = np.searchsorted(pd.others_k, np.arange(len(pd.frames) + 1))
+    roles = {r: _quantised(s) for r, s in pd.roles.items()}
+    others = _quantised(pd.others)
+    road = {key: float(quantise(v)) for key, v in pd.road.items()}
     for k, frame in enumerate(pd.frames):
         t = int(pd.t_ns[k])
-        others = [_vehicle(V, int(pd.others_vid[j]), pd.others, j)
-                  for j in range(bounds[k], bounds[k + 1])]
+        others_k = [_vehicle(V, int(pd.others_vid[j]), others, j)
+                    for j in range(bounds[k], bounds[k + 1])]
         msg = S(header=Header(stamp=Time(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000),
                               frame_id=FRAME_ID),
                 pair_id=spec.pair_id, frame=int(frame), kind=spec.kind,
-                ego=_vehicle(V, ids['ego'], pd.roles['ego'], k),
-                object=_vehicle(V, ids['object'], pd.roles['object'], k),
-                lead_target=_vehicle(V, ids['lead_target'], pd.roles['lead_target'], k),
-                lead_origin=_vehicle(V, ids['lead_origin'], pd.roles['lead_origin'], k),
-                others=others, origin_lane=spec.origin_lane, target_lane=spec.target_lane,
-                **{key: float(pd.road[key]) for key in (
+                ego=_vehicle(V, ids['ego'], roles['ego'], k),
+                object=_vehicle(V, ids['object'], roles['object'], k),
+                lead_target=_vehicle(V, ids['lead_target'], roles['lead_target'], k),
+                lead_origin=_vehicle(V, ids['lead_origin'], roles['lead_origin'], k),
+                others=others_k, origin_lane=spec.origin_lane, target_lane=spec.target_lane,
+                **{key: road[key] for key in (
                     'origin_center_y_m', 'target_center_y_m', 'lane_width_m',
                     'origin_lane_end_x_m', 'target_lane_end_x_m')})
         yield t, msg
@@ -204,6 +241,7 @@ def write_pair_bag(pd: PairData, out_dir: Path, seed: int, force: bool = False) 
             writer.write(conn, t, store.serialize_cdr(msg, SCENE_STATE))
         writer.close()
         record = make_record(pd, seed)
+        record.digests = {f.name: file_sha256(f) for f in sorted(bag_path.glob('*.mcap'))}
         text = dump_yaml(asdict(record))
         (bag_path / RECORD_NAME).write_text(text, encoding='utf-8')
         if final.exists():
@@ -322,3 +360,98 @@ def read_messages_mcap(bag_dir: Path) -> list[tuple[int, Any]]:
         raise BagError(f'{bag_dir}: cannot read {f.name} with mcap ({type(exc).__name__}: '
                        f'{exc}); it is truncated or damaged.') from exc
     return out
+
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+def file_sha256(path: Path) -> str:
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, 'rb') as fh:
+        for block in iter(lambda: fh.read(1 << 20), b''):
+            h.update(block)
+    return h.hexdigest()
+
+
+def check_bag(bag_dir: Path) -> list[str]:
+    """What is wrong with a pair bag on disk ([] = intact), reading every byte of its MCAP.
+
+    Checks: metadata.yaml parses and names existing files; the SHA-256 of each MCAP equals the
+    one pair.yaml recorded at writing (where recorded); each MCAP starts and ends with the
+    magic (a truncated file loses its end); every record parses, with the chunk and data CRCs
+    validated where the writer stored them (rosbags stores the chunk CRC); the summary's
+    statistics agree with the messages actually read; the /scene_state count equals
+    metadata.yaml's and pair.yaml's."""
+    from mcap.records import Message, Statistics
+    from mcap.stream_reader import StreamReader
+
+    bag_dir = Path(bag_dir)
+    problems: list[str] = []
+    meta_path = bag_dir / 'metadata.yaml'
+    try:
+        meta = load_yaml_text(meta_path.read_text(encoding='utf-8'))
+        info = meta['rosbag2_bagfile_information']
+        files = [bag_dir / f for f in info['relative_file_paths']]
+        want = {t['topic_metadata']['name']: int(t['message_count'])
+                for t in info['topics_with_message_count']}
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+        return [f'metadata.yaml unreadable ({type(exc).__name__}: {exc})']
+    digests: dict[str, str] = {}
+    try:
+        record = load_record(bag_dir)
+        expected_msgs: int | None = int(record.counts['messages'])
+        digests = dict(record.digests or {})
+    except (BagError, KeyError, TypeError, ValueError) as exc:
+        problems.append(f'pair.yaml: {exc}')
+        expected_msgs = None
+    got: dict[int, int] = {}
+    topics: dict[int, str] = {}
+    for f in files:
+        if not f.is_file():
+            problems.append(f'{f.name}: missing (named in metadata.yaml)')
+            continue
+        size = f.stat().st_size
+        if f.name in digests and file_sha256(f) != digests[f.name]:
+            problems.append(f'{f.name}: content differs from the SHA-256 recorded in pair.yaml '
+                            'when it was written (changed or corrupted bytes)')
+        with open(f, 'rb') as fh:
+            head = fh.read(8)
+            fh.seek(max(0, size - 8))
+            tail = fh.read(8)
+            fh.seek(0)
+            if head != MCAP_MAGIC:
+                problems.append(f'{f.name}: not an MCAP file (bad leading magic)')
+                continue
+            if tail != MCAP_MAGIC:
+                problems.append(f'{f.name}: truncated ({size} bytes; the MCAP footer and '
+                                'closing magic are missing)')
+            stats: Statistics | None = None
+            try:
+                for rec in StreamReader(fh, validate_crcs=True, skip_magic=False).records:
+                    if isinstance(rec, Message):
+                        got[rec.channel_id] = got.get(rec.channel_id, 0) + 1
+                    elif isinstance(rec, Statistics):
+                        stats = rec
+                    elif type(rec).__name__ == 'Channel':
+                        topics[rec.id] = rec.topic   # type: ignore[attr-defined]
+            except Exception as exc:  # noqa: BLE001 - mcap raises many types on damage
+                problems.append(f'{f.name}: damaged after {sum(got.values())} messages '
+                                f'({type(exc).__name__}: {exc})')
+                continue
+            if stats is None:
+                if tail == MCAP_MAGIC:
+                    problems.append(f'{f.name}: no summary statistics')
+            elif stats.message_count != sum(got.values()):
+                problems.append(f'{f.name}: summary says {stats.message_count} messages, '
+                                f'{sum(got.values())} read')
+    by_topic: dict[str, int] = {}
+    for cid, n in got.items():
+        by_topic[topics.get(cid, f'channel {cid}')] = by_topic.get(
+            topics.get(cid, f'channel {cid}'), 0) + n
+    n_scene = by_topic.get(TOPIC, 0)
+    if want.get(TOPIC) is not None and want[TOPIC] != n_scene:
+        problems.append(f'{TOPIC}: metadata.yaml says {want[TOPIC]} messages, {n_scene} read')
+    if expected_msgs is not None and expected_msgs != n_scene:
+        problems.append(f'{TOPIC}: pair.yaml says {expected_msgs} messages, {n_scene} read')
+    return problems
