@@ -48,6 +48,14 @@ def wait_status(client: FoxgloveClient, text: str, timeout_s: float = 30.0) -> N
                 f'(last: {status_texts(client, "foxglove_bridge")[-1:]})')
 
 
+def spin_until(probe: Probe, cond, timeout_s: float, what: str, counts) -> None:
+    """probe.spin_until, failing fast with the message counts at the time of the timeout."""
+    try:
+        probe.spin_until(cond, timeout_s, what)
+    except AssertionError as exc:
+        raise AssertionError(f'{exc}; counts: {counts()}') from None
+
+
 def test_clients_get_the_bytes_the_nodes_published(ros_env, tmp_path):
     from comm_planner_msgs.msg import CommPlanes
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -128,8 +136,8 @@ def test_clients_get_the_bytes_the_nodes_published(ros_env, tmp_path):
             'wait_for_subscribers': 5}})
 
         # -- mid-run: a second client joins; a third joins and drops its connection abruptly
-        probe.spin_until(lambda: len(c1.payloads('/comm_planes')) >= n_frames // 3, 600.0,
-                         f'a third of the {n_frames} plane values at the first client')
+        spin_until(probe, lambda: len(c1.payloads('/comm_planes')) >= n_frames // 3, 600.0,
+                   f'a third of the {n_frames} plane values at the first client', c1.counts)
         c2 = FoxgloveClient(url, subprotocols=(SUBPROTOCOL,))
         clients.append(c2)
         assert c2.subprotocol == SUBPROTOCOL
@@ -138,17 +146,18 @@ def test_clients_get_the_bytes_the_nodes_published(ros_env, tmp_path):
         c3 = FoxgloveClient(url)
         c3.wait(lambda: len(c3.topics()) == len(RECORD_TOPICS), 30.0, 'channels at client 3')
         c3.subscribe(sorted(advertised))
-        probe.spin_until(lambda: len(c3.payloads('/scene_state')) >= 3, 120.0,
-                         'scene states at the third client')
+        spin_until(probe, lambda: len(c3.payloads('/scene_state')) >= 3, 120.0,
+                   'scene states at the third client', c3.counts)
         c3.abort()
         wait_status(c1, '2 client(s) subscribed (10 subscriptions)', 60.0)
 
         probe.spin_until(lambda: not group.alive('perception_replay'), 600.0,
                          'perception_replay to end at the end of the bag')
         assert group.returncode('perception_replay') == 0
-        probe.spin_until(lambda: all(len(got[t]) >= n_frames for t in
-                                     ('/scene_state', '/decision', '/comm_planes')), 60.0,
-                         f'every frame at the probe: { {t: len(v) for t, v in got.items()} }')
+        spin_until(probe, lambda: all(len(got[t]) >= n_frames for t in
+                                      ('/scene_state', '/decision', '/comm_planes')), 60.0,
+                   f'all {n_frames} frames at the probe',
+                   lambda: {t: len(v) for t, v in got.items()})
         c1.wait(lambda: all(len(c1.payloads(t)) >= len(got[t]) for t in STREAMS), 60.0,
                 f'the first client to catch up with the probe '
                 f'{ {t: len(got[t]) for t in STREAMS} }')
