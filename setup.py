@@ -15,7 +15,7 @@ VERSION = re.search(r"^__version__ = '([^']+)'", (HERE / PACKAGE / '__init__.py'
                     re.MULTILINE).group(1)
 
 # ROS executables: name -> module whose main() runs the node (comm_planner/nodes/<name>.py).
-NODES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor')
+NODES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor', 'foxglove_bridge')
 
 
 def _data_files() -> list[tuple[str, list[str]]]:
@@ -23,6 +23,7 @@ def _data_files() -> list[tuple[str, list[str]]]:
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),
+        (f'share/{PACKAGE}/config/foxglove', sorted(glob('config/foxglove/*.json'))),
         (f'share/{PACKAGE}/launch', sorted(glob('launch/*.launch.py'))),
     ]
     return [(dest, srcs) for dest, srcs in files if srcs]

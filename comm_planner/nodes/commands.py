@@ -45,6 +45,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help='extra ROS 2 parameter file(s) (node_name: ros__parameters: ...)')
     p.add_argument('--record', default=None, metavar='DIR',
                    help='record all topics into this MCAP bag folder (comm_monitor)')
+    p.add_argument('--foxglove', action='store_true',
+                   help='serve every topic to Foxglove over WebSocket (foxglove_bridge node)')
+    p.add_argument('--foxglove-port', type=int, default=8765, metavar='P',
+                   help='port of the Foxglove WebSocket server (default 8765; 0 = any free)')
+    p.add_argument('--foxglove-host', default='127.0.0.1', metavar='HOST',
+                   help='address the Foxglove server binds to (default 127.0.0.1)')
     p.add_argument('--respawn', action='store_true',
                    help="restart a node that dies (as launch's respawn=True); restarts are "
                         'logged and counted in the summary')
@@ -111,6 +117,10 @@ def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         o['belief_updater']['weights_path'] = str(Path(args.weights).resolve())
     if args.record:
         o['comm_monitor']['record_path'] = str(Path(args.record).resolve())
+    if getattr(args, 'foxglove', False):
+        o['foxglove_bridge'] = {'use_sim_time': True, 'host': args.foxglove_host,
+                                'port': int(args.foxglove_port)}
+        rp['wait_for_subscribers'] += 1   # the bridge sees the first frame too
     if args.rate is not None and args.rate != 1.0 and not args.as_fast:
         # ages are on the sim clock (x rate) and since receipt (frames 0.1 s / rate apart):
         # scale the stale threshold so that it means the same at every rate
@@ -233,8 +243,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         os.environ.setdefault(var, default)
     overrides = run_overrides(args)
 
+    serving: list[str] = []   # the foxglove_bridge's 'serving ... on ws://...' line
+
     def printer(name: str, line: str) -> None:
         if name == 'comm_monitor' and line.startswith('PI '):
+            print(line, flush=True)
+        elif name == 'foxglove_bridge' and line.startswith('foxglove_bridge: serving'):
+            serving.append(line)
             print(line, flush=True)
         elif not args.quiet:
             print(f'[{name}] {line}', file=sys.stderr, flush=True)
@@ -248,15 +263,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     watcher = Watcher()
     t0 = time.monotonic()
     rc = 0
+    nodes = ('belief_updater', 'planner', 'comm_monitor') + (
+        ('foxglove_bridge',) if 'foxglove_bridge' in overrides else ())
     dead: dict[str, int] = {}
     restarts: dict[str, int] = {}
     try:
-        for name in ('belief_updater', 'planner', 'comm_monitor'):
+        for name in nodes:
             group.start(name, node_command(name, node_params_files(name, args.params),
                                            overrides[name]))
         t_end = time.monotonic() + 60.0
-        while not watcher.ready():
-            for name in ('belief_updater', 'planner', 'comm_monitor'):
+        while not (watcher.ready() and (serving or 'foxglove_bridge' not in nodes)):
+            for name in nodes:
                 code = group.returncode(name)
                 if code is not None:
                     raise CommPlannerError(f'{name} exited with status {code} during start-up:'
@@ -283,7 +300,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                         break
                     time.sleep(0.05)
                 break
-            for name in ('belief_updater', 'planner', 'comm_monitor'):
+            for name in nodes:
                 code = group.returncode(name)
                 if code is None or name in dead:
                     continue
@@ -302,7 +319,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print('comm-planner run: interrupted, stopping the nodes', file=sys.stderr, flush=True)
     finally:
-        codes = group.stop(['perception_replay', 'comm_monitor', 'planner', 'belief_updater'])
+        codes = group.stop(['perception_replay', 'comm_monitor', 'planner', 'belief_updater',
+                            'foxglove_bridge'])
         if 'perception_replay' in group.children:   # it ran: say what came out
             print(summarize(watcher, time.monotonic() - t0, dead, restarts), flush=True)
         watcher.close()
@@ -409,18 +427,37 @@ def read_planes(bag: str | Path, topic: str = '/comm_planes') -> list[dict[str, 
 
 
 def cmd_plot_planes(args: argparse.Namespace) -> int:
-    """P-I and P-P planes (values normalised by their bounds, as the tendency / intensity
-    diagonals are defined, core.planes) and the diagonals over time."""
+    """Draw the planes of a recording (planes_figure) into args.out."""
+    rows = [r for r in read_planes(args.bag, args.topic) if r['valid']]
+    if not rows:
+        raise BagError(f'{args.bag}: no valid comm_planes messages to plot.')
+    fig = planes_figure(rows)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    n_pairs = len({r['pair_id'] for r in rows})
+    print(f'wrote {out} ({len(rows)} plane values, {n_pairs} pair(s))')
+    return 0
+
+
+def planes_figure(rows: list[dict[str, Any]]) -> Any:
+    """The P-I and P-P planes as in the paper's plane figure, and the values over time.
+
+    Row 1: pride against inquiry (P-I) and against prejudice (P-P), each normalised by its
+    bounds (the frame the tendency / intensity diagonals are defined in, core.planes), both
+    diagonals drawn, the trajectory of each pair coloured by the time since its start.
+    Row 2: pride, inquiry, prejudice over time (raw: pride [-], inquiry and prejudice [nats]).
+    Row 3: the tendencies and intensities over time. `rows` as read_planes gives them (valid).
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     import numpy as np
 
     from comm_planner.core.planes import normalise
-    rows = [r for r in read_planes(args.bag, args.topic) if r['valid']]
-    if not rows:
-        raise BagError(f'{args.bag}: no valid comm_planes messages to plot.')
-    fig, axes = plt.subplots(2, 2, figsize=(10, 8.5), gridspec_kw={'height_ratios': [3, 2]})
+    fig, axes = plt.subplots(3, 2, figsize=(10, 12), layout='constrained',
+                             gridspec_kw={'height_ratios': [3, 2, 2]})
+    twins = [ax.twinx() for ax in axes[1]]   # inquiry / prejudice [nats] beside pride [-]
     pairs = sorted({r['pair_id'] for r in rows})
     sc = None
     for pair in pairs:
@@ -434,10 +471,12 @@ def cmd_plot_planes(args: argparse.Namespace) -> int:
             sc = ax.scatter(p_n, b_n, c=t, cmap='viridis', s=14, zorder=3)
             ax.annotate(f'{pair} start', (p_n[0], b_n[0]), fontsize=7)
         label = f' {pair}' if len(pairs) > 1 else ''
-        axes[1][0].plot(t, [r['pi_tendency'] for r in rs], label=f'tendency{label}')
-        axes[1][0].plot(t, [r['pi_intensity'] for r in rs], '--', label=f'intensity{label}')
-        axes[1][1].plot(t, [r['pp_tendency'] for r in rs], label=f'tendency{label}')
-        axes[1][1].plot(t, [r['pp_intensity'] for r in rs], '--', label=f'intensity{label}')
+        for ax, twin, key in zip(axes[1], twins, ('inquiry', 'prejudice')):
+            ax.plot(t, [r['pride'] for r in rs], label=f'pride{label}')
+            twin.plot(t, [r[key] for r in rs], '--', color='C1', label=f'{key}{label}')
+        for ax, name in zip(axes[2], ('pi', 'pp')):
+            ax.plot(t, [r[f'{name}_tendency'] for r in rs], label=f'tendency{label}')
+            ax.plot(t, [r[f'{name}_intensity'] for r in rs], '--', label=f'intensity{label}')
     panels = ((axes[0][0], 'inquiry', 'P-I plane', ('expression', 'elicitation')),
               (axes[0][1], 'prejudice', 'P-P plane', ('directive', 'compliance')))
     for ax, yk, name, ends in panels:
@@ -452,16 +491,17 @@ def cmd_plot_planes(args: argparse.Namespace) -> int:
         ax.set_ylabel(f'{yk}, normalised by its bounds')
         ax.set_title(name)
         ax.grid(alpha=0.3)
-    for ax, name in ((axes[1][0], 'P-I diagonals'), (axes[1][1], 'P-P diagonals')):
+    titles = ('P-I values', 'P-P values', 'P-I diagonals', 'P-P diagonals')
+    for ax, name in zip([*axes[1], *axes[2]], titles):
         ax.set_xlabel('time since the start of the pair [s]')
         ax.set_title(name)
         ax.axhline(0.0, color='0.6', lw=0.8)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc='upper left')
+    for ax, twin, key in zip(axes[1], twins, ('inquiry', 'prejudice')):
+        ax.set_ylabel('pride [-]')
+        twin.set_ylabel(f'{key} [nats]')
+        twin.legend(fontsize=7, loc='upper right')
     fig.colorbar(sc, ax=list(axes[0]), label='time since the start of the pair [s]',
                  shrink=0.8)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    print(f'wrote {out} ({len(rows)} plane values, {len(pairs)} pair(s))')
-    return 0
+    return fig
