@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     'comm_planner.core.commands',    # plan-scene
     'comm_planner.calib.commands',   # calibrate, evaluate, report
     'comm_planner.nodes.commands',   # run, echo, plot-planes
+    'comm_planner.closed_loop.commands',   # simulate
 )
 
 

@@ -100,3 +100,59 @@ class Scene:
     def direction(self) -> float:
         """+1 when the target lane is to the right (larger y), -1 when to the left."""
         return 1.0 if self.road.target_center_y_m > self.road.origin_center_y_m else -1.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Leader tracks and the online (snapshot) scene: shared by io.scenes, the nodes and core.sim.
+
+def constant_speed_track(x_m: float, y_m: float, vx_mps: float, length_m: float,
+                         t_s: np.ndarray) -> np.ndarray:
+    """(len(t_s), 4) [x, y, vx, length] of a vehicle moving at constant speed: x + vx t."""
+    t_s = np.asarray(t_s, dtype=float)
+    out = np.empty((len(t_s), 4))
+    out[:, 0] = x_m + vx_mps * t_s
+    out[:, 1] = y_m
+    out[:, 2] = vx_mps
+    out[:, 3] = length_m
+    return out
+
+
+def fill_track(frames: np.ndarray, valid: np.ndarray, x: np.ndarray, y: np.ndarray,
+               vx: np.ndarray, length: np.ndarray, k: int, h: int, dt_s: float = 0.1
+               ) -> np.ndarray | None:
+    """A leader's (h, 4) track over frames k .. k+h-1 from per-frame logged arrays (n,).
+
+    Logged where valid; elsewhere extrapolated at constant speed from the nearest valid state
+    before that frame (forwards), or, if none, from the first valid state after it
+    (backwards). None when the leader is never valid at or before the horizon's last frame.
+    """
+    last = k + h - 1
+    vi = np.flatnonzero(valid[:last + 1])
+    if len(vi) == 0:
+        return None
+    out = np.empty((h, 4))
+    for j, kk in enumerate(range(k, k + h)):
+        if valid[kk]:
+            out[j] = (x[kk], y[kk], vx[kk], length[kk])
+            continue
+        prev = vi[vi < kk]
+        src = prev[-1] if len(prev) else vi[vi > kk][0]
+        dt = float(frames[kk] - frames[src]) * dt_s
+        out[j] = (x[src] + vx[src] * dt, y[src], vx[src], length[src])
+    return out
+
+
+def snapshot_scene(pair_id: str, index: int, t0_s: float, kind: str, ego: VehicleState,
+                   obj: VehicleState, road: Road,
+                   lead_target: tuple[float, float, float, float] | None,
+                   lead_origin: tuple[float, float, float, float] | None,
+                   n_t: int = 31, dt_s: float = 0.1) -> Scene:
+    """Online scene from one instant: leaders (x, y, vx, length) extrapolated at constant speed.
+
+    The pure part of the planner node's SceneState -> Scene conversion; no humans' futures.
+    """
+    t = np.arange(n_t) * dt_s
+    lt = None if lead_target is None else constant_speed_track(*lead_target, t)
+    lo = None if lead_origin is None else constant_speed_track(*lead_origin, t)
+    return Scene(pair_id=pair_id, index=index, t0_s=t0_s, kind=kind, ego=ego, obj=obj,
+                 road=road, lead_target=lt, lead_origin=lo)

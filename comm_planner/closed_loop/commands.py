@@ -1,0 +1,133 @@
+"""`comm-planner simulate`: closed-loop episodes over pair bags (core/sim.py), in a process pool.
+
+    comm-planner simulate BAGS... --object {log,idm,level1} [--weights F [F ...]]
+        [--true-thwf V [V ...] | --true-thwf bins] [--episodes N --seed S] --out DIR
+
+Every (pair, weights file, object setting, seed) is one episode; JSON per episode under
+DIR/episodes, resumable; DIR/README.md (tables with intervals), DIR/summary.json and
+DIR/figures/ at the end. A weights file may be given as LABEL=PATH (label in the tables;
+default: the file's stem).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+from typing import Any
+
+from comm_planner.errors import ConfigError
+
+log = logging.getLogger('comm_planner.simulate')
+
+
+def register(subparsers: Any) -> None:
+    from comm_planner.core.sim import BELIEF_MODES, LEVEL1_CHOICES
+    p = subparsers.add_parser(
+        'simulate', help='closed-loop episodes: the planner drives, the object reacts',
+        description="Closed-loop simulation (docs/closed_loop.md): from each pair's first "
+                    'frame the ego executes 0.1 s of its plan and re-plans at 10 Hz; the object '
+                    'follows its log, the IDM, or the level-1 model with a hidden theta_THWF.')
+    p.add_argument('bags', type=Path, nargs='+', help='pair bag folders or folders of them')
+    p.add_argument('--object', dest='objects', nargs='+', required=True, metavar='MODEL',
+                   help='object model(s): log, idm, level1')
+    p.add_argument('--weights', nargs='+', default=[''], metavar='[LABEL=]F',
+                   help='weights file(s) (default: the shipped config/default_weights.yaml)')
+    p.add_argument('--true-thwf', nargs='+', default=None, metavar='V',
+                   help="level1: hidden theta_THWF value(s), or 'bins' for every bin centre")
+    p.add_argument('--episodes', type=int, default=1, help='episodes per setting (seeds S, '
+                   'S+1, ...; default 1)')
+    p.add_argument('--seed', type=int, default=0, help='first seed (default 0)')
+    p.add_argument('--duration', type=float, default=15.0, help='episode length [s] (15)')
+    p.add_argument('--belief-mode', choices=BELIEF_MODES, default='recursive',
+                   help='belief updater mode (default recursive)')
+    p.add_argument('--forgetting', type=float, default=0.1,
+                   help='recursive mode forgetting f (default 0.1)')
+    p.add_argument('--level1-choice', choices=LEVEL1_CHOICES, default='sample',
+                   help='level1 object: sample its response (seeded) or take the most probable')
+    p.add_argument('--core-config', type=Path, default=None,
+                   help="the simulator's core configuration (default config/core.yaml)")
+    p.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
+    p.add_argument('--figures', type=int, default=3, help='figures for this many pairs (3)')
+    p.add_argument('--diff', nargs='*', default=None, metavar='A:B',
+                   help='paired differences to tabulate (variant labels), e.g. cmirl:mirl')
+    p.add_argument('--out', type=Path, required=True, help='results folder')
+    p.add_argument('--title', default='Closed-loop results', help='title of DIR/README.md')
+    p.set_defaults(func=cmd_simulate)
+
+
+def _weights(specs: list[str]) -> list[tuple[str, str]]:
+    out = []
+    for s in specs:
+        label, _, path = s.rpartition('=') if '=' in s else ('', '', s)
+        if path and not Path(path).is_file():
+            raise ConfigError(f'--weights: {path}: no such file.')
+        out.append((label or (Path(path).stem if path else 'default'), path))
+    labels = [label for label, _ in out]
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f'--weights: labels must differ, got {labels}; use LABEL=PATH.')
+    return out
+
+
+def jobs_from_args(args: argparse.Namespace) -> list[Any]:
+    from comm_planner.closed_loop.inputs import load_sim_model
+    from comm_planner.closed_loop.runner import Job
+    from comm_planner.core.sim import OBJECT_MODELS
+    from comm_planner.io.bagio import find_pair_bags, load_record
+    bad = [o for o in args.objects if o not in OBJECT_MODELS]
+    if bad:
+        raise ConfigError(f'unknown object model(s) {", ".join(bad)}; known models: '
+                          f'{", ".join(OBJECT_MODELS)}.')
+    if args.episodes < 1:
+        raise ConfigError(f'--episodes must be >= 1, got {args.episodes}.')
+    bags = []
+    for b in args.bags:
+        found = find_pair_bags(b)
+        if not found:
+            raise ConfigError(f'{b}: no pair bags found (a pair bag holds pair.yaml).')
+        bags += found
+    weights = _weights(args.weights)
+    models = {}
+    for label, path in weights:   # lattice mismatch or invalid file: fail before any work
+        models[label] = load_sim_model(path or None, args.core_config)[0]
+    sim = {'duration_s': args.duration, 'belief_mode': args.belief_mode,
+           'forgetting': args.forgetting, 'level1_choice': args.level1_choice}
+    jobs = []
+    for obj in args.objects:
+        if obj == 'level1':
+            if not args.true_thwf:
+                raise ConfigError("--object level1 needs --true-thwf V [V ...] or 'bins'.")
+            if args.true_thwf == ['bins']:
+                thwfs = [float(v) for v in next(iter(models.values())).core.game.thwf_centers]
+            else:
+                try:
+                    thwfs = [float(v) for v in args.true_thwf]
+                except ValueError as exc:
+                    raise ConfigError(f'--true-thwf: {exc}') from None
+        else:
+            thwfs = [None]
+        for bag in bags:
+            pid = load_record(bag).pair_id
+            for label, path in weights:
+                for v in thwfs:
+                    for s in range(args.seed, args.seed + args.episodes):
+                        jobs.append(Job(str(bag), pid, label, path, obj, v, s, sim,
+                                        str(args.core_config or '')))
+    return jobs
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from comm_planner.closed_loop.report import write_report
+    from comm_planner.closed_loop.runner import run_jobs
+    args.out.mkdir(parents=True, exist_ok=True)
+    jobs = jobs_from_args(args)
+    log.info('%d episodes (%d workers) -> %s', len(jobs), args.workers, args.out)
+    recs = run_jobs(jobs, args.out, args.workers)
+    diffs = []
+    for d in args.diff or []:
+        a, _, b = d.partition(':')
+        if not a or not b:
+            raise ConfigError(f'--diff {d!r}: expected A:B (two variant labels).')
+        diffs.append((a, b))
+    write_report(recs, args.out, args.title, diffs, args.figures)
+    print(f'{len(recs)} of {len(jobs)} episodes; report: {args.out / "README.md"}')
+    return 0 if len(recs) == len(jobs) else 1

@@ -1,0 +1,69 @@
+"""Pair bags and weights files -> the pure closed-loop simulator's inputs (core.sim)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from comm_planner.config import to_mapping
+from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel
+from comm_planner.errors import BagError, ConfigError
+from comm_planner.io.scenes import Pair, _state, load_pair
+
+
+def episode_input(pair: Pair) -> EpisodeInput:
+    """The episode of a pair: from the first frame where ego and object are both logged."""
+    ego, obj = pair.roles['ego'], pair.roles['object']
+    both = np.flatnonzero(ego.valid & obj.valid)
+    if len(both) == 0:
+        raise BagError(f'{pair.bag_dir}: ego and object are never logged at the same frame; '
+                       'no episode can start.')
+    k0 = int(both[0])
+    sl = slice(k0, None)
+    o = np.stack([obj.values[c][sl] for c in STATE_COLS], axis=1)
+
+    def lead(role: str) -> tuple[np.ndarray | None, np.ndarray | None]:
+        r = pair.roles[role]
+        if not r.valid[sl].any():
+            return None, None
+        t = np.stack([r.values[c][sl] for c in ('x_m', 'y_m', 'vx_mps', 'length_m')], axis=1)
+        return np.nan_to_num(t), r.valid[sl].copy()
+
+    lt, lt_ok = lead('lead_target')
+    lo, lo_ok = lead('lead_origin')
+    return EpisodeInput(
+        pair_id=pair.pair_id, kind=pair.kind, road=pair.road,
+        t0_s=float(pair.t_ns[k0]) * 1e-9, frame0=int(pair.frames[k0]), ego=_state(ego, k0),
+        obj_size=(float(obj.values['length_m'][k0]), float(obj.values['width_m'][k0])),
+        obj=np.nan_to_num(o), obj_valid=obj.valid[sl].copy(), lead_target=lt,
+        lead_target_valid=lt_ok, lead_origin=lo, lead_origin_valid=lo_ok)
+
+
+def load_episode_input(bag_dir: str | Path) -> EpisodeInput:
+    return episode_input(load_pair(bag_dir))
+
+
+def load_sim_model(weights_path: str | Path | None, core_config: str | Path | None = None
+                   ) -> tuple[SimModel, dict[str, Any]]:
+    """SimModel of a weights file (default: the shipped config/default_weights.yaml) and a
+    description of it. ConfigError when the file's lattice differs from the simulator's (the
+    core configuration, default config/core.yaml): candidate indices would not mean the same
+    motions in the planner and in the simulator."""
+    from comm_planner.core.plan import load_core_config
+    from comm_planner.io.weights import load_weights, to_core
+    from comm_planner.nodes.convert import default_weights_path
+    p = Path(weights_path) if weights_path else default_weights_path()
+    wf = load_weights(p)
+    base = load_core_config(core_config)
+    weights, core, scales = to_core(wf, base)
+    want, got = to_mapping(base.lattice), to_mapping(core.lattice)
+    diff = sorted(k for k in want if want[k] != got[k])
+    if diff:
+        raise ConfigError(
+            f"{p}: the weights file's lattice differs from the simulator's "
+            f'({core_config or "config/core.yaml"}) in {", ".join(diff)} (' + '; '.join(
+                f'{k}: file {got[k]} vs simulator {want[k]}' for k in diff) + '). Calibrate '
+            "the weights on the simulator's lattice, or give the matching --core-config.")
+    return SimModel(weights, core, scales), {'path': str(p), 'model': wf.model,
+                                             'description': wf.description}

@@ -1,0 +1,238 @@
+"""Closed-loop results: aggregates with confidence intervals, Markdown tables, figures.
+
+Intervals: 95 % percentile cluster bootstrap (2000 resamples, seed 0): pairs are resampled
+with replacement, and within each drawn pair its episodes; the statistic is the mean over the
+resampled episodes. Differences between variants are paired: per (pair, object, seed) the
+difference of the two variants' values, bootstrapped the same way. Flagged episodes (ego off
+the road, non-finite state) are counted and left out of every mean.
+"""
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# (metric, label, how): 'rate' of a boolean, 'mean' of a number (None = not defined: skipped)
+METRICS = (
+    ('collision', 'collision rate', 'rate'),
+    ('lane_change_completed', 'completion rate', 'rate'),
+    ('lane_change_t_s', 'time to complete [s]', 'mean'),
+    ('min_thw_s', 'min THW [s]', 'mean'),
+    ('min_ttc_s', 'min TTC [s]', 'mean'),
+    ('progress_m', 'progress [m]', 'mean'),
+    ('rms_jerk_mps3', 'RMS jerk [m/s³]', 'mean'),
+    ('max_abs_lat_accel_mps2', 'max |a_y| [m/s²]', 'mean'),
+    ('obj_hard_brake', 'object hard braking rate', 'rate'),
+    ('obj_min_accel_mps2', 'object min a_x [m/s²]', 'mean'),
+)
+LEVEL1_METRICS = (
+    ('p_true_final', 'P(true bin) at the end', 'mean'),
+    ('p_true_mean', 'P(true bin), mean over time', 'mean'),
+    ('identified', 'identified rate', 'rate'),
+    ('identified_t_s', 'time to identify [s]', 'mean'),
+    ('kl_truth_final_nats', 'KL(truth ‖ posterior) at the end [nats]', 'mean'),
+    ('info_cumulative_nats', 'cumulative information [nats]', 'mean'),
+)
+N_BOOT = 2000
+
+
+def value(rec: dict[str, Any], metric: str) -> float | None:
+    m = rec['metrics']
+    if metric == 'identified':
+        return float(m.get('identified_t_s') is not None) if 'true_bin' in m else None
+    v = m.get(metric)
+    if v is None:
+        return None
+    return float(v)
+
+
+def cluster_boot(groups: Sequence[np.ndarray], n_boot: int = N_BOOT, seed: int = 0
+                 ) -> tuple[float, float, float]:
+    """(mean, lo, hi): mean over all values, 95 % two-level (pairs, then episodes) bootstrap."""
+    groups = [np.asarray(g, dtype=float) for g in groups if len(g)]
+    if not groups:
+        return math.nan, math.nan, math.nan
+    allv = np.concatenate(groups)
+    if len(groups) == 1 and len(allv) == 1:
+        return float(allv[0]), math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    stats = np.empty(n_boot)
+    for b in range(n_boot):
+        pick = rng.integers(0, len(groups), len(groups))
+        vals = [groups[i][rng.integers(0, len(groups[i]), len(groups[i]))] for i in pick]
+        stats[b] = np.concatenate(vals).mean()
+    lo, hi = np.percentile(stats, [2.5, 97.5])
+    return float(allv.mean()), float(lo), float(hi)
+
+
+def _groups(recs: Sequence[dict[str, Any]], metric: str) -> list[np.ndarray]:
+    by: dict[str, list[float]] = defaultdict(list)
+    for r in recs:
+        v = value(r, metric)
+        if v is not None and not r['flags']:
+            by[r['pair_id']].append(v)
+    return [np.array(v) for _, v in sorted(by.items())]
+
+
+def aggregate(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """{(variant, object): {metric: {mean, lo, hi, n}}} as nested dicts."""
+    cells: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in recs:
+        cells[(r['variant'], r['object'])].append(r)
+    out: dict[str, Any] = {}
+    for (var, obj), rs in sorted(cells.items()):
+        d: dict[str, Any] = {'episodes': len(rs), 'flagged': sum(bool(r['flags']) for r in rs),
+                             'pairs': len({r['pair_id'] for r in rs})}
+        for metric, _, _ in METRICS + LEVEL1_METRICS:
+            g = _groups(rs, metric)
+            n = int(sum(len(x) for x in g))
+            if n:
+                mean, lo, hi = cluster_boot(g)
+                d[metric] = {'mean': mean, 'lo': lo, 'hi': hi, 'n': n}
+        out.setdefault(var, {})[obj] = d
+    return out
+
+
+def paired_diff(recs: Sequence[dict[str, Any]], a: str, b: str, metric: str
+                ) -> dict[str, Any] | None:
+    """Mean of value(a) - value(b) over matched (pair, object, seed) episodes, with CI."""
+    idx: dict[tuple[str, str, int], dict[str, float]] = defaultdict(dict)
+    for r in recs:
+        v = value(r, metric)
+        if v is None or r['flags']:
+            continue
+        idx[(r['pair_id'], r['object'], r['job']['seed'])][r['variant']] = v
+    by: dict[str, list[float]] = defaultdict(list)
+    for (pair, _, _), d in idx.items():
+        if a in d and b in d:
+            by[pair].append(d[a] - d[b])
+    g = [np.array(v) for _, v in sorted(by.items())]
+    n = int(sum(len(x) for x in g))
+    if not n:
+        return None
+    mean, lo, hi = cluster_boot(g)
+    return {'mean': mean, 'lo': lo, 'hi': hi, 'n': n}
+
+
+def _fmt(d: dict[str, Any] | None, how: str) -> str:
+    if not d:
+        return '–'
+    scale = 100.0 if how == 'rate' else 1.0
+    unit = ' %' if how == 'rate' else ''
+    m = d['mean'] * scale
+    if math.isnan(d['lo']):
+        return f'{m:.2f}{unit} (n={d["n"]})'
+    return f'{m:.2f} [{d["lo"] * scale:.2f}, {d["hi"] * scale:.2f}]{unit}'
+
+
+def markdown(agg: dict[str, Any], recs: Sequence[dict[str, Any]], title: str,
+             diffs: Sequence[tuple[str, str]] = ()) -> str:
+    """Tables: one row per (variant, object), one column per metric; level-1 table; diffs."""
+    lines = [f'# {title}', '']
+    objs = sorted({o for v in agg.values() for o in v})
+    variants = list(agg)
+    lines += ['Means over episodes with 95 % cluster-bootstrap intervals over pairs and '
+              'episodes (core of comm_planner/closed_loop/report.py); rates in %. '
+              f'{len(recs)} episodes, {len({r["pair_id"] for r in recs})} pairs.', '']
+    for group, metrics in (('Driving', METRICS), ('Identification of θ_THWF (level1)',
+                                                  LEVEL1_METRICS)):
+        rows = [(var, o) for o in objs for var in variants if o in agg[var]
+                and any(m in agg[var][o] for m, _, _ in metrics)]
+        if not rows:
+            continue
+        lines += [f'## {group}', '', '| variant | object | episodes (flagged) | ' +
+                  ' | '.join(lab for _, lab, _ in metrics) + ' |',
+                  '|' + '---|' * (3 + len(metrics))]
+        for var, o in rows:
+            d = agg[var][o]
+            lines.append(f'| {var} | {o} | {d["episodes"]} ({d["flagged"]}) | ' + ' | '.join(
+                _fmt(d.get(m), how) for m, _, how in metrics) + ' |')
+        lines.append('')
+    if diffs:
+        lines += ['## Paired differences (same pair, object and seed)', '',
+                  '| difference | object | ' + ' | '.join(
+                      lab for _, lab, _ in METRICS + LEVEL1_METRICS) + ' |',
+                  '|' + '---|' * (2 + len(METRICS) + len(LEVEL1_METRICS))]
+        for a, b in diffs:
+            for o in objs:
+                sub = [r for r in recs if r['object'] == o]
+                cells = [_fmt(paired_diff(sub, a, b, m), how)
+                         for m, _, how in METRICS + LEVEL1_METRICS]
+                if any(c != '–' for c in cells):
+                    lines.append(f'| {a} − {b} | {o} | ' + ' | '.join(cells) + ' |')
+        lines.append('')
+    flagged = [r for r in recs if r['flags']]
+    if flagged:
+        lines += ['## Flagged episodes (left out of the means)', '']
+        lines += [f'- {r["variant"]} {r["object"]} {r["pair_id"]} seed {r["job"]["seed"]}: '
+                  f'{r["stop_reason"]}' for r in flagged]
+        lines.append('')
+    return '\n'.join(lines)
+
+
+def figures(recs: Sequence[dict[str, Any]], out_dir: Path, max_pairs: int = 3) -> list[Path]:
+    """Per pair (first `max_pairs`): paths in the road frame, belief over time, P-I / P-P
+    trajectory, one line per (variant, object) episode of seed 0... the lowest seed."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    pairs = sorted({r['pair_id'] for r in recs})[:max_pairs]
+    for pair in pairs:
+        rs = [r for r in recs if r['pair_id'] == pair]
+        s0 = min(r['job']['seed'] for r in rs)
+        rs = sorted((r for r in rs if r['job']['seed'] == s0),
+                    key=lambda r: (r['object'], r['variant']))
+        fig, ax = plt.subplots(1, 3, figsize=(16, 4.5))
+        for i, r in enumerate(rs):
+            tr = r['trace']
+            c = f'C{i % 10}'
+            e = np.array(tr['ego'])
+            o = np.array(tr['obj'])
+            lab = f'{r["variant"]} / {r["object"]}'
+            ax[0].plot(e[:, 0], e[:, 1], '-', color=c, label=f'ego {lab}')
+            ax[0].plot(o[:, 0], o[:, 1], ':', color=c)
+            if 'p_true' in tr:
+                t = np.array(tr['t_s'])
+                p = np.array([np.nan if v is None else v for v in tr['p_true']])
+                ax[1].plot(t, p, color=c, label=lab)
+            pi = np.array([[np.nan if v is None else v for v in (a, b)] for a, b in
+                           zip(tr['pi_tendency'], tr['pp_tendency'])])
+            ax[2].plot(pi[:, 0], pi[:, 1], '.-', color=c, ms=2, lw=0.7, label=lab)
+        ax[0].invert_yaxis()
+        ax[0].set(xlabel='x [m]', ylabel='y [m] (+right)',
+                  title=f'{pair}: ego (solid) and object (dotted)')
+        ax[0].legend(fontsize=6)
+        ax[1].set(xlabel='t [s]', ylabel='P(true θ_THWF bin)', ylim=(0, 1),
+                  title='ego belief on the true bin (level1)')
+        if ax[1].lines:
+            ax[1].legend(fontsize=6)
+        ax[2].set(xlabel='P-I tendency (+expression)', ylabel='P-P tendency (+directive)',
+                  title='communication planes over the episode')
+        fig.tight_layout()
+        p = out_dir / f'closed_loop_{pair}.png'
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        written.append(p)
+    return written
+
+
+def write_report(recs: Sequence[dict[str, Any]], out: Path, title: str,
+                 diffs: Sequence[tuple[str, str]] = (), max_fig_pairs: int = 3
+                 ) -> dict[str, Any]:
+    from comm_planner.io.weights import atomic_write_text
+    agg = aggregate(recs)
+    atomic_write_text(out / 'summary.json', json.dumps(agg, indent=1, allow_nan=True))
+    md = markdown(agg, recs, title, diffs)
+    figs = figures(recs, out / 'figures', max_fig_pairs) if max_fig_pairs > 0 else []
+    if figs:
+        md += '\n## Figures\n\n' + '\n'.join(
+            f'![{p.stem}](figures/{p.name})' for p in figs) + '\n'
+    atomic_write_text(out / 'README.md', md)
+    return agg

@@ -1,0 +1,163 @@
+"""Closed-loop episodes in a process pool: jobs, JSON per episode, resume, progress.
+
+A job is (pair bag, weights file, object model, true theta_THWF or None, seed). Its result
+goes to OUT/episodes/<variant>/<object>/<pair>-s<seed>.json with the job's settings; a later run
+with the same OUT skips every job whose file exists with the same settings (resume).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from comm_planner.errors import CommPlannerError, ConfigError
+
+log = logging.getLogger('comm_planner.simulate')
+
+
+@dataclass(frozen=True)
+class Job:
+    bag: str
+    pair_id: str
+    variant: str            # label of the weights file
+    weights: str            # path ('' = shipped default)
+    object_model: str
+    true_thwf: float | None
+    seed: int
+    sim: dict[str, Any]     # further SimConfig fields (duration_s, belief_mode, ...)
+    core_config: str = ''
+
+    @property
+    def object_label(self) -> str:
+        if self.true_thwf is None:
+            return self.object_model
+        return f'{self.object_model}_thwf{self.true_thwf:+.2f}'
+
+    def key(self) -> dict[str, Any]:
+        return {'bag': self.bag, 'variant': self.variant, 'weights': self.weights,
+                'weights_sha': _sha(self.weights), 'object_model': self.object_model,
+                'true_thwf': self.true_thwf, 'seed': self.seed, 'sim': self.sim,
+                'core_config': self.core_config}
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.key(), sort_keys=True).encode()).hexdigest()[:16]
+
+    def path(self, out: Path) -> Path:
+        return out / 'episodes' / self.variant / self.object_label / \
+            f'{self.pair_id}-s{self.seed}.json'
+
+
+def _sha(path: str) -> str:
+    if not path:
+        return ''
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+    except OSError:
+        return ''
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.integer, np.floating, np.bool_)):
+        return o.item()
+    raise TypeError(f'not JSON serialisable: {type(o).__name__}')
+
+
+def _clean(v: Any) -> Any:
+    """inf / NaN -> None (JSON has neither)."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    return v
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """One episode (in a worker): the record of core.sim.Episode.run plus the job."""
+    import torch
+
+    from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model
+    from comm_planner.core.sim import Episode, SimConfig
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    model, wdesc = load_sim_model(job.weights or None, job.core_config or None)
+    cfg = SimConfig(object_model=job.object_model, true_thwf=job.true_thwf, seed=job.seed,
+                    **job.sim)
+    rec = Episode(load_episode_input(job.bag), model, cfg).run()
+    rec.update({'job': job.key(), 'digest': job.digest(), 'variant': job.variant,
+                'object': job.object_label, 'weights': wdesc,
+                'wall_s': time.perf_counter() - t0})
+    return _clean(json.loads(json.dumps(rec, default=_json_default)))
+
+
+def _worker(job: Job, out: str) -> tuple[str, dict[str, Any] | None, str]:
+    from comm_planner.io.weights import atomic_write_text
+    try:
+        rec = run_job(job)
+    except CommPlannerError as exc:
+        return job.digest(), None, str(exc)
+    path = job.path(Path(out))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(rec, allow_nan=False))
+    return job.digest(), rec, ''
+
+
+def load_done(job: Job, out: Path) -> dict[str, Any] | None:
+    p = job.path(out)
+    if not p.is_file():
+        return None
+    try:
+        rec = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    return rec if rec.get('digest') == job.digest() else None
+
+
+def run_jobs(jobs: Sequence[Job], out: Path, workers: int = 2) -> list[dict[str, Any]]:
+    """Run the jobs not done yet (resume), `workers` processes; returns every record."""
+    if workers < 1:
+        raise ConfigError(f'--workers must be >= 1, got {workers}.')
+    done, todo = [], []
+    for j in jobs:
+        rec = load_done(j, out)
+        (done.append(rec) if rec is not None else todo.append(j))
+    if done:
+        log.info('resume: %d of %d episodes already in %s', len(done), len(jobs), out)
+    failures: list[str] = []
+    t0 = time.perf_counter()
+    if todo:
+        os.environ.setdefault('OMP_NUM_THREADS', '1')
+        with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
+            futs = {pool.submit(_worker, j, str(out)): j for j in todo}
+            for n, f in enumerate(as_completed(futs), 1):
+                j = futs[f]
+                _, rec, err = f.result()
+                el = time.perf_counter() - t0
+                eta = el / n * (len(todo) - n)
+                if rec is None:
+                    failures.append(f'{j.pair_id} {j.variant} {j.object_label}: {err}')
+                    log.warning('[%d/%d] %s %s %s seed %d FAILED: %s', n, len(todo), j.variant,
+                                j.object_label, j.pair_id, j.seed, err)
+                    continue
+                done.append(rec)
+                m = rec['metrics']
+                log.info('[%d/%d] %s %s %s seed %d: %s, lane change %s, %.1f s wall '
+                         '(elapsed %.0f s, eta %.0f s)', n, len(todo), j.variant,
+                         j.object_label, j.pair_id, j.seed, rec['stop_reason'],
+                         'yes' if m['lane_change_completed'] else 'no', rec['wall_s'], el, eta)
+    if failures:
+        (out / 'failures.txt').write_text('\n'.join(failures) + '\n')
+        log.warning('%d episode(s) failed; see %s', len(failures), out / 'failures.txt')
+    return done
