@@ -37,7 +37,8 @@ def episode_input(pair: Pair) -> EpisodeInput:
         t0_s=float(pair.t_ns[k0]) * 1e-9, frame0=int(pair.frames[k0]), ego=_state(ego, k0),
         obj_size=(float(obj.values['length_m'][k0]), float(obj.values['width_m'][k0])),
         obj=np.nan_to_num(o), obj_valid=obj.valid[sl].copy(), lead_target=lt,
-        lead_target_valid=lt_ok, lead_origin=lo, lead_origin_valid=lo_ok)
+        lead_target_valid=lt_ok, lead_origin=lo, lead_origin_valid=lo_ok,
+        t0_ns=int(pair.t_ns[k0]))
 
 
 def load_episode_input(bag_dir: str | Path) -> EpisodeInput:

@@ -161,6 +161,7 @@ class EpisodeInput:
     lead_target_valid: np.ndarray | None = None
     lead_origin: np.ndarray | None = None
     lead_origin_valid: np.ndarray | None = None
+    t0_ns: int = 0                       # log stamp of the first frame [ns]
 
     def __post_init__(self) -> None:
         obj = np.asarray(self.obj, dtype=float)

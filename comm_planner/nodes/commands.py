@@ -44,6 +44,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--record', default=None, metavar='DIR',
                    help='record all topics into this MCAP bag folder (comm_monitor)')
     p.add_argument('--quiet', action='store_true', help='show only the P-I/P-P lines')
+    p.add_argument('--closed-loop', action='store_true',
+                   help='closed loop: the simulator node (core/sim.py) drives the first pair '
+                        "of --bag from the planner's decisions instead of perception_replay")
+    p.add_argument('--object', default='idm', choices=('log', 'idm', 'level1'),
+                   help='closed loop: object model (default idm)')
+    p.add_argument('--true-thwf', type=float, default=None,
+                   help='closed loop, level1: the hidden true theta_THWF')
+    p.add_argument('--duration', type=float, default=15.0,
+                   help='closed loop: episode length [s] (15)')
+    p.add_argument('--episode-out', default=None, metavar='FILE',
+                   help='closed loop: write the episode record (JSON) here')
     p.add_argument('--timeout', type=float, default=0.0,
                    help='stop after this many seconds (0 = at the end of the bag)')
     p.set_defaults(func=cmd_run)
@@ -110,7 +121,33 @@ def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         r = float(args.rate)
         for n in ('planner', 'belief_updater'):
             o[n]['max_input_age_s'] = 0.35 * max(r, 1.0 / r)
+    if getattr(args, 'closed_loop', False):
+        o['simulator'] = closed_loop_overrides(args, o)
     return o
+
+
+def closed_loop_overrides(args: argparse.Namespace, o: dict[str, dict[str, Any]]
+                          ) -> dict[str, Any]:
+    """The simulator node's parameters (and what the planner needs in the loop: the first
+    beliefs of an episode may take longer than a replay frame)."""
+    from comm_planner.nodes.perception_replay import find_bags
+    bags = find_bags(args.bag)
+    if args.pairs:
+        bags = [b for b in bags if b.name in set(args.pairs)]
+    if not bags:
+        raise ConfigError(f'--closed-loop: no pair bag under {args.bag} matches '
+                          f'{args.pairs}.')
+    sim: dict[str, Any] = {'use_sim_time': False, 'bag': str(bags[0].resolve()),
+                           'object_model': args.object, 'duration_s': float(args.duration),
+                           'exit_at_end': True, 'wait_for_subscribers': 3}
+    if args.true_thwf is not None:
+        sim['true_thwf'] = repr(float(args.true_thwf))
+    if args.weights:
+        sim['weights_path'] = str(Path(args.weights).resolve())
+    if args.episode_out:
+        sim['out_path'] = str(Path(args.episode_out).resolve())
+    o['planner']['beliefs_wait_s'] = 5.0
+    return sim
 
 
 class Watcher:
@@ -235,15 +272,14 @@ def cmd_run(args: argparse.Namespace) -> int:
                 raise CommPlannerError('the nodes did not discover each other within 60 s '
                                        '(check ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE).')
             time.sleep(0.05)
-        group.start('perception_replay',
-                    node_command('perception_replay',
-                                 node_params_files('perception_replay', args.params),
-                                 overrides['perception_replay']))
+        driver = 'simulator' if args.closed_loop else 'perception_replay'
+        group.start(driver, node_command(driver, node_params_files(driver, args.params),
+                                         overrides[driver]))
         while True:
             time.sleep(0.1)
             if args.timeout and time.monotonic() - t0 > args.timeout:
                 break
-            code = group.returncode('perception_replay')
+            code = group.returncode(driver)
             if code is not None:
                 rc = code
                 # end of bag: let the last frames flow through planner and monitor
@@ -262,7 +298,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print('comm-planner run: interrupted, stopping the nodes', file=sys.stderr, flush=True)
     finally:
-        codes = group.stop(['perception_replay', 'comm_monitor', 'planner', 'belief_updater'])
+        codes = group.stop(['perception_replay', 'simulator', 'comm_monitor', 'planner',
+                            'belief_updater'])
         if 'perception_replay' in group.children:   # it ran: say what came out
             print(summarize(watcher, time.monotonic() - t0), flush=True)
         watcher.close()
