@@ -218,3 +218,10 @@ def test_simulate_command_errors(tmp_path, capsys):
         capsys.readouterr().err
     assert main(['simulate', str(BAG), '--object', 'level1', '--out', str(tmp_path)]) == 2
     assert '--true-thwf' in capsys.readouterr().err
+
+
+def test_command_choices_are_the_cores():
+    from comm_planner.closed_loop import commands
+    from comm_planner.core import sim
+    assert commands.BELIEF_MODES == sim.BELIEF_MODES
+    assert commands.LEVEL1_CHOICES == sim.LEVEL1_CHOICES

@@ -20,8 +20,13 @@ from comm_planner.errors import ConfigError
 log = logging.getLogger('comm_planner.simulate')
 
 
+# as core.sim's BELIEF_MODES / LEVEL1_CHOICES (SimConfig checks them again); not imported here:
+# `comm-planner --help` must not load torch
+BELIEF_MODES = ('per_scene', 'recursive')
+LEVEL1_CHOICES = ('sample', 'mode')
+
+
 def register(subparsers: Any) -> None:
-    from comm_planner.core.sim import BELIEF_MODES, LEVEL1_CHOICES
     p = subparsers.add_parser(
         'simulate', help='closed-loop episodes: the planner drives, the object reacts',
         description="Closed-loop simulation (docs/closed_loop.md): from each pair's first "
