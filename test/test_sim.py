@@ -225,3 +225,20 @@ def test_command_choices_are_the_cores():
     from comm_planner.core import sim
     assert commands.BELIEF_MODES == sim.BELIEF_MODES
     assert commands.LEVEL1_CHOICES == sim.LEVEL1_CHOICES
+
+
+def test_level1_response_does_not_depend_on_the_priors(inp, model):
+    # the ROS simulator plays the game itself with the weights file's priors, the offline loop
+    # reuses the planner's game (priors from the beliefs): P_L1 must not depend on the priors
+    from comm_planner.core.sim import custom_priors
+    ep = Episode(inp, model, SimConfig(object_model='level1', true_thwf=-1.0, duration_s=0.1))
+    prep = prepare_scene(ep.scene(), model.core, model.scales)
+    skewed = custom_priors(model.core, np.array([0.5, 0.2, 0.1, 0.1, 0.05, 0.05]),
+                           np.array([0.7, 0.1, 0.1, 0.1]))
+    b = np.full(6, 1 / 6)
+    centers = model.core.game.thwf_centers
+    for e in (0, 17, 34):
+        r0 = level1_response(play(prep.tensors, model.weights, model.core.game), e, b, -1.0,
+                             centers)
+        r1 = level1_response(play(prep.tensors, model.weights, skewed), e, b, -1.0, centers)
+        np.testing.assert_allclose(r0, r1, rtol=0, atol=1e-12)
