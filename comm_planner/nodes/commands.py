@@ -20,6 +20,7 @@ from typing import Any
 
 from comm_planner.errors import BagError, CommPlannerError, ConfigError
 
+START_TIMEOUT_S = 180.0   # node start-up (imports, warm-up) + discovery; minutes on a busy machine
 MAX_RESPAWNS = 5   # per node and run: a node that keeps dying (bad config) is left dead
 CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / 'config'
 
@@ -57,6 +58,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--respawn-delay', type=float, default=0.5, metavar='S',
                    help='wait this long before restarting a dead node (0.5 s)')
     p.add_argument('--quiet', action='store_true', help='show only the P-I/P-P lines')
+    p.add_argument('--closed-loop', action='store_true',
+                   help='closed loop: the simulator node (core/sim.py) drives the first pair '
+                        "of --bag from the planner's decisions instead of perception_replay")
+    p.add_argument('--object', default='idm', choices=('log', 'idm', 'level1'),
+                   help='closed loop: object model (default idm)')
+    p.add_argument('--true-thwf', type=float, default=None,
+                   help='closed loop, level1: the hidden true theta_THWF')
+    p.add_argument('--duration', type=float, default=15.0,
+                   help='closed loop: episode length [s] (15)')
+    p.add_argument('--episode-out', default=None, metavar='FILE',
+                   help='closed loop: write the episode record (JSON) here')
     p.add_argument('--timeout', type=float, default=0.0,
                    help='stop after this many seconds (0 = at the end of the bag)')
     p.set_defaults(func=cmd_run)
@@ -127,7 +139,33 @@ def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         r = float(args.rate)
         for n in ('planner', 'belief_updater'):
             o[n]['max_input_age_s'] = 0.35 * max(r, 1.0 / r)
+    if getattr(args, 'closed_loop', False):
+        o['simulator'] = closed_loop_overrides(args, o)
     return o
+
+
+def closed_loop_overrides(args: argparse.Namespace, o: dict[str, dict[str, Any]]
+                          ) -> dict[str, Any]:
+    """The simulator node's parameters (and what the planner needs in the loop: the first
+    beliefs of an episode may take longer than a replay frame)."""
+    from comm_planner.nodes.perception_replay import find_bags
+    bags = find_bags(args.bag)
+    if args.pairs:
+        bags = [b for b in bags if b.name in set(args.pairs)]
+    if not bags:
+        raise ConfigError(f'--closed-loop: no pair bag under {args.bag} matches '
+                          f'{args.pairs}.')
+    sim: dict[str, Any] = {'use_sim_time': False, 'bag': str(bags[0].resolve()),
+                           'object_model': args.object, 'duration_s': float(args.duration),
+                           'exit_at_end': True, 'wait_for_subscribers': 3}
+    if args.true_thwf is not None:
+        sim['true_thwf'] = repr(float(args.true_thwf))
+    if args.weights:
+        sim['weights_path'] = str(Path(args.weights).resolve())
+    if args.episode_out:
+        sim['out_path'] = str(Path(args.episode_out).resolve())
+    o['planner']['beliefs_wait_s'] = 5.0
+    return sim
 
 
 class Watcher:
@@ -267,11 +305,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         ('foxglove_bridge',) if 'foxglove_bridge' in overrides else ())
     dead: dict[str, int] = {}
     restarts: dict[str, int] = {}
+    driver = 'simulator' if args.closed_loop else 'perception_replay'
     try:
         for name in nodes:
             group.start(name, node_command(name, node_params_files(name, args.params),
                                            overrides[name]))
-        t_end = time.monotonic() + 60.0
+        t_end = time.monotonic() + START_TIMEOUT_S
         while not (watcher.ready() and (serving or 'foxglove_bridge' not in nodes)):
             for name in nodes:
                 code = group.returncode(name)
@@ -279,18 +318,18 @@ def cmd_run(args: argparse.Namespace) -> int:
                     raise CommPlannerError(f'{name} exited with status {code} during start-up:'
                                            f' {" | ".join(group.children[name].lines[-3:])}')
             if time.monotonic() > t_end:
-                raise CommPlannerError('the nodes did not discover each other within 60 s '
-                                       '(check ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE).')
+                raise CommPlannerError(
+                    f'the nodes did not start and discover each other within '
+                    f'{START_TIMEOUT_S:g} s (check ROS_DOMAIN_ID / '
+                    'ROS_AUTOMATIC_DISCOVERY_RANGE, and the machine load).')
             time.sleep(0.05)
-        group.start('perception_replay',
-                    node_command('perception_replay',
-                                 node_params_files('perception_replay', args.params),
-                                 overrides['perception_replay']))
+        group.start(driver, node_command(driver, node_params_files(driver, args.params),
+                                         overrides[driver]))
         while True:
             time.sleep(0.1)
             if args.timeout and time.monotonic() - t0 > args.timeout:
                 break
-            code = group.returncode('perception_replay')
+            code = group.returncode(driver)
             if code is not None:
                 rc = code
                 # end of bag: let the last frames flow through planner and monitor
@@ -319,9 +358,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print('comm-planner run: interrupted, stopping the nodes', file=sys.stderr, flush=True)
     finally:
-        codes = group.stop(['perception_replay', 'comm_monitor', 'planner', 'belief_updater',
-                            'foxglove_bridge'])
-        if 'perception_replay' in group.children:   # it ran: say what came out
+        codes = group.stop(['perception_replay', 'simulator', 'comm_monitor', 'planner',
+                            'belief_updater', 'foxglove_bridge'])
+        if driver in group.children:   # it ran: say what came out
             print(summarize(watcher, time.monotonic() - t0, dead, restarts), flush=True)
         watcher.close()
     bad = {n: c for n, c in codes.items() if c not in (0, None, -2, 130)}
