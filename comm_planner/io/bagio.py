@@ -146,7 +146,8 @@ def quantise(x: np.ndarray | float) -> np.ndarray:
     rounded, so the result is the same on every CPU for the same input, and inputs that differ by
     a few ulps (CPU-dependent kernels upstream) land on the same grid value."""
     a = np.asarray(x, dtype=np.float64)
-    return np.rint(a * _QUANTUM_INV) / _QUANTUM_INV
+    with np.errstate(over='ignore'):   # |x| > 1.8e302 becomes inf: no such value is finite data
+        return np.rint(a * _QUANTUM_INV) / _QUANTUM_INV
 
 
 def _quantised(s: Series) -> Series:
