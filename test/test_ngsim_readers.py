@@ -242,7 +242,36 @@ def test_frame_gap_is_repaired_and_no_scene_spans_it(tmp_path):
     assert len(pd.scenes) == 50 and pd.n_valid_starts < 121
 
 
+SENTINEL = FIX / 'ngsim_sentinel'          # 12 real rows, 9 with Time_Headway 9999.99
+SENTINEL_KEYS = {(397, f) for f in range(1090, 1094)} | {(2621, f) for f in range(7532, 7537)}
+REAL_HEADWAYS = {(2621, 7530): 41.92, (2621, 7531): 109.29, (2621, 7537): 32.35}
+
+
 def test_sentinel_headway_becomes_inf():
-    rows = official_rows(COMBINED)
-    assert any(math.isinf(v['time_headway_s']) for v in rows.values()) == \
-        ('9999.99' in COMBINED.read_text())
+    """Kills: a wrong sentinel constant (e.g. -12345) or a sentinel read as a 9999.99-s headway.
+
+    Real official-format rows (18-col txt) of two vehicles that stop: exactly the 9 rows with
+    v = 0 and 9999.99 become +inf; the real headways next to them stay as written."""
+    rows = official_rows(SENTINEL / 'trajectories-0750am-0805am.txt')
+    assert len(rows) == 12
+    got = {(vid, fr) for (_, vid, fr), v in rows.items() if math.isinf(v['time_headway_s'])}
+    assert got == SENTINEL_KEYS
+    for (_, vid, fr), v in rows.items():
+        if (vid, fr) in REAL_HEADWAYS:
+            assert v['time_headway_s'] == pytest.approx(REAL_HEADWAYS[vid, fr])
+        if (vid, fr) in SENTINEL_KEYS:
+            assert v['v_mps'] == 0.0       # NGSIM writes the sentinel when the speed is 0
+
+
+def test_pair_extract_reader_counts_real_sentinels():
+    """Kills: the extract reader not repairing / not counting 9999.99 sentinels (a wrong
+    constant leaves 9999.99-s headways and a zero count). The pair-extract layout of the same 12
+    real rows: 9 repaired to +inf, counted once each, with the first one's line."""
+    rej = Rejects()
+    pairs, tracks = ngsim.read_extract_folder(SENTINEL, rej)
+    assert pairs == [] and len(tracks) == 12
+    key = 'repaired: time_headway 9999.99 sentinel -> inf'
+    assert rej.counts[key] == 9
+    th = np.asarray(tracks.cols['time_headway_s'])
+    assert np.isinf(th).sum() == 9
+    assert sorted(th[np.isfinite(th)].tolist()) == pytest.approx([32.35, 41.92, 109.29])

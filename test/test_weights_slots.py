@@ -1,0 +1,88 @@
+"""Weights file -> planner: every weight reaches the planner in its own slot.
+
+The expected slot of each value is written here from the file format (docs/calibration.md:
+theta_e / theta_o map the nine feature names, theta_sc the four utilities), not taken from the
+code's name tuples, and every value is distinct, so a swap of any two slots, of theta_E with
+theta_O, or of a weight with a scale shows.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from comm_planner.nodes import convert
+
+REPO = Path(__file__).resolve().parents[1]
+# the feature order of the paper's reward vector (3-1-L_0), as the weights format documents it
+FEATURES = ['speed', 'accel_x', 'accel_y', 'jerk', 'thwf_risk', 'thwb_risk', 'collision',
+            'social_impact', 'md']
+UTILITIES = ['si', 'pride', 'inquiry', 'benef']
+# distinct values; the capped entries (thwf_risk, social_impact <= -0.01) already below the cap,
+# collision at its fixed -10 (3-1-L_0)
+THETA_E = dict(zip(FEATURES, [1.11, -0.12, -0.13, -0.14, -0.15, 0.16, -10.0, -0.18, 0.19]))
+THETA_O = dict(zip(FEATURES, [2.21, -0.22, -0.23, -0.24, -0.25, 0.26, -10.0, -0.28, 0.29]))
+THETA_SC = dict(zip(UTILITIES, [1.31, 0.32, 0.33, 0.34]))
+SCALES = dict(zip(FEATURES, [41.0, 42.0, 43.0, 44.0, 45.0, 46.0, 47.0, 48.0, 49.0]))
+
+
+@pytest.fixture()
+def weights_file(tmp_path: Path) -> Path:
+    data = yaml.safe_load((REPO / 'config' / 'default_weights.yaml').read_text())
+    # written in a shuffled key order: the reader must go by name, not by position
+    data['theta_e'] = {k: THETA_E[k] for k in reversed(FEATURES)}
+    data['theta_o'] = {k: THETA_O[k] for k in FEATURES[3:] + FEATURES[:3]}
+    data['theta_sc'] = {k: THETA_SC[k] for k in reversed(UTILITIES)}
+    data['scales'] = {k: SCALES[k] for k in sorted(FEATURES)}
+    data['game'] = {**data['game'], 'prior': 'normal'}
+    p = tmp_path / 'slots.yaml'
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+    return p
+
+
+def test_every_weight_reaches_the_planner_in_its_slot(weights_file: Path) -> None:
+    """Kills: theta_E and theta_O swapped in io.weights.to_core (or in the planner's loader),
+    any two features' weights swapped, values taken by file position instead of by name,
+    scales swapped with weights, the game settings of the file not applied."""
+    model = convert.load_model(weights_file)          # what the planner node loads
+    w = model.weights
+    np.testing.assert_array_equal(w.theta_e.numpy(), [THETA_E[k] for k in FEATURES])
+    np.testing.assert_array_equal(w.theta_o.numpy(), [THETA_O[k] for k in FEATURES])
+    np.testing.assert_array_equal(w.theta_sc.numpy(), [THETA_SC[k] for k in UTILITIES])
+    np.testing.assert_array_equal(model.scales, [SCALES[k] for k in FEATURES])
+    np.testing.assert_array_equal(model.theta_sc, [THETA_SC[k] for k in UTILITIES])
+    assert model.game.prior_md.name == model.game.prior_thwf.name == 'normal'
+
+
+def test_the_game_weights_ego_and_object_features_with_their_own_theta(
+        weights_file: Path) -> None:
+    """Kills: the game (or the loader) weighting the object's features with theta_E. On a real
+    scene, the level-0 object choice is softmax_o(theta_O . f_O[e, o] / scale) (eq. of L_0):
+    computed here with numpy from the file's values by name."""
+    from comm_planner.core.features import compute_features
+    from comm_planner.core.game import play, to_tensors
+    from comm_planner.io.scenes import load_pair
+    model = convert.load_model(weights_file)
+    feats = compute_features(load_pair(REPO / 'bags' / 'S001').scene(3), model.lattice,
+                             model.features)
+    with torch.inference_mode():
+        r = play(to_tensors(feats, model.scales), model.weights, model.game)
+    scales = np.array([SCALES[k] for k in FEATURES])
+    # the ego's functional reward per feature, theta_E[k] E_o[f_E,k / scale_k] (GameResult)
+    # sums, over features, to R_SI: check the weight-by-feature slots on its ratio
+    func = r.functional.numpy()                                   # (E, 9)
+    te = np.array([THETA_E[k] for k in FEATURES])
+    nz = np.abs(te) > 0
+    per_feature = func[:, nz] / te[nz]                            # E_o[f / scale] >= 0 parts
+    f_e = np.asarray(feats.f_ego) / scales                        # (E, O, 9)
+    assert per_feature.shape[1] == nz.sum()
+    # the expectation over the object's response lies between the min and max over o
+    lo, hi = f_e.min(axis=1)[:, nz], f_e.max(axis=1)[:, nz]
+    assert ((per_feature >= lo - 1e-9) & (per_feature <= hi + 1e-9)).all()
+    # a swap of theta_E and theta_O moves these ratios outside [min_o, max_o] somewhere
+    to = np.array([THETA_O[k] for k in FEATURES])
+    swapped = func[:, nz] / to[nz]
+    assert not ((swapped >= lo - 1e-9) & (swapped <= hi + 1e-9)).all()
