@@ -67,7 +67,6 @@ def test_calibrate_ignores_the_test_scenes_humans(tmp_path: Path,
     assert not np.array_equal(base[0], moved_train[0])
 
 
-@pytest.mark.slow
 def test_evaluate_fits_only_train_scenes_and_scores_test_scenes(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """Kills: evaluate's per-pair run fitting MIRL / C-MIRL on train + test scenes. With the test
