@@ -39,12 +39,15 @@ MSG_NAMES = sorted(p.stem for p in (REPO / 'msg_defs' / 'msg').glob('*.msg'))
 def test_rosbags_type_hashes_equal_rosidl(name):
     """rosidl writes the RIHS01 hashes into share/comm_planner_msgs/msg/*.json at build time."""
     share = _share_dir()
-    if share is None:
-        pytest.skip('comm_planner_msgs is not built/installed here (scripts/build_msgs.sh)')
+    # Kills: a type-hash mismatch hidden behind a stale or missing build (this used to skip).
+    # scripts/setup.sh builds the messages, so both mean the set-up is out of date: fail with
+    # the fix.
+    assert share is not None, ('comm_planner_msgs is not built/installed here: run '
+                               'bash scripts/build_msgs.sh (or bash scripts/setup.sh)')
     src = (REPO / 'msg_defs' / 'msg' / f'{name}.msg').read_text()
-    if (share / f'{name}.msg').read_text() != src:
-        pytest.skip(f'installed {name}.msg differs from msg_defs/msg/{name}.msg: the build is '
-                    'stale, rerun scripts/build_msgs.sh to compare hashes')
+    assert (share / f'{name}.msg').read_text() == src, (
+        f'installed {name}.msg ({share}) differs from msg_defs/msg/{name}.msg: the message '
+        'build is stale; run bash scripts/build_msgs.sh, then rerun this test')
     desc = json.loads((share / f'{name}.json').read_text())
     want = {h['type_name']: h['hash_string'] for h in desc['type_hashes']}
     assert f'comm_planner_msgs/msg/{name}' in want

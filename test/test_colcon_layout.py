@@ -113,8 +113,6 @@ def test_node_executable_accepts_ros_args(workspace: Path, exe: str, ros_env: An
     input this test does not give (a bag, weights), stops with a clear message that already uses
     the remapped name; a traceback or no sign of life within START_TIMEOUT_S fails.
     """
-    if not (REPO / 'comm_planner' / 'nodes' / f'{exe}.py').is_file():
-        pytest.skip(f'comm_planner/nodes/{exe}.py is not written yet')
     import rclpy
 
     name = f'colcon_layout_{exe}'
