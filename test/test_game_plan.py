@@ -115,14 +115,30 @@ def test_plan_scene_is_consistent_with_the_game(scene, scales):
 
 
 def test_plan_without_observation_reports_the_expected_prejudice(scene, scales):
+    """Kills: an expected prejudice weighted with another response distribution than the
+    object's P(zeta_O | zeta_E*), or taken at another ego action; a theta_THWF posterior that is
+    not the prior without an observation.
+
+    Independent values: the posterior after each object action from the game's raw fields by
+    the loop oracle (oracle_prejudice, not game.prejudice), the uniform prior 1/4 written out;
+    the expected posterior sum_o P(o | e*) post_o is the prior (Bayes: the prior is the mean
+    of the posteriors), so the reported posterior equals it."""
+    from oracle import oracle_prejudice
+
+    from comm_planner.core.game import to_tensors
     plan = plan_scene(scene, default_weights(), CoreConfig(), scales)
     assert plan.prejudice_source == 'expected' and plan.observed_obj is None
-    assert plan.theta_thwf.posterior == pytest.approx(plan.theta_thwf.prior, abs=1e-15)
-    from comm_planner.core.game import prejudice, to_tensors
     with torch.inference_mode():
         r = play(to_tensors(compute_features(scene), scales), default_weights(), GameConfig())
-        _, kls = prejudice(r, plan.chosen)
-    assert plan.prejudice_nats == pytest.approx(float(plan.obj_probs @ kls.numpy()), abs=1e-14)
+    out = {'log_mu_md': r.log_mu_md.numpy(), 'log_p_l1': r.log_p_l1.numpy()}
+    p0 = np.full(4, 0.25)
+    e = plan.chosen
+    p_obj = np.exp(r.log_p_obj_given_ego[e].numpy())
+    posts, kls = zip(*(oracle_prejudice(out, p0, e, o) for o in range(p_obj.size)))
+    assert plan.prejudice_nats == pytest.approx(float(p_obj @ np.array(kls)), abs=1e-12)
+    np.testing.assert_allclose(p_obj @ np.array(posts), p0, atol=1e-12)
+    np.testing.assert_allclose(plan.theta_thwf.posterior, p0, atol=1e-12)
+    np.testing.assert_allclose(plan.theta_thwf.prior, p0, atol=0)
 
 
 def test_split_api_reuses_the_features(scene, scales):
@@ -203,18 +219,22 @@ def test_observed_beliefs_are_the_games_posteriors_after_the_matched_motion(scen
     zeta_O*, for the candidates matched to the logged motion, as the game gives them."""
     import dataclasses
 
-    from comm_planner.core.game import prejudice, to_tensors
+    from comm_planner.core.game import to_tensors
     from comm_planner.core.plan import observed_beliefs
     cfg, w = CoreConfig(), default_weights()
     out = observed_beliefs(scene, w, cfg, scales)
     feats = compute_features(scene)
     assert (out['human_ego'], out['human_obj']) == (feats.human_ego, feats.human_obj)
     res = play(to_tensors(feats, scales), w, cfg.game)
-    log_post, kl = prejudice(res, feats.human_ego, feats.human_obj)
+    # expected values by the loop oracle from the game's raw fields (not game.prejudice)
+    from oracle import oracle_prejudice
+    post, kl = oracle_prejudice({'log_mu_md': res.log_mu_md.numpy(),
+                                 'log_p_l1': res.log_p_l1.numpy()}, np.full(4, 0.25),
+                                feats.human_ego, feats.human_obj)
     np.testing.assert_allclose(out['post_md'], torch.exp(res.log_mu_md[feats.human_ego]),
                                atol=1e-12)
-    np.testing.assert_allclose(out['post_thwf'], torch.exp(log_post), atol=1e-12)
-    assert out['prejudice'] == pytest.approx(float(kl), abs=1e-12) and out['prejudice'] >= 0
+    np.testing.assert_allclose(out['post_thwf'], post, atol=1e-12)
+    assert out['prejudice'] == pytest.approx(kl, abs=1e-12) and out['prejudice'] > 0
     for k in ('post_md', 'post_thwf'):
         assert out[k].min() >= 0 and out[k].sum() == pytest.approx(1.0, abs=1e-12)
     with pytest.raises(SceneError, match='observed motion'):
