@@ -5,7 +5,9 @@
 #
 # Usage: bash scripts/mutation.sh [MODULE ...]     default: every module of the table below
 #   MODULE: a path of the table (e.g. comm_planner/io/weights.py) or 'core' for all of core/.
-#   MUTATION_JOBS (default 1) parallel mutmut workers; MUTATION_DIR (default .mutation) scratch.
+#   MUTATION_JOBS (default 1) parallel mutmut workers; MUTATION_DIR (default .mutation) scratch;
+#   MUTATION_ONLY: mutant-name globs (e.g. 'comm_planner.core.priors.x_prior_probs*'), to scope a
+#   run to some functions; MUTATION_TESTS: test files instead of the table's.
 # Installs mutmut==3.8.1 into the repo's .venv itself (pip) when it is missing, so that the
 # normal set-up (requirements.lock) does not carry it. Each module runs in its own scratch copy of
 # the repository (mutmut rewrites the sources there); the repository itself is never touched.
@@ -60,10 +62,15 @@ for m in "${mods[@]}"; do
   work="$scratch/$(dirname "${m#comm_planner/}" | tr / _)_$name"
   rm -rf "$work"; mkdir -p "$work"
   # a scratch copy of the tracked files (mutmut mutates under mutants/ inside it)
-  (cd "$here" && git ls-files -z --cached --others --exclude-standard | \
-     grep -zv '^\.mutation/' | xargs -0 cp --parents -t "$work")
+  if git -C "$here" rev-parse --is-inside-work-tree > /dev/null 2>&1; then
+    (cd "$here" && git ls-files -z --cached --others --exclude-standard | \
+       grep -zv '^\.mutation/' | xargs -0 cp --parents -t "$work")
+  else   # an exported tree (e.g. git archive of an older commit)
+    (cd "$here" && find . -path ./.venv -prune -o -path ./.mutation -prune -o -type f -print0 | \
+       xargs -0 cp --parents -t "$work")
+  fi
   tests=''
-  for t in ${TESTS[$m]}; do [[ -f $here/$t ]] && tests+="$t "; done   # (older trees: fewer)
+  for t in ${MUTATION_TESTS:-${TESTS[$m]}}; do [[ -f $here/$t ]] && tests+="$t "; done   # (older trees: fewer)
   {
     echo '[mutmut]'
     echo 'source_paths = comm_planner'
@@ -79,7 +86,9 @@ for m in "${mods[@]}"; do
   } >> "$work/setup.cfg"
   echo "== mutation: $m against: $tests ($jobs job(s), in $work)"
   t0=$(date +%s)
+  # shellcheck disable=SC2086
   (cd "$work" && PATH="$here/.venv/bin:$PATH" "$py" -m mutmut run --max-children "$jobs" \
+     ${MUTATION_ONLY:-} \
      > mutmut-run.log 2>&1) || echo "   mutmut run failed: see $work/mutmut-run.log"
   (cd "$work" && PATH="$here/.venv/bin:$PATH" "$py" -m mutmut results --all true \
      > results.txt 2>&1) || true

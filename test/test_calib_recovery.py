@@ -83,9 +83,11 @@ def _fisher_sc(utils: list[np.ndarray], theta_sc: np.ndarray) -> np.ndarray:
 
 def test_cmirl_recovers_theta_sc_within_shrinking_error_bars(scenes, cfg) -> None:
     """Kills: a C-MIRL stage that returns its start (the best iterate being iteration 0 makes
-    "C-MIRL >= MIRL" true by construction), fits another objective than the demonstrations'
-    likelihood, mixes up the utilities' order, or a level-2 choice (ego_log_probs) that is not
-    softmax(F . theta_sc).
+    "C-MIRL >= MIRL" true by construction; planted: 0 theta_sc iterations), and one that fits
+    another objective than the demonstrations' likelihood (planted: the likelihood of ego
+    candidate 0 instead of the demonstrated one). Both fail the 4-sigma bars and the margin.
+    (A game that computes P(zeta_E) wrongly but consistently is not caught here: generation and
+    fit share it; the game oracle test catches that.)
 
     The MIRL stage is given the true theta_E, theta_O (the theta_sc stage is what is tested);
     240 then 960 demonstrations on 60 real scenes, truth theta_sc = [1, 2, 3, 0.5]."""
