@@ -35,7 +35,8 @@ def test_scene_from_msg_equals_the_offline_state_and_hand_extrapolated_leaders()
         offline = pair.scene(sc['index'])
         got, reason = convert.scene_from_msg(msg, model)
         assert reason == '' and got.ego_future is None and got.obj_future is None
-        assert got.t0_s == pytest.approx(int(sc['start_stamp_ns']) * 1e-9, abs=1e-6)   # float64 at 1e9 s
+        # float64 at 1e9 s: 1e-6 s
+        assert got.t0_s == pytest.approx(int(sc['start_stamp_ns']) * 1e-9, abs=1e-6)
         assert got.t0_s == pytest.approx(offline.t0_s, abs=1e-6)
         assert (got.pair_id, got.kind) == (pid, pair.kind)
         for role in ('ego', 'obj'):

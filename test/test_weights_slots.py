@@ -59,9 +59,11 @@ def test_every_weight_reaches_the_planner_in_its_slot(weights_file: Path) -> Non
 
 def test_the_game_weights_ego_and_object_features_with_their_own_theta(
         weights_file: Path) -> None:
-    """Kills: the game (or the loader) weighting the object's features with theta_E. On a real
-    scene, the level-0 object choice is softmax_o(theta_O . f_O[e, o] / scale) (eq. of L_0):
-    computed here with numpy from the file's values by name."""
+    """Kills: the game (or the loader) weighting the ego's features with theta_O. On a real
+    scene, the ego's functional reward per feature is theta_E[k] E_o[f_E,k / scale_k] (the
+    expectation over the object's response): divided by the file's theta_E[k] it must lie
+    between min_o and max_o of the normalised feature (numpy, from the file's values by name);
+    divided by theta_O[k] it does not."""
     from comm_planner.core.features import compute_features
     from comm_planner.core.game import play, to_tensors
     from comm_planner.io.scenes import load_pair
@@ -71,8 +73,6 @@ def test_the_game_weights_ego_and_object_features_with_their_own_theta(
     with torch.inference_mode():
         r = play(to_tensors(feats, model.scales), model.weights, model.game)
     scales = np.array([SCALES[k] for k in FEATURES])
-    # the ego's functional reward per feature, theta_E[k] E_o[f_E,k / scale_k] (GameResult)
-    # sums, over features, to R_SI: check the weight-by-feature slots on its ratio
     func = r.functional.numpy()                                   # (E, 9)
     te = np.array([THETA_E[k] for k in FEATURES])
     nz = np.abs(te) > 0
