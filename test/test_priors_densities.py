@@ -86,3 +86,23 @@ def test_the_game_plays_with_the_documented_priors(prior):
     np.testing.assert_allclose(np.exp(r.log_p0_md.numpy()), expected(prior, U_MD), rtol=1e-12)
     np.testing.assert_allclose(np.exp(r.log_p0_thwf.numpy()), expected(prior, U_THWF),
                                rtol=1e-12)
+
+
+def test_custom_prior_is_normalised_and_its_errors_are_named():
+    """Kills (mutation survivors of prior_probs): a custom prior not read from `probs`, not
+    normalised, its length check inverted, its finite / non-negative check or the no-mass check
+    weakened ('or' for 'and', '>=' for '>'), error messages without the belief's name."""
+    from comm_planner.errors import ConfigError
+    four = BinsConfig(-4.0, 0.0, 4)
+    got = prior_probs(PriorConfig('custom', probs=(1.0, 2.0, 3.0, 4.0)), four)
+    np.testing.assert_allclose(got, [0.1, 0.2, 0.3, 0.4], rtol=1e-15, atol=0)
+    with pytest.raises(ConfigError, match=r'^prior_thwf: custom prior has 3 probabilities but '
+                                          r'there are 4 bins'):
+        prior_probs(PriorConfig('custom', probs=(0.2, 0.3, 0.5)), four, 'prior_thwf')
+    for bad in ((0.5, -0.1, 0.3, 0.3), (0.5, float('nan'), 0.3, 0.2),
+                (0.5, float('inf'), 0.3, 0.2)):
+        with pytest.raises(ConfigError, match=r'^prior_md: custom prior probabilities must be '
+                                              r'finite and >= 0, got \['):
+            prior_probs(PriorConfig('custom', probs=bad), four, 'prior_md')
+    with pytest.raises(ConfigError, match=r'^prior: the prior has no mass over the 4 bins'):
+        prior_probs(PriorConfig('custom', probs=(0.0, 0.0, 0.0, 0.0)), four)
