@@ -86,3 +86,51 @@ def test_the_game_weights_ego_and_object_features_with_their_own_theta(
     to = np.array([THETA_O[k] for k in FEATURES])
     swapped = func[:, nz] / to[nz]
     assert not ((swapped >= lo - 1e-9) & (swapped <= hi + 1e-9)).all()
+
+
+def test_the_files_game_lattice_and_feature_settings_reach_the_planner(tmp_path: Path) -> None:
+    """Kills (mutation survivors of to_core / apply_game_settings): the file's inquiry_mode,
+    sigma_next or switches not applied (or applied only when absent), a per-belief prior
+    (prior_thwf) ignored in favour of 'prior', the file's lattice / feature settings or the given
+    base configuration dropped."""
+    import dataclasses
+
+    from comm_planner.core.plan import load_core_config
+    from comm_planner.io.weights import load_weights, to_core
+    data = yaml.safe_load((REPO / 'config' / 'default_weights.yaml').read_text())
+    data['game'] = {'prior': 'normal', 'prior_thwf': 'beta', 'use_pride': False,
+                    'inquiry_mode': 'maxkl', 'sigma_next': 0.7}
+    data['lattice'] = {'ego_speed_offsets_mps': [-2.0, 0.0, 2.0]}
+    data['features'] = {'thw_cap_s': 8.0}
+    p = tmp_path / 'settings.yaml'
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+    model = convert.load_model(p)
+    g = model.game
+    assert (g.prior_md.name, g.prior_thwf.name) == ('normal', 'beta')
+    assert (g.use_pride, g.use_inquiry, g.inquiry_mode, g.sigma_next) == (False, True, 'maxkl',
+                                                                         0.7)
+    assert list(model.lattice.ego_speed_offsets_mps) == [-2.0, 0.0, 2.0]
+    assert model.lattice.horizon_s == 3.0                 # the rest from config/core.yaml
+    assert model.features.thw_cap_s == 8.0
+    # a given base configuration is the base: what the file does not set comes from it
+    base = load_core_config()
+    base = dataclasses.replace(base, features=dataclasses.replace(base.features, d0_m=3.5),
+                               lattice=dataclasses.replace(base.lattice, horizon_s=2.0))
+    _, core, _ = to_core(load_weights(p), base)
+    assert (core.features.d0_m, core.features.thw_cap_s) == (3.5, 8.0)
+    assert core.lattice.horizon_s == 2.0
+
+
+def test_bad_game_settings_are_named(tmp_path: Path) -> None:
+    """Kills: the unknown-key and prior-name checks of apply_game_settings removed or their
+    messages emptied."""
+    from comm_planner.core.plan import load_core_config
+    from comm_planner.errors import WeightsError
+    from comm_planner.io.weights import apply_game_settings
+    game = load_core_config().game
+    with pytest.raises(WeightsError, match=r'^game settings: unknown key\(s\) bogus, zeta; '
+                                           r'known: prior, '):
+        apply_game_settings(game, {'zeta': 1, 'bogus': 2, 'prior': 'uniform'})
+    with pytest.raises(WeightsError, match=r"^game settings: prior_thwf 'nope' is not one of "
+                                           r'uniform, normal, bimodal, beta\.'):
+        apply_game_settings(game, {'prior': 'uniform', 'prior_thwf': 'nope'})
