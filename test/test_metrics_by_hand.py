@@ -77,3 +77,21 @@ def test_summary_means_by_split():
         assert s[sp]['fde3'] == pytest.approx(3.0) and s[sp]['fde1'] == pytest.approx(10.0)
     empty = E.summarise(per[:2])
     assert empty['test'] == {'fde3': None, 'fde1': None, 'h': None, 'h_obj': None, 'n': 0}
+
+
+def test_ties_go_to_the_lower_candidate_index():
+    """Kills (mutation survivors of scene_metrics): a top 3 that depends on the sort algorithm.
+    35 candidates, the last five tied at P 0.08 (the rest 0.02): the top 3 are 30, 31, 32 (the
+    lower indices of the tie; numpy's default quicksort gives 30, 31, 33 here). Only candidate 32
+    ends at the human's end point, so FDE3 is 0 m."""
+    n = 35
+    p = np.r_[np.full(30, 0.02), np.full(5, 0.08)]
+    ends = np.column_stack([np.arange(n, dtype=float) * 10.0, np.zeros(n)])
+    scene = SimpleNamespace(ego_end_xy=ends, human_end_xy=ends[32].copy(), human_ego=32,
+                            human_obj=0, split='test', index=0)
+    result = SimpleNamespace(log_p_ego=torch.log(torch.tensor(p, dtype=torch.float64)),
+                             log_p_obj_given_ego=torch.zeros((n, 1), dtype=torch.float64))
+    m = E.scene_metrics(scene, result)
+    assert m['top'] == [30, 31, 32]
+    assert m['fde3'] == 0.0 and m['fde1'] == pytest.approx(20.0)
+    assert m['h'] == pytest.approx(-math.log(0.08)) and m['h_obj'] == 0.0

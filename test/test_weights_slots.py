@@ -134,3 +134,18 @@ def test_bad_game_settings_are_named(tmp_path: Path) -> None:
     with pytest.raises(WeightsError, match=r"^game settings: prior_thwf 'nope' is not one of "
                                            r'uniform, normal, bimodal, beta\.'):
         apply_game_settings(game, {'prior': 'uniform', 'prior_thwf': 'nope'})
+
+
+def test_bad_lattice_or_feature_keys_name_the_weights_file_section(tmp_path: Path) -> None:
+    """Kills (mutation survivors of to_core): an unknown lattice / features key of a weights file
+    reported without saying it is the weights file's section."""
+    from comm_planner.errors import CommPlannerError
+    from comm_planner.io.weights import load_weights, to_core
+    for section in ('lattice', 'features'):
+        data = yaml.safe_load((REPO / 'config' / 'default_weights.yaml').read_text())
+        data[section] = {'bogus_key': 1.0}
+        p = tmp_path / f'{section}.yaml'
+        p.write_text(yaml.safe_dump(data, sort_keys=False))
+        with pytest.raises(CommPlannerError,
+                           match=rf'weights file \(cmirl\): {section}.*bogus_key'):
+            to_core(load_weights(p))
