@@ -170,6 +170,34 @@ def test_bad_states_and_stamps_get_no_plan_and_the_suite_keeps_running(rig):
     assert len(nan_logs) == 1, nan_logs
 
 
+def test_first_state_of_a_new_pair_is_planned_although_the_clock_lags(rig):
+    """/clock and scene_state are separate topics: at a pair change the first state can arrive
+    while the clock still shows the previous pair's time, minutes away. Kills: refusing it as
+    'stale input' / 'from the future' (one miss every few minutes in the soak). The next state
+    of that pair is checked against the clock again."""
+    for k in range(3):
+        assert rig.play(k).valid
+    clock_a = stamp_ns(rig.frames[2].header.stamp)
+    for i, shift_s in enumerate((-600.0, +600.0)):   # the new pair's log is earlier / later
+        first = copy.deepcopy(rig.frames[3 + i])
+        first.pair_id = f'S99{i}'
+        first.header.stamp = ns_to_stamp(stamp_ns(first.header.stamp) + int(shift_s * 1e9))
+        rig.send(first, clock_ns=clock_a)          # the clock has not caught up yet
+        d = rig.decision_for(first)
+        assert d.valid, d.status
+        b = next(b for b in reversed(rig.beliefs)
+                 if stamp_ns(b.header.stamp) == stamp_ns(first.header.stamp))
+        assert b.valid, b.status
+        # the same pair 10 s ahead of the clock is still from the future
+        late = copy.deepcopy(first)
+        late.header.stamp = ns_to_stamp(stamp_ns(first.header.stamp) + 10_000_000_000)
+        rig.send(late, clock_ns=stamp_ns(first.header.stamp))
+        d = rig.decision_for(late)
+        assert not d.valid and 'from the future' in d.status
+        clock_a = stamp_ns(first.header.stamp)
+    rig.alive()
+
+
 def test_stalled_publisher_makes_the_planner_report_stale_input_and_publish_nothing(rig):
     for k in range(4):
         assert rig.play(k).valid

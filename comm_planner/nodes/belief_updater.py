@@ -80,7 +80,9 @@ class BeliefUpdater(Node):
     def on_state(self, msg: Any) -> None:
         t_ns = stamp_ns(msg.header.stamp)
         last = self.history[-1] if self.history else None
-        now_ns = self.get_clock().now().nanoseconds if self.p['stamp_check'] == 'clock' else None
+        # first state of a pair: the clock may still show the previous pair's time
+        clock = self.p['stamp_check'] == 'clock' and not convert.new_timeline(last, msg)
+        now_ns = self.get_clock().now().nanoseconds if clock else None
         reason = convert.check_stamp(t_ns, None if last is None else stamp_ns(last.header.stamp),
                                      last is not None and last.pair_id == msg.pair_id, now_ns,
                                      self.p['future_tolerance_s'])

@@ -126,6 +126,19 @@ def check_state(msg: Any) -> str:
     return ''
 
 
+def new_timeline(last: Any, msg: Any) -> bool:
+    """Whether scene state `msg` starts a new timeline: the first state a node sees, or the
+    first of another pair (a replay moved on to the next pair, or looped back to the first).
+
+    Its stamp is then not compared with the node clock. /clock and scene_state are separate
+    topics with no ordering between them, so at a pair change the clock can still show the
+    previous pair's time, minutes away: the first state would be refused as stale or 'from the
+    future' although nothing is wrong (seen in the 30-min soak: about one frame in 5 minutes).
+    Its age is judged by the time since receipt; the pair's next state, 0.1 s later, is compared
+    with the clock again."""
+    return last is None or last.pair_id != msg.pair_id
+
+
 def check_stamp(t_ns: int, last_ns: int | None, same_pair: bool, now_ns: int | None,
                 future_tolerance_s: float) -> str:
     """Reason to reject a message stamped `t_ns` ('' to accept).

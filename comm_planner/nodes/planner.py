@@ -71,6 +71,7 @@ class Input:
     reason: str
     received_s: float   # time.monotonic() at receipt
     planned: bool = False
+    clock_ok: bool = True   # False for the first state of a pair: its age is judged on receipt
 
 
 class Planner(Node):
@@ -115,7 +116,7 @@ class Planner(Node):
         if self.state is None:
             return math.nan
         age = time.monotonic() - self.state.received_s
-        if self.p['stamp_check'] == 'clock':
+        if self.p['stamp_check'] == 'clock' and self.state.clock_ok:
             age = max(age, self.clock_age_s(self.state.msg.header.stamp))
         return age
 
@@ -123,10 +124,14 @@ class Planner(Node):
     def on_state(self, msg: Any) -> None:
         t_ns = stamp_ns(msg.header.stamp)
         last = self.state.msg if self.state is not None else None
+        # the first state of a pair starts a new timeline: /clock and scene_state are separate
+        # topics, so the clock may still show the previous pair's time (convert.new_timeline)
+        fresh = convert.new_timeline(last, msg)
+        clock = self.p['stamp_check'] == 'clock' and not fresh
         reason = convert.check_stamp(
             t_ns, None if last is None else stamp_ns(last.header.stamp),
             last is not None and last.pair_id == msg.pair_id,
-            self.get_clock().now().nanoseconds if self.p['stamp_check'] == 'clock' else None,
+            self.get_clock().now().nanoseconds if clock else None,
             self.p['future_tolerance_s'])
         if reason:   # keep the newest good state; answer this one
             self.refuse(msg, reason)
@@ -136,7 +141,7 @@ class Planner(Node):
             self.state.planned = True
             self.refuse(self.state.msg, 'skipped: a newer scene_state arrived before this one '
                                         'could be planned (waiting for beliefs, or busy)')
-        self.state = Input(msg, scene, reason, time.monotonic())
+        self.state = Input(msg, scene, reason, time.monotonic(), clock_ok=not fresh)
         if self.p['plan_on_arrival']:
             self.try_plan()
 
