@@ -41,6 +41,7 @@ from comm_planner.calib.variants import (
 from comm_planner.core import game as G
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError, CommPlannerError
+from comm_planner.io.extract import DT_S
 from comm_planner.io.weights import (
     SC_NAMES, WeightsFile, apply_game_settings, atomic_write_text, game_settings)
 
@@ -64,17 +65,23 @@ class EvalSettings:
     fixed: bool = False                       # True: evaluate `init` as is (no calibration)
     core_config: str = ''                     # core YAML (lattice, features, game); '' = repo's
     mirl_from: str = ''                       # results folder: take MIRL's weights from it
+    split: str = 'random'                     # 'random' (pair.yaml, the paper's) | 'blocked'
 
     def __post_init__(self) -> None:
         for m in self.models:
             variant(m)
         for p in self.priors:
             check_prior(p)
+        if self.split not in SPLITS:
+            raise CalibrationError(f'unknown split {self.split!r}; choose one of '
+                                   f'{", ".join(SPLITS)}.')
 
     def to_json(self) -> dict[str, Any]:
         d = json.loads(json.dumps(dataclasses.asdict(self), default=_json_default))
         if not d['mirl_from']:      # absent unless used (keeps older digests, so resume works)
             del d['mirl_from']
+        if d['split'] == 'random':
+            del d['split']
         return d
 
     @property
@@ -118,14 +125,24 @@ def evaluate_model(scenes: Sequence[M.CalibScene], w: tuple[Any, Any, Any], cfg:
                    feature_variant: str = '') -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Play every scene at weights w; (summary by split, per-scene metrics)."""
     wt = M.make_weights(*w)
-    per: list[dict[str, Any]] = []
+    per: list[dict[str, Any] | None] = [None] * len(scenes)
     with torch.inference_mode():
-        for s in scenes:
-            res = G.play(s.tensors_for(feature_variant), wt, cfg)
-            m = scene_metrics(s, res)
-            m.update(index=s.index, split=s.split)
-            per.append(m)
-    return summarise(per), per
+        batch = M.scene_batch(scenes, feature_variant)
+        for tens, idx, _, _ in batch.groups:     # one batched game per lattice size
+            res = G.play(tens, wt, cfg)
+            for k, i in enumerate(idx.tolist()):
+                m = scene_metrics(scenes[i], scene_result(res, k))
+                m.update(index=scenes[i].index, split=scenes[i].split)
+                per[i] = m
+    done = [p for p in per if p is not None]
+    return summarise(done), done
+
+
+def scene_result(res: G.GameResult, k: int) -> G.GameResult:
+    """Scene k of a batched GameResult (the per-scene fields; the priors are shared)."""
+    return G.GameResult(**{f.name: (getattr(res, f.name) if f.name.startswith('log_p0')
+                                    else getattr(res, f.name)[k])
+                           for f in dataclasses.fields(res)})
 
 
 def summarise(per: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -143,17 +160,60 @@ def summarise(per: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 # ---- one pair ---------------------------------------------------------------------------------
 
-def load_items(bag_dir: Path) -> tuple[Any, list[tuple[Any, str]]]:
-    """(pair record, [(core Scene, split)]) of one pair bag (io.scenes.load_pair)."""
+SPLITS = ('random', 'blocked')
+BLOCKED_TEST_FRACTION = 0.3
+
+
+def blocked_split(t0_s: Sequence[float], horizon_s: float,
+                  test_fraction: float = BLOCKED_TEST_FRACTION) -> list[str | None]:
+    """The blocked split of a pair's scenes (issue 14): no test window overlaps a train window.
+
+    Scenes are 3-s windows whose starts are a few frames apart, so the paper's random split tests
+    interpolation between overlapping windows. Here the last `test_fraction` of the scenes (by
+    start time, at least one) are test; a train scene is one whose window [t0, t0 + horizon] ends
+    at or before the first test scene starts; the scenes in between are left out (None).
+    """
+    t = np.asarray(t0_s, dtype=np.float64)
+    n = len(t)
+    if n == 0:
+        return []
+    order = np.argsort(t, kind='stable')
+    n_test = max(1, int(round(test_fraction * n)))
+    test = set(order[n - n_test:].tolist())
+    t_first = float(t[order[n - n_test]])
+    out: list[str | None] = []
+    for i in range(n):
+        if i in test:
+            out.append('test')
+        elif t[i] + horizon_s <= t_first + 1e-6:
+            out.append('train')
+        else:
+            out.append(None)
+    return out
+
+
+def load_items(bag_dir: Path, split: str = 'random') -> tuple[Any, list[tuple[Any, str]]]:
+    """(pair record, [(core Scene, split)]) of one pair bag (io.scenes.load_pair).
+
+    split 'random': the split stored in pair.yaml (the paper's random 70/30 split, seeded at
+    conversion); 'blocked': `blocked_split` (scenes between train and test left out).
+    """
     from comm_planner.io.scenes import load_pair
+    if split not in SPLITS:
+        raise CalibrationError(f'unknown split {split!r}; choose one of {", ".join(SPLITS)}.')
     pair = load_pair(bag_dir)
     rec = pair.record
     if not rec.scenes:
         raise CalibrationError(f'{bag_dir}: the pair {rec.pair_id} has no scenes (its window is '
                                'shorter than one 3-s scene); convert a longer window or leave '
                                'the pair out.')
-    items = [(pair.scene(i), str(sc['split'])) for i, sc in enumerate(rec.scenes)]
-    return rec, items
+    scenes = [pair.scene(i) for i in range(len(rec.scenes))]
+    if split == 'random':
+        return rec, [(sc, str(r['split'])) for sc, r in zip(scenes, rec.scenes, strict=True)]
+    horizon = max(float(len(sc.ego_future) - 1) * DT_S if sc.ego_future is not None else 3.0
+                  for sc in scenes)
+    labels = blocked_split([sc.t0_s for sc in scenes], horizon)
+    return rec, [(sc, lab) for sc, lab in zip(scenes, labels, strict=True) if lab is not None]
 
 
 def core_config(settings: EvalSettings) -> Any:
@@ -184,7 +244,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
     """Calibrate and evaluate every requested model on one pair; a JSON-ready result."""
     t_all = time.perf_counter()
     bag_dir = Path(bag_dir)
-    rec, items = load_items(bag_dir)
+    rec, items = load_items(bag_dir, settings.split)
     core = core_config(settings)
     lc, fc = core.lattice, core.features
     scales = None
@@ -197,6 +257,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
         'format': RESULT_FORMAT, 'pair_id': rec.pair_id, 'kind': rec.kind, 'bag': str(bag_dir),
         'settings_digest': settings.digest, 'base_prior': base_prior,
         'n_scenes': len(prep.scenes), 'n_train': len(train), 'n_test': len(test),
+        'split': settings.split,
         'dropped': prep.dropped, 'scales': dict(zip(FEATURE_NAMES, prep.scales.tolist())),
         'timing': {'features_s_per_scene': float(np.mean(prep.feature_s_per_scene)),
                    'tensors_s_per_scene': float(np.mean(prep.tensor_s_per_scene))},

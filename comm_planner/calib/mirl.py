@@ -23,17 +23,28 @@ and its L2 penalty is anchored there, so its train log-likelihood can only be eq
 Optionally (`joint_iterations`) C-MIRL then fine-tunes all weights together, from that point.
 
 Start: MIRL starts at init_scale (0.1) times the start weights (core.game.default_weights or a
-weights file): a near-uniform, high-entropy choice model, from which the maximum-entropy fit climbs
-steadily (the unscaled defaults are so peaked that the first tens of Adam steps only undo them).
-The fixed weights stay fixed (collision -10 whatever the scale).
+weights file): a near-uniform, high-entropy choice model.
 
-Optimiser and stopping rule: Adam (lr 0.05, Huang et al.) on -J, with the L2 term written into J
-(for MIRL anchored at 0, so it equals Adam's weight_decay = 0.01); at most `iterations` steps;
-stop early when the relative change of J stays below `rel_tol` for `patience` steps in a row.
-The returned weights are the best iterate by J (never the last one by accident). No randomness is
-involved: the same data and settings give the same weights bit for bit (torch CPU, float64).
-The fixed weights (collision -10, caps on THWF and social impact) are applied by
-core.game.effective_weights; the stored weights are the effective ones.
+Optimiser and optimality test (issue 10): every stage minimises -J with L-BFGS-B (scipy's
+bounded limited-memory quasi-Newton method, float64, gradients by autograd through the batched
+game). The bounds of the model are exact: the collision weight is not a free variable (fixed at
+-10), the thwf_risk and social_impact weights of both agents are bounded above by -0.01 (the cap
+of core.game.effective_weights), theta_sc is free. The L2 term is written into J (MIRL anchored at
+0, C-MIRL at its start). A stage has CONVERGED when, at its result, both
+    ||projected gradient of J||_inf <= gtol      (components at an active bound count 0), and
+    |J_k - J_{k-1}| / max(|J_k|, 1)  <= rel_tol  (the last iteration's relative change);
+`iterations` is a safety cap only: a stage that stops for any other reason (the cap, a failed
+line search) is recorded with converged = False and its reason, and evaluate / report flag it.
+Every stage records iterations, function evaluations, seconds, the final gradient norm and
+relative change (StageLog). Adam (optimizer='adam', lr 0.05, Huang et al.; stop when the
+relative change stays below rel_tol for `patience` steps) is kept to measure the speed-up against
+the earlier code; its result is the best iterate by J.
+No randomness is involved: the same data and settings give the same weights bit for bit (torch
+CPU, float64). The stored weights are the effective ones.
+
+Batched scenes: the train scenes of a fit are stacked by lattice size (core.game.stack_tensors)
+and every evaluation of J is one call of `game.play` per lattice size (usually one), not one per
+scene; the numbers equal the per-scene ones (test_calib_batched.py, 1e-9).
 """
 from __future__ import annotations
 
@@ -49,7 +60,8 @@ import numpy as np
 import torch
 
 from comm_planner.core import game as G
-from comm_planner.core.features import FEATURE_NAMES, I_MD, SceneFeatures, compute_features
+from comm_planner.core.features import (
+    FEATURE_NAMES, I_COLLISION, I_MD, I_SOCIAL, I_THWF, SceneFeatures, compute_features)
 from comm_planner.core.scene import Scene
 from comm_planner.errors import CalibrationError
 
@@ -58,19 +70,24 @@ log = logging.getLogger(__name__)
 SC_MIRL = (1.0, 0.0, 0.0, 0.0)      # theta_sc of MIRL: self-interest only
 
 
+OPTIMIZERS = ('lbfgs', 'adam')
+
+
 @dataclass(frozen=True)
 class CalibConfig:
-    """Optimiser and stopping rule (module docstring)."""
+    """Optimiser and optimality test (module docstring)."""
 
-    iterations: int = 500        # MIRL: max Adam steps (paper: 500)
-    sc_iterations: int = 500     # C-MIRL theta_sc stage: max Adam steps
-    joint_iterations: int = 0    # C-MIRL: optional joint fine-tuning of all weights afterwards
-    lr: float = 0.05             # Adam learning rate (Huang et al.)
+    iterations: int = 500        # MIRL: iteration cap (a safety net; reaching it = not converged)
+    sc_iterations: int = 500     # C-MIRL theta_sc stage: iteration cap
+    joint_iterations: int = 0    # C-MIRL: optional joint stage of all weights (cap; 0 = off)
+    lr: float = 0.05             # Adam only: learning rate (Huang et al.)
     l2: float = 0.01             # L2 weight (Huang et al.), anchored at the stage's start
-    rel_tol: float = 1e-6        # stop when |dJ| / |J| < rel_tol ...
-    patience: int = 10           # ... this many steps in a row
+    rel_tol: float = 1e-9        # converged: last relative change of J <= rel_tol ...
+    patience: int = 10           # Adam only: ... for this many steps in a row
     min_train_scenes: int = 3    # fewer usable train scenes: CalibrationError
     init_scale: float = 0.1      # MIRL starts at init_scale * (start weights): near-uniform
+    optimizer: str = 'lbfgs'     # 'lbfgs' (L-BFGS-B, bounds exact) | 'adam'
+    gtol: float = 1e-6           # converged: ||projected gradient of J||_inf <= gtol (and rel_tol)
 
     def __post_init__(self) -> None:
         for name in ('iterations', 'sc_iterations', 'joint_iterations', 'patience',
@@ -78,12 +95,15 @@ class CalibConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise CalibrationError(f'{name} must be an integer >= 0, got {v!r}.')
-        for name in ('lr', 'l2', 'rel_tol', 'init_scale'):
+        for name in ('lr', 'l2', 'rel_tol', 'init_scale', 'gtol'):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise CalibrationError(f'{name} must be a finite number >= 0, got {v!r}.')
         if not self.lr > 0:
             raise CalibrationError('lr must be > 0.')
+        if self.optimizer not in OPTIMIZERS:
+            raise CalibrationError(f'optimizer must be one of {OPTIMIZERS}, got '
+                                   f'{self.optimizer!r}.')
 
 
 @dataclass
@@ -237,8 +257,54 @@ def scene_loglik(result: Any, s: CalibScene) -> tuple[torch.Tensor, torch.Tensor
 
 
 @dataclass
+class SceneBatch:
+    """Scenes stacked by lattice size for one batched call of game.play per size.
+
+    groups: (stacked SceneTensors, scene positions in the input order, human ego, human object).
+    """
+
+    groups: list[tuple[Any, torch.Tensor, torch.Tensor, torch.Tensor]]
+    n: int
+
+
+def scene_batch(scenes: Sequence[CalibScene], feature_variant: str = '') -> SceneBatch:
+    """Stack `scenes` (their tensors of `feature_variant`) by lattice size (core.game)."""
+    tens = [s.tensors_for(feature_variant) for s in scenes]
+    groups = []
+    for idx in G.group_by_shape(tens):
+        groups.append((G.stack_tensors([tens[i] for i in idx]), torch.tensor(idx),
+                       torch.tensor([scenes[i].human_ego for i in idx]),
+                       torch.tensor([scenes[i].human_obj for i in idx])))
+    return SceneBatch(groups, len(scenes))
+
+
+def batch_loglik(batch: SceneBatch, w: G.Weights, cfg: Any
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean (L_E, L_O) over the batch's scenes: one game.play per lattice size."""
+    le = lo = torch.zeros((), dtype=torch.float64)
+    for tens, _, he, ho in batch.groups:
+        r = G.play(tens, w, cfg)
+        k = torch.arange(len(he))
+        le = le + r.log_p_ego[k, he].sum()
+        lo = lo + r.log_p_obj_given_ego[k, he, ho].sum()
+    return le / batch.n, lo / batch.n
+
+
+def batch_utilities(batch: SceneBatch, w: G.Weights, cfg: Any
+                    ) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """Per group the utilities F (S_g, E, 4) at w (no gradient), and mean L_O over the batch."""
+    out, lo = [], torch.zeros((), dtype=torch.float64)
+    with torch.no_grad():
+        for tens, _, he, ho in batch.groups:
+            r = G.play(tens, w, cfg)
+            out.append(r.F.detach())
+            lo = lo + r.log_p_obj_given_ego[torch.arange(len(he)), he, ho].sum()
+    return out, lo / batch.n
+
+
+@dataclass
 class StageLog:
-    """Per-iteration record of one calibration stage."""
+    """Record of one calibration stage, with its optimality test (module docstring)."""
 
     stage: str
     objective: list[float] = field(default_factory=list)    # J per iteration (incl. start)
@@ -246,17 +312,27 @@ class StageLog:
     ll_obj: list[float] = field(default_factory=list)       # mean L_O per iteration
     best_iteration: int = 0
     iterations: int = 0
-    stopped: str = ''                                       # 'tolerance' | 'max_iterations'
+    stopped: str = ''            # 'converged' | 'max_iterations' | 'line_search' | 'tolerance'
     seconds: float = 0.0
     n_scenes: int = 0
+    optimizer: str = 'lbfgs'
+    evaluations: int = 0          # objective + gradient evaluations (batched game calls)
+    grad_norm: float = math.nan   # ||projected gradient of J||_inf at the result
+    rel_change: float = math.nan  # |J_k - J_{k-1}| / max(|J_k|, 1) of the last iteration
+    converged: bool = False       # grad_norm <= gtol and rel_change <= rel_tol
+    gtol: float = math.nan
+    rel_tol: float = math.nan
 
     def summary(self, every: int = 10) -> dict[str, Any]:
         """Compact mapping for the weights file: start/best/end and every `every`-th value."""
         idx = sorted(set(range(0, len(self.objective), max(1, every)))
                      | {len(self.objective) - 1, self.best_iteration})
         return {
-            'stage': self.stage, 'iterations': self.iterations, 'stopped': self.stopped,
-            'best_iteration': self.best_iteration, 'seconds': round(self.seconds, 3),
+            'stage': self.stage, 'optimizer': self.optimizer, 'iterations': self.iterations,
+            'evaluations': self.evaluations, 'stopped': self.stopped,
+            'converged': bool(self.converged), 'grad_norm': _r(self.grad_norm),
+            'rel_change': _r(self.rel_change), 'gtol': self.gtol, 'rel_tol': self.rel_tol,
+            'best_iteration': self.best_iteration, 'seconds': round(self.seconds, 4),
             'train_scenes': self.n_scenes,
             'll_start': _r(self.ll_ego[0] + self.ll_obj[0]),
             'll_best': _r(self.ll_ego[self.best_iteration] + self.ll_obj[self.best_iteration]),
@@ -279,15 +355,136 @@ def _check_finite(values: dict[str, torch.Tensor | None], what: str, stage: str,
                                    'the learning rate).')
 
 
+# ---- parameter vector <-> weights (the bounds of the model) -----------------------------------
+
+@dataclass(frozen=True)
+class ParamSpace:
+    """Free variables x of a stage and their exact bounds (module docstring).
+
+    names: which of theta_e / theta_o / theta_sc are free; the collision weights are not in x,
+    thwf_risk and social_impact (both agents) have upper bound RISK_WEIGHT_CAP.
+    """
+
+    names: tuple[str, ...]
+
+    def slots(self, name: str) -> list[int]:
+        if name == 'theta_sc':
+            return list(range(len(G.SC_NAMES)))
+        return [i for i in range(len(FEATURE_NAMES)) if i != I_COLLISION]
+
+    def upper(self) -> np.ndarray:
+        ub = []
+        for n in self.names:
+            for i in self.slots(n):
+                capped = n != 'theta_sc' and i in (I_THWF, I_SOCIAL)
+                ub.append(G.RISK_WEIGHT_CAP if capped else np.inf)
+        return np.asarray(ub, dtype=np.float64)
+
+    def pack(self, vals: dict[str, np.ndarray]) -> np.ndarray:
+        x = np.concatenate([np.asarray(vals[n], np.float64)[self.slots(n)] for n in self.names])
+        return np.minimum(x, self.upper())      # a start outside the bounds is projected
+
+    def unpack(self, x: torch.Tensor, fixed: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        """Full weight vectors from x (differentiable); non-free entries from `fixed`."""
+        out, k = {}, 0
+        for n in ('theta_e', 'theta_o', 'theta_sc'):
+            base = torch.tensor(np.asarray(fixed[n], np.float64), dtype=torch.float64)
+            if n in self.names:
+                sl = self.slots(n)
+                base = base.index_put((torch.tensor(sl),), x[k:k + len(sl)])
+                k += len(sl)
+            out[n] = base
+        return out
+
+
+def _lbfgs_stage(space: ParamSpace, start: dict[str, np.ndarray],
+                 loglik: Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, torch.Tensor]],
+                 anchor: dict[str, np.ndarray], ccfg: CalibConfig, max_iter: int, stage: str,
+                 n_scenes: int) -> tuple[dict[str, np.ndarray], StageLog]:
+    """Minimise -J by L-BFGS-B to the optimality test (module docstring).
+
+    loglik(weights) -> (mean L_E, mean L_O), differentiable in the full weight vectors.
+    Returns the weights at the result (full vectors, numpy) and the stage's record.
+    """
+    from scipy.optimize import minimize
+    rec = StageLog(stage=stage, n_scenes=n_scenes, optimizer='lbfgs', gtol=ccfg.gtol,
+                   rel_tol=ccfg.rel_tol)
+    x0 = space.pack(start)
+    ub = space.upper()
+    anc = torch.tensor(np.concatenate([np.asarray(anchor[n], np.float64)[space.slots(n)]
+                                       for n in space.names]))
+    evals: dict[bytes, tuple[float, float, float, np.ndarray]] = {}
+    t_start = time.perf_counter()
+
+    def fg(x: np.ndarray) -> tuple[float, np.ndarray]:
+        xt = torch.tensor(x, dtype=torch.float64, requires_grad=True)
+        le, lo = loglik(space.unpack(xt, start))
+        j = le + lo - 0.5 * ccfg.l2 * ((xt - anc) ** 2).sum()
+        jv = float(j.detach())
+        if not math.isfinite(jv):
+            raise CalibrationError(f'{stage}: the objective is {jv} at evaluation '
+                                   f'{rec.evaluations}; the game produced NaN/inf (check the '
+                                   "scenes' features and scales).")
+        (g,) = torch.autograd.grad(-j, xt)
+        _check_finite({'x': g}, 'gradient', stage, rec.iterations)
+        rec.evaluations += 1
+        gn = g.numpy().copy()
+        evals[x.tobytes()] = (jv, float(le.detach()), float(lo.detach()), gn)
+        return -jv, gn
+
+    def note(x: np.ndarray) -> None:
+        if x.tobytes() not in evals:       # not evaluated at exactly this point: evaluate
+            fg(x)
+        jv, le, lo, _ = evals[x.tobytes()]
+        rec.objective.append(jv)
+        rec.ll_ego.append(le)
+        rec.ll_obj.append(lo)
+
+    note(x0)
+    bounds = [(None, None if not np.isfinite(u) else float(u)) for u in ub]
+    res = minimize(fg, x0, jac=True, method='L-BFGS-B', bounds=bounds,
+                   callback=lambda xk: note(np.asarray(xk, dtype=np.float64)),
+                   options={'maxiter': max(1, max_iter), 'gtol': ccfg.gtol, 'ftol': 1e-15,
+                            'maxcor': 20, 'maxls': 40})
+    x = np.minimum(np.asarray(res.x, dtype=np.float64), ub)
+    if x.tobytes() not in evals:
+        fg(x)
+    jv, le, lo, g = evals[x.tobytes()]      # g = gradient of -J at x
+    if not rec.objective or rec.objective[-1] != jv:
+        rec.objective.append(jv)
+        rec.ll_ego.append(le)
+        rec.ll_obj.append(lo)
+    # projected gradient of -J: a component at its upper bound whose descent direction points
+    # outwards (g < 0: -J falls when x grows) is not a violation of optimality
+    pg = np.where((x >= ub) & (g < 0), 0.0, g)
+    rec.iterations = int(res.nit)
+    rec.grad_norm = float(np.max(np.abs(pg))) if pg.size else 0.0
+    o = rec.objective
+    rec.rel_change = abs(o[-1] - o[-2]) / max(abs(o[-1]), 1.0) if len(o) > 1 else 0.0
+    rec.converged = bool(rec.grad_norm <= ccfg.gtol and rec.rel_change <= ccfg.rel_tol)
+    rec.best_iteration = len(o) - 1
+    if rec.converged:
+        rec.stopped = 'converged'
+    elif res.nit >= max_iter:
+        rec.stopped = 'max_iterations'
+    else:
+        rec.stopped = 'line_search: ' + str(res.message)
+    rec.seconds = time.perf_counter() - t_start
+    w = space.unpack(torch.tensor(x), start)
+    return {k: v.detach().numpy().copy() for k, v in w.items()}, rec
+
+
 def _adam_loop(params: dict[str, torch.Tensor], closure: Callable[[], tuple[torch.Tensor, ...]],
                anchor: dict[str, torch.Tensor], ccfg: CalibConfig, iterations: int,
                stage: str, n_scenes: int) -> tuple[dict[str, torch.Tensor], StageLog]:
     """Adam on -J = -(mean L_E + mean L_O) + l2/2 ||theta - anchor||^2; keeps the best iterate.
 
-    closure() -> (mean L_E, mean L_O) as differentiable scalars of `params`.
+    closure() -> (mean L_E, mean L_O) as differentiable scalars of `params`. Converged when the
+    relative change stayed below rel_tol for `patience` steps (no gradient test: Adam's own).
     """
     opt = torch.optim.Adam(list(params.values()), lr=ccfg.lr)
-    rec = StageLog(stage=stage, n_scenes=n_scenes)
+    rec = StageLog(stage=stage, n_scenes=n_scenes, optimizer='adam', gtol=math.nan,
+                   rel_tol=ccfg.rel_tol)
     best = {k: v.detach().clone() for k, v in params.items()}
     best_j = -math.inf
     calm = 0
@@ -295,6 +492,7 @@ def _adam_loop(params: dict[str, torch.Tensor], closure: Callable[[], tuple[torc
     for it in range(iterations + 1):
         opt.zero_grad(set_to_none=True)
         ll_e, ll_o = closure()
+        rec.evaluations += 1
         pen = sum(((params[k] - anchor[k]) ** 2).sum() for k in params)
         j = ll_e + ll_o - 0.5 * ccfg.l2 * pen
         jv = float(j.detach())
@@ -308,17 +506,21 @@ def _adam_loop(params: dict[str, torch.Tensor], closure: Callable[[], tuple[torc
         if jv > best_j:
             best_j, rec.best_iteration = jv, it
             best = {k: v.detach().clone() for k, v in params.items()}
+        (-j).backward()
+        _check_finite({k: v.grad for k, v in params.items()}, 'gradient', stage, it)
+        rec.grad_norm = float(max(float(v.grad.abs().max()) for v in params.values()
+                                  if v.grad is not None))
         if it > 0:
             prev = rec.objective[-2]
+            rec.rel_change = abs(jv - prev) / max(abs(prev), 1.0)
             calm = calm + 1 if abs(jv - prev) <= ccfg.rel_tol * max(abs(prev), 1e-12) else 0
             if calm >= ccfg.patience:
                 rec.stopped = 'tolerance'
+                rec.converged = True
                 break
         if it == iterations:
             rec.stopped = 'max_iterations'
             break
-        (-j).backward()
-        _check_finite({k: v.grad for k, v in params.items()}, 'gradient', stage, it)
         opt.step()
         rec.iterations = it + 1
     rec.seconds = time.perf_counter() - t_start
@@ -343,30 +545,45 @@ class FitResult:
     train_ll: float                 # mean L_E + L_O over the train scenes at the result
     start_ll: float                 # the same at the stage's start
 
+    @property
+    def converged(self) -> bool:
+        """Every stage of the fit met its optimality test."""
+        return all(lg.converged for lg in self.logs)
+
 
 def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg: CalibConfig,
              feature_variant: str = '') -> FitResult:
     """MIRL: fit theta_E, theta_O with theta_sc = [1, 0, 0, 0] (module docstring)."""
     _usable_train(train, ccfg, 'MIRL')
     cfg_m = mirl_game_config(cfg)
-    w = make_weights(np.asarray(init[0], float) * ccfg.init_scale,
-                     np.asarray(init[1], float) * ccfg.init_scale, SC_MIRL, requires_grad=True)
-    w.theta_sc.requires_grad_(False)
-    params = {'theta_e': w.theta_e, 'theta_o': w.theta_o}
-    anchor = {k: torch.zeros_like(v) for k, v in params.items()}
-    tens = [s.tensors_for(feature_variant) for s in train]
+    batch = scene_batch(train, feature_variant)
+    te0 = np.asarray(init[0], float) * ccfg.init_scale
+    to0 = np.asarray(init[1], float) * ccfg.init_scale
+    sc = np.asarray(SC_MIRL, dtype=np.float64)
+    if ccfg.optimizer == 'lbfgs':
+        space = ParamSpace(('theta_e', 'theta_o'))
+        start = {'theta_e': te0, 'theta_o': to0, 'theta_sc': sc}
 
-    def closure() -> tuple[torch.Tensor, torch.Tensor]:
-        wt = G.Weights(theta_e=params['theta_e'], theta_o=params['theta_o'],
-                       theta_sc=w.theta_sc)
-        le = lo = torch.zeros((), dtype=torch.float64)
-        for s, t in zip(train, tens, strict=True):
-            a, b = scene_loglik(G.play(t, wt, cfg_m), s)
-            le, lo = le + a, lo + b
-        return le / len(train), lo / len(train)
+        def loglik(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+            return batch_loglik(batch, G.Weights(**wd), cfg_m)
+        zero = {'theta_e': np.zeros(9), 'theta_o': np.zeros(9), 'theta_sc': sc}
+        wd, rec = _lbfgs_stage(space, start, loglik, zero, ccfg, ccfg.iterations, 'mirl',
+                               len(train))
+        wb = G.Weights(theta_e=torch.tensor(wd['theta_e']), theta_o=torch.tensor(wd['theta_o']),
+                       theta_sc=torch.tensor(sc))
+    else:
+        w = make_weights(te0, to0, SC_MIRL, requires_grad=True)
+        w.theta_sc.requires_grad_(False)
+        params = {'theta_e': w.theta_e, 'theta_o': w.theta_o}
+        anchor = {k: torch.zeros_like(v) for k, v in params.items()}
 
-    best, rec = _adam_loop(params, closure, anchor, ccfg, ccfg.iterations, 'mirl', len(train))
-    wb = G.Weights(theta_e=best['theta_e'], theta_o=best['theta_o'], theta_sc=w.theta_sc)
+        def closure() -> tuple[torch.Tensor, torch.Tensor]:
+            return batch_loglik(batch, G.Weights(theta_e=params['theta_e'],
+                                                 theta_o=params['theta_o'],
+                                                 theta_sc=w.theta_sc), cfg_m)
+        best, rec = _adam_loop(params, closure, anchor, ccfg, ccfg.iterations, 'mirl',
+                               len(train))
+        wb = G.Weights(theta_e=best['theta_e'], theta_o=best['theta_o'], theta_sc=w.theta_sc)
     te, to, tsc = weights_numpy(wb)
     i = rec.best_iteration
     return FitResult(te, to, tsc, [rec], rec.ll_ego[i] + rec.ll_obj[i],
@@ -384,56 +601,65 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
     """C-MIRL: fit theta_sc from [1, 0, 0, 0] with MIRL's theta_E, theta_O (then optionally all).
 
     With theta_E, theta_O fixed, the utilities F (nE, 4) of each scene do not depend on theta_sc:
-    they are computed once by game.play and the theta_sc stage differentiates only the level-2
-    choice (eq:probs-e, ego_log_probs). L_O does not depend on theta_sc either.
+    they are computed once by game.play (batched) and the theta_sc stage differentiates only the
+    level-2 choice (eq:probs-e, ego_log_probs). L_O does not depend on theta_sc either.
     """
     _usable_train(train, ccfg, 'C-MIRL')
-    tens = [s.tensors_for(feature_variant) for s in train]
+    batch = scene_batch(train, feature_variant)
     w_fixed = make_weights(mirl.theta_e, mirl.theta_o, SC_MIRL)
-    with torch.no_grad():
-        results = [G.play(t, w_fixed, cfg) for t in tens]
-    utilities = torch.stack([r.F.detach() for r in results])                 # (S, nE, 4)
-    ll_o_fixed = torch.stack([obj_log_probs(r)[s.human_ego, s.human_obj]
-                              for r, s in zip(results, train, strict=True)]).mean()
-    h_e = torch.tensor([s.human_ego for s in train])
-    rows = torch.arange(len(train))
-    bad = ~torch.isfinite(utilities).reshape(len(train), -1).all(1)
-    if bool(bad.any()):
-        k = int(torch.nonzero(bad)[0])
-        raise CalibrationError(f'C-MIRL: non-finite utilities F in train scene '
-                               f'{train[k].pair_id}:{train[k].index}; check its features.')
-    theta_sc = torch.tensor(SC_MIRL, dtype=torch.float64, requires_grad=True)
-    params = {'theta_sc': theta_sc}
-    anchor = {'theta_sc': torch.tensor(SC_MIRL, dtype=torch.float64)}
+    utilities, ll_o_fixed = batch_utilities(batch, w_fixed, cfg)
+    for (_, idx, _, _), u in zip(batch.groups, utilities, strict=True):
+        bad = ~torch.isfinite(u).reshape(len(idx), -1).all(1)
+        if bool(bad.any()):
+            k = int(idx[int(torch.nonzero(bad)[0])])
+            raise CalibrationError(f'C-MIRL: non-finite utilities F in train scene '
+                                   f'{train[k].pair_id}:{train[k].index}; check its features.')
+    sc0 = np.asarray(SC_MIRL, dtype=np.float64)
 
-    def closure() -> tuple[torch.Tensor, torch.Tensor]:
-        le = G.ego_log_probs(utilities, params['theta_sc'])[rows, h_e].mean()
-        return le, ll_o_fixed
+    def ll_sc(theta_sc: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        le = torch.zeros((), dtype=torch.float64)
+        for (_, _, he, _), u in zip(batch.groups, utilities, strict=True):
+            le = le + G.ego_log_probs(u, theta_sc)[torch.arange(len(he)), he].sum()
+        return le / batch.n, ll_o_fixed
 
-    best, rec = _adam_loop(params, closure, anchor, ccfg, ccfg.sc_iterations, 'cmirl_sc',
-                           len(train))
+    if ccfg.optimizer == 'lbfgs':
+        start = {'theta_e': np.asarray(mirl.theta_e), 'theta_o': np.asarray(mirl.theta_o),
+                 'theta_sc': sc0}
+        wd, rec = _lbfgs_stage(ParamSpace(('theta_sc',)), start,
+                               lambda wd: ll_sc(wd['theta_sc']), {'theta_sc': sc0}, ccfg,
+                               ccfg.sc_iterations, 'cmirl_sc', len(train))
+        tsc = wd['theta_sc']
+    else:
+        theta_sc = torch.tensor(SC_MIRL, dtype=torch.float64, requires_grad=True)
+        params = {'theta_sc': theta_sc}
+        anchor = {'theta_sc': torch.tensor(SC_MIRL, dtype=torch.float64)}
+        best, rec = _adam_loop(params, lambda: ll_sc(params['theta_sc']), anchor, ccfg,
+                               ccfg.sc_iterations, 'cmirl_sc', len(train))
+        tsc = best['theta_sc'].numpy().copy()
     logs = [rec]
-    te, to, tsc = mirl.theta_e, mirl.theta_o, best['theta_sc'].numpy().copy()
+    te, to = mirl.theta_e, mirl.theta_o
     start_ll = rec.ll_ego[0] + rec.ll_obj[0]
     end_ll = rec.ll_ego[rec.best_iteration] + rec.ll_obj[rec.best_iteration]
     if check_nesting:
         check_nests(start_ll, mirl.train_ll, end_ll, 'theta_sc stage')
     if ccfg.joint_iterations > 0:
-        w = make_weights(te, to, tsc, requires_grad=True)
-        params_j = {'theta_e': w.theta_e, 'theta_o': w.theta_o, 'theta_sc': w.theta_sc}
-        anchor_j = {k: v.detach().clone() for k, v in params_j.items()}
-
-        def closure_j() -> tuple[torch.Tensor, torch.Tensor]:
-            wt = G.Weights(**params_j)
-            le = lo = torch.zeros((), dtype=torch.float64)
-            for s, t in zip(train, tens, strict=True):
-                a, b = scene_loglik(G.play(t, wt, cfg), s)
-                le, lo = le + a, lo + b
-            return le / len(train), lo / len(train)
-        ccfg_j = dataclasses.replace(ccfg, iterations=ccfg.joint_iterations)
-        best_j, rec_j = _adam_loop(params_j, closure_j, anchor_j, ccfg_j, ccfg.joint_iterations,
-                                   'cmirl_joint', len(train))
-        te, to, tsc = weights_numpy(G.Weights(**best_j))
+        def ll_joint(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+            return batch_loglik(batch, G.Weights(**wd), cfg)
+        start_j = {'theta_e': np.asarray(te), 'theta_o': np.asarray(to),
+                   'theta_sc': np.asarray(tsc)}
+        if ccfg.optimizer == 'lbfgs':
+            wj, rec_j = _lbfgs_stage(ParamSpace(('theta_e', 'theta_o', 'theta_sc')), start_j,
+                                     ll_joint, start_j, ccfg, ccfg.joint_iterations,
+                                     'cmirl_joint', len(train))
+            te, to, tsc = weights_numpy(G.Weights(**{k: torch.tensor(v)
+                                                     for k, v in wj.items()}))
+        else:
+            w = make_weights(te, to, tsc, requires_grad=True)
+            params_j = {'theta_e': w.theta_e, 'theta_o': w.theta_o, 'theta_sc': w.theta_sc}
+            anchor_j = {k: v.detach().clone() for k, v in params_j.items()}
+            best_j, rec_j = _adam_loop(params_j, lambda: ll_joint(params_j), anchor_j, ccfg,
+                                       ccfg.joint_iterations, 'cmirl_joint', len(train))
+            te, to, tsc = weights_numpy(G.Weights(**best_j))
         logs.append(rec_j)
         joint_end = rec_j.ll_ego[rec_j.best_iteration] + rec_j.ll_obj[rec_j.best_iteration]
         if check_nesting:
@@ -459,10 +685,6 @@ def check_nests(start_ll: float, mirl_ll: float, end_ll: float, what: str,
 def train_loglik(scenes: Sequence[CalibScene], w: tuple[Any, Any, Any], cfg: Any,
                  feature_variant: str = '') -> tuple[float, float]:
     """Mean (L_E, L_O) of `scenes` at weights w (no gradients)."""
-    wt = make_weights(*w)
-    le = lo = 0.0
     with torch.no_grad():
-        for s in scenes:
-            a, b = scene_loglik(G.play(s.tensors_for(feature_variant), wt, cfg), s)
-            le, lo = le + float(a), lo + float(b)
-    return le / len(scenes), lo / len(scenes)
+        le, lo = batch_loglik(scene_batch(scenes, feature_variant), make_weights(*w), cfg)
+    return float(le), float(lo)

@@ -237,8 +237,11 @@ _NOT_THWF[I_THWF] = 0.0
 def effective_weights(w: Weights) -> tuple[torch.Tensor, torch.Tensor]:
     """(theta_E, theta_O) as the game uses them (3-1-L_0), for both agents: the collision weight
     fixed at -10, the thwf_risk and social_impact weights capped at <= -0.01 (no gradient flows
-    through a fixed or an active cap)."""
-    both = torch.minimum(torch.stack((w.theta_e, w.theta_o)), _CAP)
+    through a fixed weight or one above its cap; at the cap it does)."""
+    both = torch.stack((w.theta_e, w.theta_o))
+    # where, not minimum: at the cap itself the gradient flows in full (a bounded optimiser puts
+    # an active weight exactly on its bound and needs the gradient there)
+    both = torch.where(both > _CAP, _CAP, both)
     both = torch.where(_IS_COLLISION, torch.tensor(COLLISION_WEIGHT, dtype=DTYPE), both)
     return both[0], both[1]
 
@@ -260,15 +263,15 @@ class SceneTensors:
     next_md: torch.Tensor       # (E, O) next_md / scale[md]
     c_ex: torch.Tensor          # (E, O) C_EX = C_CF + C_LC
     c_li: torch.Tensor          # (E, O) C_LI = C_IF (C_CF - C_LC)
-    inv_scale_thwf: float       # 1 / scale[thwf_risk], normalises the virtual front risk
+    inv_scale_thwf: Any         # 1 / scale[thwf_risk] (float; (S, 1, 1, 1) tensor when batched)
 
     @property
     def n_ego(self) -> int:
-        return int(self.f_e.shape[0])
+        return int(self.f_e.shape[-3])
 
     @property
     def n_obj(self) -> int:
-        return int(self.f_e.shape[1])
+        return int(self.f_e.shape[-2])
 
 
 def scales_vector(scales: Any) -> np.ndarray:
@@ -369,19 +372,43 @@ class GameResult:
     log_p0_thwf: torch.Tensor         # (Q,)
 
 
+class _VirtualFront(torch.autograd.Function):
+    """sum_t exp(a_t + p d_t) for p (..., E, M, O), a = -THW_O, d = -(THW'_O - THW_O) (..., E, O, T).
+
+    The largest tensor of the game is exp(.) over (E, M, O, T); autograd would keep it and pass
+    over it three more times in the backward. Here the forward also gives the derivative
+    d/dp = sum_t d_t exp(a_t + p d_t) (one batched matrix-vector product, only when a gradient is
+    needed); the backward is then a product of (E, M, O) tensors. (test_game_batched.py checks it with gradcheck.)
+    """
+
+    @staticmethod
+    def forward(ctx: Any, p: torch.Tensor, a: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+        pt = p.transpose(-1, -2).unsqueeze(-1)                              # (..., E, O, M, 1)
+        e = torch.addcmul(a.unsqueeze(-2), pt, d.unsqueeze(-2)).exp_()      # (..., E, O, M, T)
+        if ctx.needs_input_grad[0]:
+            dv = (e @ d.unsqueeze(-1)).squeeze(-1)                          # (..., E, O, M)
+            ctx.save_for_backward(dv.transpose(-1, -2))
+        return e.sum(-1).transpose(-1, -2)                                  # (..., E, M, O)
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, None, None]:
+        (dv,) = ctx.saved_tensors
+        return grad * dv, None, None
+
+
 def _inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: torch.Tensor,
                 mode: str) -> torch.Tensor:
     """I_m(zeta_E) (E, M): the listening-channel information of eq:sc info-inqui and variants."""
     if mode == 'mi':
         # sum_q P0(q) KL(P_L1(. | e, m, q) || sum_q' P0(q') P_L1(. | e, m, q'))
-        kls = info.kl(log_p_l1, log_p_obj_md.unsqueeze(2), dim=-1)          # (E, M, Q)
+        kls = info.kl(log_p_l1, log_p_obj_md.unsqueeze(-2), dim=-1)         # (E, M, Q)
         return kls @ p0_thwf
     if mode == 'minkl':
         # worst case over adjacent bins (ref. yu2023): min_q KL(P_q || P_{q+1})
-        kls = info.kl(log_p_l1[:, :, :-1], log_p_l1[:, :, 1:], dim=-1)     # (E, M, Q-1)
+        kls = info.kl(log_p_l1[..., :-1, :], log_p_l1[..., 1:, :], dim=-1)   # (E, M, Q-1)
         return kls.min(dim=-1).values
     # 'maxkl': max over ordered pairs q != q' of KL(P_q || P_q')
-    kls = info.kl(log_p_l1.unsqueeze(3), log_p_l1.unsqueeze(2), dim=-1)    # (E, M, Q, Q)
+    kls = info.kl(log_p_l1.unsqueeze(-2), log_p_l1.unsqueeze(-3), dim=-1)  # (E, M, Q, Q)
     q = kls.shape[-1]
     off = ~torch.eye(q, dtype=torch.bool)
     return kls[..., off].max(dim=-1).values
@@ -398,7 +425,11 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     """Play the level-2 communicative game of one scene for weights `w` (paper 3-1 .. 3-4).
 
     Fully vectorised, differentiable w.r.t. the weights (call under torch.inference_mode() when
-    no gradient is needed). Steps (numbers as in docs/core.md):
+    no gradient is needed). `t` is one scene (shapes as in the module doc) or a batch of scenes
+    of one lattice size made by `stack_tensors` (a leading scene axis S on every tensor and on
+    every field of the result): the equations are written once, over the trailing axes, so the
+    batched calibration and the single-scene planner compute the same numbers. Steps (numbers as
+    in docs/core.md):
       1 level-0 decoder and the object's posterior over theta_md            eq:probs, sec 3-1
       2 ego's next-horizon lane-change probability (Gaussian approx.)       sec 3-2
       3 virtual front-risk feature of the object                             sec 3-2
@@ -412,73 +443,103 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     th_e, th_o = effective_weights(w)
 
     # 1. level-0: R0[m, e] = theta_E (md slot -> theta_md[m]) . F_E0[e]; mu(m | e) by Bayes.
-    f_e0_md = t.f_e0[:, I_MD]
-    base0 = t.f_e0 @ (th_e * _NOT_MD)                              # (E,)
-    r0 = base0 + md[:, None] * f_e0_md                                         # (M, E)
-    log_p_l0 = torch.log_softmax(r0, dim=1)
-    log_mu = info.log_normalize(log_p_l0.T + c['log_p0_md'], dim=1)            # (E, M)
+    f_e0_md = t.f_e0[..., I_MD].unsqueeze(-2)                                  # (..., 1, E)
+    base0 = (t.f_e0 @ (th_e * _NOT_MD)).unsqueeze(-2)                          # (..., 1, E)
+    r0 = base0 + md[:, None] * f_e0_md                                         # (..., M, E)
+    log_p_l0 = torch.log_softmax(r0, dim=-1)
+    log_mu = info.log_normalize(log_p_l0.transpose(-1, -2) + c['log_p0_md'], dim=-1)  # (E, M)
     mu = torch.exp(log_mu)
 
     # 2. p(LC) = Phi(diff / sigma), diff = th_thwf df + th_thwb rear + theta_md[m] md_next.
-    diff = (th_e[I_THWF] * t.next_front + th_e[I_THWB] * t.next_rear).unsqueeze(1) \
-        + md[:, None] * t.next_md.unsqueeze(1)                                  # (E, M, O)
+    diff = (th_e[I_THWF] * t.next_front + th_e[I_THWB] * t.next_rear).unsqueeze(-2) \
+        + md[:, None] * t.next_md.unsqueeze(-2)                                 # (E, M, O)
     p_lc = torch.special.ndtr(diff / cfg.sigma_next)
 
     # 3. vf = sum_t exp(-((1 - p_lc) THW_O + p_lc THW'_O)) / scale_thwf.
-    expo = torch.addcmul(t.neg_thw_lead.unsqueeze(1), p_lc.unsqueeze(-1),
-                         t.neg_thw_delta.unsqueeze(1))                          # (E, M, O, T)
-    # in place: the largest tensor of the game (E*M*O*T); autograd-safe (addcmul's backward
-    # does not need its output, exp_'s backward uses its result)
-    vf = torch.exp_(expo).sum(-1) * t.inv_scale_thwf                            # (E, M, O)
+    vf = _VirtualFront.apply(p_lc, t.neg_thw_lead, t.neg_thw_delta) * t.inv_scale_thwf
 
     # 4. level-1: R_O = theta_O (thwf slot -> theta_thwf[q]) . F_O with the virtual thwf feature.
-    base_o = t.f_o @ (th_o * _NOT_THWF)                 # (E, O)
-    r_o = base_o[:, None, None, :] + thwf[:, None] * vf.unsqueeze(2)            # (E, M, Q, O)
+    base_o = t.f_o @ (th_o * _NOT_THWF)                                         # (E, O)
+    r_o = base_o.unsqueeze(-2).unsqueeze(-2) + thwf[:, None] * vf.unsqueeze(-2)  # (E, M, Q, O)
     log_p_l1 = torch.log_softmax(r_o, dim=-1)
     p_l1 = torch.exp(log_p_l1)
-    log_p_obj_md = torch.logsumexp(log_p_l1 + c['log_p0_thwf'][:, None], dim=2)  # (E, M, O)
+    log_p_obj_md = torch.logsumexp(log_p_l1 + c['log_p0_thwf'][:, None], dim=-2)  # (E, M, O)
     p_obj_md = torch.exp(log_p_obj_md)
-    p_obj = (mu.unsqueeze(-1) * p_obj_md).sum(1)                                # (E, O)
-    log_p_obj = torch.logsumexp(log_mu.unsqueeze(-1) + log_p_obj_md, dim=1)     # (E, O)
+    p_obj = (mu.unsqueeze(-1) * p_obj_md).sum(-2)                               # (E, O)
+    log_p_obj = torch.logsumexp(log_mu.unsqueeze(-1) + log_p_obj_md, dim=-2)    # (E, O)
 
     # 5. level-2 utilities, expected over mu(theta_md | zeta_E) (eq:thetaF).
-    e_f_e = (p_obj.unsqueeze(-1) * t.f_e).sum(1)                                # (E, 9)
+    e_f_e = (p_obj.unsqueeze(-1) * t.f_e).sum(-2)                               # (E, 9)
     functional = e_f_e * th_e
     cols = []
     # R_SI = sum_m mu sum_q P0 sum_o P_L1 theta_E . F_E = sum_o P(o | e) theta_E . F_E
     cols.append(functional.sum(-1) if cfg.use_si else None)
     # R_pride = e^{E[C_EX]} (1 - e^{-KL(mu || P0)})  (eq:sc pride)
-    kl_md = info.kl(log_mu, c['log_p0_md'], dim=1)                              # (E,)
+    kl_md = info.kl(log_mu, c['log_p0_md'], dim=-1)                             # (E,)
     one = torch.ones((), dtype=DTYPE)
-    a_ex = torch.exp((p_obj * t.c_ex).sum(1)) if cfg.expression_affordance else one
+    a_ex = torch.exp((p_obj * t.c_ex).sum(-1)) if cfg.expression_affordance else one
     cols.append(a_ex * -torch.expm1(-kl_md) if cfg.use_pride else None)
     # R_inquiry = e^{E[C_LI]} sum_m mu I_m  (eq:sc inqui, eq:sc info-inqui)
-    a_li = torch.exp((p_obj * t.c_li).sum(1)) if cfg.listening_affordance else one
+    a_li = torch.exp((p_obj * t.c_li).sum(-1)) if cfg.listening_affordance else one
     if cfg.use_inquiry:
         inq_md = _inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode)
-        cols.append(a_li * (mu * inq_md).sum(1))
+        cols.append(a_li * (mu * inq_md).sum(-1))
     else:
         inq_md = torch.zeros_like(mu)
         cols.append(None)
     # R_benef = sum_m mu sum_q P0 sum_o P_L1 R_O  (altruism: the object's functional reward)
     if cfg.use_benef:
         r_benef_md = ((p_l1 * r_o).sum(-1) @ c['p0_thwf'])                      # (E, M)
-        cols.append((mu * r_benef_md).sum(1))
+        cols.append((mu * r_benef_md).sum(-1))
     else:
         cols.append(None)
-    zero = torch.zeros(t.n_ego, dtype=DTYPE)
-    big_f = torch.stack([zero if x is None else x for x in cols], dim=1)       # (E, 4)
+    zero = torch.zeros(kl_md.shape, dtype=DTYPE)
+    big_f = torch.stack([zero if x is None else x for x in cols], dim=-1)      # (E, 4)
 
     # 6. P(zeta_E | x0) ∝ exp(theta_sc . F)  (eq:probs-e)
     log_p_ego = ego_log_probs(big_f, w.theta_sc)
 
-    n_e = t.n_ego
     return GameResult(
         log_p_l0=log_p_l0, log_mu_md=log_mu, p_lc=p_lc, vf=vf, log_p_l1=log_p_l1,
         log_p_obj_given_ego_md=log_p_obj_md, log_p_obj_given_ego=log_p_obj, F=big_f,
         log_p_ego=log_p_ego, functional=functional, kl_md=kl_md, inquiry_md=inq_md,
-        affordance_ex=a_ex.expand(n_e), affordance_li=a_li.expand(n_e),
+        affordance_ex=a_ex.expand(kl_md.shape), affordance_li=a_li.expand(kl_md.shape),
         log_p0_md=c['log_p0_md'], log_p0_thwf=c['log_p0_thwf'])
+
+
+def stack_tensors(scenes: Sequence[SceneTensors]) -> SceneTensors:
+    """A batch of scenes of one lattice size (E, O, T): every tensor gets a leading scene axis.
+
+    `play` on the batch gives, scene by scene, the numbers `play` gives on each scene (the
+    equations act on the trailing axes). inv_scale_thwf becomes an (S, 1, 1, 1) tensor.
+    Raises SceneError when the scenes' lattice sizes differ (group them with `group_by_shape`).
+    """
+    if not scenes:
+        raise SceneError('stack_tensors: no scenes to stack.')
+    shapes = {_shape_key(s) for s in scenes}
+    if len(shapes) != 1:
+        raise SceneError(f'stack_tensors: scenes of different lattice sizes {sorted(shapes)}; '
+                         'group them by size first (game.group_by_shape).')
+    fields = ('f_e0', 'f_e', 'f_o', 'neg_thw_lead', 'neg_thw_delta', 'next_front',
+              'next_rear', 'next_md', 'c_ex', 'c_li')
+    with torch.inference_mode(False):
+        kw: dict[str, Any] = {k: torch.stack([getattr(s, k) for s in scenes]) for k in fields}
+        kw['inv_scale_thwf'] = torch.tensor([float(s.inv_scale_thwf) for s in scenes],
+                                            dtype=DTYPE).reshape(-1, 1, 1, 1)
+    return SceneTensors(**kw)
+
+
+def _shape_key(t: SceneTensors) -> tuple[int, int, int]:
+    return (int(t.neg_thw_lead.shape[-3]), int(t.neg_thw_lead.shape[-2]),
+            int(t.neg_thw_lead.shape[-1]))
+
+
+def group_by_shape(scenes: Sequence[SceneTensors]) -> list[list[int]]:
+    """Indices of `scenes` grouped by lattice size (E, O, T), in order of first appearance."""
+    groups: dict[tuple[int, int, int], list[int]] = {}
+    for i, s in enumerate(scenes):
+        groups.setdefault(_shape_key(s), []).append(i)
+    return list(groups.values())
 
 
 # --------------------------------------------------------------------------------------------
