@@ -46,6 +46,9 @@ def register(subparsers: Any) -> None:
                    help='weights file to start from (default: the core default weights)')
     p.add_argument('--description', default=None,
                    help="text for the weights file's description (default: generated)")
+    p.add_argument('--workers', type=int, default=1,
+                   help='processes for the per-pair feature computation (default 1)')
+    _engine(p)
     p.set_defaults(func=cmd_calibrate)
 
     p = subparsers.add_parser(
@@ -73,6 +76,10 @@ def register(subparsers: Any) -> None:
                    help="take each pair's MIRL weights from an earlier evaluate folder instead "
                         'of refitting (for extra C-MIRL variants on the same MIRL)')
     p.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
+    p.add_argument('--split', choices=('random', 'blocked'), default='random',
+                   help="random: the pair's stored split (the paper's, default); blocked: the "
+                        'last 30 %% of the scenes as test, no train window overlapping them')
+    _engine(p)
     _common(p)
     p.set_defaults(func=cmd_evaluate)
 
@@ -93,21 +100,40 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=cmd_report)
 
 
+def _engine(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                   help='run the pairs on the Dask cluster whose scheduler is at ADDRESS '
+                        '(e.g. tcp://10.0.0.5:8786; docs/calibration.md) instead of --workers')
+    g.add_argument('--local-cluster', type=int, default=0, metavar='N',
+                   help='start a Dask LocalCluster of N worker processes on 127.0.0.1 and run '
+                        'the pairs on it')
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument('--pairs', nargs='+', default=None, metavar='PAIR_ID',
                    help='only these pairs (ids or bag folder names)')
+    p.add_argument('--optimizer', choices=('lbfgs', 'adam'), default='lbfgs',
+                   help='lbfgs: L-BFGS-B to the optimality test (default); adam: the earlier '
+                        'Adam loop (for comparison)')
     p.add_argument('--iterations', type=int, default=500,
-                   help='MIRL: max Adam iterations (default 500, as the paper)')
+                   help='MIRL: iteration cap; a fit that reaches it is flagged not converged '
+                        '(default 500)')
     p.add_argument('--sc-iterations', type=int, default=500,
-                   help='C-MIRL theta_sc stage: max Adam iterations (default 500)')
+                   help='C-MIRL theta_sc stage: iteration cap (default 500)')
     p.add_argument('--joint-iterations', type=int, default=0,
-                   help='C-MIRL: then fine-tune all weights jointly (default 0: off)')
-    p.add_argument('--lr', type=float, default=0.05, help='Adam learning rate (default 0.05)')
-    p.add_argument('--l2', type=float, default=0.01, help='L2 weight (default 0.01)')
-    p.add_argument('--tol', type=float, default=1e-6,
-                   help='stop when the relative change of the objective stays below this '
+                   help='C-MIRL: then fit all weights jointly, at most this many iterations '
+                        '(default 0: off)')
+    p.add_argument('--gtol', type=float, default=1e-6,
+                   help='converged: projected gradient inf-norm of the objective <= GTOL '
                         '(default 1e-6) ...')
-    p.add_argument('--patience', type=int, default=10, help='... for this many iterations')
+    p.add_argument('--tol', type=float, default=1e-9,
+                   help='... and relative change of the objective in the last iteration <= TOL '
+                        '(default 1e-9)')
+    p.add_argument('--lr', type=float, default=0.05, help='Adam only: learning rate (0.05)')
+    p.add_argument('--l2', type=float, default=0.01, help='L2 weight (default 0.01)')
+    p.add_argument('--patience', type=int, default=10,
+                   help='Adam only: the relative change stays below TOL this many iterations')
     p.add_argument('--core-config', type=Path, default=None,
                    help='core YAML (lattice, features, game); default config/core.yaml')
 
@@ -116,7 +142,8 @@ def _calib_config(args: argparse.Namespace) -> Any:
     from comm_planner.calib.mirl import CalibConfig
     return CalibConfig(iterations=args.iterations, sc_iterations=args.sc_iterations,
                        joint_iterations=args.joint_iterations, lr=args.lr, l2=args.l2,
-                       rel_tol=args.tol, patience=args.patience)
+                       rel_tol=args.tol, patience=args.patience, optimizer=args.optimizer,
+                       gtol=args.gtol)
 
 
 def select_bags(path: Path, pairs: list[str] | None) -> list[Path]:
@@ -157,17 +184,23 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     bags = select_bags(args.bags, args.pairs)
     settings = E.EvalSettings(core_config=str(args.core_config or ''), calib=ccfg)
     core = E.core_config(settings)
-    items, split, kinds = [], {}, set()
+    items: list[Any] = []
+    scene_feats: list[Any] = []
+    split: dict[str, Any] = {}
+    kinds: set[str] = set()
     t0 = time.perf_counter()
-    for b in bags:
-        rec, its = E.load_items(b)
+    if args.workers < 1:
+        raise CalibrationError(f'--workers must be >= 1, got {args.workers}.')
+    log.info('%d pair(s): computing features once per scene', len(bags))
+    for rec, its, fx in E.bag_features(bags, settings, args.workers, args.scheduler,
+                                       args.local_cluster):
         items += its
+        scene_feats += fx
         kinds.add(rec.kind)
         split[rec.pair_id] = {'kind': rec.kind,
                               'train': [s.index for s, sp in its if sp == 'train'],
                               'test': [s.index for s, sp in its if sp == 'test']}
-    log.info('%d pair(s), %d scenes: computing features once per scene', len(bags), len(items))
-    prep = M.prepare(items, core.lattice, core.features)
+    prep = M.prepare(items, core.lattice, core.features, features=scene_feats)
     log.info('features: %.1f ms per scene; %d train, %d test scenes', 1e3 *
              float(np.mean(prep.feature_s_per_scene)), len(prep.train), len(prep.test))
     prior = args.prior or (default_prior(next(iter(kinds))) if len(kinds) == 1 else 'uniform')
@@ -178,13 +211,14 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     cfg = E._game_cfg(settings, prior, v.game)
     log.info('MIRL: up to %d iterations over %d train scenes', ccfg.iterations, len(prep.train))
     fit = M.fit_mirl(prep.train, init[:2], cfg, ccfg, v.features)
-    log.info('MIRL: train log-likelihood %.4f -> %.4f (%d iterations, %s)', fit.start_ll,
-             fit.train_ll, fit.logs[0].iterations, fit.logs[0].stopped)
+    _log_stage(fit.logs[0], fit.start_ll, fit.train_ll)
     logs = list(fit.logs)
     mirl_ll = fit.train_ll
     if v.stage == 'cmirl':
         fit = M.fit_cmirl(prep.train, fit, cfg, ccfg, v.features)
         logs += fit.logs
+        for lg in fit.logs:
+            _log_stage(lg, lg.ll_ego[0] + lg.ll_obj[0], lg.ll_ego[-1] + lg.ll_obj[-1])
         log.info('C-MIRL: train log-likelihood %.4f -> %.4f (MIRL %.4f): theta_sc %s',
                  fit.start_ll, fit.train_ll, mirl_ll, np.round(fit.theta_sc, 4).tolist())
     w = (fit.theta_e, fit.theta_o, fit.theta_sc)
@@ -217,6 +251,16 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _log_stage(lg: Any, ll0: float, ll1: float) -> None:
+    msg = (f'{lg.stage}: train log-likelihood {ll0:.4f} -> {ll1:.4f} ({lg.optimizer}, '
+           f'{lg.iterations} iterations, {lg.evaluations} evaluations, {lg.seconds:.1f} s, '
+           f'|grad| {lg.grad_norm:.1e}, rel. change {lg.rel_change:.1e}: {lg.stopped})')
+    if lg.converged:
+        log.info(msg)
+    else:
+        log.warning('NOT CONVERGED: %s', msg)
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from comm_planner.calib import evaluate as E
     from comm_planner.io.weights import load_weights
@@ -240,12 +284,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                               refit_mirl_per_prior=args.refit_priors, calib=_calib_config(args),
                               init=init, game=game, fixed=args.fixed,
                               core_config=str(args.core_config or ''),
-                              mirl_from=str(args.mirl_from or ''))
+                              mirl_from=str(args.mirl_from or ''), split=args.split)
     args.out.mkdir(parents=True, exist_ok=True)
     log.info('%d pair bag(s) -> %s (%d worker(s)); models %s; priors %s', len(bags), args.out,
              args.workers, ', '.join(settings.models), ', '.join(settings.priors))
     files = E.run_many(bags, args.out, settings, workers=args.workers,
-                       provenance={'command': _command_line()})
+                       provenance={'command': _command_line()}, scheduler=args.scheduler,
+                       local_cluster=args.local_cluster)
     bad = []
     import json
     for f in files:

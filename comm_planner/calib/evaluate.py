@@ -279,6 +279,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
             entry['train_ll'] = fit.train_ll
             entry['start_ll'] = fit.start_ll
             entry['log'] = [lg.summary(every=10) for lg in fit.logs]
+            entry['converged'] = fit.converged
         if extra:
             entry.update(extra)
         out['models'][key] = entry
@@ -333,15 +334,20 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
             fit = M.fit_cmirl(train, base, cfg_v, settings.calib, v.features)
             record(key, name, prior, (fit.theta_e, fit.theta_o, fit.theta_sc), cfg_v,
                    v.features, fit, {'mirl_train_ll': base.train_ll,
-                                     'nests': bool(fit.train_ll >= base.train_ll - 1e-9)})
+                                     'nests': bool(fit.train_ll >= base.train_ll - 1e-9),
+                                     'mirl_converged': base.converged,
+                                     'converged': fit.converged and base.converged})
     mk, ck = f'mirl@{base_prior}', f'cmirl@{base_prior}'
     if mk in out['models'] and ck in out['models']:
         out['case'] = case_data(prep, out['models'][mk], out['models'][ck], per_scene[mk],
                                 per_scene[ck], _game_cfg(settings, base_prior, {}))
     out['timing']['total_s'] = time.perf_counter() - t_all
-    ep = [lg['seconds'] / max(1, lg['iterations']) for m in out['models'].values()
+    ep = [lg['seconds'] / max(1, lg.get('evaluations', lg['iterations']))
+          for m in out['models'].values()
           for lg in m.get('log', []) if lg['stage'] == 'mirl' and lg['iterations']]
     out['timing']['mirl_epoch_s'] = float(np.median(ep)) if ep else None
+    out['not_converged'] = sorted(k for k, m in out['models'].items()
+                                  if not m.get('converged', True))
     return out
 
 
@@ -425,21 +431,37 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
-def _job(bag_dir: str, settings_json: dict[str, Any], out_file: str) -> dict[str, Any]:
+def _job(bag_dir: str, settings_json: dict[str, Any], out_file: str | None
+         ) -> dict[str, Any]:
+    """One pair: run_pair, its result file written atomically (out_file None: returned whole,
+    for the Dask engine, whose client writes it). A CommPlannerError becomes an error record."""
+    torch.set_num_threads(1)
     settings = EvalSettings.from_json(settings_json)
     try:
         res = run_pair(bag_dir, settings)
     except CommPlannerError as exc:
         res = {'format': RESULT_FORMAT, 'bag': bag_dir, 'pair_id': Path(bag_dir).name,
                'settings_digest': settings.digest, 'error': f'{type(exc).__name__}: {exc}'}
+    info = {'pair_id': res.get('pair_id'), 'kind': res.get('kind'), 'error': res.get('error'),
+            'seconds': res.get('timing', {}).get('total_s'), 'n_scenes': res.get('n_scenes'),
+            'not_converged': res.get('not_converged', [])}
+    if out_file is None:
+        return {**info, 'result': res}
     atomic_write_text(out_file, json.dumps(res, indent=1, default=_json_default))
-    return {'pair_id': res.get('pair_id'), 'kind': res.get('kind'), 'error': res.get('error'),
-            'seconds': res.get('timing', {}).get('total_s'), 'n_scenes': res.get('n_scenes')}
+    return info
 
 
 def run_many(bags: Sequence[Path], out_dir: Path, settings: EvalSettings, workers: int = 2,
-             provenance: dict[str, Any] | None = None) -> list[Path]:
-    """Calibrate/evaluate every pair bag into out_dir/pairs/<pair_id>.json (resumable)."""
+             provenance: dict[str, Any] | None = None, scheduler: str | None = None,
+             local_cluster: int = 0, retries: int = 2) -> list[Path]:
+    """Calibrate/evaluate every pair bag into out_dir/pairs/<pair_id>.json (resumable).
+
+    Engine: a local process pool of `workers` (default), or Dask distributed (docs/calibration.md)
+    on the cluster at `scheduler` (an address such as tcp://host:8786) or on a LocalCluster of
+    `local_cluster` worker processes started here (bound to 127.0.0.1). Both give the same result
+    files; a pair whose worker dies is rerun on another worker (Dask; `retries` more times for
+    errors raised in the task), and only that pair is redone.
+    """
     out_dir = Path(out_dir)
     pairs_dir = out_dir / 'pairs'
     pairs_dir.mkdir(parents=True, exist_ok=True)
@@ -474,6 +496,9 @@ def run_many(bags: Sequence[Path], out_dir: Path, settings: EvalSettings, worker
     t0 = time.perf_counter()
     sj = settings.to_json()
     done_n = 0
+    if scheduler or local_cluster:
+        _run_dask(todo, sj, t0, scheduler, local_cluster, retries)
+        return files
     if workers <= 1:
         _worker_init()
         results = (_job(b, sj, f) for b, f in todo)
@@ -489,6 +514,81 @@ def run_many(bags: Sequence[Path], out_dir: Path, settings: EvalSettings, worker
             done_n += 1
             _progress(fut.result(), done_n, len(todo), t0)
     return files
+
+
+def _features_job(bag_dir: str, settings_json: dict[str, Any]) -> tuple[Any, list[Any], Any]:
+    """(pair record, items, features) of one pair bag (calibrate's per-pair part)."""
+    torch.set_num_threads(1)
+    settings = EvalSettings.from_json(settings_json)
+    rec, items = load_items(Path(bag_dir), settings.split)
+    core = core_config(settings)
+    return rec, items, M.scene_features(items, core.lattice, core.features)
+
+
+def bag_features(bags: Sequence[Path], settings: EvalSettings, workers: int = 1,
+                 scheduler: str | None = None, local_cluster: int = 0
+                 ) -> list[tuple[Any, list[Any], Any]]:
+    """`_features_job` of every bag, in the order of `bags`: in this process (workers 1), a
+    process pool, or on Dask (run_many's engines). Used by `calibrate` (pooled fit)."""
+    sj = settings.to_json()
+    if scheduler or local_cluster:
+        client, cluster = dask_client(scheduler, local_cluster)
+        try:
+            futs = [client.submit(_features_job, str(b), sj, pure=False) for b in bags]
+            return list(client.gather(futs))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    if workers <= 1:
+        return [_features_job(str(b), sj) for b in bags]
+    ctx = mp.get_context('spawn')
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                initializer=_worker_init) as pool:
+        return list(pool.map(_features_job, [str(b) for b in bags], [sj] * len(bags)))
+
+
+def dask_client(scheduler: str | None, local_cluster: int) -> tuple[Any, Any]:
+    """(client, cluster or None): connect to `scheduler`, or start a LocalCluster of
+    `local_cluster` single-threaded worker processes bound to 127.0.0.1 (no dashboard)."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as exc:        # pragma: no cover - in requirements
+        raise CalibrationError('the Dask engine needs the distributed package (pip install '
+                               '"dask[distributed]"; scripts/setup.sh installs it).') from exc
+    if scheduler:
+        try:
+            return Client(scheduler, timeout='30s'), None
+        except OSError as exc:
+            raise CalibrationError(f'--scheduler {scheduler}: no Dask scheduler answers there '
+                                   f'({exc}); start one (dask scheduler) or use '
+                                   '--local-cluster N.') from exc
+    if local_cluster < 1:
+        raise CalibrationError(f'--local-cluster must be >= 1, got {local_cluster}.')
+    cluster = LocalCluster(n_workers=local_cluster, threads_per_worker=1, processes=True,
+                           host='127.0.0.1', dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def _run_dask(todo: Sequence[tuple[str, str]], sj: dict[str, Any], t0: float,
+              scheduler: str | None, local_cluster: int, retries: int) -> None:
+    """The Dask engine of run_many: one task per pair; the client writes each result file as
+    it arrives (so workers need to read the bags, not to write the results folder)."""
+    from distributed import as_completed
+    client, cluster = dask_client(scheduler, local_cluster)
+    try:
+        tag = hashlib.sha256(json.dumps(sj, sort_keys=True).encode()).hexdigest()[:8]
+        futs = {client.submit(_job, b, sj, None, key=f'comm-planner-{Path(b).name}-{tag}',
+                              pure=False, retries=retries): f for b, f in todo}
+        for done_n, fut in enumerate(as_completed(list(futs)), start=1):
+            r = fut.result()
+            res = r.pop('result')
+            atomic_write_text(futs[fut], json.dumps(res, indent=1, default=_json_default))
+            _progress(r, done_n, len(todo), t0)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
 
 
 def code_version() -> str:
@@ -507,6 +607,9 @@ def _progress(r: dict[str, Any], k: int, n: int, t0: float) -> None:
     eta = el / k * (n - k)
     if r.get('error'):
         log.warning('[%d/%d] %s: FAILED: %s', k, n, r['pair_id'], r['error'])
+    elif r.get('not_converged'):
+        log.warning('[%d/%d] %s: %.0f s; NOT CONVERGED: %s; elapsed %.0f s, ETA %.0f s', k, n,
+                    r['pair_id'], r['seconds'] or 0, ', '.join(r['not_converged']), el, eta)
     else:
         log.info('[%d/%d] %s (%s, %s scenes): %.0f s; elapsed %.0f s, ETA %.0f s', k, n,
                  r['pair_id'], r['kind'], r['n_scenes'], r['seconds'] or 0, el, eta)

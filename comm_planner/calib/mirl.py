@@ -170,28 +170,31 @@ class Prepared:
 
 
 def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: Any,
-            scales: np.ndarray | None = None) -> Prepared:
+            scales: np.ndarray | None = None,
+            features: Sequence[tuple[SceneFeatures, float] | None] | None = None) -> Prepared:
     """Compute features once per scene, the scales over the whole set, and tensors once.
 
     items: (scene, 'train' | 'test') pairs. scales: given (e.g. from a weights file, for
     evaluating a fixed model) or None = feature_scales over every scene of `items`.
     A scene whose human motion is not available (no ego_future / obj_future) is dropped and
-    reported in `dropped`.
+    reported in `dropped`. features: (SceneFeatures, seconds) per item computed elsewhere
+    (scene_features, e.g. on the workers of a cluster), or None = compute them here.
     """
     from comm_planner.core.features import feature_scales
     feats: list[tuple[Scene, str, SceneFeatures, int, int]] = []
     f_times: list[float] = []
     dropped: list[str] = []
-    for scene, split in items:
+    if features is None:
+        features = scene_features(items, lattice_cfg, feature_cfg)
+    for (scene, split), fx in zip(items, features, strict=True):
         if split not in ('train', 'test'):
             raise CalibrationError(f'{scene.pair_id}:{scene.index}: split must be train or '
                                    f'test, got {split!r}.')
-        if scene.ego_future is None or scene.obj_future is None:
+        if fx is None:
             dropped.append(f'{scene.pair_id}:{scene.index}: no logged human motion')
             continue
-        t = time.perf_counter()
-        f = compute_features(scene, lattice_cfg, feature_cfg)
-        f_times.append(time.perf_counter() - t)
+        f, sec = fx
+        f_times.append(sec)
         if f.human_ego is None or f.human_obj is None:
             dropped.append(f'{scene.pair_id}:{scene.index}: human not matched to the lattice')
             continue
@@ -224,6 +227,21 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
             ego_end_v=np.asarray(ego.vx_mps[:, -1], dtype=np.float64),
             obj_end_v=np.asarray(obj.vx_mps[:, -1], dtype=np.float64), _scales=scales))
     return Prepared(out, scales, f_times, t_times, dropped)
+
+
+def scene_features(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: Any
+                   ) -> list[tuple[SceneFeatures, float] | None]:
+    """(features, seconds) of every scene (None: no logged human motion), the part of `prepare`
+    that needs no other scene (so it can run per pair, on any worker)."""
+    out: list[tuple[SceneFeatures, float] | None] = []
+    for scene, _ in items:
+        if scene.ego_future is None or scene.obj_future is None:
+            out.append(None)
+            continue
+        t = time.perf_counter()
+        f = compute_features(scene, lattice_cfg, feature_cfg)
+        out.append((f, time.perf_counter() - t))
+    return out
 
 
 # ---- weights <-> tensors ---------------------------------------------------------------------

@@ -373,12 +373,13 @@ class GameResult:
 
 
 class _VirtualFront(torch.autograd.Function):
-    """sum_t exp(a_t + p d_t) for p (..., E, M, O), a = -THW_O, d = -(THW'_O - THW_O) (..., E, O, T).
+    """vf = sum_t exp(a_t + p d_t): p (E, M, O), a = -THW_O, d = -(THW'_O - THW_O) (E, O, T).
 
     The largest tensor of the game is exp(.) over (E, M, O, T); autograd would keep it and pass
     over it three more times in the backward. Here the forward also gives the derivative
-    d/dp = sum_t d_t exp(a_t + p d_t) (one batched matrix-vector product, only when a gradient is
-    needed); the backward is then a product of (E, M, O) tensors. (test_game_batched.py checks it with gradcheck.)
+    d/dp = sum_t d_t exp(a_t + p d_t) (one batched matrix-vector product, only when a gradient
+    is needed); the backward is then a product of (E, M, O) tensors (test_game_batched.py checks
+    it with gradcheck).
     """
 
     @staticmethod
