@@ -1,24 +1,32 @@
-"""Benchmark of the C-MIRL calibration (issue 5): prints its figures.
+"""Benchmark of the calibration (issues 5, 10): prints its figures.
 
-    .venv/bin/python bench/bench_epoch.py [--bag bags/S001] [--epochs 15] [--full 0]
+    .venv/bin/python bench/bench_epoch.py [--bag bags/S001] [--epochs 15] [--baseline REV]
 
-Measures, on one pair bag:
+Measures, on one pair bag, with torch on one thread (as each worker of evaluate):
   * feature precompute per scene (compute_features + to_tensors, once per scene);
-  * one C-MIRL epoch: forward (game.play with every utility on) + backward (autograd w.r.t.
-    theta_E, theta_O and theta_sc) over the pair's train scenes, features cached: median, p95;
-  * one MIRL epoch likewise (pride / inquiry / beneficence switched off, theta_sc fixed);
-  * the theta_sc stage of C-MIRL (500 Adam steps on cached utilities);
-  * optionally (--full N) a whole calibration of the pair: MIRL with N iterations + C-MIRL;
-  * peak resident memory of the process (psutil / resource).
-torch runs with one thread (as each worker of the evaluate pool). The 1-minute load average is
-printed: the machine is shared, so a loaded machine inflates every figure.
+  * one C-MIRL epoch: forward (game.play, every utility on) + backward (autograd w.r.t. theta_E,
+    theta_O and theta_sc) over the pair's train scenes in ONE batched call of the game, and the
+    same over a Python loop of single-scene calls (the planner's path): median, p95 (target
+    <= 40 ms, issue 10);
+  * one MIRL epoch likewise (pride / inquiry / beneficence off, theta_sc fixed);
+  * the pair calibrated to convergence: MIRL (L-BFGS-B to the optimality test) + C-MIRL's
+    theta_sc stage; iterations, evaluations, final gradient norm, seconds (target <= 5 s);
+  * with --baseline REV: the same bench of the code at git revision REV (exported with git
+    archive, run in a subprocess, its own --full 500 calibration, Adam) and the speed-ups;
+  * peak resident memory of the process.
+Wall times (perf_counter) and this process's CPU times (process_time) are both printed: the
+machine is shared, and a loaded machine inflates wall time; the 1-minute load average is
+printed at start and end.
 """
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import resource
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,31 +41,56 @@ from comm_planner.calib import mirl as M  # noqa: E402
 from comm_planner.core import game as G  # noqa: E402
 
 
-def _epoch(train: list[M.CalibScene], cfg: G.GameConfig, sc: tuple[float, ...],
-           grad_sc: bool) -> float:
+def _epoch(train: list[M.CalibScene], batch: M.SceneBatch | None, cfg: G.GameConfig,
+           sc: tuple[float, ...], grad_sc: bool) -> tuple[float, float]:
     w = G.default_weights()
     te = (w.theta_e * 0.1).clone().requires_grad_(True)
     to = (w.theta_o * 0.1).clone().requires_grad_(True)
     tsc = torch.tensor(sc, dtype=torch.float64, requires_grad=grad_sc)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     wt = G.Weights(te, to, tsc)
-    total = torch.zeros((), dtype=torch.float64)
-    for s in train:
-        a, b = M.scene_loglik(G.play(s.tensors, wt, cfg), s)
-        total = total + a + b
-    (-total / len(train)).backward()
-    return time.perf_counter() - t0
+    if batch is not None:
+        le, lo = M.batch_loglik(batch, wt, cfg)
+        total = le + lo
+    else:
+        total = torch.zeros((), dtype=torch.float64)
+        for s in train:
+            a, b = M.scene_loglik(G.play(s.tensors, wt, cfg), s)
+            total = total + a + b
+        total = total / len(train)
+    (-total).backward()
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
+def _stats(x: list[tuple[float, float]]) -> str:
+    a = np.asarray(x)
+    return (f'median {1e3 * np.median(a[:, 0]):.1f} ms (p95 {1e3 * np.percentile(a[:, 0], 95):.1f}'
+            f'), CPU {1e3 * np.median(a[:, 1]):.1f} ms')
+
+
+def baseline(rev: str, bag: Path, epochs: int) -> str:
+    """Output of bench/bench_epoch.py of revision `rev` (git archive, subprocess)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        arch = subprocess.run(['git', 'archive', rev], cwd=REPO, check=True,
+                              capture_output=True).stdout
+        subprocess.run(['tar', '-x', '-C', tmp], input=arch, check=True)
+        out = subprocess.run([sys.executable, str(Path(tmp) / 'bench' / 'bench_epoch.py'),
+                              '--bag', str(bag.resolve()), '--epochs', str(epochs),
+                              '--full', '500'], cwd=tmp, capture_output=True, text=True,
+                             env={**os.environ, 'PYTHONPATH': tmp})
+        if out.returncode:
+            raise SystemExit(f'baseline {rev} failed:\n{out.stderr}')
+        return out.stdout
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--bag', type=Path, default=REPO / 'bags' / 'S001')
     ap.add_argument('--epochs', type=int, default=15)
-    ap.add_argument('--full', type=int, default=0,
-                    help='also time a whole calibration with this many MIRL iterations')
+    ap.add_argument('--baseline', default=None, metavar='REV',
+                    help='also run the bench of git revision REV and print the speed-ups')
     args = ap.parse_args()
     torch.set_num_threads(1)
-    torch.optim.Adam([torch.zeros(1, requires_grad=True)])   # one-time import of torch.optim
     print(f'load average (1 min) at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs')
     rec, items = E.load_items(args.bag)
     settings = E.EvalSettings()
@@ -67,41 +100,59 @@ def main() -> int:
     t_prep = time.perf_counter() - t0
     f = np.asarray(prep.feature_s_per_scene)
     t = np.asarray(prep.tensor_s_per_scene)
-    print(f'pair {rec.pair_id}: {len(prep.scenes)} scenes ({len(prep.train)} train)')
+    train = prep.train
+    print(f'pair {rec.pair_id}: {len(prep.scenes)} scenes ({len(train)} train)')
     print(f'feature precompute per scene: compute_features median {1e3 * np.median(f):.1f} ms '
           f'(p95 {1e3 * np.percentile(f, 95):.1f}), to_tensors median '
           f'{1e3 * np.median(t):.2f} ms; whole pair {t_prep:.2f} s')
-    cfg = E._game_cfg(settings, 'bimodal', {})
-    _epoch(prep.train, cfg, (1.0, 0.5, 0.5, 0.1), True)          # warm-up
-    c = np.array([_epoch(prep.train, cfg, (1.0, 0.5, 0.5, 0.1), True)
-                  for _ in range(args.epochs)])
-    print(f'C-MIRL epoch (forward + backward, {len(prep.train)} train scenes, all weights): '
-          f'median {np.median(c):.3f} s, '
-          f'p95 {np.percentile(c, 95):.3f} s over {args.epochs} epochs (target <= 1 s)')
-    cfg_m = M.mirl_game_config(cfg)
-    m = np.array([_epoch(prep.train, cfg_m, M.SC_MIRL, False) for _ in range(args.epochs)])
-    print(f'MIRL epoch: median {np.median(m):.3f} s, p95 {np.percentile(m, 95):.3f} s')
-    print(f'500-iteration estimate: C-MIRL joint {500 * np.median(c) / 60:.1f} min, MIRL '
-          f'{500 * np.median(m) / 60:.1f} min (paper: 18 s per epoch, 2.5 h per 500)')
-    fit0 = M.FitResult(*(np.asarray(x) for x in E._init_weights(settings)), [], 0.0, 0.0)
     t0 = time.perf_counter()
-    cm = M.fit_cmirl(prep.train, fit0, cfg, M.CalibConfig(sc_iterations=500, rel_tol=0.0),
-                     check_nesting=False)
-    print(f'C-MIRL theta_sc stage (utilities once + 500 Adam steps): '
-          f'{time.perf_counter() - t0:.2f} s ({cm.logs[0].iterations} steps)')
-    if args.full:
-        t0 = time.perf_counter()
-        ccfg = M.CalibConfig(iterations=args.full, sc_iterations=500)
-        fit = M.fit_mirl(prep.train, E._init_weights(settings)[:2], cfg, ccfg)
-        t_m = time.perf_counter() - t0
-        cm = M.fit_cmirl(prep.train, fit, cfg, ccfg)
-        print(f'full calibration of {rec.pair_id}: MIRL {fit.logs[0].iterations} iterations '
-              f'{t_m:.1f} s ({fit.logs[0].stopped}), then C-MIRL; total '
-              f'{time.perf_counter() - t0:.1f} s; train LL {fit.start_ll:.4f} -> '
-              f'{fit.train_ll:.4f} (MIRL) -> {cm.train_ll:.4f} (C-MIRL)')
+    batch = M.scene_batch(train)
+    print(f'stacking the train scenes ({len(batch.groups)} lattice size(s)): '
+          f'{1e3 * (time.perf_counter() - t0):.1f} ms')
+    cfg = E._game_cfg(settings, 'bimodal', {})
+    sc = (1.0, 0.5, 0.5, 0.1)
+    _epoch(train, batch, cfg, sc, True)          # warm-up
+    cb = [_epoch(train, batch, cfg, sc, True) for _ in range(args.epochs)]
+    cl = [_epoch(train, None, cfg, sc, True) for _ in range(args.epochs)]
+    print(f'C-MIRL epoch, batched (forward + backward, {len(train)} train scenes, all 22 '
+          f'weights): {_stats(cb)} over {args.epochs} epochs (target <= 40 ms)')
+    print(f'C-MIRL epoch, loop of single-scene calls: {_stats(cl)}')
+    cfg_m = M.mirl_game_config(cfg)
+    mb = [_epoch(train, batch, cfg_m, M.SC_MIRL, False) for _ in range(args.epochs)]
+    print(f'MIRL epoch, batched: {_stats(mb)}')
+    ccfg = M.CalibConfig()
+    t0, c0 = time.perf_counter(), time.process_time()
+    fit = M.fit_mirl(train, E._init_weights(settings)[:2], cfg, ccfg)
+    t_m = time.perf_counter() - t0
+    cm = M.fit_cmirl(train, fit, cfg, ccfg)
+    t_all, c_all = time.perf_counter() - t0, time.process_time() - c0
+    for lg in fit.logs + cm.logs:
+        print(f'  {lg.stage}: {lg.optimizer} {lg.iterations} iterations, {lg.evaluations} '
+              f'evaluations, {lg.seconds:.2f} s, |grad|_inf {lg.grad_norm:.1e} (gtol '
+              f'{lg.gtol:g}), rel. change {lg.rel_change:.1e} (tol {lg.rel_tol:g}): '
+              f'{lg.stopped}')
+    print(f'pair {rec.pair_id} calibrated to convergence (MIRL + C-MIRL theta_sc): '
+          f'{t_all:.2f} s wall, {c_all:.2f} s CPU (MIRL {t_m:.2f} s; target <= 5 s); train LL '
+          f'{fit.start_ll:.4f} -> {fit.train_ll:.4f} (MIRL) -> {cm.train_ll:.4f} (C-MIRL); '
+          f'converged: {fit.converged and cm.converged}')
     peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     print(f'peak memory (max RSS): {peak_kib / 1024:.0f} MiB')
     print(f'load average (1 min) at end: {os.getloadavg()[0]:.2f}')
+    if args.baseline:
+        print(f'\n--- baseline: bench/bench_epoch.py of {args.baseline} (--full 500) ---')
+        out = baseline(args.baseline, args.bag, args.epochs)
+        print(out.rstrip())
+        m_ep = re.search(r'C-MIRL epoch .*?median ([0-9.]+) s', out)
+        m_full = re.search(r'full calibration of .*?total ([0-9.]+) s', out)
+        ep = float(np.median(np.asarray(cb)[:, 0]))
+        if m_ep:
+            old = float(m_ep.group(1))
+            print(f'speed-up, C-MIRL epoch: {old / ep:.1f}x ({old:.3f} s -> {ep:.3f} s)')
+        if m_full:
+            print(f'speed-up, one pair calibrated (MIRL + C-MIRL): '
+                  f'{float(m_full.group(1)) / t_all:.1f}x ({float(m_full.group(1)):.1f} s -> '
+                  f'{t_all:.1f} s)')
+        print(f'load average (1 min) after the baseline: {os.getloadavg()[0]:.2f}')
     return 0
 
 
