@@ -97,6 +97,10 @@ def register(subparsers: Any) -> None:
                         'run made with --mirl-from RESULTS)')
     p.add_argument('--notes', type=Path, default=None,
                    help='a Markdown file placed after the summary (discussion)')
+    p.add_argument('--blocked', type=Path, default=None, metavar='RESULTS',
+                   help='an evaluate folder made with --split blocked, reported beside')
+    p.add_argument('--timings', type=Path, default=None,
+                   help='a Markdown file of measured timings placed after the convergence')
     p.set_defaults(func=cmd_report)
 
 
@@ -305,6 +309,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from comm_planner.calib import report as R
     out = R.write_report(args.results, args.out, case=args.case, command=_command_line(),
-                         notes=args.notes, extra=args.extra)
+                         notes=args.notes, extra=args.extra, blocked=args.blocked,
+                         timings=args.timings)
     print(f'wrote {out}')
     return 0

@@ -167,32 +167,115 @@ def nesting_table(pairs: Sequence[dict[str, Any]]) -> tuple[str, int]:
     return '\n'.join(lines) + '\n', bad
 
 
-def budget_text(run: dict[str, Any], pairs: Sequence[dict[str, Any]]) -> str:
+STAGES = (('mirl', 'MIRL (θ_E, θ_O)'), ('cmirl_sc', 'C-MIRL θ_sc stage'),
+          ('cmirl_joint', 'C-MIRL joint stage'))
+
+
+def _stage_logs(pairs: Sequence[dict[str, Any]]) -> list[tuple[str, str, dict[str, Any]]]:
+    """(pair id, model key, stage log) of every fitted stage of every pair."""
+    return [(p['pair_id'], key, lg) for p in _ok(pairs) for key, m in p['models'].items()
+            for lg in m.get('log', [])]
+
+
+def not_converged(pairs: Sequence[dict[str, Any]]) -> list[tuple[str, str, dict[str, Any]]]:
+    """Stages that did not meet their optimality test (older results: Adam at its cap)."""
+    return [(p, k, lg) for p, k, lg in _stage_logs(pairs)
+            if not lg.get('converged', lg.get('stopped') == 'tolerance')]
+
+
+def convergence_text(run: dict[str, Any], pairs: Sequence[dict[str, Any]]) -> str:
+    """How every fit stopped: the optimality test, per stage counts and ranges, the compute."""
     c = run['settings']['calib']
     ok = _ok(pairs)
-    mirl_logs = [lg for p in ok for m in p['models'].values() for lg in m.get('log', [])
-                 if lg['stage'] == 'mirl']
-    sc_logs = [lg for p in ok for m in p['models'].values() for lg in m.get('log', [])
-               if lg['stage'] == 'cmirl_sc']
+    logs = _stage_logs(pairs)
+    opt = c.get('optimizer', 'adam')
+    if opt == 'lbfgs':
+        txt = [f'Every stage is fitted by L-BFGS-B (quasi-Newton, bounds exact: collision '
+               f'weight fixed at −10, THWF and social-impact weights ≤ −0.01) until the '
+               f'optimality test holds: projected-gradient ∞-norm of the objective ≤ '
+               f'{c["gtol"]:g} **and** relative change of the objective in the last iteration '
+               f'≤ {c["rel_tol"]:g}. The iteration caps ({c["iterations"]} MIRL, '
+               f'{c["sc_iterations"]} θ_sc) are safety nets; a fit that stops any other way is '
+               'flagged below and listed in convergence.md. L2 '
+               f'{c["l2"]}; MIRL starts at {c.get("init_scale", 0.1)} × the default weights.',
+               '', '| stage | fits | converged | iterations median (max) | evaluations median '
+               '(max) | max final ‖grad‖∞ | max rel. change | seconds median (max) |',
+               '|---|---|---|---|---|---|---|---|']
+    else:
+        txt = [f'Adam (lr {c["lr"]}), at most {c["iterations"]} MIRL iterations, stop when '
+               f'|ΔJ|/|J| < {c["rel_tol"]} for {c["patience"]} iterations.', '',
+               '| stage | fits | converged | iterations median (max) | evaluations median '
+               '(max) | max final ‖grad‖∞ | max rel. change | seconds median (max) |',
+               '|---|---|---|---|---|---|---|---|']
+    for st, label in STAGES:
+        g = [lg for _, _, lg in logs if lg['stage'] == st]
+        if not g:
+            continue
+        conv = sum(bool(lg.get('converged', lg.get('stopped') == 'tolerance')) for lg in g)
+        it = np.array([lg['iterations'] for lg in g])
+        ev = np.array([lg.get('evaluations', lg['iterations']) for lg in g])
+        gn = [lg.get('grad_norm', math.nan) for lg in g]
+        rc = [lg.get('rel_change', math.nan) for lg in g]
+        sec = np.array([lg['seconds'] for lg in g])
+        txt.append(f'| {label} | {len(g)} | **{conv}** | {np.median(it):.0f} ({it.max()}) | '
+                   f'{np.median(ev):.0f} ({ev.max()}) | {np.nanmax(gn):.1e} | '
+                   f'{np.nanmax(rc):.1e} | {np.median(sec):.2f} ({sec.max():.1f}) |')
+    bad = not_converged(pairs)
+    txt += ['', f'Fits that did not converge: **{len(bad)}**'
+            + (' — ' + '; '.join(f'{p} {k} {lg["stage"]} ({lg["stopped"]})'
+                                 for p, k, lg in bad[:20]) if bad else '') + '.', '']
+    refit = run['settings']['refit_mirl_per_prior']
+    txt.append(f'- MIRL refitted under every prior: {refit}'
+               + ('.' if refit else " (False: the other priors start C-MIRL from the MIRL "
+                  "weights fitted under the kind's default prior)."))
     total = sum(p['timing']['total_s'] for p in ok)
     feat = [p['timing']['features_s_per_scene'] for p in ok]
     ep = [p['timing']['mirl_epoch_s'] for p in ok if p['timing'].get('mirl_epoch_s')]
-    txt = [f'- MIRL: at most **{c["iterations"]}** Adam iterations (paper: 500), lr {c["lr"]}, '
-           f'L2 {c["l2"]}, stop when |ΔJ|/|J| < {c["rel_tol"]} for {c["patience"]} '
-           f'iterations; start = {c.get("init_scale", 0.1)} × default weights. '
-           f'{sum(lg["stopped"] == "tolerance" for lg in mirl_logs)} of {len(mirl_logs)} MIRL '
-           'fits stopped on the tolerance, the rest at the iteration cap.',
-           f'- C-MIRL θ_sc stage: at most {c["sc_iterations"]} iterations; '
-           f'{sum(lg["stopped"] == "tolerance" for lg in sc_logs)} of {len(sc_logs)} stopped on '
-           f'the tolerance. Joint fine-tuning iterations: {c["joint_iterations"]}.',
-           f'- MIRL refitted under every prior: {run["settings"]["refit_mirl_per_prior"]} '
-           '(False: the other priors start C-MIRL from the MIRL weights fitted under the '
-           "kind's default prior).",
-           f'- Compute: {total / 60:.1f} worker-minutes (wall time summed over {len(ok)} '
-           'pairs); features '
-           f'{1e3 * np.mean(feat):.1f} ms per scene; MIRL epoch (train scenes, forward + '
-           f'backward) median {np.median(ep):.3f} s.' if ok and ep else '- Compute: –']
+    if ok and ep:
+        txt.append(f'- Compute: {total / 60:.1f} worker-minutes (wall time summed over '
+                   f'{len(ok)} pairs); features {1e3 * np.mean(feat):.1f} ms per scene; MIRL '
+                   f'evaluation (train scenes batched, forward + backward) median '
+                   f'{1e3 * np.median(ep):.0f} ms.')
     return '\n'.join(txt) + '\n'
+
+
+def convergence_table(pairs: Sequence[dict[str, Any]]) -> str:
+    """Every pair and fitted stage: iterations, evaluations, time, final gradient, converged."""
+    lines = ['# Convergence of every fit', '',
+             'One row per pair, model and stage (`comm-planner report`). ‖grad‖∞ = ∞-norm of '
+             'the projected gradient of the objective at the result; rel. = relative change '
+             'of the objective in the last iteration.', '',
+             '| pair | model @ prior | stage | iterations | evaluations | seconds | ‖grad‖∞ | '
+             'rel. | converged | stopped |', '|---|---|---|---|---|---|---|---|---|---|']
+    for p, k, lg in sorted(_stage_logs(pairs), key=lambda x: (x[0], x[1])):
+        conv = bool(lg.get('converged', lg.get('stopped') == 'tolerance'))
+        lines.append(f'| {p} | {k} | {lg["stage"]} | {lg["iterations"]} | '
+                     f'{lg.get("evaluations", "–")} | {lg["seconds"]:.2f} | '
+                     f'{lg.get("grad_norm", math.nan):.1e} | {lg.get("rel_change", math.nan):.1e}'
+                     f' | {"yes" if conv else "**NO**"} | {lg["stopped"]} |')
+    return '\n'.join(lines) + '\n'
+
+
+def budget_text(run: dict[str, Any], pairs: Sequence[dict[str, Any]]) -> str:
+    """Older name of convergence_text (kept for callers)."""
+    return convergence_text(run, pairs)
+
+
+def blocked_table(blocked: Sequence[dict[str, Any]], random_: Sequence[dict[str, Any]]) -> str:
+    """MIRL and C-MIRL under the blocked split beside the random split (issue 14)."""
+    lines = ['| kind | model | split | FDE tr | FDE te | H te | pairs | scenes tr / te |',
+             '|---|---|---|---|---|---|---|---|']
+    for kind in KINDS:
+        for name in ('mirl', 'cmirl'):
+            for split, pairs in (('random', random_), ('blocked', blocked)):
+                a = aggregate(pairs, kind, lambda p, n=name: f'{n}@{p["base_prior"]}')
+                if a is None:
+                    continue
+                lines.append(f'| {kind} | {VARIANTS[name].label} | {split} | '
+                             f'{_f(a["fde3_train"])} | {_f(a["fde3_test"])} | '
+                             f'{_f(a["h_test"])} | {a["pairs"]} | {a["scenes_train"]} / '
+                             f'{a["scenes_test"]} |')
+    return '\n'.join(lines) + '\n'
 
 
 def improvement(pairs: Sequence[dict[str, Any]], kind: str) -> str:
@@ -203,7 +286,18 @@ def improvement(pairs: Sequence[dict[str, Any]], kind: str) -> str:
     tr = 100 * (m['fde3_train'] - c['fde3_train']) / m['fde3_train']
     te = 100 * (m['fde3_test'] - c['fde3_test']) / m['fde3_test'] if m['fde3_test'] else math.nan
     return (f'C-MIRL vs MIRL ({kind}, {c["pairs"]} pairs): FDE train {tr:+.1f} %, test '
-            f'{te:+.1f} % (positive = C-MIRL better; paper, mandatory: +19.9 % / +14.7 %).\n')
+            f'{te:+.1f} % (positive = C-MIRL better; {PAPER_GAIN[kind]}).\n')
+
+
+def _paper_gain(kind: str) -> str:
+    m, c = PAPER_ABLATION[kind]['mirl'], PAPER_ABLATION[kind]['cmirl']
+    assert m is not None and c is not None
+    tr, te = (100 * (m[i] - c[i]) / m[i] for i in (0, 1))
+    return (f'paper, {kind}: MIRL {m[0]:.3f} / {m[1]:.3f} m, C-MIRL {c[0]:.3f} / {c[1]:.3f} m '
+            f'(train / test), {tr:+.1f} % / {te:+.1f} %')
+
+
+PAPER_GAIN = {k: _paper_gain(k) for k in KINDS}
 
 
 # ---- figures ----------------------------------------------------------------------------------
@@ -350,12 +444,16 @@ def case_tables(p: dict[str, Any]) -> str:
 
 def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None = None,
                  command: str = '', notes: str | Path | None = None,
-                 extra: Sequence[str | Path] = ()) -> Path:
+                 extra: Sequence[str | Path] = (), blocked: str | Path | None = None,
+                 timings: str | Path | None = None) -> Path:
     """Write out_dir/README.md (tables) and the PNG figures; returns the Markdown path.
 
     notes: a Markdown file whose text is placed after the summary (hand-written discussion).
     extra: further evaluate folders (e.g. diagnostic variants run with --mirl-from) whose model
     entries are added to the same pairs (entries already present are kept).
+    blocked: an evaluate folder made with --split blocked (its MIRL / C-MIRL beside ours).
+    timings: a Markdown file with measured timings (bench output), placed after convergence.
+    Also writes out_dir/convergence.md: every pair and stage, how it stopped.
     """
     run, pairs = load_results(Path(results_dir))
     for ex in extra:
@@ -381,13 +479,12 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
           "final displacement error at t0 + 3 s [m]; H = mean −log P of the human's matched "
           'ego candidate [nats] (35 candidates: uniform = 3.555). The paper reports one H per '
           'model; we give test and train.', '',
-          '## Budget', '', budget_text(run, pairs)]
+          '## How every fit stopped', '', convergence_text(run, pairs),
+          'Per pair and stage: [convergence.md](convergence.md).', '']
+    if timings is not None:
+        md += [_read_md(timings, '--timings'), '']
     if notes is not None:
-        p_notes = Path(notes)
-        if not p_notes.is_file():
-            from comm_planner.errors import CalibrationError
-            raise CalibrationError(f'{p_notes}: no such notes file for --notes.')
-        md += [p_notes.read_text(encoding='utf-8'), '']
+        md += [_read_md(notes, '--notes'), '']
     for kind in KINDS:
         t = ablation_table(pairs, kind)
         if t:
@@ -399,6 +496,16 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
         t = prior_table(pairs, kind)
         if t:
             md += [f'## Priors, {kind} lane changes (paper Table {_tab(kind)} prior)', '', t, '']
+    if blocked is not None:
+        brun, bpairs = load_results(Path(blocked))
+        nb = not_converged(bpairs)
+        md += ['## Blocked split beside the random split', '',
+               "The paper's random 35/15 split (default) tests scenes whose 3-s windows overlap "
+               'train windows (starts a few frames apart). The blocked split (`evaluate --split '
+               'blocked`) keeps the last 30 % of the scenes as test and trains only on scenes '
+               'whose windows end before the first test scene starts (the scenes between are '
+               f'left out). Made by `{brun.get("command", "")}`; fits not converged there: '
+               f'{len(nb)}.', '', blocked_table(bpairs, pairs), '']
     md += ['## Calibrated θ_sc by kind (paper 5-5, Fig. θ_sc)', '', theta_sc_table(pairs), '',
            '![theta_sc](theta_sc.png)', '']
     nest, bad = nesting_table(pairs)
@@ -429,8 +536,17 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
     md += ['## Per pair', '', per_pair_table(pairs), '']
     path = out / 'README.md'
     atomic_write_text(path, '\n'.join(md))
+    atomic_write_text(out / 'convergence.md', convergence_table(pairs))
     atomic_write_text(out / 'summary.json', json.dumps(summary(pairs), indent=1))
     return path
+
+
+def _read_md(path: str | Path, what: str) -> str:
+    p = Path(path)
+    if not p.is_file():
+        from comm_planner.errors import CalibrationError
+        raise CalibrationError(f'{p}: no such Markdown file for {what}.')
+    return p.read_text(encoding='utf-8')
 
 
 def per_pair_table(pairs: Sequence[dict[str, Any]]) -> str:
