@@ -230,6 +230,13 @@ def test_evaluate_resumes_and_report(tmp_path: Path, calibrated: Path) -> None:
     assert '| C-MIRL |' in text and '1.005' in text          # ours beside the paper's
     assert 'MIRL + fitted θ_SI' in text
     assert 'with a worse value: **0**' in text
+    # MIRL was capped at 3 iterations: every fit on it is flagged, never silently used
+    assert 'mirl@bimodal' in r['not_converged'] and 'cmirl@bimodal' in r['not_converged']
+    assert r['models']['mirl@bimodal']['log'][0]['stopped'] == 'max_iterations'
+    assert 'Fits that did not converge: **' in text and 'Fits that did not converge: **0**' \
+        not in text
+    conv = (tmp_path / 'rep' / 'convergence.md').read_text()
+    assert '| S001 | mirl@bimodal | mirl | 3 |' in conv and '**NO** | max_iterations' in conv
     for png in ('fde_per_model.png', 'theta_sc.png', 'case.png'):
         assert (tmp_path / 'rep' / png).read_bytes()[:4] == b'\x89PNG'
     # a per-pair model can be written as a weights file

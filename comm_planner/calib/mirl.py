@@ -330,7 +330,7 @@ class StageLog:
     ll_obj: list[float] = field(default_factory=list)       # mean L_O per iteration
     best_iteration: int = 0
     iterations: int = 0
-    stopped: str = ''            # 'converged' | 'max_iterations' | 'line_search' | 'tolerance'
+    stopped: str = ''            # converged | max_iterations | no progress: .. | (Adam) tolerance
     seconds: float = 0.0
     n_scenes: int = 0
     optimizer: str = 'lbfgs'
@@ -458,35 +458,51 @@ def _lbfgs_stage(space: ParamSpace, start: dict[str, np.ndarray],
         rec.ll_ego.append(le)
         rec.ll_obj.append(lo)
 
+    def test(x: np.ndarray) -> tuple[float, float]:
+        """(||projected gradient of J||_inf, last relative change of J) at iterate x."""
+        g = evals[x.tobytes()][3]           # gradient of -J at x
+        # a component at its upper bound whose descent direction points outwards (g < 0: -J
+        # falls when x grows) is not a violation of optimality
+        pg = np.where((x >= ub) & (g < 0), 0.0, g)
+        o = rec.objective
+        rel = abs(o[-1] - o[-2]) / max(abs(o[-1]), 1.0) if len(o) > 1 else math.inf
+        return (float(np.max(np.abs(pg))) if pg.size else 0.0), rel
+
+    def callback(xk: np.ndarray) -> None:
+        x = np.asarray(xk, dtype=np.float64)
+        note(x)
+        gn, rel = test(x)
+        if gn <= ccfg.gtol and rel <= ccfg.rel_tol:
+            raise StopIteration             # the optimality test holds: stop here (scipy)
+
     note(x0)
     bounds = [(None, None if not np.isfinite(u) else float(u)) for u in ub]
-    res = minimize(fg, x0, jac=True, method='L-BFGS-B', bounds=bounds,
-                   callback=lambda xk: note(np.asarray(xk, dtype=np.float64)),
-                   options={'maxiter': max(1, max_iter), 'gtol': ccfg.gtol, 'ftol': 1e-15,
+    # scipy's own tests are switched off (0): the stage stops when OUR test holds (callback),
+    # at the cap, or when the line search can make no further progress
+    res = minimize(fg, x0, jac=True, method='L-BFGS-B', bounds=bounds, callback=callback,
+                   options={'maxiter': max(1, max_iter), 'gtol': 0.0, 'ftol': 0.0,
                             'maxcor': 20, 'maxls': 40})
     x = np.minimum(np.asarray(res.x, dtype=np.float64), ub)
     if x.tobytes() not in evals:
         fg(x)
-    jv, le, lo, g = evals[x.tobytes()]      # g = gradient of -J at x
+    jv, le, lo, _ = evals[x.tobytes()]
     if not rec.objective or rec.objective[-1] != jv:
         rec.objective.append(jv)
         rec.ll_ego.append(le)
         rec.ll_obj.append(lo)
-    # projected gradient of -J: a component at its upper bound whose descent direction points
-    # outwards (g < 0: -J falls when x grows) is not a violation of optimality
-    pg = np.where((x >= ub) & (g < 0), 0.0, g)
-    rec.iterations = int(res.nit)
-    rec.grad_norm = float(np.max(np.abs(pg))) if pg.size else 0.0
     o = rec.objective
-    rec.rel_change = abs(o[-1] - o[-2]) / max(abs(o[-1]), 1.0) if len(o) > 1 else 0.0
+    rec.iterations = len(o) - 1
+    rec.grad_norm, rec.rel_change = test(x)
+    if len(o) == 1:
+        rec.rel_change = 0.0
     rec.converged = bool(rec.grad_norm <= ccfg.gtol and rec.rel_change <= ccfg.rel_tol)
-    rec.best_iteration = len(o) - 1
+    rec.best_iteration = len(o) - 1          # the result (L-BFGS-B never goes down in J)
     if rec.converged:
         rec.stopped = 'converged'
-    elif res.nit >= max_iter:
+    elif rec.iterations >= max_iter:
         rec.stopped = 'max_iterations'
     else:
-        rec.stopped = 'line_search: ' + str(res.message)
+        rec.stopped = 'no progress: ' + str(res.message)
     rec.seconds = time.perf_counter() - t_start
     w = space.unpack(torch.tensor(x), start)
     return {k: v.detach().numpy().copy() for k, v in w.items()}, rec
