@@ -285,9 +285,29 @@ class SceneBatch:
     n: int
 
 
+_BATCHES: dict[tuple[Any, ...], tuple[SceneBatch, list[Any]]] = {}
+_BATCH_CACHE_SIZE = 6
+
+
 def scene_batch(scenes: Sequence[CalibScene], feature_variant: str = '') -> SceneBatch:
-    """Stack `scenes` (their tensors of `feature_variant`) by lattice size (core.game)."""
+    """Stack `scenes` (their tensors of `feature_variant`) by lattice size (core.game).
+
+    The last few batches are cached (a pair's fits and evaluations stack the same scenes again
+    and again); the key is the identity of the scenes' tensors, which the cache keeps alive.
+    """
     tens = [s.tensors_for(feature_variant) for s in scenes]
+    key = (tuple(id(t) for t in tens), tuple((s.human_ego, s.human_obj) for s in scenes))
+    hit = _BATCHES.get(key)
+    if hit is not None:
+        return hit[0]
+    batch = _stack(scenes, tens)
+    if len(_BATCHES) >= _BATCH_CACHE_SIZE:
+        _BATCHES.pop(next(iter(_BATCHES)))
+    _BATCHES[key] = (batch, tens)
+    return batch
+
+
+def _stack(scenes: Sequence[CalibScene], tens: list[Any]) -> SceneBatch:
     groups = []
     for idx in G.group_by_shape(tens):
         groups.append((G.stack_tensors([tens[i] for i in idx]), torch.tensor(idx),
