@@ -12,7 +12,7 @@ Measures, on one pair bag, with torch on one thread (as each worker of evaluate)
   * the pair calibrated to convergence: MIRL (L-BFGS-B to the optimality test) + C-MIRL's
     theta_sc stage; iterations, evaluations, final gradient norm, seconds (target <= 5 s);
   * with --baseline REV: the same bench of the code at git revision REV (exported with git
-    archive, run in a subprocess, its own --full 500 calibration, Adam) and the speed-ups;
+    archive, run in a subprocess, its own --full N calibration, Adam) and the speed-ups;
   * peak resident memory of the process.
 Wall times (perf_counter) and this process's CPU times (process_time) are both printed: the
 machine is shared, and a loaded machine inflates wall time; the 1-minute load average is
@@ -68,7 +68,7 @@ def _stats(x: list[tuple[float, float]]) -> str:
             f'), CPU {1e3 * np.median(a[:, 1]):.1f} ms')
 
 
-def baseline(rev: str, bag: Path, epochs: int) -> str:
+def baseline(rev: str, bag: Path, epochs: int, full: int) -> str:
     """Output of bench/bench_epoch.py of revision `rev` (git archive, subprocess)."""
     with tempfile.TemporaryDirectory() as tmp:
         arch = subprocess.run(['git', 'archive', rev], cwd=REPO, check=True,
@@ -76,7 +76,7 @@ def baseline(rev: str, bag: Path, epochs: int) -> str:
         subprocess.run(['tar', '-x', '-C', tmp], input=arch, check=True)
         out = subprocess.run([sys.executable, str(Path(tmp) / 'bench' / 'bench_epoch.py'),
                               '--bag', str(bag.resolve()), '--epochs', str(epochs),
-                              '--full', '500'], cwd=tmp, capture_output=True, text=True,
+                              '--full', str(full)], cwd=tmp, capture_output=True, text=True,
                              env={**os.environ, 'PYTHONPATH': tmp})
         if out.returncode:
             raise SystemExit(f'baseline {rev} failed:\n{out.stderr}')
@@ -89,6 +89,8 @@ def main() -> int:
     ap.add_argument('--epochs', type=int, default=15)
     ap.add_argument('--baseline', default=None, metavar='REV',
                     help='also run the bench of git revision REV and print the speed-ups')
+    ap.add_argument('--baseline-full', type=int, default=500, metavar='N',
+                    help="the baseline's --full (its Adam calibration's iteration cap; 0: none)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     print(f'load average (1 min) at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs')
@@ -139,8 +141,9 @@ def main() -> int:
     print(f'peak memory (max RSS): {peak_kib / 1024:.0f} MiB')
     print(f'load average (1 min) at end: {os.getloadavg()[0]:.2f}')
     if args.baseline:
-        print(f'\n--- baseline: bench/bench_epoch.py of {args.baseline} (--full 500) ---')
-        out = baseline(args.baseline, args.bag, args.epochs)
+        print(f'\n--- baseline: bench/bench_epoch.py of {args.baseline} (--full '
+              f'{args.baseline_full}) ---')
+        out = baseline(args.baseline, args.bag, args.epochs, args.baseline_full)
         print(out.rstrip())
         m_ep = re.search(r'C-MIRL epoch .*?median ([0-9.]+) s', out)
         m_full = re.search(r'full calibration of .*?total ([0-9.]+) s', out)
