@@ -242,7 +242,7 @@ def _init_weights(settings: EvalSettings) -> tuple[np.ndarray, np.ndarray, np.nd
 
 def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
     """Calibrate and evaluate every requested model on one pair; a JSON-ready result."""
-    t_all = time.perf_counter()
+    t_all, c_all = time.perf_counter(), time.process_time()
     bag_dir = Path(bag_dir)
     rec, items = load_items(bag_dir, settings.split)
     core = core_config(settings)
@@ -342,6 +342,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
         out['case'] = case_data(prep, out['models'][mk], out['models'][ck], per_scene[mk],
                                 per_scene[ck], _game_cfg(settings, base_prior, {}))
     out['timing']['total_s'] = time.perf_counter() - t_all
+    out['timing']['cpu_s'] = time.process_time() - c_all      # this process's CPU time
     ep = [lg['seconds'] / max(1, lg.get('evaluations', lg['iterations']))
           for m in out['models'].values()
           for lg in m.get('log', []) if lg['stage'] == 'mirl' and lg['iterations']]

@@ -231,11 +231,14 @@ def convergence_text(run: dict[str, Any], pairs: Sequence[dict[str, Any]]) -> st
     total = sum(p['timing']['total_s'] for p in ok)
     feat = [p['timing']['features_s_per_scene'] for p in ok]
     ep = [p['timing']['mirl_epoch_s'] for p in ok if p['timing'].get('mirl_epoch_s')]
+    cpu = [p['timing']['cpu_s'] for p in ok if p['timing'].get('cpu_s') is not None]
     if ok and ep:
         txt.append(f'- Compute: {total / 60:.1f} worker-minutes (wall time summed over '
-                   f'{len(ok)} pairs); features {1e3 * np.mean(feat):.1f} ms per scene; MIRL '
-                   f'evaluation (train scenes batched, forward + backward) median '
-                   f'{1e3 * np.median(ep):.0f} ms.')
+                   f'{len(ok)} pairs)'
+                   + (f', {sum(cpu) / 60:.1f} CPU-minutes over {len(cpu)} pairs' if cpu else '')
+                   + f'; features {1e3 * np.mean(feat):.1f} ms per scene; MIRL evaluation '
+                   f'(train scenes batched, forward + backward) median '
+                   f'{1e3 * np.median(ep):.0f} ms (wall, at the load of the run).')
     return '\n'.join(txt) + '\n'
 
 
