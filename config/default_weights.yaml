@@ -2,14 +2,13 @@
 format: comm_planner.weights/1
 model: cmirl
 description: 'C-MIRL calibrated on the shipped sample bags/ (6 discretionary US-101 pairs, pooled train
-  scenes); rebuild: see docs/calibration.md'
-theta_e: {speed: 1.276925669870816, accel_x: -0.864919704624666, accel_y: -1.3332523438335286, jerk: -1.1342468549787037,
-  thwf_risk: -0.01, thwb_risk: 0.5861294489771595, collision: -10.0, social_impact: -0.7524401543871295,
-  md: 0.18490775577420715}
-theta_o: {speed: 1.58084713499892, accel_x: -1.2431736359198966, accel_y: -1.609893991093831, jerk: -1.3271663056655725,
-  thwf_risk: -0.011843170007243671, thwb_risk: 0.00447629357757839, collision: -10.0, social_impact: -0.01,
-  md: 0.0}
-theta_sc: {si: 1.2364213736761158, pride: 0.07170309116121246, inquiry: 0.05498348132335614, benef: 0.33576054872964045}
+  scenes), every stage to its optimality test; rebuild: see docs/calibration.md'
+theta_e: {speed: 0.8980007962751106, accel_x: -0.45284616014736084, accel_y: -1.8657268495369048, jerk: -1.3939913206438532,
+  thwf_risk: -0.01, thwb_risk: 0.8805865836622949, collision: -10.0, social_impact: -0.8069623402655736,
+  md: 0.20488657562135754}
+theta_o: {speed: 2.852096366703924, accel_x: -0.5968259213791425, accel_y: -1.6943824453385694, jerk: -1.7821788991378367,
+  thwf_risk: -0.01, thwb_risk: 0.0005155536981511084, collision: -10.0, social_impact: -0.01, md: 0.0}
+theta_sc: {si: 1.1069197748489412, pride: 0.11866130760852628, inquiry: 0.05711386540119025, benef: 0.302190796480277}
 scales: {speed: 351.37534382993414, accel_x: 22.37704205136875, accel_y: 13.486257974366783, jerk: 25.885709196586355,
   thwf_risk: 3.6071908920204265, thwb_risk: 1.663929722261315, collision: 0.44625396825396824, social_impact: 2.022330269743803,
   md: 0.08558894711259961}
@@ -64,52 +63,63 @@ provenance:
         34, 35, 36, 37, 39, 40, 41, 45, 46, 47, 49]
       test: [3, 7, 11, 12, 18, 19, 22, 24, 26, 33, 38, 42, 43, 44, 48]
   seed: 0
-  command: 'comm-planner calibrate bags --out config/default_weights.yaml --model cmirl --iterations
-    40 --description ''C-MIRL calibrated on the shipped sample bags/ (6 discretionary US-101 pairs, pooled
-    train scenes); rebuild: see docs/calibration.md'''
+  command: 'comm-planner calibrate bags --out config/default_weights.yaml --model cmirl --description
+    ''C-MIRL calibrated on the shipped sample bags/ (6 discretionary US-101 pairs, pooled train scenes),
+    every stage to its optimality test; rebuild: see docs/calibration.md'''
   scenes:
     train: 210
     test: 90
     dropped: []
-  settings: {iterations: 40, sc_iterations: 500, joint_iterations: 0, lr: 0.05, l2: 0.01, rel_tol: 1.0e-06,
-    patience: 10, min_train_scenes: 3, init_scale: 0.1}
+  settings: {iterations: 500, sc_iterations: 500, joint_iterations: 0, lr: 0.05, l2: 0.01, rel_tol: 1.0e-09,
+    patience: 10, min_train_scenes: 3, init_scale: 0.1, optimizer: lbfgs, gtol: 1.0e-06}
   feature_variant: all
 log:
   stages:
   - stage: mirl
-    iterations: 40
-    stopped: max_iterations
-    best_iteration: 40
-    seconds: 100.612
+    optimizer: lbfgs
+    iterations: 32
+    evaluations: 34
+    stopped: converged
+    converged: true
+    grad_norm: 8.989256599e-07
+    rel_change: 5.160493158e-12
+    gtol: 1.0e-06
+    rel_tol: 1.0e-09
+    best_iteration: 32
+    seconds: 822.8684
     train_scenes: 210
     ll_start: -7.846244734
-    ll_best: -5.881727717
+    ll_best: -5.782939803
     trace:
-      iteration: [0, 10, 20, 30, 40]
-      objective: [-7.857711234, -6.575140009, -6.1835852, -6.011415231, -5.956113626]
-      ll_ego: [-3.779998073, -3.034479207, -2.816615261, -2.694966104, -2.647531286]
-      ll_obj: [-4.06624666, -3.524442413, -3.330646919, -3.257864964, -3.23419643]
+      iteration: [0, 10, 20, 30, 32]
+      objective: [-7.847711234, -5.899384543, -5.89515124, -5.895151161, -5.895151161]
+      ll_ego: [-3.779998073, -2.610308377, -2.608066985, -2.608092643, -2.608092383]
+      ll_obj: [-4.06624666, -3.189329702, -3.174862321, -3.17484659, -3.174847421]
   - stage: cmirl_sc
-    iterations: 71
-    stopped: tolerance
-    best_iteration: 63
-    seconds: 0.05
+    optimizer: lbfgs
+    iterations: 12
+    evaluations: 16
+    stopped: converged
+    converged: true
+    grad_norm: 2.776061629e-07
+    rel_change: 6.564476043e-11
+    gtol: 1.0e-06
+    rel_tol: 1.0e-09
+    best_iteration: 12
+    seconds: 0.8085
     train_scenes: 210
-    ll_start: -5.881727717
-    ll_best: -5.854434544
+    ll_start: -5.782939803
+    ll_best: -5.770070501
     trace:
-      iteration: [0, 10, 20, 30, 40, 50, 60, 63, 70, 71]
-      objective: [-5.881727717, -5.858614547, -5.85564477, -5.855726992, -5.855414747, -5.855328602,
-        -5.85533128, -5.855318518, -5.855326834, -5.855323572]
-      ll_ego: [-2.647531286, -2.6229094, -2.620434075, -2.62088205, -2.620216711, -2.620263306, -2.620288712,
-        -2.620238113, -2.620221813, -2.6202233]
-      ll_obj: [-3.23419643, -3.23419643, -3.23419643, -3.23419643, -3.23419643, -3.23419643, -3.23419643,
-        -3.23419643, -3.23419643, -3.23419643]
-  mirl_train_ll: -5.8817277169725095
-  train_ll: -5.854434543899696
+      iteration: [0, 10, 12]
+      objective: [-5.782939803, -5.77067099, -5.770670969]
+      ll_ego: [-2.608092383, -2.595221228, -2.59522308]
+      ll_obj: [-3.174847421, -3.174847421, -3.174847421]
+  mirl_train_ll: -5.782939803169205
+  train_ll: -5.770070500778488
   evaluation:
-    train: {fde3: 1.1206049631687343, fde1: 1.773955206699014, h: 2.6202381134100072, h_obj: 3.234196430489688,
+    train: {fde3: 1.114907028076529, fde1: 1.7012929123893952, h: 2.595223080124407, h_obj: 3.174847420654081,
       n: 210}
-    test: {fde3: 1.0893541217934306, fde1: 1.6767074957714723, h: 2.627179444332841, h_obj: 3.4605345286318827,
+    test: {fde3: 1.0503370539421404, fde1: 1.6279096140661684, h: 2.5926762799443033, h_obj: 3.398871347027541,
       n: 90}
-  seconds: 127.44
+  seconds: 940.94
