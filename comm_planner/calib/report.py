@@ -265,7 +265,11 @@ def budget_text(run: dict[str, Any], pairs: Sequence[dict[str, Any]]) -> str:
 
 
 def blocked_table(blocked: Sequence[dict[str, Any]], random_: Sequence[dict[str, Any]]) -> str:
-    """MIRL and C-MIRL under the blocked split beside the random split (issue 14)."""
+    """MIRL and C-MIRL under the blocked split beside the random split (issue 14), on the pairs
+    both runs could use (short pairs have no train scene left under the blocked split)."""
+    both = {p['pair_id'] for p in _ok(blocked)} & {p['pair_id'] for p in _ok(random_)}
+    blocked = [p for p in blocked if p['pair_id'] in both]
+    random_ = [p for p in random_ if p['pair_id'] in both]
     lines = ['| kind | model | split | FDE tr | FDE te | H te | pairs | scenes tr / te |',
              '|---|---|---|---|---|---|---|---|']
     for kind in KINDS:
@@ -481,7 +485,13 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
           'Per pair we average over its scenes, then over the pairs of a kind. FDE = best-of-3 '
           "final displacement error at t0 + 3 s [m]; H = mean −log P of the human's matched "
           'ego candidate [nats] (35 candidates: uniform = 3.555). The paper reports one H per '
-          'model; we give test and train.', '',
+          'model; we give test and train.', '']
+    n_bags = len(run.get('bags', []))
+    if n_bags > len(pairs):
+        md += [f'**Partial run: {len(pairs)} of the {n_bags} pairs of this run have results**; '
+               'the tables rest on those alone. Rerun the same `evaluate` command (it resumes) '
+               'and then this report to complete them.', '']
+    md += [
           '## How every fit stopped', '', convergence_text(run, pairs),
           'Per pair and stage: [convergence.md](convergence.md).', '']
     if timings is not None:
@@ -508,7 +518,9 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
                'blocked`) keeps the last 30 % of the scenes as test and trains only on scenes '
                'whose windows end before the first test scene starts (the scenes between are '
                f'left out). Made by `{brun.get("command", "")}`; fits not converged there: '
-               f'{len(nb)}.', '', blocked_table(bpairs, pairs), '']
+               f'{len(nb)}; pairs it could not use (no train scene left): '
+               f'{", ".join(p["pair_id"] for p in bpairs if p.get("error")) or "none"}. Both '
+               'splits on the pairs both runs have:', '', blocked_table(bpairs, pairs), '']
     md += ['## Calibrated θ_sc by kind (paper 5-5, Fig. θ_sc)', '', theta_sc_table(pairs), '',
            '![theta_sc](theta_sc.png)', '']
     nest, bad = nesting_table(pairs)
