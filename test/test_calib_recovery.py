@@ -93,7 +93,7 @@ def test_cmirl_recovers_theta_sc_within_shrinking_error_bars(scenes, cfg) -> Non
     240 then 960 demonstrations on 60 real scenes, truth theta_sc = [1, 2, 3, 0.5]."""
     te, to = _true_functional()
     w_true = M.make_weights(te, to, THETA_SC_TRUE)
-    ccfg = M.CalibConfig(sc_iterations=800, lr=0.05, l2=0.0, rel_tol=1e-10, patience=20)
+    ccfg = M.CalibConfig(sc_iterations=800, l2=0.0)   # L-BFGS-B to its optimality test
     se_prev = None
     for per_scene, seed in ((4, 11), (16, 12)):
         demos, utils = _draws(scenes, w_true, cfg, per_scene, seed)
@@ -106,7 +106,8 @@ def test_cmirl_recovers_theta_sc_within_shrinking_error_bars(scenes, cfg) -> Non
         # C-MIRL gains over MIRL on data with communication: by a real margin, not iteration 0
         assert fit.logs[0].best_iteration > 0
         assert fit.train_ll > mirl.train_ll + 0.05, (fit.train_ll, mirl.train_ll)
-        assert fit.logs[0].stopped == 'tolerance'          # converged, not cut off
+        assert fit.logs[0].stopped == 'converged'          # optimality test held, not cut off
+        assert fit.converged
         if se_prev is not None:                            # 4x the data: half the error bar
             np.testing.assert_allclose(se / se_prev, 0.5, rtol=0.15)
         se_prev = se
