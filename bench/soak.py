@@ -77,6 +77,7 @@ def main() -> int:
     pending: deque[tuple[str, int, float]] = deque()   # (pair, stamp, arrival) in order
     done: dict[tuple[str, int], float] = {}             # valid planes arrival by frame
     reasons: dict[str, int] = {}
+    invalid: dict[tuple[str, int], str] = {}           # frame -> status of an invalid decision
     n_states = [0]
 
     def on_state(m):
@@ -91,6 +92,7 @@ def main() -> int:
         if not m.valid:
             key = m.status.split(':')[0][:60]
             reasons[key] = reasons.get(key, 0) + 1
+            invalid[(m.pair_id, stamp_ns(m.header.stamp))] = m.status
 
     subs = {'scene_state': probe.node.create_subscription(SceneState, 'scene_state', on_state,
                                                           RECORD_QOS),
@@ -123,6 +125,7 @@ def main() -> int:
     lat: list[float] = []
     missed = 0
     frames = 0
+    missed_frames: list[str] = []   # which frames were missed, and why
     deaths: dict[str, int] = {}
     try:
         probe.spin_until(lambda: len(pending) > 0, 300.0, 'the first scene state')
@@ -139,6 +142,11 @@ def main() -> int:
                 t_pl = done.pop((pair, t_ns), None)
                 if t_pl is None:
                     missed += 1
+                    why = invalid.pop((pair, t_ns), 'no valid planes within '
+                                      f'{args.miss_after_s} s')
+                    missed_frames.append(f'{pair} stamp {t_ns} at {(t_arr - t_start) / 60:.2f}'
+                                         f' min: {why}')
+                    print(f'soak: missed {missed_frames[-1]}', flush=True)
                 else:
                     lat.append(t_pl - t_arr)
             if rss_start is None and now - t_start >= args.warmup_s:
@@ -187,12 +195,14 @@ def main() -> int:
               f'target < {RSS_GROWTH_TARGET_MIB:g}: {"met" if ok else "NOT met"})')
     if deaths:
         print(f'nodes that died: {deaths}')
+    for line in missed_frames[:20]:
+        print(f'  missed: {line}')
     print(f'exit codes at stop: {codes}')
     if args.json:
         Path(args.json).write_text(json.dumps({
             'minutes': args.minutes, 'blocks': blocks, 'missed': total_missed,
             'frames': total_frames, 'rss_start_mib': rss_start, 'rss_end_mib': rss_end,
-            'deaths': deaths}, indent=1))
+            'deaths': deaths, 'missed_frames': missed_frames}, indent=1))
     met = total_missed == 0 and all(g < RSS_GROWTH_TARGET_MIB for g in growth.values())
     return 0 if met and not deaths else 1
 
