@@ -154,8 +154,9 @@ def test_clients_get_the_bytes_the_nodes_published(ros_env, tmp_path):
         probe.spin_until(lambda: not group.alive('perception_replay'), 600.0,
                          'perception_replay to end at the end of the bag')
         assert group.returncode('perception_replay') == 0
-        spin_until(probe, lambda: all(len(got[t]) >= n_frames for t in
-                                      ('/scene_state', '/decision', '/comm_planes')), 60.0,
+        # every stream is one message per frame (the planner plans every frame here): wait
+        # for all of them at the probe, or the comparison below races the last arrivals
+        spin_until(probe, lambda: all(len(got[t]) >= n_frames for t in STREAMS), 60.0,
                    f'all {n_frames} frames at the probe',
                    lambda: {t: len(v) for t, v in got.items()})
         c1.wait(lambda: all(len(c1.payloads(t)) >= len(got[t]) for t in STREAMS), 60.0,
