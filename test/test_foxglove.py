@@ -191,9 +191,15 @@ def test_clients_get_the_bytes_the_nodes_published(ros_env, tmp_path):
             assert getattr(a, f) == getattr(b, f)
     # markers (keep-last-1 publishers) and status (transient local): each one is a message the
     # nodes published
-    assert c1.payloads('/markers') and set(c1.payloads('/markers')) <= set(got['/markers'])
+    # (a keep-last-1 writer may overwrite a sample before a slow reader has it, so the probe
+    # need not hold every marker array the bridge forwarded: require overlap, and that every one
+    # decodes into the namespaces the probe saw)
+    assert c1.payloads('/markers') and set(c1.payloads('/markers')) & set(got['/markers'])
+    probe_ns = {m.ns for raw in got['/markers']
+                for m in ts.deserialize_cdr(raw, 'visualization_msgs/msg/MarkerArray').markers}
     for raw in c1.payloads('/markers'):
-        ts.deserialize_cdr(raw, 'visualization_msgs/msg/MarkerArray')
+        arr = ts.deserialize_cdr(raw, 'visualization_msgs/msg/MarkerArray')
+        assert {m.ns for m in arr.markers} <= probe_ns
     assert {'perception_replay', 'belief_updater', 'planner', 'comm_monitor',
             'foxglove_bridge'} <= {ts.deserialize_cdr(r, 'comm_planner_msgs/msg/PlannerStatus')
                                    .node for r in c1.payloads('/status')}
