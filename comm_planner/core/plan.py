@@ -40,7 +40,19 @@ from comm_planner.core.planes import Planes, compute_planes
 from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError, SceneError
 
-CORE_YAML = Path(__file__).resolve().parents[2] / 'config' / 'core.yaml'
+def config_path(name: str) -> Path:
+    """A shipped file of config/: in the source checkout (config/ beside the package), else in
+    the installed package's share folder (colcon / ament: <prefix>/share/comm_planner/config,
+    with the package in <prefix>/lib/pythonX.Y/site-packages). Path logic only, no ROS import."""
+    here = Path(__file__).resolve()
+    src = here.parents[2] / 'config' / name
+    if src.is_file() or len(here.parents) < 6:
+        return src
+    installed = here.parents[5] / 'share' / 'comm_planner' / 'config' / name
+    return installed if installed.is_file() else src
+
+
+CORE_YAML = config_path('core.yaml')
 
 
 @dataclass(frozen=True)

@@ -236,16 +236,8 @@ class Model:
 def default_weights_path() -> Path:
     """The shipped weights: config/ of the source checkout, else the installed package's share
     folder (a colcon / ament install puts config/ in share/comm_planner/config)."""
-    src = Path(__file__).resolve().parent.parent.parent / 'config' / 'default_weights.yaml'
-    if src.is_file():
-        return src
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        share = Path(get_package_share_directory('comm_planner'))
-    except Exception:   # noqa: BLE001 - not installed with ament: report the source path
-        return src
-    installed = share / 'config' / 'default_weights.yaml'
-    return installed if installed.is_file() else src
+    from comm_planner.core.plan import config_path
+    return config_path('default_weights.yaml')
 
 
 def load_model(path: str | Path | None) -> Model:
