@@ -204,7 +204,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         split[rec.pair_id] = {'kind': rec.kind,
                               'train': [s.index for s, sp in its if sp == 'train'],
                               'test': [s.index for s, sp in its if sp == 'test']}
-    prep = M.prepare(items, core.lattice, core.features, features=scene_feats)
+    prep = M.prepare(items, core.lattice, core.features, features=scene_feats,
+                     feature_scales=core.game.feature_scales)
     log.info('features: %.1f ms per scene; %d train, %d test scenes', 1e3 *
              float(np.mean(prep.feature_s_per_scene)), len(prep.train), len(prep.test))
     prior = args.prior or (default_prior(next(iter(kinds))) if len(kinds) == 1 else 'uniform')
@@ -267,7 +268,7 @@ def _log_stage(lg: Any, ll0: float, ll1: float) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from comm_planner.calib import evaluate as E
-    from comm_planner.io.weights import load_weights
+    from comm_planner.io.weights import file_game_settings, load_weights
     if args.workers < 1:
         raise CalibrationError(f'--workers must be >= 1, got {args.workers}.')
     bags = select_bags(args.bags, args.pairs)
@@ -281,7 +282,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         init = {'theta_e': wf.theta_e_array.tolist(), 'theta_o': wf.theta_o_array.tolist(),
                 'theta_sc': wf.theta_sc_array.tolist(), 'scales': wf.scales_array.tolist()}
         if args.fixed:
-            game = {k: x for k, x in wf.game.items() if k not in ('prior_md', 'prior_thwf')}
+            game = {k: x for k, x in file_game_settings(wf).items()
+                    if k not in ('prior_md', 'prior_thwf')}
     elif args.fixed:
         raise CalibrationError('--fixed evaluates a given model: add --weights WEIGHTS.yaml.')
     settings = E.EvalSettings(models=tuple(args.models), priors=tuple(args.priors),

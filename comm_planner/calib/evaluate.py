@@ -250,7 +250,8 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
     scales = None
     if settings.fixed and 'scales' in settings.init:
         scales = np.asarray(settings.init['scales'], float)
-    prep = M.prepare(items, lc, fc, scales)
+    prep = M.prepare(items, lc, fc, scales, feature_scales=apply_game_settings(
+        core.game, settings.game).feature_scales)
     train, test = prep.train, prep.test
     base_prior = settings.game.get('prior') or default_prior(rec.kind)
     out: dict[str, Any] = {

@@ -134,10 +134,12 @@ class CalibScene:
             if feature_variant != 'no_md':
                 raise CalibrationError(f'unknown feature variant {feature_variant!r}.')
             f = drop_md(self.features)
-            self._variants[feature_variant] = G.to_tensors(f, self._scales)
+            self._variants[feature_variant] = G.to_tensors(
+                f, self._scales, self.tensors.feature_scales, self._thw_cap_s)
         return self._variants[feature_variant]
 
     _scales: np.ndarray | None = field(default=None, repr=False)
+    _thw_cap_s: float = field(default=10.0, repr=False)
 
 
 def drop_md(f: SceneFeatures) -> SceneFeatures:
@@ -171,7 +173,8 @@ class Prepared:
 
 def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: Any,
             scales: np.ndarray | None = None,
-            features: Sequence[tuple[SceneFeatures, float] | None] | None = None) -> Prepared:
+            features: Sequence[tuple[SceneFeatures, float] | None] | None = None,
+            feature_scales: str = 'dataset') -> Prepared:
     """Compute features once per scene, the scales over the whole set, and tensors once.
 
     items: (scene, 'train' | 'test') pairs. scales: given (e.g. from a weights file, for
@@ -179,8 +182,9 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
     A scene whose human motion is not available (no ego_future / obj_future) is dropped and
     reported in `dropped`. features: (SceneFeatures, seconds) per item computed elsewhere
     (scene_features, e.g. on the workers of a cluster), or None = compute them here.
+    feature_scales: the normalisation reading (GameConfig.feature_scales) of the tensors.
     """
-    from comm_planner.core.features import feature_scales
+    from comm_planner.core.features import feature_scales as dataset_scales
     feats: list[tuple[Scene, str, SceneFeatures, int, int]] = []
     f_times: list[float] = []
     dropped: list[str] = []
@@ -203,7 +207,7 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
         raise CalibrationError('no usable scenes: every scene lacks logged human motion or a '
                                'lattice match (' + '; '.join(dropped[:3]) + ').')
     if scales is None:
-        scales = np.asarray(feature_scales([x[2] for x in feats]), dtype=np.float64)
+        scales = np.asarray(dataset_scales([x[2] for x in feats]), dtype=np.float64)
     scales = np.asarray(scales, dtype=np.float64)
     if scales.shape != (len(FEATURE_NAMES),) or not np.all(np.isfinite(scales)) \
             or not np.all(scales > 0):
@@ -213,7 +217,7 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
     t_times: list[float] = []
     for scene, split, f, h_ego, h_obj in feats:
         t = time.perf_counter()
-        tens = G.to_tensors(f, scales)
+        tens = G.to_tensors(f, scales, feature_scales, feature_cfg.thw_cap_s)
         t_times.append(time.perf_counter() - t)
         ego, obj = f.ego, f.obj
         fut = np.asarray(scene.ego_future, dtype=np.float64)
@@ -225,7 +229,8 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
             human_end_v=float(np.hypot(*(fut[-1] - fut[-2])) / dt) if len(fut) > 1 else 0.0,
             ego_end_xy=np.stack([ego.x_m[:, -1], ego.y_m[:, -1]], axis=1),
             ego_end_v=np.asarray(ego.vx_mps[:, -1], dtype=np.float64),
-            obj_end_v=np.asarray(obj.vx_mps[:, -1], dtype=np.float64), _scales=scales))
+            obj_end_v=np.asarray(obj.vx_mps[:, -1], dtype=np.float64), _scales=scales,
+            _thw_cap_s=float(feature_cfg.thw_cap_s)))
     return Prepared(out, scales, f_times, t_times, dropped)
 
 

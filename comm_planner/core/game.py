@@ -43,8 +43,10 @@ import torch
 
 from comm_planner.core import info
 from comm_planner.core.features import (
-    FEATURE_NAMES, I_COLLISION, I_MD, I_SOCIAL, I_THWB, I_THWF, N_FEATURES, SceneFeatures)
+    FEATURE_NAMES, I_COLLISION, I_MD, I_SOCIAL, I_THWB, I_THWF, N_FEATURES, FeatureConfig,
+    SceneFeatures)
 from comm_planner.core.priors import BinsConfig, PriorConfig, prior_probs
+from comm_planner.core.readings import LEGACY_READING, READINGS  # noqa: F401 (re-exported)
 from comm_planner.errors import ConfigError, SceneError, WeightsError
 
 DTYPE = torch.float64
@@ -64,8 +66,10 @@ class GameConfig:
     Bins and priors as in paper 5-1 / 5-5; switches for the ablations of 5-7: each utility
     (use_*), each affordance, and the inquiry variant ('mi' = mutual information, eq:sc
     info-inqui; 'minkl' = min over adjacent theta_THWF bins q of KL(P_L1(.|q) || P_L1(.|q+1)),
-    ref. yu2023; 'maxkl' = max over ordered pairs q != q'). sigma_next: standard deviation of the
-    Gaussian approximation of the next-horizon lane-change probability (sec 3-2) [-].
+    ref. yu2023; 'maxkl' = max over ordered pairs q != q'). sigma_next: the scale of the
+    next-move prediction (sec 3-2): the standard deviation of the Gaussian approximation, or the
+    divisor of the linear difference [-]. The channel readings (READINGS, docs/core.md):
+    feature_scales, thwf_feature, virtual_mix, missing_leader, next_move, next_md_weight.
     """
 
     md_bins: BinsConfig = BinsConfig(0.0, 9.0, 6)
@@ -80,8 +84,18 @@ class GameConfig:
     listening_affordance: bool = True
     inquiry_mode: str = 'mi'
     sigma_next: float = 1.0
+    feature_scales: str = 'dataset'
+    thwf_feature: str = 'normalised'
+    virtual_mix: str = 'headway'
+    missing_leader: str = 'cap'
+    next_move: str = 'gaussian'
+    next_md_weight: str = 'belief'
 
     def __post_init__(self) -> None:
+        for name, allowed in READINGS.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f'game.{name} must be one of {allowed}, '
+                                  f'got {getattr(self, name)!r}.')
         for name in ('use_si', 'use_pride', 'use_inquiry', 'use_benef',
                      'expression_affordance', 'listening_affordance'):
             if not isinstance(getattr(self, name), bool):
@@ -264,6 +278,13 @@ class SceneTensors:
     c_ex: torch.Tensor          # (E, O) C_EX = C_CF + C_LC
     c_li: torch.Tensor          # (E, O) C_LI = C_IF (C_CF - C_LC)
     inv_scale_thwf: Any         # 1 / scale[thwf_risk] (float; (S, 1, 1, 1) tensor when batched)
+    # for the channel readings (READINGS): weight-independent parts of the virtual feature
+    neg_thw_led: torch.Tensor   # (E, O, T) -THW_O where a real leader is in range, else -inf
+    risk_lead: torch.Tensor     # (E, O) sum_t exp(-THW_O) (missing leader at the cap)
+    risk_lead_led: torch.Tensor  # (E, O) sum_t exp(-THW_O) over samples with a real leader
+    risk_virt: torch.Tensor     # (E, O) sum_t exp(-THW'_O)
+    risk_virt_free: torch.Tensor  # (E, O) sum_t exp(-THW'_O) over samples without a leader
+    feature_scales: str = 'dataset'   # the normalisation the tensors were built with
 
     @property
     def n_ego(self) -> int:
@@ -302,14 +323,36 @@ def _checked(features: SceneFeatures, name: str, shape: tuple[int, ...]) -> np.n
     return arr
 
 
-def to_tensors(features: SceneFeatures, scales: Any) -> SceneTensors:
+def scene_scales(features: SceneFeatures, fallback: np.ndarray) -> np.ndarray:
+    """(9,) the reading feature_scales = 'scene': mean |f| over this scene's (ego, object)
+    candidate pairs, both agents pooled (the statistic of core.features.feature_scales, taken
+    over one scene); a feature that is 0 throughout the scene keeps its `fallback` scale."""
+    total = np.zeros(N_FEATURES)
+    count = 0
+    for f in (features.f_ego, features.f_obj):
+        f = np.asarray(f, dtype=float)
+        total += np.abs(f).reshape(-1, N_FEATURES).sum(0)
+        count += f.shape[0] * f.shape[1]
+    own = total / max(count, 1)
+    return np.where(np.isfinite(own) & (own > 0), own, fallback)
+
+
+def to_tensors(features: SceneFeatures, scales: Any, feature_scales: str = 'dataset',
+               thw_cap_s: float = FeatureConfig.thw_cap_s) -> SceneTensors:
     """Normalise the weight-independent features of one scene and move them to torch (once).
 
     scales: (9,) per-feature scales (array or name -> scale), computed over a whole data set by
-    core.features.feature_scales. Raises SceneError for empty lattices, shape mismatches and
-    NaN/inf, ConfigError for invalid scales.
+    core.features.feature_scales. feature_scales (the reading of GameConfig.feature_scales):
+    'dataset' normalises with `scales`; 'scene' with the scene's own scales (scene_scales, with
+    `scales` where a feature is 0 throughout the scene). thw_cap_s: the features' headway cap
+    (FeatureConfig.thw_cap_s); a headway at the cap means "no real leader in range" for the
+    reading missing_leader = 'none'. Raises SceneError for empty lattices,
+    shape mismatches and NaN/inf, ConfigError for invalid scales or reading.
     """
     sc = scales_vector(scales)
+    if feature_scales not in READINGS['feature_scales']:
+        raise ConfigError(f'feature_scales must be one of {READINGS["feature_scales"]}, '
+                          f'got {feature_scales!r}.')
     f_ego = np.asarray(features.f_ego, dtype=float)
     if f_ego.ndim != 3 or f_ego.shape[2] != N_FEATURES:
         raise SceneError(f'SceneFeatures.f_ego must have shape (n_ego, n_obj, {N_FEATURES}), '
@@ -333,11 +376,22 @@ def to_tensors(features: SceneFeatures, scales: Any) -> SceneTensors:
     c_lc = _checked(features, 'c_lc', (n_e, n_o))
     c_if = _checked(features, 'c_if', (n_e,))
 
+    if feature_scales == 'scene':
+        sc = scene_scales(features, sc)
+    # a real leader (FV2, or the ego once in the target lane) is "in range" below the cap
+    led = thw_lead < thw_cap_s
+    r_lead_t = np.exp(-thw_lead)
+    r_virt_t = np.exp(-thw_ego)
+
     def t(a: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.ascontiguousarray(a), dtype=DTYPE)
 
     with torch.inference_mode(False):   # cached tensors must serve autograd too
         return SceneTensors(
+            neg_thw_led=t(np.where(led, -thw_lead, -np.inf)),
+            risk_lead=t(r_lead_t.sum(-1)), risk_lead_led=t((r_lead_t * led).sum(-1)),
+            risk_virt=t(r_virt_t.sum(-1)), risk_virt_free=t((r_virt_t * ~led).sum(-1)),
+            feature_scales=feature_scales,
             f_e0=t(f_ego_l0 / sc), f_e=t(f_ego / sc), f_o=t(f_obj / sc),
             neg_thw_lead=t(-thw_lead), neg_thw_delta=t(-(thw_ego - thw_lead)),
             next_front=t(nxt['next_d_front'] / sc[I_THWF]),
@@ -451,13 +505,42 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     log_mu = info.log_normalize(log_p_l0.transpose(-1, -2) + c['log_p0_md'], dim=-1)  # (E, M)
     mu = torch.exp(log_mu)
 
-    # 2. p(LC) = Phi(diff / sigma), diff = th_thwf df + th_thwb rear + theta_md[m] md_next.
-    diff = (th_e[I_THWF] * t.next_front + th_e[I_THWB] * t.next_rear).unsqueeze(-2) \
-        + md[:, None] * t.next_md.unsqueeze(-2)                                 # (E, M, O)
-    p_lc = torch.special.ndtr(diff / cfg.sigma_next)
+    if t.feature_scales != cfg.feature_scales:
+        raise ConfigError(f'the scene tensors were normalised with feature_scales = '
+                          f'{t.feature_scales!r}, the game config asks for '
+                          f'{cfg.feature_scales!r}; rebuild them with to_tensors(..., '
+                          f'feature_scales={cfg.feature_scales!r}).')
+    # 2. diff = th_thwf df + th_thwb rear + theta_md md_next (theta_md: the bin m, or
+    #    theta_E[md] under next_md_weight = 'own'); p(LC) = Phi(diff / sigma) (gaussian) or
+    #    clip((1 + diff / sigma) / 2, 0, 1) (linear: p_LC - p_LK = diff / sigma, printed eq.).
+    base_next = th_e[I_THWF] * t.next_front + th_e[I_THWB] * t.next_rear           # (E, O)
+    n_md = md.shape[0]
+    if cfg.next_md_weight == 'belief':
+        diff = base_next.unsqueeze(-2) + md[:, None] * t.next_md.unsqueeze(-2)      # (E, M, O)
+    else:
+        diff = (base_next + th_e[I_MD] * t.next_md).unsqueeze(-2)
+        diff = diff.expand(*diff.shape[:-2], n_md, diff.shape[-1])
+    if cfg.next_move == 'gaussian':
+        p_lc = torch.special.ndtr(diff / cfg.sigma_next)
+    else:
+        p_lc = torch.clamp(0.5 * (1.0 + diff / cfg.sigma_next), 0.0, 1.0)
 
-    # 3. vf = sum_t exp(-((1 - p_lc) THW_O + p_lc THW'_O)) / scale_thwf.
-    vf = _VirtualFront.apply(p_lc, t.neg_thw_lead, t.neg_thw_delta) * t.inv_scale_thwf
+    # 3. the virtual front risk (sec 3-2), per sample t of the horizon:
+    #    headway: exp(-((1 - p) THW_O + p THW'_O));  risk: (1 - p) e^-THW_O + p e^-THW'_O;
+    #    missing_leader 'none': a sample without a real leader in range has no leader term,
+    #    p e^-THW'_O (under 'cap' the missing leader sits at the headway cap). Normalised by
+    #    the thwf_risk scale (thwf_feature 'normalised') or not ('raw').
+    if cfg.virtual_mix == 'headway':
+        if cfg.missing_leader == 'cap':
+            vf = _VirtualFront.apply(p_lc, t.neg_thw_lead, t.neg_thw_delta)
+        else:
+            vf = _VirtualFront.apply(p_lc, t.neg_thw_led, t.neg_thw_delta) \
+                + p_lc * t.risk_virt_free.unsqueeze(-2)
+    else:
+        r_lead = t.risk_lead if cfg.missing_leader == 'cap' else t.risk_lead_led
+        vf = r_lead.unsqueeze(-2) + p_lc * (t.risk_virt - r_lead).unsqueeze(-2)
+    if cfg.thwf_feature == 'normalised':
+        vf = vf * t.inv_scale_thwf
 
     # 4. level-1: R_O = theta_O (thwf slot -> theta_thwf[q]) . F_O with the virtual thwf feature.
     base_o = t.f_o @ (th_o * _NOT_THWF)                                         # (E, O)
@@ -522,11 +605,17 @@ def stack_tensors(scenes: Sequence[SceneTensors]) -> SceneTensors:
         raise SceneError(f'stack_tensors: scenes of different lattice sizes {sorted(shapes)}; '
                          'group them by size first (game.group_by_shape).')
     fields = ('f_e0', 'f_e', 'f_o', 'neg_thw_lead', 'neg_thw_delta', 'next_front',
-              'next_rear', 'next_md', 'c_ex', 'c_li')
+              'next_rear', 'next_md', 'c_ex', 'c_li', 'neg_thw_led', 'risk_lead',
+              'risk_lead_led', 'risk_virt', 'risk_virt_free')
+    modes = {s.feature_scales for s in scenes}
+    if len(modes) != 1:
+        raise SceneError(f'stack_tensors: scenes normalised with different feature_scales '
+                         f'{sorted(modes)}.')
     with torch.inference_mode(False):
         kw: dict[str, Any] = {k: torch.stack([getattr(s, k) for s in scenes]) for k in fields}
         kw['inv_scale_thwf'] = torch.tensor([float(s.inv_scale_thwf) for s in scenes],
                                             dtype=DTYPE).reshape(-1, 1, 1, 1)
+        kw['feature_scales'] = modes.pop()
     return SceneTensors(**kw)
 
 

@@ -165,7 +165,7 @@ def prepare_scene(scene: Scene, core_cfg: CoreConfig, scales: Any) -> PreparedSc
     t0 = time.perf_counter()
     sc = scales_vector(scales)
     feats = compute_features(scene, core_cfg.lattice, core_cfg.features)
-    tens = to_tensors(feats, sc)
+    tens = to_tensors(feats, sc, core_cfg.game.feature_scales, core_cfg.features.thw_cap_s)
     return PreparedScene(scene, feats, tens, sc, time.perf_counter() - t0)
 
 
@@ -258,7 +258,8 @@ def observed_beliefs(scene: Scene, weights: Weights, core_cfg: CoreConfig, scale
                          'and obj_future (the last horizon of logged positions).')
     he, ho = int(feats.human_ego), int(feats.human_obj)
     with torch.inference_mode():
-        res = play(to_tensors(feats, scales), weights, game_cfg)
+        res = play(to_tensors(feats, scales, game_cfg.feature_scales,
+                              core_cfg.features.thw_cap_s), weights, game_cfg)
         log_post, kl = prejudice(res, he, ho)
         post_md = torch.exp(res.log_mu_md[he]).numpy().copy()
         post_thwf = torch.exp(log_post).numpy().copy()

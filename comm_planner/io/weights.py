@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from comm_planner.core.features import FEATURE_NAMES
+from comm_planner.core.readings import LEGACY_READING, READINGS
 from comm_planner.errors import WeightsError
 
 FORMAT = 'comm_planner.weights/1'
@@ -49,7 +50,9 @@ PRIOR_NAMES = ('uniform', 'normal', 'bimodal', 'beta')
 # game settings a weights file may carry (core.game.GameConfig switches, by name)
 GAME_BOOL_KEYS = ('use_si', 'use_pride', 'use_inquiry', 'use_benef',
                   'expression_affordance', 'listening_affordance')
-GAME_KEYS = ('prior', 'prior_md', 'prior_thwf', 'inquiry_mode', 'sigma_next') + GAME_BOOL_KEYS
+READING_KEYS = tuple(READINGS)
+GAME_KEYS = ('prior', 'prior_md', 'prior_thwf', 'inquiry_mode', 'sigma_next') + GAME_BOOL_KEYS \
+    + READING_KEYS
 INQUIRY_MODES = ('mi', 'minkl', 'maxkl')
 TOP_KEYS = ('format', 'model', 'description', 'theta_e', 'theta_o', 'theta_sc', 'scales',
             'game', 'lattice', 'features', 'provenance', 'log')
@@ -196,6 +199,16 @@ def parse_weights(data: Any, where: str = '<weights>') -> WeightsFile:
         raise WeightsError(msg) from None
 
 
+def file_game_settings(wf: WeightsFile) -> dict[str, Any]:
+    """A weights file's game settings as they apply: a file without the channel readings
+    (written before they existed) was calibrated under the legacy reading, so it gets that one,
+    not config/core.yaml's (core/readings.py LEGACY_READING)."""
+    out = dict(wf.game)
+    for k, v in LEGACY_READING.items():
+        out.setdefault(k, v)
+    return out
+
+
 def _floats(m: Mapping[str, Any], names: tuple[str, ...], where: str) -> dict[str, float]:
     missing = [k for k in names if k not in m]
     extra = sorted(str(k) for k in m if k not in names)
@@ -242,6 +255,10 @@ def _validate_content(wf: WeightsFile, where: str) -> None:
     if 'inquiry_mode' in wf.game and wf.game['inquiry_mode'] not in INQUIRY_MODES:
         raise WeightsError(f'{where}: game.inquiry_mode is {wf.game["inquiry_mode"]!r}; known: '
                            f'{", ".join(INQUIRY_MODES)}.')
+    for k, allowed in READINGS.items():
+        if k in wf.game and wf.game[k] not in allowed:
+            raise WeightsError(f'{where}: game.{k} is {wf.game[k]!r}; known: '
+                               f'{", ".join(allowed)} (docs/core.md, "Channel readings").')
     for k in GAME_BOOL_KEYS:
         if k in wf.game and not isinstance(wf.game[k], bool):
             raise WeightsError(f'{where}: game.{k} must be true or false, got {wf.game[k]!r}.')
@@ -335,6 +352,8 @@ def game_settings(cfg: Any, prior: str | None = None) -> dict[str, Any]:
         out[k] = bool(getattr(cfg, k))
     out['inquiry_mode'] = cfg.inquiry_mode
     out['sigma_next'] = float(cfg.sigma_next)
+    for k in READING_KEYS:
+        out[k] = str(getattr(cfg, k))
     return out
 
 
@@ -351,8 +370,8 @@ def apply_game_settings(base: Any, settings: Mapping[str, Any]) -> Any:
     if unknown:
         raise WeightsError(f'game settings: unknown key(s) {", ".join(unknown)}; known: '
                            f'{", ".join(GAME_KEYS)}.')
-    kw: dict[str, Any] = {k: settings[k] for k in GAME_BOOL_KEYS + ('inquiry_mode', 'sigma_next')
-                          if k in settings}
+    kw: dict[str, Any] = {k: settings[k] for k in GAME_BOOL_KEYS + READING_KEYS
+                          + ('inquiry_mode', 'sigma_next') if k in settings}
     both = settings.get('prior')
     for k in ('prior_md', 'prior_thwf'):
         name = settings.get(k, both)
@@ -382,6 +401,6 @@ def to_core(wf: WeightsFile, base: Any = None) -> tuple[Any, Any, np.ndarray]:
                            f'{where}: lattice')
     features = from_mapping(FeatureConfig, {**to_mapping(base.features), **dict(wf.features)},
                             f'{where}: features')
-    game = apply_game_settings(base.game, dict(wf.game))
+    game = apply_game_settings(base.game, file_game_settings(wf))
     weights = Weights.from_values(wf.theta_e, wf.theta_o, wf.theta_sc)
     return weights, CoreConfig(lattice, features, game), scales_vector(wf.scales)
