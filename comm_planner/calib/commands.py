@@ -3,6 +3,7 @@
 calibrate BAGS --out WEIGHTS.yaml   one model from the train scenes of every pair in BAGS (pooled)
 evaluate BAGS --out RESULTS         per-pair calibration + evaluation of every variant (tables)
 report RESULTS --out DIR            Markdown tables (ours beside the paper's) and PNG figures
+compare-readings BAGS --out DIR     the channel readings through MIRL / C-MIRL, checks, choice
 BAGS is a folder of pair bags or one pair bag (comm-planner convert-ngsim makes them).
 """
 from __future__ import annotations
@@ -102,6 +103,27 @@ def register(subparsers: Any) -> None:
     p.add_argument('--timings', type=Path, default=None,
                    help='a Markdown file of measured timings placed after the convergence')
     p.set_defaults(func=cmd_report)
+
+
+    p = subparsers.add_parser(
+        'compare-readings', help='run the channel readings through MIRL / C-MIRL (issue 11)',
+        description='Every reading of READINGS (a comm_planner.readings/1 YAML, default '
+                    'config/readings.yaml) through MIRL and C-MIRL on every pair in BAGS, the '
+                    "pair's features computed once for all readings; per reading, the result "
+                    'files of `evaluate` (OUT/<reading>/pairs) with the channel figures at the '
+                    'fitted weights, then the pre-registered checks and choice '
+                    '(OUT/readings.md, OUT/readings.json). Resumes. --summary-only re-reads OUT.')
+    p.add_argument('bags', type=Path, help='a folder of pair bags, or one pair bag')
+    p.add_argument('--out', type=Path, required=True, help='results folder')
+    p.add_argument('--readings', type=Path, default=REPO / 'config' / 'readings.yaml',
+                   help='readings file (default config/readings.yaml)')
+    p.add_argument('--only', nargs='+', default=None, metavar='READING',
+                   help='run only these readings of the file')
+    p.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
+    p.add_argument('--summary-only', action='store_true',
+                   help='do not fit: summarise what OUT holds')
+    _common(p)
+    p.set_defaults(func=cmd_compare_readings)
 
 
 def _engine(p: argparse.ArgumentParser) -> None:
@@ -306,6 +328,32 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     print(f'{len(files) - len(bad)} pair(s) evaluated into {args.out}'
           + (f'; {len(bad)} failed:\n  ' + '\n  '.join(bad) if bad else ''))
     return 0 if len(bad) < len(files) else 2
+
+
+def cmd_compare_readings(args: argparse.Namespace) -> int:
+    from comm_planner.calib import evaluate as E
+    from comm_planner.calib import readings as RD
+    readings = RD.load_readings(args.readings)
+    if args.only:
+        unknown = sorted(set(args.only) - set(readings))
+        if unknown:
+            raise CalibrationError(f'--only: unknown reading(s) {unknown}; the file has '
+                                   f'{", ".join(readings)}.')
+        readings = {n: readings[n] for n in args.only}
+    if not args.summary_only:
+        if args.workers < 1:
+            raise CalibrationError(f'--workers must be >= 1, got {args.workers}.')
+        bags = select_bags(args.bags, args.pairs)
+        base = E.EvalSettings(models=('mirl', 'cmirl'), priors=(), refit_mirl_per_prior=False,
+                              calib=_calib_config(args),
+                              core_config=str(args.core_config or ''))
+        log.info('%d pair bag(s) x %d reading(s) -> %s (%d worker(s))', len(bags),
+                 len(readings), args.out, args.workers)
+        RD.run_readings(bags, args.out, base, readings, workers=args.workers)
+    doc = RD.summarise_readings(args.out)
+    print((args.out / 'readings.md').read_text())
+    print(f'chosen: {doc["chosen"]}')
+    return 0
 
 
 def cmd_report(args: argparse.Namespace) -> int:

@@ -240,8 +240,15 @@ def _init_weights(settings: EvalSettings) -> tuple[np.ndarray, np.ndarray, np.nd
     return (np.asarray(te, float), np.asarray(to, float), np.asarray(tsc, float))
 
 
-def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
-    """Calibrate and evaluate every requested model on one pair; a JSON-ready result."""
+def run_pair(bag_dir: str | Path, settings: EvalSettings,
+             features: Sequence[Any] | None = None, keep: dict[str, Any] | None = None
+             ) -> dict[str, Any]:
+    """Calibrate and evaluate every requested model on one pair; a JSON-ready result.
+
+    features: the pair's scene features (M.scene_features of load_items' items) when the caller
+    has them already (compare-readings: once per pair for every reading), else computed here.
+    keep: if given, receives 'prep' (the M.Prepared scenes), for callers that go on playing them.
+    """
     t_all, c_all = time.perf_counter(), time.process_time()
     bag_dir = Path(bag_dir)
     rec, items = load_items(bag_dir, settings.split)
@@ -250,8 +257,10 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings) -> dict[str, Any]:
     scales = None
     if settings.fixed and 'scales' in settings.init:
         scales = np.asarray(settings.init['scales'], float)
-    prep = M.prepare(items, lc, fc, scales, feature_scales=apply_game_settings(
-        core.game, settings.game).feature_scales)
+    prep = M.prepare(items, lc, fc, scales, features=features,
+                     feature_scales=apply_game_settings(core.game, settings.game).feature_scales)
+    if keep is not None:
+        keep['prep'] = prep
     train, test = prep.train, prep.test
     base_prior = settings.game.get('prior') or default_prior(rec.kind)
     out: dict[str, Any] = {

@@ -59,6 +59,7 @@ class BeliefUpdater(Node):
         self._beliefs_cls = Beliefs
         self.p = ParamSet(self, PARAMS, self._on_change)
         self.status = StatusReporter(self)
+        self.timeline = convert.Timeline()
         self.throttle = Throttle(self)
         self.model = convert.load_model(self.p['weights_path'] or None)
         g = self.model.game
@@ -80,9 +81,11 @@ class BeliefUpdater(Node):
     def on_state(self, msg: Any) -> None:
         t_ns = stamp_ns(msg.header.stamp)
         last = self.history[-1] if self.history else None
-        # first state of a pair: the clock may still show the previous pair's time
-        clock = self.p['stamp_check'] == 'clock' and not convert.new_timeline(last, msg)
-        now_ns = self.get_clock().now().nanoseconds if clock else None
+        # a pair's first states: the clock may still show the previous pair's time
+        now = self.get_clock().now().nanoseconds
+        judge = self.timeline.judge(msg, now, self.p['future_tolerance_s'])
+        clock = self.p['stamp_check'] == 'clock' and judge
+        now_ns = now if clock else None
         reason = convert.check_stamp(t_ns, None if last is None else stamp_ns(last.header.stamp),
                                      last is not None and last.pair_id == msg.pair_id, now_ns,
                                      self.p['future_tolerance_s'])

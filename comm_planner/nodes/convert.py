@@ -126,17 +126,44 @@ def check_state(msg: Any) -> str:
     return ''
 
 
-def new_timeline(last: Any, msg: Any) -> bool:
-    """Whether scene state `msg` starts a new timeline: the first state a node sees, or the
-    first of another pair (a replay moved on to the next pair, or looped back to the first).
+NEW_TIMELINE_GRACE = 10   # states of a new pair accepted unjudged while the clock lags
 
-    Its stamp is then not compared with the node clock. /clock and scene_state are separate
-    topics with no ordering between them, so at a pair change the clock can still show the
-    previous pair's time, minutes away: the first state would be refused as stale or 'from the
-    future' although nothing is wrong (seen in the 30-min soak: about one frame in 5 minutes).
-    Its age is judged by the time since receipt; the pair's next state, 0.1 s later, is compared
-    with the clock again."""
-    return last is None or last.pair_id != msg.pair_id
+
+class Timeline:
+    """Whether a node should compare a scene state's stamp with its clock.
+
+    The first state of a pair (the first a node sees, or the first of another pair: a replay
+    moved on to the next pair, or looped back) is never compared: /clock and scene_state are
+    separate topics with no ordering between them, so at a pair change the clock can still show
+    the previous pair's time, minutes away, and the state would be refused as stale or 'from the
+    future' although nothing is wrong; its age is judged by the time since receipt. The pair's
+    next states are not compared either while the node clock has not yet reached the first
+    state's stamp (minus the tolerance): the /clock message of the new pair can be processed
+    after one or more of its scene states under load (seen in the 30-min soaks, issue 9). At
+    most NEW_TIMELINE_GRACE states are let through this way; after that (a pair whose stamps
+    really are off the clock) every state is judged.
+    """
+
+    def __init__(self) -> None:
+        self.pair_id: str | None = None
+        self.first_ns = 0
+        self.unjudged = 0
+        self.caught_up = True
+
+    def judge(self, msg: Any, now_ns: int, tolerance_s: float) -> bool:
+        """True: compare msg's stamp with the clock (now_ns). Call once per received state."""
+        t_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        if msg.pair_id != self.pair_id:
+            self.pair_id, self.first_ns, self.unjudged, self.caught_up = msg.pair_id, t_ns, 0, \
+                False
+            return False
+        if self.caught_up:
+            return True
+        if now_ns + tolerance_s * 1e9 >= self.first_ns or self.unjudged >= NEW_TIMELINE_GRACE:
+            self.caught_up = True
+            return True
+        self.unjudged += 1
+        return False
 
 
 def check_stamp(t_ns: int, last_ns: int | None, same_pair: bool, now_ns: int | None,

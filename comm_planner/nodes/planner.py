@@ -82,6 +82,7 @@ class Planner(Node):
         from visualization_msgs.msg import MarkerArray
         self.p = ParamSet(self, PARAMS)
         self.status = StatusReporter(self)
+        self.timeline = convert.Timeline()
         self.throttle = Throttle(self)
         try:
             self.model = convert.load_model(self.p['weights_path'] or None)
@@ -124,14 +125,15 @@ class Planner(Node):
     def on_state(self, msg: Any) -> None:
         t_ns = stamp_ns(msg.header.stamp)
         last = self.state.msg if self.state is not None else None
-        # the first state of a pair starts a new timeline: /clock and scene_state are separate
-        # topics, so the clock may still show the previous pair's time (convert.new_timeline)
-        fresh = convert.new_timeline(last, msg)
+        # a pair's first states start a new timeline: /clock and scene_state are separate
+        # topics, so the clock may still show the previous pair's time (convert.Timeline)
+        now = self.get_clock().now().nanoseconds
+        fresh = not self.timeline.judge(msg, now, self.p['future_tolerance_s'])
         clock = self.p['stamp_check'] == 'clock' and not fresh
         reason = convert.check_stamp(
             t_ns, None if last is None else stamp_ns(last.header.stamp),
             last is not None and last.pair_id == msg.pair_id,
-            self.get_clock().now().nanoseconds if clock else None,
+            now if clock else None,
             self.p['future_tolerance_s'])
         if reason:   # keep the newest good state; answer this one
             self.refuse(msg, reason)
