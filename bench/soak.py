@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 from collections import deque
@@ -72,6 +73,13 @@ def main() -> int:
     print(f'soak: {args.minutes:g} min at 1x over {args.bag}, weights {weights}, blocks of '
           f'{args.block_minutes:g} min, ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}, '
           f'{psutil.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}', flush=True)
+
+    # SIGTERM / SIGHUP (e.g. `timeout`, a closed terminal) stop the soak as Ctrl-C does, so that
+    # the `finally` below stops the node processes instead of leaving them in the domain
+    def _interrupt(signum, frame):
+        raise KeyboardInterrupt(f'signal {signum}')
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _interrupt)
 
     probe = Probe(int(os.environ['ROS_DOMAIN_ID']), 'soak_probe')
     pending: deque[tuple[str, int, float]] = deque()   # (pair, stamp, arrival) in order

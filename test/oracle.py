@@ -53,8 +53,12 @@ def _ndtr(x: float) -> float:
 def oracle_play(feat, scales, theta_e, theta_o, theta_sc, md, thwf, p0_md, p0_thwf, *,
                 use_si=True, use_pride=True, use_inquiry=True, use_benef=True,
                 expression_affordance=True, listening_affordance=True, inquiry_mode='mi',
-                sigma_next=1.0) -> dict[str, np.ndarray]:
-    """Naive game for one scene. `feat` is a core.features.SceneFeatures (raw features)."""
+                sigma_next=1.0, next_move='gaussian', next_md_weight='belief',
+                virtual_mix='headway', missing_leader='cap', thwf_feature='normalised',
+                thw_cap_s=10.0) -> dict[str, np.ndarray]:
+    """Naive game for one scene. `feat` is a core.features.SceneFeatures (raw features).
+    The channel readings as written in docs/core.md steps 2-3 (`scales` are the ones the game
+    normalises with: the data set's, or the scene's own under feature_scales 'scene')."""
     f_e = np.asarray(feat.f_ego, float)
     f_e0 = np.asarray(feat.f_ego_l0, float)
     f_o = np.asarray(feat.f_obj, float)
@@ -97,15 +101,22 @@ def oracle_play(feat, scales, theta_e, theta_o, theta_sc, md, thwf, p0_md, p0_th
     for e in range(n_e):
         for m in range(n_m):
             for o in range(n_o):
+                w_md = md[m] if next_md_weight == 'belief' else te[MD]
                 d = (te[THWF] * feat.next_d_front[e, o] / sc[THWF]
                      + te[THWB] * feat.next_rear[e, o] / sc[THWB]
-                     + md[m] * feat.next_md[e, o] / sc[MD])
-                p = _ndtr(d / sigma_next)
+                     + w_md * feat.next_md[e, o] / sc[MD]) / sigma_next
+                p = _ndtr(d) if next_move == 'gaussian' else min(1.0, max(0.0, (1.0 + d) / 2))
                 p_lc[e, m, o] = p
                 s = 0.0
                 for ti in range(n_t):
-                    s += math.exp(-((1.0 - p) * lead[e, o, ti] + p * vego[e, o, ti]))
-                vf[e, m, o] = s / sc[THWF]
+                    a, b = lead[e, o, ti], vego[e, o, ti]
+                    if missing_leader == 'none' and a >= thw_cap_s:
+                        s += p * math.exp(-b)
+                    elif virtual_mix == 'headway':
+                        s += math.exp(-((1.0 - p) * a + p * b))
+                    else:
+                        s += (1.0 - p) * math.exp(-a) + p * math.exp(-b)
+                vf[e, m, o] = s / sc[THWF] if thwf_feature == 'normalised' else s
             for q in range(n_q):
                 r = [dot_e(f_o[e, o], to, skip=THWF, repl=0.0) + thwf[q] * vf[e, m, o]
                      for o in range(n_o)]

@@ -8,7 +8,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 
-from comm_planner.core.game import Weights, play, prejudice, to_tensors
+from comm_planner.core.game import Weights, play, prejudice, scene_scales, to_tensors
 from game_cases import random_features
 from game_strategies import cases
 from oracle import oracle_play, oracle_prejudice
@@ -25,13 +25,16 @@ def _oracle(case_feat, scales, w: Weights, cfg):
         use_pride=cfg.use_pride, use_inquiry=cfg.use_inquiry, use_benef=cfg.use_benef,
         expression_affordance=cfg.expression_affordance,
         listening_affordance=cfg.listening_affordance, inquiry_mode=cfg.inquiry_mode,
-        sigma_next=cfg.sigma_next)
+        sigma_next=cfg.sigma_next, next_move=cfg.next_move, next_md_weight=cfg.next_md_weight,
+        virtual_mix=cfg.virtual_mix, missing_leader=cfg.missing_leader,
+        thwf_feature=cfg.thwf_feature)
 
 
 def assert_matches_oracle(feat, scales, w, cfg, atol=1e-9):
     with torch.inference_mode():
-        r = play(to_tensors(feat, scales), w, cfg)
-    o = _oracle(feat, scales, w, cfg)
+        r = play(to_tensors(feat, scales, cfg.feature_scales), w, cfg)
+    o = _oracle(feat, scene_scales(feat, np.asarray(scales, float))
+                if cfg.feature_scales == 'scene' else scales, w, cfg)
     n_e = feat.f_ego.shape[0]
     for name in FIELDS:
         got = getattr(r, name).numpy()
@@ -88,3 +91,28 @@ def test_game_equals_oracle_on_shipped_scenes(k, pair_id):
             var[name] = PriorConfig(var[name])
     cfg = dataclasses.replace(GameConfig(), **var)
     assert_matches_oracle(feat, feature_scales([feat]), w, cfg)
+
+
+READINGS_CASES = [
+    {'sigma_next': 10.0, 'thwf_feature': 'raw'},
+    {'sigma_next': 30.0, 'feature_scales': 'scene'},
+    {'sigma_next': 3.0, 'next_move': 'linear', 'virtual_mix': 'risk'},
+    {'sigma_next': 3.0, 'next_md_weight': 'own', 'missing_leader': 'none'},
+    {'sigma_next': 3.0, 'virtual_mix': 'risk', 'missing_leader': 'none', 'thwf_feature': 'raw'},
+]
+
+
+@pytest.mark.parametrize('reading', READINGS_CASES)
+def test_game_equals_oracle_under_the_channel_readings(reading):
+    """Every channel reading (core/readings.py) against the loop oracle; some headways at the
+    cap so that missing_leader 'none' has samples without a leader."""
+    import dataclasses
+
+    from comm_planner.core.game import GameConfig
+    rng = np.random.default_rng(11)
+    feat = random_features(rng, 7, 5, 6)
+    lead = np.asarray(feat.thw_obj_lead, float).copy()
+    lead[rng.uniform(size=lead.shape) < 0.3] = 10.0
+    feat = dataclasses.replace(feat, thw_obj_lead=lead)
+    w = Weights(rng.normal(size=9), rng.normal(size=9), rng.normal(size=4))
+    assert_matches_oracle(feat, rng.uniform(0.5, 2, 9), w, GameConfig(**reading))
