@@ -147,6 +147,66 @@ def theta_sc_table(pairs: Sequence[dict[str, Any]]) -> str:
     return '\n'.join(lines) + '\n'
 
 
+MATTERS_NATS = 0.01    # "matters": a difference of test H larger than this
+
+
+def claims_table(pairs: Sequence[dict[str, Any]]) -> str:
+    """The paper's claims about communication (abstract, 5-5, 5-7), ours beside the paper's:
+    one row per claim and kind, with the figures compared and whether the claim holds.
+    Needs the models mirl, cmirl, no_pride, no_inquiry, no_listening under the kind's prior."""
+    lines = ['| claim | kind | ours | holds (ours) | paper | holds (paper) |',
+             '|---|---|---|---|---|---|']
+
+    def agg(name: str, kind: str) -> dict[str, Any] | None:
+        return aggregate(pairs, kind, lambda p, n=name: f'{n}@{p["base_prior"]}')
+
+    def yn(b: bool) -> str:
+        return 'yes' if b else '**no**'
+
+    sc = theta_sc_by_kind(pairs)
+    for kind in KINDS:
+        pa = PAPER_ABLATION[kind]
+        a = {n: agg(n, kind) for n in ('mirl', 'cmirl', 'no_pride', 'no_inquiry',
+                                        'no_listening')}
+        if any(v is None for v in a.values()):
+            continue
+        m, c = a['mirl'], a['cmirl']
+        for met, i, unit in (('fde3', 1, ' m'), ('h', 2, ' nats')):
+            lines.append(
+                f'| C-MIRL beats MIRL (test {met.upper()}) | {kind} | '
+                f'{_f(c[met + "_test"])} vs {_f(m[met + "_test"])}{unit} | '
+                f'{yn(c[met + "_test"] < m[met + "_test"])} | '
+                f'{_f(pa["cmirl"][i])} vs {_f(pa["mirl"][i])}{unit} | '
+                f'{yn(pa["cmirl"][i] < pa["mirl"][i])} |')
+        ni, npr = a['no_inquiry'], a['no_pride']
+        for met, i, unit in (('fde3', 1, ' m'), ('h', 2, ' nats')):
+            lines.append(
+                f'| without inquiry is worse than without pride (test {met.upper()}) | {kind} | '
+                f'{_f(ni[met + "_test"])} vs {_f(npr[met + "_test"])}{unit} | '
+                f'{yn(ni[met + "_test"] > npr[met + "_test"])} | '
+                f'{_f(pa["no_inquiry"][i])} vs {_f(pa["no_pride"][i])}{unit} | '
+                f'{yn(pa["no_inquiry"][i] > pa["no_pride"][i])} |')
+        nl = a['no_listening']
+        lines.append(
+            f'| the listening affordance matters: without it, test H is worse by more than '
+            f'{MATTERS_NATS} nats | {kind} | {_f(nl["h_test"])} vs {_f(c["h_test"])} nats | '
+            f'{yn(nl["h_test"] > c["h_test"] + MATTERS_NATS)} | '
+            f'{_f(pa["no_listening"][2])} vs {_f(pa["cmirl"][2])} nats | '
+            f'{yn(pa["no_listening"][2] > pa["cmirl"][2] + MATTERS_NATS)} |')
+        if sc[kind]['pride']:
+            sd_p, sd_i = float(np.std(sc[kind]['pride'])), float(np.std(sc[kind]['inquiry']))
+            lines.append(
+                f'| θ_inquiry varies more across drivers than θ_pride (std over pairs) | {kind} | '
+                f'{sd_i:.3f} vs {sd_p:.3f} | {yn(sd_i > sd_p)} | abstract; θ_pride var '
+                f'{PAPER_SC[kind]["pride"][1]:.3f}, θ_inquiry var not given | (stated) |')
+            mp = float(np.mean(sc[kind]['pride']))
+            lines.append(
+                f'| sign of θ_pride (mean over pairs) | {kind} | {mp:+.3f} | '
+                f'{yn(mp < 0)} (negative as the paper) | {PAPER_SC[kind]["pride"][0]:+.3f} | '
+                f'negative |')
+    return '\n'.join(lines) + '\n'
+
+
 def nesting_table(pairs: Sequence[dict[str, Any]]) -> tuple[str, int]:
     """Per C-MIRL variant: pairs where train LL >= MIRL's, and the smallest gain. (table, bad)"""
     lines = ['| C-MIRL variant @ prior | pairs | LL >= MIRL | min gain | mean gain |',
@@ -521,6 +581,11 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
                f'{len(nb)}; pairs it could not use (no train scene left): '
                f'{", ".join(p["pair_id"] for p in bpairs if p.get("error")) or "none"}. Both '
                'splits on the pairs both runs have:', '', blocked_table(bpairs, pairs), '']
+    claims = claims_table(pairs)
+    if claims.count('\n') > 2:
+        md += ["## The paper's claims about communication, checked", '',
+               "Means over the pairs of each kind (test scenes), under the kind's prior; "
+               '"holds" compares the two figures of the row.', '', claims, '']
     md += ['## Calibrated θ_sc by kind (paper 5-5, Fig. θ_sc)', '', theta_sc_table(pairs), '',
            '![theta_sc](theta_sc.png)', '']
     nest, bad = nesting_table(pairs)
