@@ -61,11 +61,13 @@ game:
   # --- the channel readings (docs/core.md "Channel readings"; core/readings.py): each point where
   # paper 3-1 / 3-2 leaves the listening channel open. A weights file carries the reading it was
   # calibrated under (a file without these keys: the legacy reading, the first value of each).
-  sigma_next: 1.0               # scale of the next-move prediction: the Gaussian's std, or the
+  # Default: reading s30_raw (sigma_next 30, thwf_feature raw), chosen by the pre-registered
+  # criterion of docs/results/readings_preregistration.md (results: docs/results/readings.md).
+  sigma_next: 30.0              # scale of the next-move prediction: the Gaussian's std, or the
                                 # divisor of the linear difference (where the bins meet next_*)
   next_move: gaussian           # gaussian: p_LC = Phi(d / sigma) | linear: clip((1 + d/sigma)/2)
   next_md_weight: belief        # d's md term weighted by the belief bin theta_md | own theta_E[md]
   virtual_mix: headway          # headway: e^-((1-p) THW + p THW') | risk: (1-p) e^-THW + p e^-THW'
   missing_leader: cap           # cap: no real leader = THW at the cap | none: no leader term
-  thwf_feature: normalised      # theta_THWF multiplies vf / scale[thwf_risk] | raw: vf itself
+  thwf_feature: raw             # theta_THWF multiplies vf / scale[thwf_risk] | raw: vf itself
   feature_scales: dataset       # dataset: mean |f| over the calibration set | scene: per scene

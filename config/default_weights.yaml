@@ -2,18 +2,19 @@
 format: comm_planner.weights/1
 model: cmirl
 description: 'C-MIRL calibrated on the shipped sample bags/ (6 discretionary US-101 pairs, pooled train
-  scenes), every stage to its optimality test; rebuild: see docs/calibration.md'
-theta_e: {speed: 0.8980007962751106, accel_x: -0.45284616014736084, accel_y: -1.8657268495369048, jerk: -1.3939913206438532,
-  thwf_risk: -0.01, thwb_risk: 0.8805865836622949, collision: -10.0, social_impact: -0.8069623402655736,
-  md: 0.20488657562135754}
-theta_o: {speed: 2.852096366703924, accel_x: -0.5968259213791425, accel_y: -1.6943824453385694, jerk: -1.7821788991378367,
-  thwf_risk: -0.01, thwb_risk: 0.0005155536981511084, collision: -10.0, social_impact: -0.01, md: 0.0}
-theta_sc: {si: 1.1069197748489412, pride: 0.11866130760852628, inquiry: 0.05711386540119025, benef: 0.302190796480277}
+  scenes) under the channel reading s30_raw, every stage to its optimality test; rebuild: see docs/calibration.md'
+theta_e: {speed: 0.8350254597315929, accel_x: -0.5297761571339512, accel_y: -1.9195145322526104, jerk: -1.3522387023944153,
+  thwf_risk: -0.01, thwb_risk: 0.4528593139087862, collision: -10.0, social_impact: -0.9132773624331367,
+  md: 0.4025625482095651}
+theta_o: {speed: 2.882767845672702, accel_x: -0.8040823659355647, accel_y: -1.6859588642327517, jerk: -1.831088220675869,
+  thwf_risk: -0.01, thwb_risk: 0.0011134537182067238, collision: -10.0, social_impact: -0.01, md: 0.0}
+theta_sc: {si: 1.1620020205479817, pride: 0.16570079852786423, inquiry: -0.3814653860231735, benef: -0.05411045457663666}
 scales: {speed: 351.37534382993414, accel_x: 22.37704205136875, accel_y: 13.486257974366783, jerk: 25.885709196586355,
   thwf_risk: 3.6071908920204265, thwb_risk: 1.663929722261315, collision: 0.44625396825396824, social_impact: 2.022330269743803,
   md: 0.08558894711259961}
 game: {prior: bimodal, use_si: true, use_pride: true, use_inquiry: true, use_benef: true, expression_affordance: true,
-  listening_affordance: true, inquiry_mode: mi, sigma_next: 1.0}
+  listening_affordance: true, inquiry_mode: mi, sigma_next: 30.0, feature_scales: dataset, thwf_feature: raw,
+  virtual_mix: headway, missing_leader: cap, next_move: gaussian, next_md_weight: belief}
 lattice:
   horizon_s: 3.0
   dt_s: 0.1
@@ -63,9 +64,9 @@ provenance:
         34, 35, 36, 37, 39, 40, 41, 45, 46, 47, 49]
       test: [3, 7, 11, 12, 18, 19, 22, 24, 26, 33, 38, 42, 43, 44, 48]
   seed: 0
-  command: 'comm-planner calibrate bags --out config/default_weights.yaml --model cmirl --description
-    ''C-MIRL calibrated on the shipped sample bags/ (6 discretionary US-101 pairs, pooled train scenes),
-    every stage to its optimality test; rebuild: see docs/calibration.md'''
+  command: 'comm-planner calibrate bags --out config/default_weights.yaml --model cmirl --workers 1 --description
+    ''C-MIRL calibrated on the shipped sample bags/ (6 discretionary US-101 pairs, pooled train scenes)
+    under the channel reading s30_raw, every stage to its optimality test; rebuild: see docs/calibration.md'''
   scenes:
     train: 210
     test: 90
@@ -81,45 +82,45 @@ log:
     evaluations: 34
     stopped: converged
     converged: true
-    grad_norm: 8.989256599e-07
-    rel_change: 5.160493158e-12
+    grad_norm: 9.013802498e-07
+    rel_change: 4.922654436e-12
     gtol: 1.0e-06
     rel_tol: 1.0e-09
     best_iteration: 32
-    seconds: 822.8684
+    seconds: 93.5384
     train_scenes: 210
-    ll_start: -7.846244734
-    ll_best: -5.782939803
+    ll_start: -8.022680129
+    ll_best: -5.964532947
     trace:
       iteration: [0, 10, 20, 30, 32]
-      objective: [-7.847711234, -5.899384543, -5.89515124, -5.895151161, -5.895151161]
-      ll_ego: [-3.779998073, -2.610308377, -2.608066985, -2.608092643, -2.608092383]
-      ll_obj: [-4.06624666, -3.189329702, -3.174862321, -3.17484659, -3.174847421]
+      objective: [-8.024146629, -6.08234476, -6.078756904, -6.078756802, -6.078756802]
+      ll_ego: [-3.813817662, -2.61474528, -2.611708353, -2.611732424, -2.611732409]
+      ll_obj: [-4.208862467, -3.366440559, -3.352821999, -3.352800675, -3.352800538]
   - stage: cmirl_sc
     optimizer: lbfgs
-    iterations: 12
-    evaluations: 16
+    iterations: 20
+    evaluations: 23
     stopped: converged
     converged: true
-    grad_norm: 2.776061629e-07
-    rel_change: 6.564476043e-11
+    grad_norm: 7.547961308e-07
+    rel_change: 3.589920027e-12
     gtol: 1.0e-06
     rel_tol: 1.0e-09
-    best_iteration: 12
-    seconds: 0.8085
+    best_iteration: 20
+    seconds: 0.1526
     train_scenes: 210
-    ll_start: -5.782939803
-    ll_best: -5.770070501
+    ll_start: -5.964532947
+    ll_best: -5.943979437
     trace:
-      iteration: [0, 10, 12]
-      objective: [-5.782939803, -5.77067099, -5.770670969]
-      ll_ego: [-2.608092383, -2.595221228, -2.59522308]
-      ll_obj: [-3.174847421, -3.174847421, -3.174847421]
-  mirl_train_ll: -5.782939803169205
-  train_ll: -5.770070500778488
+      iteration: [0, 10, 20]
+      objective: [-5.964532947, -5.945796911, -5.944990163]
+      ll_ego: [-2.611732409, -2.592714906, -2.5911789]
+      ll_obj: [-3.352800538, -3.352800538, -3.352800538]
+  mirl_train_ll: -5.964532946810092
+  train_ll: -5.943979437346149
   evaluation:
-    train: {fde3: 1.114907028076529, fde1: 1.7012929123893952, h: 2.595223080124407, h_obj: 3.174847420654081,
+    train: {fde3: 1.1056590447535755, fde1: 1.7370644600392608, h: 2.5911788995687717, h_obj: 3.3528005377773766,
       n: 210}
-    test: {fde3: 1.0503370539421404, fde1: 1.6279096140661684, h: 2.5926762799443033, h_obj: 3.398871347027541,
+    test: {fde3: 1.0682642342077684, fde1: 1.6535921744088447, h: 2.6197064814149824, h_obj: 3.5239841249757275,
       n: 90}
-  seconds: 940.94
+  seconds: 109.93

@@ -83,9 +83,9 @@ class GameConfig:
     expression_affordance: bool = True
     listening_affordance: bool = True
     inquiry_mode: str = 'mi'
-    sigma_next: float = 1.0
+    sigma_next: float = 30.0
     feature_scales: str = 'dataset'
-    thwf_feature: str = 'normalised'
+    thwf_feature: str = 'raw'
     virtual_mix: str = 'headway'
     missing_leader: str = 'cap'
     next_move: str = 'gaussian'
