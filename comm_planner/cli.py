@@ -19,6 +19,7 @@ from comm_planner.errors import CommPlannerError
 COMMAND_MODULES = (
     'comm_planner.io.commands',      # convert-ngsim, bag-info
     'comm_planner.io.plan_commands', # plan-scene
+    'comm_planner.io.channel_commands',   # diagnose-channel
     'comm_planner.calib.commands',   # calibrate, evaluate, report, compare-readings
     'comm_planner.nodes.commands',   # run, echo, plot-planes
     'comm_planner.closed_loop.commands',   # simulate

@@ -22,6 +22,7 @@ FILE_INVOCATIONS = {
     'convert-ngsim': ['convert-ngsim', MISSING, '--out', '{tmp}/bags'],
     'bag-info': ['bag-info', MISSING],
     'plan-scene': ['plan-scene', MISSING, '--scene', '0'],
+    'diagnose-channel': ['diagnose-channel', MISSING, '--out', '{tmp}/diag'],
     'calibrate': ['calibrate', MISSING, '--out', '{tmp}/weights.yaml'],
     'evaluate': ['evaluate', MISSING, '--out', '{tmp}/results'],
     'report': ['report', MISSING, '--out', '{tmp}/report'],
