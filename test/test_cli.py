@@ -65,11 +65,13 @@ def test_help_lists_every_subcommand_with_its_explanation() -> None:
     assert helps, 'comm-planner registers no subcommand'
     proc = cli('--help')
     assert proc.returncode == 0, proc.stderr
-    out = ' '.join(proc.stdout.split())   # argparse wraps long help lines
+    # argparse wraps long help lines at spaces and after hyphens, where the terminal width
+    # (COLUMNS) says: compare without any whitespace
+    out = ''.join(proc.stdout.split())
     for name, text in helps.items():
         assert name in out, f'--help does not list {name}'
         assert text, f'subcommand {name} has no help text'
-        assert ' '.join(text.split()) in out, f'--help lacks the explanation of {name}'
+        assert ''.join(text.split()) in out, f'--help lacks the explanation of {name}'
 
 
 @pytest.mark.parametrize('name', sorted(subcommands()))

@@ -12,8 +12,12 @@ from comm_planner.core.features import FEATURE_NAMES, I_MD, N_FEATURES, SceneFea
 from comm_planner.core.game import (GameConfig, Weights, default_weights, effective_weights,
                                     play, prejudice, to_tensors)
 from comm_planner.core.priors import BinsConfig, PriorConfig
+from comm_planner.core.readings import LEGACY_READING
 from game_cases import dummy_trajectories
 
+# the hand-worked answers below are written for the legacy channel reading (sigma_next 1,
+# thwf_feature normalised, ...); the readings themselves: test_game_readings.py
+LEGACY = dict(LEGACY_READING)
 I_SPEED = FEATURE_NAMES.index('speed')
 I_COLL = FEATURE_NAMES.index('collision')
 
@@ -43,7 +47,7 @@ def test_perfectly_informative_signal_gives_pride_one_minus_one_over_n():
     R0(m, j) = K (c_m g_j - g_j^2 / 2) with g_j = c_j. For large K, P_L0(j | m) -> delta_jm,
     so mu(. | j) is one-hot, KL(mu || uniform) = log M and pride = 1 - 1/M (eq:sc pride, no
     affordance). The neighbouring-bin margin is K (1.5)^2 / 2 = 33.75 nats for K = 30."""
-    cfg = GameConfig(expression_affordance=False, listening_affordance=False)
+    cfg = GameConfig(**LEGACY, expression_affordance=False, listening_affordance=False)
     c = cfg.md_centers                                  # 0.75, 2.25, ..., 8.25
     n = len(c)
     k_big = 30.0
@@ -60,7 +64,7 @@ def test_perfectly_informative_signal_gives_pride_one_minus_one_over_n():
 
 def test_uninformative_signal_gives_zero_pride():
     """All ego candidates identical at level-0: mu = prior, KL = 0, pride = 0 for any prior."""
-    cfg = GameConfig(prior_md=PriorConfig('beta'), expression_affordance=False)
+    cfg = GameConfig(**LEGACY, prior_md=PriorConfig('beta'), expression_affordance=False)
     f_l0 = np.tile(np.arange(N_FEATURES, dtype=float), (3, 1))
     r = play(to_tensors(_features(3, 2, f_ego_l0=f_l0), np.ones(9)), _weights(), cfg)
     assert torch.allclose(torch.exp(r.log_mu_md), torch.tensor(cfg.p0_md).expand(3, -1))
@@ -75,7 +79,7 @@ def test_dominated_lane_change_gets_low_probability():
     f_e[1, :, I_COLL] = 1.0
     f_e[:, :, I_SPEED] = [[1.0, 2.0, 3.0], [1.0, 2.0, 3.0]]
     r = play(to_tensors(_features(2, 3, f_ego=f_e), np.ones(9)), _weights(speed=0.7),
-             GameConfig())
+             GameConfig(**LEGACY))
     p = torch.exp(r.log_p_ego).numpy()
     assert p[1] == pytest.approx(1 / (1 + math.exp(10.0)), rel=1e-12)
     assert p[1] < 1e-4
@@ -85,7 +89,7 @@ def test_level1_and_virtual_feature_by_hand():
     """One ego candidate, two object candidates, one time sample, one bin each.
     next-move diff = theta_md * next_md = 0.75 * 1 -> p_LC = Phi(0.75) (sigma 1);
     vf(o) = exp(-((1 - p) thw_lead + p thw_ego)); R_O(o) = theta_thwf * vf(o) = -2 vf(o)."""
-    cfg = GameConfig(md_bins=BinsConfig(0, 1.5, 1), thwf_bins=BinsConfig(-3, -1, 1))
+    cfg = GameConfig(**LEGACY, md_bins=BinsConfig(0, 1.5, 1), thwf_bins=BinsConfig(-3, -1, 1))
     lead = np.array([[[1.0], [3.0]]])
     ego = np.array([[[0.5], [2.0]]])
     feat = _features(1, 2, n_t=1, thw_obj_lead=lead, thw_obj_ego=ego,
@@ -105,7 +109,7 @@ def test_inquiry_and_prejudice_by_hand():
     candidates with vf = (1, 0): P_L1(. | q) = softmax(theta_q * (1, 0)).
     I = sum_q 1/2 KL(P_q || P_mix); observing o = 0 gives post ∝ P_q(0),
     prejudice = KL(post || P0)."""
-    cfg = GameConfig(md_bins=BinsConfig(0, 1, 1), thwf_bins=BinsConfig(-4, 0, 2),
+    cfg = GameConfig(**LEGACY, md_bins=BinsConfig(0, 1, 1), thwf_bins=BinsConfig(-4, 0, 2),
                      expression_affordance=False, listening_affordance=False)
     lead = np.array([[[0.0], [50.0]]])                  # exp(-0) = 1, exp(-50) ~ 0
     feat = _features(1, 2, n_t=1, thw_obj_lead=lead, thw_obj_ego=lead.copy())
@@ -129,13 +133,13 @@ def test_affordance_factors_by_hand():
     c_cf = np.array([[0.2, 0.8]])
     c_lc = np.array([[0.5, 0.1]])
     feat = _features(1, 2, c_cf=c_cf, c_lc=c_lc, c_if=np.array([0.6]))
-    r = play(to_tensors(feat, np.ones(9)), _weights(), GameConfig())
+    r = play(to_tensors(feat, np.ones(9)), _weights(), GameConfig(**LEGACY))
     # all object rewards equal -> P(o | e) = 1/2
     assert float(r.affordance_ex[0]) == pytest.approx(math.exp(0.5 * (0.7 + 0.9)), rel=1e-14)
     assert float(r.affordance_li[0]) == pytest.approx(
         math.exp(0.5 * 0.6 * (-0.3 + 0.7)), rel=1e-14)
     off = play(to_tensors(feat, np.ones(9)), _weights(),
-               GameConfig(expression_affordance=False, listening_affordance=False))
+               GameConfig(**LEGACY, expression_affordance=False, listening_affordance=False))
     assert float(off.affordance_ex[0]) == 1.0 and float(off.affordance_li[0]) == 1.0
 
 

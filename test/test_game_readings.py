@@ -91,7 +91,7 @@ def test_next_move_and_virtual_front_match_the_equations(next_move, weight, mix,
 
 def test_the_combinations_differ_where_the_equations_do():
     """Guards the hand computation itself: each option changes (p, vf) in this case."""
-    base = GameConfig(sigma_next=4.0)
+    base = GameConfig(**{**LEGACY_READING, 'sigma_next': 4.0})
     p0, v0 = _by_hand(base)
     for k, v in (('next_move', 'linear'), ('next_md_weight', 'own'), ('virtual_mix', 'risk'),
                  ('missing_leader', 'none'), ('thwf_feature', 'raw')):
@@ -147,9 +147,13 @@ def test_gradients_flow_through_every_branch(mix, leader, move):
     assert torch.autograd.gradcheck(f, (x,), eps=1e-6, atol=1e-7)
 
 
-def test_every_option_rejects_unknown_values():
+def test_every_option_rejects_unknown_values_and_the_legacy_reading_is_listed_first():
+    from comm_planner.config import load_yaml
+    from comm_planner.core.plan import CORE_YAML, load_core_config
+    assert load_core_config().game == GameConfig()      # config/core.yaml = the code default
+    assert 'sigma_next' in load_yaml(CORE_YAML)['game']
     for k, allowed in READINGS.items():
-        assert getattr(GameConfig(), k) == allowed[0] == LEGACY_READING[k]
+        assert allowed[0] == LEGACY_READING[k]
         with pytest.raises(ConfigError, match=k):
             GameConfig(**{k: 'nonsense'})
 
