@@ -127,6 +127,23 @@ def test_too_few_train_scenes(prepared: M.Prepared, cfg: G.GameConfig) -> None:
         M.fit_mirl(prepared.train[:2], _init(), cfg, M.CalibConfig(min_train_scenes=3))
 
 
+def test_held_weights_keep_their_init_value(prepared: M.Prepared, cfg: G.GameConfig) -> None:
+    """fit_mirl's `held` (parameter recovery): the held weights stay at their init value (not
+    scaled), the others move; a bad name and Adam are refused."""
+    te, to = _init()
+    held = ('theta_e.md', 'theta_o.accel_x')
+    fit = M.fit_mirl(prepared.train[:3], (te, to), cfg, M.CalibConfig(iterations=3), held=held)
+    assert fit.theta_e[8] == te[8] and fit.theta_o[1] == to[1]
+    assert fit.theta_e[0] != 0.1 * te[0] and fit.theta_o[2] != 0.1 * to[2]
+    for bad in ('theta_e.collision', 'theta_sc.si', 'theta_o.nope', 'speed'):
+        with pytest.raises(CalibrationError, match='held weight'):
+            M.fit_mirl(prepared.train[:3], (te, to), cfg, M.CalibConfig(iterations=1),
+                       held=(bad,))
+    with pytest.raises(CalibrationError, match='need optimizer lbfgs'):
+        M.fit_mirl(prepared.train[:3], (te, to), cfg,
+                   M.CalibConfig(iterations=1, optimizer='adam'), held=held)
+
+
 # ---- the commands, end to end -------------------------------------------------------------------
 
 @pytest.fixture(scope='module')

@@ -405,15 +405,18 @@ class ParamSpace:
     """Free variables x of a stage and their exact bounds (module docstring).
 
     names: which of theta_e / theta_o / theta_sc are free; the collision weights are not in x,
-    thwf_risk and social_impact (both agents) have upper bound RISK_WEIGHT_CAP.
+    thwf_risk and social_impact (both agents) have upper bound RISK_WEIGHT_CAP. held: entries of
+    those vectors that are not in x either (kept at their value in `fixed` of `unpack`).
     """
 
     names: tuple[str, ...]
+    held: frozenset[tuple[str, int]] = frozenset()   # (name, slot) kept at its start value
 
     def slots(self, name: str) -> list[int]:
         if name == 'theta_sc':
-            return list(range(len(G.SC_NAMES)))
-        return [i for i in range(len(FEATURE_NAMES)) if i != I_COLLISION]
+            return [i for i in range(len(G.SC_NAMES)) if (name, i) not in self.held]
+        return [i for i in range(len(FEATURE_NAMES))
+                if i != I_COLLISION and (name, i) not in self.held]
 
     def upper(self) -> np.ndarray:
         ub = []
@@ -611,16 +614,27 @@ class FitResult:
 
 
 def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg: CalibConfig,
-             feature_variant: str = '') -> FitResult:
-    """MIRL: fit theta_E, theta_O with theta_sc = [1, 0, 0, 0] (module docstring)."""
+             feature_variant: str = '', held: Sequence[str] = ()) -> FitResult:
+    """MIRL: fit theta_E, theta_O with theta_sc = [1, 0, 0, 0] (module docstring).
+
+    held: weights that are not fitted, named 'theta_e.<feature>' / 'theta_o.<feature>': they
+    keep their `init` value (not scaled by init_scale) while the others start at init_scale *
+    init. For weights the demonstrations do not identify (parameter recovery,
+    test_calib_recovery_mirl.py); L-BFGS-B only.
+    """
     _usable_train(train, ccfg, 'MIRL')
     cfg_m = mirl_game_config(cfg)
     batch = scene_batch(train, feature_variant)
+    hold = _held_slots(held)
+    if hold and ccfg.optimizer != 'lbfgs':
+        raise CalibrationError('MIRL: held weights need optimizer lbfgs.')
     te0 = np.asarray(init[0], float) * ccfg.init_scale
     to0 = np.asarray(init[1], float) * ccfg.init_scale
+    for n, i in hold:
+        (te0 if n == 'theta_e' else to0)[i] = float(init[0 if n == 'theta_e' else 1][i])
     sc = np.asarray(SC_MIRL, dtype=np.float64)
     if ccfg.optimizer == 'lbfgs':
-        space = ParamSpace(('theta_e', 'theta_o'))
+        space = ParamSpace(('theta_e', 'theta_o'), hold)
         start = {'theta_e': te0, 'theta_o': to0, 'theta_sc': sc}
 
         def loglik(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -647,6 +661,20 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
     i = rec.best_iteration
     return FitResult(te, to, tsc, [rec], rec.ll_ego[i] + rec.ll_obj[i],
                      rec.ll_ego[0] + rec.ll_obj[0])
+
+
+def _held_slots(held: Sequence[str]) -> frozenset[tuple[str, int]]:
+    """{(vector, slot)} of weight names 'theta_e.<feature>' / 'theta_o.<feature>'."""
+    out = set()
+    for h in held:
+        vec, _, feat = str(h).partition('.')
+        if vec not in ('theta_e', 'theta_o') or feat not in FEATURE_NAMES \
+                or FEATURE_NAMES.index(feat) == I_COLLISION:
+            raise CalibrationError(f'held weight {h!r}: expected theta_e.<feature> or '
+                                   f'theta_o.<feature>, feature one of {FEATURE_NAMES} except '
+                                   'collision (fixed anyway).')
+        out.add((vec, FEATURE_NAMES.index(feat)))
+    return frozenset(out)
 
 
 def mirl_game_config(cfg: Any) -> Any:
