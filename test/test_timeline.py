@@ -40,6 +40,16 @@ def test_states_of_a_new_pair_are_not_judged_while_the_clock_still_shows_the_old
     assert tl.judge(_msg('B', 5000.4), now_ns=int(100.0 * S), tolerance_s=0.5)
 
 
+def test_states_of_a_new_pair_are_not_judged_while_the_clock_is_still_ahead_on_the_old_pair():
+    """The soak's second miss: S008 after S002, whose clock was 539 s ahead of S008's stamps;
+    the second state of S008 was refused as stale before S008's /clock arrived."""
+    tl = Timeline()
+    tl.judge(_msg('S002', 1000.0), now_ns=int(1000.0 * S), tolerance_s=0.5)
+    assert not tl.judge(_msg('S008', 461.0), now_ns=int(1000.1 * S), tolerance_s=0.5)
+    assert not tl.judge(_msg('S008', 461.1), now_ns=int(1000.1 * S), tolerance_s=0.5)
+    assert tl.judge(_msg('S008', 461.2), now_ns=int(461.1 * S), tolerance_s=0.5)
+
+
 def test_a_pair_whose_stamps_stay_off_the_clock_is_judged_after_the_grace():
     tl = Timeline()
     assert not tl.judge(_msg('A', 9e6), now_ns=0, tolerance_s=0.5)

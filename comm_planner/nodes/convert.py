@@ -127,6 +127,7 @@ def check_state(msg: Any) -> str:
 
 
 NEW_TIMELINE_GRACE = 10   # states of a new pair accepted unjudged while the clock lags
+CLOCK_NEAR_S = 2.0        # the clock is on a pair's timeline once within this of its stamps
 
 
 class Timeline:
@@ -137,11 +138,12 @@ class Timeline:
     separate topics with no ordering between them, so at a pair change the clock can still show
     the previous pair's time, minutes away, and the state would be refused as stale or 'from the
     future' although nothing is wrong; its age is judged by the time since receipt. The pair's
-    next states are not compared either while the node clock has not yet reached the first
-    state's stamp (minus the tolerance): the /clock message of the new pair can be processed
-    after one or more of its scene states under load (seen in the 30-min soaks, issue 9). At
-    most NEW_TIMELINE_GRACE states are let through this way; after that (a pair whose stamps
-    really are off the clock) every state is judged.
+    next states are not compared either while the node clock is not yet near their stamps
+    (within CLOCK_NEAR_S, either way): the /clock message of the new pair can be processed after
+    one or more of its scene states under load, with the clock still minutes behind ('from the
+    future') or ahead ('stale') of the new pair (both seen in the 30-min soaks, issue 9). At most
+    NEW_TIMELINE_GRACE states are let through this way; after that (a pair whose stamps really
+    are off the clock) every state is judged.
     """
 
     def __init__(self) -> None:
@@ -159,7 +161,8 @@ class Timeline:
             return False
         if self.caught_up:
             return True
-        if now_ns + tolerance_s * 1e9 >= self.first_ns or self.unjudged >= NEW_TIMELINE_GRACE:
+        near = abs(now_ns - t_ns) <= max(CLOCK_NEAR_S, tolerance_s) * 1e9
+        if near or self.unjudged >= NEW_TIMELINE_GRACE:
             self.caught_up = True
             return True
         self.unjudged += 1
