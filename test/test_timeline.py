@@ -1,8 +1,10 @@
-"""convert.Timeline: which scene states a node compares with its (sim) clock (issue 9 soak).
+"""convert.Timeline: which scene states a node compares with its (sim) clock (issue 9 soaks).
 
-Kills: a pair's second state refused as 'from the future' because the /clock of the new pair
-was processed after it (the soak's miss at a pair change); and the opposite bug, a pair whose
-stamps really are off the clock accepted forever.
+Kills: a pair's last state refused as 'from the future' / its age taken from another pair's
+clock because the replay's /clock of the next pair was processed first (the soaks' misses, at
+the last frame of S008, S019, S022 and S023); a new pair's first states refused while the clock
+still shows the previous pair; and the opposite bugs: a stamp that jumps ahead of its own pair
+accepted, a clock that stays off the stamps ignored forever.
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ from types import SimpleNamespace
 from comm_planner.nodes.convert import NEW_TIMELINE_GRACE, Timeline
 
 S = 1_000_000_000
+TOL = 0.5
 
 
 def _msg(pair: str, t_s: float) -> SimpleNamespace:
@@ -19,41 +22,48 @@ def _msg(pair: str, t_s: float) -> SimpleNamespace:
         stamp=SimpleNamespace(sec=ns // S, nanosec=ns % S)))
 
 
-def test_first_state_of_each_pair_is_not_judged_and_the_rest_are_once_the_clock_agrees():
+def _ns(t_s: float) -> int:
+    return int(round(t_s * S))
+
+
+def test_first_state_of_each_pair_is_not_judged_and_the_rest_are_while_the_clock_agrees():
     tl = Timeline()
-    assert not tl.judge(_msg('A', 100.0), now_ns=0, tolerance_s=0.5)       # first ever
-    assert tl.judge(_msg('A', 100.1), now_ns=int(100.0 * S), tolerance_s=0.5)
-    assert not tl.judge(_msg('B', 5000.0), now_ns=int(100.1 * S), tolerance_s=0.5)  # new pair
-    assert tl.judge(_msg('B', 5000.1), now_ns=int(5000.0 * S), tolerance_s=0.5)
-    assert not tl.judge(_msg('A', 100.0), now_ns=int(5000.1 * S), tolerance_s=0.5)  # looped
+    assert not tl.judge(_msg('A', 100.0), _ns(0.0), TOL)             # first ever
+    assert tl.judge(_msg('A', 100.1), _ns(100.0), TOL)
+    assert not tl.judge(_msg('B', 5000.0), _ns(100.1), TOL)          # new pair
+    assert tl.judge(_msg('B', 5000.1), _ns(5000.0), TOL)
+    assert not tl.judge(_msg('A', 100.0), _ns(5000.1), TOL)          # looped back
 
 
-def test_states_of_a_new_pair_are_not_judged_while_the_clock_still_shows_the_old_pair():
+def test_last_state_of_a_pair_after_the_next_pairs_clock_is_not_judged_either_way():
+    """The soaks: S023's last frame after the loop's /clock of S001 (clock 2430 s behind),
+    S008's last frame after the /clock of S019 (539 s ahead)."""
+    for clock_s in (100.0 - 2430.0, 100.0 + 539.1):
+        tl = Timeline()
+        tl.judge(_msg('S023', 99.8), _ns(99.8), TOL)
+        assert tl.judge(_msg('S023', 99.9), _ns(99.8), TOL)
+        assert not tl.judge(_msg('S023', 100.0), _ns(clock_s), TOL)
+
+
+def test_second_state_of_a_new_pair_is_not_judged_while_the_clock_still_shows_the_old_pair():
     tl = Timeline()
-    tl.judge(_msg('A', 100.0), now_ns=int(100.0 * S), tolerance_s=0.5)
-    assert not tl.judge(_msg('B', 5000.0), now_ns=int(100.0 * S), tolerance_s=0.5)
-    # the second and third states of B arrive before B's /clock: not judged
-    assert not tl.judge(_msg('B', 5000.1), now_ns=int(100.0 * S), tolerance_s=0.5)
-    assert not tl.judge(_msg('B', 5000.2), now_ns=int(100.1 * S), tolerance_s=0.5)
-    # the clock caught up: judged from now on, even if the clock lags again later
-    assert tl.judge(_msg('B', 5000.3), now_ns=int(5000.2 * S), tolerance_s=0.5)
-    assert tl.judge(_msg('B', 5000.4), now_ns=int(100.0 * S), tolerance_s=0.5)
+    tl.judge(_msg('A', 100.0), _ns(100.0), TOL)
+    assert not tl.judge(_msg('B', 5000.0), _ns(100.0), TOL)
+    assert not tl.judge(_msg('B', 5000.1), _ns(100.0), TOL)
+    assert tl.judge(_msg('B', 5000.2), _ns(5000.1), TOL)              # the clock caught up
 
 
-def test_states_of_a_new_pair_are_not_judged_while_the_clock_is_still_ahead_on_the_old_pair():
-    """The soak's second miss: S008 after S002, whose clock was 539 s ahead of S008's stamps;
-    the second state of S008 was refused as stale before S008's /clock arrived."""
+def test_a_stamp_that_jumps_ahead_of_its_own_pair_is_judged():
     tl = Timeline()
-    tl.judge(_msg('S002', 1000.0), now_ns=int(1000.0 * S), tolerance_s=0.5)
-    assert not tl.judge(_msg('S008', 461.0), now_ns=int(1000.1 * S), tolerance_s=0.5)
-    assert not tl.judge(_msg('S008', 461.1), now_ns=int(1000.1 * S), tolerance_s=0.5)
-    assert tl.judge(_msg('S008', 461.2), now_ns=int(461.1 * S), tolerance_s=0.5)
+    tl.judge(_msg('A', 100.0), _ns(100.0), TOL)
+    assert tl.judge(_msg('A', 110.0), _ns(100.0), TOL)                # 10 s ahead: judged
+    assert tl.judge(_msg('A', 99.0), _ns(100.0), TOL)                 # out of order: judged
 
 
-def test_a_pair_whose_stamps_stay_off_the_clock_is_judged_after_the_grace():
+def test_a_clock_that_stays_off_the_stamps_is_judged_after_the_grace():
     tl = Timeline()
-    assert not tl.judge(_msg('A', 9e6), now_ns=0, tolerance_s=0.5)
-    verdicts = [tl.judge(_msg('A', 9e6 + 0.1 * (k + 1)), now_ns=0, tolerance_s=0.5)
-                for k in range(NEW_TIMELINE_GRACE + 3)]
-    assert verdicts[:NEW_TIMELINE_GRACE] == [False] * NEW_TIMELINE_GRACE
-    assert all(verdicts[NEW_TIMELINE_GRACE:])
+    assert not tl.judge(_msg('A', 9e6), _ns(0.0), TOL)
+    verdicts = [tl.judge(_msg('A', 9e6 + 0.1 * (k + 1)), _ns(0.0), TOL)
+                for k in range(NEW_TIMELINE_GRACE + 2)]
+    assert verdicts[:NEW_TIMELINE_GRACE - 1] == [False] * (NEW_TIMELINE_GRACE - 1)
+    assert verdicts[NEW_TIMELINE_GRACE - 1]

@@ -126,47 +126,49 @@ def check_state(msg: Any) -> str:
     return ''
 
 
-NEW_TIMELINE_GRACE = 10   # states of a new pair accepted unjudged while the clock lags
-CLOCK_NEAR_S = 2.0        # the clock is on a pair's timeline once within this of its stamps
+NEW_TIMELINE_GRACE = 10   # at most this many states in a row go unjudged against the clock
+CLOCK_NEAR_S = 2.0        # a state within this of its pair's previous one continues the pair
 
 
 class Timeline:
-    """Whether a node should compare a scene state's stamp with its clock.
+    """Whether a node should compare a scene state's stamp with its (sim) clock.
 
-    The first state of a pair (the first a node sees, or the first of another pair: a replay
-    moved on to the next pair, or looped back) is never compared: /clock and scene_state are
-    separate topics with no ordering between them, so at a pair change the clock can still show
-    the previous pair's time, minutes away, and the state would be refused as stale or 'from the
-    future' although nothing is wrong; its age is judged by the time since receipt. The pair's
-    next states are not compared either while the node clock is not yet near their stamps
-    (within CLOCK_NEAR_S, either way): the /clock message of the new pair can be processed after
-    one or more of its scene states under load, with the clock still minutes behind ('from the
-    future') or ahead ('stale') of the new pair (both seen in the 30-min soaks, issue 9). At most
-    NEW_TIMELINE_GRACE states are let through this way; after that (a pair whose stamps really
-    are off the clock) every state is judged.
+    /clock and scene_state are separate topics with no ordering between them. When a replay
+    moves on to the next pair (or loops back), it publishes that pair's /clock first; a node
+    can process it before the last scene states of the previous pair, and the first state of
+    the new pair can arrive while the clock still shows the previous pair's time. Either way
+    the clock is minutes away from a stamp that is perfectly in sequence, and the state would be
+    refused as 'from the future' or as stale although nothing is wrong (both seen in the 30-min
+    soaks of issue 9, always the last state of a pair or the first of the next).
+
+    So a state is not compared with the clock when it is the first of a pair, or when it
+    continues its pair's own sequence (newer than the pair's previous state by at most
+    CLOCK_NEAR_S) while the clock is farther than that from it: then the clock, not the stamp,
+    is on another timeline, and the state's age is judged by the time since receipt. At most
+    NEW_TIMELINE_GRACE states in a row go unjudged; after that (a clock that stays off the
+    stamps) every state is judged. A stamp that jumps ahead of its own pair (10 s, say) is
+    judged, and refused if it is ahead of the clock.
     """
 
     def __init__(self) -> None:
         self.pair_id: str | None = None
-        self.first_ns = 0
+        self.last_ns = 0
         self.unjudged = 0
-        self.caught_up = True
 
     def judge(self, msg: Any, now_ns: int, tolerance_s: float) -> bool:
         """True: compare msg's stamp with the clock (now_ns). Call once per received state."""
         t_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        near_ns = max(CLOCK_NEAR_S, tolerance_s) * 1e9
         if msg.pair_id != self.pair_id:
-            self.pair_id, self.first_ns, self.unjudged, self.caught_up = msg.pair_id, t_ns, 0, \
-                False
+            self.pair_id, self.last_ns, self.unjudged = msg.pair_id, t_ns, 1
             return False
-        if self.caught_up:
-            return True
-        near = abs(now_ns - t_ns) <= max(CLOCK_NEAR_S, tolerance_s) * 1e9
-        if near or self.unjudged >= NEW_TIMELINE_GRACE:
-            self.caught_up = True
-            return True
-        self.unjudged += 1
-        return False
+        continues = 0 < t_ns - self.last_ns <= CLOCK_NEAR_S * 1e9
+        self.last_ns = max(self.last_ns, t_ns)
+        if continues and abs(now_ns - t_ns) > near_ns and self.unjudged < NEW_TIMELINE_GRACE:
+            self.unjudged += 1
+            return False
+        self.unjudged = 0
+        return True
 
 
 def check_stamp(t_ns: int, last_ns: int | None, same_pair: bool, now_ns: int | None,

@@ -118,7 +118,12 @@ class Planner(Node):
             return math.nan
         age = time.monotonic() - self.state.received_s
         if self.p['stamp_check'] == 'clock' and self.state.clock_ok:
-            age = max(age, self.clock_age_s(self.state.msg.header.stamp))
+            clock_age = self.clock_age_s(self.state.msg.header.stamp)
+            # a clock that ran far ahead of the wall-time age is another pair's timeline: the
+            # replay moved on (its /clock arrives before the next pair's first state) while
+            # this state, the last of its pair, waited to be planned (the soak's misses)
+            if clock_age <= age + convert.CLOCK_NEAR_S:
+                age = max(age, clock_age)
         return age
 
     @guarded
