@@ -170,22 +170,19 @@ def claims_table(pairs: Sequence[dict[str, Any]]) -> str:
                                         'no_listening')}
         if any(v is None for v in a.values()):
             continue
-        m, c = a['mirl'], a['cmirl']
-        for met, i, unit in (('fde3', 1, ' m'), ('h', 2, ' nats')):
-            lines.append(
-                f'| C-MIRL beats MIRL (test {met.upper()}) | {kind} | '
-                f'{_f(c[met + "_test"])} vs {_f(m[met + "_test"])}{unit} | '
-                f'{yn(c[met + "_test"] < m[met + "_test"])} | '
-                f'{_f(pa["cmirl"][i])} vs {_f(pa["mirl"][i])}{unit} | '
-                f'{yn(pa["cmirl"][i] < pa["mirl"][i])} |')
-        ni, npr = a['no_inquiry'], a['no_pride']
-        for met, i, unit in (('fde3', 1, ' m'), ('h', 2, ' nats')):
-            lines.append(
-                f'| without inquiry is worse than without pride (test {met.upper()}) | {kind} | '
-                f'{_f(ni[met + "_test"])} vs {_f(npr[met + "_test"])}{unit} | '
-                f'{yn(ni[met + "_test"] > npr[met + "_test"])} | '
-                f'{_f(pa["no_inquiry"][i])} vs {_f(pa["no_pride"][i])}{unit} | '
-                f'{yn(pa["no_inquiry"][i] > pa["no_pride"][i])} |')
+        # (claim, x, y, x_lower): the claim holds when x's figure is below (above) y's
+        for claim, x, y, x_lower in (
+                ('C-MIRL beats MIRL', 'cmirl', 'mirl', True),
+                ('without inquiry is worse than without pride', 'no_inquiry', 'no_pride',
+                 False)):
+            for met, i, unit in (('fde3', 1, ' m'), ('h', 2, ' nats')):
+                ox, oy = a[x][met + '_test'], a[y][met + '_test']
+                px, py = pa[x][i], pa[y][i]
+                lines.append(
+                    f'| {claim} (test {met.upper()}) | {kind} | {_f(ox)} vs {_f(oy)}{unit} | '
+                    f'{yn(ox < oy if x_lower else ox > oy)} | {_f(px)} vs {_f(py)}{unit} | '
+                    f'{yn(px < py if x_lower else px > py)} |')
+        c = a['cmirl']
         nl = a['no_listening']
         lines.append(
             f'| the listening affordance matters: without it, test H is worse by more than '

@@ -23,8 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from comm_planner.core import info
-from comm_planner.core.game import SC_NAMES, GameResult, Weights
+from comm_planner.core.game import SC_NAMES, GameResult, Weights, inquiry_md
 from comm_planner.core.scene import Road, Scene, VehicleState, snapshot_scene
 
 P_INTERIOR = (0.01, 0.99)
@@ -69,10 +68,9 @@ class ChannelMetrics:
 def mutual_information(result: GameResult) -> torch.Tensor:
     """(E,) I(e) = sum_m mu(m | e) I(zeta_O; theta_THWF | e, m) [nats] (eq:sc info-inqui),
     always the mutual information (whatever the game's inquiry_mode)."""
-    lp = result.log_p_l1                                                    # (E, M, Q, O)
-    p0 = torch.exp(result.log_p0_thwf)
-    kls = info.kl(lp, result.log_p_obj_given_ego_md.unsqueeze(-2), dim=-1)  # (E, M, Q)
-    return ((kls @ p0) * torch.exp(result.log_mu_md)).sum(-1)
+    i_md = inquiry_md(result.log_p_l1, result.log_p_obj_given_ego_md,
+                      torch.exp(result.log_p0_thwf), 'mi')                  # (E, M), the game's
+    return (i_md * torch.exp(result.log_mu_md)).sum(-1)
 
 
 def response_by_thwf(result: GameResult, ego_index: int) -> np.ndarray:

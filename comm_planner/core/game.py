@@ -451,7 +451,7 @@ class _VirtualFront(torch.autograd.Function):
         return grad * dv, None, None
 
 
-def _inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: torch.Tensor,
+def inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: torch.Tensor,
                 mode: str) -> torch.Tensor:
     """I_m(zeta_E) (E, M): the listening-channel information of eq:sc info-inqui and variants."""
     if mode == 'mi':
@@ -566,7 +566,7 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     # R_inquiry = e^{E[C_LI]} sum_m mu I_m  (eq:sc inqui, eq:sc info-inqui)
     a_li = torch.exp((p_obj * t.c_li).sum(-1)) if cfg.listening_affordance else one
     if cfg.use_inquiry:
-        inq_md = _inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode)
+        inq_md = inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode)
         cols.append(a_li * (mu * inq_md).sum(-1))
     else:
         inq_md = torch.zeros_like(mu)
