@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import time
 from collections import deque
@@ -67,19 +66,16 @@ def main() -> int:
     from comm_planner.nodes.commands import node_params_files
     from comm_planner.nodes.common import RECORD_QOS, stamp_ns
     from comm_planner.nodes.convert import default_weights_path
-    from comm_planner.nodes.runner import ProcessGroup, node_command
+    from comm_planner.nodes.runner import ProcessGroup, interrupt_on_signals, node_command
 
     weights = Path(args.weights) if args.weights else default_weights_path()
     print(f'soak: {args.minutes:g} min at 1x over {args.bag}, weights {weights}, blocks of '
           f'{args.block_minutes:g} min, ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}, '
           f'{psutil.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}', flush=True)
 
-    # SIGTERM / SIGHUP (e.g. `timeout`, a closed terminal) stop the soak as Ctrl-C does, so that
-    # the `finally` below stops the node processes instead of leaving them in the domain
-    def _interrupt(signum, frame):
-        raise KeyboardInterrupt(f'signal {signum}')
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, _interrupt)
+    # SIGINT / SIGTERM / SIGHUP (Ctrl-C, `timeout`, a closed terminal) stop the soak, so that the
+    # `finally` below stops the node processes instead of leaving them in the domain
+    interrupt_on_signals()
 
     probe = Probe(int(os.environ['ROS_DOMAIN_ID']), 'soak_probe')
     pending: deque[tuple[str, int, float]] = deque()   # (pair, stamp, arrival) in order

@@ -7,7 +7,7 @@ perception_replay:
     pairs: ['']                # pair ids (folder names) to play; [''] = all
     rate: 1.0                  # x the log rate (10 Hz log -> 10 Hz at 1.0)
     as_fast_as_planner: false  # next frame as soon as the planner answered the last one
-    planner_timeout_s: 2.0     # as_fast_as_planner: give up waiting after this [s]
+    planner_timeout_s: 20.0    # as_fast_as_planner: give up waiting after this [s]
     loop: false
     paused: false
     publish_clock: true        # /clock with the log stamps (other nodes: use_sim_time)

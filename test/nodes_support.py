@@ -63,6 +63,7 @@ class Probe:
         self.executor.add_node(self.node)
         self.got: dict[str, list[Any]] = {}
         self.subs: dict[str, Any] = {}
+        self.pubs: dict[str, Any] = {}
 
     def collect(self, topic: str, cls: type, qos: Any = None) -> list[Any]:
         """A list that receives every message of `topic` (KEEP_ALL unless `qos` is given)."""
@@ -105,7 +106,20 @@ class Probe:
     def publisher(self, topic: str, cls: type, qos: Any = None) -> Any:
         from comm_planner.nodes.common import LATEST_QOS, STREAM_QOS
         q = qos or (LATEST_QOS if topic == '/clock' else STREAM_QOS)
-        return self.node.create_publisher(cls, topic, q)
+        self.pubs[topic] = self.node.create_publisher(cls, topic, q)
+        return self.pubs[topic]
+
+    def wait_subscribed(self, want: dict[str, int], timeout_s: float = 120.0) -> None:
+        """Until each probe publisher `topic` has matched >= n subscriptions (DDS matching, not
+        the graph): what is published before that can be lost."""
+        def ok() -> bool:
+            return all(self.pubs[t].get_subscription_count() >= n for t, n in want.items())
+        try:
+            self.spin_until(ok, timeout_s, 'matched subscriptions')
+        except AssertionError:
+            got = ', '.join(f'{t} {self.pubs[t].get_subscription_count()}/{n}'
+                            for t, n in want.items())
+            raise AssertionError(f'after {timeout_s} s, matched subscriptions: {got}') from None
 
     def spin_until(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
         t_end = time.monotonic() + timeout_s

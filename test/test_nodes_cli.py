@@ -29,9 +29,9 @@ def test_run_once_shows_planes_records_and_stops_on_its_own(ros_env, tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     lines = proc.stdout.splitlines()
     pi = [ln for ln in lines if ln.startswith('PI ')]
-    assert len(pi) == n_frames
-    assert sum('P-I pride' in ln and 'P-P prejudice' in ln for ln in pi) == n_frames
     summary = next(ln for ln in lines if ln.startswith('summary:'))
+    assert len(pi) == n_frames, (summary, proc.stderr[-2000:])
+    assert sum('P-I pride' in ln and 'P-P prejudice' in ln for ln in pi) == n_frames
     assert f'{n_frames} frames played, {n_frames} decisions ({n_frames} plans)' in summary
     # the end of a finite replay is expected: the planner reports idle, not stale input
     planner_line = next(ln for ln in lines if ln.startswith('  planner: '))
@@ -105,10 +105,15 @@ def _child_pid(parent: int, module: str, timeout_s: float = 120.0) -> int:
     raise AssertionError(f'no child {module} of {parent} (pid {os.getpid()})')
 
 
+STOP_S = 90.0   # SIGINT to exit: the runner's stop grace (20 s) and the summary, loaded machine
+
+
 def _run_and_kill_planner(env: dict, tmp_path, respawn: bool) -> tuple[int, list[str], str]:
     """`comm-planner run` at 0.5x on the smallest bag; kill -9 the planner after 15 plane lines.
-    With respawn, the bag loops and the run is interrupted (Ctrl-C) once 10 more plane lines
-    came after the kill (however long the restart takes on a loaded machine).
+    With respawn, the bag loops and the run is interrupted (SIGINT) once 10 more plane lines
+    came after the kill (however long the restart takes on a loaded machine). The runner starts
+    with SIGINT ignored, as a script's `comm-planner run ... &` does: kills a runner that keeps
+    the inherited SIG_IGN and never stops (the hang that scripts/stress_test.sh found).
     Returns (exit status, stdout lines, stderr)."""
     import os
     import signal
@@ -120,12 +125,14 @@ def _run_and_kill_planner(env: dict, tmp_path, respawn: bool) -> tuple[int, list
     proc = subprocess.Popen([sys.executable, '-m', 'comm_planner.cli', 'run', '--bag', str(bag),
                              '--rate', '0.5', '--weights', str(weights), *extra],
                             env={**child_env(), **env}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=REPO)
+                            stderr=subprocess.PIPE, text=True, cwd=REPO,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     out: list[str] = []
     err: list[str] = []
     threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True).start()
     timer = threading.Timer(600.0, proc.kill)   # a hung run fails the test, never the suite
     timer.start()
+    stop_timer = threading.Timer(STOP_S, proc.kill)   # from the SIGINT on
     try:
         assert proc.stdout is not None
         n_pi, killed_at = 0, None
@@ -137,10 +144,12 @@ def _run_and_kill_planner(env: dict, tmp_path, respawn: bool) -> tuple[int, list
                 killed_at = n_pi
             elif respawn and killed_at is not None and n_pi >= killed_at + 10:
                 proc.send_signal(signal.SIGINT)
+                stop_timer.start()
                 killed_at = 10**9
         proc.wait(timeout=600)
     finally:
         timer.cancel()
+        stop_timer.cancel()
         if proc.poll() is None:
             proc.kill()
     return proc.returncode, out, ''.join(err)
@@ -159,6 +168,8 @@ def test_run_respawns_a_killed_planner_and_planning_resumes(ros_env, tmp_path):
     """--respawn: the planner is restarted, the restart is logged and counted, and valid plans
     come again after it (10 plane lines after the kill, counted as plans in the summary)."""
     rc, out, err = _run_and_kill_planner(ros_env.env, tmp_path, respawn=True)
+    assert rc != -9, (f'run killed: it did not stop within {STOP_S:g} s of SIGINT, or 10 plane '
+                      f'lines did not come within 600 s; last lines {out[-3:]}')
     assert rc == 0, (out[-10:], err[-2000:])
     assert 'planner exited with status -9; respawned (restart 1)' in err
     planner_line = next(ln for ln in out if ln.startswith('  planner: '))
@@ -168,9 +179,11 @@ def test_run_respawns_a_killed_planner_and_planning_resumes(ros_env, tmp_path):
     assert plans >= 25, summary   # the restarted planner planned again
 
 
-def test_run_stopped_with_sigterm_leaves_no_node_behind(ros_env, tmp_path):
+@pytest.mark.parametrize('sig', ['SIGTERM', 'SIGKILL'])
+def test_run_stopped_or_killed_leaves_no_node_behind(ros_env, tmp_path, sig):
     """Kills: a runner that dies on SIGTERM (e.g. `timeout`) and orphans its node processes,
-    which then keep answering in the domain."""
+    which then keep answering in the domain; and nodes that outlive a runner killed with -9
+    (a stress run's next test in that domain got their decisions)."""
     import os
     import signal
     import time
@@ -188,13 +201,13 @@ def test_run_stopped_with_sigterm_leaves_no_node_behind(ros_env, tmp_path):
                 break
         pids = [_child_pid(proc.pid, f'comm_planner.nodes.{n}')
                 for n in ('belief_updater', 'planner', 'comm_monitor', 'perception_replay')]
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(getattr(signal, sig))
         out = proc.stdout.read()
         proc.wait(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert 'summary:' in out
+    assert ('summary:' in out) == (sig == 'SIGTERM')
     t_end = time.monotonic() + 30.0
     alive = pids
     while alive and time.monotonic() < t_end:

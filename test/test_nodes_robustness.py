@@ -61,6 +61,7 @@ class Rig:
                               and n.count_publishers('beliefs') >= 1
                               and n.count_publishers('comm_planes') >= 1, 180.0, 'discovery')
         self.probe.wait_matched({'decision': 1, 'beliefs': 1, 'comm_planes': 1})
+        self.probe.wait_subscribed({'scene_state': 2, '/clock': 3})
 
     def send(self, msg: Any, clock_ns: int | None = None) -> None:
         t = stamp_ns(msg.header.stamp) if clock_ns is None else clock_ns
@@ -80,6 +81,12 @@ class Rig:
         msg = self.frames[k]
         self.send(msg, clock_ns)
         return self.decision_for(msg)
+
+    def play_valid(self, k: int) -> None:
+        """Frame k, which must be planned (the status says why not)."""
+        d = self.play(k)
+        assert d.valid, f'frame {k}: {d.status}'
+
 
     def alive(self) -> None:
         for name in NODES:
@@ -117,7 +124,7 @@ def altered(msg: Any, **changes: Any) -> Any:
 
 def test_bad_states_and_stamps_get_no_plan_and_the_suite_keeps_running(rig):
     for k in range(3):
-        assert rig.play(k).valid
+        rig.play_valid(k)
     # NaN state: no plan, the reason on the decision and on the status topic, logged once
     nan_msg = altered(rig.frames[3], ego__vx_mps=math.nan)
     rig.send(nan_msg)
@@ -142,7 +149,7 @@ def test_bad_states_and_stamps_get_no_plan_and_the_suite_keeps_running(rig):
     d = rig.decision_for(fast)
     assert not d.valid and 'object.vx_mps' in d.status and 'outside' in d.status
     # back to good input: plans again
-    assert rig.play(6).valid
+    rig.play_valid(6)
     # from the future: stamped 10 s ahead of the clock
     fut = copy.deepcopy(rig.frames[7])
     fut.header.stamp = ns_to_stamp(stamp_ns(fut.header.stamp) + 10_000_000_000)
@@ -163,7 +170,7 @@ def test_bad_states_and_stamps_get_no_plan_and_the_suite_keeps_running(rig):
     rig.send(no_lead)
     d = rig.decision_for(no_lead)
     assert d.valid, d.status
-    assert rig.play(9).valid
+    rig.play_valid(9)
     rig.alive()
     # each reason logged once by the planner, although the NaN came twice
     nan_logs = [ln for ln in rig.lines if ln.startswith('[planner]') and 'is nan' in ln]
@@ -176,7 +183,7 @@ def test_first_state_of_a_new_pair_is_planned_although_the_clock_lags(rig):
     'stale input' / 'from the future' (one miss every few minutes in the soak). The next state
     of that pair is checked against the clock again."""
     for k in range(3):
-        assert rig.play(k).valid
+        rig.play_valid(k)
     clock_a = stamp_ns(rig.frames[2].header.stamp)
     for i, shift_s in enumerate((-600.0, +600.0)):   # the new pair's log is earlier / later
         first = copy.deepcopy(rig.frames[3 + i])
@@ -200,7 +207,7 @@ def test_first_state_of_a_new_pair_is_planned_although_the_clock_lags(rig):
 
 def test_stalled_publisher_makes_the_planner_report_stale_input_and_publish_nothing(rig):
     for k in range(4):
-        assert rig.play(k).valid
+        rig.play_valid(k)
     n_decisions = len(rig.decisions)
     # the publisher stalls (no scene_state, no /clock): after max_input_age_s the planner
     # reports stale input on the status topic and publishes no plan
@@ -212,7 +219,7 @@ def test_stalled_publisher_makes_the_planner_report_stale_input_and_publish_noth
     assert len(rig.decisions) == n_decisions   # nothing planned from the stale state
     rig.alive()
     # the publisher comes back: plans again
-    assert rig.play(4).valid
+    rig.play_valid(4)
 
 
 def test_restart_of_one_node_leaves_the_others_running(rig):

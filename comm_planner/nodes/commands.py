@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import signal
 import sys
 import threading
 import time
@@ -21,6 +20,7 @@ from typing import Any
 from comm_planner.errors import BagError, CommPlannerError, ConfigError
 
 START_TIMEOUT_S = 180.0   # node start-up (imports, warm-up) + discovery; minutes on a busy machine
+DRAIN_QUIET_S = 5.0   # end of bag: give up on the frames in flight after this long without one
 MAX_RESPAWNS = 5   # per node and run: a node that keeps dying (bad config) is left dead
 CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / 'config'
 
@@ -187,7 +187,6 @@ class Watcher:
         self.no_plan_reasons: dict[str, int] = {}
         self.planes: list[Any] = []
         self.status: dict[str, str] = {}
-        self.last_planes_s = 0.0
         n = self.node
         n.create_subscription(SceneState, 'scene_state', self._on_state, STREAM_QOS)
         self._sub_decision = n.create_subscription(Decision, 'decision', self._on_decision,
@@ -220,7 +219,6 @@ class Watcher:
 
     def _on_planes(self, msg: Any) -> None:
         self.planes.append(msg)
-        self.last_planes_s = time.monotonic()
 
     def _on_status(self, msg: Any) -> None:
         self.status[msg.node] = f'{("OK", "WARN", "ERROR")[min(msg.level, 2)]}: {msg.message}'
@@ -273,9 +271,22 @@ def summarize(w: Watcher, wall_s: float, dead: dict[str, int] | None = None,
     return '\n'.join(lines)
 
 
+def drain(watcher: Watcher, quiet_s: float = DRAIN_QUIET_S) -> None:
+    """End of bag: let the frames in flight through planner and monitor. Waits until every
+    scene state the runner saw has its plane values, or until none came for `quiet_s` (a dead
+    node). A fixed wait lost the backlog of a planner behind on a loaded machine."""
+    t_last, n_last = time.monotonic(), len(watcher.planes)
+    while len(watcher.planes) < watcher.states:
+        if len(watcher.planes) != n_last:
+            t_last, n_last = time.monotonic(), len(watcher.planes)
+        elif time.monotonic() - t_last > quiet_s:
+            return
+        time.sleep(0.05)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from comm_planner.nodes.perception_replay import find_bags
-    from comm_planner.nodes.runner import ProcessGroup, node_command
+    from comm_planner.nodes.runner import ProcessGroup, interrupt_on_signals, node_command
     find_bags(args.bag)   # fail early with a clear message
     for var, default in (('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),):
         os.environ.setdefault(var, default)
@@ -292,11 +303,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         elif not args.quiet:
             print(f'[{name}] {line}', file=sys.stderr, flush=True)
 
-    def terminate(signum: int, _frame: Any) -> None:
-        raise KeyboardInterrupt   # SIGTERM / SIGHUP: stop the nodes as Ctrl-C does, never orphan
-
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, terminate)
+    interrupt_on_signals()   # SIGINT / SIGTERM / SIGHUP stop the nodes as Ctrl-C does
     group = ProcessGroup(printer)
     watcher = Watcher()
     t0 = time.monotonic()
@@ -332,12 +339,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             code = group.returncode(driver)
             if code is not None:
                 rc = code
-                # end of bag: let the last frames flow through planner and monitor
-                t_drain = time.monotonic()
-                while time.monotonic() - t_drain < 10.0:
-                    if time.monotonic() - max(watcher.last_planes_s, t_drain) > 1.0:
-                        break
-                    time.sleep(0.05)
+                drain(watcher)
                 break
             for name in nodes:
                 code = group.returncode(name)

@@ -37,6 +37,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from comm_planner.errors import CommPlannerError
+from comm_planner.nodes.runner import die_with_runner
 
 STREAM_DEPTH = 200   # samples: more than the frames of one pair's pass (<= 151)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
@@ -164,6 +165,7 @@ def run_node(factory: Callable[[], Node], argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    die_with_runner()   # after the handlers: the SIGTERM it may send stops the node cleanly
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = factory()

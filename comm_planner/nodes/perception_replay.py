@@ -107,7 +107,7 @@ PARAMS = (
           '(those that have a publisher) before the next frame.', read_only=True,
           check=lambda v, _: None if set(v) <= {'decision', 'beliefs'} else
           'sync_topics may hold decision and beliefs only.'),
-    Param('planner_timeout_s', 2.0,
+    Param('planner_timeout_s', 20.0,
           'as_fast_as_planner: wall time to wait for the decision before going on.',
           min=0.01, max=60.0),
     Param('loop', False, 'start again from the first pair after the last one.'),

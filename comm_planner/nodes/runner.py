@@ -51,6 +51,50 @@ def ros_value(value: object) -> str:
     return str(value)
 
 
+def interrupt_on_signals() -> None:
+    """Make SIGINT and SIGTERM (and SIGHUP, unless it was inherited ignored, as under `nohup`)
+    raise KeyboardInterrupt in the main thread, so that the caller's `finally` stops its node
+    processes instead of orphaning them.
+
+    SIGINT needs this too: Python leaves SIGINT ignored when the parent ignored it, and a
+    non-interactive shell ignores it in every command started with `&` (a CI script, the
+    stress script). Such a `comm-planner run` never stopped on the SIGINT / Ctrl-C it is
+    documented to stop on (the respawn test hung for 600 s under scripts/stress_test.sh).
+    """
+    def interrupt(signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt(f'signal {signum}')
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, interrupt)
+    if signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN:
+        signal.signal(signal.SIGHUP, interrupt)
+
+
+RUNNER_PID_ENV = 'COMM_PLANNER_RUNNER_PID'   # set for the nodes a ProcessGroup starts
+PR_SET_PDEATHSIG = 1   # linux/prctl.h
+
+
+def die_with_runner() -> None:
+    """In a node process: if a ProcessGroup started it, ask the kernel for SIGTERM when that
+    parent dies, even by SIGKILL (prctl PR_SET_PDEATHSIG; Linux only). A runner killed with
+    -9 (or by the OOM killer, or a test's timer) otherwise orphans its nodes, which go on
+    answering in the domain: the next run in that domain then gets their decisions.
+
+    Only for a node whose parent is the runner named in $COMM_PLANNER_RUNNER_PID: a node
+    started from a shell (`ros2 run ... &`) keeps running when that shell exits. The signal
+    follows the parent *thread* that started the child, so a ProcessGroup starts its nodes from
+    a thread that lives as long as the group (the main thread everywhere in this package).
+    """
+    want = os.environ.get(RUNNER_PID_ENV, '')
+    if not want.isdigit() or int(want) != os.getppid() or not sys.platform.startswith('linux'):
+        return
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
+        return   # not fatal: the node only loses the safety net
+    if os.getppid() != int(want):   # the runner died between fork and prctl
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def child_env() -> dict[str, str]:
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join(
@@ -83,7 +127,8 @@ class ProcessGroup:
     def start(self, name: str, cmd: list[str]) -> Child:
         child = self.children.get(name) or Child(name, cmd)
         child.cmd = cmd
-        child.proc = subprocess.Popen(cmd, env=child_env(), stdout=subprocess.PIPE,
+        env = {**child_env(), RUNNER_PID_ENV: str(os.getpid())}
+        child.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                       stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                       text=True, bufsize=1, start_new_session=True)
         child.started_s = time.monotonic()
