@@ -76,14 +76,8 @@ class Probe:
 
     def wait_matched(self, want: dict[str, int], timeout_s: float = 120.0) -> None:
         """Until each probe subscription `topic` has matched >= n publishers (DDS matching)."""
-        def ok() -> bool:
-            return all(self.subs[t].get_publisher_count() >= n for t, n in want.items())
-        try:
-            self.spin_until(ok, timeout_s, 'matched publishers')
-        except AssertionError:
-            got = ', '.join(f'{t} {self.subs[t].get_publisher_count()}/{n}'
-                            for t, n in want.items())
-            raise AssertionError(f'after {timeout_s} s, matched publishers: {got}') from None
+        self._wait_endpoints(want, lambda t: self.subs[t].get_publisher_count(), 'publishers',
+                             timeout_s)
 
     def wait_count(self, box: list[Any], n: int, what: str, producer_alive: Callable[[], bool],
                    timeout_s: float = 300.0, quiet_s: float = 10.0) -> None:
@@ -112,14 +106,17 @@ class Probe:
     def wait_subscribed(self, want: dict[str, int], timeout_s: float = 120.0) -> None:
         """Until each probe publisher `topic` has matched >= n subscriptions (DDS matching, not
         the graph): what is published before that can be lost."""
-        def ok() -> bool:
-            return all(self.pubs[t].get_subscription_count() >= n for t, n in want.items())
+        self._wait_endpoints(want, lambda t: self.pubs[t].get_subscription_count(),
+                             'subscriptions', timeout_s)
+
+    def _wait_endpoints(self, want: dict[str, int], count: Callable[[str], int], what: str,
+                        timeout_s: float) -> None:
         try:
-            self.spin_until(ok, timeout_s, 'matched subscriptions')
+            self.spin_until(lambda: all(count(t) >= n for t, n in want.items()), timeout_s,
+                            f'matched {what}')
         except AssertionError:
-            got = ', '.join(f'{t} {self.pubs[t].get_subscription_count()}/{n}'
-                            for t, n in want.items())
-            raise AssertionError(f'after {timeout_s} s, matched subscriptions: {got}') from None
+            got = ', '.join(f'{t} {count(t)}/{n}' for t, n in want.items())
+            raise AssertionError(f'after {timeout_s} s, matched {what}: {got}') from None
 
     def spin_until(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
         t_end = time.monotonic() + timeout_s

@@ -103,6 +103,15 @@ class Rejects:
         return {k: int(self.counts[k]) for k in sorted(self.counts)}
 
 
+def _note_sentinels(rejects: Rejects, path: Path | str, time_headway: np.ndarray,
+                    lines: np.ndarray) -> None:
+    """Count one block's time_headway sentinels (repaired to inf), with the first line seen."""
+    sent = time_headway == TIME_HEADWAY_SENTINEL_S
+    if sent.any():
+        rejects.add('repaired: time_headway 9999.99 sentinel -> inf', int(sent.sum()),
+                    f'{path}:{int(lines[np.argmax(sent)])}')
+
+
 @dataclass
 class Tracks:
     """Columnar rows of one site in SI units (see TRACK_DTYPES); period/file are codes."""
@@ -298,7 +307,6 @@ def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None 
     texts = ('site', 'period')
     parts: dict[str, list] = {k: [] for k in (*_CANON_TO_TRACK, 'line', 'period')}
     site = ''
-    n_sentinel, first_sentinel = 0, ''
     for block in _prefetch(_iter_blocks(path, fmt, False, None)):
         try:
             _check_block_widths(path, block, fmt)
@@ -319,16 +327,11 @@ def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None 
                 periods.append(name)
         code = per.replace_strict({n: i for i, n in enumerate(periods)},
                                   return_dtype=pl.Int32).to_numpy()
-        th = cols['time_headway']
-        sent = th == TIME_HEADWAY_SENTINEL_S
-        if sent.any():
-            n_sentinel += int(sent.sum())
-            first_sentinel = first_sentinel or f'{path}:{int(lines[np.argmax(sent)])}'
+        _note_sentinels(rejects, path, cols['time_headway'], lines)
         for k in _CANON_TO_TRACK:
             parts[k].append(cols[k])
         parts['line'].append(lines)
         parts['period'].append(code)
-    rejects.add('repaired: time_headway 9999.99 sentinel -> inf', n_sentinel, first_sentinel)
     out: dict[str, np.ndarray] = {}
     for canon, tcol in _CANON_TO_TRACK.items():
         arr = np.concatenate(parts.pop(canon)) if parts[canon] else np.zeros(0)
@@ -828,8 +831,7 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
     if whitespace:
         fmt = OfficialFormat(',', fmt.header, fmt.colmap, fmt.width, fmt.has_location)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (*_CANON_TO_TRACK, 'line')}
-    n_rows = n_sentinel = 0
-    first_sentinel = ''
+    n_rows = 0
     seen: Counter[str] = Counter()
     for block in _prefetch(_iter_blocks(path, fmt, whitespace, progress)):
         try:
@@ -839,11 +841,7 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
             cols, mask, others = _parse_strings(path, block, fmt, location)
         seen.update(others)
         lines = _block_lines(block)[mask]
-        th = cols['time_headway']
-        sent = th == TIME_HEADWAY_SENTINEL_S
-        if sent.any():
-            n_sentinel += int(sent.sum())
-            first_sentinel = first_sentinel or f'{path}:{int(lines[np.argmax(sent)])}'
+        _note_sentinels(rejects, path, cols['time_headway'], lines)
         for k in _CANON_TO_TRACK:
             parts[k].append(cols[k])
         parts['line'].append(lines)
@@ -854,7 +852,6 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
         have = ', '.join(sorted(seen)) or 'none'
         raise InputDataError(f'{path}: no rows for location {location!r} (locations in the '
                              f'file: {have}); pass --location.')
-    rejects.add('repaired: time_headway 9999.99 sentinel -> inf', n_sentinel, first_sentinel)
     out: dict[str, np.ndarray] = {}
     for canon, tcol in _CANON_TO_TRACK.items():   # column by column: ~1x the final memory
         arr = np.concatenate(parts.pop(canon))
