@@ -123,7 +123,11 @@ def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     rp['as_fast_as_planner'] = bool(args.as_fast)
     rp['loop'] = bool(args.loop) and not args.once
     rp['exit_at_end'] = True
-    rp['wait_for_subscribers'] = 3   # belief_updater, planner, this runner
+    # scene_state readers the replay waits for (DDS-matched): belief_updater, planner, this
+    # runner, + the monitor's recorder, + the bridge. A count short of the real one let the
+    # replay start before the planner matched: its first frames were lost (stress run)
+    rp['wait_for_subscribers'] = 3 + bool(args.record) + bool(getattr(args, 'foxglove', False))
+    rp['wait_timeout_s'] = START_TIMEOUT_S   # the graph already lists them: matching follows
     if args.weights:
         o['planner']['weights_path'] = str(Path(args.weights).resolve())
         o['belief_updater']['weights_path'] = str(Path(args.weights).resolve())
@@ -132,7 +136,6 @@ def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     if getattr(args, 'foxglove', False):
         o['foxglove_bridge'] = {'use_sim_time': True, 'host': args.foxglove_host,
                                 'port': int(args.foxglove_port)}
-        rp['wait_for_subscribers'] += 1   # the bridge sees the first frame too
     if args.rate is not None and args.rate != 1.0 and not args.as_fast:
         # ages are on the sim clock (x rate) and since receipt (frames 0.1 s / rate apart):
         # scale the stale threshold so that it means the same at every rate
@@ -157,7 +160,9 @@ def closed_loop_overrides(args: argparse.Namespace, o: dict[str, dict[str, Any]]
                           f'{args.pairs}.')
     sim: dict[str, Any] = {'use_sim_time': False, 'bag': str(bags[0].resolve()),
                            'object_model': args.object, 'duration_s': float(args.duration),
-                           'exit_at_end': True, 'wait_for_subscribers': 3}
+                           'exit_at_end': True,
+                           'wait_for_subscribers': o['perception_replay']['wait_for_subscribers'],
+                           'wait_timeout_s': START_TIMEOUT_S}
     if args.true_thwf is not None:
         sim['true_thwf'] = repr(float(args.true_thwf))
     if args.weights:
@@ -223,11 +228,13 @@ class Watcher:
     def _on_status(self, msg: Any) -> None:
         self.status[msg.node] = f'{("OK", "WARN", "ERROR")[min(msg.level, 2)]}: {msg.message}'
 
-    def ready(self) -> bool:
-        """All nodes discovered (graph counts), and the runner's own subscriptions to what it
-        counts (decision, comm_planes) matched at the DDS level."""
+    def ready(self, state_readers: int = 3) -> bool:
+        """All nodes discovered (graph counts; `state_readers` subscribe to scene_state), and
+        the runner's own subscriptions to what it counts (decision, comm_planes) matched at the
+        DDS level."""
         n = self.node
-        return (n.count_subscribers('scene_state') >= 3 and n.count_subscribers('beliefs') >= 1
+        return (n.count_subscribers('scene_state') >= state_readers
+                and n.count_subscribers('beliefs') >= 1
                 and n.count_subscribers('decision') >= 2 and n.count_publishers('comm_planes') >= 1
                 and n.count_publishers('decision') >= 1 and n.count_publishers('beliefs') >= 1
                 and self._sub_decision.get_publisher_count() >= 1
@@ -318,7 +325,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             group.start(name, node_command(name, node_params_files(name, args.params),
                                            overrides[name]))
         t_end = time.monotonic() + START_TIMEOUT_S
-        while not (watcher.ready() and (serving or 'foxglove_bridge' not in nodes)):
+        state_readers = overrides['perception_replay']['wait_for_subscribers']
+        while not (watcher.ready(state_readers) and (serving or 'foxglove_bridge' not in nodes)):
             for name in nodes:
                 code = group.returncode(name)
                 if code is not None:
