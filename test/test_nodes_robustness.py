@@ -87,7 +87,6 @@ class Rig:
         d = self.play(k)
         assert d.valid, f'frame {k}: {d.status}'
 
-
     def alive(self) -> None:
         for name in NODES:
             assert self.group.alive(name), (name, self.group.children[name].lines[-10:])
