@@ -281,7 +281,8 @@ def summarize(w: Watcher, wall_s: float, dead: dict[str, int] | None = None,
 def drain(watcher: Watcher, quiet_s: float = DRAIN_QUIET_S) -> None:
     """End of bag: let the frames in flight through planner and monitor. Waits until every
     scene state the runner saw has its plane values, or until none came for `quiet_s` (a dead
-    node). A fixed wait lost the backlog of a planner behind on a loaded machine."""
+    node). The former fixed rule (stop after 1 s without plane values) could stop the nodes with
+    frames still queued on a loaded machine."""
     t_last, n_last = time.monotonic(), len(watcher.planes)
     while len(watcher.planes) < watcher.states:
         if len(watcher.planes) != n_last:
