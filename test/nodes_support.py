@@ -50,6 +50,15 @@ def write_weights(path: Path, bag: Path) -> Path:
     return path
 
 
+def process_alive(pid: int) -> bool:
+    """Whether process `pid` still runs (a zombie, exited but not yet reaped, does not)."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except OSError:
+        return False
+
+
 class Probe:
     """In-process rclpy node of the test: subscriptions that collect, publishers, waits."""
 

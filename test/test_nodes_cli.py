@@ -5,7 +5,7 @@ import subprocess
 import sys
 
 import pytest
-from nodes_support import REPO, Probe, smallest_bag, write_weights
+from nodes_support import REPO, Probe, process_alive, smallest_bag, write_weights
 
 pytestmark = pytest.mark.ros
 
@@ -184,7 +184,6 @@ def test_run_stopped_or_killed_leaves_no_node_behind(ros_env, tmp_path, sig):
     """Kills: a runner that dies on SIGTERM (e.g. `timeout`) and orphans its node processes,
     which then keep answering in the domain; and nodes that outlive a runner killed with -9
     (a stress run's next test in that domain got their decisions)."""
-    import os
     import signal
     import time
     from comm_planner.nodes.runner import child_env
@@ -211,7 +210,6 @@ def test_run_stopped_or_killed_leaves_no_node_behind(ros_env, tmp_path, sig):
     t_end = time.monotonic() + 30.0
     alive = pids
     while alive and time.monotonic() < t_end:
-        alive = [p for p in pids if os.path.exists(f'/proc/{p}')
-                 and open(f'/proc/{p}/stat').read().rsplit(')', 1)[1].split()[0] != 'Z']
+        alive = [p for p in pids if process_alive(p)]
         time.sleep(0.2)
-    assert not alive, f'node processes left running after SIGTERM: {alive}'
+    assert not alive, f'node processes left running after {sig}: {alive}'

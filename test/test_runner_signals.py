@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 import pytest
+from nodes_support import process_alive
 
 CHILD = ('import time\n'
          'from comm_planner.nodes.runner import interrupt_on_signals\n'
@@ -71,15 +72,6 @@ RUNNER = ('import subprocess, sys, time\n'
           'time.sleep(120)\n')
 
 
-def _alive(pid: int) -> bool:
-    import os
-    try:
-        with open(f'/proc/{pid}/stat') as f:
-            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
-    except OSError:
-        return os.path.exists(f'/proc/{pid}')
-
-
 @pytest.mark.skipif(not sys.platform.startswith('linux'), reason='prctl(PR_SET_PDEATHSIG)')
 @pytest.mark.parametrize('parent', ['group', 'plain'])
 def test_a_node_ends_with_the_runner_that_started_it_and_only_then(parent):
@@ -93,9 +85,9 @@ def test_a_node_ends_with_the_runner_that_started_it_and_only_then(parent):
         runner.kill()   # -9: the runner cannot stop its nodes itself
         runner.wait(timeout=30)
         t_end = time.monotonic() + (30.0 if parent == 'group' else 2.0)   # plain: must outlive
-        while _alive(pid) and time.monotonic() < t_end:
+        while process_alive(pid) and time.monotonic() < t_end:
             time.sleep(0.05)
-        assert _alive(pid) == (parent == 'plain'), f'node {pid} alive: {_alive(pid)}'
+        assert process_alive(pid) == (parent == 'plain'), f'node {pid} alive: {process_alive(pid)}'
     finally:
-        if _alive(pid):
+        if process_alive(pid):
             os.kill(pid, 9)

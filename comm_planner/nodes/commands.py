@@ -228,7 +228,7 @@ class Watcher:
     def _on_status(self, msg: Any) -> None:
         self.status[msg.node] = f'{("OK", "WARN", "ERROR")[min(msg.level, 2)]}: {msg.message}'
 
-    def ready(self, state_readers: int = 3) -> bool:
+    def ready(self, state_readers: int) -> bool:
         """All nodes discovered (graph counts; `state_readers` subscribe to scene_state), and
         the runner's own subscriptions to what it counts (decision, comm_planes) matched at the
         DDS level."""
