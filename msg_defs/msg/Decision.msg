@@ -25,3 +25,11 @@ float64[] candidate_inquiry     # R_inquiry of every ego candidate, lattice orde
 float64[] obj_prejudice_nats    # prejudice of the chosen action after each object candidate [nats]
 float64 prejudice_nats          # prejudice of the plan: observed, or expected over responses [nats]
 string prejudice_source         # "observed" | "expected"
+# The safety gate (core/safety.py): which candidates were removed before the choice
+bool gate_enabled               # false: the choice is the game's, unfiltered
+uint32 n_pruned                 # ego candidates the gate removed (0 .. n_candidates)
+string[] gate_rules             # names of the gate's rules, in the order of pruned_by_rule
+uint32[] pruned_by_rule         # candidates failing each rule (a candidate may fail several)
+bool fallback_used              # no candidate passed every rule: the fallback was executed
+string fallback                 # "" | "brake" (strongest in-lane braking) | "abort" (back to origin)
+bool theta_sc_overridden        # theta_sc (pride / inquiry) set by planner parameters, not the file
