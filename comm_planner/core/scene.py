@@ -64,6 +64,9 @@ class Scene:
     lead_target / lead_origin: (n_t, 4) arrays of x [m], y [m], vx [m/s], length [m] over the
     horizon (logged, or extrapolated at constant speed online); None when there is no leader.
     ego_future / obj_future: (n_t, 2) logged x, y of the humans (offline only).
+    others: (n_others, n_t, 5) arrays of x [m], y [m], vx [m/s], length [m], width [m] of the
+    further vehicles near the pair over the horizon; the game's features ignore them, the
+    safety gate (core.safety) checks every candidate against them. None or (0, n_t, 5): none.
     """
 
     pair_id: str
@@ -77,6 +80,7 @@ class Scene:
     lead_origin: np.ndarray | None = None
     ego_future: np.ndarray | None = None
     obj_future: np.ndarray | None = None
+    others: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -95,6 +99,11 @@ class Scene:
                 arr = np.asarray(arr, dtype=float)
                 if arr.ndim != 2 or arr.shape[1] != 2 or not np.isfinite(arr).all():
                     raise SceneError(f'{name} must be a finite (n_t, 2) array.')
+        if self.others is not None:
+            arr = np.asarray(self.others, dtype=float)
+            if arr.ndim != 3 or arr.shape[2] != 5 or not np.isfinite(arr).all():
+                raise SceneError(f'others must be a finite (n_others, n_t, 5) array of x, y, '
+                                 f'vx, length, width, got shape {arr.shape}.')
 
     @property
     def direction(self) -> float:
@@ -146,13 +155,22 @@ def snapshot_scene(pair_id: str, index: int, t0_s: float, kind: str, ego: Vehicl
                    obj: VehicleState, road: Road,
                    lead_target: tuple[float, float, float, float] | None,
                    lead_origin: tuple[float, float, float, float] | None,
-                   n_t: int = 31, dt_s: float = 0.1) -> Scene:
+                   n_t: int = 31, dt_s: float = 0.1,
+                   others: np.ndarray | None = None) -> Scene:
     """Online scene from one instant: leaders (x, y, vx, length) extrapolated at constant speed.
 
-    The pure part of the planner node's SceneState -> Scene conversion; no humans' futures.
+    others: (n, 5) x, y, vx, length, width of further vehicles at this instant, extrapolated
+    at constant speed like the leaders (None: none). The pure part of the planner node's
+    SceneState -> Scene conversion; no humans' futures.
     """
     t = np.arange(n_t) * dt_s
     lt = None if lead_target is None else constant_speed_track(*lead_target, t)
     lo = None if lead_origin is None else constant_speed_track(*lead_origin, t)
+    oth = None
+    if others is not None and len(others):
+        o = np.asarray(others, dtype=float).reshape(-1, 5)
+        oth = np.empty((len(o), n_t, 5))
+        oth[:, :, 0] = o[:, None, 0] + o[:, None, 2] * t[None, :]
+        oth[:, :, 1:] = o[:, None, 1:]
     return Scene(pair_id=pair_id, index=index, t0_s=t0_s, kind=kind, ego=ego, obj=obj,
-                 road=road, lead_target=lt, lead_origin=lo)
+                 road=road, lead_target=lt, lead_origin=lo, others=oth)
