@@ -71,3 +71,28 @@ game:
   missing_leader: cap           # cap: no real leader = THW at the cap | none: no leader term
   thwf_feature: raw             # theta_THWF multiplies vf / scale[thwf_risk] | raw: vf itself
   feature_scales: dataset       # dataset: mean |f| over the calibration set | scene: per scene
+
+# --- safety: comm_planner.core.safety.SafetyConfig (owner: planner) --------------------------
+# The safety gate of the planner, the closed loop, plan-scene and diagnose-channel (never of
+# calibration or evaluation, which model humans): the executed candidate is the most probable
+# one that passes every rule (docs/core.md "The safety gate"); none safe: the strongest in-lane
+# braking candidate, or the abort of a started lane change. Not part of a weights file.
+safety:
+  enabled: true
+  response_time_s: 0.5          # rho, RSS response time of the ego (Shalev-Shwartz et al. 2017) [s]
+  ego_brake_mps2: 6.0           # braking the ego commits to after rho (RSS a_min,brake) [m/s^2]
+  other_brake_max_mps2: 8.0     # worst-case deceleration of another vehicle (RSS a_max,brake) [m/s^2]
+  b_safe_mps2: 4.0              # MOBIL safety criterion (Kesting et al. 2007): max deceleration
+                                # imposed on the new follower [m/s^2]
+  long_margin_m: 0.5            # footprint clearance, longitudinal [m]
+  lat_margin_m: 0.2             # footprint clearance, lateral [m]
+  obj_min_prob: 0.001           # object responses with P(zeta_O | zeta_E) below this are ignored
+  leader_width_m: 1.9           # width of the leaders FV1 / FV2 [m]
+  follower_idm:                 # the new follower's IDM (Treiber et al. 2000, Table I)
+    v0_mps: 33.333333333333336
+    t_headway_s: 1.6
+    s0_m: 2.0
+    a_max_mps2: 0.73
+    b_comf_mps2: 1.67
+    delta: 4.0
+    b_max_mps2: 9.0

@@ -14,3 +14,8 @@ planner:
     publish_markers: true
     markers_every: 5           # markers with every 5th plan (2 Hz at 10 Hz planning)
     frame_id: road
+    safety_gate: true          # execute only candidates that pass the safety gate (read-only)
+    override_theta_pride: false   # true: theta_pride below instead of the weights file's (read-only)
+    theta_pride: 0.0
+    override_theta_inquiry: false # true: theta_inquiry below instead of the weights file's (read-only)
+    theta_inquiry: 0.0

@@ -37,6 +37,7 @@ from comm_planner.core.game import (SC_NAMES, GameConfig, GameResult, SceneTenso
                                     play, prejudice, scales_vector, to_tensors)
 from comm_planner.core.lattice import LatticeConfig
 from comm_planner.core.planes import Planes, compute_planes
+from comm_planner.core.safety import GateResult, SafetyConfig, gate
 from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError, SceneError
 
@@ -62,10 +63,11 @@ class CoreConfig:
     lattice: LatticeConfig = LatticeConfig()
     features: FeatureConfig = FeatureConfig()
     game: GameConfig = GameConfig()
+    safety: SafetyConfig = SafetyConfig()
 
     def __post_init__(self) -> None:
         for name, cls in (('lattice', LatticeConfig), ('features', FeatureConfig),
-                          ('game', GameConfig)):
+                          ('game', GameConfig), ('safety', SafetyConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f'core config: {name} must be a mapping of '
                                   f'{cls.__name__} settings.')
@@ -113,10 +115,12 @@ class Plan:
 
     pair_id: str
     scene_index: int
-    chosen: int                         # most probable ego candidate
-    probs: np.ndarray                   # (E,) P(zeta_E | x0)
-    top_indices: np.ndarray             # (K,) most probable first
-    top_probs: np.ndarray               # (K,)
+    chosen: int                         # executed ego candidate: the most probable one that
+                                        # passes the safety gate (or its fallback), else the
+                                        # most probable (gate off)
+    probs: np.ndarray                   # (E,) P(zeta_E | x0), the game's (ungated)
+    top_indices: np.ndarray             # (K,) most probable executable first
+    top_probs: np.ndarray               # (K,) their P(zeta_E | x0)
     entropy_nats: float                 # H(P(zeta_E | x0))
     t_s: np.ndarray                     # (n_t,)
     path_x_m: np.ndarray                # (n_t,) chosen trajectory
@@ -142,6 +146,8 @@ class Plan:
     game_s: float
     feature_names: tuple[str, ...] = FEATURE_NAMES
     sc_names: tuple[str, ...] = SC_NAMES
+    gate: GateResult | None = None      # the safety gate's result (None: gate off)
+    game_chosen: int = -1               # the game's most probable candidate (ungated)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain (JSON/YAML-ready) mapping: arrays become lists."""
@@ -177,9 +183,15 @@ def _belief(name: str, bins: Any, log_prior: torch.Tensor, log_post: torch.Tenso
 
 
 def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: GameConfig,
-              observed_obj: int | None = None, top_k: int = 3, game_s: float = math.nan
-              ) -> Plan:
-    """Turn a GameResult into a Plan (chosen action, beliefs, prejudice, planes)."""
+              observed_obj: int | None = None, top_k: int = 3, game_s: float = math.nan,
+              safety: SafetyConfig | None = None) -> Plan:
+    """Turn a GameResult into a Plan (chosen action, beliefs, prejudice, planes).
+
+    safety: the safety gate (core.safety); None or disabled: the game's most probable
+    candidate is executed. With the gate, the executed candidate is the most probable safe one
+    (or the gate's fallback); beliefs, prejudice and the planes are the full game's, read at
+    the executed candidate.
+    """
     n_e, n_o = prep.tensors.n_ego, prep.tensors.n_obj
     if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
         raise ConfigError(f'top_k must be a positive integer, got {top_k!r}.')
@@ -187,6 +199,12 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
         raise SceneError(f'observed_obj {observed_obj} outside the {n_o} object candidates.')
     probs = torch.exp(result.log_p_ego).numpy()
     order = np.argsort(-probs, kind='stable')
+    game_chosen = int(order[0])
+    gated: GateResult | None = None
+    if safety is not None and safety.enabled:
+        gated = gate(prep.scene, prep.features.ego, prep.features.obj, probs,
+                     torch.exp(result.log_p_obj_given_ego).numpy(), safety)
+        order = np.lexsort((-probs, -gated.probs))     # executable first, then by P
     chosen = int(order[0])
     top = order[:min(top_k, n_e)]
     log_post_all, kl_all = prejudice(result, chosen)                    # (O, Q), (O,)
@@ -218,24 +236,43 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
         prejudice_nats=prej, prejudice_source=source, obj_prejudice_nats=kl_o,
         observed_obj=observed_obj, planes=planes,
         human_ego=prep.features.human_ego, human_obj=prep.features.human_obj,
-        features_s=prep.features_s, game_s=game_s)
+        features_s=prep.features_s, game_s=game_s, gate=gated, game_chosen=game_chosen)
 
 
 def plan_prepared(prep: PreparedScene, weights: Weights, game_cfg: GameConfig,
-                  observed_obj: int | None = None, top_k: int = 3) -> Plan:
-    """Game + beliefs + planes for a prepared scene (no gradients)."""
+                  observed_obj: int | None = None, top_k: int = 3,
+                  safety: SafetyConfig | None = None) -> Plan:
+    """Game + beliefs + planes for a prepared scene (no gradients); `safety` as summarise."""
     t0 = time.perf_counter()
     with torch.inference_mode():
         result = play(prep.tensors, weights, game_cfg)
         game_s = time.perf_counter() - t0
-        return summarise(prep, result, weights, game_cfg, observed_obj, top_k, game_s)
+        return summarise(prep, result, weights, game_cfg, observed_obj, top_k, game_s, safety)
 
 
 def plan_scene(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,
                observed_obj: int | None = None, top_k: int = 3) -> Plan:
-    """One full planning cycle: features + level-2 game + beliefs + planes (numpy out)."""
+    """One full planning cycle: features + level-2 game + safety gate (core_cfg.safety) +
+    beliefs + planes (numpy out)."""
     return plan_prepared(prepare_scene(scene, core_cfg, scales), weights, core_cfg.game,
-                         observed_obj, top_k)
+                         observed_obj, top_k, core_cfg.safety)
+
+
+def override_theta_sc(weights: Weights, **values: float | None) -> Weights:
+    """`weights` with some theta_sc entries replaced (by SC_NAMES: si, pride, inquiry,
+    benef); None keeps the file's value. For a planner whose designer wants more (or less)
+    inquiry or pride than the calibrated, human, weights (docs/core.md)."""
+    unknown = sorted(set(values) - set(SC_NAMES))
+    if unknown:
+        raise ConfigError(f'unknown theta_sc name(s) {unknown}; known: {list(SC_NAMES)}.')
+    sc = weights.theta_sc.detach().clone()
+    for name, v in values.items():
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f'theta_{name} must be a finite number, got {v!r}.')
+        sc[SC_NAMES.index(name)] = float(v)
+    return dataclasses.replace(weights, theta_sc=sc)
 
 
 # --------------------------------------------------------------------------------------------

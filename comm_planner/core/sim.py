@@ -47,6 +47,7 @@ import numpy as np
 import torch
 
 from comm_planner.core.game import GameResult, Weights, play
+from comm_planner.core.idm import IdmParams
 from comm_planner.core.lattice import LatticeConfig, sample_ego, sample_object
 from comm_planner.core.plan import (CoreConfig, Plan, forget, observed_beliefs, prepare_scene,
                                     summarise)
@@ -58,32 +59,6 @@ OBJECT_MODELS = ('log', 'idm', 'level1')
 BELIEF_MODES = ('per_scene', 'recursive')
 LEVEL1_CHOICES = ('sample', 'mode')
 STATE_COLS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2')
-
-
-@dataclass(frozen=True)
-class IdmParams:
-    """IDM: a = a_max [1 - (v / v0)^delta - (s* / s)^2], s* = s0 + v T + v dv / (2 sqrt(a b)).
-
-    Defaults: Treiber, Hennecke, Helbing (2000), Phys. Rev. E 62, 1805, Table I (highway).
-    """
-
-    v0_mps: float = 120.0 / 3.6     # desired speed [m/s]
-    t_headway_s: float = 1.6        # safe time headway T [s]
-    s0_m: float = 2.0               # minimum gap [m]
-    a_max_mps2: float = 0.73        # maximum acceleration a [m/s^2]
-    b_comf_mps2: float = 1.67       # comfortable deceleration b [m/s^2]
-    delta: float = 4.0              # acceleration exponent [-]
-    b_max_mps2: float = 9.0         # physical braking limit (clip) [m/s^2]
-
-    def accel(self, v: float, gap_m: float | None, v_lead: float | None) -> float:
-        """IDM acceleration [m/s^2] of a follower at speed v (free road when gap_m is None)."""
-        free = 1.0 - (max(v, 0.0) / self.v0_mps) ** self.delta
-        if gap_m is None or v_lead is None:
-            return max(self.a_max_mps2 * free, -self.b_max_mps2)
-        s_star = self.s0_m + max(0.0, v * self.t_headway_s + v * (v - v_lead)
-                                 / (2.0 * math.sqrt(self.a_max_mps2 * self.b_comf_mps2)))
-        gap = max(gap_m, 0.1)
-        return max(self.a_max_mps2 * (free - (s_star / gap) ** 2), -self.b_max_mps2)
 
 
 @dataclass(frozen=True)
@@ -199,6 +174,9 @@ class Step:
     pp_intensity: float = math.nan
     obj_choice: int = -1                  # level1: the object's candidate
     plan_s: float = math.nan              # wall time of the planning cycle [s]
+    n_pruned: int = 0                     # ego candidates the safety gate removed
+    fallback: str = ''                    # the gate's fallback used: '' | 'brake' | 'abort'
+    game_chosen: int = -1                 # the game's most probable candidate (ungated)
 
 
 def _vs(row: np.ndarray, size: tuple[float, float]) -> VehicleState:
@@ -405,16 +383,21 @@ class Episode:
         with torch.inference_mode():
             t1 = time.perf_counter()
             result = play(prep.tensors, m.weights, game_cfg)
-            p = summarise(prep, result, m.weights, game_cfg, None, 5, time.perf_counter() - t1)
+            p = summarise(prep, result, m.weights, game_cfg, None, 5, time.perf_counter() - t1,
+                          m.core.safety)
         s.plan_s = time.perf_counter() - t0
+        g = p.gate
         self.record_plan(p.chosen, float(p.probs[p.chosen]), float(p.lateral_target[p.chosen]),
-                         p.planes.as_dict())
+                         p.planes.as_dict(), 0 if g is None else g.n_pruned,
+                         '' if g is None else g.fallback, p.game_chosen)
         return p, result
 
     def record_plan(self, chosen: int, prob: float, lateral: float,
-                    planes: dict[str, float]) -> None:
+                    planes: dict[str, float], n_pruned: int = 0, fallback: str = '',
+                    game_chosen: int = -1) -> None:
         s = self.current
         s.chosen, s.chosen_prob, s.lateral_target = int(chosen), prob, lateral
+        s.n_pruned, s.fallback, s.game_chosen = int(n_pruned), str(fallback), int(game_chosen)
         for name in ('pride', 'inquiry', 'pi_tendency', 'pi_intensity', 'pp_tendency',
                      'pp_intensity'):
             setattr(s, name, float(planes[name]))
@@ -622,6 +605,9 @@ def episode_metrics(ep: Episode) -> dict[str, Any]:
         'obj_min_accel_mps2': float(obj_ax.min()),
         'obj_hard_brake': bool((obj_ax < ep.cfg.hard_brake_mps2).any()),
         'obj_hard_brake_s': float((obj_ax < ep.cfg.hard_brake_mps2).sum() * dt),
+        'fallback_steps': sum(1 for s in st[:-1] if s.fallback),
+        'gated_steps': sum(1 for s in st[:-1] if s.game_chosen >= 0 and s.chosen != s.game_chosen),
+        'mean_pruned': float(np.mean([s.n_pruned for s in st[:-1]])) if len(st) > 1 else 0.0,
         'mean_plan_s': float(np.nanmean([s.plan_s for s in st])) if any(
             math.isfinite(s.plan_s) for s in st) else None,
     }
@@ -661,7 +647,8 @@ def trace(ep: Episode) -> dict[str, Any]:
                                        'chosen', 'chosen_prob', 'lateral_target', 'post_thwf',
                                        'post_md', 'prior_thwf', 'prejudice', 'pride', 'inquiry',
                                        'pi_tendency', 'pi_intensity', 'pp_tendency',
-                                       'pp_intensity', 'obj_choice', 'plan_s')}
+                                       'pp_intensity', 'obj_choice', 'plan_s', 'n_pruned',
+                                       'fallback', 'game_chosen')}
     if ep.true_bin is not None:
         q = ep.true_bin
         d['p_true'] = [None if s.post_thwf is None else float(s.post_thwf[q]) for s in st]

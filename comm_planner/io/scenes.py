@@ -115,10 +115,11 @@ def scene_from_snapshot(pair_id: str, index: int, t0_s: float, kind: str, ego: V
                         obj: VehicleState, road: Road,
                         lead_target: tuple[float, float, float, float] | None,
                         lead_origin: tuple[float, float, float, float] | None,
-                        n_t: int = SCENE_SAMPLES, dt_s: float = DT_S) -> Scene:
+                        n_t: int = SCENE_SAMPLES, dt_s: float = DT_S,
+                        others: np.ndarray | None = None) -> Scene:
     """Online scene from one instant (core.scene.snapshot_scene with the bags' horizon)."""
     return snapshot_scene(pair_id, index, t0_s, kind, ego, obj, road, lead_target, lead_origin,
-                          n_t, dt_s)
+                          n_t, dt_s, others)
 
 
 def messages_to_arrays(msgs: list[tuple[int, Any]], where: str

@@ -249,8 +249,9 @@ class Model:
     lattice: Any          # core.lattice.LatticeConfig
     features: Any         # core.features.FeatureConfig
     scales: np.ndarray    # (9,)
-    theta_sc: np.ndarray  # (4,)
-    core: Any = None      # core.plan.CoreConfig
+    theta_sc: np.ndarray  # (4,) as used (after any override)
+    core: Any = None      # core.plan.CoreConfig (its `safety`: the gate as used)
+    theta_sc_overridden: bool = False   # theta_pride / theta_inquiry set apart from the file
 
     @property
     def n_ego(self) -> int:
@@ -272,16 +273,29 @@ def default_weights_path() -> Path:
     return config_path('default_weights.yaml')
 
 
-def load_model(path: str | Path | None) -> Model:
-    """Load and validate a weights file (WeightsError with the reason when it is unusable)."""
+def load_model(path: str | Path | None, theta_pride: float | None = None,
+               theta_inquiry: float | None = None, safety_gate: bool = True) -> Model:
+    """Load and validate a weights file (WeightsError with the reason when it is unusable).
+
+    theta_pride / theta_inquiry: planner settings that replace the file's values (None or NaN:
+    the file's); safety_gate: the safety gate (core.safety) on or off.
+    """
+    from comm_planner.core.plan import override_theta_sc
     from comm_planner.io.weights import load_weights, to_core
     p = Path(path) if path else default_weights_path()
     wf = load_weights(p)
     weights, core_cfg, scales = to_core(wf)
+    given = {k: float(v) for k, v in (('pride', theta_pride), ('inquiry', theta_inquiry))
+             if v is not None and not math.isnan(float(v))}
+    if given:
+        weights = override_theta_sc(weights, **given)
+    if core_cfg.safety.enabled != bool(safety_gate):
+        core_cfg = dataclasses.replace(
+            core_cfg, safety=dataclasses.replace(core_cfg.safety, enabled=bool(safety_gate)))
     digest = hashlib.sha256(p.read_bytes()).hexdigest()[:12]
     return Model(str(p), wf.model, digest, weights, core_cfg.game, core_cfg.lattice,
-                 core_cfg.features, np.asarray(scales, dtype=np.float64), wf.theta_sc_array,
-                 core_cfg)
+                 core_cfg.features, np.asarray(scales, dtype=np.float64),
+                 weights.theta_sc.detach().numpy().copy(), core_cfg, bool(given))
 
 
 def game_with_priors(game: Any, prior_md: np.ndarray | None, prior_thwf: np.ndarray | None
@@ -324,6 +338,13 @@ def _leader(v: Any) -> tuple[float, float, float, float] | None:
     return (float(v.x_m), float(v.y_m), float(v.vx_mps), float(v.length_m)) if v.valid else None
 
 
+def _others(vs: Any) -> np.ndarray | None:
+    """(n, 5) x, y, vx, length, width of the valid `others` of a SceneState (None: none)."""
+    rows = [(float(v.x_m), float(v.y_m), float(v.vx_mps), float(v.length_m), float(v.width_m))
+            for v in vs if v.valid]
+    return np.asarray(rows, dtype=np.float64) if rows else None
+
+
 def scene_from_msg(msg: Any, model: Model) -> tuple[Any, str]:
     """(core Scene, '') for a plannable SceneState, else (None, reason).
 
@@ -341,7 +362,7 @@ def scene_from_msg(msg: Any, model: Model) -> tuple[Any, str]:
             t0_s=(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9), kind=msg.kind,
             ego=vehicle_state(msg.ego), obj=vehicle_state(msg.object), road=road(msg),
             lead_target=_leader(msg.lead_target), lead_origin=_leader(msg.lead_origin),
-            n_t=model.n_t, dt_s=model.lattice.dt_s)
+            n_t=model.n_t, dt_s=model.lattice.dt_s, others=_others(msg.others))
     except SceneError as exc:
         return None, str(exc)
     return scene, ''
@@ -434,7 +455,7 @@ def plan(scene: Any, model: Model, priors: tuple[np.ndarray, np.ndarray] | None,
     from comm_planner.core.plan import plan_prepared, prepare_scene
     game_cfg = model.game if priors is None else game_with_priors(model.game, *priors)
     prep = prepare_scene(scene, model.core, model.scales)
-    p = plan_prepared(prep, model.weights, game_cfg, None, top_k)
+    p = plan_prepared(prep, model.weights, game_cfg, None, top_k, model.core.safety)
     return p, np.asarray(p.obj_prejudice_nats), prep.features
 
 
@@ -496,7 +517,25 @@ def decision_msg(state: Any, p: Any, obj_prejudice: np.ndarray, model: Model, fr
     d.obj_prejudice_nats = [float(v) for v in obj_prejudice]
     d.prejudice_nats = float(p.prejudice_nats)
     d.prejudice_source = p.prejudice_source
+    fill_gate(d, p.gate)
+    d.theta_sc_overridden = bool(model.theta_sc_overridden)
     return d
+
+
+def fill_gate(d: Any, g: Any) -> None:
+    """The safety gate's fields of a Decision from a core.safety.GateResult (None: gate off)."""
+    from comm_planner.core.safety import GATE_RULES
+    d.gate_rules = list(GATE_RULES)
+    if g is None:
+        d.gate_enabled, d.n_pruned, d.pruned_by_rule = False, 0, [0] * len(GATE_RULES)
+        d.fallback_used, d.fallback = False, ''
+        return
+    by_rule = g.pruned_by_rule
+    d.gate_enabled = True
+    d.n_pruned = int(g.n_pruned)
+    d.pruned_by_rule = [int(by_rule[r]) for r in GATE_RULES]
+    d.fallback_used = bool(g.fallback_used)
+    d.fallback = str(g.fallback)
 
 
 def refusal_msg(state: Any, reason: str, model: Model | None) -> Any:

@@ -59,6 +59,18 @@ PARAMS = (
     Param('markers_every', 5, 'publish the markers with every n-th plan (building them costs '
           'about a third of a cycle; 5 = 2 Hz at 10 Hz planning).', min=1, max=1000),
     Param('frame_id', 'road', 'frame of the published path and markers.'),
+    Param('safety_gate', True, 'execute only candidates that pass the safety gate (core.safety, '
+          'config/core.yaml safety); false = the game\'s most probable candidate.',
+          read_only=True),
+    Param('override_theta_pride', False, 'plan with theta_pride instead of the weights file\'s '
+          '(recorded in the decision: theta_sc, theta_sc_overridden).', read_only=True),
+    Param('theta_pride', 0.0, 'theta_pride used when override_theta_pride is set [-].',
+          min=-100.0, max=100.0, read_only=True),
+    Param('override_theta_inquiry', False, 'plan with theta_inquiry instead of the weights '
+          'file\'s (a planner that chooses to listen more, or less, than the calibrated human).',
+          read_only=True),
+    Param('theta_inquiry', 0.0, 'theta_inquiry used when override_theta_inquiry is set [-].',
+          min=-100.0, max=100.0, read_only=True),
 )
 
 
@@ -85,7 +97,12 @@ class Planner(Node):
         self.timeline = convert.Timeline()
         self.throttle = Throttle(self)
         try:
-            self.model = convert.load_model(self.p['weights_path'] or None)
+            self.model = convert.load_model(
+                self.p['weights_path'] or None,
+                theta_pride=self.p['theta_pride'] if self.p['override_theta_pride'] else None,
+                theta_inquiry=(self.p['theta_inquiry'] if self.p['override_theta_inquiry']
+                               else None),
+                safety_gate=self.p['safety_gate'])
         except CommPlannerError as exc:
             self.get_logger().error(f'cannot start: {exc}')
             raise
