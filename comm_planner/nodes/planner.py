@@ -60,14 +60,14 @@ PARAMS = (
           'about a third of a cycle; 5 = 2 Hz at 10 Hz planning).', min=1, max=1000),
     Param('frame_id', 'road', 'frame of the published path and markers.'),
     Param('safety_gate', True, 'execute only candidates that pass the safety gate (core.safety, '
-          'config/core.yaml safety); false = the game\'s most probable candidate.',
+          "config/core.yaml safety); false = the game's most probable candidate.",
           read_only=True),
-    Param('override_theta_pride', False, 'plan with theta_pride instead of the weights file\'s '
+    Param('override_theta_pride', False, "plan with theta_pride instead of the weights file's "
           '(recorded in the decision: theta_sc, theta_sc_overridden).', read_only=True),
     Param('theta_pride', 0.0, 'theta_pride used when override_theta_pride is set [-].',
           min=-100.0, max=100.0, read_only=True),
     Param('override_theta_inquiry', False, 'plan with theta_inquiry instead of the weights '
-          'file\'s (a planner that chooses to listen more, or less, than the calibrated human).',
+          "file's (a planner that chooses to listen more, or less, than the calibrated human).",
           read_only=True),
     Param('theta_inquiry', 0.0, 'theta_inquiry used when override_theta_inquiry is set [-].',
           min=-100.0, max=100.0, read_only=True),
