@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -34,8 +35,9 @@ class IdmParams:
             return max(self.a_max_mps2 * free, -self.b_max_mps2)
         return float(self.accel_array(np.float64(v), np.float64(gap_m), np.float64(v_lead)))
 
-    def accel_array(self, v: np.ndarray, gap_m: np.ndarray, v_lead: np.ndarray) -> np.ndarray:
-        """IDM acceleration [m/s^2] behind a leader, elementwise over broadcast arrays."""
+    def accel_array(self, v: Any, gap_m: Any, v_lead: Any) -> Any:
+        """IDM acceleration [m/s^2] behind a leader, elementwise over broadcast arrays (or
+        numpy scalars)."""
         free = 1.0 - (np.maximum(v, 0.0) / self.v0_mps) ** self.delta
         s_star = self.s0_m + np.maximum(0.0, v * self.t_headway_s + v * (v - v_lead)
                                         / (2.0 * math.sqrt(self.a_max_mps2 * self.b_comf_mps2)))

@@ -207,7 +207,7 @@ def gate(scene: Scene, ego: Trajectories, obj: Trajectories, p_ego: np.ndarray,
     """The gated choice: the most probable safe candidate under p_ego (E,), the game's
     P(zeta_E | x0), renormalised over the safe set; the fallback when none is safe."""
     failed = check(scene, ego, obj, p_obj_given_ego, cfg)
-    safe = ~failed.any(axis=1)
+    safe = np.asarray(~failed.any(axis=1))
     p = np.asarray(p_ego, dtype=np.float64)
     if safe.any():
         q = np.where(safe, p, 0.0)
