@@ -37,6 +37,10 @@ def register(subparsers: Any) -> None:
                    help='object model(s): log, idm, level1')
     p.add_argument('--weights', nargs='+', default=[''], metavar='[LABEL=]F',
                    help='weights file(s) (default: the shipped config/default_weights.yaml)')
+    p.add_argument('--planner', nargs='+', default=[], metavar='LABEL:K=V[,K=V]',
+                   help='planner settings of a variant (a --weights label): gate=on|off, '
+                        "theta_pride=V, theta_inquiry=V (replacing the file's), e.g. "
+                        'cmirl_nogate:gate=off cmirl_i3:theta_inquiry=3')
     p.add_argument('--true-thwf', nargs='+', default=None, metavar='V',
                    help="level1: hidden theta_THWF value(s), or 'bins' for every bin centre")
     p.add_argument('--episodes', type=int, default=1, help='episodes per setting (seeds S, '
@@ -74,7 +78,7 @@ def _weights(specs: list[str]) -> list[tuple[str, str]]:
 
 
 def jobs_from_args(args: argparse.Namespace) -> list[Any]:
-    from comm_planner.closed_loop.inputs import load_sim_model
+    from comm_planner.closed_loop.inputs import load_sim_model, parse_planner_settings
     from comm_planner.closed_loop.runner import Job
     from comm_planner.core.sim import OBJECT_MODELS
     from comm_planner.io.bagio import find_pair_bags, load_record
@@ -91,9 +95,16 @@ def jobs_from_args(args: argparse.Namespace) -> list[Any]:
             raise ConfigError(f'{b}: no pair bags found (a pair bag holds pair.yaml).')
         bags += found
     weights = _weights(args.weights)
+    planner: dict[str, dict[str, Any]] = {}
+    for spec in args.planner:
+        label, colon, settings = spec.partition(':')
+        if not colon or label not in dict(weights):
+            raise ConfigError(f'--planner {spec!r}: expected LABEL:K=V[,K=V] with LABEL one of '
+                              f'the --weights labels ({", ".join(dict(weights))}).')
+        planner[label] = parse_planner_settings(settings)
     models = {}
     for label, path in weights:   # lattice mismatch or invalid file: fail before any work
-        models[label] = load_sim_model(path or None, args.core_config)[0]
+        models[label] = load_sim_model(path or None, args.core_config, planner.get(label))[0]
     sim = {'duration_s': args.duration, 'belief_mode': args.belief_mode,
            'forgetting': args.forgetting, 'level1_choice': args.level1_choice}
     jobs = []
@@ -116,7 +127,8 @@ def jobs_from_args(args: argparse.Namespace) -> list[Any]:
                 for v in thwfs:
                     for s in range(args.seed, args.seed + args.episodes):
                         jobs.append(Job(str(bag), pid, label, path, obj, v, s, sim,
-                                        str(args.core_config or '')))
+                                        str(args.core_config or ''),
+                                        tuple(sorted(planner.get(label, {}).items()))))
     return jobs
 
 

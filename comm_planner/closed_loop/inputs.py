@@ -1,6 +1,8 @@
 """Pair bags and weights files -> the pure closed-loop simulator's inputs (core.sim)."""
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
@@ -45,13 +47,41 @@ def load_episode_input(bag_dir: str | Path) -> EpisodeInput:
     return episode_input(load_pair(bag_dir))
 
 
-def load_sim_model(weights_path: str | Path | None, core_config: str | Path | None = None
-                   ) -> tuple[SimModel, dict[str, Any]]:
+PLANNER_SETTINGS = ('gate', 'theta_pride', 'theta_inquiry')
+
+
+def parse_planner_settings(text: str) -> dict[str, Any]:
+    """'gate=off,theta_inquiry=3' -> {'gate': False, 'theta_inquiry': 3.0} (ConfigError with
+    the reason on an unknown key or a bad value)."""
+    out: dict[str, Any] = {}
+    for item in filter(None, (t.strip() for t in text.split(','))):
+        key, eq, value = item.partition('=')
+        if not eq or key not in PLANNER_SETTINGS:
+            raise ConfigError(f'planner setting {item!r}: expected KEY=VALUE with KEY one of '
+                              f'{", ".join(PLANNER_SETTINGS)}.')
+        if key == 'gate':
+            if value not in ('on', 'off'):
+                raise ConfigError(f'planner setting gate={value!r}: expected on or off.')
+            out[key] = value == 'on'
+        else:
+            try:
+                out[key] = float(value)
+            except ValueError:
+                raise ConfigError(f'planner setting {key}={value!r}: not a number.') from None
+            if not math.isfinite(out[key]):
+                raise ConfigError(f'planner setting {key}={value!r}: must be finite.')
+    return out
+
+
+def load_sim_model(weights_path: str | Path | None, core_config: str | Path | None = None,
+                   planner: dict[str, Any] | None = None) -> tuple[SimModel, dict[str, Any]]:
     """SimModel of a weights file (default: the shipped config/default_weights.yaml) and a
     description of it. ConfigError when the file's lattice differs from the simulator's (the
     core configuration, default config/core.yaml): candidate indices would not mean the same
-    motions in the planner and in the simulator."""
-    from comm_planner.core.plan import load_core_config
+    motions in the planner and in the simulator. `planner`: settings of PLANNER_SETTINGS
+    (gate on / off, theta_pride / theta_inquiry replacing the file's), as the planner node's
+    parameters."""
+    from comm_planner.core.plan import load_core_config, override_theta_sc
     from comm_planner.io.weights import load_weights, to_core
     from comm_planner.nodes.convert import default_weights_path
     p = Path(weights_path) if weights_path else default_weights_path()
@@ -66,5 +96,15 @@ def load_sim_model(weights_path: str | Path | None, core_config: str | Path | No
             f'({core_config or "config/core.yaml"}) in {", ".join(diff)} (' + '; '.join(
                 f'{k}: file {got[k]} vs simulator {want[k]}' for k in diff) + '). Calibrate '
             "the weights on the simulator's lattice, or give the matching --core-config.")
+    planner = dict(planner or {})
+    sc = {k[len('theta_'):]: planner[k] for k in ('theta_pride', 'theta_inquiry') if k in planner}
+    if sc:
+        weights = override_theta_sc(weights, **sc)
+    if 'gate' in planner:
+        core = dataclasses.replace(core, safety=dataclasses.replace(core.safety,
+                                                                    enabled=planner['gate']))
     return SimModel(weights, core, scales), {'path': str(p), 'model': wf.model,
-                                             'description': wf.description}
+                                             'description': wf.description,
+                                             'planner': planner,
+                                             'theta_sc': weights.theta_sc.tolist(),
+                                             'gate': core.safety.enabled}

@@ -34,6 +34,7 @@ class Job:
     seed: int
     sim: dict[str, Any]     # further SimConfig fields (duration_s, belief_mode, ...)
     core_config: str = ''
+    planner: tuple[tuple[str, Any], ...] = ()   # planner settings (inputs.PLANNER_SETTINGS)
 
     @property
     def object_label(self) -> str:
@@ -45,7 +46,7 @@ class Job:
         return {'bag': self.bag, 'variant': self.variant, 'weights': self.weights,
                 'weights_sha': _sha(self.weights), 'object_model': self.object_model,
                 'true_thwf': self.true_thwf, 'seed': self.seed, 'sim': self.sim,
-                'core_config': self.core_config}
+                'core_config': self.core_config, 'planner': dict(self.planner)}
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.key(), sort_keys=True).encode()).hexdigest()[:16]
@@ -92,7 +93,8 @@ def run_job(job: Job) -> dict[str, Any]:
     from comm_planner.core.sim import Episode, SimConfig
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    model, wdesc = load_sim_model(job.weights or None, job.core_config or None)
+    model, wdesc = load_sim_model(job.weights or None, job.core_config or None,
+                                  dict(job.planner))
     cfg = SimConfig(object_model=job.object_model, true_thwf=job.true_thwf, seed=job.seed,
                     **job.sim)
     rec = Episode(load_episode_input(job.bag), model, cfg).run()

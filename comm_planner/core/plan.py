@@ -219,12 +219,14 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
     big_f = result.F.numpy()
     planes = compute_planes(big_f[:, 1], big_f[:, 2], chosen, kl_o, prej)
     ego = prep.features.ego
+    path, row = (ego, chosen) if gated is None or gated.trajectory is None \
+        else (gated.trajectory, 0)
     return Plan(
         pair_id=prep.scene.pair_id, scene_index=prep.scene.index, chosen=chosen, probs=probs,
         top_indices=top, top_probs=probs[top],
         entropy_nats=float(info.entropy(result.log_p_ego)), t_s=np.asarray(ego.t_s),
-        path_x_m=np.asarray(ego.x_m[chosen]), path_y_m=np.asarray(ego.y_m[chosen]),
-        path_vx_mps=np.asarray(ego.vx_mps[chosen]),
+        path_x_m=np.asarray(path.x_m[row]), path_y_m=np.asarray(path.y_m[row]),
+        path_vx_mps=np.asarray(path.vx_mps[row]),
         lateral_target=np.asarray(ego.lateral_target),
         terminal_speed_mps=np.asarray(ego.terminal_speed_mps), utilities=big_f,
         chosen_utilities=dict(zip(SC_NAMES, big_f[chosen].tolist())),

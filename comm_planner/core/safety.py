@@ -30,10 +30,16 @@ Rules (a candidate fails a rule if it fails it at any t, against any vehicle):
                Helbing 2007, Transp. Res. Rec. 1999, eq. 2);
     lane_end   any part of the ego's footprint is in a lane beyond that lane's end.
 
-When no candidate passes, the fallback: among the candidates that keep the lane the ego is in
-(the lateral fraction 0 or 1 nearest its position; 0, "abort", once a lane change has started
-and the ego's centre has not crossed the lane boundary) the strongest braking one (lowest
-terminal speed); never "no decision".
+When no candidate passes, the fallback (never "no decision"): an emergency stop in the lane the
+ego is in — constant deceleration b_ego from t = 0 to standstill, the lateral quintic of the
+lattice to that lane's centre (`emergency_trajectory`). The lane is the target lane once the
+ego's centre has crossed the lane boundary, else the origin lane ("abort" when a lane change
+had started, "brake" otherwise). The lattice has no such candidate (its strongest brake loses
+3 m/s over the horizon, calibrated on humans), so the fallback is executed from its own
+trajectory; the game's values reported with it (beliefs, utilities, planes) are those of the
+lattice's strongest braking candidate in that lane (`fallback_candidate`). The RSS rule's b_ego
+is this manoeuvre's deceleration: a candidate passes it when the ego, keeping it until any
+sample and stopping from there, stays behind a leader that brakes at b_V.
 
 Shapes: E ego candidates, O object candidates, V other vehicles, n_t samples; SI units,
 road frame of core.scene (x front bumper, y lateral +right).
@@ -46,7 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from comm_planner.core.idm import IdmParams
-from comm_planner.core.lattice import Trajectories
+from comm_planner.core.lattice import Trajectories, quintic_lateral
 from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError
 
@@ -99,6 +105,7 @@ class GateResult:
     fallback: str                    # '' (the most probable safe candidate) | 'brake' | 'abort'
     probs: np.ndarray                # (E,) the game's P renormalised over the safe set
                                      # (one-hot on the fallback when nothing is safe)
+    trajectory: Trajectories | None = None   # the fallback's emergency stop (1 row), or None
 
     @property
     def n_pruned(self) -> int:
@@ -187,25 +194,55 @@ def check(scene: Scene, ego: Trajectories, obj: Trajectories, p_obj_given_ego: n
     return failed
 
 
-def fallback_candidate(scene: Scene, ego: Trajectories) -> tuple[int, str]:
-    """The strongest braking candidate that keeps the ego's lane, or aborts a started lane
-    change back to the origin lane: (index, 'brake' | 'abort')."""
+def fallback_lane(scene: Scene) -> tuple[float, str]:
+    """(lateral fraction of the lane to stop in: 0 origin, 1 target; 'brake' | 'abort')."""
     r = scene.road
     w = (scene.ego.y_m - r.origin_center_y_m) / (r.target_center_y_m - r.origin_center_y_m)
-    frac = np.asarray(ego.lateral_target)
     lane = 1.0 if w >= 0.5 else 0.0
+    return lane, ('abort' if lane == 0.0 and abs(w) > 0.05 else 'brake')
+
+
+def emergency_trajectory(scene: Scene, t_s: np.ndarray, cfg: SafetyConfig,
+                         lane: float) -> Trajectories:
+    """The fallback manoeuvre (1 row over the samples t_s = 0 .. T of the lattice): constant
+    deceleration cfg.ego_brake_mps2 from t = 0 until standstill; laterally the lattice's quintic
+    from the ego's state to the centre of lane fraction `lane` (0 origin, 1 target) at T."""
+    t = np.asarray(t_s, dtype=np.float64)
+    e, r = scene.ego, scene.road
+    b = cfg.ego_brake_mps2
+    v0 = max(e.vx_mps, 0.0)
+    t_stop = v0 / b
+    tc = np.minimum(t, t_stop)
+    x = e.x_m + v0 * tc - 0.5 * b * tc * tc
+    vx = v0 - b * tc
+    ax = np.where(t < t_stop, -b, 0.0)
+    y_t = r.origin_center_y_m + lane * (r.target_center_y_m - r.origin_center_y_m)
+    y, vy, ay = quintic_lateral(np.array(e.y_m), np.array(e.vy_mps), np.array(e.ay_mps2),
+                                np.array(y_t), float(t[-1]), t)
+    jx = np.zeros_like(t)
+    return Trajectories(t_s=t, x_m=x[None], y_m=np.asarray(y)[None], vx_mps=vx[None],
+                        vy_mps=np.asarray(vy)[None], ax_mps2=ax[None],
+                        ay_mps2=np.asarray(ay)[None], jx_mps3=jx[None],
+                        lateral_target=np.array([lane]), terminal_speed_mps=vx[-1:].copy())
+
+
+def fallback_candidate(scene: Scene, ego: Trajectories) -> tuple[int, str]:
+    """The lattice's strongest braking candidate in the fallback's lane (whose game values
+    are reported with the fallback): (index, 'brake' | 'abort')."""
+    lane, kind = fallback_lane(scene)
+    frac = np.asarray(ego.lateral_target)
     rows = np.flatnonzero(frac == lane)
     if len(rows) == 0:       # a lattice without a pure LK / LC row: the nearest fraction
         rows = np.flatnonzero(frac == frac[np.argmin(np.abs(frac - lane))])
     best = rows[np.argmin(np.asarray(ego.terminal_speed_mps)[rows], axis=0)]
-    started = lane == 0.0 and abs(w) > 0.05
-    return int(best), ('abort' if started else 'brake')
+    return int(best), kind
 
 
 def gate(scene: Scene, ego: Trajectories, obj: Trajectories, p_ego: np.ndarray,
          p_obj_given_ego: np.ndarray, cfg: SafetyConfig) -> GateResult:
     """The gated choice: the most probable safe candidate under p_ego (E,), the game's
-    P(zeta_E | x0), renormalised over the safe set; the fallback when none is safe."""
+    P(zeta_E | x0), renormalised over the safe set; the fallback when none is safe (with its
+    emergency stop sampled at the ego candidates' times)."""
     failed = check(scene, ego, obj, p_obj_given_ego, cfg)
     safe = np.asarray(~failed.any(axis=1))
     p = np.asarray(p_ego, dtype=np.float64)
@@ -218,4 +255,5 @@ def gate(scene: Scene, ego: Trajectories, obj: Trajectories, p_ego: np.ndarray,
     chosen, kind = fallback_candidate(scene, ego)
     q = np.zeros_like(p)
     q[chosen] = 1.0
-    return GateResult(safe, failed, chosen, kind, q)
+    traj = emergency_trajectory(scene, ego.t_s, cfg, float(ego.lateral_target[chosen]))
+    return GateResult(safe, failed, chosen, kind, q, traj)

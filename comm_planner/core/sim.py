@@ -52,6 +52,7 @@ from comm_planner.core.lattice import LatticeConfig, sample_ego, sample_object
 from comm_planner.core.plan import (CoreConfig, Plan, forget, observed_beliefs, prepare_scene,
                                     summarise)
 from comm_planner.core.priors import PriorConfig
+from comm_planner.core.safety import FALLBACKS, emergency_trajectory, fallback_lane
 from comm_planner.core.scene import Road, Scene, VehicleState, fill_track, snapshot_scene
 from comm_planner.errors import ConfigError, SceneError
 
@@ -403,11 +404,13 @@ class Episode:
             setattr(s, name, float(planes[name]))
 
     # -- step 3: execute ---------------------------------------------------------------------
-    def advance(self, chosen: int, result: GameResult | None = None) -> None:
+    def advance(self, chosen: int, result: GameResult | None = None, fallback: str = '') -> None:
         """Execute the first dt of ego candidate `chosen`, step the object and the leaders.
 
         result: the game of the current scene (level1 only; played here when not given, with
-        the weights file's priors: P_L1 does not depend on the priors)."""
+        the weights file's priors: P_L1 does not depend on the priors). fallback: the safety
+        gate's fallback ('brake' | 'abort', core.safety), executed instead of the candidate
+        (whose game values it reports); '' = the candidate itself."""
         if self.done:
             raise SceneError(f'episode already stopped: {self.stop_reason}')
         s = self.current
@@ -417,8 +420,15 @@ class Episode:
         if not 0 <= chosen < n_ego:
             raise SceneError(f'chosen ego candidate {chosen} outside the {n_ego} candidates.')
         s.chosen = int(chosen)
-        ego_c = sample_ego(scene, lat)
-        ego_next = np.array([getattr(ego_c, c)[chosen, 1] for c in STATE_COLS])
+        if fallback:
+            if fallback not in FALLBACKS:
+                raise SceneError(f'unknown fallback {fallback!r}; known: {FALLBACKS}.')
+            ego_c = emergency_trajectory(scene, lat.t_s, self.model.core.safety,
+                                         fallback_lane(scene)[0])
+            row = 0
+        else:
+            ego_c, row = sample_ego(scene, lat), chosen
+        ego_next = np.array([getattr(ego_c, c)[row, 1] for c in STATE_COLS])
         obj_next = self._object_next(s, scene, chosen, result)
         self.ego, self.obj = ego_next, obj_next
         self.k += 1
@@ -497,7 +507,7 @@ class Episode:
         while not self.done:
             self.update_beliefs()
             p, result = self.plan()
-            self.advance(p.chosen, result)
+            self.advance(p.chosen, result, '' if p.gate is None else p.gate.fallback)
         self.update_beliefs()   # beliefs of the last instant (metrics)
         return self.record()
 

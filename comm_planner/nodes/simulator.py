@@ -209,8 +209,9 @@ class Simulator(Node):
                 ep.current.plan_s = float(d.compute_time_s)
                 ep.record_plan(int(d.chosen_index), float(d.chosen_probability),
                                float(d.top_lateral_fraction[0]),
-                               planes_from_decision(d).as_dict())
-                ep.advance(int(d.chosen_index))
+                               planes_from_decision(d).as_dict(), int(d.n_pruned),
+                               str(d.fallback))
+                ep.advance(int(d.chosen_index), fallback=str(d.fallback))
                 if ep.current.k % 10 == 0:
                     self.status.set(OK, f'step {ep.current.k}/{ep.n_steps}')
             if ep.done and not ep.flags and not self._stop.is_set():
