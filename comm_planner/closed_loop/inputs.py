@@ -15,12 +15,22 @@ from comm_planner.io.scenes import Pair, _state, load_pair
 
 
 def episode_input(pair: Pair) -> EpisodeInput:
-    """The episode of a pair: from the first frame where ego and object are both logged."""
+    """The episode of a pair: from the first frame where ego and object are both logged and
+    the ego's centre is inside the road model (the origin and the target lane). A pair window
+    can open while the ego is still in a third lane, finishing an earlier lane change into the
+    origin lane (C014 of the shared extract starts 1.1 m outside the two lanes); planning from
+    there would put the ego off the modelled road at once."""
     ego, obj = pair.roles['ego'], pair.roles['object']
-    both = np.flatnonzero(ego.valid & obj.valid)
+    r = pair.road
+    lo = min(r.origin_center_y_m, r.target_center_y_m) - 0.5 * r.lane_width_m
+    hi = max(r.origin_center_y_m, r.target_center_y_m) + 0.5 * r.lane_width_m
+    y = np.asarray(ego.values['y_m'])
+    inside = np.isfinite(y) & (y >= lo) & (y <= hi)
+    both = np.flatnonzero(ego.valid & obj.valid & inside)
     if len(both) == 0:
-        raise BagError(f'{pair.bag_dir}: ego and object are never logged at the same frame; '
-                       'no episode can start.')
+        raise BagError(f'{pair.bag_dir}: no frame has ego and object both logged with the ego '
+                       f'inside the two lanes (y in [{lo:.2f}, {hi:.2f}] m); no episode can '
+                       'start.')
     k0 = int(both[0])
     sl = slice(k0, None)
     o = np.stack([obj.values[c][sl] for c in STATE_COLS], axis=1)
