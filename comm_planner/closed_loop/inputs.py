@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 
 from comm_planner.config import to_mapping
-from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel
+from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel, crossing
+from comm_planner.io.extract import DT_S
 from comm_planner.errors import BagError, ConfigError
 from comm_planner.io.scenes import Pair, _state, load_pair
 
@@ -44,13 +45,18 @@ def episode_input(pair: Pair) -> EpisodeInput:
 
     lt, lt_ok = lead('lead_target')
     lo, lo_ok = lead('lead_origin')
+    ok = ego.valid[sl] & obj.valid[sl]      # the human's crossing, as the planner's (sim.crossing)
+    h_t, h_gap = crossing(np.where(ok, ego.values['x_m'][sl], np.nan),
+                          np.where(ok, y[sl], np.nan), obj.values['x_m'][sl], r,
+                          float(ego.values['length_m'][k0]), float(obj.values['length_m'][k0]),
+                          DT_S)
     return EpisodeInput(
         pair_id=pair.pair_id, kind=pair.kind, road=pair.road,
         t0_s=float(pair.t_ns[k0]) * 1e-9, frame0=int(pair.frames[k0]), ego=_state(ego, k0),
         obj_size=(float(obj.values['length_m'][k0]), float(obj.values['width_m'][k0])),
         obj=np.nan_to_num(o), obj_valid=obj.valid[sl].copy(), lead_target=lt,
         lead_target_valid=lt_ok, lead_origin=lo, lead_origin_valid=lo_ok,
-        t0_ns=int(pair.t_ns[k0]))
+        t0_ns=int(pair.t_ns[k0]), human_cross_t_s=h_t, human_gap=h_gap)
 
 
 def load_episode_input(bag_dir: str | Path) -> EpisodeInput:

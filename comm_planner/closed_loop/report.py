@@ -38,6 +38,14 @@ LEVEL1_METRICS = (
     ('kl_truth_final_nats', 'KL(truth ‖ posterior) at the end [nats]', 'mean'),
     ('info_cumulative_nats', 'cumulative information [nats]', 'mean'),
 )
+TACTICS_METRICS = (
+    ('tactical_agreement', "the human's tactics (lane change, gap, ±3 s)", 'rate'),
+    ('crossed', 'lane change made (crossing)', 'rate'),
+    ('same_gap', "into the human's gap", 'rate'),
+    ('abs_cross_dt_s', "|crossing − human's| [s]", 'mean'),
+    ('fallback_used', 'episodes with a gate fallback', 'rate'),
+    ('gated_share', 'steps the gate changed the choice', 'rate'),
+)
 N_BOOT = 2000
 
 
@@ -45,6 +53,16 @@ def value(rec: dict[str, Any], metric: str) -> float | None:
     m = rec['metrics']
     if metric == 'identified':
         return float(m.get('identified_t_s') is not None) if 'true_bin' in m else None
+    if metric == 'crossed':
+        return None if m.get('human_cross_t_s', None) is None and 'cross_t_s' not in m \
+            else float(m.get('cross_t_s') is not None)
+    if metric == 'abs_cross_dt_s':
+        return None if m.get('cross_dt_s') is None else abs(float(m['cross_dt_s']))
+    if metric == 'fallback_used':
+        return None if 'fallback_steps' not in m else float(m['fallback_steps'] > 0)
+    if metric == 'gated_share':
+        return None if 'gated_steps' not in m or not m['steps'] else \
+            m['gated_steps'] / m['steps']
     v = m.get(metric)
     if v is None:
         return None
@@ -88,7 +106,7 @@ def aggregate(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     for (var, obj), rs in sorted(cells.items()):
         d: dict[str, Any] = {'episodes': len(rs), 'flagged': sum(bool(r['flags']) for r in rs),
                              'pairs': len({r['pair_id'] for r in rs})}
-        for metric, _, _ in METRICS + LEVEL1_METRICS:
+        for metric, _, _ in METRICS + TACTICS_METRICS + LEVEL1_METRICS:
             g = _groups(rs, metric)
             n = int(sum(len(x) for x in g))
             if n:
@@ -139,8 +157,9 @@ def markdown(agg: dict[str, Any], recs: Sequence[dict[str, Any]], title: str,
     lines += ['Means over episodes with 95 % cluster-bootstrap intervals over pairs and '
               'episodes (core of comm_planner/closed_loop/report.py); rates in %. '
               f'{len(recs)} episodes, {len({r["pair_id"] for r in recs})} pairs.', '']
-    for group, metrics in (('Driving', METRICS), ('Identification of θ_THWF (level1)',
-                                                  LEVEL1_METRICS)):
+    for group, metrics in (('Driving', METRICS),
+                           ("Tactics: the human's decision, and the safety gate", TACTICS_METRICS),
+                           ('Identification of θ_THWF (level1)', LEVEL1_METRICS)):
         rows = [(var, o) for o in objs for var in variants if o in agg[var]
                 and any(m in agg[var][o] for m, _, _ in metrics)]
         if not rows:
@@ -156,15 +175,24 @@ def markdown(agg: dict[str, Any], recs: Sequence[dict[str, Any]], title: str,
     if diffs:
         lines += ['## Paired differences (same pair, object and seed)', '',
                   '| difference | object | ' + ' | '.join(
-                      lab for _, lab, _ in METRICS + LEVEL1_METRICS) + ' |',
-                  '|' + '---|' * (2 + len(METRICS) + len(LEVEL1_METRICS))]
+                      lab for _, lab, _ in METRICS + TACTICS_METRICS + LEVEL1_METRICS) + ' |',
+                  '|' + '---|' * (2 + len(METRICS) + len(TACTICS_METRICS)
+                                  + len(LEVEL1_METRICS))]
         for a, b in diffs:
             for o in objs:
                 sub = [r for r in recs if r['object'] == o]
                 cells = [_fmt(paired_diff(sub, a, b, m), how)
-                         for m, _, how in METRICS + LEVEL1_METRICS]
+                         for m, _, how in METRICS + TACTICS_METRICS + LEVEL1_METRICS]
                 if any(c != '–' for c in cells):
                     lines.append(f'| {a} − {b} | {o} | ' + ' | '.join(cells) + ' |')
+        lines.append('')
+    hits = [r for r in recs if r['metrics'].get('collision')]
+    if hits:
+        lines += ['## Every collision, with its cause', '']
+        lines += [f'- {r["variant"]} {r["object"]} {r["pair_id"]} seed {r["job"]["seed"]}: '
+                  f'{r["stop_reason"]}; '
+                  f'{r["metrics"].get("collision_cause") or "cause not recorded"}'
+                  for r in hits]
         lines.append('')
     flagged = [r for r in recs if r['flags']]
     if flagged:

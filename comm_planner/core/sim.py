@@ -138,6 +138,8 @@ class EpisodeInput:
     lead_origin: np.ndarray | None = None
     lead_origin_valid: np.ndarray | None = None
     t0_ns: int = 0                       # log stamp of the first frame [ns]
+    human_cross_t_s: float | None = None  # the logged ego's crossing (crossing_time) [s]
+    human_gap: str | None = None         # its gap at the crossing ('ahead' | 'behind' object)
 
     def __post_init__(self) -> None:
         obj = np.asarray(self.obj, dtype=float)
@@ -520,6 +522,28 @@ class Episode:
 # --------------------------------------------------------------------------------------------
 # metrics
 
+TACTICAL_WINDOW_S = 3.0     # a crossing within this of the human's agrees in time [s]
+
+
+def crossing(ego_x: np.ndarray, ego_y: np.ndarray, obj_x: np.ndarray, road: Road,
+             ego_len: float, obj_len: float, dt_s: float) -> tuple[float | None, str | None]:
+    """(t of the first sample at which the ego's centre passes from the origin side to the
+    target side of the line between the two lanes, the gap it entered: 'ahead' of the object
+    (the ego's centre ahead of the object's) or 'behind'); (None, None) when it never does.
+    A start already on the target side is no crossing. The same definition serves the
+    planner's and the logged human's motion (NaN samples are on neither side)."""
+    line = 0.5 * (road.origin_center_y_m + road.target_center_y_m)
+    sign = 1.0 if road.target_center_y_m > road.origin_center_y_m else -1.0
+    d = (np.asarray(ego_y, dtype=np.float64) - line) * sign
+    past = d >= 0
+    before = d < 0
+    k_all = np.flatnonzero(past[1:] & before[:-1]) + 1
+    if len(k_all) == 0:
+        return None, None
+    k = int(k_all[0])
+    ahead = ego_x[k] - 0.5 * ego_len > obj_x[k] - 0.5 * obj_len
+    return k * dt_s, 'ahead' if ahead else 'behind'
+
 def _boxes(s: Step, ego_size: tuple[float, float], obj_size: tuple[float, float],
            leader_width: float) -> dict[str, tuple[float, float, float, float, float]]:
     """name -> (x front, y, vx, length, width) of every vehicle at a step."""
@@ -567,6 +591,29 @@ def headways(s: Step, ego_size: tuple[float, float], obj_size: tuple[float, floa
     return out
 
 
+def collision_cause(ep: Episode, k: int, name: str) -> str:
+    """Who ran into whom at the first collision (step k, with vehicle `name`): a contact that
+    began laterally (not overlapping laterally one step before) is a side contact by whichever
+    moved sideways more; otherwise the vehicle behind ran into the one ahead. Says whether the
+    other vehicle reacts to the ego (the idm / level1 object) or replays its log."""
+    cur, prev = ep.steps[k], ep.steps[max(k - 1, 0)]
+    lw = ep.model.core.features.leader_width_m
+    b1 = _boxes(cur, ep.ego_size, ep.inp.obj_size, lw)
+    b0 = _boxes(prev, ep.ego_size, ep.inp.obj_size, lw)
+    e1, v1 = b1['ego'], b1[name]
+    reactive = name == 'object' and ep.cfg.object_model in ('idm', 'level1')
+    who = f'{name} ({"reacts to the ego" if reactive else "replays its log"})'
+    if name in b0:
+        e0, v0 = b0['ego'], b0[name]
+        if not abs(e0[1] - v0[1]) < 0.5 * (e0[4] + v0[4]):
+            ego_dy, v_dy = abs(e1[1] - e0[1]), abs(v1[1] - v0[1])
+            return (f'side contact: the ego moved into {who}' if ego_dy >= v_dy
+                    else f'side contact: {who} moved into the ego')
+    if v1[0] - 0.5 * v1[3] > e1[0] - 0.5 * e1[3]:
+        return f'the ego ran into the back of {who}'
+    return f'{who} ran into the back of the ego'
+
+
 def _finite_or_none(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
@@ -584,6 +631,9 @@ def episode_metrics(ep: Episode) -> dict[str, Any]:
         tol = 0.5 * (r.lane_width_m - ep.ego_size[1])
     done = np.abs(ego[:, 1] - r.target_center_y_m) <= tol
     k_done = int(np.argmax(done)) if done.any() else None
+    cross_t, cross_gap = crossing(ego[:, 0], ego[:, 1], obj[:, 0], r, ep.ego_size[0],
+                                  ep.inp.obj_size[0], dt)
+    h_t, h_gap = ep.inp.human_cross_t_s, ep.inp.human_gap
     hit = [(s.t_s, collisions(s, ep.ego_size, ep.inp.obj_size, lw)) for s in st]
     first_hit = next(((t, h) for t, h in hit if h), None)
     thw: dict[str, float] = {}
@@ -600,8 +650,19 @@ def episode_metrics(ep: Episode) -> dict[str, Any]:
         'collision': first_hit is not None,
         'collision_t_s': None if first_hit is None else first_hit[0],
         'collision_with': [] if first_hit is None else first_hit[1],
+        'collision_cause': None if first_hit is None else '; '.join(
+            collision_cause(ep, next(i for i, (_, h) in enumerate(hit) if h), n)
+            for n in first_hit[1]),
         'lane_change_completed': k_done is not None,
         'lane_change_t_s': None if k_done is None else st[k_done].t_s,
+        'cross_t_s': cross_t, 'cross_gap': cross_gap,
+        'human_cross_t_s': h_t, 'human_gap': h_gap,
+        'cross_dt_s': None if cross_t is None or h_t is None else cross_t - h_t,
+        # the human's tactical decision: the lane change made (the human made one in every
+        # pair), into the human's gap, within TACTICAL_WINDOW_S of the human's crossing
+        'tactical_agreement': (h_t is not None and cross_t is not None and cross_gap == h_gap
+                               and abs(cross_t - h_t) <= TACTICAL_WINDOW_S),
+        'same_gap': h_gap is not None and cross_gap == h_gap,
         'progress_m': float(ego[-1, 0] - ego[0, 0]),
         'mean_speed_mps': float(ego[:, 2].mean()),
         'min_thw_s': _finite_or_none(min(thw.values(), default=math.inf)),
