@@ -75,12 +75,14 @@ game:
 # --- safety: comm_planner.core.safety.SafetyConfig (owner: planner) --------------------------
 # The safety gate of the planner, the closed loop, plan-scene and diagnose-channel (never of
 # calibration or evaluation, which model humans): the executed candidate is the most probable
-# one that passes every rule (docs/core.md "The safety gate"); none safe: the strongest in-lane
-# braking candidate, or the abort of a started lane change. Not part of a weights file.
+# one that passes every rule (docs/core.md "The safety gate"); none safe: the least severe of
+# the lattice and an emergency stop in the ego's lane (or the abort of a started lane change).
+# Not part of a weights file.
 safety:
   enabled: true
   response_time_s: 0.5          # rho, RSS response time of the ego (Shalev-Shwartz et al. 2017) [s]
-  ego_brake_mps2: 6.0           # braking the ego commits to after rho (RSS a_min,brake) [m/s^2]
+  ego_brake_mps2: 8.0           # braking the ego commits to after rho (RSS a_min,brake): the
+                                # fallback's emergency stop; as hard as any other car can [m/s^2]
   other_brake_max_mps2: 8.0     # worst-case deceleration of another vehicle (RSS a_max,brake) [m/s^2]
   b_safe_mps2: 4.0              # MOBIL safety criterion (Kesting et al. 2007): max deceleration
                                 # imposed on the new follower [m/s^2]

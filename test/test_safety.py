@@ -73,19 +73,20 @@ def test_unknown_safety_key_names_the_key():
 # ---- the rules, by hand --------------------------------------------------------------------
 
 def test_rss_distance_by_hand():
-    """A leader 15 m ahead (gap from the ego's front to its rear) at 10 m/s, the ego at 15 m/s:
-    d_min = 15 * 0.5 + 15^2 / 12 - 10^2 / 16 = 7.5 + 18.75 - 6.25 = 20 m > 15 m, and no LK
+    """A leader 10 m ahead (gap from the ego's front to its rear) at 10 m/s, the ego at 15 m/s:
+    d_min = 15 * 0.5 + 15^2 / 16 - 10^2 / 16 = 7.5 + 14.06 - 6.25 = 15.3 m > 10 m, and no LK
     candidate can open the gap by 5 m within 0.1 s: every LK candidate fails. With the leader
     60 m ahead, the gap after 3 s is at least 60 - 3 * (18 - 10) = 36 m > d_min(18, 10) =
-    9 + 27 - 6.25 = 29.75 m: none fails. A leader in the other lane concerns only the
+    9 + 20.25 - 6.25 = 23 m: none fails. A leader in the other lane concerns only the
     candidates that enter it."""
-    lead = (15.0 + 4.8, 5.4, 10.0, 4.8)
+    assert (CFG.response_time_s, CFG.ego_brake_mps2, CFG.other_brake_max_mps2) == (0.5, 8, 8)
+    lead = (10.0 + 4.8, 5.4, 10.0, 4.8)
     ego, _, failed = run_check(scene(lead_origin=lead))
     lk = np.flatnonzero(ego.lateral_target == 0.0)
     assert failed[lk, RULE['rss_front']].all()
     ego, _, failed = run_check(scene(lead_origin=(60.0 + 4.8, 5.4, 10.0, 4.8)))
     assert not failed[:, RULE['rss_front']].any()
-    ego, _, failed = run_check(scene(lead_target=(15.0 + 4.8, 1.8, 10.0, 4.8),
+    ego, _, failed = run_check(scene(lead_target=(10.0 + 4.8, 1.8, 10.0, 4.8),
                                      obj=(-200.0, 1.8, 15.0)))
     assert not failed[lk, RULE['rss_front']].any()
     assert failed[np.flatnonzero(ego.lateral_target == 1.0), RULE['rss_front']].any()
@@ -93,9 +94,11 @@ def test_rss_distance_by_hand():
 
 def test_rss_formula_threshold_is_exact():
     """A constant-speed ego (offset 0, LK) at 15 m/s behind a 15 m/s leader: d_min =
-    7.5 + 18.75 - 14.0625 = 12.1875 m at every t; a gap of 12.3 passes, 12.1 fails."""
+    v rho + v^2 / (2 b_ego) - v^2 / (2 b_V) at every t (7.5 m with the shipped b_ego = b_V);
+    a gap 0.1 m above it passes, 0.1 m below fails."""
     ego_row = 0 * 7 + 3          # fraction 0, speed offset 0
-    d = 15 * 0.5 + 15 ** 2 / 12 - 15 ** 2 / 16
+    d = (15 * CFG.response_time_s + 15 ** 2 / (2 * CFG.ego_brake_mps2)
+         - 15 ** 2 / (2 * CFG.other_brake_max_mps2))
     for gap, fails in ((d + 0.1, False), (d - 0.1, True)):
         _, _, failed = run_check(scene(lead_origin=(gap + 4.8, 5.4, 15.0, 4.8),
                                        obj=(-200.0, 1.8, 15.0)))
@@ -163,7 +166,8 @@ def test_lane_end():
     ego, _, failed = run_check(scene(road=road, obj=(-200.0, 1.8, 15.0)))
     assert failed[ego.lateral_target == 0.0, RULE['lane_end']].all()
     lc = np.flatnonzero(ego.lateral_target == 1.0)
-    slow, fast = lc[np.argmin(ego.terminal_speed_mps[lc])], lc[np.argmax(ego.terminal_speed_mps[lc])]
+    v = ego.terminal_speed_mps[lc]
+    slow, fast = lc[np.argmin(v)], lc[np.argmax(v)]
     assert not failed[slow, RULE['lane_end']] and failed[fast, RULE['lane_end']]
 
 
@@ -183,9 +187,11 @@ def test_renormalised_over_the_safe_set():
 
 
 def test_fallback_when_nothing_is_safe_brakes_in_lane_or_aborts():
-    """A stopped car 6 m ahead in the origin lane and another right beside the ego in the
-    target lane: nothing is safe; the fallback is the strongest braking LK candidate ('brake');
-    once the lane change has started (y 4.8, a sixth of the way), it is 'abort'."""
+    """A stopped car 6 m ahead in the origin lane and the object right beside the ego in the
+    target lane: nothing is safe, every lattice candidate overlaps a car within the horizon;
+    the emergency stop overlaps the stopped car later than any of them: it is executed
+    ('brake'), reported with the strongest braking LK candidate; once the lane change has
+    started (y 4.8, a sixth of the way), it is 'abort'."""
     others = [(6.0 + 4.8, 5.4, 0.0, 4.8, 1.9)]
     for y, kind in ((5.4, 'brake'), (4.8, 'abort')):
         sc = scene(others=others, obj=(1.0, 1.8, 15.0), ego_y=y)
@@ -202,6 +208,30 @@ def test_fallback_when_nothing_is_safe_brakes_in_lane_or_aborts():
     sc = scene(others=others, obj=(1.0, 1.8, 15.0), ego_y=3.0)
     idx, kind = fallback_candidate(sc, sample_ego(sc, LAT))
     assert kind == 'brake' and sample_ego(sc, LAT).lateral_target[idx] == 1.0
+
+
+def test_fallback_least_risk_is_the_most_probable_of_the_least_severe():
+    """At 12 m/s, 3 m behind a car at 12 m/s in the origin lane (RSS d_min 6 m), the object
+    10 m behind in the target lane at 16 m/s: every candidate fails the RSS distance (the car
+    ahead overlaps laterally during each one's first samples), candidates that stay near the
+    target lane also overlap the object or impose more than b_safe on it. The emergency stop
+    fails the RSS distance as well (it cannot open 3 m in 0.1 s) and nothing else: a tie with
+    the RSS-only lattice candidates, which goes to the lattice: the fallback is the most
+    probable RSS-only candidate ('least_risk'), executed as it is."""
+    sc = scene(ego_v=12.0, others=[(3.0 + 4.8, 5.4, 12.0, 4.8, 1.9)],
+               obj=(-4.8 - 10.0, 1.8, 16.0))
+    ego, obj = sample_ego(sc, LAT), sample_object(sc, LAT)
+    p = np.random.default_rng(1).dirichlet(np.ones(ego.n))
+    p_obj = np.full((ego.n, obj.n), 1.0 / obj.n)
+    g = gate(sc, ego, obj, p, p_obj, CFG)
+    assert not g.safe.any() and g.fallback == 'least_risk' and g.trajectory is None
+    rss_only = g.failed[:, RULE['rss_front']] & (g.failed.sum(axis=1) == 1)
+    assert rss_only.any() and g.failed[:, RULE['rss_front']].all()
+    assert g.chosen == int(np.flatnonzero(rss_only)[np.argmax(p[rss_only])])
+    # without the car ahead, the LK candidates are safe: no fallback
+    sc2 = scene(ego_v=12.0, obj=(-4.8 - 10.0, 1.8, 16.0))
+    g2 = gate(sc2, sample_ego(sc2, LAT), sample_object(sc2, LAT), p, p_obj, CFG)
+    assert g2.safe.any() and not g2.fallback_used
 
 
 # ---- golden scenes: the game's choice collides, the gated one does not ---------------------
@@ -243,12 +273,12 @@ def test_golden_stopped_car_the_game_cannot_see():
 def test_golden_both_lanes_blocked_the_fallback_stops():
     """Stopped cars 20 m ahead in the target lane and 35 m ahead in the ego's lane: every
     lattice candidate runs into one of them (the lattice's strongest brake loses 3 m/s in 3 s);
-    the fallback's emergency stop (6 m/s^2 from 15 m/s: 18.75 m) stays behind both, and the
+    the fallback's emergency stop (8 m/s^2 from 15 m/s: 14.06 m) stays behind both, and the
     ungated choice does not."""
     sc, gated, off = _golden([(20.0 + 4.8, 1.8, 0.0, 4.8, 1.9), (35.0 + 4.8, 5.4, 0.0, 4.8, 1.9)])
     assert _overlaps(sc, off.path_x_m, off.path_y_m)
     assert gated.gate.fallback == 'brake' and not gated.gate.safe.any()
-    assert gated.path_x_m[-1] == pytest.approx(15.0 ** 2 / 12.0)
+    assert gated.path_x_m[-1] == pytest.approx(15.0 ** 2 / (2 * CFG.ego_brake_mps2))
     assert gated.path_vx_mps[-1] == 0.0
     assert not _overlaps(sc, gated.path_x_m, gated.path_y_m)
     assert gated.lateral_target[gated.chosen] == 0.0

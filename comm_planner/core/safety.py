@@ -30,12 +30,13 @@ Rules (a candidate fails a rule if it fails it at any t, against any vehicle):
                Helbing 2007, Transp. Res. Rec. 1999, eq. 2);
     lane_end   any part of the ego's footprint is in a lane beyond that lane's end.
 
-When no candidate passes, the fallback (never "no decision"): an emergency stop in the lane the
-ego is in — constant deceleration b_ego from t = 0 to standstill, the lateral quintic of the
-lattice to that lane's centre (`emergency_trajectory`). The lane is the target lane once the
-ego's centre has crossed the lane boundary, else the origin lane ("abort" when a lane change
-had started, "brake" otherwise). The lattice has no such candidate (its strongest brake loses
-3 m/s over the horizon, calibrated on humans), so the fallback is executed from its own
+When no candidate passes, the fallback (never "no decision"): the least severe of the lattice's
+candidates and an emergency stop (see `gate`). The emergency stop brakes in the lane the ego is
+in at constant deceleration b_ego from t = 0 to standstill, with the lattice's lateral quintic
+to that lane's centre (`emergency_trajectory`); the lane is the target lane once the ego's
+centre has crossed the lane boundary, else the origin lane ("abort" when a lane change had
+started, "brake" otherwise). The lattice has no such candidate (its strongest brake loses
+3 m/s over the horizon, calibrated on humans), so the stop is executed from its own
 trajectory; the game's values reported with it (beliefs, utilities, planes) are those of the
 lattice's strongest braking candidate in that lane (`fallback_candidate`). The RSS rule's b_ego
 is this manoeuvre's deceleration: a candidate passes it when the ego, keeping it until any
@@ -57,7 +58,8 @@ from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError
 
 GATE_RULES = ('overlap', 'rss_front', 'b_safe', 'lane_end')
-FALLBACKS = ('brake', 'abort')
+EMERGENCY_STOPS = ('brake', 'abort')            # fallbacks executed as the emergency stop
+FALLBACKS = EMERGENCY_STOPS + ('least_risk',)
 
 
 @dataclass(frozen=True)
@@ -66,7 +68,7 @@ class SafetyConfig:
 
     enabled: bool = True
     response_time_s: float = 0.5        # rho: the ego's response time (RSS) [s]
-    ego_brake_mps2: float = 6.0         # b_ego: braking the ego commits to after rho [m/s^2]
+    ego_brake_mps2: float = 8.0         # b_ego: braking the ego commits to after rho [m/s^2]
     other_brake_max_mps2: float = 8.0   # b_V: worst-case deceleration of another vehicle
     b_safe_mps2: float = 4.0            # MOBIL: max deceleration imposed on a new follower
     long_margin_m: float = 0.5          # footprint clearance, longitudinal [m]
@@ -102,7 +104,8 @@ class GateResult:
     safe: np.ndarray                 # (E,) bool: passes every rule
     failed: np.ndarray               # (E, n_rules) bool: fails rule r (GATE_RULES order)
     chosen: int                      # the executed candidate
-    fallback: str                    # '' (the most probable safe candidate) | 'brake' | 'abort'
+    fallback: str                    # '' (the most probable safe candidate) | 'brake' |
+                                     # 'abort' (the emergency stop) | 'least_risk'
     probs: np.ndarray                # (E,) the game's P renormalised over the safe set
                                      # (one-hot on the fallback when nothing is safe)
     trajectory: Trajectories | None = None   # the fallback's emergency stop (1 row), or None
@@ -159,6 +162,13 @@ def check(scene: Scene, ego: Trajectories, obj: Trajectories, p_obj_given_ego: n
 
     p_obj_given_ego: (E, O) the game's P(zeta_O | zeta_E), marginal over its beliefs.
     """
+    return _check(scene, ego, obj, p_obj_given_ego, cfg)[0]
+
+
+def _check(scene: Scene, ego: Trajectories, obj: Trajectories, p_obj_given_ego: np.ndarray,
+           cfg: SafetyConfig) -> tuple[np.ndarray, np.ndarray]:
+    """check(), and (E,) the first sample at which each candidate's footprint overlaps a
+    vehicle (n_t when never): later is less bad, for the fallback's ranking."""
     t_s = np.asarray(ego.t_s, dtype=np.float64)
     le, we = scene.ego.length_m, scene.ego.width_m
     xe, ye, ve = ego.x_m[:, None, 1:], ego.y_m[:, None, 1:], ego.vx_mps[:, None, 1:]  # (E,1,T)
@@ -184,14 +194,16 @@ def check(scene: Scene, ego: Trajectories, obj: Trajectories, p_obj_given_ego: n
     o = scene.obj
     xo, yo = obj.x_m[None, :, 1:], obj.y_m[None, :, 1:]                                # (1,O,T)
     ov_o = ((np.abs(ye - yo) < 0.5 * (we + o.width_m) + cfg.lat_margin_m)
-            & (xe - le - m < xo) & (xo - o.length_m - m < xe)).any(axis=2)             # (E,O)
+            & (xe - le - m < xo) & (xo - o.length_m - m < xe))                         # (E,O,T)
     plausible = np.asarray(p_obj_given_ego) >= cfg.obj_min_prob
+    ov_t = overlap.any(axis=1) | (ov_o & plausible[:, :, None]).any(axis=1)            # (E,T)
     failed = np.zeros((ego.n, len(GATE_RULES)), dtype=bool)
-    failed[:, 0] = overlap.any(axis=(1, 2)) | (ov_o & plausible).any(axis=1)
+    failed[:, 0] = ov_t.any(axis=1)
+    first = np.where(failed[:, 0], np.argmax(ov_t, axis=1) + 1, len(t_s))
     failed[:, 1] = rss.any(axis=(1, 2))
     failed[:, 2] = bsafe.any(axis=(1, 2))
     failed[:, 3] = _lane_end_fail(scene, ego, cfg)
-    return failed
+    return failed, first
 
 
 def fallback_lane(scene: Scene) -> tuple[float, str]:
@@ -238,12 +250,26 @@ def fallback_candidate(scene: Scene, ego: Trajectories) -> tuple[int, str]:
     return int(best), kind
 
 
+def _severity(failed: np.ndarray, first_overlap: np.ndarray) -> np.ndarray:
+    """(n, 5) rank keys of candidates that fail some rule, most severe first: an overlap, how
+    soon it comes (later is better), the RSS distance, a lane end, MOBIL's b_safe."""
+    return np.column_stack([failed[:, 0], -first_overlap, failed[:, 1], failed[:, 3],
+                            failed[:, 2]]).astype(np.float64)
+
+
 def gate(scene: Scene, ego: Trajectories, obj: Trajectories, p_ego: np.ndarray,
          p_obj_given_ego: np.ndarray, cfg: SafetyConfig) -> GateResult:
     """The gated choice: the most probable safe candidate under p_ego (E,), the game's
-    P(zeta_E | x0), renormalised over the safe set; the fallback when none is safe (with its
-    emergency stop sampled at the ego candidates' times)."""
-    failed = check(scene, ego, obj, p_obj_given_ego, cfg)
+    P(zeta_E | x0), renormalised over the safe set; when none is safe, the fallback.
+
+    Fallback: the least severe of the lattice's candidates and the emergency stop
+    (`emergency_trajectory` in the lane of `fallback_lane`), ranked by `_severity`: a footprint
+    overlap is worst (the later the better), then the RSS distance, then a lane end, then the
+    deceleration imposed on a new follower (which RSS makes the follower's to avoid). Ties go
+    to the lattice, and among lattice candidates to the most probable. The emergency stop is
+    'brake' or 'abort' (a started lane change given up), a lattice candidate 'least_risk'.
+    """
+    failed, first = _check(scene, ego, obj, p_obj_given_ego, cfg)
     safe = np.asarray(~failed.any(axis=1))
     p = np.asarray(p_ego, dtype=np.float64)
     if safe.any():
@@ -252,8 +278,15 @@ def gate(scene: Scene, ego: Trajectories, obj: Trajectories, p_ego: np.ndarray,
         q = q / total if total > 0 else safe / safe.sum()
         order = np.argsort(-q, kind='stable')
         return GateResult(safe, failed, int(order[0]), '', q)
-    chosen, kind = fallback_candidate(scene, ego)
+    proxy, kind = fallback_candidate(scene, ego)
+    traj = emergency_trajectory(scene, ego.t_s, cfg, float(ego.lateral_target[proxy]))
+    f_em, first_em = _check(scene, traj, obj, np.asarray(p_obj_given_ego)[proxy:proxy + 1], cfg)
+    sev = _severity(failed, first)
+    best = int(np.lexsort((-p,) + tuple(sev[:, i] for i in range(sev.shape[1] - 1, -1, -1)))[0])
+    sev_em = _severity(f_em, first_em)[0]
     q = np.zeros_like(p)
-    q[chosen] = 1.0
-    traj = emergency_trajectory(scene, ego.t_s, cfg, float(ego.lateral_target[chosen]))
-    return GateResult(safe, failed, chosen, kind, q, traj)
+    if tuple(sev_em) < tuple(sev[best]):
+        q[proxy] = 1.0
+        return GateResult(safe, failed, proxy, kind, q, traj)
+    q[best] = 1.0
+    return GateResult(safe, failed, best, 'least_risk', q)

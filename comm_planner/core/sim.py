@@ -52,7 +52,8 @@ from comm_planner.core.lattice import LatticeConfig, sample_ego, sample_object
 from comm_planner.core.plan import (CoreConfig, Plan, forget, observed_beliefs, prepare_scene,
                                     summarise)
 from comm_planner.core.priors import PriorConfig
-from comm_planner.core.safety import FALLBACKS, emergency_trajectory, fallback_lane
+from comm_planner.core.safety import (EMERGENCY_STOPS, FALLBACKS, emergency_trajectory,
+                                      fallback_lane)
 from comm_planner.core.scene import Road, Scene, VehicleState, fill_track, snapshot_scene
 from comm_planner.errors import ConfigError, SceneError
 
@@ -411,8 +412,8 @@ class Episode:
 
         result: the game of the current scene (level1 only; played here when not given, with
         the weights file's priors: P_L1 does not depend on the priors). fallback: the safety
-        gate's fallback ('brake' | 'abort', core.safety), executed instead of the candidate
-        (whose game values it reports); '' = the candidate itself."""
+        gate's fallback (core.safety): 'brake' | 'abort' execute the emergency stop instead of
+        the candidate (whose game values it reports); '' | 'least_risk' the candidate itself."""
         if self.done:
             raise SceneError(f'episode already stopped: {self.stop_reason}')
         s = self.current
@@ -422,9 +423,9 @@ class Episode:
         if not 0 <= chosen < n_ego:
             raise SceneError(f'chosen ego candidate {chosen} outside the {n_ego} candidates.')
         s.chosen = int(chosen)
-        if fallback:
-            if fallback not in FALLBACKS:
-                raise SceneError(f'unknown fallback {fallback!r}; known: {FALLBACKS}.')
+        if fallback and fallback not in FALLBACKS:
+            raise SceneError(f'unknown fallback {fallback!r}; known: {FALLBACKS}.')
+        if fallback in EMERGENCY_STOPS:
             ego_c = emergency_trajectory(scene, lat.t_s, self.model.core.safety,
                                          fallback_lane(scene)[0])
             row = 0

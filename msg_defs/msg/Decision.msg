@@ -31,5 +31,5 @@ uint32 n_pruned                 # ego candidates the gate removed (0 .. n_candid
 string[] gate_rules             # names of the gate's rules, in the order of pruned_by_rule
 uint32[] pruned_by_rule         # candidates failing each rule (a candidate may fail several)
 bool fallback_used              # no candidate passed every rule: the fallback was executed
-string fallback                 # "" | "brake" (strongest in-lane braking) | "abort" (back to origin)
+string fallback                 # "" | "brake" / "abort": the emergency stop (in lane / back to origin) | "least_risk": the least severe lattice candidate
 bool theta_sc_overridden        # theta_sc (pride / inquiry) set by planner parameters, not the file
