@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import sys
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -116,6 +116,8 @@ class CommMonitor(Node):
         self.first_stamp: dict[str, int] = {}
         self.cycles = 0
         self.valid = 0
+        self.gated = 0                    # decisions where the safety gate pruned candidates
+        self.fallbacks: Counter[str] = Counter()   # decisions by the gate's fallback
         self.recorder = None
         if self.p['record_path']:
             try:
@@ -139,6 +141,10 @@ class CommMonitor(Node):
     @guarded
     def on_decision(self, d: Any) -> None:
         self.cycles += 1
+        if d.valid and d.gate_enabled:
+            self.gated += int(d.n_pruned > 0)
+            if d.fallback_used:
+                self.fallbacks[d.fallback] += 1
         b = self.beliefs.get(stamp_ns(d.header.stamp))
         planes, why = None, d.status
         if d.valid:
@@ -172,6 +178,9 @@ class CommMonitor(Node):
             return f'{head} | no plan: {why}'
         obs = (f' | observed prejudice {b.prejudice_nats:.3f}' if b is not None and b.valid
                and math.isfinite(b.prejudice_nats) else '')
+        if d.gate_enabled and d.n_pruned:
+            obs += f' | gate pruned {d.n_pruned}' + (f', fallback {d.fallback}'
+                                                     if d.fallback_used else '')
         return (f'{head} | P-I pride {c.pride:.3f} inquiry {c.inquiry:.3f} tendency '
                 f'{c.pi_tendency:+.2f} intensity {c.pi_intensity:.2f} | P-P prejudice '
                 f'{c.prejudice:.3f} tendency {c.pp_tendency:+.2f} intensity '
@@ -183,8 +192,9 @@ class CommMonitor(Node):
             self.recorder.close()
             self.get_logger().info(f'recorded {self.recorder.count} messages to '
                                    f'{self.p["record_path"]}')
-        print(f'comm_monitor: {self.cycles} cycles, {self.valid} with plane values',
-              file=sys.stderr, flush=True)
+        fb = ', '.join(f'{k} {n}' for k, n in sorted(self.fallbacks.items())) or 'none'
+        print(f'comm_monitor: {self.cycles} cycles, {self.valid} with plane values; safety gate '
+              f'pruned candidates in {self.gated}, fallbacks: {fb}', file=sys.stderr, flush=True)
 
 
 def main(args: list[str] | None = None) -> int:
