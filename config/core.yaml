@@ -84,6 +84,8 @@ safety:
   ego_brake_mps2: 8.0           # braking the ego commits to after rho (RSS a_min,brake): the
                                 # fallback's emergency stop; as hard as any other car can [m/s^2]
   other_brake_max_mps2: 8.0     # worst-case deceleration of another vehicle (RSS a_max,brake) [m/s^2]
+  stop_decels_mps2: [2.0, 4.0, 6.0]   # gentler fallback stops, tried before the one at
+                                      # ego_brake_mps2 (the gentlest of the least severe wins)
   b_safe_mps2: 4.0              # MOBIL safety criterion (Kesting et al. 2007): max deceleration
                                 # imposed on the new follower [m/s^2]
   long_margin_m: 0.5            # footprint clearance, longitudinal [m]

@@ -273,13 +273,16 @@ def test_golden_stopped_car_the_game_cannot_see():
 def test_golden_both_lanes_blocked_the_fallback_stops():
     """Stopped cars 20 m ahead in the target lane and 35 m ahead in the ego's lane: every
     lattice candidate runs into one of them (the lattice's strongest brake loses 3 m/s in 3 s);
-    the fallback's emergency stop (8 m/s^2 from 15 m/s: 14.06 m) stays behind both, and the
-    ungated choice does not."""
+    of the fallback's stops (2, 4, 6, 8 m/s^2) the gentlest that stays behind both is the one
+    at 4 m/s^2 (27 m in the 3-s horizon, 28.1 m to standstill; at 2 m/s^2 it would need 56 m),
+    and the ungated choice
+    does not stay behind."""
     sc, gated, off = _golden([(20.0 + 4.8, 1.8, 0.0, 4.8, 1.9), (35.0 + 4.8, 5.4, 0.0, 4.8, 1.9)])
     assert _overlaps(sc, off.path_x_m, off.path_y_m)
     assert gated.gate.fallback == 'brake' and not gated.gate.safe.any()
-    assert gated.path_x_m[-1] == pytest.approx(15.0 ** 2 / (2 * CFG.ego_brake_mps2))
-    assert gated.path_vx_mps[-1] == 0.0
+    assert gated.gate.stop_decel_mps2 == 4.0
+    assert gated.path_x_m[-1] == pytest.approx(15.0 * 3.0 - 0.5 * 4.0 * 3.0 ** 2)   # at T = 3 s
+    assert gated.path_vx_mps[-1] == pytest.approx(15.0 - 4.0 * 3.0)
     assert not _overlaps(sc, gated.path_x_m, gated.path_y_m)
     assert gated.lateral_target[gated.chosen] == 0.0
 

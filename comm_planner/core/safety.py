@@ -70,6 +70,8 @@ class SafetyConfig:
     response_time_s: float = 0.5        # rho: the ego's response time (RSS) [s]
     ego_brake_mps2: float = 8.0         # b_ego: braking the ego commits to after rho [m/s^2]
     other_brake_max_mps2: float = 8.0   # b_V: worst-case deceleration of another vehicle
+    stop_decels_mps2: tuple[float, ...] = (2.0, 4.0, 6.0)   # gentler stops tried before the
+                                        # emergency stop at ego_brake_mps2 [m/s^2]
     b_safe_mps2: float = 4.0            # MOBIL: max deceleration imposed on a new follower
     long_margin_m: float = 0.5          # footprint clearance, longitudinal [m]
     lat_margin_m: float = 0.2           # footprint clearance, lateral [m]
@@ -91,6 +93,15 @@ class SafetyConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) \
                     or not (math.isfinite(v) and v > 0):
                 raise ConfigError(f'safety.{name} must be a finite number > 0, got {v!r}.')
+        try:
+            decels = tuple(float(v) for v in self.stop_decels_mps2)
+        except (TypeError, ValueError):
+            raise ConfigError(f'safety.stop_decels_mps2 must be a list of numbers, got '
+                              f'{self.stop_decels_mps2!r}.') from None
+        if any(not (math.isfinite(v) and 0 < v <= self.ego_brake_mps2) for v in decels):
+            raise ConfigError(f'safety.stop_decels_mps2 must lie in (0, ego_brake_mps2 = '
+                              f'{self.ego_brake_mps2}], got {list(decels)}.')
+        object.__setattr__(self, 'stop_decels_mps2', decels)
         if not 0.0 <= self.obj_min_prob < 1.0:
             raise ConfigError(f'safety.obj_min_prob must be in [0, 1), got {self.obj_min_prob}.')
         if not isinstance(self.follower_idm, IdmParams):
@@ -108,7 +119,8 @@ class GateResult:
                                      # 'abort' (the emergency stop) | 'least_risk'
     probs: np.ndarray                # (E,) the game's P renormalised over the safe set
                                      # (one-hot on the fallback when nothing is safe)
-    trajectory: Trajectories | None = None   # the fallback's emergency stop (1 row), or None
+    trajectory: Trajectories | None = None   # the fallback's stop (1 row), or None
+    stop_decel_mps2: float = 0.0     # that stop's deceleration [m/s^2] (0: no stop)
 
     @property
     def n_pruned(self) -> int:
@@ -214,14 +226,14 @@ def fallback_lane(scene: Scene) -> tuple[float, str]:
     return lane, ('abort' if lane == 0.0 and abs(w) > 0.05 else 'brake')
 
 
-def emergency_trajectory(scene: Scene, t_s: np.ndarray, cfg: SafetyConfig,
+def emergency_trajectory(scene: Scene, t_s: np.ndarray, decel_mps2: float,
                          lane: float) -> Trajectories:
-    """The fallback manoeuvre (1 row over the samples t_s = 0 .. T of the lattice): constant
-    deceleration cfg.ego_brake_mps2 from t = 0 until standstill; laterally the lattice's quintic
-    from the ego's state to the centre of lane fraction `lane` (0 origin, 1 target) at T."""
+    """A fallback stop (1 row over the samples t_s = 0 .. T of the lattice): constant
+    deceleration decel_mps2 from t = 0 until standstill; laterally the lattice's quintic from
+    the ego's state to the centre of lane fraction `lane` (0 origin, 1 target) at T."""
     t = np.asarray(t_s, dtype=np.float64)
     e, r = scene.ego, scene.road
-    b = cfg.ego_brake_mps2
+    b = float(decel_mps2)
     v0 = max(e.vx_mps, 0.0)
     t_stop = v0 / b
     tc = np.minimum(t, t_stop)
@@ -262,12 +274,13 @@ def gate(scene: Scene, ego: Trajectories, obj: Trajectories, p_ego: np.ndarray,
     """The gated choice: the most probable safe candidate under p_ego (E,), the game's
     P(zeta_E | x0), renormalised over the safe set; when none is safe, the fallback.
 
-    Fallback: the least severe of the lattice's candidates and the emergency stop
-    (`emergency_trajectory` in the lane of `fallback_lane`), ranked by `_severity`: a footprint
-    overlap is worst (the later the better), then the RSS distance, then a lane end, then the
-    deceleration imposed on a new follower (which RSS makes the follower's to avoid). Ties go
-    to the lattice, and among lattice candidates to the most probable. The emergency stop is
-    'brake' or 'abort' (a started lane change given up), a lattice candidate 'least_risk'.
+    Fallback: the least severe of the lattice's candidates and the stops in the lane of
+    `fallback_lane` (`emergency_trajectory` at each of stop_decels_mps2 and ego_brake_mps2),
+    ranked by `_severity`: a footprint overlap is worst (the later the better), then the RSS
+    distance, then a lane end, then the deceleration imposed on a new follower (which RSS makes
+    the follower's to avoid). Ties go to the lattice (among its candidates to the most
+    probable), then to the gentlest stop. A stop is 'brake' or 'abort' (a started lane change
+    given up), a lattice candidate 'least_risk'.
     """
     failed, first = _check(scene, ego, obj, p_obj_given_ego, cfg)
     safe = np.asarray(~failed.any(axis=1))
@@ -279,14 +292,19 @@ def gate(scene: Scene, ego: Trajectories, obj: Trajectories, p_ego: np.ndarray,
         order = np.argsort(-q, kind='stable')
         return GateResult(safe, failed, int(order[0]), '', q)
     proxy, kind = fallback_candidate(scene, ego)
-    traj = emergency_trajectory(scene, ego.t_s, cfg, float(ego.lateral_target[proxy]))
-    f_em, first_em = _check(scene, traj, obj, np.asarray(p_obj_given_ego)[proxy:proxy + 1], cfg)
     sev = _severity(failed, first)
     best = int(np.lexsort((-p,) + tuple(sev[:, i] for i in range(sev.shape[1] - 1, -1, -1)))[0])
-    sev_em = _severity(f_em, first_em)[0]
+    best_key, stop = tuple(sev[best]), None
+    lane = float(ego.lateral_target[proxy])
+    p_obj = np.asarray(p_obj_given_ego)[proxy:proxy + 1]
+    for b in sorted(set(cfg.stop_decels_mps2) | {cfg.ego_brake_mps2}):
+        traj = emergency_trajectory(scene, ego.t_s, b, lane)
+        key = tuple(_severity(*_check(scene, traj, obj, p_obj, cfg))[0])
+        if key < best_key:                 # strictly better: a gentler stop keeps ties
+            best_key, stop = key, (traj, b)
     q = np.zeros_like(p)
-    if tuple(sev_em) < tuple(sev[best]):
+    if stop is not None:
         q[proxy] = 1.0
-        return GateResult(safe, failed, proxy, kind, q, traj)
+        return GateResult(safe, failed, proxy, kind, q, stop[0], stop[1])
     q[best] = 1.0
     return GateResult(safe, failed, best, 'least_risk', q)

@@ -407,13 +407,15 @@ class Episode:
             setattr(s, name, float(planes[name]))
 
     # -- step 3: execute ---------------------------------------------------------------------
-    def advance(self, chosen: int, result: GameResult | None = None, fallback: str = '') -> None:
+    def advance(self, chosen: int, result: GameResult | None = None, fallback: str = '',
+                stop_decel_mps2: float = 0.0) -> None:
         """Execute the first dt of ego candidate `chosen`, step the object and the leaders.
 
         result: the game of the current scene (level1 only; played here when not given, with
         the weights file's priors: P_L1 does not depend on the priors). fallback: the safety
-        gate's fallback (core.safety): 'brake' | 'abort' execute the emergency stop instead of
-        the candidate (whose game values it reports); '' | 'least_risk' the candidate itself."""
+        gate's fallback (core.safety): 'brake' | 'abort' execute its stop at stop_decel_mps2
+        instead of the candidate (whose game values it reports); '' | 'least_risk' the
+        candidate itself."""
         if self.done:
             raise SceneError(f'episode already stopped: {self.stop_reason}')
         s = self.current
@@ -426,7 +428,10 @@ class Episode:
         if fallback and fallback not in FALLBACKS:
             raise SceneError(f'unknown fallback {fallback!r}; known: {FALLBACKS}.')
         if fallback in EMERGENCY_STOPS:
-            ego_c = emergency_trajectory(scene, lat.t_s, self.model.core.safety,
+            if not stop_decel_mps2 > 0:
+                raise SceneError(f'the fallback {fallback!r} needs its deceleration, got '
+                                 f'{stop_decel_mps2}.')
+            ego_c = emergency_trajectory(scene, lat.t_s, stop_decel_mps2,
                                          fallback_lane(scene)[0])
             row = 0
         else:
@@ -510,7 +515,9 @@ class Episode:
         while not self.done:
             self.update_beliefs()
             p, result = self.plan()
-            self.advance(p.chosen, result, '' if p.gate is None else p.gate.fallback)
+            g = p.gate
+            self.advance(p.chosen, result, '' if g is None else g.fallback,
+                         0.0 if g is None else g.stop_decel_mps2)
         self.update_beliefs()   # beliefs of the last instant (metrics)
         return self.record()
 

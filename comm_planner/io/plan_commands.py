@@ -42,6 +42,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--config', type=Path, default=None, metavar='YAML',
                    help='core configuration (default: config/core.yaml of the package)')
     p.add_argument('--json', action='store_true', help='print the whole plan as JSON instead')
+    p.add_argument('--no-gate', action='store_true',
+                   help="execute the game's most probable candidate (the safety gate, "
+                        'config/core.yaml safety, is on by default)')
     p.set_defaults(func=run_plan_scene)
 
 
@@ -79,7 +82,7 @@ def run_plan_scene(args: argparse.Namespace) -> int:
                   f'{pair.n_scenes} scenes of {pair.pair_id}')
     prep = prepare_scene(scene, core_cfg, scales)
     plan = plan_prepared(prep, weights, core_cfg.game, observed_obj=prep.features.human_obj,
-                         top_k=args.top)
+                         top_k=args.top, safety=None if args.no_gate else core_cfg.safety)
     if args.json:
         json.dump(plan.as_dict(), sys.stdout, indent=1)
         print()
@@ -98,6 +101,17 @@ def _print_plan(plan: Plan, scene: Scene, source: str, n_obj: int) -> None:
     out(f'\nchosen trajectory: candidate {c}, lateral fraction {plan.lateral_target[c]:.2f} '
         f'(0 keep .. 1 change), terminal speed {plan.terminal_speed_mps[c]:.2f} m/s, '
         f'P = {plan.probs[c]:.4f}')
+    g = plan.gate
+    if g is None:
+        out("safety gate: off (the game's most probable candidate)")
+    else:
+        rules = ', '.join(f'{k} {v}' for k, v in g.pruned_by_rule.items() if v) or 'none'
+        what = ('the most probable safe candidate' if not g.fallback_used else
+                f'fallback {g.fallback}' + (' (the emergency stop, reported with this '
+                                            "candidate's game values)" if g.trajectory
+                                            is not None else ''))
+        out(f'safety gate: {g.n_pruned} of {n_e} candidates pruned (failing: {rules}); '
+            f"executed: {what}; the game's own choice: {plan.game_chosen}")
     step = max(1, int(round(0.5 / float(plan.t_s[1] - plan.t_s[0])))) if plan.t_s.size > 1 else 1
     sel = slice(None, None, step)
     out('  t [s]    ' + _fmt(plan.t_s[sel], '{:7.1f}'))

@@ -528,7 +528,7 @@ def fill_gate(d: Any, g: Any) -> None:
     d.gate_rules = list(GATE_RULES)
     if g is None:
         d.gate_enabled, d.n_pruned, d.pruned_by_rule = False, 0, [0] * len(GATE_RULES)
-        d.fallback_used, d.fallback = False, ''
+        d.fallback_used, d.fallback, d.fallback_decel_mps2 = False, '', 0.0
         return
     by_rule = g.pruned_by_rule
     d.gate_enabled = True
@@ -536,6 +536,7 @@ def fill_gate(d: Any, g: Any) -> None:
     d.pruned_by_rule = [int(by_rule[r]) for r in GATE_RULES]
     d.fallback_used = bool(g.fallback_used)
     d.fallback = str(g.fallback)
+    d.fallback_decel_mps2 = float(g.stop_decel_mps2)
 
 
 def refusal_msg(state: Any, reason: str, model: Model | None) -> Any:

@@ -211,7 +211,8 @@ class Simulator(Node):
                                float(d.top_lateral_fraction[0]),
                                planes_from_decision(d).as_dict(), int(d.n_pruned),
                                str(d.fallback))
-                ep.advance(int(d.chosen_index), fallback=str(d.fallback))
+                ep.advance(int(d.chosen_index), fallback=str(d.fallback),
+                           stop_decel_mps2=float(d.fallback_decel_mps2))
                 if ep.current.k % 10 == 0:
                     self.status.set(OK, f'step {ep.current.k}/{ep.n_steps}')
             if ep.done and not ep.flags and not self._stop.is_set():

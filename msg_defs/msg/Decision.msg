@@ -32,4 +32,5 @@ string[] gate_rules             # names of the gate's rules, in the order of pru
 uint32[] pruned_by_rule         # candidates failing each rule (a candidate may fail several)
 bool fallback_used              # no candidate passed every rule: the fallback was executed
 string fallback                 # "" | "brake" / "abort": the emergency stop (in lane / back to origin) | "least_risk": the least severe lattice candidate
+float64 fallback_decel_mps2     # deceleration of the fallback's stop [m/s^2] (0: not a stop)
 bool theta_sc_overridden        # theta_sc (pride / inquiry) set by planner parameters, not the file
