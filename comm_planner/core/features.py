@@ -319,39 +319,58 @@ def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agen
     return _EgoBlock(f, front_t, thw_obj_ego, thw_ego_obj, c_cf, c_lc)
 
 
+def distinct_rows(*arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first, inverse): indices of the first of each group of bitwise-equal rows (over the
+    rows of all `arrays` side by side, leading axis n) and, per row, its group, so that
+    a[first][inverse] == a. Work done on a[first] and spread with [inverse] is exactly the work
+    done on a (the same operations on the same numbers)."""
+    key = np.concatenate([np.ascontiguousarray(a).reshape(a.shape[0], -1) for a in arrays],
+                         axis=1)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    return first, inverse.reshape(-1)
+
+
 def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: float,
                 ov: _Agent, lt: _Agent | None, lo: _Agent | None, l_c: float,
                 fc: FeatureConfig, chunk: int = NEXT_CHUNK
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """next_d_front, next_rear, next_md (nE, nO) of sec 3-2 (see the module docstring).
 
-    The LC part is (nE, nO, nLC, n_t) samples per quantity; it is evaluated in chunks of `chunk`
-    ego candidates so that the temporaries stay in cache, with in-place operations (a chunk
-    loop, not a per-candidate one: the arithmetic inside is fully vectorised).
+    Once per distinct end state: the next horizon's longitudinal motion (a quartic from the
+    ego candidate's x, v_x, a_x at T, for every lateral fraction alike) and so every headway and
+    risk of it depend on the candidate only through its longitudinal end state, which the ego
+    candidates of one terminal speed share (5 lateral fractions x 7 speeds: 7 distinct states).
+    The LC part is (nU, nO, nLC, n_t) samples per quantity for nU distinct states, evaluated in
+    chunks of `chunk` states so that the temporaries stay in cache, with in-place operations;
+    only the lateral end (w at the next end, in md) is per candidate.
     """
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
-    nE, n_t = ego.n, lc.n_t
+    n_t = lc.n_t
     tau = lc.t_s
     lt_n, lo_n = _extrapolate(lt, tau), _extrapolate(lo, tau)
-    # LK: front risk to FV1 (object-independent), (nE,)
+    # LC next rows (fraction 1) of every ego candidate: x, v_x (nE, nLC, n_t), y at the end
+    x_all, v_all, y_end = sample_next_rows(ego, scene, lc, 1.0)
+    first, inv = distinct_rows(ego.x_m[:, -1:], ego.vx_mps[:, -1:], ego.ax_mps2[:, -1:])
+    x_e, v_e = x_all[first], v_all[first]                                 # (nU, nLC, n_t)
+    nU = first.shape[0]
+    # LK: front risk to FV1 (object-independent), (nU,). The LK rows' longitudinal motion is
+    # the LC rows' (the quartic does not depend on the lateral fraction).
     if lo_n is not None:
-        x_k, v_k, _ = sample_next_rows(ego, scene, lc, 0.0)
-        risk_lk = _risk_sum(_thw(lo_n, _Agent(x_k, 0.0, v_k, ego_len, 0.0), floor),
+        risk_lk = _risk_sum(_thw(lo_n, _Agent(x_e, 0.0, v_e, ego_len, 0.0), floor),
                             cap).mean(-1)
     else:
-        risk_lk = np.full(nE, n_t * math.exp(-cap))
-    # LC: ego (nE, nLC, n_t) against FV2 (object-independent) and the object continued at
+        risk_lk = np.full(nU, n_t * math.exp(-cap))
+    # LC: ego (nU, nLC, n_t) against FV2 (object-independent) and the object continued at
     # constant speed from its candidate's end, (nO, n_t)
-    x_e, v_e, y_end = sample_next_rows(ego, scene, lc, 1.0)
     inv_v_e = 1.0 / np.maximum(v_e, floor)
     y0, yc = scene.road.origin_center_y_m, scene.road.target_center_y_m
-    w_end = np.clip((y_end - y0) / (yc - y0), 0.0, 1.0)
-    u_end = _urgency(x_e[..., -1], l_c, fc)
+    w_end = np.clip((y_end - y0) / (yc - y0), 0.0, 1.0)                       # (nE, nLC)
+    u_end = _urgency(x_all[..., -1], l_c, fc)                                 # (nE, nLC)
     ecap = math.exp(-cap)
     if lt_n is not None:
         ev = _Agent(x_e, 0.0, v_e, ego_len, 0.0)
-        thw_f_lt, thw_r_lt = _thw(lt_n, ev, floor), _thw(ev, lt_n, floor)   # (nE, nLC, n_t)
-        risk_f_lt = np.exp(-np.minimum(thw_f_lt, cap))[:, None]              # (nE, 1, nLC, n_t)
+        thw_f_lt, thw_r_lt = _thw(lt_n, ev, floor), _thw(ev, lt_n, floor)   # (nU, nLC, n_t)
+        risk_f_lt = np.exp(-np.minimum(thw_f_lt, cap))[:, None]              # (nU, 1, nLC, n_t)
         risk_r_lt = np.exp(-np.minimum(thw_r_lt, cap))[:, None]
         front_lt_T, rear_lt_T = thw_f_lt[:, None, :, -1], thw_r_lt[:, None, :, -1]
     else:
@@ -362,18 +381,18 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     inv_v_o = (1.0 / np.maximum(v_oT, floor))[None, :, None, None]
     len_o = ov.length
     nO = x_oT.shape[0]
-    risk_lc = np.empty((nE, nO))
-    next_rear = np.empty((nE, nO))
-    z_T = np.empty((nE, nO, x_e.shape[1]))
-    ahead_T = np.empty((nE, nO, x_e.shape[1]), dtype=bool)
+    risk_lc = np.empty((nU, nO))
+    next_rear = np.empty((nU, nO))
+    z_T = np.empty((nU, nO, x_e.shape[1]))
+    ahead_T = np.empty((nU, nO, x_e.shape[1]), dtype=bool)
     behind_T = np.empty_like(ahead_T)
     # One exponential serves both roles of the object: where its front bumper is ahead of the
     # ego's (d > 0) it is the ego's leader, THW (d - L_O) / v_E; where behind (d < 0) its
     # follower, THW (-d - L_E) / v_O. The other expression is then negative, so max(.) then
     # clip to [0, cap] gives the right headway in both cases (0 for overlapping boxes); the
     # masks then pick the role (level bumpers, d = 0: neither).
-    for s in range(0, nE, chunk):
-        sl = slice(s, min(s + chunk, nE))
+    for s in range(0, nU, chunk):
+        sl = slice(s, min(s + chunk, nU))
         d = x_o - x_e[sl, None]                     # x_O - x_E, (c, nO, nLC, n_t)
         ahead = d > 0.0
         behind = d < 0.0                            # level bumpers: neither role
@@ -397,9 +416,9 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     front_T = np.minimum(np.where(ahead_T, z_T, np.inf), front_lt_T)
     rear_T = np.minimum(np.where(behind_T, z_T, np.inf), rear_lt_T)
     # C_CF at the next end uses uncapped headways (no vehicle -> factor 1)
-    c_cf = _sigmoid_thw(rear_T, fc) * _sigmoid_thw(front_T, fc)               # (nE, nO, nLC)
-    md = (np.exp(c_cf) * (w_end * u_end)[:, None, :]).mean(-1)
-    return risk_lc - risk_lk[:, None], next_rear, md
+    c_cf = _sigmoid_thw(rear_T, fc) * _sigmoid_thw(front_T, fc)               # (nU, nO, nLC)
+    md = (np.exp(c_cf)[inv] * (w_end * u_end)[:, None, :]).mean(-1)           # (nE, nO)
+    return (risk_lc - risk_lk[:, None])[inv], next_rear[inv], md
 
 
 def _match(traj: Trajectories, future: np.ndarray | None) -> tuple[int | None, float | None]:
