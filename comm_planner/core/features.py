@@ -431,43 +431,68 @@ def _match(traj: Trajectories, future: np.ndarray | None) -> tuple[int | None, f
     return i, float(d[i])
 
 
-def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
-                     feature_cfg: FeatureConfig | None = None) -> SceneFeatures:
-    """All weight-independent features of one scene (sec 3-1-L_0 eq:6, 3-2, 3-4, eq17).
-
-    Returns SceneFeatures with f_ego, f_obj (nE, nO, 9), f_ego_l0 (nE, 9), headways
-    (nE, nO, n_t) [s] capped at thw_cap_s, next-horizon features and affordance conditions
-    (nE, nO), c_if (nE,), and the matched human candidates when the scene has logged futures.
-    """
+def _configs(lattice_cfg: LatticeConfig | None, feature_cfg: FeatureConfig | None
+             ) -> tuple[LatticeConfig, FeatureConfig]:
     lc = LatticeConfig() if lattice_cfg is None else lattice_cfg
     fc = FeatureConfig() if feature_cfg is None else feature_cfg
     if not isinstance(lc, LatticeConfig):
         raise ConfigError(f'lattice_cfg must be a LatticeConfig, got {type(lc).__name__}.')
     if not isinstance(fc, FeatureConfig):
         raise ConfigError(f'feature_cfg must be a FeatureConfig, got {type(fc).__name__}.')
-    _check_scene(scene, lc)
-    cap, floor = fc.thw_cap_s, fc.speed_floor_mps
-    ego, obj = sample_ego(scene, lc), sample_object(scene, lc)
-    t = lc.t_s
-    road = scene.road
-    y0, yC = road.origin_center_y_m, road.target_center_y_m
-    l_c = (road.origin_lane_end_x_m if math.isfinite(road.origin_lane_end_x_m)
-           else scene.ego.x_m + fc.l_ref_m)
-    lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
+    return lc, fc
 
+
+def _rows(traj: Trajectories, rows: np.ndarray) -> Trajectories:
+    """The candidates `rows` of a lattice (same order)."""
+    return Trajectories(t_s=traj.t_s, x_m=traj.x_m[rows], y_m=traj.y_m[rows],
+                        vx_mps=traj.vx_mps[rows], vy_mps=traj.vy_mps[rows],
+                        ax_mps2=traj.ax_mps2[rows], ay_mps2=traj.ay_mps2[rows],
+                        jx_mps3=traj.jx_mps3[rows], lateral_target=traj.lateral_target[rows],
+                        terminal_speed_mps=traj.terminal_speed_mps[rows])
+
+
+def _ego_agent(ego: Trajectories, scene: Scene) -> tuple[_Agent, np.ndarray]:
+    """The ego candidates as (nE, 1, n_t) arrays and their lateral progress w_t."""
+    y0, yC = scene.road.origin_center_y_m, scene.road.target_center_y_m
     ev = _Agent(ego.x_m[:, None], ego.y_m[:, None], ego.vx_mps[:, None],
-               scene.ego.length_m, scene.ego.width_m)
-    w = np.clip((ev.y - y0) / (yC - y0), 0.0, 1.0)                           # (nE, 1, n_t)
-    ov = _Agent(obj.x_m[None], obj.y_m[None], obj.vx_mps[None],
-               scene.obj.length_m, scene.obj.width_m)
-    kin_e = _kinematic_features(ego)
-    blk = _ego_block(ev, w, kin_e, ov, lt, lo, l_c, fc)
+                scene.ego.length_m, scene.ego.width_m)
+    return ev, np.clip((ev.y - y0) / (yC - y0), 0.0, 1.0)
 
-    # level-0: the object at constant speed from its t0 state (eq:3)
+
+def _lane_end(scene: Scene, fc: FeatureConfig) -> float:
+    """L_C of eq17: the origin lane's end, or x_E(0) + L_ref on a through lane."""
+    road = scene.road
+    return (road.origin_lane_end_x_m if math.isfinite(road.origin_lane_end_x_m)
+            else scene.ego.x_m + fc.l_ref_m)
+
+
+def _level0_features(ev: _Agent, w: np.ndarray, kin_e: np.ndarray, scene: Scene,
+                     lc: LatticeConfig, lt: _Agent | None, lo: _Agent | None, l_c: float,
+                     fc: FeatureConfig) -> np.ndarray:
+    """(nE, 9) the ego's features against the object at constant speed from its t0 state
+    (eq:3, the level-0 object)."""
+    t = lc.t_s
     o = scene.obj
     ov0 = _Agent((o.x_m + o.vx_mps * t)[None, None], np.full((1, 1, t.size), o.y_m),
-                np.full((1, 1, t.size), o.vx_mps), o.length_m, o.width_m)
-    f_ego_l0 = _ego_block(ev, w, kin_e, ov0, lt, lo, l_c, fc).f[:, 0, :]
+                 np.full((1, 1, t.size), o.vx_mps), o.length_m, o.width_m)
+    return _ego_block(ev, w, kin_e, ov0, lt, lo, l_c, fc).f[:, 0, :]
+
+
+def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajectories,
+              obj: Trajectories, f_ego_l0: np.ndarray | None = None) -> SceneFeatures:
+    """SceneFeatures of the ego candidates `ego` (the whole lattice, or some of its rows)
+    against the object lattice `obj`; f_ego_l0 computed here unless given."""
+    cap, floor = fc.thw_cap_s, fc.speed_floor_mps
+    l_c = _lane_end(scene, fc)
+    lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
+
+    ev, w = _ego_agent(ego, scene)                                            # (nE, 1, n_t)
+    ov = _Agent(obj.x_m[None], obj.y_m[None], obj.vx_mps[None],
+                scene.obj.length_m, scene.obj.width_m)
+    kin_e = _kinematic_features(ego)
+    blk = _ego_block(ev, w, kin_e, ov, lt, lo, l_c, fc)
+    if f_ego_l0 is None:
+        f_ego_l0 = _level0_features(ev, w, kin_e, scene, lc, lt, lo, l_c, fc)
 
     # object features (nE, nO, 9)
     in_target = w > fc.obj_lead_switch + W_TIE_TOL                          # (nE, 1, n_t)
@@ -504,6 +529,59 @@ def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
         next_d_front=next_d_front, next_rear=next_rear, next_md=next_md,
         c_cf=blk.c_cf, c_lc=blk.c_lc, c_if=c_if, human_ego=human_ego, human_obj=human_obj,
         human_ego_err_m=err_e, human_obj_err_m=err_o)
+
+
+def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
+                     feature_cfg: FeatureConfig | None = None) -> SceneFeatures:
+    """All weight-independent features of one scene (sec 3-1-L_0 eq:6, 3-2, 3-4, eq17).
+
+    Returns SceneFeatures with f_ego, f_obj (nE, nO, 9), f_ego_l0 (nE, 9), headways
+    (nE, nO, n_t) [s] capped at thw_cap_s, next-horizon features and affordance conditions
+    (nE, nO), c_if (nE,), and the matched human candidates when the scene has logged futures.
+    """
+    lc, fc = _configs(lattice_cfg, feature_cfg)
+    _check_scene(scene, lc)
+    return _features(scene, lc, fc, sample_ego(scene, lc), sample_object(scene, lc))
+
+
+@dataclass(frozen=True)
+class ObservedFeatures:
+    """What the belief update needs of a scene whose futures are the observed motion.
+
+    row: the SceneFeatures of the matched ego candidate alone (every ego axis of length 1, its
+    human_ego = 0), equal to row `human_ego` of compute_features; f_ego_l0: (nE, 9) the level-0
+    features of every ego candidate (the decoder of theta_md normalises over all of them).
+    """
+
+    row: SceneFeatures
+    f_ego_l0: np.ndarray
+    human_ego: int                  # the matched ego candidate in the whole lattice
+    human_obj: int
+
+
+def observed_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
+                      feature_cfg: FeatureConfig | None = None) -> ObservedFeatures:
+    """The features of `scene` that the beliefs after its observed motion depend on: the
+    level-0 features of every ego candidate and all features of the matched one (1/nE of the
+    object and next-horizon work of compute_features, the same numbers).
+
+    Raises SceneError when the scene has no ego_future / obj_future (nothing observed)."""
+    lc, fc = _configs(lattice_cfg, feature_cfg)
+    _check_scene(scene, lc)
+    if scene.ego_future is None or scene.obj_future is None:
+        raise SceneError('observed beliefs need the observed motion: give the scene ego_future '
+                         'and obj_future (the last horizon of logged positions).')
+    ego, obj = sample_ego(scene, lc), sample_object(scene, lc)
+    he, _ = _match(ego, scene.ego_future)
+    ho, _ = _match(obj, scene.obj_future)
+    assert he is not None and ho is not None
+    lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
+    ev, w = _ego_agent(ego, scene)
+    f_l0 = _level0_features(ev, w, _kinematic_features(ego), scene, lc, lt, lo,
+                            _lane_end(scene, fc), fc)
+    rows = np.array([he])
+    row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows])
+    return ObservedFeatures(row, f_l0, he, ho)
 
 
 def feature_scales(features: Sequence[SceneFeatures]) -> np.ndarray:

@@ -476,35 +476,29 @@ def ego_log_probs(utilities: torch.Tensor, theta_sc: torch.Tensor) -> torch.Tens
     return torch.log_softmax(utilities @ theta_sc, dim=-1)
 
 
-def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
-    """Play the level-2 communicative game of one scene for weights `w` (paper 3-1 .. 3-4).
+def _level0(f_e0: torch.Tensor, th_e: torch.Tensor, c: dict[str, torch.Tensor]
+            ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Step 1 of `play`: level-0 decoder and the object's posterior over theta_md.
 
-    Fully vectorised, differentiable w.r.t. the weights (call under torch.inference_mode() when
-    no gradient is needed). `t` is one scene (shapes as in the module doc) or a batch of scenes
-    of one lattice size made by `stack_tensors` (a leading scene axis S on every tensor and on
-    every field of the result): the equations are written once, over the trailing axes, so the
-    batched calibration and the single-scene planner compute the same numbers. Steps (numbers as
-    in docs/core.md):
-      1 level-0 decoder and the object's posterior over theta_md            eq:probs, sec 3-1
-      2 ego's next-horizon lane-change probability (Gaussian approx.)       sec 3-2
-      3 virtual front-risk feature of the object                             sec 3-2
-      4 level-1 object response for every (zeta_E, theta_md, theta_THWF)     sec 3-2
-      5 level-2 utilities R_SI, R_pride, R_inquiry, R_benef                  eq:thetaF, sec 3-4
-      6 level-2 choice distribution                                          eq:probs-e
-      7 the object's response marginal over the beliefs (demo likelihood)
-    """
-    c = cfg._consts
-    md, thwf = c['md'], c['thwf']
-    th_e, th_o = effective_weights(w)
-
-    # 1. level-0: R0[m, e] = theta_E (md slot -> theta_md[m]) . F_E0[e]; mu(m | e) by Bayes.
-    f_e0_md = t.f_e0[..., I_MD].unsqueeze(-2)                                  # (..., 1, E)
-    base0 = (t.f_e0 @ (th_e * _NOT_MD)).unsqueeze(-2)                          # (..., 1, E)
+    R0[m, e] = theta_E (md slot -> theta_md[m]) . F_E0[e] (eq:probs); mu(m | e) by Bayes
+    (sec 3-1). Returns log P_L0 (..., M, E) and log mu (..., E, M)."""
+    md = c['md']
+    f_e0_md = f_e0[..., I_MD].unsqueeze(-2)                                    # (..., 1, E)
+    base0 = (f_e0 @ (th_e * _NOT_MD)).unsqueeze(-2)                            # (..., 1, E)
     r0 = base0 + md[:, None] * f_e0_md                                         # (..., M, E)
     log_p_l0 = torch.log_softmax(r0, dim=-1)
     log_mu = info.log_normalize(log_p_l0.transpose(-1, -2) + c['log_p0_md'], dim=-1)  # (E, M)
-    mu = torch.exp(log_mu)
+    return log_p_l0, log_mu
 
+
+def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameConfig
+            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Steps 2-4 of `play`: next-move prediction p_LC, virtual front risk vf (E, M, O), the
+    object's reward R_O and log P_L1 (E, M, Q, O). Row e of every output depends on row e of
+    the scene tensors alone (no sum over ego candidates), so a subset of rows gives the same
+    numbers as the whole lattice."""
+    c = cfg._consts
+    md, thwf = c['md'], c['thwf']
     if t.feature_scales != cfg.feature_scales:
         raise ConfigError(f'the scene tensors were normalised with feature_scales = '
                           f'{t.feature_scales!r}, the game config asks for '
@@ -546,6 +540,31 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     base_o = t.f_o @ (th_o * _NOT_THWF)                                         # (E, O)
     r_o = base_o.unsqueeze(-2).unsqueeze(-2) + thwf[:, None] * vf.unsqueeze(-2)  # (E, M, Q, O)
     log_p_l1 = torch.log_softmax(r_o, dim=-1)
+    return p_lc, vf, r_o, log_p_l1
+
+
+def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
+    """Play the level-2 communicative game of one scene for weights `w` (paper 3-1 .. 3-4).
+
+    Fully vectorised, differentiable w.r.t. the weights (call under torch.inference_mode() when
+    no gradient is needed). `t` is one scene (shapes as in the module doc) or a batch of scenes
+    of one lattice size made by `stack_tensors` (a leading scene axis S on every tensor and on
+    every field of the result): the equations are written once, over the trailing axes, so the
+    batched calibration and the single-scene planner compute the same numbers. Steps (numbers as
+    in docs/core.md):
+      1 level-0 decoder and the object's posterior over theta_md            eq:probs, sec 3-1
+      2 ego's next-horizon lane-change probability (Gaussian approx.)       sec 3-2
+      3 virtual front-risk feature of the object                             sec 3-2
+      4 level-1 object response for every (zeta_E, theta_md, theta_THWF)     sec 3-2
+      5 level-2 utilities R_SI, R_pride, R_inquiry, R_benef                  eq:thetaF, sec 3-4
+      6 level-2 choice distribution                                          eq:probs-e
+      7 the object's response marginal over the beliefs (demo likelihood)
+    """
+    c = cfg._consts
+    th_e, th_o = effective_weights(w)
+    log_p_l0, log_mu = _level0(t.f_e0, th_e, c)                          # (M, E), (E, M)
+    mu = torch.exp(log_mu)
+    p_lc, vf, r_o, log_p_l1 = _level1(t, th_e, th_o, cfg)
     p_l1 = torch.exp(log_p_l1)
     log_p_obj_md = torch.logsumexp(log_p_l1 + c['log_p0_thwf'][:, None], dim=-2)  # (E, M, O)
     p_obj_md = torch.exp(log_p_obj_md)
@@ -635,6 +654,44 @@ def group_by_shape(scenes: Sequence[SceneTensors]) -> list[list[int]]:
 # --------------------------------------------------------------------------------------------
 # prejudice (the ego's listening: belief over theta_THWF after the object's actual motion)
 
+def _posterior_thwf(log_mu_e: torch.Tensor, log_p_l1_e: torch.Tensor,
+                    log_p0_thwf: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """log post(q | o) ∝ log P0(q) + log sum_m mu(m | e*) P_L1(o | e*, m, q) for every object
+    candidate o, (O, Q), and its KL to the prior (O,) (eq:preju / eq:obj_clar).
+    log_mu_e (M,), log_p_l1_e (M, Q, O) of the ego action e*."""
+    log_lik = torch.logsumexp(log_mu_e[:, None, None] + log_p_l1_e, dim=0)   # (Q, O)
+    log_post = info.log_normalize(log_lik.T + log_p0_thwf, dim=-1)          # (O, Q)
+    return log_post, info.kl(log_post, log_p0_thwf, dim=-1)
+
+
+def observed_posteriors(t: SceneTensors, f_e0: torch.Tensor, ego_index: int, row: int,
+                        obj_index: int, w: Weights, cfg: GameConfig
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The two beliefs after observed motion (the belief update), from the rows it needs.
+
+    mu(theta_md | zeta_E*) needs the level-0 decoder over every ego candidate (f_e0 (E, 9),
+    normalised, with zeta_E* = ego_index); the posterior over theta_THWF after zeta_O*
+    (obj_index) needs the level-1 response of zeta_E* alone: `t` may hold any subset of ego rows
+    (row `row` of it is zeta_E*), since steps 2-4 of `play` act row by row. The same equations
+    as `play` + `prejudice` (the same functions), on 1/E of the level-1 work.
+    Returns log mu(. | zeta_E*) (M,), log P(theta_THWF | zeta_O*, zeta_E*) (Q,) and the
+    prejudice KL (): equal to play + prejudice on the whole lattice.
+    """
+    n_e = int(f_e0.shape[-2])
+    if not 0 <= ego_index < n_e:
+        raise SceneError(f'ego_index {ego_index} outside the {n_e} ego candidates.')
+    if not 0 <= row < t.n_ego:
+        raise SceneError(f'row {row} outside the {t.n_ego} rows of the scene tensors.')
+    if not 0 <= obj_index < t.n_obj:
+        raise SceneError(f'obj_index {obj_index} outside the {t.n_obj} object candidates.')
+    c = cfg._consts
+    th_e, th_o = effective_weights(w)
+    _, log_mu = _level0(f_e0, th_e, c)                                        # (E, M)
+    _, _, _, log_p_l1 = _level1(t, th_e, th_o, cfg)                          # (E', M, Q, O)
+    log_post, kls = _posterior_thwf(log_mu[ego_index], log_p_l1[row], c['log_p0_thwf'])
+    return log_mu[ego_index], log_post[obj_index], kls[obj_index]
+
+
 def prejudice(result: GameResult, ego_index: int,
               obj_index: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Ego posterior over theta_THWF after seeing object action zeta_O* for ego action zeta_E*,
@@ -646,10 +703,8 @@ def prejudice(result: GameResult, ego_index: int,
     n_e = result.log_mu_md.shape[0]
     if not 0 <= ego_index < n_e:
         raise SceneError(f'ego_index {ego_index} outside the {n_e} ego candidates.')
-    lp = result.log_p_l1[ego_index]                                          # (M, Q, O)
-    log_lik = torch.logsumexp(result.log_mu_md[ego_index][:, None, None] + lp, dim=0)  # (Q, O)
-    log_post = info.log_normalize(log_lik.T + result.log_p0_thwf, dim=-1)   # (O, Q)
-    kls = info.kl(log_post, result.log_p0_thwf, dim=-1)                      # (O,)
+    log_post, kls = _posterior_thwf(result.log_mu_md[ego_index], result.log_p_l1[ego_index],
+                                    result.log_p0_thwf)
     if obj_index is None:
         return log_post, kls
     n_o = log_post.shape[0]

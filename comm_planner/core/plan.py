@@ -32,9 +32,10 @@ import torch
 from comm_planner.config import from_mapping, load_yaml
 from comm_planner.core import info
 from comm_planner.core.features import (FEATURE_NAMES, FeatureConfig, SceneFeatures,
-                                        compute_features)
+                                        compute_features, observed_features)
 from comm_planner.core.game import (SC_NAMES, GameConfig, GameResult, SceneTensors, Weights,
-                                    play, prejudice, scales_vector, to_tensors)
+                                    observed_posteriors, play, prejudice, scales_vector,
+                                    to_tensors)
 from comm_planner.core.lattice import LatticeConfig
 from comm_planner.core.planes import Planes, compute_planes
 from comm_planner.core.scene import Scene
@@ -252,6 +253,28 @@ def observed_beliefs(scene: Scene, weights: Weights, core_cfg: CoreConfig, scale
     human_obj.
     """
     game_cfg = core_cfg.game if game_cfg is None else game_cfg
+    if game_cfg.feature_scales != 'dataset':
+        return _observed_beliefs_full(scene, weights, core_cfg, scales, game_cfg)
+    # Only the matched ego candidate's row and the level-0 features of all candidates enter the
+    # two beliefs (core.game.observed_posteriors): 1/nE of the level-1 work, the same numbers.
+    sc = scales_vector(scales)
+    obs = observed_features(scene, core_cfg.lattice, core_cfg.features)
+    with torch.inference_mode():
+        t_row = to_tensors(obs.row, sc, 'dataset', core_cfg.features.thw_cap_s)
+        f_e0 = torch.as_tensor(obs.f_ego_l0 / sc, dtype=torch.float64)
+        log_md, log_post, kl = observed_posteriors(t_row, f_e0, obs.human_ego, 0, obs.human_obj,
+                                                   weights, game_cfg)
+        post_md = torch.exp(log_md).numpy().copy()
+        post_thwf = torch.exp(log_post).numpy().copy()
+    return {'prior_md': np.asarray(game_cfg.p0_md), 'post_md': post_md,
+            'prior_thwf': np.asarray(game_cfg.p0_thwf), 'post_thwf': post_thwf,
+            'prejudice': float(kl), 'human_ego': obs.human_ego, 'human_obj': obs.human_obj}
+
+
+def _observed_beliefs_full(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,
+                           game_cfg: GameConfig) -> dict[str, Any]:
+    """observed_beliefs through the whole game (the reading feature_scales = 'scene', whose
+    normalisation needs every candidate pair of the scene)."""
     feats = compute_features(scene, core_cfg.lattice, core_cfg.features)
     if feats.human_ego is None or feats.human_obj is None:
         raise SceneError('observed beliefs need the observed motion: give the scene ego_future '
