@@ -339,8 +339,10 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     Once per distinct end state: the next horizon's longitudinal motion (a quartic from the
     ego candidate's x, v_x, a_x at T, for every lateral fraction alike) and so every headway and
     risk of it depend on the candidate only through its longitudinal end state, which the ego
-    candidates of one terminal speed share (5 lateral fractions x 7 speeds: 7 distinct states).
-    The LC part is (nU, nO, nLC, n_t) samples per quantity for nU distinct states, evaluated in
+    candidates of one terminal speed share (5 lateral fractions x 7 speeds: 7 distinct states);
+    likewise the object, continued at constant speed from its candidate's longitudinal end (3
+    lateral offsets x 11 speeds: 11 distinct). The LC part is (nU, nOU, nLC, n_t) samples per
+    quantity for nU x nOU distinct pairs of end states, evaluated in
     chunks of `chunk` states so that the temporaries stay in cache, with in-place operations;
     only the lateral end (w at the next end, in md) is per candidate.
     """
@@ -376,8 +378,11 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     else:
         risk_f_lt = risk_r_lt = np.full((1, 1, 1, 1), ecap)
         front_lt_T = rear_lt_T = np.full((1, 1, 1), np.inf)
-    x_oT, v_oT = ov.x[0, :, -1], ov.v[0, :, -1]
-    x_o = (x_oT[:, None] + v_oT[:, None] * tau)[None, :, None, :]             # (1, nO, 1, n_t)
+    # the object continues from its candidate's end at constant speed: only its longitudinal
+    # end (x, v_x at T) matters, which the candidates of one terminal speed share
+    first_o, inv_o = distinct_rows(ov.x[0, :, -1:], ov.v[0, :, -1:])
+    x_oT, v_oT = ov.x[0, first_o, -1], ov.v[0, first_o, -1]
+    x_o = (x_oT[:, None] + v_oT[:, None] * tau)[None, :, None, :]             # (1, nOU, 1, n_t)
     inv_v_o = (1.0 / np.maximum(v_oT, floor))[None, :, None, None]
     len_o = ov.length
     nO = x_oT.shape[0]
@@ -417,8 +422,9 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     rear_T = np.minimum(np.where(behind_T, z_T, np.inf), rear_lt_T)
     # C_CF at the next end uses uncapped headways (no vehicle -> factor 1)
     c_cf = _sigmoid_thw(rear_T, fc) * _sigmoid_thw(front_T, fc)               # (nU, nO, nLC)
-    md = (np.exp(c_cf)[inv] * (w_end * u_end)[:, None, :]).mean(-1)           # (nE, nO)
-    return (risk_lc - risk_lk[:, None])[inv], next_rear[inv], md
+    md = (np.exp(c_cf)[np.ix_(inv, inv_o)] * (w_end * u_end)[:, None, :]).mean(-1)  # (nE, nO)
+    return ((risk_lc - risk_lk[:, None])[np.ix_(inv, inv_o)], next_rear[np.ix_(inv, inv_o)],
+            md)
 
 
 def _match(traj: Trajectories, future: np.ndarray | None) -> tuple[int | None, float | None]:
