@@ -262,7 +262,6 @@ def _extrapolate(lead: _Agent | None, tau: np.ndarray) -> _Agent | None:
 
 class _EgoBlock(NamedTuple):
     f: np.ndarray            # (nE, nO', 9)
-    thw_front_t: np.ndarray  # (nE, nO', n_t) ego THWF in the target lane (inf = none)
     thw_obj_ego: np.ndarray  # (nE, nO', n_t) object's THW behind the ego (inf = none)
     thw_ego_obj: np.ndarray  # (nE, nO', n_t) ego's THW behind the object (inf = none)
     c_cf: np.ndarray         # (nE, nO')
@@ -281,8 +280,15 @@ def _urgency(x_end: np.ndarray, l_c: float, fc: FeatureConfig) -> np.ndarray:
 
 
 def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agent | None,
-               lo: _Agent | None, l_c: float, fc: FeatureConfig) -> _EgoBlock:
-    """Ego features against object candidates. E arrays (nE, 1, n_t), O arrays (1, nO', n_t)."""
+               lo: _Agent | None, l_c: float, fc: FeatureConfig, ge: Groups, go: Groups
+               ) -> _EgoBlock:
+    """Ego features against object candidates. E arrays (nE, 1, n_t), O arrays (1, nO', n_t).
+
+    The headways and their risks depend on the candidates only through their longitudinal
+    motion: they are computed once per distinct pair (ge: groups of the ego rows, go: of the
+    object rows, `distinct_rows`) and spread to every pair; what needs the lateral motion (w,
+    the boxes) is computed per pair.
+    """
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
     nE, nO = ev.x.shape[0], ov.x.shape[1]
     # origin lane (FV1), object-independent: (nE, 1, n_t)
@@ -291,20 +297,24 @@ def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agen
         risk_b_o = ((1.0 - w) * np.exp(-np.minimum(_thw(ev, lo, floor), cap))).sum(-1)
     else:
         risk_f_o = risk_b_o = (1.0 - w).sum(-1) * math.exp(-cap)
-    # target lane: the object and FV2
-    thw_ego_obj = _thw(ov, ev, floor)            # ego behind the object
-    thw_obj_ego = _thw(ev, ov, floor)            # object behind the ego
-    front_t = _min_thw(thw_ego_obj, _thw(lt, ev, floor) if lt is not None else None)
-    rear_t = _min_thw(thw_obj_ego, _thw(ev, lt, floor) if lt is not None else None)
-    risk_f = risk_f_o + (w * np.exp(-np.minimum(front_t, cap))).sum(-1)
-    risk_b = risk_b_o + (w * np.exp(-np.minimum(rear_t, cap))).sum(-1)
+    # target lane: the object and FV2, per distinct longitudinal pair (nU, nOU, n_t)
+    eu = _Agent(ev.x[ge[0]], 0.0, ev.v[ge[0]], ev.length, ev.width)
+    ou = _Agent(ov.x[:, go[0]], 0.0, np.broadcast_to(ov.v, ov.x.shape)[:, go[0]], ov.length,
+                ov.width)
+    spread = np.ix_(ge[1], go[1])
+    thw_ego_obj = _thw(ou, eu, floor)            # ego behind the object
+    thw_obj_ego = _thw(eu, ou, floor)            # object behind the ego
+    front_t = _min_thw(thw_ego_obj, _thw(lt, eu, floor) if lt is not None else None)
+    rear_t = _min_thw(thw_obj_ego, _thw(eu, lt, floor) if lt is not None else None)
+    risk_f = risk_f_o + (w * np.exp(-np.minimum(front_t, cap))[spread]).sum(-1)
+    risk_b = risk_b_o + (w * np.exp(-np.minimum(rear_t, cap))[spread]).sum(-1)
     hit = _overlap(ev, ov, fc)
     for lead in (lt, lo):
         if lead is not None:
             hit = hit | _overlap(ev, lead, fc)
     collision = hit.sum(-1)
     social = _braking(ev, ov, w, fc).sum(-1)
-    c_cf = _sigmoid_thw(rear_t[..., -1], fc) * _sigmoid_thw(front_t[..., -1], fc)
+    c_cf = (_sigmoid_thw(rear_t[..., -1], fc) * _sigmoid_thw(front_t[..., -1], fc))[spread]
     w_T = w[..., -1]
     x_T = ev.x[..., -1]
     c_lc = w_T * expit((x_T - ev.length - ov.x[..., -1] - fc.d0_m) / fc.s_d_m)
@@ -316,23 +326,27 @@ def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agen
     f[..., I_COLLISION] = collision
     f[..., I_SOCIAL] = social
     f[..., I_MD] = md
-    return _EgoBlock(f, front_t, thw_obj_ego, thw_ego_obj, c_cf, c_lc)
+    return _EgoBlock(f, thw_obj_ego[spread], thw_ego_obj[spread], c_cf, c_lc)
 
 
-def distinct_rows(*arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+Groups = tuple[np.ndarray, np.ndarray]   # (first, inverse) of distinct_rows
+
+
+def distinct_rows(*arrays: np.ndarray) -> Groups:
     """(first, inverse): indices of the first of each group of bitwise-equal rows (over the
     rows of all `arrays` side by side, leading axis n) and, per row, its group, so that
     a[first][inverse] == a. Work done on a[first] and spread with [inverse] is exactly the work
     done on a (the same operations on the same numbers)."""
-    key = np.concatenate([np.ascontiguousarray(a).reshape(a.shape[0], -1) for a in arrays],
-                         axis=1)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    key = np.concatenate([np.ascontiguousarray(a, dtype=np.float64).reshape(a.shape[0], -1)
+                          for a in arrays], axis=1)
+    rows = key.view(np.dtype((np.void, key.dtype.itemsize * key.shape[1]))).reshape(-1)
+    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
     return first, inverse.reshape(-1)
 
 
 def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: float,
                 ov: _Agent, lt: _Agent | None, lo: _Agent | None, l_c: float,
-                fc: FeatureConfig, chunk: int = NEXT_CHUNK
+                fc: FeatureConfig, ge: Groups, go: Groups, chunk: int = NEXT_CHUNK
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """next_d_front, next_rear, next_md (nE, nO) of sec 3-2 (see the module docstring).
 
@@ -352,7 +366,7 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     lt_n, lo_n = _extrapolate(lt, tau), _extrapolate(lo, tau)
     # LC next rows (fraction 1) of every ego candidate: x, v_x (nE, nLC, n_t), y at the end
     x_all, v_all, y_end = sample_next_rows(ego, scene, lc, 1.0)
-    first, inv = distinct_rows(ego.x_m[:, -1:], ego.vx_mps[:, -1:], ego.ax_mps2[:, -1:])
+    first, inv = ge           # rows of equal (x, v_x, a_x): equal end states
     x_e, v_e = x_all[first], v_all[first]                                 # (nU, nLC, n_t)
     nU = first.shape[0]
     # LK: front risk to FV1 (object-independent), (nU,). The LK rows' longitudinal motion is
@@ -380,7 +394,7 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
         front_lt_T = rear_lt_T = np.full((1, 1, 1), np.inf)
     # the object continues from its candidate's end at constant speed: only its longitudinal
     # end (x, v_x at T) matters, which the candidates of one terminal speed share
-    first_o, inv_o = distinct_rows(ov.x[0, :, -1:], ov.v[0, :, -1:])
+    first_o, inv_o = go
     x_oT, v_oT = ov.x[0, first_o, -1], ov.v[0, first_o, -1]
     x_o = (x_oT[:, None] + v_oT[:, None] * tau)[None, :, None, :]             # (1, nOU, 1, n_t)
     inv_v_o = (1.0 / np.maximum(v_oT, floor))[None, :, None, None]
@@ -474,14 +488,15 @@ def _lane_end(scene: Scene, fc: FeatureConfig) -> float:
 
 def _level0_features(ev: _Agent, w: np.ndarray, kin_e: np.ndarray, scene: Scene,
                      lc: LatticeConfig, lt: _Agent | None, lo: _Agent | None, l_c: float,
-                     fc: FeatureConfig) -> np.ndarray:
+                     fc: FeatureConfig, ge: Groups) -> np.ndarray:
     """(nE, 9) the ego's features against the object at constant speed from its t0 state
     (eq:3, the level-0 object)."""
     t = lc.t_s
     o = scene.obj
     ov0 = _Agent((o.x_m + o.vx_mps * t)[None, None], np.full((1, 1, t.size), o.y_m),
                  np.full((1, 1, t.size), o.vx_mps), o.length_m, o.width_m)
-    return _ego_block(ev, w, kin_e, ov0, lt, lo, l_c, fc).f[:, 0, :]
+    one = (np.zeros(1, dtype=np.intp), np.zeros(1, dtype=np.intp))
+    return _ego_block(ev, w, kin_e, ov0, lt, lo, l_c, fc, ge, one).f[:, 0, :]
 
 
 def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajectories,
@@ -496,9 +511,11 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
     ov = _Agent(obj.x_m[None], obj.y_m[None], obj.vx_mps[None],
                 scene.obj.length_m, scene.obj.width_m)
     kin_e = _kinematic_features(ego)
-    blk = _ego_block(ev, w, kin_e, ov, lt, lo, l_c, fc)
+    ge = distinct_rows(ego.x_m, ego.vx_mps, ego.ax_mps2)                     # (x, v, a) rows
+    go = distinct_rows(obj.x_m, obj.vx_mps)
+    blk = _ego_block(ev, w, kin_e, ov, lt, lo, l_c, fc, ge, go)
     if f_ego_l0 is None:
-        f_ego_l0 = _level0_features(ev, w, kin_e, scene, lc, lt, lo, l_c, fc)
+        f_ego_l0 = _level0_features(ev, w, kin_e, scene, lc, lt, lo, l_c, fc, ge)
 
     # object features (nE, nO, 9)
     in_target = w > fc.obj_lead_switch + W_TIE_TOL                          # (nE, 1, n_t)
@@ -526,7 +543,7 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
     c_if = np.divide(v_lk, v_lc, out=np.ones(nE), where=v_lk < v_lc)   # min(1, v_LK / v_LC)
 
     next_d_front, next_rear, next_md = _next_block(ego, scene, lc, scene.ego.length_m, ov, lt,
-                                                   lo, l_c, fc)
+                                                   lo, l_c, fc, ge, go)
     human_ego, err_e = _match(ego, scene.ego_future)
     human_obj, err_o = _match(obj, scene.obj_future)
     return SceneFeatures(
@@ -584,7 +601,7 @@ def observed_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
     lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
     ev, w = _ego_agent(ego, scene)
     f_l0 = _level0_features(ev, w, _kinematic_features(ego), scene, lc, lt, lo,
-                            _lane_end(scene, fc), fc)
+                            _lane_end(scene, fc), fc, distinct_rows(ego.x_m, ego.vx_mps))
     rows = np.array([he])
     row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows])
     return ObservedFeatures(row, f_l0, he, ho)
