@@ -1,6 +1,7 @@
 """Benchmark of the calibration (issues 5, 10): prints its figures.
 
-    .venv/bin/python bench/bench_epoch.py [--bag bags/S001] [--epochs 15] [--baseline REV]
+    .venv/bin/python bench/bench_epoch.py [--bag bags/S001] [--epochs 15]
+    .venv/bin/python bench/bench_epoch.py --baseline bec3369 [--repeats 3] [--full]
 
 Measures, on one pair bag, with torch on one thread (as each worker of evaluate):
   * feature precompute per scene (compute_features + to_tensors, once per scene);
@@ -11,8 +12,9 @@ Measures, on one pair bag, with torch on one thread (as each worker of evaluate)
   * one MIRL epoch likewise (pride / inquiry / beneficence off, theta_sc fixed);
   * the pair calibrated to convergence: MIRL (L-BFGS-B to the optimality test) + C-MIRL's
     theta_sc stage; iterations, evaluations, final gradient norm, seconds (target <= 5 s);
-  * with --baseline REV: the same bench of the code at git revision REV (exported with git
-    archive, run in a subprocess, its own --full N calibration, Adam) and the speed-ups;
+  * with --baseline REV: the code of git revision REV beside today's in the same process tree,
+    interleaved (bench/beside.py): the epochs (and with --full the calibration to convergence),
+    medians over --repeats runs per tree, and their ratios;
   * peak resident memory of the process.
 Wall times (perf_counter) and this process's CPU times (process_time) are both printed: the
 machine is shared, and a loaded machine inflates wall time; the 1-minute load average is
@@ -22,11 +24,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import resource
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -34,7 +33,10 @@ import numpy as np
 import torch
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / 'bench'))
+import beside  # noqa: E402
+
+beside.tree_root()        # today's tree, or the one the --baseline driver names
 
 from comm_planner.calib import evaluate as E  # noqa: E402
 from comm_planner.calib import mirl as M  # noqa: E402
@@ -68,19 +70,34 @@ def _stats(x: list[tuple[float, float]]) -> str:
             f'), CPU {1e3 * np.median(a[:, 1]):.1f} ms')
 
 
-def baseline(rev: str, bag: Path, epochs: int, full: int) -> str:
-    """Output of bench/bench_epoch.py of revision `rev` (git archive, subprocess)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        arch = subprocess.run(['git', 'archive', rev], cwd=REPO, check=True,
-                              capture_output=True).stdout
-        subprocess.run(['tar', '-x', '-C', tmp], input=arch, check=True)
-        out = subprocess.run([sys.executable, str(Path(tmp) / 'bench' / 'bench_epoch.py'),
-                              '--bag', str(bag.resolve()), '--epochs', str(epochs),
-                              '--full', str(full)], cwd=tmp, capture_output=True, text=True,
-                             env={**os.environ, 'PYTHONPATH': tmp})
-        if out.returncode:
-            raise SystemExit(f'baseline {rev} failed:\n{out.stderr}')
-        return out.stdout
+def worker(bag: Path, epochs: int, full: bool) -> dict[str, float]:
+    """The epoch's figures with the API both trees have (medians over `epochs`)."""
+    beside.one_core()
+    rec, items = E.load_items(bag)
+    settings = E.EvalSettings()
+    core = E.core_config(settings)
+    prep = M.prepare(items, core.lattice, core.features)
+    train = prep.train
+    batch = M.scene_batch(train)
+    cfg = E._game_cfg(settings, 'bimodal', {})
+    sc = (1.0, 0.5, 0.5, 0.1)
+    _epoch(train, batch, cfg, sc, True)
+    cb = np.asarray([_epoch(train, batch, cfg, sc, True) for _ in range(epochs)])
+    cfg_m = M.mirl_game_config(cfg)
+    mb = np.asarray([_epoch(train, batch, cfg_m, M.SC_MIRL, False) for _ in range(epochs)])
+    out = {'cmirl_epoch_s': float(np.median(cb[:, 0])),
+           'cmirl_epoch_cpu_s': float(np.median(cb[:, 1])),
+           'mirl_epoch_s': float(np.median(mb[:, 0])),
+           'mirl_epoch_cpu_s': float(np.median(mb[:, 1])),
+           'features_per_scene_s': float(np.median(prep.feature_s_per_scene))}
+    if full:
+        ccfg = M.CalibConfig()
+        t0, c0 = time.perf_counter(), time.process_time()
+        fit = M.fit_mirl(train, E._init_weights(settings)[:2], cfg, ccfg)
+        M.fit_cmirl(train, fit, cfg, ccfg)
+        out['calibrate_pair_s'] = time.perf_counter() - t0
+        out['calibrate_pair_cpu_s'] = time.process_time() - c0
+    return out
 
 
 def main() -> int:
@@ -88,10 +105,21 @@ def main() -> int:
     ap.add_argument('--bag', type=Path, default=REPO / 'bags' / 'S001')
     ap.add_argument('--epochs', type=int, default=15)
     ap.add_argument('--baseline', default=None, metavar='REV',
-                    help='also run the bench of git revision REV and print the speed-ups')
-    ap.add_argument('--baseline-full', type=int, default=500, metavar='N',
-                    help="the baseline's --full (its Adam calibration's iteration cap; 0: none)")
+                    help="run the code of git revision REV beside today's and print ratios")
+    ap.add_argument('--repeats', type=int, default=3, help='runs per tree with --baseline')
+    ap.add_argument('--full', action='store_true',
+                    help='with --baseline: also calibrate the pair to convergence')
+    ap.add_argument('--worker', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.worker:
+        beside.emit(worker(args.bag, args.epochs, args.full))
+        return 0
+    if args.baseline:
+        print(f'C-MIRL / MIRL epochs on {args.bag.name} ({args.epochs} epochs per run)')
+        beside.compare(__file__, args.baseline,
+                       ['--bag', str(args.bag.resolve()), '--epochs', str(args.epochs)]
+                       + (['--full'] if args.full else []), args.repeats)
+        return 0
     torch.set_num_threads(1)
     print(f'load average (1 min) at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs')
     rec, items = E.load_items(args.bag)
@@ -140,22 +168,6 @@ def main() -> int:
     peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     print(f'peak memory (max RSS): {peak_kib / 1024:.0f} MiB')
     print(f'load average (1 min) at end: {os.getloadavg()[0]:.2f}')
-    if args.baseline:
-        print(f'\n--- baseline: bench/bench_epoch.py of {args.baseline} (--full '
-              f'{args.baseline_full}) ---')
-        out = baseline(args.baseline, args.bag, args.epochs, args.baseline_full)
-        print(out.rstrip())
-        m_ep = re.search(r'C-MIRL epoch .*?median ([0-9.]+) s', out)
-        m_full = re.search(r'full calibration of .*?total ([0-9.]+) s', out)
-        ep = float(np.median(np.asarray(cb)[:, 0]))
-        if m_ep:
-            old = float(m_ep.group(1))
-            print(f'speed-up, C-MIRL epoch: {old / ep:.1f}x ({old:.3f} s -> {ep:.3f} s)')
-        if m_full:
-            print(f'speed-up, one pair calibrated (MIRL + C-MIRL): '
-                  f'{float(m_full.group(1)) / t_all:.1f}x ({float(m_full.group(1)):.1f} s -> '
-                  f'{t_all:.1f} s)')
-        print(f'load average (1 min) after the baseline: {os.getloadavg()[0]:.2f}')
     return 0
 
 

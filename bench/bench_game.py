@@ -13,6 +13,15 @@ Prints, over the scenes of the shipped bags (bags/*/pair.yaml, default lattice 3
     per-op dispatch floor (number of torch ops in play() x the cost of a trivial op).
 
 Usage: .venv/bin/python bench/bench_game.py [--bags DIR] [--scenes-per-pair N] [--repeat R]
+       .venv/bin/python bench/bench_game.py --stages            # per-stage profile only
+       .venv/bin/python bench/bench_game.py --baseline bec3369 [--repeats 3] [--scenes-per-pair 8]
+
+--stages times each stage of today's cycle on one core (wall and CPU medians): the lattices,
+the features by family (first horizon ego x object, level-0, object, next horizon), the tensors,
+the game, the beliefs and planes (summarise), and the belief update of an observed window.
+--baseline REV runs the code of git revision REV beside today's in the same process tree,
+interleaved (bench/beside.py), and prints the medians and their ratios: the full cycle, the
+features + tensors, play and summarise, wall and CPU.
 """
 from __future__ import annotations
 
@@ -32,14 +41,138 @@ import numpy as np
 import torch
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / 'bench'))
 sys.path.insert(0, str(REPO / 'test'))
+import beside  # noqa: E402
+
+beside.tree_root()        # today's tree, or the one the --baseline driver names
 
 from comm_planner.core.features import compute_features, feature_scales  # noqa: E402
 from comm_planner.core.game import default_weights, play  # noqa: E402
 from comm_planner.core.plan import (CoreConfig, load_core_config, plan_prepared,  # noqa: E402
                                     prepare_scene, summarise)
 from comm_planner.io.scenes import load_pair  # noqa: E402
+
+
+def _scenes(bags: Path, per_pair: int, cfg: CoreConfig) -> list:
+    """(scene, scales of its pair) over the pairs of `bags`, per_pair spread scenes each."""
+    out = []
+    for d in sorted(p.parent for p in bags.glob('*/pair.yaml')):
+        pair = load_pair(d)
+        idx = range(pair.n_scenes) if per_pair <= 0 else \
+            np.linspace(0, pair.n_scenes - 1, per_pair).round().astype(int)
+        scales = feature_scales([compute_features(pair.scene(i), cfg.lattice, cfg.features)
+                                 for i in range(0, pair.n_scenes, 5)])
+        out += [(pair.scene(int(i)), scales) for i in idx]
+    return out
+
+
+def _both(fn, repeat: int) -> tuple[float, float]:
+    """min over `repeat` calls of (wall, CPU) [s] (the least disturbed call)."""
+    best_w = best_c = float('inf')
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        best_w = min(best_w, time.perf_counter() - t0)
+        best_c = min(best_c, time.process_time() - c0)
+    return best_w, best_c
+
+
+def _cycle_times(s, sc, cfg: CoreConfig, w, repeat: int) -> dict[str, tuple[float, float]]:
+    out = {'cycle': _both(lambda: plan_prepared(prepare_scene(s, cfg, sc), w, cfg.game),
+                          repeat),
+           'features_tensors': _both(lambda: prepare_scene(s, cfg, sc), repeat)}
+    prep = prepare_scene(s, cfg, sc)
+    with torch.inference_mode():
+        out['play'] = _both(lambda: play(prep.tensors, w, cfg.game), repeat)
+        res = play(prep.tensors, w, cfg.game)
+        out['summarise'] = _both(lambda: summarise(prep, res, w, cfg.game), repeat)
+    return out
+
+
+def worker(bags: Path, per_pair: int, repeat: int) -> dict[str, float]:
+    """The cycle's figures with the public API both trees have: medians over the scenes of
+    the min over `repeat` calls, wall (_s) and CPU (_cpu_s)."""
+    beside.one_core()
+    cfg = load_core_config()
+    w = default_weights()
+    scenes = _scenes(bags, per_pair, cfg)
+    for s, sc in scenes[:3]:
+        plan_prepared(prepare_scene(s, cfg, sc), w, cfg.game)
+    rows: dict[str, list[float]] = {}
+    for s, sc in scenes:
+        for name, fig in _cycle_times(s, sc, cfg, w, repeat).items():
+            rows.setdefault(name + '_s', []).append(fig[0])
+            rows.setdefault(name + '_cpu_s', []).append(fig[1])
+    return {k: float(np.median(v)) for k, v in rows.items()}
+
+
+def _stage_times(s, sc, cfg: CoreConfig, w, repeat: int) -> dict[str, tuple[float, float]]:
+    from comm_planner.core import features as F
+    from comm_planner.core import game as G
+    from comm_planner.core import lattice as L
+    from comm_planner.core.plan import observed_beliefs
+    lc, fc = cfg.lattice, cfg.features
+    ego, obj = L.sample_ego(s, lc), L.sample_object(s, lc)
+    lt, lo = F._leader(s.lead_target, fc), F._leader(s.lead_origin, fc)
+    ev, wt = F._ego_agent(ego, s)
+    kin = F._kinematic_features(ego)
+    l_c = F._lane_end(s, fc)
+    ge = F.distinct_rows(ego.x_m, ego.vx_mps, ego.ax_mps2)
+    go = F.distinct_rows(obj.x_m, obj.vx_mps)
+    ov = F._Agent(obj.x_m[None], obj.y_m[None], obj.vx_mps[None], s.obj.length_m,
+                  s.obj.width_m)
+    f = compute_features(s, lc, fc)
+    sv = G.scales_vector(sc)
+    tens = G.to_tensors(f, sv)
+    prep = prepare_scene(s, cfg, sc)
+    with torch.inference_mode():
+        res = play(tens, w, cfg.game)
+    parts = {
+        'lattices (ego 35 + object 33)': lambda: (L.sample_ego(s, lc),
+                                                  L.sample_object(s, lc)),
+        'distinct longitudinal rows': lambda: (
+            F.distinct_rows(ego.x_m, ego.vx_mps, ego.ax_mps2),
+            F.distinct_rows(obj.x_m, obj.vx_mps)),
+        'first horizon, ego x object': lambda: F._ego_block(ev, wt, kin, ov, lt, lo, l_c,
+                                                            fc, ge, go),
+        'level-0 (ego x constant-speed object)': lambda: F._level0_features(
+            ev, wt, kin, s, lc, lt, lo, l_c, fc, ge),
+        'next horizon': lambda: F._next_block(ego, s, lc, s.ego.length_m, ov, lt, lo, l_c,
+                                              fc, ge, go),
+        'compute_features (all of the above + object)': lambda: compute_features(s, lc, fc),
+        'to_tensors': lambda: G.to_tensors(f, sv),
+        'play (the game)': lambda: play(tens, w, cfg.game),
+        'summarise (beliefs, prejudice, planes)': lambda: summarise(prep, res, w,
+                                                                    cfg.game),
+        'full cycle (prepare_scene + plan_prepared)': lambda: plan_prepared(
+            prepare_scene(s, cfg, sc), w, cfg.game),
+    }
+    if s.ego_future is not None and s.obj_future is not None:
+        parts['belief update of a window (observed_beliefs)'] = lambda: observed_beliefs(
+            s, w, cfg, sc)
+    with torch.inference_mode():
+        return {name: _both(fn, repeat) for name, fn in parts.items()}
+
+def stages(bags: Path, repeat: int) -> int:
+    """Per-stage profile of today's cycle (private functions of today's tree: not for the
+    old-beside-new comparison)."""
+    beside.one_core()
+    cfg = load_core_config()
+    w = default_weights()
+    scenes = _scenes(bags, 8, cfg)
+    acc: dict[str, list[tuple[float, float]]] = {}
+    for s, sc in scenes:
+        for name, fig in _stage_times(s, sc, cfg, w, repeat).items():
+            acc.setdefault(name, []).append(fig)
+    print(f'per-stage profile of one planning cycle, {len(scenes)} scenes, one core, min of '
+          f'{repeat} calls per scene, medians over the scenes; load average '
+          f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs')
+    print(f'  {"stage":48s} {"wall ms":>8s} {"CPU ms":>8s}')
+    for name, v in acc.items():
+        a = np.asarray(v) * 1e3
+        print(f'  {name:48s} {np.median(a[:, 0]):8.3f} {np.median(a[:, 1]):8.3f}')
+    return 0
 
 
 def rss_mib() -> float:
@@ -95,9 +228,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--repeat', type=int, default=5, help='game timings per scene')
     ap.add_argument('--oracle-scenes', type=int, default=3)
     ap.add_argument('--memory-probe', type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument('--stages', action='store_true', help='per-stage profile only')
+    ap.add_argument('--baseline', metavar='REV', default=None,
+                    help="run the code of git revision REV beside today's and print ratios")
+    ap.add_argument('--repeats', type=int, default=3, help='runs per tree with --baseline')
+    ap.add_argument('--worker', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.memory_probe is not None:
         return memory_probe(args.memory_probe)
+    if args.stages:
+        return stages(args.bags, args.repeat)
+    if args.worker:
+        beside.emit(worker(args.bags, args.scenes_per_pair or 8, args.repeat))
+        return 0
+    if args.baseline:
+        print(f'planning cycle, {args.scenes_per_pair or 8} scenes per pair of {args.bags}, '
+              f'min of {args.repeat} calls per scene, medians over the scenes')
+        beside.compare(__file__, args.baseline,
+                       ['--bags', str(args.bags.resolve()), '--scenes-per-pair',
+                        str(args.scenes_per_pair or 8), '--repeat', str(args.repeat)],
+                       args.repeats)
+        return 0
 
     torch.set_num_threads(1)
     cfg: CoreConfig = load_core_config()
