@@ -426,6 +426,9 @@ class GameResult:
     log_p0_thwf: torch.Tensor         # (Q,)
 
 
+VF_ROWS = 16   # (scene, ego) rows per block of the virtual front: 16 x O x M x T in cache
+
+
 class _VirtualFront(torch.autograd.Function):
     """vf = sum_t exp(a_t + p d_t): p (E, M, O), a = -THW_O, d = -(THW'_O - THW_O) (E, O, T).
 
@@ -433,17 +436,36 @@ class _VirtualFront(torch.autograd.Function):
     over it three more times in the backward. Here the forward also gives the derivative
     d/dp = sum_t d_t exp(a_t + p d_t) (one batched matrix-vector product, only when a gradient
     is needed); the backward is then a product of (E, M, O) tensors (test_game_batched.py checks
-    it with gradcheck).
+    it with gradcheck). The exponent is formed and reduced in blocks of VF_ROWS (scene, ego)
+    rows in one reused buffer that stays in cache, instead of one (S, E, O, M, T) tensor (7.5 M
+    float64 for a calibration batch, whose fresh pages cost more than the arithmetic): the
+    same operations on the same numbers, block by block.
     """
 
     @staticmethod
     def forward(ctx: Any, p: torch.Tensor, a: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
-        pt = p.transpose(-1, -2).unsqueeze(-1)                              # (..., E, O, M, 1)
-        e = torch.addcmul(a.unsqueeze(-2), pt, d.unsqueeze(-2)).exp_()      # (..., E, O, M, T)
-        if ctx.needs_input_grad[0]:
-            dv = (e @ d.unsqueeze(-1)).squeeze(-1)                          # (..., E, O, M)
-            ctx.save_for_backward(dv.transpose(-1, -2))
-        return e.sum(-1).transpose(-1, -2)                                  # (..., E, M, O)
+        n_o, n_t = a.shape[-2:]
+        n_m = p.shape[-2]
+        lead = a.shape[:-2]
+        pf = p.transpose(-1, -2).reshape(-1, n_o, n_m, 1)                   # (R, O, M, 1)
+        af = a.reshape(-1, n_o, 1, n_t)                                      # (R, O, 1, T)
+        df = d.reshape(-1, n_o, 1, n_t)
+        n = af.shape[0]
+        grad = ctx.needs_input_grad[0]
+        vf = torch.empty((n, n_o, n_m), dtype=a.dtype)
+        dv = torch.empty((n, n_o, n_m, 1), dtype=a.dtype) if grad else None
+        buf = torch.empty((min(VF_ROWS, n), n_o, n_m, n_t), dtype=a.dtype)
+        for s in range(0, n, VF_ROWS):
+            k = min(VF_ROWS, n - s)
+            e = buf[:k]
+            torch.addcmul(af[s:s + k], pf[s:s + k], df[s:s + k], out=e)     # (k, O, M, T)
+            e.exp_()
+            torch.sum(e, -1, out=vf[s:s + k])
+            if dv is not None:
+                torch.matmul(e, df[s:s + k].transpose(-1, -2), out=dv[s:s + k])
+        if dv is not None:
+            ctx.save_for_backward(dv.reshape(*lead, n_o, n_m).transpose(-1, -2))
+        return vf.reshape(*lead, n_o, n_m).transpose(-1, -2)                # (..., E, M, O)
 
     @staticmethod
     def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, None, None]:
