@@ -427,6 +427,7 @@ class GameResult:
 
 
 VF_ROWS = 16   # (scene, ego) rows per block of the virtual front: 16 x O x M x T in cache
+VF_ONE_BLOCK = 1 << 18   # up to this many elements (2 MiB, one planning scene): one block
 
 
 class _VirtualFront(torch.autograd.Function):
@@ -436,10 +437,11 @@ class _VirtualFront(torch.autograd.Function):
     over it three more times in the backward. Here the forward also gives the derivative
     d/dp = sum_t d_t exp(a_t + p d_t) (one batched matrix-vector product, only when a gradient
     is needed); the backward is then a product of (E, M, O) tensors (test_game_batched.py checks
-    it with gradcheck). The exponent is formed and reduced in blocks of VF_ROWS (scene, ego)
-    rows in one reused buffer that stays in cache, instead of one (S, E, O, M, T) tensor (7.5 M
-    float64 for a calibration batch, whose fresh pages cost more than the arithmetic): the
-    same operations on the same numbers, block by block.
+    it with gradcheck). A batch of scenes forms and reduces the exponent in blocks of VF_ROWS
+    (scene, ego) rows in one reused buffer that stays in cache, instead of one (S, E, O, M, T)
+    tensor (7.5 M float64 for a calibration batch, whose fresh pages cost more than the
+    arithmetic); one planning scene (below VF_ONE_BLOCK elements) is one block. The same
+    operations on the same numbers, block by block.
     """
 
     @staticmethod
@@ -451,12 +453,13 @@ class _VirtualFront(torch.autograd.Function):
         af = a.reshape(-1, n_o, 1, n_t)                                      # (R, O, 1, T)
         df = d.reshape(-1, n_o, 1, n_t)
         n = af.shape[0]
+        rows = n if n * n_o * n_m * n_t <= VF_ONE_BLOCK else VF_ROWS
         grad = ctx.needs_input_grad[0]
         vf = torch.empty((n, n_o, n_m), dtype=a.dtype)
         dv = torch.empty((n, n_o, n_m, 1), dtype=a.dtype) if grad else None
-        buf = torch.empty((min(VF_ROWS, n), n_o, n_m, n_t), dtype=a.dtype)
-        for s in range(0, n, VF_ROWS):
-            k = min(VF_ROWS, n - s)
+        buf = torch.empty((min(rows, n), n_o, n_m, n_t), dtype=a.dtype)
+        for s in range(0, n, rows):
+            k = min(rows, n - s)
             e = buf[:k]
             torch.addcmul(af[s:s + k], pf[s:s + k], df[s:s + k], out=e)     # (k, O, M, T)
             e.exp_()
