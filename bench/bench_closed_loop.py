@@ -39,34 +39,40 @@ def measure(bag: str, duration: float, obj: str) -> dict[str, float]:
     cfg = SimConfig(object_model=obj, duration_s=duration, true_thwf=thwf)
     Episode(inp, model, SimConfig(object_model=obj, duration_s=3.5, true_thwf=thwf)).run()
     ep = Episode(inp, model, cfg)
-    step, beliefs, plan_sim = [], [], []
-    t_ep = time.perf_counter()
+    step, beliefs, plan_sim = [], [], []      # (wall, CPU) [s]
+    t_ep, c_ep = time.perf_counter(), time.process_time()
     while not ep.done:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ep.update_beliefs()
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         p, res = ep.plan()
         ep.advance(p.chosen, res)
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         if ep.current.k > model.lattice.n_t:     # a full observed window (the steady state)
-            beliefs.append(t1 - t0)
-        plan_sim.append(t2 - t1)
-        step.append(t2 - t0)
+            beliefs.append((t1 - t0, c1 - c0))
+        plan_sim.append((t2 - t1, c2 - c1))
+        step.append((t2 - t0, c2 - c0))
     ep.update_beliefs()
-    wall = time.perf_counter() - t_ep
+    wall, cpu = time.perf_counter() - t_ep, time.process_time() - c_ep
     cycle = []
     for s in ep.steps[:-1:3]:   # the planner node's cycle on the same scenes
         sc = ep.scene(s)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         with torch.inference_mode():
             plan_prepared(prepare_scene(sc, model.core, model.scales), model.weights,
                           model.core.game)
-        cycle.append(time.perf_counter() - t0)
-    med = statistics.median
-    return {'cycle_s': med(cycle), 'plan_simulate_s': med(plan_sim),
-            'beliefs_s': med(beliefs) if beliefs else float('nan'), 'step_s': med(step),
-            'step_over_cycle': med(step) / med(cycle), 'realtime_x': ep.current.t_s / wall,
-            'steps': float(len(step))}
+        cycle.append((time.perf_counter() - t0, time.process_time() - c0))
+    out: dict[str, float] = {}
+    for name, xs in (('cycle', cycle), ('plan_simulate', plan_sim), ('beliefs', beliefs),
+                     ('step', step)):
+        out[name + '_s'] = statistics.median(x[0] for x in xs) if xs else float('nan')
+        out[name + '_cpu_s'] = statistics.median(x[1] for x in xs) if xs else float('nan')
+    out['step_over_cycle'] = out['step_s'] / out['cycle_s']
+    out['step_over_cycle_cpu'] = out['step_cpu_s'] / out['cycle_cpu_s']
+    out['realtime_x'] = ep.current.t_s / wall
+    out['realtime_cpu_x'] = ep.current.t_s / cpu
+    out['steps'] = float(len(step))
+    return out
 
 
 def main() -> int:
@@ -92,16 +98,19 @@ def main() -> int:
         beside.emit(f)
         return 0
     print(f'closed loop, {Path(args.bag).name}, object {args.object}, {f["steps"]:.0f} steps, '
-          f'load average {os.getloadavg()[0]:.1f} (2 cores shared), one core')
-    print(f'  planning cycle (prepare_scene + plan_prepared): median {1e3 * f["cycle_s"]:.1f} ms')
-    print(f'  step plan + simulate:                          median '
-          f'{1e3 * f["plan_simulate_s"]:.1f} ms')
-    print(f'  step beliefs (full observed window):           median {1e3 * f["beliefs_s"]:.2f} '
-          f'ms (target <= 2 ms)')
-    print(f'  full step (beliefs + plan + simulate):         median {1e3 * f["step_s"]:.1f} ms '
-          f'= {f["step_over_cycle"]:.2f} x the cycle (target <= 1.2)')
-    print(f'  episode: {args.duration:g} s simulated at {f["realtime_x"]:.1f}x real time '
-          f'(target >= 10x)')
+          f'load average {os.getloadavg()[0]:.1f} (2 cores shared), one core; medians, '
+          'wall / CPU')
+    for name, label, target in (
+            ('cycle', 'planning cycle (prepare_scene + plan_prepared)', ''),
+            ('plan_simulate', 'step plan + simulate', ''),
+            ('beliefs', 'step beliefs (full observed window)', '   target <= 2 ms'),
+            ('step', 'full step (beliefs + plan + simulate)', '')):
+        print(f'  {label:48s} {1e3 * f[name + "_s"]:7.2f} / {1e3 * f[name + "_cpu_s"]:7.2f} ms'
+              f'{target}')
+    print(f'  full step / cycle: {f["step_over_cycle"]:.2f} (CPU {f["step_over_cycle_cpu"]:.2f}; '
+          'target <= 1.2)')
+    print(f'  episode: {args.duration:g} s simulated at {f["realtime_x"]:.1f}x real time wall, '
+          f'{f["realtime_cpu_x"]:.1f}x per CPU second (target >= 10x)')
     return 0
 
 
