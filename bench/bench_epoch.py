@@ -85,7 +85,19 @@ def worker(bag: Path, epochs: int, full: bool) -> dict[str, float]:
     cb = np.asarray([_epoch(train, batch, cfg, sc, True) for _ in range(epochs)])
     cfg_m = M.mirl_game_config(cfg)
     mb = np.asarray([_epoch(train, batch, cfg_m, M.SC_MIRL, False) for _ in range(epochs)])
-    out = {'cmirl_epoch_s': float(np.median(cb[:, 0])),
+    # the virtual front risk alone (its forward, with the derivative a gradient needs) on the
+    # batch's tensors: the largest tensor of the epoch
+    tens = batch.groups[0][0]
+    shape = tens.neg_thw_lead.shape[:-2] + (cfg.md_bins.n, tens.neg_thw_lead.shape[-2])
+    p_lc = torch.rand(shape, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    p_lc.requires_grad_(True)
+    vf = []
+    for _ in range(epochs):
+        t0 = time.process_time()
+        G._VirtualFront.apply(p_lc, tens.neg_thw_lead, tens.neg_thw_delta)
+        vf.append(time.process_time() - t0)
+    out = {'virtual_front_cpu_s': float(np.median(vf)),
+           'cmirl_epoch_s': float(np.median(cb[:, 0])),
            'cmirl_epoch_cpu_s': float(np.median(cb[:, 1])),
            'mirl_epoch_s': float(np.median(mb[:, 0])),
            'mirl_epoch_cpu_s': float(np.median(mb[:, 1])),
