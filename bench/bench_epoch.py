@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_epoch.py [--bag bags/S001] [--epochs 15]
     .venv/bin/python bench/bench_epoch.py --baseline bec3369 [--repeats 3] [--full]
+    .venv/bin/python bench/bench_epoch.py --profile       # where one C-MIRL epoch's time goes
 
 Measures, on one pair bag, with torch on one thread (as each worker of evaluate):
   * feature precompute per scene (compute_features + to_tensors, once per scene);
@@ -112,6 +113,30 @@ def worker(bag: Path, epochs: int, full: bool) -> dict[str, float]:
     return out
 
 
+def profile(bag: Path) -> int:
+    """torch profiler of 2 batched C-MIRL epochs, top operations by self CPU with their input
+    shapes (docs/performance.md, "The C-MIRL epoch")."""
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+    beside.one_core()
+    rec, items = E.load_items(bag)
+    settings = E.EvalSettings()
+    core = E.core_config(settings)
+    prep = M.prepare(items, core.lattice, core.features)
+    batch = M.scene_batch(prep.train)
+    cfg = E._game_cfg(settings, 'bimodal', {})
+    sc = (1.0, 0.5, 0.5, 0.1)
+    _epoch(prep.train, batch, cfg, sc, True)
+    with torch_profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+        for _ in range(2):
+            _epoch(prep.train, batch, cfg, sc, True)
+    print(f'C-MIRL epoch x 2, {len(prep.train)} train scenes of {rec.pair_id}, one core, load '
+          f'average {os.getloadavg()[0]:.1f}')
+    print(prof.key_averages(group_by_input_shape=True).table(sort_by='self_cpu_time_total',
+                                                             row_limit=16))
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--bag', type=Path, default=REPO / 'bags' / 'S001')
@@ -121,8 +146,11 @@ def main() -> int:
     ap.add_argument('--repeats', type=int, default=3, help='runs per tree with --baseline')
     ap.add_argument('--full', action='store_true',
                     help='with --baseline: also calibrate the pair to convergence')
+    ap.add_argument('--profile', action='store_true', help='torch profile of the epoch only')
     ap.add_argument('--worker', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.profile:
+        return profile(args.bag)
     if args.worker:
         beside.emit(worker(args.bag, args.epochs, args.full))
         return 0
