@@ -12,8 +12,36 @@ from comm_planner.errors import BagError, ConfigError
 from comm_planner.io.scenes import Pair, _state, load_pair
 
 
-def episode_input(pair: Pair) -> EpisodeInput:
-    """The episode of a pair: from the first frame where ego and object are both logged."""
+OTHER_COLS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2', 'length_m', 'width_m')
+
+
+def others_arrays(msgs: list[tuple[int, Any]], k0: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The further vehicles (SceneState.others) from frame k0 on, one track per logged id:
+    (m,) ids, (n, m, 8) states (OTHER_COLS), (n, m) validity; None when there are none."""
+    rows = [m.others for _, m in msgs[k0:]]
+    ids = sorted({int(v.id) for r in rows for v in r if v.valid})
+    if not ids:
+        return None
+    col = {vid: j for j, vid in enumerate(ids)}
+    out = np.zeros((len(rows), len(ids), len(OTHER_COLS)))
+    ok = np.zeros((len(rows), len(ids)), dtype=bool)
+    for k, r in enumerate(rows):
+        for v in r:
+            if not v.valid:
+                continue
+            vals = [float(getattr(v, c)) for c in OTHER_COLS]
+            if all(np.isfinite(vals)):
+                out[k, col[int(v.id)]] = vals
+                ok[k, col[int(v.id)]] = True
+    return np.array(ids, dtype=np.int64), out, ok
+
+
+def episode_input(pair: Pair, msgs: list[tuple[int, Any]] | None = None) -> EpisodeInput:
+    """The episode of a pair: from the first frame where ego and object are both logged.
+
+    msgs: the pair bag's messages (io.bagio.read_messages), for the further vehicles; None:
+    the episode has none."""
     ego, obj = pair.roles['ego'], pair.roles['object']
     both = np.flatnonzero(ego.valid & obj.valid)
     if len(both) == 0:
@@ -32,17 +60,27 @@ def episode_input(pair: Pair) -> EpisodeInput:
 
     lt, lt_ok = lead('lead_target')
     lo, lo_ok = lead('lead_origin')
+    if msgs is not None and len(msgs) != len(pair.frames):
+        raise BagError(f'{pair.bag_dir}: {len(msgs)} messages for {len(pair.frames)} frames; '
+                       'read the messages of the same bag.')
+    oth = others_arrays(msgs, k0) if msgs is not None else None
     return EpisodeInput(
         pair_id=pair.pair_id, kind=pair.kind, road=pair.road,
         t0_s=float(pair.t_ns[k0]) * 1e-9, frame0=int(pair.frames[k0]), ego=_state(ego, k0),
         obj_size=(float(obj.values['length_m'][k0]), float(obj.values['width_m'][k0])),
         obj=np.nan_to_num(o), obj_valid=obj.valid[sl].copy(), lead_target=lt,
         lead_target_valid=lt_ok, lead_origin=lo, lead_origin_valid=lo_ok,
-        t0_ns=int(pair.t_ns[k0]))
+        t0_ns=int(pair.t_ns[k0]),
+        others_ids=None if oth is None else oth[0], others=None if oth is None else oth[1],
+        others_valid=None if oth is None else oth[2])
 
 
 def load_episode_input(bag_dir: str | Path) -> EpisodeInput:
-    return episode_input(load_pair(bag_dir))
+    """The episode input of a pair bag, with its further vehicles."""
+    from comm_planner.io.bagio import read_messages
+    pair = load_pair(bag_dir)
+    msgs = read_messages(Path(bag_dir)) if int(pair.n_others.sum()) else None
+    return episode_input(pair, msgs)
 
 
 def load_sim_model(weights_path: str | Path | None, core_config: str | Path | None = None

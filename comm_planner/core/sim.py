@@ -31,7 +31,16 @@ One episode starts from a pair's logged state at its first frame and runs at the
    The level-1 object uses the weights file's model of the object (theta_O) and the same
    inference as the ego's model of it: the well-specified case, only theta_THWF is hidden.
 
-Stop: at duration_s, at the first collision, or when the ego leaves the road (flagged).
+The world (`World`): everything but the ego and our object models. The default, `PureWorld`,
+replays the logs: leaders (lead_target, lead_origin) on their logged tracks (constant speed
+beyond the log), the further vehicles (`others`, EpisodeInput.others) on theirs (absent before
+their first and after their last logged frame unless the log ends with them, then constant
+speed; gaps at constant speed). Another world (closed_loop/sumo_world.py: SUMO) may drive them,
+and the object too (object model 'sumo'); the Episode hands it the ego's next state (and our
+object model's, when the object is ours) and takes back every other vehicle's.
+
+Stop: at duration_s, at the first collision (our footprint check, or a collision of the ego
+the world reports), or when the ego leaves the road (flagged).
 Metrics per episode (docs/closed_loop.md has the formulas): see `episode_metrics`.
 
 Road frame and units as core.scene (x front bumper, y lateral +right, SI).
@@ -41,7 +50,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -54,7 +63,7 @@ from comm_planner.core.priors import PriorConfig
 from comm_planner.core.scene import Road, Scene, VehicleState, fill_track, snapshot_scene
 from comm_planner.errors import ConfigError, SceneError
 
-OBJECT_MODELS = ('log', 'idm', 'level1')
+OBJECT_MODELS = ('log', 'idm', 'level1', 'sumo')   # 'sumo': the world drives it (SUMO only)
 BELIEF_MODES = ('per_scene', 'recursive')
 LEVEL1_CHOICES = ('sample', 'mode')
 STATE_COLS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2')
@@ -146,6 +155,9 @@ class EpisodeInput:
     obj: (n, 6) x, y, vx, vy, ax, ay of the logged object (the `log` model; row 0 = the
     object's initial state for every model); obj_valid (n,); leaders (n, 4) x, y, vx, length
     with validity (n,), None when absent. Frames beyond n are extrapolated at constant speed.
+    others: the further logged vehicles near the pair (SceneState.others), one track per
+    vehicle: others_ids (m,) logged ids, others (n, m, 8) x, y, vx, vy, ax, ay, length, width,
+    others_valid (n, m); None when there are none.
     """
 
     pair_id: str
@@ -162,6 +174,9 @@ class EpisodeInput:
     lead_origin: np.ndarray | None = None
     lead_origin_valid: np.ndarray | None = None
     t0_ns: int = 0                       # log stamp of the first frame [ns]
+    others_ids: np.ndarray | None = None
+    others: np.ndarray | None = None
+    others_valid: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         obj = np.asarray(self.obj, dtype=float)
@@ -170,6 +185,17 @@ class EpisodeInput:
                              f'got {obj.shape}.')
         if not bool(np.asarray(self.obj_valid)[0]):
             raise SceneError(f'{self.pair_id}: the object is missing at the first frame.')
+        if self.others is not None:
+            o = np.asarray(self.others)
+            ids = np.asarray(self.others_ids)
+            ok = np.asarray(self.others_valid)
+            if o.ndim != 3 or o.shape[2] != 8 or ids.shape != (o.shape[1],) or \
+                    ok.shape != o.shape[:2]:
+                raise SceneError(f'{self.pair_id}: others must be (n, m, 8) with (m,) ids and '
+                                 f'(n, m) validity, got {o.shape}, {ids.shape}, {ok.shape}.')
+            if not np.isfinite(o[ok]).all():
+                raise SceneError(f'{self.pair_id}: a further vehicle has a non-finite logged '
+                                 'state where it is marked valid.')
 
 
 @dataclass
@@ -199,6 +225,71 @@ class Step:
     pp_intensity: float = math.nan
     obj_choice: int = -1                  # level1: the object's candidate
     plan_s: float = math.nan              # wall time of the planning cycle [s]
+    others: np.ndarray | None = None      # (m, 5) x, y, vx, length, width of the further vehicles
+    others_ids: tuple[str, ...] = ()      # their names ('other_<logged id>')
+    world_collisions: tuple[tuple[str, str, str], ...] = ()   # (collider, victim, kind) the
+    # world reported in the step that led here (SUMO); our footprint check is `collisions`
+
+
+@dataclass
+class WorldState:
+    """Every vehicle but the ego at one step, as the world moved it."""
+
+    obj: np.ndarray                               # (6,) x, y, vx, vy, ax, ay
+    lead_target: np.ndarray | None                # (4,) x, y, vx, length
+    lead_origin: np.ndarray | None
+    others: np.ndarray | None = None              # (m, 5) x, y, vx, length, width
+    others_ids: tuple[str, ...] = ()
+    collisions: tuple[tuple[str, str, str], ...] = ()
+    flags: tuple[str, ...] = ()                   # the episode is flagged with these
+    stop: str = ''                                # the world cannot go on: why (flagged)
+
+
+class World(Protocol):
+    """What moves every vehicle but the ego (and the object when it is the world's).
+
+    reset(ep) is called once by Episode.__init__ and returns the state at k = 0; step(ep,
+    ego_next, obj_next) the state at ep.k + 1, given the ego's next state and the object's when
+    our model moves it (None for object model 'sumo'); close() ends the world and returns its
+    summary for the episode record (idempotent)."""
+
+    name: str
+    object_models: tuple[str, ...]
+
+    def reset(self, ep: Episode) -> WorldState: ...
+
+    def step(self, ep: Episode, ego_next: np.ndarray, obj_next: np.ndarray | None
+             ) -> WorldState: ...
+
+    def close(self) -> dict[str, Any]: ...
+
+
+class PureWorld:
+    """The logs: leaders and further vehicles replay their tracks (Episode's replay arrays)."""
+
+    name: str = 'pure'
+    object_models: tuple[str, ...] = ('log', 'idm', 'level1')
+
+    def reset(self, ep: Episode) -> WorldState:
+        return self._state(ep, 0, ep.obj_log[0].copy())
+
+    def step(self, ep: Episode, ego_next: np.ndarray, obj_next: np.ndarray | None
+             ) -> WorldState:
+        if obj_next is None:
+            raise ConfigError("the pure world cannot drive the object; object model 'sumo' "
+                              'needs the SUMO world (--world sumo).')
+        return self._state(ep, ep.k + 1, obj_next)
+
+    @staticmethod
+    def _state(ep: Episode, k: int, obj: np.ndarray) -> WorldState:
+        others, ids = ep.logged_others(k)
+        return WorldState(
+            obj=obj, lead_target=None if ep.lead_target is None else ep.lead_target[k].copy(),
+            lead_origin=None if ep.lead_origin is None else ep.lead_origin[k].copy(),
+            others=others, others_ids=ids)
+
+    def close(self) -> dict[str, Any]:
+        return {'name': self.name}
 
 
 def _vs(row: np.ndarray, size: tuple[float, float]) -> VehicleState:
@@ -228,6 +319,37 @@ def _extend(track: np.ndarray | None, valid: np.ndarray | None, n: int, dt_s: fl
     ok = np.zeros(n, dtype=bool)
     ok[:m] = np.asarray(valid, dtype=bool)[:m]
     return fill_track(np.arange(n), ok, x[:, 0], x[:, 1], x[:, 2], x[:, 3], 0, n, dt_s)
+
+
+def replay_others(inp: EpisodeInput, n: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The further vehicles over n steps: (n, m, 8) states and (n, m) presence.
+
+    Logged where valid; inside a gap, at constant speed from the last logged state (vy, ax, ay
+    0); absent before the first logged frame and after the last one, unless the log ends with
+    the vehicle still there (then constant speed on). m = 0 when the input has none."""
+    if inp.others is None or np.asarray(inp.others).shape[1] == 0:
+        return np.zeros((n, 0, 8)), np.zeros((n, 0), dtype=bool)
+    logged = np.asarray(inp.others, dtype=float)
+    ok_log = np.asarray(inp.others_valid, dtype=bool)
+    n_log, m = ok_log.shape
+    out = np.zeros((n, m, 8))
+    present = np.zeros((n, m), dtype=bool)
+    for j in range(m):
+        vk = np.flatnonzero(ok_log[:, j])
+        if len(vk) == 0:
+            continue
+        first, last = int(vk[0]), int(vk[-1])
+        end = n if last == n_log - 1 else min(last + 1, n)
+        src = first
+        for k in range(first, end):
+            if k < n_log and ok_log[k, j]:
+                out[k, j], src = logged[k, j], k
+            else:
+                r = logged[src, j]
+                out[k, j] = (r[0] + r[2] * (k - src) * dt_s, r[1], r[2], 0.0, 0.0, 0.0,
+                             r[6], r[7])
+            present[k, j] = True
+    return out, present
 
 
 def custom_priors(core: CoreConfig, prior_md: np.ndarray, prior_thwf: np.ndarray) -> Any:
@@ -268,8 +390,14 @@ class Episode:
     """One closed-loop episode, stepwise (the offline loop `run` and the ROS simulator node
     call the same methods: state -> beliefs -> plan -> advance)."""
 
-    def __init__(self, inp: EpisodeInput, model: SimModel, cfg: SimConfig) -> None:
+    def __init__(self, inp: EpisodeInput, model: SimModel, cfg: SimConfig,
+                 world: World | None = None) -> None:
         self.inp, self.model, self.cfg = inp, model, cfg
+        self.world: World = PureWorld() if world is None else world
+        if cfg.object_model not in self.world.object_models:
+            raise ConfigError(f'object model {cfg.object_model!r} needs another world: the '
+                              f'{self.world.name} world runs {", ".join(self.world.object_models)}'
+                              " (object 'sumo' needs --world sumo).")
         lat = model.lattice
         self.dt = float(lat.dt_s)
         self.n_t = lat.n_t
@@ -278,6 +406,9 @@ class Episode:
         self.lead_target = _extend(inp.lead_target, inp.lead_target_valid, n, self.dt)
         self.lead_origin = _extend(inp.lead_origin, inp.lead_origin_valid, n, self.dt)
         self.obj_log = self._object_log(n)
+        self.others, self.others_present = replay_others(inp, n, self.dt)
+        ids = [] if inp.others_ids is None else np.asarray(inp.others_ids).tolist()
+        self.others_names = tuple(f'other_{int(v)}' for v in ids)
         self.ego_size = (inp.ego.length_m, inp.ego.width_m)
         g = model.core.game
         self.p0_md = np.asarray(g.p0_md, dtype=np.float64)
@@ -288,11 +419,14 @@ class Episode:
         self.rng = np.random.default_rng(cfg.seed)
         self.steps: list[Step] = []
         self.ego = _row(inp.ego)
-        self.obj = self.obj_log[0].copy()
         self.k = 0
         self.stop_reason = ''
         self.flags: list[str] = []
-        self._push()
+        self.world_summary: dict[str, Any] | None = None
+        ws = self.world.reset(self)
+        self.obj = ws.obj.copy()
+        self._push(ws)
+        self._world_flags(ws)
 
     # -- inputs ----------------------------------------------------------------------------
     def _object_log(self, n: int) -> np.ndarray:
@@ -308,12 +442,32 @@ class Episode:
                           obj[last, 2], 0.0, 0.0, 0.0)
         return out
 
-    def _push(self) -> None:
+    def logged_others(self, k: int) -> tuple[np.ndarray | None, tuple[str, ...]]:
+        """(m_k, 5) x, y, vx, length, width and names of the further vehicles present at step k
+        of the replay (None, () when none)."""
+        if self.others.shape[1] == 0:
+            return None, ()
+        j = np.flatnonzero(self.others_present[k])
+        if len(j) == 0:
+            return None, ()
+        rows = self.others[k, j]
+        return rows[:, [0, 1, 2, 6, 7]].copy(), tuple(self.others_names[i] for i in j)
+
+    def _push(self, ws: WorldState) -> None:
         k = self.k
         self.steps.append(Step(
             k=k, t_s=k * self.dt, ego=self.ego.copy(), obj=self.obj.copy(),
-            lead_target=None if self.lead_target is None else self.lead_target[k].copy(),
-            lead_origin=None if self.lead_origin is None else self.lead_origin[k].copy()))
+            lead_target=ws.lead_target, lead_origin=ws.lead_origin, others=ws.others,
+            others_ids=tuple(ws.others_ids), world_collisions=tuple(ws.collisions)))
+
+    def _world_flags(self, ws: WorldState) -> None:
+        for f in ws.flags:
+            if f not in self.flags:
+                self.flags.append(f)
+        if ws.stop and not self.stop_reason:
+            self.stop_reason = ws.stop
+            if 'world_stopped' not in self.flags:
+                self.flags.append('world_stopped')
 
     @property
     def current(self) -> Step:
@@ -330,7 +484,7 @@ class Episode:
         return snapshot_scene(self.inp.pair_id, self.inp.frame0 + s.k, self.inp.t0_s + s.t_s,
                               self.inp.kind, _vs(s.ego, self.ego_size),
                               _vs(s.obj, self.inp.obj_size), self.inp.road, lt, lo,
-                              self.n_t, self.dt)
+                              self.n_t, self.dt, others=s.others)
 
     def observed_scene(self) -> Scene | None:
         """Scene starting T before now with the simulated motion as the observed futures
@@ -436,11 +590,15 @@ class Episode:
         s.chosen = int(chosen)
         ego_c = sample_ego(scene, lat)
         ego_next = np.array([getattr(ego_c, c)[chosen, 1] for c in STATE_COLS])
-        obj_next = self._object_next(s, scene, chosen, result)
-        self.ego, self.obj = ego_next, obj_next
+        obj_next = (None if self.cfg.object_model == 'sumo'
+                    else self._object_next(s, scene, chosen, result))
+        ws = self.world.step(self, ego_next, obj_next)
+        self.ego, self.obj = ego_next, ws.obj.copy()
         self.k += 1
-        self._push()
-        self._check_stop()
+        self._push(ws)
+        self._world_flags(ws)
+        if not self.stop_reason:
+            self._check_stop()
 
     def _object_next(self, s: Step, scene: Scene, chosen: int,
                      result: GameResult | None) -> np.ndarray:
@@ -493,6 +651,11 @@ class Episode:
         if hit:
             self.stop_reason = f'collision with {hit[0]} at t = {s.t_s:.1f} s'
             return
+        hit = ego_world_collisions(s)
+        if hit:
+            self.stop_reason = (f'collision with {hit[0]} at t = {s.t_s:.1f} s (reported by the '
+                                f'{self.world.name} world only)')
+            return
         r = self.inp.road
         lo = min(r.origin_center_y_m, r.target_center_y_m) - 0.5 * r.lane_width_m
         hi = max(r.origin_center_y_m, r.target_center_y_m) + 0.5 * r.lane_width_m
@@ -511,17 +674,26 @@ class Episode:
     # -- the offline loop --------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         """Run to the end and return the episode record (metrics + trace)."""
-        while not self.done:
-            self.update_beliefs()
-            p, result = self.plan()
-            self.advance(p.chosen, result)
-        self.update_beliefs()   # beliefs of the last instant (metrics)
+        try:
+            while not self.done:
+                self.update_beliefs()
+                p, result = self.plan()
+                self.advance(p.chosen, result)
+            self.update_beliefs()   # beliefs of the last instant (metrics)
+        finally:
+            self.close()
         return self.record()
+
+    def close(self) -> dict[str, Any]:
+        """End the world (idempotent; record() calls it) and keep its summary."""
+        if self.world_summary is None:
+            self.world_summary = self.world.close()
+        return self.world_summary
 
     def record(self) -> dict[str, Any]:
         return {'pair_id': self.inp.pair_id, 'config': config_dict(self.cfg),
                 'stop_reason': self.stop_reason, 'flags': list(self.flags),
-                'metrics': episode_metrics(self), 'trace': trace(self)}
+                'world': self.close(), 'metrics': episode_metrics(self), 'trace': trace(self)}
 
 
 # --------------------------------------------------------------------------------------------
@@ -536,7 +708,15 @@ def _boxes(s: Step, ego_size: tuple[float, float], obj_size: tuple[float, float]
         v = getattr(s, name)
         if v is not None:
             out[name] = (v[0], v[1], v[2], v[3], leader_width)
+    if s.others is not None:
+        for name, o in zip(s.others_ids, s.others):
+            out[name] = (o[0], o[1], o[2], o[3], o[4])
     return out
+
+
+def ego_world_collisions(s: Step) -> list[str]:
+    """The vehicles the world reported in a collision with the ego at step s."""
+    return [v if c == 'ego' else c for c, v, _ in s.world_collisions if 'ego' in (c, v)]
 
 
 def collisions(s: Step, ego_size: tuple[float, float], obj_size: tuple[float, float],
@@ -624,6 +804,10 @@ def episode_metrics(ep: Episode) -> dict[str, Any]:
         'obj_hard_brake_s': float((obj_ax < ep.cfg.hard_brake_mps2).sum() * dt),
         'mean_plan_s': float(np.nanmean([s.plan_s for s in st])) if any(
             math.isfinite(s.plan_s) for s in st) else None,
+        # what the world itself detected (SUMO: simulation.getCollisions), every vehicle
+        'world_collisions': [{'t_s': s.t_s, 'collider': c, 'victim': v, 'kind': kind}
+                             for s in st for c, v, kind in s.world_collisions],
+        'world_collision_ego': any(ego_world_collisions(s) for s in st),
     }
     if ep.true_bin is not None:
         q = ep.true_bin
@@ -676,6 +860,6 @@ def config_dict(cfg: SimConfig) -> dict[str, Any]:
     return d
 
 
-__all__ = ['BELIEF_MODES', 'Episode', 'EpisodeInput', 'IdmParams', 'OBJECT_MODELS', 'SimConfig',
-           'SimModel', 'collisions', 'episode_metrics', 'headways', 'level1_response',
-           'thwf_bin']
+__all__ = ['BELIEF_MODES', 'Episode', 'EpisodeInput', 'IdmParams', 'OBJECT_MODELS', 'PureWorld',
+           'SimConfig', 'SimModel', 'World', 'WorldState', 'collisions', 'ego_world_collisions',
+           'episode_metrics', 'headways', 'level1_response', 'replay_others', 'thwf_bin']
