@@ -809,6 +809,8 @@ def episode_metrics(ep: Episode) -> dict[str, Any]:
                              for s in st for c, v, kind in s.world_collisions],
         'world_collision_ego': any(ego_world_collisions(s) for s in st),
     }
+    if ep.world_summary is not None:   # the world's own measures (SUMO: SSM TTC, DRAC, PET)
+        m.update(ep.world_summary.get('metrics', {}))
     if ep.true_bin is not None:
         q = ep.true_bin
         posts = [(s, s.post_thwf) for s in st if s.post_thwf is not None]
