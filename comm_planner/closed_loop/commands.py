@@ -1,7 +1,8 @@
 """`comm-planner simulate`: closed-loop episodes over pair bags (core/sim.py), in a process pool.
 
-    comm-planner simulate BAGS... --object {log,idm,level1} [--weights F [F ...]]
-        [--true-thwf V [V ...] | --true-thwf bins] [--episodes N --seed S] --out DIR
+    comm-planner simulate BAGS... --object {log,idm,level1,sumo} [--weights F [F ...]]
+        [--true-thwf V [V ...] | --true-thwf bins] [--episodes N --seed S]
+        [--world pure|sumo [--traffic sumo|log] [--leaders nearest|log]] --out DIR
 
 Every (pair, weights file, object setting, seed) is one episode; JSON per episode under
 DIR/episodes, resumable; DIR/README.md (tables with intervals), DIR/summary.json and
@@ -24,6 +25,10 @@ log = logging.getLogger('comm_planner.simulate')
 # `comm-planner --help` must not load torch
 BELIEF_MODES = ('per_scene', 'recursive')
 LEVEL1_CHOICES = ('sample', 'mode')
+WORLDS = ('pure', 'sumo')
+# as closed_loop.sumo_world's TRAFFIC_MODES / LEADER_MODES (SumoSettings checks them again)
+TRAFFIC_MODES = ('sumo', 'log')
+LEADER_MODES = ('nearest', 'log')
 
 
 def register(subparsers: Any) -> None:
@@ -34,7 +39,7 @@ def register(subparsers: Any) -> None:
                     'follows its log, the IDM, or the level-1 model with a hidden theta_THWF.')
     p.add_argument('bags', type=Path, nargs='+', help='pair bag folders or folders of them')
     p.add_argument('--object', dest='objects', nargs='+', required=True, metavar='MODEL',
-                   help='object model(s): log, idm, level1')
+                   help="object model(s): log, idm, level1; sumo (SUMO's driver, --world sumo)")
     p.add_argument('--weights', nargs='+', default=[''], metavar='[LABEL=]F',
                    help='weights file(s) (default: the shipped config/default_weights.yaml)')
     p.add_argument('--true-thwf', nargs='+', default=None, metavar='V',
@@ -49,6 +54,15 @@ def register(subparsers: Any) -> None:
                    help='recursive mode forgetting f (default 0.1)')
     p.add_argument('--level1-choice', choices=LEVEL1_CHOICES, default='sample',
                    help='level1 object: sample its response (seeded) or take the most probable')
+    p.add_argument('--world', choices=WORLDS, default='pure',
+                   help='what moves every vehicle but the ego: pure (the logs; default) or sumo '
+                        '(Eclipse SUMO, docs/closed_loop.md)')
+    p.add_argument('--traffic', choices=TRAFFIC_MODES, default='sumo',
+                   help='--world sumo: SUMO drives the other vehicles (sumo, default) or places '
+                        'them on their logs (log)')
+    p.add_argument('--leaders', choices=LEADER_MODES, default=None,
+                   help='--world sumo: leaders re-found each step (nearest; default with '
+                        '--traffic sumo) or the logged ones (log; default with --traffic log)')
     p.add_argument('--core-config', type=Path, default=None,
                    help="the simulator's core configuration (default config/core.yaml)")
     p.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
@@ -82,6 +96,15 @@ def jobs_from_args(args: argparse.Namespace) -> list[Any]:
     if bad:
         raise ConfigError(f'unknown object model(s) {", ".join(bad)}; known models: '
                           f'{", ".join(OBJECT_MODELS)}.')
+    world = getattr(args, 'world', 'pure')
+    if 'sumo' in args.objects and world != 'sumo':
+        raise ConfigError("--object sumo is SUMO's own driver: it needs --world sumo.")
+    settings: tuple[tuple[str, Any], ...] = ()
+    if world == 'sumo':
+        from comm_planner.closed_loop.sumo_world import check_available
+        check_available()   # libsumo and netconvert, before any work
+        leaders = args.leaders or ('nearest' if args.traffic == 'sumo' else 'log')
+        settings = (('traffic', args.traffic), ('leaders', leaders))
     if args.episodes < 1:
         raise ConfigError(f'--episodes must be >= 1, got {args.episodes}.')
     bags = []
@@ -116,7 +139,7 @@ def jobs_from_args(args: argparse.Namespace) -> list[Any]:
                 for v in thwfs:
                     for s in range(args.seed, args.seed + args.episodes):
                         jobs.append(Job(str(bag), pid, label, path, obj, v, s, sim,
-                                        str(args.core_config or '')))
+                                        str(args.core_config or ''), world, settings))
     return jobs
 
 

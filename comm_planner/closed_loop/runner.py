@@ -34,18 +34,30 @@ class Job:
     seed: int
     sim: dict[str, Any]     # further SimConfig fields (duration_s, belief_mode, ...)
     core_config: str = ''
+    world: str = 'pure'     # 'pure' (core.sim.PureWorld) or 'sumo' (closed_loop.sumo_world)
+    world_settings: tuple[tuple[str, Any], ...] = ()   # SumoSettings fields
 
     @property
     def object_label(self) -> str:
-        if self.true_thwf is None:
-            return self.object_model
-        return f'{self.object_model}_thwf{self.true_thwf:+.2f}'
+        label = (self.object_model if self.true_thwf is None
+                 else f'{self.object_model}_thwf{self.true_thwf:+.2f}')
+        return label if self.world == 'pure' else f'{label}@{self.world}'
 
     def key(self) -> dict[str, Any]:
-        return {'bag': self.bag, 'variant': self.variant, 'weights': self.weights,
-                'weights_sha': _sha(self.weights), 'object_model': self.object_model,
-                'true_thwf': self.true_thwf, 'seed': self.seed, 'sim': self.sim,
-                'core_config': self.core_config}
+        k = {'bag': self.bag, 'variant': self.variant, 'weights': self.weights,
+             'weights_sha': _sha(self.weights), 'object_model': self.object_model,
+             'true_thwf': self.true_thwf, 'seed': self.seed, 'sim': self.sim,
+             'core_config': self.core_config}
+        if self.world != 'pure':   # pure jobs keep the digests of earlier runs (resume)
+            k['world'] = {'name': self.world, **dict(self.world_settings)}
+        return k
+
+    def make_world(self) -> Any:
+        """The episode's world (None: core.sim's pure world)."""
+        if self.world == 'pure':
+            return None
+        from comm_planner.closed_loop.sumo_world import SumoSettings, SumoWorld
+        return SumoWorld(SumoSettings(**dict(self.world_settings)))
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.key(), sort_keys=True).encode()).hexdigest()[:16]
@@ -95,7 +107,7 @@ def run_job(job: Job) -> dict[str, Any]:
     model, wdesc = load_sim_model(job.weights or None, job.core_config or None)
     cfg = SimConfig(object_model=job.object_model, true_thwf=job.true_thwf, seed=job.seed,
                     **job.sim)
-    rec = Episode(load_episode_input(job.bag), model, cfg).run()
+    rec = Episode(load_episode_input(job.bag), model, cfg, world=job.make_world()).run()
     rec.update({'job': job.key(), 'digest': job.digest(), 'variant': job.variant,
                 'object': job.object_label, 'weights': wdesc,
                 'wall_s': time.perf_counter() - t0})

@@ -178,15 +178,21 @@ class Network:
         cons = ['<connections>']
         for s in range(len(c) - 1):
             lanes = self.alive(s)
+            # the geometry line is the left edge of the segment's leftmost lane
+            ye = -(self.boundary_y_m + min(lanes) * self.lane_width_m)
             edges.append(f'  <edge id="e{s}" from="n{s}" to="n{s + 1}" numLanes="{len(lanes)}" '
                          f'speed="{self.speed_limit_mps:.6f}" width="{self.lane_width_m:.6f}" '
-                         'spreadType="right"/>')
+                         f'spreadType="right" shape="{c[s]:.6f},{ye:.6f} '
+                         f'{c[s + 1]:.6f},{ye:.6f}"/>')
             if s + 1 < len(c) - 1:
                 nxt = self.alive(s + 1)
                 for i, j in enumerate(lanes):
                     if j in nxt:
                         cons.append(f'  <connection from="e{s}" to="e{s + 1}" fromLane="{i}" '
                                     f'toLane="{nxt.index(j)}"/>')
+                    else:   # the lane ends: no successor (netconvert would add a merge)
+                        cons += [f'  <delete from="e{s}" to="e{s + 1}" fromLane="{i}" '
+                                 f'toLane="{k}"/>' for k in range(len(nxt))]
         edges.append('</edges>')
         cons.append('</connections>')
         return '\n'.join(nodes) + '\n', '\n'.join(edges) + '\n', '\n'.join(cons) + '\n'

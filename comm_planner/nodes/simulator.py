@@ -38,8 +38,11 @@ PARAMS = (
     Param('bag', '', 'pair bag folder of the episode.', read_only=True),
     Param('weights_path', '', 'weights file (as the planner; the level1 object and the '
           'lattice); empty = the shipped config/default_weights.yaml.', read_only=True),
-    Param('object_model', 'idm', 'object model.', choices=('log', 'idm', 'level1'),
-          read_only=True),
+    Param('object_model', 'idm', "object model ('sumo': SUMO's driver, world sumo only).",
+          choices=('log', 'idm', 'level1', 'sumo'), read_only=True),
+    Param('world', 'pure', 'what moves every vehicle but the ego: pure (the logs) or sumo '
+          '(Eclipse SUMO, SUMO traffic, nearest leaders; docs/closed_loop.md).',
+          choices=('pure', 'sumo'), read_only=True),
     Param('true_thwf', '', 'level1: the hidden true theta_THWF (a number; empty for the '
           'other models).', read_only=True),
     Param('seed', 0, 'seed of the level1 object.', min=0, max=2**31 - 1, read_only=True),
@@ -63,7 +66,7 @@ PARAMS = (
 
 def state_msg(ep: Any, t_ns: int, leader_width_m: float) -> Any:
     """SceneState of the episode's current step (leaders: x, y, vx, length; logged ids 0)."""
-    from comm_planner_msgs.msg import SceneState
+    from comm_planner_msgs.msg import SceneState, VehicleState
     s = ep.current
     inp = ep.inp
     m = SceneState()
@@ -90,6 +93,15 @@ def state_msg(ep: Any, t_ns: int, leader_width_m: float) -> Any:
         else:
             fill(v, vid, np.array([lead[0], lead[1], lead[2], 0.0, 0.0, 0.0]),
                  (lead[3], leader_width_m))
+    if s.others is not None:   # further vehicles: x, y, vx, length, width (ids from the names)
+        others = []
+        for name, o in zip(s.others_ids, s.others):
+            v = VehicleState()
+            vid = name.rpartition('_')[2]
+            fill(v, int(vid) if vid.isdigit() else 0, np.array([o[0], o[1], o[2], 0.0, 0.0, 0.0]),
+                 (o[3], o[4]))
+            others.append(v)
+        m.others = others
     r = inp.road
     m.origin_center_y_m, m.target_center_y_m = r.origin_center_y_m, r.target_center_y_m
     m.lane_width_m = r.lane_width_m
@@ -127,7 +139,11 @@ class Simulator(Node):
                              seed=self.p['seed'], duration_s=self.p['duration_s'],
                              belief_mode=self.p['belief_mode'], forgetting=self.p['forgetting'],
                              level1_choice=self.p['level1_choice'])
-        self.ep = Episode(load_episode_input(self.p['bag']), self.model, self.cfg)
+        world = None
+        if self.p['world'] == 'sumo':
+            from comm_planner.closed_loop.sumo_world import SumoWorld
+            world = SumoWorld()
+        self.ep = Episode(load_episode_input(self.p['bag']), self.model, self.cfg, world=world)
         self.t0_ns = self.ep.inp.t0_ns
         self.pub = self.create_publisher(SceneState, 'scene_state', STREAM_QOS)
         self.clock_pub = self.create_publisher(Clock, '/clock', LATEST_QOS)
@@ -216,6 +232,7 @@ class Simulator(Node):
             if ep.done and not ep.flags and not self._stop.is_set():
                 _, b = self._exchange()    # beliefs of the last instant, as the offline loop
                 ep.set_beliefs(beliefs_dict(b))
+            self.ep.close()   # the world (SUMO) ends with the episode
             self.write()
             self.get_logger().info(f'episode over: {ep.stop_reason} after {ep.current.k} steps')
             self.status.set(OK, f'finished: {ep.stop_reason}')
