@@ -2,9 +2,13 @@
 cycle, and a whole episode against real time, on one core (torch 1 thread).
 
     .venv/bin/python bench/bench_closed_loop.py [--bag bags/S001] [--duration 15] [--object idm]
+        [--no-sumo]
 
 Targets (issue "Closed loop"): step <= planning cycle + 20 %; a 15 s episode >= 10x faster than
-real time. The planning cycle is what the planner node does per frame: core.plan
+real time. SUMO world (issue 20; skipped without libsumo): one world step with 40 vehicles
+(SUMO drives 39, the ego placed by moveToXY) <= 2 ms, and the same 15 s episode in the SUMO
+world (object and traffic SUMO's) >= 5x real time, beside the pure world's.
+The planning cycle is what the planner node does per frame: core.plan
 prepare_scene + plan_prepared on the online scene. Prints medians and the load average (the
 machine may be shared).
 """
@@ -26,6 +30,7 @@ def main() -> int:
     ap.add_argument('--bag', default=str(REPO / 'bags' / 'S001'))
     ap.add_argument('--duration', type=float, default=15.0)
     ap.add_argument('--object', default='idm', choices=('log', 'idm', 'level1'))
+    ap.add_argument('--no-sumo', action='store_true', help='skip the SUMO world figures')
     args = ap.parse_args()
     import torch
     torch.set_num_threads(1)
@@ -72,7 +77,76 @@ def main() -> int:
           f'({med(step) / med(cycle) - 1:+.0%} vs the cycle)')
     print(f'  episode: {sim_s:.1f} s simulated in {wall:.2f} s wall = {sim_s / wall:.1f}x real '
           f'time (target >= 10x)')
+    if not args.no_sumo:
+        sumo_figures(inp, model, args.duration, wall, sim_s)
     return 0
+
+
+def _traffic(inp, n_others: int):   # type: ignore[no-untyped-def]
+    """The input with n_others further vehicles on four lanes around the pair, 25 m apart."""
+    import dataclasses
+
+    import numpy as np
+    r = inp.road
+    w = r.lane_width_m
+    side = 1.0 if r.target_center_y_m > r.origin_center_y_m else -1.0
+    lanes = [r.target_center_y_m + side * w, r.target_center_y_m, r.origin_center_y_m,
+             r.origin_center_y_m - side * w]
+    n = len(inp.obj)
+    o = np.zeros((n, n_others, 8))
+    for j in range(n_others):
+        lane = lanes[j % 4]
+        x0 = inp.ego.x_m - 250.0 + 25.0 * (j // 4) + 6.0 * (j % 4)
+        o[:, j, :3] = (x0, lane, inp.ego.vx_mps)
+        o[:, j, 0] += inp.ego.vx_mps * 0.1 * np.arange(n)
+    o[:, :, 6], o[:, :, 7] = 4.5, 1.8
+    return dataclasses.replace(inp, others_ids=np.arange(1000, 1000 + n_others), others=o,
+                               others_valid=np.ones((n, n_others), bool))
+
+
+def sumo_figures(inp, model, duration: float, pure_wall: float,  # type: ignore[no-untyped-def]
+                 pure_sim: float) -> None:
+    import statistics
+
+    import numpy as np
+    try:
+        from comm_planner.closed_loop.sumo_world import SumoWorld, check_available
+        check_available()
+    except Exception as exc:   # noqa: BLE001 - report and go on
+        print(f'SUMO world: skipped ({exc})')
+        return
+    from comm_planner.core.sim import Episode, SimConfig
+    # one world step, 40 vehicles: ego + object + 38 others, SUMO drives all but the ego
+    ep = Episode(_traffic(inp, 38), model, SimConfig(object_model='sumo', duration_s=duration),
+                 world=SumoWorld())
+    n_veh = 1 + 1 + len(ep.current.others_ids) + (ep.current.lead_target is not None) + \
+        (ep.current.lead_origin is not None)
+    times = []
+    ego = ep.ego.copy()
+    for _ in range(min(ep.n_steps, 150)):
+        ego = ego + np.array([ego[2] * ep.dt, 0, 0, 0, 0, 0])
+        t0 = time.perf_counter()
+        ws = ep.world.step(ep, ego, None)
+        times.append(time.perf_counter() - t0)
+        ep.k += 1
+        ep.ego = ego
+        ep.obj = ws.obj
+    ep.close()
+    med = statistics.median(times)
+    print(f'SUMO world, load average {os.getloadavg()[0]:.1f}')
+    print(f'  world step with {n_veh} vehicles (SUMO drives {n_veh - 1}, SL2015 sublane): median '
+          f'{1e3 * med:.2f} ms, mean {1e3 * statistics.mean(times):.2f} ms (target <= 2 ms)')
+    # the episode: planner in the loop, SUMO's object and traffic
+    t0 = time.perf_counter()
+    ep = Episode(inp, model, SimConfig(object_model='sumo', duration_s=duration),
+                 world=SumoWorld())
+    t_reset = time.perf_counter() - t0
+    ep.run()
+    wall = time.perf_counter() - t0
+    sim_s = ep.current.t_s
+    print(f'  episode ({inp.pair_id}, object sumo): {sim_s:.1f} s simulated in {wall:.2f} s wall '
+          f'= {sim_s / wall:.1f}x real time (target >= 5x; netconvert + start '
+          f'{t_reset:.2f} s of it); pure world above: {pure_sim / pure_wall:.1f}x')
 
 
 if __name__ == '__main__':

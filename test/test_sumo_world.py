@@ -166,10 +166,10 @@ def test_idm_object_matches_sumos_idm(inp, model):
     v_ours = np.array([s.obj[2] for s in eps['ours'].steps])
     v_sumo = np.array([s.obj[2] for s in eps['sumo'].steps])
     assert len(v_ours) == 151 and v_ours.min() < 9.0   # the object did brake for the leader
-    assert np.abs(v_ours - v_sumo).max() <= 0.1
+    assert np.abs(v_ours - v_sumo).max() <= 1e-6   # measured 2.6e-9 m/s (docs)
     x_diff = np.abs(np.array([s.obj[0] for s in eps['ours'].steps])
                     - np.array([s.obj[0] for s in eps['sumo'].steps])).max()
-    assert x_diff <= 0.5
+    assert x_diff <= 1e-6
 
 
 def _keep_lane(ep: Episode, model, speed_index: int) -> int:
