@@ -1,13 +1,16 @@
 """Pair bags and weights files -> the pure closed-loop simulator's inputs (core.sim)."""
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from comm_planner.config import to_mapping
-from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel
+from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel, crossing
+from comm_planner.io.extract import DT_S
 from comm_planner.errors import BagError, ConfigError
 from comm_planner.io.scenes import Pair, _state, load_pair
 
@@ -38,15 +41,25 @@ def others_arrays(msgs: list[tuple[int, Any]], k0: int
 
 
 def episode_input(pair: Pair, msgs: list[tuple[int, Any]] | None = None) -> EpisodeInput:
-    """The episode of a pair: from the first frame where ego and object are both logged.
+    """The episode of a pair: from the first frame where ego and object are both logged and
+    the ego's centre is inside the road model (the origin and the target lane). A pair window
+    can open while the ego is still in a third lane, finishing an earlier lane change into the
+    origin lane (C014 of the shared extract starts 1.1 m outside the two lanes); planning from
+    there would put the ego off the modelled road at once.
 
     msgs: the pair bag's messages (io.bagio.read_messages), for the further vehicles; None:
     the episode has none."""
     ego, obj = pair.roles['ego'], pair.roles['object']
-    both = np.flatnonzero(ego.valid & obj.valid)
+    r = pair.road
+    lo = min(r.origin_center_y_m, r.target_center_y_m) - 0.5 * r.lane_width_m
+    hi = max(r.origin_center_y_m, r.target_center_y_m) + 0.5 * r.lane_width_m
+    y = np.asarray(ego.values['y_m'])
+    inside = np.isfinite(y) & (y >= lo) & (y <= hi)
+    both = np.flatnonzero(ego.valid & obj.valid & inside)
     if len(both) == 0:
-        raise BagError(f'{pair.bag_dir}: ego and object are never logged at the same frame; '
-                       'no episode can start.')
+        raise BagError(f'{pair.bag_dir}: no frame has ego and object both logged with the ego '
+                       f'inside the two lanes (y in [{lo:.2f}, {hi:.2f}] m); no episode can '
+                       'start.')
     k0 = int(both[0])
     sl = slice(k0, None)
     o = np.stack([obj.values[c][sl] for c in STATE_COLS], axis=1)
@@ -64,13 +77,18 @@ def episode_input(pair: Pair, msgs: list[tuple[int, Any]] | None = None) -> Epis
         raise BagError(f'{pair.bag_dir}: {len(msgs)} messages for {len(pair.frames)} frames; '
                        'read the messages of the same bag.')
     oth = others_arrays(msgs, k0) if msgs is not None else None
+    ok = ego.valid[sl] & obj.valid[sl]      # the human's crossing, as the planner's (sim.crossing)
+    h_t, h_gap = crossing(np.where(ok, ego.values['x_m'][sl], np.nan),
+                          np.where(ok, y[sl], np.nan), obj.values['x_m'][sl], r,
+                          float(ego.values['length_m'][k0]), float(obj.values['length_m'][k0]),
+                          DT_S)
     return EpisodeInput(
         pair_id=pair.pair_id, kind=pair.kind, road=pair.road,
         t0_s=float(pair.t_ns[k0]) * 1e-9, frame0=int(pair.frames[k0]), ego=_state(ego, k0),
         obj_size=(float(obj.values['length_m'][k0]), float(obj.values['width_m'][k0])),
         obj=np.nan_to_num(o), obj_valid=obj.valid[sl].copy(), lead_target=lt,
         lead_target_valid=lt_ok, lead_origin=lo, lead_origin_valid=lo_ok,
-        t0_ns=int(pair.t_ns[k0]),
+        t0_ns=int(pair.t_ns[k0]), human_cross_t_s=h_t, human_gap=h_gap,
         others_ids=None if oth is None else oth[0], others=None if oth is None else oth[1],
         others_valid=None if oth is None else oth[2])
 
@@ -83,13 +101,41 @@ def load_episode_input(bag_dir: str | Path) -> EpisodeInput:
     return episode_input(pair, msgs)
 
 
-def load_sim_model(weights_path: str | Path | None, core_config: str | Path | None = None
-                   ) -> tuple[SimModel, dict[str, Any]]:
+PLANNER_SETTINGS = ('gate', 'theta_pride', 'theta_inquiry')
+
+
+def parse_planner_settings(text: str) -> dict[str, Any]:
+    """'gate=off,theta_inquiry=3' -> {'gate': False, 'theta_inquiry': 3.0} (ConfigError with
+    the reason on an unknown key or a bad value)."""
+    out: dict[str, Any] = {}
+    for item in filter(None, (t.strip() for t in text.split(','))):
+        key, eq, value = item.partition('=')
+        if not eq or key not in PLANNER_SETTINGS:
+            raise ConfigError(f'planner setting {item!r}: expected KEY=VALUE with KEY one of '
+                              f'{", ".join(PLANNER_SETTINGS)}.')
+        if key == 'gate':
+            if value not in ('on', 'off'):
+                raise ConfigError(f'planner setting gate={value!r}: expected on or off.')
+            out[key] = value == 'on'
+        else:
+            try:
+                out[key] = float(value)
+            except ValueError:
+                raise ConfigError(f'planner setting {key}={value!r}: not a number.') from None
+            if not math.isfinite(out[key]):
+                raise ConfigError(f'planner setting {key}={value!r}: must be finite.')
+    return out
+
+
+def load_sim_model(weights_path: str | Path | None, core_config: str | Path | None = None,
+                   planner: dict[str, Any] | None = None) -> tuple[SimModel, dict[str, Any]]:
     """SimModel of a weights file (default: the shipped config/default_weights.yaml) and a
     description of it. ConfigError when the file's lattice differs from the simulator's (the
     core configuration, default config/core.yaml): candidate indices would not mean the same
-    motions in the planner and in the simulator."""
-    from comm_planner.core.plan import load_core_config
+    motions in the planner and in the simulator. `planner`: settings of PLANNER_SETTINGS
+    (gate on / off, theta_pride / theta_inquiry replacing the file's), as the planner node's
+    parameters."""
+    from comm_planner.core.plan import load_core_config, override_theta_sc
     from comm_planner.io.weights import load_weights, to_core
     from comm_planner.nodes.convert import default_weights_path
     p = Path(weights_path) if weights_path else default_weights_path()
@@ -104,5 +150,15 @@ def load_sim_model(weights_path: str | Path | None, core_config: str | Path | No
             f'({core_config or "config/core.yaml"}) in {", ".join(diff)} (' + '; '.join(
                 f'{k}: file {got[k]} vs simulator {want[k]}' for k in diff) + '). Calibrate '
             "the weights on the simulator's lattice, or give the matching --core-config.")
+    planner = dict(planner or {})
+    sc = {k[len('theta_'):]: planner[k] for k in ('theta_pride', 'theta_inquiry') if k in planner}
+    if sc:
+        weights = override_theta_sc(weights, **sc)
+    if 'gate' in planner:
+        core = dataclasses.replace(core, safety=dataclasses.replace(core.safety,
+                                                                    enabled=planner['gate']))
     return SimModel(weights, core, scales), {'path': str(p), 'model': wf.model,
-                                             'description': wf.description}
+                                             'description': wf.description,
+                                             'planner': planner,
+                                             'theta_sc': weights.theta_sc.tolist(),
+                                             'gate': core.safety.enabled}

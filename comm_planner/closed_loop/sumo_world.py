@@ -357,6 +357,7 @@ class SumoWorld:
         self.steps = 0
         self.ssm_file: Path | None = None
         self.pair_id = ''
+        self._object_is_sumos = False
 
     # -- who is driven by whom -------------------------------------------------------------
     def _ours(self, name: str, ep: Episode) -> bool:
@@ -386,7 +387,7 @@ class SumoWorld:
         while _ACTIVE:   # one simulation per process
             log.warning('closing the previous SUMO simulation of this process')
             _ACTIVE.pop().close()
-        self.ep_dt = ep.dt
+        self._object_is_sumos = ep.cfg.object_model == 'sumo'
         self.pair_id = ep.inp.pair_id
         self.net = episode_network(ep)
         self.folder = Path(tempfile.mkdtemp(prefix=f'comm_planner_sumo_{self.pair_id}_'))
@@ -618,6 +619,14 @@ class SumoWorld:
                      if r[0] > ego_x and abs(r[1] - yc) < 0.5 * road.lane_width_m]
             out.append(row4(min(ahead)[1]) if ahead else None)
         return out[0], out[1]
+
+    def reacts(self, name: str) -> bool:
+        """SUMO's drivers react to the ego: the object 'sumo' and, with traffic 'sumo', all."""
+        if name == 'ego':
+            return False
+        if name == 'object':
+            return self._object_is_sumos
+        return self.s.traffic == 'sumo'
 
     def close(self) -> dict[str, Any]:
         if self.closed:

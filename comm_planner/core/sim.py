@@ -56,10 +56,12 @@ import numpy as np
 import torch
 
 from comm_planner.core.game import GameResult, Weights, play
+from comm_planner.core.idm import IdmParams
 from comm_planner.core.lattice import LatticeConfig, sample_ego, sample_object
 from comm_planner.core.plan import (CoreConfig, Plan, forget, observed_beliefs, prepare_scene,
                                     summarise)
 from comm_planner.core.priors import PriorConfig
+from comm_planner.core.safety import FALLBACKS, emergency_trajectory, fallback_lane
 from comm_planner.core.scene import Road, Scene, VehicleState, fill_track, snapshot_scene
 from comm_planner.errors import ConfigError, SceneError
 
@@ -67,32 +69,6 @@ OBJECT_MODELS = ('log', 'idm', 'level1', 'sumo')   # 'sumo': the world drives it
 BELIEF_MODES = ('per_scene', 'recursive')
 LEVEL1_CHOICES = ('sample', 'mode')
 STATE_COLS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2')
-
-
-@dataclass(frozen=True)
-class IdmParams:
-    """IDM: a = a_max [1 - (v / v0)^delta - (s* / s)^2], s* = s0 + v T + v dv / (2 sqrt(a b)).
-
-    Defaults: Treiber, Hennecke, Helbing (2000), Phys. Rev. E 62, 1805, Table I (highway).
-    """
-
-    v0_mps: float = 120.0 / 3.6     # desired speed [m/s]
-    t_headway_s: float = 1.6        # safe time headway T [s]
-    s0_m: float = 2.0               # minimum gap [m]
-    a_max_mps2: float = 0.73        # maximum acceleration a [m/s^2]
-    b_comf_mps2: float = 1.67       # comfortable deceleration b [m/s^2]
-    delta: float = 4.0              # acceleration exponent [-]
-    b_max_mps2: float = 9.0         # physical braking limit (clip) [m/s^2]
-
-    def accel(self, v: float, gap_m: float | None, v_lead: float | None) -> float:
-        """IDM acceleration [m/s^2] of a follower at speed v (free road when gap_m is None)."""
-        free = 1.0 - (max(v, 0.0) / self.v0_mps) ** self.delta
-        if gap_m is None or v_lead is None:
-            return max(self.a_max_mps2 * free, -self.b_max_mps2)
-        s_star = self.s0_m + max(0.0, v * self.t_headway_s + v * (v - v_lead)
-                                 / (2.0 * math.sqrt(self.a_max_mps2 * self.b_comf_mps2)))
-        gap = max(gap_m, 0.1)
-        return max(self.a_max_mps2 * (free - (s_star / gap) ** 2), -self.b_max_mps2)
 
 
 @dataclass(frozen=True)
@@ -174,6 +150,8 @@ class EpisodeInput:
     lead_origin: np.ndarray | None = None
     lead_origin_valid: np.ndarray | None = None
     t0_ns: int = 0                       # log stamp of the first frame [ns]
+    human_cross_t_s: float | None = None  # the logged ego's crossing (crossing_time) [s]
+    human_gap: str | None = None         # its gap at the crossing ('ahead' | 'behind' object)
     others_ids: np.ndarray | None = None
     others: np.ndarray | None = None
     others_valid: np.ndarray | None = None
@@ -225,6 +203,9 @@ class Step:
     pp_intensity: float = math.nan
     obj_choice: int = -1                  # level1: the object's candidate
     plan_s: float = math.nan              # wall time of the planning cycle [s]
+    n_pruned: int = 0                     # ego candidates the safety gate removed
+    fallback: str = ''                    # the gate's fallback used: '' | 'brake' | 'abort'
+    game_chosen: int = -1                 # the game's most probable candidate (ungated)
     others: np.ndarray | None = None      # (m, 5) x, y, vx, length, width of the further vehicles
     others_ids: tuple[str, ...] = ()      # their names ('other_<logged id>')
     world_collisions: tuple[tuple[str, str, str], ...] = ()   # (collider, victim, kind) the
@@ -263,6 +244,10 @@ class World(Protocol):
 
     def close(self) -> dict[str, Any]: ...
 
+    def reacts(self, name: str) -> bool:
+        """Whether the world drives vehicle `name` with a model that reacts to the ego."""
+        ...
+
 
 class PureWorld:
     """The logs: leaders and further vehicles replay their tracks (Episode's replay arrays)."""
@@ -290,6 +275,9 @@ class PureWorld:
 
     def close(self) -> dict[str, Any]:
         return {'name': self.name}
+
+    def reacts(self, name: str) -> bool:
+        return False
 
 
 def _vs(row: np.ndarray, size: tuple[float, float]) -> VehicleState:
@@ -559,26 +547,33 @@ class Episode:
         with torch.inference_mode():
             t1 = time.perf_counter()
             result = play(prep.tensors, m.weights, game_cfg)
-            p = summarise(prep, result, m.weights, game_cfg, None, 5, time.perf_counter() - t1)
+            p = summarise(prep, result, m.weights, game_cfg, None, 5, time.perf_counter() - t1,
+                          m.core.safety)
         s.plan_s = time.perf_counter() - t0
+        g = p.gate
         self.record_plan(p.chosen, float(p.probs[p.chosen]), float(p.lateral_target[p.chosen]),
-                         p.planes.as_dict())
+                         p.planes.as_dict(), 0 if g is None else g.n_pruned,
+                         '' if g is None else g.fallback, p.game_chosen)
         return p, result
 
     def record_plan(self, chosen: int, prob: float, lateral: float,
-                    planes: dict[str, float]) -> None:
+                    planes: dict[str, float], n_pruned: int = 0, fallback: str = '',
+                    game_chosen: int = -1) -> None:
         s = self.current
         s.chosen, s.chosen_prob, s.lateral_target = int(chosen), prob, lateral
+        s.n_pruned, s.fallback, s.game_chosen = int(n_pruned), str(fallback), int(game_chosen)
         for name in ('pride', 'inquiry', 'pi_tendency', 'pi_intensity', 'pp_tendency',
                      'pp_intensity'):
             setattr(s, name, float(planes[name]))
 
     # -- step 3: execute ---------------------------------------------------------------------
-    def advance(self, chosen: int, result: GameResult | None = None) -> None:
+    def advance(self, chosen: int, result: GameResult | None = None, fallback: str = '') -> None:
         """Execute the first dt of ego candidate `chosen`, step the object and the leaders.
 
         result: the game of the current scene (level1 only; played here when not given, with
-        the weights file's priors: P_L1 does not depend on the priors)."""
+        the weights file's priors: P_L1 does not depend on the priors). fallback: the safety
+        gate's fallback ('brake' | 'abort', core.safety), executed instead of the candidate
+        (whose game values it reports); '' = the candidate itself."""
         if self.done:
             raise SceneError(f'episode already stopped: {self.stop_reason}')
         s = self.current
@@ -588,8 +583,15 @@ class Episode:
         if not 0 <= chosen < n_ego:
             raise SceneError(f'chosen ego candidate {chosen} outside the {n_ego} candidates.')
         s.chosen = int(chosen)
-        ego_c = sample_ego(scene, lat)
-        ego_next = np.array([getattr(ego_c, c)[chosen, 1] for c in STATE_COLS])
+        if fallback:
+            if fallback not in FALLBACKS:
+                raise SceneError(f'unknown fallback {fallback!r}; known: {FALLBACKS}.')
+            ego_c = emergency_trajectory(scene, lat.t_s, self.model.core.safety,
+                                         fallback_lane(scene)[0])
+            row = 0
+        else:
+            ego_c, row = sample_ego(scene, lat), chosen
+        ego_next = np.array([getattr(ego_c, c)[row, 1] for c in STATE_COLS])
         obj_next = (None if self.cfg.object_model == 'sumo'
                     else self._object_next(s, scene, chosen, result))
         ws = self.world.step(self, ego_next, obj_next)
@@ -678,7 +680,7 @@ class Episode:
             while not self.done:
                 self.update_beliefs()
                 p, result = self.plan()
-                self.advance(p.chosen, result)
+                self.advance(p.chosen, result, '' if p.gate is None else p.gate.fallback)
             self.update_beliefs()   # beliefs of the last instant (metrics)
         finally:
             self.close()
@@ -698,6 +700,28 @@ class Episode:
 
 # --------------------------------------------------------------------------------------------
 # metrics
+
+TACTICAL_WINDOW_S = 3.0     # a crossing within this of the human's agrees in time [s]
+
+
+def crossing(ego_x: np.ndarray, ego_y: np.ndarray, obj_x: np.ndarray, road: Road,
+             ego_len: float, obj_len: float, dt_s: float) -> tuple[float | None, str | None]:
+    """(t of the first sample at which the ego's centre passes from the origin side to the
+    target side of the line between the two lanes, the gap it entered: 'ahead' of the object
+    (the ego's centre ahead of the object's) or 'behind'); (None, None) when it never does.
+    A start already on the target side is no crossing. The same definition serves the
+    planner's and the logged human's motion (NaN samples are on neither side)."""
+    line = 0.5 * (road.origin_center_y_m + road.target_center_y_m)
+    sign = 1.0 if road.target_center_y_m > road.origin_center_y_m else -1.0
+    d = (np.asarray(ego_y, dtype=np.float64) - line) * sign
+    past = d >= 0
+    before = d < 0
+    k_all = np.flatnonzero(past[1:] & before[:-1]) + 1
+    if len(k_all) == 0:
+        return None, None
+    k = int(k_all[0])
+    ahead = ego_x[k] - 0.5 * ego_len > obj_x[k] - 0.5 * obj_len
+    return k * dt_s, 'ahead' if ahead else 'behind'
 
 def _boxes(s: Step, ego_size: tuple[float, float], obj_size: tuple[float, float],
            leader_width: float) -> dict[str, tuple[float, float, float, float, float]]:
@@ -754,6 +778,30 @@ def headways(s: Step, ego_size: tuple[float, float], obj_size: tuple[float, floa
     return out
 
 
+def collision_cause(ep: Episode, k: int, name: str) -> str:
+    """Who ran into whom at the first collision (step k, with vehicle `name`): a contact that
+    began laterally (not overlapping laterally one step before) is a side contact by whichever
+    moved sideways more; otherwise the vehicle behind ran into the one ahead. Says whether the
+    other vehicle reacts to the ego (the idm / level1 object) or replays its log."""
+    cur, prev = ep.steps[k], ep.steps[max(k - 1, 0)]
+    lw = ep.model.core.features.leader_width_m
+    b1 = _boxes(cur, ep.ego_size, ep.inp.obj_size, lw)
+    b0 = _boxes(prev, ep.ego_size, ep.inp.obj_size, lw)
+    e1, v1 = b1['ego'], b1[name]
+    reactive = (name == 'object' and ep.cfg.object_model in ('idm', 'level1')) or \
+        ep.world.reacts(name)
+    who = f'{name} ({"reacts to the ego" if reactive else "replays its log"})'
+    if name in b0:
+        e0, v0 = b0['ego'], b0[name]
+        if not abs(e0[1] - v0[1]) < 0.5 * (e0[4] + v0[4]):
+            ego_dy, v_dy = abs(e1[1] - e0[1]), abs(v1[1] - v0[1])
+            return (f'side contact: the ego moved into {who}' if ego_dy >= v_dy
+                    else f'side contact: {who} moved into the ego')
+    if v1[0] - 0.5 * v1[3] > e1[0] - 0.5 * e1[3]:
+        return f'the ego ran into the back of {who}'
+    return f'{who} ran into the back of the ego'
+
+
 def _finite_or_none(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
@@ -771,6 +819,9 @@ def episode_metrics(ep: Episode) -> dict[str, Any]:
         tol = 0.5 * (r.lane_width_m - ep.ego_size[1])
     done = np.abs(ego[:, 1] - r.target_center_y_m) <= tol
     k_done = int(np.argmax(done)) if done.any() else None
+    cross_t, cross_gap = crossing(ego[:, 0], ego[:, 1], obj[:, 0], r, ep.ego_size[0],
+                                  ep.inp.obj_size[0], dt)
+    h_t, h_gap = ep.inp.human_cross_t_s, ep.inp.human_gap
     hit = [(s.t_s, collisions(s, ep.ego_size, ep.inp.obj_size, lw)) for s in st]
     first_hit = next(((t, h) for t, h in hit if h), None)
     thw: dict[str, float] = {}
@@ -787,8 +838,19 @@ def episode_metrics(ep: Episode) -> dict[str, Any]:
         'collision': first_hit is not None,
         'collision_t_s': None if first_hit is None else first_hit[0],
         'collision_with': [] if first_hit is None else first_hit[1],
+        'collision_cause': None if first_hit is None else '; '.join(
+            collision_cause(ep, next(i for i, (_, h) in enumerate(hit) if h), n)
+            for n in first_hit[1]),
         'lane_change_completed': k_done is not None,
         'lane_change_t_s': None if k_done is None else st[k_done].t_s,
+        'cross_t_s': cross_t, 'cross_gap': cross_gap,
+        'human_cross_t_s': h_t, 'human_gap': h_gap,
+        'cross_dt_s': None if cross_t is None or h_t is None else cross_t - h_t,
+        # the human's tactical decision: the lane change made (the human made one in every
+        # pair), into the human's gap, within TACTICAL_WINDOW_S of the human's crossing
+        'tactical_agreement': (h_t is not None and cross_t is not None and cross_gap == h_gap
+                               and abs(cross_t - h_t) <= TACTICAL_WINDOW_S),
+        'same_gap': h_gap is not None and cross_gap == h_gap,
         'progress_m': float(ego[-1, 0] - ego[0, 0]),
         'mean_speed_mps': float(ego[:, 2].mean()),
         'min_thw_s': _finite_or_none(min(thw.values(), default=math.inf)),
@@ -802,6 +864,9 @@ def episode_metrics(ep: Episode) -> dict[str, Any]:
         'obj_min_accel_mps2': float(obj_ax.min()),
         'obj_hard_brake': bool((obj_ax < ep.cfg.hard_brake_mps2).any()),
         'obj_hard_brake_s': float((obj_ax < ep.cfg.hard_brake_mps2).sum() * dt),
+        'fallback_steps': sum(1 for s in st[:-1] if s.fallback),
+        'gated_steps': sum(1 for s in st[:-1] if s.game_chosen >= 0 and s.chosen != s.game_chosen),
+        'mean_pruned': float(np.mean([s.n_pruned for s in st[:-1]])) if len(st) > 1 else 0.0,
         'mean_plan_s': float(np.nanmean([s.plan_s for s in st])) if any(
             math.isfinite(s.plan_s) for s in st) else None,
         # what the world itself detected (SUMO: simulation.getCollisions), every vehicle
@@ -847,7 +912,8 @@ def trace(ep: Episode) -> dict[str, Any]:
                                        'chosen', 'chosen_prob', 'lateral_target', 'post_thwf',
                                        'post_md', 'prior_thwf', 'prejudice', 'pride', 'inquiry',
                                        'pi_tendency', 'pi_intensity', 'pp_tendency',
-                                       'pp_intensity', 'obj_choice', 'plan_s')}
+                                       'pp_intensity', 'obj_choice', 'plan_s', 'n_pruned',
+                                       'fallback', 'game_chosen')}
     if ep.true_bin is not None:
         q = ep.true_bin
         d['p_true'] = [None if s.post_thwf is None else float(s.post_thwf[q]) for s in st]
