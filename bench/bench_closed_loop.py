@@ -82,6 +82,29 @@ def main() -> int:
     return 0
 
 
+class _Timed:
+    """A world whose step() calls are timed (the world's share of an episode)."""
+
+    def __init__(self, world) -> None:   # type: ignore[no-untyped-def]
+        self.w, self.times = world, []
+        self.name, self.object_models = world.name, world.object_models
+
+    def reset(self, ep):   # type: ignore[no-untyped-def]
+        return self.w.reset(ep)
+
+    def step(self, ep, ego, obj):   # type: ignore[no-untyped-def]
+        t0 = time.perf_counter()
+        out = self.w.step(ep, ego, obj)
+        self.times.append(time.perf_counter() - t0)
+        return out
+
+    def close(self):   # type: ignore[no-untyped-def]
+        return self.w.close()
+
+    def reacts(self, name):   # type: ignore[no-untyped-def]
+        return self.w.reacts(name)
+
+
 def _traffic(inp, n_others: int):   # type: ignore[no-untyped-def]
     """The input with n_others further vehicles on four lanes around the pair, 25 m apart."""
     import dataclasses
@@ -115,7 +138,7 @@ def sumo_figures(inp, model, duration: float, pure_wall: float,  # type: ignore[
     except Exception as exc:   # noqa: BLE001 - report and go on
         print(f'SUMO world: skipped ({exc})')
         return
-    from comm_planner.core.sim import Episode, SimConfig
+    from comm_planner.core.sim import Episode, PureWorld, SimConfig
     # one world step, 40 vehicles: ego + object + 38 others, SUMO drives all but the ego
     ep = Episode(_traffic(inp, 38), model, SimConfig(object_model='sumo', duration_s=duration),
                  world=SumoWorld())
@@ -138,12 +161,17 @@ def sumo_figures(inp, model, duration: float, pure_wall: float,  # type: ignore[
           f'{1e3 * med:.2f} ms, mean {1e3 * statistics.mean(times):.2f} ms (target <= 2 ms)')
     # the episode: planner in the loop, SUMO's object and traffic
     t0 = time.perf_counter()
-    ep = Episode(inp, model, SimConfig(object_model='sumo', duration_s=duration),
-                 world=SumoWorld())
+    timed = _Timed(SumoWorld())
+    ep = Episode(inp, model, SimConfig(object_model='sumo', duration_s=duration), world=timed)
     t_reset = time.perf_counter() - t0
     ep.run()
     wall = time.perf_counter() - t0
     sim_s = ep.current.t_s
+    pure = _Timed(PureWorld())
+    Episode(inp, model, SimConfig(object_model='idm', duration_s=duration), world=pure).run()
+    print(f'  world step inside the episode ({inp.pair_id}): SUMO median '
+          f'{1e3 * statistics.median(timed.times):.2f} ms, pure (idm object) '
+          f'{1e3 * statistics.median(pure.times):.3f} ms')
     print(f'  episode ({inp.pair_id}, object sumo): {sim_s:.1f} s simulated in {wall:.2f} s wall '
           f'= {sim_s / wall:.1f}x real time (target >= 5x; netconvert + start '
           f'{t_reset:.2f} s of it); pure world above: {pure_sim / pure_wall:.1f}x')
