@@ -103,6 +103,21 @@ def test_worlds_agree_with_every_other_vehicle_on_its_log(inp, model, object_mod
     assert ep_p.scene(ep_p.steps[20]).others.shape == (2, model.lattice.n_t, 5)
 
 
+def test_nearest_leaders_come_and_go(inp, model):
+    # leaders re-found every step: the planted vehicle ahead in the origin lane is lead_origin
+    # until it leaves the log (frame 12), then there is none; the belief window over steps
+    # 0..30 has it as a gap (extrapolated, as the belief updater node does)
+    ep = Episode(_with_others(inp), model, SimConfig(object_model='idm', duration_s=3.5),
+                 world=SumoWorld(SumoSettings(traffic='log', leaders='nearest')))
+    lo0 = ep.current.lead_origin
+    assert lo0 is not None and lo0[0] == pytest.approx(inp.ego.x_m + 60.0)
+    assert 'other_902' not in ep.current.others_ids
+    rec = ep.run()
+    assert rec['stop_reason'] == 'duration'
+    assert ep.steps[11].lead_origin is not None and ep.steps[12].lead_origin is None
+    assert ep.steps[30].beliefs_observed
+
+
 def test_network_geometry_and_lane_end(inp, model):
     # target lane ending 40 m ahead of the object: two edges, the lane has no successor
     r = inp.road
@@ -209,6 +224,11 @@ def test_sumo_reports_a_planted_collision(inp, model):
     assert ('ego', 'other_7') in pairs
     assert ('other_9', 'other_8') in pairs or ('other_8', 'other_9') in pairs
     assert rec['stop_reason'].startswith('collision with other_7')
+    # SUMO's SSM device on the ego logged the conflict with the stopped vehicle: at t0 the gap
+    # is 15 - 4.5 m at the ego's speed, so TTC <= 10.5 / v0, falling towards 0 at the contact
+    ssm = m['ssm_by_vehicle']['other_7']
+    assert m['ssm_min_ttc_s'] == ssm['min_ttc_s'] <= 10.5 / inp.ego.vx_mps
+    assert ssm['max_drac_mps2'] > 3.0
 
 
 # -- bad input ----------------------------------------------------------------------------------

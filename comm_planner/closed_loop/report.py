@@ -46,11 +46,20 @@ TACTICS_METRICS = (
     ('fallback_used', 'episodes with a gate fallback', 'rate'),
     ('gated_share', 'steps the gate changed the choice', 'rate'),
 )
+WORLD_METRICS = (   # the SUMO world's own measures (closed_loop/sumo_world.py); none in pure
+    ('world_collision_ego', 'ego collision reported by SUMO', 'rate'),
+    ('ssm_min_ttc_s', 'SSM min TTC [s]', 'mean'),
+    ('ssm_max_drac_mps2', 'SSM max DRAC [m/s²]', 'mean'),
+    ('ssm_min_pet_s', 'SSM min PET [s]', 'mean'),
+)
 N_BOOT = 2000
 
 
 def value(rec: dict[str, Any], metric: str) -> float | None:
     m = rec['metrics']
+    if metric in {w for w, _, _ in WORLD_METRICS} and \
+            (rec.get('world') or {}).get('name', 'pure') == 'pure':
+        return None
     if metric == 'identified':
         return float(m.get('identified_t_s') is not None) if 'true_bin' in m else None
     if metric == 'crossed':
@@ -106,7 +115,7 @@ def aggregate(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     for (var, obj), rs in sorted(cells.items()):
         d: dict[str, Any] = {'episodes': len(rs), 'flagged': sum(bool(r['flags']) for r in rs),
                              'pairs': len({r['pair_id'] for r in rs})}
-        for metric, _, _ in METRICS + TACTICS_METRICS + LEVEL1_METRICS:
+        for metric, _, _ in METRICS + TACTICS_METRICS + LEVEL1_METRICS + WORLD_METRICS:
             g = _groups(rs, metric)
             n = int(sum(len(x) for x in g))
             if n:
@@ -159,7 +168,9 @@ def markdown(agg: dict[str, Any], recs: Sequence[dict[str, Any]], title: str,
               f'{len(recs)} episodes, {len({r["pair_id"] for r in recs})} pairs.', '']
     for group, metrics in (('Driving', METRICS),
                            ("Tactics: the human's decision, and the safety gate", TACTICS_METRICS),
-                           ('Identification of θ_THWF (level1)', LEVEL1_METRICS)):
+                           ('Identification of θ_THWF (level1)', LEVEL1_METRICS),
+                           ('SUMO world: its collision check and SSM (TTC, DRAC, PET of the '
+                            "ego's conflicts)", WORLD_METRICS)):
         rows = [(var, o) for o in objs for var in variants if o in agg[var]
                 and any(m in agg[var][o] for m, _, _ in metrics)]
         if not rows:
@@ -186,7 +197,8 @@ def markdown(agg: dict[str, Any], recs: Sequence[dict[str, Any]], title: str,
                 if any(c != '–' for c in cells):
                     lines.append(f'| {a} − {b} | {o} | ' + ' | '.join(cells) + ' |')
         lines.append('')
-    hits = [r for r in recs if r['metrics'].get('collision')]
+    hits = [r for r in recs if r['metrics'].get('collision')
+            or r['metrics'].get('world_collision_ego')]
     if hits:
         lines += ['## Every collision, with its cause', '']
         lines += [f'- {r["variant"]} {r["object"]} {r["pair_id"]} seed {r["job"]["seed"]}: '

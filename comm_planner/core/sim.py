@@ -485,12 +485,16 @@ class Episode:
         n = len(win)
 
         def track(name: str) -> np.ndarray | None:
+            # steps without the leader (a world whose leaders come and go, e.g. SUMO's nearest
+            # leader) are gaps, extrapolated as the belief updater node does
+            # (nodes.convert.observed_scene); the pure world's leaders are always or never there
             rows = [getattr(s, name) for s in win]
-            if rows[0] is None:
+            ok = np.array([r is not None for r in rows])
+            if not ok.any():
                 return None
-            a = np.array(rows, dtype=np.float64)
-            return fill_track(np.arange(n), np.ones(n, dtype=bool), a[:, 0], a[:, 1], a[:, 2],
-                              a[:, 3], 0, n)
+            a = np.array([r if r is not None else np.full(4, np.nan) for r in rows],
+                         dtype=np.float64)
+            return fill_track(np.arange(n), ok, a[:, 0], a[:, 1], a[:, 2], a[:, 3], 0, n)
 
         return Scene(pair_id=self.inp.pair_id, index=self.inp.frame0 + s0.k,
                      t0_s=self.inp.t0_s + s0.t_s, kind=self.inp.kind,
