@@ -336,3 +336,56 @@ def test_simulate_sumo_world_bad_pair_is_named_and_the_rest_go_on(tmp_path):
     assert rec['world']['name'] == 'sumo' and rec['stop_reason'] == 'duration'
     assert rec['job']['world'] == {'name': 'sumo', 'traffic': 'sumo', 'leaders': 'nearest'}
     assert bad.is_dir()
+
+
+# -- the simulator node ---------------------------------------------------------------------------
+
+@pytest.mark.ros
+def test_ros_simulator_in_the_sumo_world_equals_offline(ros_env, tmp_path):
+    # the simulator node with world sumo (its own libsumo, in its process), planner and belief
+    # updater over DDS; the offline SUMO episode in this process: SUMO is deterministic, so the
+    # two are the same step by step
+    from nodes_support import smallest_bag, start_nodes
+
+    from comm_planner.nodes.commands import node_params_files
+    from comm_planner.nodes.runner import ProcessGroup, node_command
+    bag = smallest_bag()
+    duration = 2.0
+    out = tmp_path / 'episode.json'
+    lines: list[str] = []
+    group = ProcessGroup(lambda name, line: lines.append(f'[{name}] {line}'))
+    params = tmp_path / 'closed_loop.params.yaml'
+    params.write_text(
+        'belief_updater:\n  ros__parameters:\n    mode: per_scene\n    max_input_age_s: 60.0\n'
+        'planner:\n  ros__parameters:\n    max_input_age_s: 60.0\n'
+        '    require_beliefs: false\n    use_belief_priors: false\n')
+    try:
+        for name in ('belief_updater', 'planner'):
+            group.start(name, node_command(name, node_params_files(name, [str(params)]),
+                                           {'use_sim_time': True}))
+        start_nodes(group, ['simulator'], {'simulator': {
+            'bag': str(bag), 'object_model': 'sumo', 'world': 'sumo', 'duration_s': duration,
+            'belief_mode': 'per_scene', 'out_path': str(out), 'wait_for_subscribers': 2,
+            'answer_timeout_s': 60.0, 'wait_timeout_s': 120.0}})
+        model, _ = load_sim_model(None)
+        offline = Episode(load_episode_input(bag), model,
+                          SimConfig(object_model='sumo', duration_s=duration,
+                                    belief_mode='per_scene'), world=SumoWorld()).run()
+        proc = group.children['simulator'].proc
+        try:
+            proc.wait(timeout=600.0)
+        except Exception:  # noqa: BLE001 - report what the nodes said
+            raise AssertionError('the simulator did not finish within 600 s:\n'
+                                 + '\n'.join(lines[-30:])) from None
+        assert proc.returncode == 0, '\n'.join(lines[-30:])
+    finally:
+        group.stop()
+    online = json.loads(out.read_text())
+    assert online['world']['name'] == 'sumo' and online['stop_reason'] == 'duration'
+    a, b = offline['trace'], online['trace']
+    assert len(a['t_s']) == len(b['t_s']) == 21
+    assert b['chosen'][:-1] == a['chosen'][:-1]
+    for key in ('ego', 'obj'):
+        np.testing.assert_allclose(np.asarray(b[key], dtype=float),
+                                   np.asarray(a[key], dtype=float), rtol=0, atol=1e-9,
+                                   err_msg=key)
