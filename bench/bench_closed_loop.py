@@ -139,26 +139,32 @@ def sumo_figures(inp, model, duration: float, pure_wall: float,  # type: ignore[
         print(f'SUMO world: skipped ({exc})')
         return
     from comm_planner.core.sim import Episode, PureWorld, SimConfig
-    # one world step, 40 vehicles: ego + object + 38 others, SUMO drives all but the ego
-    ep = Episode(_traffic(inp, 38), model, SimConfig(object_model='sumo', duration_s=duration),
-                 world=SumoWorld())
-    n_veh = 1 + 1 + len(ep.current.others_ids) + (ep.current.lead_target is not None) + \
-        (ep.current.lead_origin is not None)
-    times = []
-    ego = ep.ego.copy()
-    for _ in range(min(ep.n_steps, 150)):
-        ego = ego + np.array([ego[2] * ep.dt, 0, 0, 0, 0, 0])
-        t0 = time.perf_counter()
-        ws = ep.world.step(ep, ego, None)
-        times.append(time.perf_counter() - t0)
-        ep.k += 1
-        ep.ego = ego
-        ep.obj = ws.obj
-    ep.close()
-    med = statistics.median(times)
+    # one world step, 40 vehicles: ego + object + 38 others, SUMO drives all but the ego;
+    # wall and CPU time (process_time: what this process computed, less the machine's load)
+    from comm_planner.closed_loop.sumo_world import SumoSettings
     print(f'SUMO world, load average {os.getloadavg()[0]:.1f}')
-    print(f'  world step with {n_veh} vehicles (SUMO drives {n_veh - 1}, SL2015 sublane): median '
-          f'{1e3 * med:.2f} ms, mean {1e3 * statistics.mean(times):.2f} ms (target <= 2 ms)')
+    for lc in ('SL2015', 'LC2013'):
+        ep = Episode(_traffic(inp, 38), model,
+                     SimConfig(object_model='sumo', duration_s=duration),
+                     world=SumoWorld(SumoSettings(lane_change_model=lc)))
+        n_veh = 2 + len(ep.current.others_ids) + (ep.current.lead_target is not None) + \
+            (ep.current.lead_origin is not None)
+        wall_t, cpu_t = [], []
+        ego = ep.ego.copy()
+        for _ in range(min(ep.n_steps, 150)):
+            ego = ego + np.array([ego[2] * ep.dt, 0, 0, 0, 0, 0])
+            t0, c0 = time.perf_counter(), time.process_time()
+            ws = ep.world.step(ep, ego, None)
+            wall_t.append(time.perf_counter() - t0)
+            cpu_t.append(time.process_time() - c0)
+            ep.k += 1
+            ep.ego = ego
+            ep.obj = ws.obj
+        ep.close()
+        print(f'  world step with {n_veh} vehicles (SUMO drives {n_veh - 1}, {lc}): wall median '
+              f'{1e3 * statistics.median(wall_t):.2f} ms (mean '
+              f'{1e3 * statistics.mean(wall_t):.2f}), CPU mean '
+              f'{1e3 * statistics.mean(cpu_t):.2f} ms (target <= 2 ms)')
     # the episode: planner in the loop, SUMO's object and traffic
     t0 = time.perf_counter()
     timed = _Timed(SumoWorld())
