@@ -76,10 +76,11 @@ def _run(inp, model, cfg, world):
 
 # -- the worlds agree -----------------------------------------------------------------------------
 
-@pytest.mark.parametrize('object_model', ['log', 'idm', 'level1'])
-def test_worlds_agree_with_every_other_vehicle_on_its_log(inp, model, object_model):
-    # 3.5 s: the last steps plan with beliefs observed over a full window
-    inp = _with_others(inp)
+@pytest.mark.parametrize('pair, object_model', [('S001', 'log'), ('S001', 'idm'),
+                                                 ('S001', 'level1'), ('S008', 'idm')])
+def test_worlds_agree_with_every_other_vehicle_on_its_log(pair, object_model, model):
+    # 3.5 s: the last steps plan with beliefs observed over a full window; S008 has leaders
+    inp = _with_others(load_episode_input(REPO / 'bags' / pair))
     cfg = SimConfig(object_model=object_model, duration_s=3.5,
                     true_thwf=-1.5 if object_model == 'level1' else None, level1_choice='mode')
     ep_p, pure = _run(inp, model, cfg, None)
@@ -100,6 +101,15 @@ def test_worlds_agree_with_every_other_vehicle_on_its_log(inp, model, object_mod
             np.testing.assert_allclose(ss.others, sp.others, rtol=0, atol=1e-6)
     assert ep_p.steps[0].others_ids == ('other_901', 'other_902')
     assert ep_p.steps[20].others_ids == ('other_901', 'other_903')
+    if pair == 'S008':   # the logged leaders, placed in SUMO, are the pure world's
+        assert sum(s.lead_target is not None or s.lead_origin is not None
+                   for s in ep_s.steps) == 36
+        for sp, ss in zip(ep_p.steps, ep_s.steps):
+            for name in ('lead_target', 'lead_origin'):
+                a_, b_ = getattr(sp, name), getattr(ss, name)
+                assert (a_ is None) == (b_ is None)
+                if a_ is not None:
+                    np.testing.assert_allclose(b_, a_, rtol=0, atol=1e-6)
     assert ep_p.scene(ep_p.steps[20]).others.shape == (2, model.lattice.n_t, 5)
 
 
