@@ -113,6 +113,26 @@ def test_worlds_agree_with_every_other_vehicle_on_its_log(pair, object_model, mo
     assert ep_p.scene(ep_p.steps[20]).others.shape == (2, model.lattice.n_t, 5)
 
 
+REAL_PAIRS = ('C001', 'C009', 'C011', 'C016', 'C019', 'C021', 'S016')
+
+
+@pytest.mark.parametrize('pair', REAL_PAIRS)
+def test_worlds_agree_on_converted_real_pairs(pair, model):
+    # opt-in: the pairs of ../shared converted to bags (comm-planner convert-ngsim ... --out D),
+    # with their logged others; COMM_PLANNER_REAL_BAGS=D
+    import os
+    root = os.environ.get('COMM_PLANNER_REAL_BAGS')
+    if not root or not (Path(root) / pair).is_dir():
+        pytest.skip('set COMM_PLANNER_REAL_BAGS to a folder of converted shared pairs')
+    inp = load_episode_input(Path(root) / pair)
+    cfg = SimConfig(object_model='idm', duration_s=4.0)
+    a = Episode(inp, model, cfg).run()
+    b = Episode(inp, model, cfg, world=SumoWorld(LOG)).run()
+    assert a['stop_reason'] == b['stop_reason'] and not b['flags']
+    assert b['world']['refused'] == {} and b['world']['max_placement_residual_m'] <= 1e-6
+    assert np.abs(np.array(a['trace']['ego']) - np.array(b['trace']['ego'])).max() <= 1e-6
+
+
 def test_nearest_leaders_come_and_go(inp, model):
     # leaders re-found every step: the planted vehicle ahead in the origin lane is lead_origin
     # until it leaves the log (frame 12), then there is none; the belief window over steps
