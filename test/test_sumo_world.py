@@ -148,6 +148,32 @@ def test_nearest_leaders_come_and_go(inp, model):
     assert ep.steps[30].beliefs_observed
 
 
+def test_sumo_traffic_inserts_vehicles_that_enter_the_log_later(inp, model):
+    # other_903 enters the log at frame 8: inserted there at its logged state, then SUMO's
+    # (IDM: it speeds up from 12 m/s towards v0, ahead of its constant-speed log)
+    src = _with_others(inp)
+    traffic = SumoSettings(leaders='log')   # (nearest: it would be the target-lane leader)
+    ep = Episode(src, model, SimConfig(object_model='sumo', duration_s=2.0),
+                 world=SumoWorld(traffic))
+    rec = ep.run()
+    assert rec['world']['inflow'] == {'other_903': 'inserted at t = 0.8 s'} and not rec['flags']
+    assert 'other_903' not in ep.steps[7].others_ids
+    row = dict(zip(ep.steps[8].others_ids, ep.steps[8].others))['other_903']
+    np.testing.assert_allclose(row[:3], src.others[8, 2, :3], atol=1e-6)
+    end = dict(zip(ep.steps[20].others_ids, ep.steps[20].others))['other_903']
+    assert end[2] > 12.0 and end[0] > src.others[20, 2, 0]
+    # its spot taken (a vehicle on the same path from t0, driven by SUMO): skipped
+    o = np.concatenate([src.others, src.others[:, 2:3]], axis=1)
+    ok = np.concatenate([src.others_valid, np.ones((len(o), 1), bool)], axis=1)
+    o[:8, 3, :3] = src.others[8, 2, :3] + np.outer(np.arange(-8, 0) * 0.1, [12.0, 0, 0])
+    busy = dataclasses.replace(src, others_ids=np.array([901, 902, 903, 904]), others=o,
+                               others_valid=ok)
+    rec = Episode(busy, model, SimConfig(object_model='sumo', duration_s=1.0),
+                  world=SumoWorld(traffic)).run()
+    assert rec['world']['inflow'] == {
+        'other_903': 'skipped at t = 0.8 s: its logged spot is taken'}
+
+
 def test_network_geometry_and_lane_end(inp, model):
     # target lane ending 40 m ahead of the object: two edges, the lane has no successor
     r = inp.road

@@ -16,7 +16,9 @@
   lane's centre line is checked against this geometry (1e-6 m).
 - **Vehicles.** Every vehicle of the episode at t0 (ego, object, leaders, others) is added at
   its logged state (vehicle.add, then moveToXY to the exact x, y, and its speed) in one
-  insertion step; SUMO time t0 + dt is our t = 0. A vehicle SUMO refuses (or one outside the
+  insertion step; SUMO time t0 + dt is our t = 0. With SUMO traffic, a vehicle whose log starts
+  later is inserted at its first logged state when that spot is free (`inflow`), else skipped;
+  both recorded. A vehicle SUMO refuses (or one outside the
   network) is named in the episode record and the episode is flagged 'sumo_refused_vehicle';
   without the ego or the object the episode stops at once.
 - **Driving.** The ego is ours: every step moveToXY(keepRoute=2) to its planned state and
@@ -83,6 +85,7 @@ class SumoSettings:
     lane_change_model: str = 'SL2015'
     lateral_resolution_m: float = 0.8  # SL2015 sublane width [m]
     ssm_range_m: float = 50.0         # SSM device: foes within this distance [m]
+    inflow: bool = True               # traffic 'sumo': insert vehicles that enter the log later
     idm: IdmParams = IdmParams()
 
     def __post_init__(self) -> None:
@@ -356,6 +359,8 @@ class SumoWorld:
         self.summary: dict[str, Any] = {}
         self.steps = 0
         self.ssm_file: Path | None = None
+        self.first_seen: dict[str, int] = {}    # traffic 'sumo': later entries -> their step
+        self.inflow: dict[str, str] = {}        # name -> 'inserted at t' | 'skipped: why'
         self.pair_id = ''
         self._object_is_sumos = False
 
@@ -405,6 +410,11 @@ class SumoWorld:
             'ego': np.array([*ep.ego[:4], *ep.ego_size]),
             'object': np.array([*ep.obj_log[0, :4], *inp.obj_size])}
         vehicles.update(self._logged(ep, 0))
+        if self.s.traffic == 'sumo' and self.s.inflow:
+            for j, name in enumerate(ep.others_names):
+                k = np.flatnonzero(ep.others_present[:, j])
+                if len(k) and k[0] > 0:
+                    self.first_seen[name] = int(k[0])
         # every vehicle type that may be needed (traffic 'log' adds others later)
         types = {f't_{n}': (float(v[4]), float(v[5])) for n, v in vehicles.items()}
         for j, name in enumerate(ep.others_names):
@@ -502,6 +512,7 @@ class SumoWorld:
         placed: dict[str, np.ndarray] = {'ego': np.array([*ego_next[:4], *ep.ego_size])}
         if obj_next is not None:
             placed['object'] = np.array([*obj_next[:4], *ep.inp.obj_size])
+        entering = self._entering(ep, k1) if self.first_seen else {}
         if self.s.traffic == 'log':
             logged = self._logged(ep, k1)
             for name in [n for n in self.in_sumo if n not in ('ego', 'object')]:
@@ -517,6 +528,8 @@ class SumoWorld:
                 elif name not in self.refused and name not in ('ego', 'object'):
                     self._add(ep, name, v)   # traffic 'log': a vehicle that appears
                     new.append(name)
+            for name, v in entering.items():   # traffic 'sumo': SUMO drives it after this step
+                self._add(ep, name, v)
             ls.simulationStep()
         except ls.TraCIException as exc:
             return WorldState(obj=ep.obj.copy(), lead_target=None, lead_origin=None,
@@ -525,6 +538,17 @@ class SumoWorld:
         self.steps += 1
         hits = tuple((c.collider, c.victim, str(c.type)) for c in ls.simulation.getCollisions())
         here = set(ls.vehicle.getIDList())
+        for name, v in entering.items():
+            if name in here:
+                ls.vehicle.setPreviousSpeed(name, max(float(v[2]), 0.0))
+                ls.vehicle.setSpeed(name, -1.0)
+                self.inflow[name] = f'inserted at t = {k1 * ep.dt:.1f} s'
+            elif name in self.in_sumo:
+                self.in_sumo.discard(name)
+                self.inflow[name] = f'not inserted by SUMO at t = {k1 * ep.dt:.1f} s'
+            else:
+                why = self.refused.pop(name, '')   # optional traffic: not a refused vehicle
+                self.inflow[name] = f'refused at t = {k1 * ep.dt:.1f} s: {why}'
         for name in new:   # vehicles that appeared in this step: placed from now on
             if name in here:
                 ls.vehicle.setPreviousSpeed(name, max(float(placed[name][2]), 0.0))
@@ -544,6 +568,34 @@ class SumoWorld:
         else:
             obj = np.asarray(obj_next, dtype=float).copy()
         return self._state(ep, k1, placed, obj, hits)
+
+    def _entering(self, ep: Episode, k1: int) -> dict[str, np.ndarray]:
+        """Vehicles whose log starts at step k1, where their spot is free: no vehicle of the
+        current step laterally overlapping and within s0 of its footprint (else skipped)."""
+        j_of = {n: j for j, n in enumerate(ep.others_names)}
+        cur = ep.current
+        boxes = [(cur.ego[0], cur.ego[1], ep.ego_size[0], ep.ego_size[1]),
+                 (cur.obj[0], cur.obj[1], ep.inp.obj_size[0], ep.inp.obj_size[1])]
+        lw = ep.model.core.features.leader_width_m
+        boxes += [(v[0], v[1], v[3], lw) for v in (cur.lead_target, cur.lead_origin)
+                  if v is not None]
+        if cur.others is not None:
+            boxes += [(o[0], o[1], o[3], o[4]) for o in cur.others]
+        s0 = self.s.idm.s0_m
+        out = {}
+        for name, k in self.first_seen.items():
+            if k != k1:
+                continue
+            o = ep.others[k1, j_of[name]]
+            x, y, length, width = o[0], o[1], o[6], o[7]
+            block = [b for b in boxes if abs(b[1] - y) < 0.5 * (b[3] + width)
+                     and x - length - s0 < b[0] and b[0] - b[2] < x + s0]
+            if block:
+                self.inflow[name] = (f'skipped at t = {k1 * ep.dt:.1f} s: its logged spot is '
+                                     'taken')
+                continue
+            out[name] = np.array([o[0], o[1], o[2], o[3], o[6], o[7]])
+        return out
 
     def _read(self, name: str, ep: Episode) -> np.ndarray | None:
         """(6,) x, y, vx, vy, ax, ay of a SUMO-driven vehicle (None when it has left)."""
@@ -648,6 +700,7 @@ class SumoWorld:
                 'x_start_m': net.x_start_m, 'x_end_m': net.x_end_m,
                 'lane_ends': [{'lane_from_boundary': j, 'x_m': x} for j, x in net.lane_end_x_m]},
             'refused': dict(self.refused), 'left_simulation': dict(self.vanished),
+            'inflow': dict(self.inflow),
             'max_placement_residual_m': self.max_residual_m,
             'metrics': dict(ssm),
         }
