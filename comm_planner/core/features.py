@@ -262,7 +262,6 @@ def _extrapolate(lead: _Agent | None, tau: np.ndarray) -> _Agent | None:
 
 class _EgoBlock(NamedTuple):
     f: np.ndarray            # (nE, nO', 9)
-    thw_front_t: np.ndarray  # (nE, nO', n_t) ego THWF in the target lane (inf = none)
     thw_obj_ego: np.ndarray  # (nE, nO', n_t) object's THW behind the ego (inf = none)
     thw_ego_obj: np.ndarray  # (nE, nO', n_t) ego's THW behind the object (inf = none)
     c_cf: np.ndarray         # (nE, nO')
@@ -281,8 +280,15 @@ def _urgency(x_end: np.ndarray, l_c: float, fc: FeatureConfig) -> np.ndarray:
 
 
 def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agent | None,
-               lo: _Agent | None, l_c: float, fc: FeatureConfig) -> _EgoBlock:
-    """Ego features against object candidates. E arrays (nE, 1, n_t), O arrays (1, nO', n_t)."""
+               lo: _Agent | None, l_c: float, fc: FeatureConfig, ge: Groups, go: Groups
+               ) -> _EgoBlock:
+    """Ego features against object candidates. E arrays (nE, 1, n_t), O arrays (1, nO', n_t).
+
+    The headways and their risks depend on the candidates only through their longitudinal
+    motion: they are computed once per distinct pair (ge: groups of the ego rows, go: of the
+    object rows, `distinct_rows`) and spread to every pair; what needs the lateral motion (w,
+    the boxes) is computed per pair.
+    """
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
     nE, nO = ev.x.shape[0], ov.x.shape[1]
     # origin lane (FV1), object-independent: (nE, 1, n_t)
@@ -291,20 +297,24 @@ def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agen
         risk_b_o = ((1.0 - w) * np.exp(-np.minimum(_thw(ev, lo, floor), cap))).sum(-1)
     else:
         risk_f_o = risk_b_o = (1.0 - w).sum(-1) * math.exp(-cap)
-    # target lane: the object and FV2
-    thw_ego_obj = _thw(ov, ev, floor)            # ego behind the object
-    thw_obj_ego = _thw(ev, ov, floor)            # object behind the ego
-    front_t = _min_thw(thw_ego_obj, _thw(lt, ev, floor) if lt is not None else None)
-    rear_t = _min_thw(thw_obj_ego, _thw(ev, lt, floor) if lt is not None else None)
-    risk_f = risk_f_o + (w * np.exp(-np.minimum(front_t, cap))).sum(-1)
-    risk_b = risk_b_o + (w * np.exp(-np.minimum(rear_t, cap))).sum(-1)
+    # target lane: the object and FV2, per distinct longitudinal pair (nU, nOU, n_t)
+    eu = _Agent(ev.x[ge[0]], 0.0, ev.v[ge[0]], ev.length, ev.width)
+    ou = _Agent(ov.x[:, go[0]], 0.0, np.broadcast_to(ov.v, ov.x.shape)[:, go[0]], ov.length,
+                ov.width)
+    spread = np.ix_(ge[1], go[1])
+    thw_ego_obj = _thw(ou, eu, floor)            # ego behind the object
+    thw_obj_ego = _thw(eu, ou, floor)            # object behind the ego
+    front_t = _min_thw(thw_ego_obj, _thw(lt, eu, floor) if lt is not None else None)
+    rear_t = _min_thw(thw_obj_ego, _thw(eu, lt, floor) if lt is not None else None)
+    risk_f = risk_f_o + (w * np.exp(-np.minimum(front_t, cap))[spread]).sum(-1)
+    risk_b = risk_b_o + (w * np.exp(-np.minimum(rear_t, cap))[spread]).sum(-1)
     hit = _overlap(ev, ov, fc)
     for lead in (lt, lo):
         if lead is not None:
             hit = hit | _overlap(ev, lead, fc)
     collision = hit.sum(-1)
     social = _braking(ev, ov, w, fc).sum(-1)
-    c_cf = _sigmoid_thw(rear_t[..., -1], fc) * _sigmoid_thw(front_t[..., -1], fc)
+    c_cf = (_sigmoid_thw(rear_t[..., -1], fc) * _sigmoid_thw(front_t[..., -1], fc))[spread]
     w_T = w[..., -1]
     x_T = ev.x[..., -1]
     c_lc = w_T * expit((x_T - ev.length - ov.x[..., -1] - fc.d0_m) / fc.s_d_m)
@@ -316,64 +326,92 @@ def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agen
     f[..., I_COLLISION] = collision
     f[..., I_SOCIAL] = social
     f[..., I_MD] = md
-    return _EgoBlock(f, front_t, thw_obj_ego, thw_ego_obj, c_cf, c_lc)
+    return _EgoBlock(f, thw_obj_ego[spread], thw_ego_obj[spread], c_cf, c_lc)
+
+
+Groups = tuple[np.ndarray, np.ndarray]   # (first, inverse) of distinct_rows
+
+
+def distinct_rows(*arrays: np.ndarray) -> Groups:
+    """(first, inverse): indices of the first of each group of bitwise-equal rows (over the
+    rows of all `arrays` side by side, leading axis n) and, per row, its group, so that
+    a[first][inverse] == a. Work done on a[first] and spread with [inverse] is exactly the work
+    done on a (the same operations on the same numbers)."""
+    key = np.concatenate([np.ascontiguousarray(a, dtype=np.float64).reshape(a.shape[0], -1)
+                          for a in arrays], axis=1)
+    rows = key.view(np.dtype((np.void, key.dtype.itemsize * key.shape[1]))).reshape(-1)
+    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+    return first, inverse.reshape(-1)
 
 
 def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: float,
                 ov: _Agent, lt: _Agent | None, lo: _Agent | None, l_c: float,
-                fc: FeatureConfig, chunk: int = NEXT_CHUNK
+                fc: FeatureConfig, ge: Groups, go: Groups, chunk: int = NEXT_CHUNK
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """next_d_front, next_rear, next_md (nE, nO) of sec 3-2 (see the module docstring).
 
-    The LC part is (nE, nO, nLC, n_t) samples per quantity; it is evaluated in chunks of `chunk`
-    ego candidates so that the temporaries stay in cache, with in-place operations (a chunk
-    loop, not a per-candidate one: the arithmetic inside is fully vectorised).
+    Once per distinct end state: the next horizon's longitudinal motion (a quartic from the
+    ego candidate's x, v_x, a_x at T, for every lateral fraction alike) and so every headway and
+    risk of it depend on the candidate only through its longitudinal end state, which the ego
+    candidates of one terminal speed share (5 lateral fractions x 7 speeds: 7 distinct states);
+    likewise the object, continued at constant speed from its candidate's longitudinal end (3
+    lateral offsets x 11 speeds: 11 distinct). The LC part is (nU, nOU, nLC, n_t) samples per
+    quantity for nU x nOU distinct pairs of end states, evaluated in
+    chunks of `chunk` states so that the temporaries stay in cache, with in-place operations;
+    only the lateral end (w at the next end, in md) is per candidate.
     """
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
-    nE, n_t = ego.n, lc.n_t
+    n_t = lc.n_t
     tau = lc.t_s
     lt_n, lo_n = _extrapolate(lt, tau), _extrapolate(lo, tau)
-    # LK: front risk to FV1 (object-independent), (nE,)
+    # LC next rows (fraction 1) of every ego candidate: x, v_x (nE, nLC, n_t), y at the end
+    x_all, v_all, y_end = sample_next_rows(ego, scene, lc, 1.0)
+    first, inv = ge           # rows of equal (x, v_x, a_x): equal end states
+    x_e, v_e = x_all[first], v_all[first]                                 # (nU, nLC, n_t)
+    nU = first.shape[0]
+    # LK: front risk to FV1 (object-independent), (nU,). The LK rows' longitudinal motion is
+    # the LC rows' (the quartic does not depend on the lateral fraction).
     if lo_n is not None:
-        x_k, v_k, _ = sample_next_rows(ego, scene, lc, 0.0)
-        risk_lk = _risk_sum(_thw(lo_n, _Agent(x_k, 0.0, v_k, ego_len, 0.0), floor),
+        risk_lk = _risk_sum(_thw(lo_n, _Agent(x_e, 0.0, v_e, ego_len, 0.0), floor),
                             cap).mean(-1)
     else:
-        risk_lk = np.full(nE, n_t * math.exp(-cap))
-    # LC: ego (nE, nLC, n_t) against FV2 (object-independent) and the object continued at
+        risk_lk = np.full(nU, n_t * math.exp(-cap))
+    # LC: ego (nU, nLC, n_t) against FV2 (object-independent) and the object continued at
     # constant speed from its candidate's end, (nO, n_t)
-    x_e, v_e, y_end = sample_next_rows(ego, scene, lc, 1.0)
     inv_v_e = 1.0 / np.maximum(v_e, floor)
     y0, yc = scene.road.origin_center_y_m, scene.road.target_center_y_m
-    w_end = np.clip((y_end - y0) / (yc - y0), 0.0, 1.0)
-    u_end = _urgency(x_e[..., -1], l_c, fc)
+    w_end = np.clip((y_end - y0) / (yc - y0), 0.0, 1.0)                       # (nE, nLC)
+    u_end = _urgency(x_all[..., -1], l_c, fc)                                 # (nE, nLC)
     ecap = math.exp(-cap)
     if lt_n is not None:
         ev = _Agent(x_e, 0.0, v_e, ego_len, 0.0)
-        thw_f_lt, thw_r_lt = _thw(lt_n, ev, floor), _thw(ev, lt_n, floor)   # (nE, nLC, n_t)
-        risk_f_lt = np.exp(-np.minimum(thw_f_lt, cap))[:, None]              # (nE, 1, nLC, n_t)
+        thw_f_lt, thw_r_lt = _thw(lt_n, ev, floor), _thw(ev, lt_n, floor)   # (nU, nLC, n_t)
+        risk_f_lt = np.exp(-np.minimum(thw_f_lt, cap))[:, None]              # (nU, 1, nLC, n_t)
         risk_r_lt = np.exp(-np.minimum(thw_r_lt, cap))[:, None]
         front_lt_T, rear_lt_T = thw_f_lt[:, None, :, -1], thw_r_lt[:, None, :, -1]
     else:
         risk_f_lt = risk_r_lt = np.full((1, 1, 1, 1), ecap)
         front_lt_T = rear_lt_T = np.full((1, 1, 1), np.inf)
-    x_oT, v_oT = ov.x[0, :, -1], ov.v[0, :, -1]
-    x_o = (x_oT[:, None] + v_oT[:, None] * tau)[None, :, None, :]             # (1, nO, 1, n_t)
+    # the object continues from its candidate's end at constant speed: only its longitudinal
+    # end (x, v_x at T) matters, which the candidates of one terminal speed share
+    first_o, inv_o = go
+    x_oT, v_oT = ov.x[0, first_o, -1], ov.v[0, first_o, -1]
+    x_o = (x_oT[:, None] + v_oT[:, None] * tau)[None, :, None, :]             # (1, nOU, 1, n_t)
     inv_v_o = (1.0 / np.maximum(v_oT, floor))[None, :, None, None]
     len_o = ov.length
     nO = x_oT.shape[0]
-    risk_lc = np.empty((nE, nO))
-    next_rear = np.empty((nE, nO))
-    z_T = np.empty((nE, nO, x_e.shape[1]))
-    ahead_T = np.empty((nE, nO, x_e.shape[1]), dtype=bool)
+    risk_lc = np.empty((nU, nO))
+    next_rear = np.empty((nU, nO))
+    z_T = np.empty((nU, nO, x_e.shape[1]))
+    ahead_T = np.empty((nU, nO, x_e.shape[1]), dtype=bool)
     behind_T = np.empty_like(ahead_T)
     # One exponential serves both roles of the object: where its front bumper is ahead of the
     # ego's (d > 0) it is the ego's leader, THW (d - L_O) / v_E; where behind (d < 0) its
     # follower, THW (-d - L_E) / v_O. The other expression is then negative, so max(.) then
     # clip to [0, cap] gives the right headway in both cases (0 for overlapping boxes); the
     # masks then pick the role (level bumpers, d = 0: neither).
-    for s in range(0, nE, chunk):
-        sl = slice(s, min(s + chunk, nE))
+    for s in range(0, nU, chunk):
+        sl = slice(s, min(s + chunk, nU))
         d = x_o - x_e[sl, None]                     # x_O - x_E, (c, nO, nLC, n_t)
         ahead = d > 0.0
         behind = d < 0.0                            # level bumpers: neither role
@@ -397,9 +435,10 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     front_T = np.minimum(np.where(ahead_T, z_T, np.inf), front_lt_T)
     rear_T = np.minimum(np.where(behind_T, z_T, np.inf), rear_lt_T)
     # C_CF at the next end uses uncapped headways (no vehicle -> factor 1)
-    c_cf = _sigmoid_thw(rear_T, fc) * _sigmoid_thw(front_T, fc)               # (nE, nO, nLC)
-    md = (np.exp(c_cf) * (w_end * u_end)[:, None, :]).mean(-1)
-    return risk_lc - risk_lk[:, None], next_rear, md
+    c_cf = _sigmoid_thw(rear_T, fc) * _sigmoid_thw(front_T, fc)               # (nU, nO, nLC)
+    md = (np.exp(c_cf)[np.ix_(inv, inv_o)] * (w_end * u_end)[:, None, :]).mean(-1)  # (nE, nO)
+    return ((risk_lc - risk_lk[:, None])[np.ix_(inv, inv_o)], next_rear[np.ix_(inv, inv_o)],
+            md)
 
 
 def _match(traj: Trajectories, future: np.ndarray | None) -> tuple[int | None, float | None]:
@@ -412,43 +451,71 @@ def _match(traj: Trajectories, future: np.ndarray | None) -> tuple[int | None, f
     return i, float(d[i])
 
 
-def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
-                     feature_cfg: FeatureConfig | None = None) -> SceneFeatures:
-    """All weight-independent features of one scene (sec 3-1-L_0 eq:6, 3-2, 3-4, eq17).
-
-    Returns SceneFeatures with f_ego, f_obj (nE, nO, 9), f_ego_l0 (nE, 9), headways
-    (nE, nO, n_t) [s] capped at thw_cap_s, next-horizon features and affordance conditions
-    (nE, nO), c_if (nE,), and the matched human candidates when the scene has logged futures.
-    """
+def _configs(lattice_cfg: LatticeConfig | None, feature_cfg: FeatureConfig | None
+             ) -> tuple[LatticeConfig, FeatureConfig]:
     lc = LatticeConfig() if lattice_cfg is None else lattice_cfg
     fc = FeatureConfig() if feature_cfg is None else feature_cfg
     if not isinstance(lc, LatticeConfig):
         raise ConfigError(f'lattice_cfg must be a LatticeConfig, got {type(lc).__name__}.')
     if not isinstance(fc, FeatureConfig):
         raise ConfigError(f'feature_cfg must be a FeatureConfig, got {type(fc).__name__}.')
-    _check_scene(scene, lc)
-    cap, floor = fc.thw_cap_s, fc.speed_floor_mps
-    ego, obj = sample_ego(scene, lc), sample_object(scene, lc)
-    t = lc.t_s
-    road = scene.road
-    y0, yC = road.origin_center_y_m, road.target_center_y_m
-    l_c = (road.origin_lane_end_x_m if math.isfinite(road.origin_lane_end_x_m)
-           else scene.ego.x_m + fc.l_ref_m)
-    lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
+    return lc, fc
 
+
+def _rows(traj: Trajectories, rows: np.ndarray) -> Trajectories:
+    """The candidates `rows` of a lattice (same order)."""
+    return Trajectories(t_s=traj.t_s, x_m=traj.x_m[rows], y_m=traj.y_m[rows],
+                        vx_mps=traj.vx_mps[rows], vy_mps=traj.vy_mps[rows],
+                        ax_mps2=traj.ax_mps2[rows], ay_mps2=traj.ay_mps2[rows],
+                        jx_mps3=traj.jx_mps3[rows], lateral_target=traj.lateral_target[rows],
+                        terminal_speed_mps=traj.terminal_speed_mps[rows])
+
+
+def _ego_agent(ego: Trajectories, scene: Scene) -> tuple[_Agent, np.ndarray]:
+    """The ego candidates as (nE, 1, n_t) arrays and their lateral progress w_t."""
+    y0, yC = scene.road.origin_center_y_m, scene.road.target_center_y_m
     ev = _Agent(ego.x_m[:, None], ego.y_m[:, None], ego.vx_mps[:, None],
-               scene.ego.length_m, scene.ego.width_m)
-    w = np.clip((ev.y - y0) / (yC - y0), 0.0, 1.0)                           # (nE, 1, n_t)
-    ov = _Agent(obj.x_m[None], obj.y_m[None], obj.vx_mps[None],
-               scene.obj.length_m, scene.obj.width_m)
-    kin_e = _kinematic_features(ego)
-    blk = _ego_block(ev, w, kin_e, ov, lt, lo, l_c, fc)
+                scene.ego.length_m, scene.ego.width_m)
+    return ev, np.clip((ev.y - y0) / (yC - y0), 0.0, 1.0)
 
-    # level-0: the object at constant speed from its t0 state (eq:3)
+
+def _lane_end(scene: Scene, fc: FeatureConfig) -> float:
+    """L_C of eq17: the origin lane's end, or x_E(0) + L_ref on a through lane."""
+    road = scene.road
+    return (road.origin_lane_end_x_m if math.isfinite(road.origin_lane_end_x_m)
+            else scene.ego.x_m + fc.l_ref_m)
+
+
+def _level0_features(ev: _Agent, w: np.ndarray, kin_e: np.ndarray, scene: Scene,
+                     lc: LatticeConfig, lt: _Agent | None, lo: _Agent | None, l_c: float,
+                     fc: FeatureConfig, ge: Groups) -> np.ndarray:
+    """(nE, 9) the ego's features against the object at constant speed from its t0 state
+    (eq:3, the level-0 object)."""
+    t = lc.t_s
     o = scene.obj
     ov0 = _Agent((o.x_m + o.vx_mps * t)[None, None], np.full((1, 1, t.size), o.y_m),
-                np.full((1, 1, t.size), o.vx_mps), o.length_m, o.width_m)
-    f_ego_l0 = _ego_block(ev, w, kin_e, ov0, lt, lo, l_c, fc).f[:, 0, :]
+                 np.full((1, 1, t.size), o.vx_mps), o.length_m, o.width_m)
+    one = (np.zeros(1, dtype=np.intp), np.zeros(1, dtype=np.intp))
+    return _ego_block(ev, w, kin_e, ov0, lt, lo, l_c, fc, ge, one).f[:, 0, :]
+
+
+def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajectories,
+              obj: Trajectories, f_ego_l0: np.ndarray | None = None) -> SceneFeatures:
+    """SceneFeatures of the ego candidates `ego` (the whole lattice, or some of its rows)
+    against the object lattice `obj`; f_ego_l0 computed here unless given."""
+    cap, floor = fc.thw_cap_s, fc.speed_floor_mps
+    l_c = _lane_end(scene, fc)
+    lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
+
+    ev, w = _ego_agent(ego, scene)                                            # (nE, 1, n_t)
+    ov = _Agent(obj.x_m[None], obj.y_m[None], obj.vx_mps[None],
+                scene.obj.length_m, scene.obj.width_m)
+    kin_e = _kinematic_features(ego)
+    ge = distinct_rows(ego.x_m, ego.vx_mps, ego.ax_mps2)                     # (x, v, a) rows
+    go = distinct_rows(obj.x_m, obj.vx_mps)
+    blk = _ego_block(ev, w, kin_e, ov, lt, lo, l_c, fc, ge, go)
+    if f_ego_l0 is None:
+        f_ego_l0 = _level0_features(ev, w, kin_e, scene, lc, lt, lo, l_c, fc, ge)
 
     # object features (nE, nO, 9)
     in_target = w > fc.obj_lead_switch + W_TIE_TOL                          # (nE, 1, n_t)
@@ -476,7 +543,7 @@ def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
     c_if = np.divide(v_lk, v_lc, out=np.ones(nE), where=v_lk < v_lc)   # min(1, v_LK / v_LC)
 
     next_d_front, next_rear, next_md = _next_block(ego, scene, lc, scene.ego.length_m, ov, lt,
-                                                   lo, l_c, fc)
+                                                   lo, l_c, fc, ge, go)
     human_ego, err_e = _match(ego, scene.ego_future)
     human_obj, err_o = _match(obj, scene.obj_future)
     return SceneFeatures(
@@ -485,6 +552,59 @@ def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
         next_d_front=next_d_front, next_rear=next_rear, next_md=next_md,
         c_cf=blk.c_cf, c_lc=blk.c_lc, c_if=c_if, human_ego=human_ego, human_obj=human_obj,
         human_ego_err_m=err_e, human_obj_err_m=err_o)
+
+
+def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
+                     feature_cfg: FeatureConfig | None = None) -> SceneFeatures:
+    """All weight-independent features of one scene (sec 3-1-L_0 eq:6, 3-2, 3-4, eq17).
+
+    Returns SceneFeatures with f_ego, f_obj (nE, nO, 9), f_ego_l0 (nE, 9), headways
+    (nE, nO, n_t) [s] capped at thw_cap_s, next-horizon features and affordance conditions
+    (nE, nO), c_if (nE,), and the matched human candidates when the scene has logged futures.
+    """
+    lc, fc = _configs(lattice_cfg, feature_cfg)
+    _check_scene(scene, lc)
+    return _features(scene, lc, fc, sample_ego(scene, lc), sample_object(scene, lc))
+
+
+@dataclass(frozen=True)
+class ObservedFeatures:
+    """What the belief update needs of a scene whose futures are the observed motion.
+
+    row: the SceneFeatures of the matched ego candidate alone (every ego axis of length 1, its
+    human_ego = 0), equal to row `human_ego` of compute_features; f_ego_l0: (nE, 9) the level-0
+    features of every ego candidate (the decoder of theta_md normalises over all of them).
+    """
+
+    row: SceneFeatures
+    f_ego_l0: np.ndarray
+    human_ego: int                  # the matched ego candidate in the whole lattice
+    human_obj: int
+
+
+def observed_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
+                      feature_cfg: FeatureConfig | None = None) -> ObservedFeatures:
+    """The features of `scene` that the beliefs after its observed motion depend on: the
+    level-0 features of every ego candidate and all features of the matched one (1/nE of the
+    object and next-horizon work of compute_features, the same numbers).
+
+    Raises SceneError when the scene has no ego_future / obj_future (nothing observed)."""
+    lc, fc = _configs(lattice_cfg, feature_cfg)
+    _check_scene(scene, lc)
+    if scene.ego_future is None or scene.obj_future is None:
+        raise SceneError('observed beliefs need the observed motion: give the scene ego_future '
+                         'and obj_future (the last horizon of logged positions).')
+    ego, obj = sample_ego(scene, lc), sample_object(scene, lc)
+    he, _ = _match(ego, scene.ego_future)
+    ho, _ = _match(obj, scene.obj_future)
+    assert he is not None and ho is not None
+    lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
+    ev, w = _ego_agent(ego, scene)
+    f_l0 = _level0_features(ev, w, _kinematic_features(ego), scene, lc, lt, lo,
+                            _lane_end(scene, fc), fc, distinct_rows(ego.x_m, ego.vx_mps))
+    rows = np.array([he])
+    row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows])
+    return ObservedFeatures(row, f_l0, he, ho)
 
 
 def feature_scales(features: Sequence[SceneFeatures]) -> np.ndarray:
