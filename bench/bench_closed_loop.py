@@ -207,12 +207,12 @@ def sumo_figures(bag: str, duration: float, pure_rt: float) -> None:
               f'{1e3 * statistics.mean(wall_t):.2f}), CPU mean '
               f'{1e3 * statistics.mean(cpu_t):.2f} ms (target <= 2 ms)')
     # the episode: planner in the loop, SUMO's object and traffic
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     timed = _Timed(SumoWorld())
     ep = Episode(inp, model, SimConfig(object_model='sumo', duration_s=duration), world=timed)
     t_reset = time.perf_counter() - t0
     ep.run()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     sim_s = ep.current.t_s
     pure = _Timed(PureWorld())
     Episode(inp, model, SimConfig(object_model='idm', duration_s=duration), world=pure).run()
@@ -220,7 +220,8 @@ def sumo_figures(bag: str, duration: float, pure_rt: float) -> None:
           f'{1e3 * statistics.median(timed.times):.2f} ms, pure (idm object) '
           f'{1e3 * statistics.median(pure.times):.3f} ms')
     print(f'  episode ({inp.pair_id}, object sumo): {sim_s:.1f} s simulated in {wall:.2f} s wall '
-          f'= {sim_s / wall:.1f}x real time (target >= 5x; netconvert + start '
+          f'= {sim_s / wall:.1f}x real time, {sim_s / cpu:.1f}x per CPU second of this process '
+          f'(target >= 5x; netconvert + start '
           f'{t_reset:.2f} s of it); pure world above: {pure_rt:.1f}x')
 
 
