@@ -3,12 +3,16 @@ cycle, and a whole episode against real time, on one core (torch 1 thread).
 
     .venv/bin/python bench/bench_closed_loop.py [--bag bags/S001] [--duration 15] [--object idm]
     .venv/bin/python bench/bench_closed_loop.py --baseline bec3369 [--repeats 3]
+    .venv/bin/python bench/bench_closed_loop.py --no-sumo   # without the SUMO world's figures
 
 Targets (issues "Closed loop", 22): step <= 1.2 x planning cycle; a 15 s episode >= 10x faster
 than real time; the belief update <= 2 ms per frame. The planning cycle is what the planner node
 does per frame: core.plan prepare_scene + plan_prepared on the online scene. Prints medians and
 the load average (the machine may be shared). With --baseline REV the code of git revision REV
 runs beside today's, interleaved (bench/beside.py), and the ratios are printed.
+SUMO world (issue 20; skipped without libsumo): one world step with 40 vehicles (SUMO drives 39,
+the ego placed by moveToXY) <= 2 ms, and the same 15 s episode in the SUMO world (object and
+traffic SUMO's) >= 5x real time, beside the pure world's.
 """
 from __future__ import annotations
 
@@ -84,6 +88,7 @@ def main() -> int:
                     help='also run the code of git revision REV, interleaved, and print ratios')
     ap.add_argument('--repeats', type=int, default=3, help='runs per tree with --baseline')
     ap.add_argument('--worker', action='store_true', help=argparse.SUPPRESS)
+    ap.add_argument('--no-sumo', action='store_true', help='skip the SUMO world figures')
     args = ap.parse_args()
     fwd = ['--bag', str(Path(args.bag).resolve()), '--duration', str(args.duration),
            '--object', args.object]
@@ -111,7 +116,114 @@ def main() -> int:
           'target <= 1.2)')
     print(f'  episode: {args.duration:g} s simulated at {f["realtime_x"]:.1f}x real time wall, '
           f'{f["realtime_cpu_x"]:.1f}x per CPU second (target >= 10x)')
+    if not args.no_sumo:
+        sumo_figures(args.bag, args.duration, f['realtime_x'])
     return 0
+
+
+class _Timed:
+    """A world whose step() calls are timed (the world's share of an episode)."""
+
+    def __init__(self, world) -> None:   # type: ignore[no-untyped-def]
+        self.w, self.times = world, []
+        self.name, self.object_models = world.name, world.object_models
+
+    def reset(self, ep):   # type: ignore[no-untyped-def]
+        return self.w.reset(ep)
+
+    def step(self, ep, ego, obj):   # type: ignore[no-untyped-def]
+        t0 = time.perf_counter()
+        out = self.w.step(ep, ego, obj)
+        self.times.append(time.perf_counter() - t0)
+        return out
+
+    def close(self):   # type: ignore[no-untyped-def]
+        return self.w.close()
+
+    def reacts(self, name):   # type: ignore[no-untyped-def]
+        return self.w.reacts(name)
+
+
+def _traffic(inp, n_others: int):   # type: ignore[no-untyped-def]
+    """The input with n_others further vehicles on four lanes around the pair, 25 m apart."""
+    import dataclasses
+
+    import numpy as np
+    r = inp.road
+    w = r.lane_width_m
+    side = 1.0 if r.target_center_y_m > r.origin_center_y_m else -1.0
+    lanes = [r.target_center_y_m + side * w, r.target_center_y_m, r.origin_center_y_m,
+             r.origin_center_y_m - side * w]
+    n = len(inp.obj)
+    o = np.zeros((n, n_others, 8))
+    for j in range(n_others):
+        lane = lanes[j % 4]
+        x0 = inp.ego.x_m - 250.0 + 25.0 * (j // 4) + 6.0 * (j % 4)
+        o[:, j, :3] = (x0, lane, inp.ego.vx_mps)
+        o[:, j, 0] += inp.ego.vx_mps * 0.1 * np.arange(n)
+    o[:, :, 6], o[:, :, 7] = 4.5, 1.8
+    return dataclasses.replace(inp, others_ids=np.arange(1000, 1000 + n_others), others=o,
+                               others_valid=np.ones((n, n_others), bool))
+
+
+def sumo_figures(bag: str, duration: float, pure_rt: float) -> None:
+    """SUMO world: a world step with 40 vehicles, the world's share of an episode, and the
+    episode against real time, beside the pure world's (issue 20)."""
+    import numpy as np
+    try:
+        from comm_planner.closed_loop.sumo_world import SumoWorld, check_available
+        check_available()
+    except Exception as exc:   # noqa: BLE001 - report and go on
+        print(f'SUMO world: skipped ({exc})')
+        return
+    from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model
+    from comm_planner.core.sim import Episode, PureWorld, SimConfig
+    model, _ = load_sim_model(None)
+    inp = load_episode_input(bag)
+    # one world step, 40 vehicles: ego + object + 38 others, SUMO drives all but the ego;
+    # wall and CPU time (process_time: what this process computed, less the machine's load)
+    from comm_planner.closed_loop.sumo_world import SumoSettings
+    print(f'SUMO world, load average {os.getloadavg()[0]:.1f}')
+    for lc in ('SL2015', 'LC2013'):
+        ep = Episode(_traffic(inp, 38), model,
+                     SimConfig(object_model='sumo', duration_s=duration),
+                     world=SumoWorld(SumoSettings(lane_change_model=lc)))
+        n_veh = 2 + len(ep.current.others_ids) + (ep.current.lead_target is not None) + \
+            (ep.current.lead_origin is not None)
+        wall_t, cpu_t = [], []
+        ego = ep.ego.copy()
+        for _ in range(min(ep.n_steps, 150)):
+            ego = ego + np.array([ego[2] * ep.dt, 0, 0, 0, 0, 0])
+            t0, c0 = time.perf_counter(), time.process_time()
+            ws = ep.world.step(ep, ego, None)
+            wall_t.append(time.perf_counter() - t0)
+            cpu_t.append(time.process_time() - c0)
+            ep.k += 1
+            ep.ego = ego
+            ep.obj = ws.obj
+        ep.close()
+        print(f'  world step with {n_veh} vehicles (SUMO drives {n_veh - 1}, {lc}): wall median '
+              f'{1e3 * statistics.median(wall_t):.2f} ms (mean '
+              f'{1e3 * statistics.mean(wall_t):.2f}), CPU mean '
+              f'{1e3 * statistics.mean(cpu_t):.2f} ms (target <= 2 ms)')
+    # the episode: planner in the loop, SUMO's object and traffic
+    t0, c0 = time.perf_counter(), time.process_time()
+    timed = _Timed(SumoWorld())
+    ep = Episode(inp, model, SimConfig(object_model='sumo', duration_s=duration), world=timed)
+    t_reset = time.perf_counter() - t0
+    ep.run()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    sim_s = ep.current.t_s
+    pure = _Timed(PureWorld())
+    Episode(inp, model, SimConfig(object_model='idm', duration_s=duration), world=pure).run()
+    print(f'  world step inside the episode ({inp.pair_id}): SUMO median '
+          f'{1e3 * statistics.median(timed.times):.2f} ms, pure (idm object) '
+          f'{1e3 * statistics.median(pure.times):.3f} ms')
+    print(f'  episode ({inp.pair_id}, object sumo): {sim_s:.1f} s simulated in {wall:.2f} s wall '
+          f'= {sim_s / wall:.1f}x real time, {sim_s / cpu:.1f}x per CPU second of this process '
+          f'(target >= 5x; netconvert + start '
+          f'{t_reset:.2f} s of it); pure world above: {pure_rt:.1f}x')
+
 
 
 if __name__ == '__main__':
