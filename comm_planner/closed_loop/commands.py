@@ -41,7 +41,9 @@ def register(subparsers: Any) -> None:
     p.add_argument('--object', dest='objects', nargs='+', required=True, metavar='MODEL',
                    help="object model(s): log, idm, level1; sumo (SUMO's driver, --world sumo)")
     p.add_argument('--weights', nargs='+', default=[''], metavar='[LABEL=]F',
-                   help='weights file(s) (default: the shipped config/default_weights.yaml)')
+                   help='weights file(s) (default: the shipped config/default_weights.yaml); '
+                        "'{pair}' in F is replaced by each pair's id (each pair's own weights, "
+                        'e.g. own=W/{pair}.yaml)')
     p.add_argument('--planner', nargs='+', default=[], metavar='LABEL:K=V[,K=V]',
                    help='planner settings of a variant (a --weights label): gate=on|off, '
                         "theta_pride=V, theta_inquiry=V (replacing the file's), e.g. "
@@ -78,11 +80,16 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=cmd_simulate)
 
 
+def _pair_path(path: str, pair_id: str) -> str:
+    """A weights path with '{pair}' replaced by the pair id (each pair's own weights)."""
+    return path.replace('{pair}', pair_id)
+
+
 def _weights(specs: list[str]) -> list[tuple[str, str]]:
     out = []
     for s in specs:
         label, _, path = s.rpartition('=') if '=' in s else ('', '', s)
-        if path and not Path(path).is_file():
+        if path and '{pair}' not in path and not Path(path).is_file():
             raise ConfigError(f'--weights: {path}: no such file.')
         out.append((label or (Path(path).stem if path else 'default'), path))
     labels = [label for label, _ in out]
@@ -120,14 +127,16 @@ def jobs_from_args(args: argparse.Namespace) -> list[Any]:
     weights = _weights(args.weights)
     planner: dict[str, dict[str, Any]] = {}
     for spec in args.planner:
-        label, colon, settings = spec.partition(':')
+        label, colon, planner_spec = spec.partition(':')
         if not colon or label not in dict(weights):
             raise ConfigError(f'--planner {spec!r}: expected LABEL:K=V[,K=V] with LABEL one of '
                               f'the --weights labels ({", ".join(dict(weights))}).')
-        planner[label] = parse_planner_settings(settings)
+        planner[label] = parse_planner_settings(planner_spec)
+    pair_ids = [load_record(b).pair_id for b in bags]
     models = {}
     for label, path in weights:   # lattice mismatch or invalid file: fail before any work
-        models[label] = load_sim_model(path or None, args.core_config, planner.get(label))[0]
+        for p in sorted({_pair_path(path, pid) for pid in pair_ids}):
+            models[label] = load_sim_model(p or None, args.core_config, planner.get(label))[0]
     sim = {'duration_s': args.duration, 'belief_mode': args.belief_mode,
            'forgetting': args.forgetting, 'level1_choice': args.level1_choice}
     jobs = []
@@ -144,12 +153,12 @@ def jobs_from_args(args: argparse.Namespace) -> list[Any]:
                     raise ConfigError(f'--true-thwf: {exc}') from None
         else:
             thwfs = [None]
-        for bag in bags:
-            pid = load_record(bag).pair_id
+        for bag, pid in zip(bags, pair_ids):
             for label, path in weights:
                 for v in thwfs:
                     for s in range(args.seed, args.seed + args.episodes):
-                        jobs.append(Job(str(bag), pid, label, path, obj, v, s, sim,
+                        jobs.append(Job(str(bag), pid, label, _pair_path(path, pid), obj, v, s,
+                                        sim,
                                         str(args.core_config or ''),
                                         tuple(sorted(planner.get(label, {}).items())),
                                         world=world, world_settings=settings))
