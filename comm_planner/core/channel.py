@@ -81,13 +81,17 @@ def response_by_thwf(result: GameResult, ego_index: int) -> np.ndarray:
     return (mu[:, None, None] * p).sum(0).numpy()
 
 
-def scene_channel(result: GameResult, ego_lateral: Any = None) -> ChannelMetrics:
+def scene_channel(result: GameResult, ego_lateral: Any = None,
+                  chosen: int | None = None) -> ChannelMetrics:
     """The channel figures of one scene (one unbatched GameResult). ego_lateral: (E,) the ego
-    candidates' lateral targets (lattice fractions, 0 = lane keeping), for pbar_keep_max."""
+    candidates' lateral targets (lattice fractions, 0 = lane keeping), for pbar_keep_max.
+    chosen: e*, the executed candidate (the planner's, after the safety gate); None = the
+    game's most probable candidate (the human model's choice)."""
     with torch.no_grad():
         f = result.F
         spreads = (f.max(0).values - f.min(0).values).tolist()
-        chosen = int(torch.argmax(result.log_p_ego))
+        if chosen is None:
+            chosen = int(torch.argmax(result.log_p_ego))
         mi = mutual_information(result)
         best = int(torch.argmax(mi))
         mu = torch.exp(result.log_mu_md)                                     # (E, M)

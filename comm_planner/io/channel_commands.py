@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import io
 import json
 import logging
@@ -88,6 +89,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--scene', default=None, metavar='PAIR:INDEX',
                    help='the scene of response.png (e.g. S001:10); default: the selected scene '
                         'with the largest I(e*)')
+    p.add_argument('--no-gate', action='store_true',
+                   help="e* = the game's most probable candidate; default: the candidate the "
+                        'planner executes (after the safety gate, config/core.yaml safety)')
     p.set_defaults(func=run_diagnose_channel)
 
 
@@ -136,10 +140,16 @@ def play_scene(scene: Scene, weights: Any, core_cfg: Any, scales: np.ndarray) ->
     from comm_planner.core.channel import scene_channel
     from comm_planner.core.game import play
     from comm_planner.core.plan import prepare_scene
+    from comm_planner.core.safety import gate
     prep = prepare_scene(scene, core_cfg, scales)
     with torch.inference_mode():
         result = play(prep.tensors, weights, core_cfg.game)
-        m = scene_channel(result, prep.features.ego.lateral_target)
+        chosen = None
+        if core_cfg.safety.enabled:   # e* = what the planner executes
+            chosen = gate(scene, prep.features.ego, prep.features.obj,
+                          torch.exp(result.log_p_ego).numpy(),
+                          torch.exp(result.log_p_obj_given_ego).numpy(), core_cfg.safety).chosen
+        m = scene_channel(result, prep.features.ego.lateral_target, chosen)
     thw = leader_thw_t0(scene, core_cfg.features)
     row = SceneRow(scene.pair_id, scene.index, scene.kind,
                    bool(thw < core_cfg.features.thw_cap_s), thw, m)
@@ -295,6 +305,9 @@ def run_diagnose_channel(args: argparse.Namespace) -> int:
         config_path('default_weights.yaml')
     wf = load_weights(wpath)
     weights, core_cfg, scales = to_core(wf, load_core_config(args.config))
+    if args.no_gate:
+        core_cfg = dataclasses.replace(
+            core_cfg, safety=dataclasses.replace(core_cfg.safety, enabled=False))
     source = f'{wpath} (model {wf.model})'
     if want is not None:   # check the figure's scene before any work
         bag = next((b for b in bags if b.name == want[0]), None)
