@@ -15,7 +15,9 @@ VERSION = re.search(r"^__version__ = '([^']+)'", (HERE / PACKAGE / '__init__.py'
                     re.MULTILINE).group(1)
 
 # ROS executables: name -> module whose main() runs the node (comm_planner/nodes/<name>.py).
-NODES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor', 'foxglove_bridge')
+# Every node module docs/nodes.md lists is here (test/test_nodes_entry_points.py).
+NODES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor', 'foxglove_bridge',
+         'simulator')
 
 
 def _data_files() -> list[tuple[str, list[str]]]:

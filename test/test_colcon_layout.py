@@ -22,8 +22,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
 EXECUTABLES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor', 'comm-planner',
-               'foxglove_bridge')
-NODE_EXECUTABLES = EXECUTABLES[:4]
+               'foxglove_bridge', 'simulator')
+NODE_EXECUTABLES = EXECUTABLES[:4] + ('simulator',)
 START_TIMEOUT_S = 180.0   # first start after the build compiles bytecode; CI machines are busy
 PACKAGE_ITEMS = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'comm_planner', 'config',
                  'launch')

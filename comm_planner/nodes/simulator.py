@@ -35,7 +35,8 @@ from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STREAM_
 from comm_planner.nodes.params import Param, ParamSet
 
 PARAMS = (
-    Param('bag', '', 'pair bag folder of the episode.', read_only=True),
+    Param('bag', '', 'pair bag folder of the episode.', read_only=True, check=lambda v, _: None
+          if v else 'bag is required: the pair bag folder of the episode (-p bag:=bags/S001).'),
     Param('weights_path', '', 'weights file (as the planner; the level1 object and the '
           'lattice); empty = the shipped config/default_weights.yaml.', read_only=True),
     Param('object_model', 'idm', 'object model.', choices=('log', 'idm', 'level1'),
