@@ -21,6 +21,7 @@ Subscribes: scene_state.  Publishes: beliefs, status.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from typing import Any
 
@@ -59,6 +60,9 @@ class BeliefUpdater(Node):
         self._beliefs_cls = Beliefs
         self.p = ParamSet(self, PARAMS, self._on_change)
         self.status = StatusReporter(self)
+        self.counts = {'cycles': 0, 'misses': 0}
+        self.cycle_time_s = math.nan
+        self.status.diagnostics.values_from(self.diagnostic_values)
         self.timeline = convert.Timeline()
         self.throttle = Throttle(self)
         self.model = convert.load_model(self.p['weights_path'] or None)
@@ -72,6 +76,12 @@ class BeliefUpdater(Node):
         # deep queue: every frame belongs to an observed window, none may be dropped in a burst
         self.create_subscription(SceneState, 'scene_state', self.on_state, INPUT_QOS)
         self.status.set(OK, f'waiting for scene_state (mode {self.p["mode"]})')
+
+    def diagnostic_values(self) -> dict[str, Any]:
+        """Key values on /diagnostics (diagnostics.VALUE_KEYS['belief_updater'])."""
+        from comm_planner.nodes.diagnostics import model_values
+        return {'cycle_time_s': self.cycle_time_s, **self.counts, 'mode': self.p['mode'],
+                **model_values(self.model)}
 
     def _on_change(self, changed: dict) -> None:
         if 'mode' in changed:
@@ -106,7 +116,10 @@ class BeliefUpdater(Node):
             self.publish(msg, None, reason)
             return
         try:
-            self.publish(msg, self.update(msg), '')
+            t0 = time.perf_counter()
+            out = self.update(msg)
+            self.cycle_time_s = time.perf_counter() - t0
+            self.publish(msg, out, '')
         except CommPlannerError as exc:
             self.throttle.warn('core', f'{msg.pair_id} frame {msg.frame}: belief update failed: '
                                        f'{exc}')
@@ -162,6 +175,8 @@ class BeliefUpdater(Node):
                                           out['prior_thwf'], out['post_thwf'], out['prejudice'])
         b.prejudice_nats = float(out['prejudice'])
         self.pub.publish(b)
+        self.counts['cycles'] += 1
+        self.counts['misses'] += bool(reason)
         if reason:
             self.status.set(WARN, f'invalid input: {reason}', log=False)   # logged throttled
         else:

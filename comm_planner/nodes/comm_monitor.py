@@ -116,6 +116,8 @@ class CommMonitor(Node):
         self.first_stamp: dict[str, int] = {}
         self.cycles = 0
         self.valid = 0
+        self.status.diagnostics.values_from(lambda: {
+            'cycles': self.cycles, 'valid': self.valid, 'misses': self.cycles - self.valid})
         self.recorder = None
         if self.p['record_path']:
             try:

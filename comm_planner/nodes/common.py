@@ -10,6 +10,7 @@ Topic names (relative, remappable with `--ros-args -r scene_state:=...`):
 | planned_path   | nav_msgs/msg/Path                  | reliable, keep last 200, volatile     |
 | comm_planes    | comm_planner_msgs/msg/CommPlanes   | reliable, keep last 200, volatile     |
 | status         | comm_planner_msgs/msg/PlannerStatus| reliable, keep last 10, transient     |
+| /diagnostics   | diagnostic_msgs/msg/DiagnosticArray| reliable, keep last 10, volatile      |
 | markers        | visualization_msgs/msg/MarkerArray | reliable, keep last 1, volatile       |
 | /clock         | rosgraph_msgs/msg/Clock            | reliable, keep last 1 (as rclpy)      |
 
@@ -31,7 +32,8 @@ from collections.abc import Callable
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                             SingleThreadedExecutor)
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -79,7 +81,8 @@ def steady_clock() -> Clock:
 
 
 class StatusReporter:
-    """Publishes PlannerStatus on `status` whenever the state changes and once per second."""
+    """Publishes PlannerStatus on `status` whenever the state changes and once per second, and
+    the same level and message with the node's key values on /diagnostics (nodes/diagnostics)."""
 
     def __init__(self, node: Node, period_s: float = 1.0) -> None:
         from comm_planner_msgs.msg import PlannerStatus
@@ -91,6 +94,8 @@ class StatusReporter:
         self.plan_published = False
         self.input_age_s = math.nan
         self._age_fn: Callable[[], float] | None = None
+        from comm_planner.nodes.diagnostics import Diagnostics
+        self.diagnostics = Diagnostics(node)   # /diagnostics, published with every status
         node.create_timer(period_s, self.publish, clock=steady_clock())
 
     def age_from(self, fn: Callable[[], float]) -> None:
@@ -129,7 +134,13 @@ class StatusReporter:
         try:
             self.pub.publish(msg)
         except Exception:   # context shut down between timer and publish  # noqa: BLE001
-            pass
+            return
+        try:
+            self.diagnostics.publish(self.level, self.message, msg.input_age_s,
+                                     msg.header.stamp)
+        except Exception as exc:  # noqa: BLE001 - a node's key values must not stop its status
+            self.node.get_logger().error(f'/diagnostics not published: {type(exc).__name__}: '
+                                         f'{exc}', throttle_duration_sec=5.0)
 
 
 def guarded(fn: Callable[..., None]) -> Callable[..., None]:
@@ -159,7 +170,9 @@ def run_node(factory: Callable[[], Node], argv: list[str] | None = None) -> int:
     SIGINT / SIGTERM only set a stop flag that the spin loop checks every 0.1 s (rclpy's own
     handlers are off): the interrupt then can never surface as a KeyboardInterrupt in the
     middle of the node's `close()` (if any), which runs before exit. A node sets
-    `node.done = True` to end on its own (perception_replay at end of bag).
+    `node.done = True` to end on its own (perception_replay at end of bag). A node with
+    `executor_threads` > 1 (the planner: parameter updates served beside the planning) spins in a
+    MultiThreadedExecutor of that many threads; its callback groups say what may run together.
     """
     args = sys.argv if argv is None else argv
     stop = threading.Event()
@@ -173,7 +186,9 @@ def run_node(factory: Callable[[], Node], argv: list[str] | None = None) -> int:
         print(f'error: {exc}', file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         return 2
-    executor = SingleThreadedExecutor()
+    threads = int(getattr(node, 'executor_threads', 1))
+    executor = (MultiThreadedExecutor(num_threads=threads) if threads > 1
+                else SingleThreadedExecutor())
     executor.add_node(node)
     try:
         while not stop.is_set() and rclpy.ok() and not getattr(node, 'done', False):

@@ -122,6 +122,8 @@ class FoxgloveBridge(Node):
         self.ctx = foxglove.Context()
         self.clock_ns: int | None = None
         self.forwarded: dict[str, int] = {}
+        self.status.diagnostics.values_from(lambda: {
+            'clients': self.listener.counts()[0], 'forwarded': sum(self.forwarded.values())})
         host, port = self.p['host'], self.p['port']
         try:
             self.server = foxglove.start_server(

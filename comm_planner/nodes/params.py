@@ -5,8 +5,10 @@ read_only when a restart is needed). `ParamSet.declare(node, specs)` declares th
 ROS 2 descriptors (so `ros2 param describe` shows the description and the range on a real
 install), validates the values given at start-up (`--ros-args -p` / `--params-file`), and
 installs a set-parameters callback that rejects an invalid update with the reason
-(range, choice, type, read-only, or a node-specific check). Accepted updates are applied to
-`ParamSet.values` and reported to the node's `on_change` hook.
+(range, choice, type, read-only, or a node-specific check). A node's `before_change` hook sees
+an update that passed those checks and may still refuse it with a reason (the planner loads and
+validates a new weights file there). Accepted updates are applied to `ParamSet.values` and
+reported to the node's `on_change` hook.
 
 Also here: `Throttle`, the keyed log throttle used for per-message warnings (each distinct
 reason is logged at most once per period, so a bad stream cannot flood the log).
@@ -91,10 +93,12 @@ class ParamSet:
     """The declared parameters of one node and their current values."""
 
     def __init__(self, node: Node, specs: Iterable[Param],
-                 on_change: Callable[[dict[str, Any]], None] | None = None) -> None:
+                 on_change: Callable[[dict[str, Any]], None] | None = None,
+                 before_change: Callable[[dict[str, Any]], str | None] | None = None) -> None:
         self.node = node
         self.specs = {s.name: s for s in specs}
         self.on_change = on_change
+        self.before_change = before_change
         self.values: dict[str, Any] = {}
         try:
             declared = node.declare_parameters(
@@ -139,6 +143,10 @@ class ParamSet:
                 self.node.get_logger().warning(f'rejected parameter update: {reason}')
                 return SetParametersResult(successful=False, reason=reason)
         changed = {k: v for k, v in new.items() if self.values.get(k) != v}
+        reason = self.before_change(changed) if changed and self.before_change else None
+        if reason:
+            self.node.get_logger().warning(f'rejected parameter update: {reason}')
+            return SetParametersResult(successful=False, reason=reason)
         self.values = new
         if changed and self.on_change is not None:
             self.on_change(changed)

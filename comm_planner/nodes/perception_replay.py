@@ -150,6 +150,8 @@ class PerceptionReplay(Node):
         self.exit_code = 0
         self.played = 0
         self.timeouts = 0
+        self.status.diagnostics.values_from(lambda: {'played': self.played,
+                                                     'timeouts': self.timeouts})
         self._stop = threading.Event()
         self.get_logger().info(
             f'{len(self.bags)} bag(s) under {self.p["bag"]}: '

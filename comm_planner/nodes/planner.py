@@ -1,10 +1,12 @@
 """planner: the level-2 persuasion planner node (paper 3-3), thin over core.plan.plan_scene.
 
 Loads the weights file (`weights_path`; refuses to start on a missing or invalid file, with the
-reason), keeps the newest scene state and beliefs, and plans the newest state as soon as it
-arrives (and from a `rate_hz` cycle timer, which also watches for stale input). It never plans
-on invalid or stale input: such a cycle publishes a Decision with valid=false and the reason,
-and the reason goes to `status` (PlannerStatus) as well.
+reason; a runtime update loads, validates and swaps in a new file at a cycle boundary, or
+refuses it with the reason: nodes/weights_swap.py), keeps the newest scene state and beliefs,
+and plans the newest state as soon as it arrives (and from a `rate_hz` cycle timer, which also
+watches for stale input). It never plans on invalid or stale input: such a cycle publishes a
+Decision with valid=false and the reason, and the reason goes to `status` (PlannerStatus) as
+well.
 
 Input checks (each reason logged once per 5 s, the node keeps running):
   invalid   NaN / inf / out-of-range state, missing ego or object (nodes/convert.check_state);
@@ -25,6 +27,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 
 from comm_planner.errors import CommPlannerError, ConfigError
@@ -32,10 +35,12 @@ from comm_planner.nodes import convert
 from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STATUS_QOS, STREAM_QOS,
                                        WARN, StatusReporter, guarded, stamp_ns, steady_clock)
 from comm_planner.nodes.params import Param, ParamSet, Throttle
+from comm_planner.nodes.weights_swap import WeightsSwap
 
 PARAMS = (
     Param('weights_path', '', 'weights file (comm_planner.weights/1 YAML); empty = the shipped '
-          'config/default_weights.yaml.', read_only=True),
+          'config/default_weights.yaml. A live update loads and validates the file and swaps '
+          'it in at the next cycle boundary, or refuses it with the reason.'),
     Param('rate_hz', 10.0, 'planning cycle rate [Hz] (stale-input watch and re-planning).',
           min=0.1, max=100.0, read_only=True),
     Param('plan_on_arrival', True, 'plan a new scene state as soon as it arrives (lowest '
@@ -75,12 +80,17 @@ class Input:
 
 
 class Planner(Node):
+    # two executor threads: parameter updates (a weights file loaded and validated) are served
+    # while the planning callbacks (one mutually exclusive group) go on
+    executor_threads = 2
+
     def __init__(self) -> None:
         super().__init__('planner')
         from comm_planner_msgs.msg import Beliefs, Decision, PlannerStatus, SceneState
         from nav_msgs.msg import Path
         from visualization_msgs.msg import MarkerArray
-        self.p = ParamSet(self, PARAMS)
+        self.swap = WeightsSwap()
+        self.p = ParamSet(self, PARAMS, before_change=self._before_change)
         self.status = StatusReporter(self)
         self.timeline = convert.Timeline()
         self.throttle = Throttle(self)
@@ -99,14 +109,23 @@ class Planner(Node):
         self.state: Input | None = None
         self.beliefs: Any = None          # newest valid Beliefs
         self.beliefs_refused = ''         # why the newest beliefs were not usable
-        self.cycles = 0
+        self.cycles = 0                   # scene states answered (a Decision published)
         self.plans = 0
+        self.counts = {'misses': 0, 'skipped': 0, 'input_gaps': 0}
+        self.cycle_time_s = math.nan
+        self.last_frame: tuple[str, int] | None = None   # (pair, frame) of the newest received
         self.status.age_from(self.input_age_s)
-        self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, INPUT_QOS)
-        self.create_subscription(SceneState, 'scene_state', self.on_state, INPUT_QOS)
+        self.status.diagnostics.values_from(self.diagnostic_values)
+        work = MutuallyExclusiveCallbackGroup()   # the planning: never two callbacks at once
+        self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, INPUT_QOS,
+                                 callback_group=work)
+        self.create_subscription(SceneState, 'scene_state', self.on_state, INPUT_QOS,
+                                 callback_group=work)
         self.source_finished = ''         # the replay's last 'finished: ...' status, if any
-        self.create_subscription(PlannerStatus, 'status', self.on_status, STATUS_QOS)
-        self.create_timer(1.0 / self.p['rate_hz'], self.on_cycle, clock=steady_clock())
+        self.create_subscription(PlannerStatus, 'status', self.on_status, STATUS_QOS,
+                                 callback_group=work)
+        self.create_timer(1.0 / self.p['rate_hz'], self.on_cycle, clock=steady_clock(),
+                          callback_group=work)
         self.status.set(OK, 'waiting for scene_state')
 
     # -- input --------------------------------------------------------------------------------
@@ -126,8 +145,41 @@ class Planner(Node):
                 age = max(age, clock_age)
         return age
 
+    # -- weights swapped live ---------------------------------------------------------------------
+    def _before_change(self, changed: dict[str, Any]) -> str | None:
+        """A weights_path update (parameter service thread): load and validate the file; the
+        reason when it is refused (the parameter result), else it waits for a cycle boundary."""
+        if 'weights_path' not in changed:
+            return None
+        path = changed['weights_path']
+        reason = self.swap.prepare(path, self.model)
+        if reason:
+            self.get_logger().error(f'{reason}; still planning with {self.model.path} '
+                                    f'(digest {self.model.weights_id})')
+            self.status.set(WARN, f'{reason}; the weights in use stay', log=False)
+        else:
+            self.get_logger().info(f'weights_path {path!r} loaded and valid; swapping it in at '
+                                   'the next cycle')
+        return reason
+
+    def take_weights(self) -> None:
+        """At a cycle boundary (planning thread): swap in validated pending weights."""
+        model = self.swap.take()
+        if model is None:
+            return
+        old, self.model = self.model, model
+        self.swap.record(self.cycles + 1)
+        if self.state is not None and not self.state.planned:   # built with the old model
+            self.state.scene, self.state.reason = convert.scene_from_msg(self.state.msg, model)
+        text = (f'weights swapped: {model.path} (model {model.name}, digest {model.weights_id}; '
+                f'was {old.weights_id}) from cycle {self.swap.since_cycle}')
+        self.get_logger().info(text)
+        self.status.set(OK, text, log=False)
+
     @guarded
     def on_state(self, msg: Any) -> None:
+        self.take_weights()
+        self.count_gap(msg)
         t_ns = stamp_ns(msg.header.stamp)
         last = self.state.msg if self.state is not None else None
         # a pair's first states start a new timeline: /clock and scene_state are separate
@@ -146,11 +198,31 @@ class Planner(Node):
         scene, reason = convert.scene_from_msg(msg, self.model)
         if self.state is not None and not self.state.planned:   # never silently dropped
             self.state.planned = True
+            self.counts['skipped'] += 1
             self.refuse(self.state.msg, 'skipped: a newer scene_state arrived before this one '
                                         'could be planned (waiting for beliefs, or busy)')
         self.state = Input(msg, scene, reason, time.monotonic(), clock_ok=not fresh)
         if self.p['plan_on_arrival']:
             self.try_plan()
+
+    def count_gap(self, msg: Any) -> None:
+        """Count scene states that never arrived (frame numbers skipped within a pair: a queue
+        that overflowed, a lost sample) and say so: a planner that falls behind is reported,
+        never silent."""
+        last = self.last_frame
+        self.last_frame = (msg.pair_id, int(msg.frame))
+        if last is not None and last[0] == msg.pair_id and msg.frame > last[1] + 1:
+            n = int(msg.frame) - last[1] - 1
+            self.counts['input_gaps'] += n
+            self.throttle.warn('input gap', f'{n} scene_state frame(s) of {msg.pair_id} never '
+                                            f'arrived before frame {msg.frame} (fell behind?); '
+                                            f'{self.counts["input_gaps"]} so far')
+
+    def diagnostic_values(self) -> dict[str, Any]:
+        """The planner's key values on /diagnostics (diagnostics.VALUE_KEYS['planner'])."""
+        from comm_planner.nodes.diagnostics import model_values
+        return {'cycle_time_s': self.cycle_time_s, 'cycles': self.cycles, 'plans': self.plans,
+                **self.counts, **model_values(self.model), **self.swap.values()}
 
     @guarded
     def on_beliefs(self, msg: Any) -> None:
@@ -187,6 +259,7 @@ class Planner(Node):
     # -- cycle ----------------------------------------------------------------------------------
     @guarded
     def on_cycle(self) -> None:
+        self.take_weights()
         s = self.state
         if s is None:
             return
@@ -259,9 +332,11 @@ class Planner(Node):
             self.refuse(s.msg, f'planning failed: {exc}')
             return
         dt = time.perf_counter() - t0
+        self.cycle_time_s = dt
         decision = convert.decision_msg(s.msg, result, obj_prej, self.model, self.p['frame_id'],
                                         dt)
         self.pub_decision.publish(decision)
+        self.cycles += 1
         self.pub_path.publish(decision.path)
         if self.p['publish_markers'] and self.plans % self.p['markers_every'] == 0:
             self.pub_markers.publish(convert.plan_markers(s.msg, result, feats,
@@ -274,6 +349,8 @@ class Planner(Node):
         self.throttle.warn(re.sub(r'[-+]?\d+(\.\d+)?', '#', reason),
                            f'no plan for {msg.pair_id} frame {msg.frame}: {reason}')
         self.pub_decision.publish(convert.refusal_msg(msg, reason, self.model))
+        self.cycles += 1
+        self.counts['misses'] += 1
         level = ERROR if reason.startswith('planning failed') else WARN
         self.status.set(level, f'no plan published: {reason}', plan_published=False,
                         input_age_s=self.input_age_s(), log=False)

@@ -130,6 +130,8 @@ class Simulator(Node):
                              level1_choice=self.p['level1_choice'])
         self.ep = Episode(load_episode_input(self.p['bag']), self.model, self.cfg)
         self.t0_ns = self.ep.inp.t0_ns
+        self.status.diagnostics.values_from(lambda: {'step': self.ep.current.k,
+                                                     'steps': self.ep.n_steps})
         self.pub = self.create_publisher(SceneState, 'scene_state', STREAM_QOS)
         self.clock_pub = self.create_publisher(Clock, '/clock', LATEST_QOS)
         self._lock = threading.Lock()
