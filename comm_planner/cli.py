@@ -21,7 +21,7 @@ COMMAND_MODULES = (
     'comm_planner.io.plan_commands', # plan-scene
     'comm_planner.io.channel_commands',   # diagnose-channel
     'comm_planner.calib.commands',   # calibrate, evaluate, report, compare-readings
-    'comm_planner.nodes.commands',   # run, echo, plot-planes
+    'comm_planner.nodes.commands',   # run, echo, set-weights, plot-planes
     'comm_planner.closed_loop.commands',   # simulate
 )
 

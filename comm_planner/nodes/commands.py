@@ -4,6 +4,7 @@ run:          start perception_replay, belief_updater, planner and comm_monitor 
               processes with the same parameter files, show the P-I / P-P line of each cycle,
               stop them cleanly at the end of the bag (or on Ctrl-C) and print a summary.
 echo:         print the messages of a topic as YAML (any type the package knows).
+set-weights:  swap a running planner's weights file (its weights_path, SetParameters).
 plot-planes:  draw the P-I and P-P trajectories of a recorded run (MCAP bag of comm_planes).
 """
 from __future__ import annotations
@@ -85,6 +86,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help='give up after this many seconds (0 = never)')
     e.add_argument('--field', default=None, help='print only this field (dotted, e.g. pride)')
     e.set_defaults(func=cmd_echo)
+
+    sw = subparsers.add_parser(
+        'set-weights', help="swap a running planner's weights file (its weights_path)",
+        description='Set the weights_path parameter of a running planner (the SetParameters '
+                    'service, as `ros2 param set /planner weights_path FILE`): the planner loads '
+                    'and validates FILE and swaps it in at its next cycle, or refuses it with '
+                    'the reason and keeps its weights. Waits until /diagnostics shows the swap.')
+    sw.add_argument('weights', help='weights file (comm_planner.weights/1 YAML)')
+    sw.add_argument('--node', default='planner',
+                    help='the planner node (default planner; e.g. /car1/planner)')
+    sw.add_argument('--timeout', type=float, default=60.0,
+                    help='give up after this many seconds (60)')
+    sw.set_defaults(func=cmd_set_weights)
 
     pp = subparsers.add_parser('plot-planes', help='draw P-I / P-P trajectories of a recording',
                                description='Read comm_planes from a recorded MCAP bag and '
@@ -445,6 +459,72 @@ def cmd_echo(args: argparse.Namespace) -> int:
             return 1
     except KeyboardInterrupt:
         pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return 0
+
+
+# -- set-weights -------------------------------------------------------------------------------
+def cmd_set_weights(args: argparse.Namespace) -> int:
+    """weights_path of a running planner over its set_parameters service; then wait for the
+    planner's /diagnostics to show the new file's digest in use."""
+    import hashlib
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.executors import SingleThreadedExecutor
+
+    from comm_planner.nodes.diagnostics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
+    path = Path(args.weights).resolve()
+    if not path.is_file():
+        raise ConfigError(f'{args.weights}: no such weights file.')
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=[])
+    node = rclpy.create_node('comm_planner_set_weights', context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    target = args.node if args.node.startswith('/') else f'/{args.node}'
+    t_end = time.monotonic() + args.timeout
+    seen: dict[str, str] = {}
+
+    def on_diag(msg: Any) -> None:
+        for st in msg.status:
+            if st.name == f'{target}: status':
+                seen.update({kv.key: kv.value for kv in st.values})
+                seen['message'] = st.message
+
+    def spin_until(cond: Any, what: str) -> None:
+        while not cond():
+            if time.monotonic() > t_end:
+                raise CommPlannerError(f'{what} within {args.timeout:g} s (is the planner '
+                                       f'running in ROS_DOMAIN_ID '
+                                       f'{os.environ.get("ROS_DOMAIN_ID", "0")}?)')
+            executor.spin_once(timeout_sec=0.1)
+
+    try:
+        node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_diag, DIAGNOSTICS_QOS)
+        client = node.create_client(SetParameters, f'{target}/set_parameters')
+        spin_until(client.service_is_ready, f'no {target}/set_parameters service')
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(path))
+        fut = client.call_async(SetParameters.Request(
+            parameters=[Parameter(name='weights_path', value=value)]))
+        spin_until(fut.done, f'no answer from {target}/set_parameters')
+        result = fut.result().results[0]
+        if not result.successful:
+            print(f'comm-planner set-weights: {target} refused {path}: {result.reason}',
+                  file=sys.stderr)
+            return 1
+        print(f'{target}: weights_path {path} accepted (digest {digest}); waiting for the swap',
+              flush=True)
+        spin_until(lambda: seen.get('weights_digest') == digest,
+                   f'{target} did not report the swap on {DIAGNOSTICS_TOPIC}')
+        print(f'{target}: planning with {path} (digest {digest}) from cycle '
+              f'{seen.get("weights_since_cycle", "?")}', flush=True)
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
