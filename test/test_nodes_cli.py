@@ -78,7 +78,8 @@ def test_run_stops_with_the_reason_when_a_node_cannot_start(ros_env, tmp_path):
     proc = cli(ros_env.env, 'run', '--bag', str(smallest_bag()), '--weights', str(bad),
                '--quiet', timeout_s=180.0)
     assert proc.returncode == 2
-    assert 'exited with status 2 during start-up' in proc.stderr
+    # the managed nodes stay unconfigured: the runner's configure is refused, with the reason
+    assert 'refused to configure: ERROR: unconfigured: configure failed' in proc.stderr
     assert 'older than' in proc.stderr and str(bad) in proc.stderr
     assert 'Traceback' not in proc.stderr
 

@@ -50,14 +50,16 @@ def documented_nodes() -> dict[str, str]:
 
 
 def node_modules() -> set[str]:
-    """Modules of comm_planner/nodes that define an rclpy node class (Node / LifecycleNode)."""
+    """Modules of comm_planner/nodes that define an rclpy node class (Node, LifecycleNode,
+    lifecycle.Managed) and a main() to run it."""
     out = set()
     for path in NODES_DIR.glob('*.py'):
         tree = ast.parse(path.read_text())
         for cls in (n for n in tree.body if isinstance(n, ast.ClassDef)):
             bases = {b.id if isinstance(b, ast.Name) else getattr(b, 'attr', '')
                      for b in cls.bases}
-            if bases & {'Node', 'LifecycleNode'}:
+            if bases & {'Node', 'LifecycleNode', 'Managed'} and any(
+                    isinstance(f, ast.FunctionDef) and f.name == 'main' for f in tree.body):
                 out.add(path.stem)
     return out
 

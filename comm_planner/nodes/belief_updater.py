@@ -26,18 +26,18 @@ from collections import deque
 from typing import Any
 
 import numpy as np
-from rclpy.node import Node
 
 from comm_planner.core.plan import forget
 from comm_planner.errors import CommPlannerError
 from comm_planner.nodes import convert
 from comm_planner.nodes.common import (INPUT_QOS, OK, STREAM_QOS, WARN, StatusReporter, guarded,
                                        run_node, stamp_ns)
+from comm_planner.nodes.lifecycle import AUTOSTART, Managed
 from comm_planner.nodes.params import Param, ParamSet, Throttle
 
 PARAMS = (
     Param('weights_path', '', 'weights file (as the planner); empty = the shipped '
-          'config/default_weights.yaml.', read_only=True),
+          'config/default_weights.yaml. Can be changed while unconfigured (lifecycle).'),
     Param('mode', 'per_scene', 'per_scene: fresh prior per window (paper); recursive: carry the '
           'posterior forward with forgetting.', choices=('per_scene', 'recursive')),
     Param('forgetting', 0.1, 'recursive mode: weight of the weights-file prior in the next '
@@ -53,18 +53,30 @@ PARAMS = (
 )
 
 
-class BeliefUpdater(Node):
+class BeliefUpdater(Managed):
+    """The belief updater as a managed node (nodes/lifecycle.py): configure loads the weights
+    and creates the endpoints, activate starts answering, deactivate stops publishing."""
+
     def __init__(self) -> None:
         super().__init__('belief_updater')
-        from comm_planner_msgs.msg import Beliefs, SceneState
+        from comm_planner_msgs.msg import Beliefs
         self._beliefs_cls = Beliefs
-        self.p = ParamSet(self, PARAMS, self._on_change)
+        self.p = ParamSet(self, (*PARAMS, AUTOSTART), self._on_change,
+                          before_change=self._before_change)
         self.status = StatusReporter(self)
-        self.counts = {'cycles': 0, 'misses': 0}
+        self.counts = {'cycles': 0, 'misses': 0, 'inactive_ignored': 0}
         self.cycle_time_s = math.nan
         self.status.diagnostics.values_from(self.diagnostic_values)
         self.timeline = convert.Timeline()
         self.throttle = Throttle(self)
+        self.model: Any = None
+        self.endpoints: tuple[Any, ...] = ()
+        self.start()
+
+    def configure_node(self) -> None:
+        """Load and validate the weights (CommPlannerError with the reason), warm up, create
+        the publisher and the subscription."""
+        from comm_planner_msgs.msg import Beliefs, SceneState
         self.model = convert.load_model(self.p['weights_path'] or None)
         g = self.model.game
         self.p0_md = np.asarray(g.p0_md, dtype=np.float64)
@@ -74,8 +86,18 @@ class BeliefUpdater(Node):
         convert.warm_up(self.model, beliefs=True)
         self.pub = self.create_publisher(Beliefs, 'beliefs', STREAM_QOS)
         # deep queue: every frame belongs to an observed window, none may be dropped in a burst
-        self.create_subscription(SceneState, 'scene_state', self.on_state, INPUT_QOS)
+        self.endpoints = (self.pub, self.create_subscription(SceneState, 'scene_state',
+                                                             self.on_state, INPUT_QOS))
+
+    def activated(self) -> None:
         self.status.set(OK, f'waiting for scene_state (mode {self.p["mode"]})')
+
+    def cleanup_node(self) -> None:
+        """Free what configure made: endpoints, weights, the observed history."""
+        self.destroy_entities(*self.endpoints)
+        self.endpoints = ()
+        self.model = None
+        self.history = deque()
 
     def diagnostic_values(self) -> dict[str, Any]:
         """Key values on /diagnostics (diagnostics.VALUE_KEYS['belief_updater'])."""
@@ -83,12 +105,21 @@ class BeliefUpdater(Node):
         return {'cycle_time_s': self.cycle_time_s, **self.counts, 'mode': self.p['mode'],
                 **model_values(self.model)}
 
+    def _before_change(self, changed: dict[str, Any]) -> str | None:
+        if 'weights_path' in changed and self.model is not None:
+            return ('weights_path can be changed while unconfigured only: deactivate and clean '
+                    'up the node first, then configure it again.')
+        return None
+
     def _on_change(self, changed: dict) -> None:
-        if 'mode' in changed:
+        if 'mode' in changed and self.model is not None:
             self.prior_md, self.prior_thwf = self.p0_md.copy(), self.p0_thwf.copy()
 
     @guarded
     def on_state(self, msg: Any) -> None:
+        if not self.active:   # inactive: nothing is published; the history held stays
+            self.counts['inactive_ignored'] += 1
+            return
         t_ns = stamp_ns(msg.header.stamp)
         last = self.history[-1] if self.history else None
         # a pair's first states: the clock may still show the previous pair's time

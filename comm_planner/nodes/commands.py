@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from comm_planner.errors import BagError, CommPlannerError, ConfigError
+from comm_planner.nodes.lifecycle import MANAGED_NODES
 
 START_TIMEOUT_S = 180.0   # node start-up (imports, warm-up) + discovery; minutes on a busy machine
 DRAIN_QUIET_S = 5.0   # end of bag: give up on the frames in flight after this long without one
@@ -142,6 +143,8 @@ def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     # replay start before the planner matched: its first frames were lost (stress run)
     rp['wait_for_subscribers'] = 3 + bool(args.record) + bool(getattr(args, 'foxglove', False))
     rp['wait_timeout_s'] = START_TIMEOUT_S   # the graph already lists them: matching follows
+    for n in MANAGED_NODES:   # the runner drives their lifecycle (configure, activate)
+        o[n]['autostart'] = False
     if args.weights:
         o['planner']['weights_path'] = str(Path(args.weights).resolve())
         o['belief_updater']['weights_path'] = str(Path(args.weights).resolve())
@@ -206,6 +209,7 @@ class Watcher:
         self.no_plan_reasons: dict[str, int] = {}
         self.planes: list[Any] = []
         self.status: dict[str, str] = {}
+        self._lifecycle: dict[str, Any] = {}   # node name -> ChangeState client
         n = self.node
         n.create_subscription(SceneState, 'scene_state', self._on_state, STREAM_QOS)
         self._sub_decision = n.create_subscription(Decision, 'decision', self._on_decision,
@@ -241,6 +245,30 @@ class Watcher:
 
     def _on_status(self, msg: Any) -> None:
         self.status[msg.node] = f'{("OK", "WARN", "ERROR")[min(msg.level, 2)]}: {msg.message}'
+
+    def change_state(self, name: str, transition: str, check: Any, t_end: float) -> bool:
+        """Ask managed node `name` for a lifecycle transition ('configure', 'activate', ...)
+        over its change_state service; its success. `check()` raises when a node died."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        client = self._lifecycle.get(name)
+        if client is None:
+            client = self._lifecycle[name] = self.node.create_client(
+                ChangeState, f'{name}/change_state')
+        while not client.service_is_ready():
+            check()
+            if time.monotonic() > t_end:
+                raise CommPlannerError(f'{name}/change_state did not appear within '
+                                       f'{START_TIMEOUT_S:g} s')
+            time.sleep(0.05)
+        fut = client.call_async(ChangeState.Request(transition=Transition(label=transition)))
+        while not fut.done():
+            check()
+            if time.monotonic() > t_end:
+                raise CommPlannerError(f'{name} did not answer {transition} within '
+                                       f'{START_TIMEOUT_S:g} s')
+            time.sleep(0.02)
+        return bool(fut.result().success)
 
     def ready(self, state_readers: int) -> bool:
         """All nodes discovered (graph counts; `state_readers` subscribe to scene_state), and
@@ -341,12 +369,25 @@ def cmd_run(args: argparse.Namespace) -> int:
                                            overrides[name]))
         t_end = time.monotonic() + START_TIMEOUT_S
         state_readers = overrides['perception_replay']['wait_for_subscribers']
-        while not (watcher.ready(state_readers) and (serving or 'foxglove_bridge' not in nodes)):
+
+        def check_started() -> None:
             for name in nodes:
                 code = group.returncode(name)
                 if code is not None:
                     raise CommPlannerError(f'{name} exited with status {code} during start-up:'
                                            f' {" | ".join(group.children[name].lines[-3:])}')
+
+        for name in MANAGED_NODES:   # configure (weights loaded and checked), then activate
+            for transition in ('configure', 'activate'):
+                if not watcher.change_state(name, transition, check_started, t_end):
+                    t_why = time.monotonic() + 5.0   # the status with the reason, on its topic
+                    while 'failed' not in watcher.status.get(name, '') and \
+                            time.monotonic() < t_why:
+                        time.sleep(0.05)
+                    raise CommPlannerError(f'{name} refused to {transition}: '
+                                           f'{watcher.status.get(name, "(no status)")}')
+        while not (watcher.ready(state_readers) and (serving or 'foxglove_bridge' not in nodes)):
+            check_started()
             if time.monotonic() > t_end:
                 raise CommPlannerError(
                     f'the nodes did not start and discover each other within '
@@ -370,6 +411,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                     continue
                 if args.respawn and restarts.get(name, 0) < MAX_RESPAWNS:
                     time.sleep(args.respawn_delay)
+                    if name in MANAGED_NODES:   # nobody drives a respawned one: it starts itself
+                        group.children[name].cmd += ['-p', 'autostart:=true']
                     group.restart(name)
                     restarts[name] = group.children[name].restarts
                     print(f'comm-planner run: {name} exited with status {code}; respawned '

@@ -55,6 +55,7 @@ VALUE_KEYS: dict[str, dict[str, str]] = {
         'misses': 'scene states answered without a plan (valid=false)',
         'skipped': 'scene states superseded by a newer one before they could be planned',
         'input_gaps': 'scene states never received: frame numbers missing within a pair',
+        'inactive_ignored': 'scene states that arrived while the node was not active',
         **MODEL_KEYS,
         'weights_swaps': 'weights files swapped in while running (weights_path updates)',
         'weights_since_cycle': 'the cycle from which the weights in use plan (0: from the '
@@ -66,6 +67,7 @@ VALUE_KEYS: dict[str, dict[str, str]] = {
         'cycle_time_s': 'compute time of the last belief update [s]',
         'cycles': 'scene states answered (Beliefs published)',
         'misses': 'scene states answered with valid=false (invalid, stale, failed)',
+        'inactive_ignored': 'scene states that arrived while the node was not active',
         'mode': 'per_scene or recursive',
         **MODEL_KEYS,
     },
@@ -113,7 +115,9 @@ def reading_text(game: Any) -> str:
 
 
 def model_values(model: Any) -> dict[str, Any]:
-    """MODEL_KEYS of a nodes.convert.Model."""
+    """MODEL_KEYS of a nodes.convert.Model (empty while unconfigured: None)."""
+    if model is None:
+        return dict.fromkeys(MODEL_KEYS, '')
     return {'weights_digest': model.weights_id, 'weights_path': model.path,
             'weights_model': model.name, 'reading': reading_text(model.game)}
 

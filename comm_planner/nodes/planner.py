@@ -28,12 +28,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 
 from comm_planner.errors import CommPlannerError, ConfigError
 from comm_planner.nodes import convert
 from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STATUS_QOS, STREAM_QOS,
                                        WARN, StatusReporter, guarded, stamp_ns, steady_clock)
+from comm_planner.nodes.lifecycle import AUTOSTART, Managed
 from comm_planner.nodes.params import Param, ParamSet, Throttle
 from comm_planner.nodes.weights_swap import WeightsSwap
 
@@ -79,26 +79,43 @@ class Input:
     clock_ok: bool = True   # False for the first state of a pair: its age is judged on receipt
 
 
-class Planner(Node):
+class Planner(Managed):
+    """The planner as a managed node (nodes/lifecycle.py): configure loads the weights and
+    creates the endpoints, activate starts planning, deactivate stops publishing."""
+
     # two executor threads: parameter updates (a weights file loaded and validated) are served
     # while the planning callbacks (one mutually exclusive group) go on
     executor_threads = 2
 
     def __init__(self) -> None:
         super().__init__('planner')
-        from comm_planner_msgs.msg import Beliefs, Decision, PlannerStatus, SceneState
-        from nav_msgs.msg import Path
-        from visualization_msgs.msg import MarkerArray
         self.swap = WeightsSwap()
-        self.p = ParamSet(self, PARAMS, before_change=self._before_change)
+        self.p = ParamSet(self, (*PARAMS, AUTOSTART), before_change=self._before_change)
         self.status = StatusReporter(self)
         self.timeline = convert.Timeline()
         self.throttle = Throttle(self)
-        try:
-            self.model = convert.load_model(self.p['weights_path'] or None)
-        except CommPlannerError as exc:
-            self.get_logger().error(f'cannot start: {exc}')
-            raise
+        self.model: Any = None            # convert.Model, loaded by configure
+        self.state: Input | None = None
+        self.beliefs: Any = None          # newest valid Beliefs
+        self.beliefs_refused = ''         # why the newest beliefs were not usable
+        self.cycles = 0                   # scene states answered (a Decision published)
+        self.plans = 0
+        self.counts = {'misses': 0, 'skipped': 0, 'input_gaps': 0, 'inactive_ignored': 0}
+        self.cycle_time_s = math.nan
+        self.last_frame: tuple[str, int] | None = None   # (pair, frame) of the newest received
+        self.source_finished = ''         # the replay's last 'finished: ...' status, if any
+        self.endpoints: tuple[Any, ...] = ()
+        self.status.age_from(self.input_age_s)
+        self.status.diagnostics.values_from(self.diagnostic_values)
+        self.start()
+
+    def configure_node(self) -> None:
+        """Load and validate the weights (CommPlannerError with the reason), warm up, create
+        the publishers, subscriptions and the cycle timer."""
+        from comm_planner_msgs.msg import Beliefs, Decision, PlannerStatus, SceneState
+        from nav_msgs.msg import Path
+        from visualization_msgs.msg import MarkerArray
+        self.model = convert.load_model(self.p['weights_path'] or None)
         self.get_logger().info(f'weights {self.model.path} (model {self.model.name}, id '
                                f'{self.model.weights_id}); lattice {self.model.n_ego} ego x '
                                f'{self.model.n_obj} object candidates')
@@ -106,27 +123,29 @@ class Planner(Node):
         self.pub_decision = self.create_publisher(Decision, 'decision', STREAM_QOS)
         self.pub_path = self.create_publisher(Path, 'planned_path', STREAM_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, 'markers', LATEST_QOS)
-        self.state: Input | None = None
-        self.beliefs: Any = None          # newest valid Beliefs
-        self.beliefs_refused = ''         # why the newest beliefs were not usable
-        self.cycles = 0                   # scene states answered (a Decision published)
-        self.plans = 0
-        self.counts = {'misses': 0, 'skipped': 0, 'input_gaps': 0}
-        self.cycle_time_s = math.nan
-        self.last_frame: tuple[str, int] | None = None   # (pair, frame) of the newest received
-        self.status.age_from(self.input_age_s)
-        self.status.diagnostics.values_from(self.diagnostic_values)
         work = MutuallyExclusiveCallbackGroup()   # the planning: never two callbacks at once
-        self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, INPUT_QOS,
-                                 callback_group=work)
-        self.create_subscription(SceneState, 'scene_state', self.on_state, INPUT_QOS,
-                                 callback_group=work)
-        self.source_finished = ''         # the replay's last 'finished: ...' status, if any
-        self.create_subscription(PlannerStatus, 'status', self.on_status, STATUS_QOS,
-                                 callback_group=work)
-        self.create_timer(1.0 / self.p['rate_hz'], self.on_cycle, clock=steady_clock(),
-                          callback_group=work)
+        self.endpoints = (
+            self.pub_decision, self.pub_path, self.pub_markers,
+            self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, INPUT_QOS,
+                                     callback_group=work),
+            self.create_subscription(SceneState, 'scene_state', self.on_state, INPUT_QOS,
+                                     callback_group=work),
+            self.create_subscription(PlannerStatus, 'status', self.on_status, STATUS_QOS,
+                                     callback_group=work),
+            self.create_timer(1.0 / self.p['rate_hz'], self.on_cycle, clock=steady_clock(),
+                              callback_group=work))
+
+    def activated(self) -> None:
         self.status.set(OK, 'waiting for scene_state')
+
+    def cleanup_node(self) -> None:
+        """Free what configure made: endpoints, weights, the held state and beliefs."""
+        self.destroy_entities(*self.endpoints)
+        self.endpoints = ()
+        self.model = None
+        self.state = None
+        self.beliefs = None
+        self.swap.take()
 
     # -- input --------------------------------------------------------------------------------
     def clock_age_s(self, stamp: Any) -> float:
@@ -149,8 +168,8 @@ class Planner(Node):
     def _before_change(self, changed: dict[str, Any]) -> str | None:
         """A weights_path update (parameter service thread): load and validate the file; the
         reason when it is refused (the parameter result), else it waits for a cycle boundary."""
-        if 'weights_path' not in changed:
-            return None
+        if 'weights_path' not in changed or self.model is None:
+            return None   # unconfigured: configure loads it
         path = changed['weights_path']
         reason = self.swap.prepare(path, self.model)
         if reason:
@@ -178,6 +197,9 @@ class Planner(Node):
 
     @guarded
     def on_state(self, msg: Any) -> None:
+        if not self.active:   # inactive: nothing is published; the state held stays
+            self.counts['inactive_ignored'] += 1
+            return
         self.take_weights()
         self.count_gap(msg)
         t_ns = stamp_ns(msg.header.stamp)
@@ -226,6 +248,8 @@ class Planner(Node):
 
     @guarded
     def on_beliefs(self, msg: Any) -> None:
+        if not self.active:
+            return
         # invalid beliefs answer an input the planner refuses as well: keep the last valid ones
         if not msg.valid:
             self.beliefs_refused = msg.status
@@ -259,6 +283,8 @@ class Planner(Node):
     # -- cycle ----------------------------------------------------------------------------------
     @guarded
     def on_cycle(self) -> None:
+        if not self.active:
+            return
         self.take_weights()
         s = self.state
         if s is None:
