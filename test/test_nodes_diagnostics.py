@@ -71,7 +71,7 @@ def test_every_node_publishes_diagnostics_beside_its_status(ros_env, tmp_path):
         probe.spin_until(lambda: not group.alive('perception_replay'), 60.0, 'the replay end')
         # one invalid state after the replay: the planner and the belief updater warn
         bad = copy.deepcopy(frames[-1])
-        bad.frame += 1
+        bad.frame += 3   # two frames never sent: counted as input gaps
         bad.header.stamp = ns_to_stamp(stamp_ns(bad.header.stamp) + 100_000_000)
         bad.ego.vx_mps = math.nan
         pub_clock.publish(Clock(clock=bad.header.stamp))
@@ -116,7 +116,8 @@ def test_every_node_publishes_diagnostics_beside_its_status(ros_env, tmp_path):
     assert int(last['cycles']) == len(decisions)
     assert int(last['plans']) == n_valid
     assert int(last['misses']) == len(decisions) - n_valid == 1
-    assert int(last['input_gaps']) == 0 and int(last['skipped']) == 0
+    assert int(last['input_gaps']) == 2 and int(last['skipped']) == 0
+    assert any('2 scene_state frame(s)' in line and 'never arrived' in line for line in lines)
     compute_s = [d.compute_time_s for d in decisions if d.valid][-1]
     assert float(last['cycle_time_s']) == pytest.approx(compute_s, rel=1e-5)
     assert any(st.level == DiagnosticStatus.OK and st.message == 'planning' for st in planner)

@@ -24,6 +24,10 @@ from comm_planner.nodes.lifecycle import MANAGED_NODES
 START_TIMEOUT_S = 180.0   # node start-up (imports, warm-up) + discovery; minutes on a busy machine
 DRAIN_QUIET_S = 5.0   # end of bag: give up on the frames in flight after this long without one
 MAX_RESPAWNS = 5   # per node and run: a node that keeps dying (bad config) is left dead
+# the suite's internal edges, node -> the topics its subscriptions must have matched (DDS level,
+# as the node reports in its /diagnostics matched_in) before the replay starts; scene_state is
+# the replay's own wait (wait_for_subscribers)
+INTERNAL_EDGES = {'planner': ('/beliefs',), 'comm_monitor': ('/beliefs', '/decision')}
 CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / 'config'
 
 
@@ -196,7 +200,10 @@ class Watcher:
     def __init__(self) -> None:
         import rclpy
         from comm_planner_msgs.msg import CommPlanes, Decision, PlannerStatus, SceneState
+        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
+
+        from comm_planner.nodes.diagnostics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
 
         from comm_planner.nodes.common import RECORD_QOS as STREAM_QOS   # counts: keep all
         from comm_planner.nodes.common import STATUS_QOS
@@ -217,6 +224,9 @@ class Watcher:
         self._sub_planes = n.create_subscription(CommPlanes, 'comm_planes', self._on_planes,
                                                  STREAM_QOS)
         n.create_subscription(PlannerStatus, 'status', self._on_status, STATUS_QOS)
+        self.matched_in: dict[str, dict[str, int]] = {}   # node -> topic -> matched publishers
+        n.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics,
+                              DIAGNOSTICS_QOS)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(n)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -242,6 +252,20 @@ class Watcher:
 
     def _on_planes(self, msg: Any) -> None:
         self.planes.append(msg)
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        from comm_planner.nodes.diagnostics import parse_edges
+        for st in msg.status:
+            node = st.name.split(':')[0].lstrip('/')
+            for kv in st.values:
+                if kv.key == 'matched_in':
+                    self.matched_in[node] = parse_edges(kv.value)
+
+    def edges_matched(self) -> bool:
+        """Every internal edge (INTERNAL_EDGES) matched at the DDS level, as the subscribing
+        node reports it."""
+        return all(self.matched_in.get(node, {}).get(topic, 0) >= 1
+                   for node, topics in INTERNAL_EDGES.items() for topic in topics)
 
     def _on_status(self, msg: Any) -> None:
         self.status[msg.node] = f'{("OK", "WARN", "ERROR")[min(msg.level, 2)]}: {msg.message}'
@@ -271,16 +295,17 @@ class Watcher:
         return bool(fut.result().success)
 
     def ready(self, state_readers: int) -> bool:
-        """All nodes discovered (graph counts; `state_readers` subscribe to scene_state), and
-        the runner's own subscriptions to what it counts (decision, comm_planes) matched at the
-        DDS level."""
+        """All nodes discovered (graph counts; `state_readers` subscribe to scene_state), the
+        runner's own subscriptions to what it counts (decision, comm_planes) matched at the DDS
+        level, and every internal edge matched at the DDS level (edges_matched)."""
         n = self.node
         return (n.count_subscribers('scene_state') >= state_readers
                 and n.count_subscribers('beliefs') >= 1
                 and n.count_subscribers('decision') >= 2 and n.count_publishers('comm_planes') >= 1
                 and n.count_publishers('decision') >= 1 and n.count_publishers('beliefs') >= 1
                 and self._sub_decision.get_publisher_count() >= 1
-                and self._sub_planes.get_publisher_count() >= 1)
+                and self._sub_planes.get_publisher_count() >= 1
+                and self.edges_matched())
 
     def close(self) -> None:
         import rclpy

@@ -38,7 +38,13 @@ TASK = 'status'
 
 # node -> the keys of its DiagnosticStatus values, each with its meaning (docs/nodes.md
 # "Diagnostics" is generated from this table; test_nodes_diagnostics checks what arrives)
-COMMON_KEYS = {'input_age_s': 'age of the newest input [s] (nan: none yet)'}
+COMMON_KEYS = {
+    'input_age_s': 'age of the newest input [s] (nan: none yet)',
+    'matched_in': "DDS-matched publishers of each of the node's subscriptions, 'topic=n ...' "
+                  '(the fewest where it has several on one topic)',
+    'matched_out': "DDS-matched subscriptions of each of the node's publishers, 'topic=n ...'",
+}
+SKIP_TOPICS = ('/parameter_events', '/rosout', DIAGNOSTICS_TOPIC)
 MODEL_KEYS = {
     'weights_digest': 'first 12 hex digits of the SHA-256 of the weights file in use',
     'weights_path': 'the weights file in use',
@@ -106,6 +112,19 @@ def text(value: Any) -> str:
     return str(value)
 
 
+def edges_text(counts: dict[str, int]) -> str:
+    return ' '.join(f'{t}={n}' for t, n in sorted(counts.items()))
+
+
+def parse_edges(value: str) -> dict[str, int]:
+    """'topic=n ...' (matched_in / matched_out) -> {topic: n}."""
+    out = {}
+    for item in value.split():
+        topic, _, n = item.rpartition('=')
+        out[topic] = int(n)
+    return out
+
+
 def reading_text(game: Any) -> str:
     """The channel reading of a core.game.GameConfig, e.g. 'feature_scales=dataset ...
     sigma_next=30'."""
@@ -138,10 +157,23 @@ class Diagnostics:
         self._sources.append(fn)
 
     def values(self, input_age_s: float) -> dict[str, str]:
-        out = {'input_age_s': text(float(input_age_s))}
+        out = {'input_age_s': text(float(input_age_s)), **self.matched()}
         for fn in self._sources:
             out.update({k: text(v) for k, v in fn().items()})
         return out
+
+    def matched(self) -> dict[str, str]:
+        """matched_in / matched_out: what each endpoint of the node has matched at the DDS
+        level (not the graph listing), so that a supervisor (comm-planner run) can wait for
+        every internal edge of the suite before the first input."""
+        ins: dict[str, int] = {}
+        for sub in self.node.subscriptions:
+            if sub.topic_name not in SKIP_TOPICS:
+                n = sub.get_publisher_count()
+                ins[sub.topic_name] = min(n, ins.get(sub.topic_name, n))
+        outs = {pub.topic_name: pub.get_subscription_count() for pub in self.node.publishers
+                if pub.topic_name not in SKIP_TOPICS}
+        return {'matched_in': edges_text(ins), 'matched_out': edges_text(outs)}
 
     def publish(self, level: int, message: str, input_age_s: float, stamp: Any) -> None:
         st = self._status_cls()

@@ -197,11 +197,11 @@ class Planner(Managed):
 
     @guarded
     def on_state(self, msg: Any) -> None:
+        self.count_gap(msg)
         if not self.active:   # inactive: nothing is published; the state held stays
             self.counts['inactive_ignored'] += 1
             return
         self.take_weights()
-        self.count_gap(msg)
         t_ns = stamp_ns(msg.header.stamp)
         last = self.state.msg if self.state is not None else None
         # a pair's first states start a new timeline: /clock and scene_state are separate
