@@ -1,10 +1,10 @@
 """A planner that falls behind says so, over real DDS: no scene state is lost unseen.
 
-The planner process is stopped (SIGSTOP) while the test publishes a whole pair's frames, then
-continued: its input queue (INPUT_QOS, keep last 100) cannot hold them all, so DDS drops the
-oldest. Every frame is accounted for: each one the planner received has its Decision, and each
-one it never received is counted in /diagnostics `input_gaps` (and logged), so decisions plus
-gaps equal the frames published.
+The planner answers a pair's first frame, then its process is stopped (SIGSTOP) while the test
+publishes the rest of the pair's frames, then continued: its input queue (INPUT_QOS, keep last
+100) cannot hold them all, so DDS drops the oldest. Every frame is accounted for: each one the
+planner received has its Decision, and each one it never received is counted in /diagnostics
+`input_gaps` (and logged), so decisions plus gaps equal the frames published.
 """
 from __future__ import annotations
 
@@ -44,10 +44,12 @@ def test_a_planner_that_fell_behind_counts_what_it_never_received(ros_env, tmp_p
             'max_input_age_s': 600.0, 'publish_markers': False}})
         probe.wait_matched({'decision': 1, '/diagnostics': 1}, 180.0)
         probe.wait_subscribed({'scene_state': 1}, 180.0)
+        pub.publish(frames[0])   # a frame before the stall: later losses are gaps after it
+        probe.wait_count(decisions, 1, 'the first decision', lambda: True, 120.0)
         pid = group.children['planner'].proc.pid
         os.kill(pid, signal.SIGSTOP)
         try:
-            for m in frames:
+            for m in frames[1:]:
                 pub.publish(m)
             probe.spin_for(1.0)
         finally:
@@ -55,8 +57,12 @@ def test_a_planner_that_fell_behind_counts_what_it_never_received(ros_env, tmp_p
 
         def settled(d: dict[str, Any]) -> bool:
             return int(d['cycles']) + int(d['input_gaps']) == len(frames)
-        probe.spin_until(lambda: bool(diags) and settled(diags[-1]), 240.0,
-                         'every frame answered or counted as never received')
+        try:
+            probe.spin_until(lambda: bool(diags) and settled(diags[-1]), 240.0,
+                             'every frame answered or counted as never received')
+        except AssertionError:
+            raise AssertionError(f'{len(frames)} frames, {len(decisions)} decisions, last '
+                                 f'diagnostics {diags[-1:]}') from None
         probe.spin_for(1.0)
         assert group.alive('planner')
     finally:
