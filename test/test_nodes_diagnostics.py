@@ -28,6 +28,29 @@ def values(st: Any) -> dict[str, str]:
     return {kv.key: kv.value for kv in st.values}
 
 
+def check_endpoints(node: Any, names: tuple[str, ...]) -> None:
+    """The running nodes' publishers and subscriptions (names, types, publisher QoS) are those
+    of nodes/interfaces.TOPICS, the table docs/nodes.md is generated from."""
+    from comm_planner.nodes.interfaces import TOPICS
+    by_name = {('/' + t.name).replace('//', '/'): t for t in TOPICS}
+    for name in names:
+        pubs = dict(node.get_publisher_names_and_types_by_node(name, '/'))
+        subs = dict(node.get_subscriber_names_and_types_by_node(name, '/'))
+        for topic, t in by_name.items():
+            if name in t.publishers:
+                assert pubs.get(topic) == [t.type], (name, topic, pubs.get(topic))
+                infos = [i for i in node.get_publishers_info_by_topic(topic)
+                         if i.node_name == name]
+                q = infos[0].qos_profile
+                assert (q.reliability, q.durability, q.history, q.depth) == \
+                    (t.qos.reliability, t.qos.durability, t.qos.history, t.qos.depth), \
+                    (name, topic)
+            else:
+                assert topic not in pubs, f'{name} publishes {topic}: not in TOPICS'
+            if topic in subs:
+                assert name in t.subscribers and subs[topic] == [t.type], (name, topic)
+
+
 def test_every_node_publishes_diagnostics_beside_its_status(ros_env, tmp_path):
     from comm_planner_msgs.msg import Beliefs, CommPlanes, Decision, PlannerStatus, SceneState
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -79,6 +102,7 @@ def test_every_node_publishes_diagnostics_beside_its_status(ros_env, tmp_path):
         probe.wait_count(decisions, len(frames) + 1, 'the refusal', lambda: True, 60.0)
         t_quiet = time.monotonic()
         probe.spin_for(3.5)   # idle: only the 1 Hz reports
+        check_endpoints(probe.node, NODES)
         for name in NODES:
             assert group.alive(name), f'{name} died: {group.children[name].lines[-5:]}'
     finally:
