@@ -29,8 +29,9 @@ def values(st: Any) -> dict[str, str]:
 
 
 def check_endpoints(node: Any, names: tuple[str, ...]) -> None:
-    """The running nodes' publishers and subscriptions (names, types, publisher QoS) are those
-    of nodes/interfaces.TOPICS, the table docs/nodes.md is generated from."""
+    """The running nodes' publishers and subscriptions (names, types, the publishers'
+    reliability and durability) are those of nodes/interfaces.TOPICS, the table docs/nodes.md is
+    generated from."""
     from comm_planner.nodes.interfaces import TOPICS
     by_name = {('/' + t.name).replace('//', '/'): t for t in TOPICS}
     for name in names:
@@ -41,10 +42,9 @@ def check_endpoints(node: Any, names: tuple[str, ...]) -> None:
                 assert pubs.get(topic) == [t.type], (name, topic, pubs.get(topic))
                 infos = [i for i in node.get_publishers_info_by_topic(topic)
                          if i.node_name == name]
-                q = infos[0].qos_profile
-                assert (q.reliability, q.durability, q.history, q.depth) == \
-                    (t.qos.reliability, t.qos.durability, t.qos.history, t.qos.depth), \
-                    (name, topic)
+                q = infos[0].qos_profile   # discovery carries no history / depth
+                assert (q.reliability, q.durability) == \
+                    (t.qos.reliability, t.qos.durability), (name, topic)
             else:
                 assert topic not in pubs, f'{name} publishes {topic}: not in TOPICS'
             if topic in subs:
