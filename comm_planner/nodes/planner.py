@@ -173,9 +173,10 @@ class Planner(Managed):
         path = changed['weights_path']
         reason = self.swap.prepare(path, self.model)
         if reason:
-            self.get_logger().error(f'{reason}; still planning with {self.model.path} '
+            why = reason.rstrip('.')
+            self.get_logger().error(f'{why}; still planning with {self.model.path} '
                                     f'(digest {self.model.weights_id})')
-            self.status.set(WARN, f'{reason}; the weights in use stay', log=False)
+            self.status.set(WARN, f'{why}; the weights in use stay', log=False)
         else:
             self.get_logger().info(f'weights_path {path!r} loaded and valid; swapping it in at '
                                    'the next cycle')
