@@ -64,6 +64,10 @@ PARAMS = (
     Param('markers_every', 5, 'publish the markers with every n-th plan (building them costs '
           'about a third of a cycle; 5 = 2 Hz at 10 Hz planning).', min=1, max=1000),
     Param('frame_id', 'road', 'frame of the published path and markers.'),
+    Param('parameter_thread', False, 'serve parameter updates (a new weights file loaded and '
+          'validated) in a second executor thread while planning goes on; false = between '
+          'planning callbacks (one thread; under heavy load the two-thread executor answered '
+          'beliefs later).', read_only=True),
 )
 
 
@@ -83,14 +87,15 @@ class Planner(Managed):
     """The planner as a managed node (nodes/lifecycle.py): configure loads the weights and
     creates the endpoints, activate starts planning, deactivate stops publishing."""
 
-    # two executor threads: parameter updates (a weights file loaded and validated) are served
-    # while the planning callbacks (one mutually exclusive group) go on
-    executor_threads = 2
+    # parameter_thread: two executor threads, parameter updates (a weights file loaded and
+    # validated) served while the planning callbacks (one mutually exclusive group) go on
+    executor_threads = 1
 
     def __init__(self) -> None:
         super().__init__('planner')
         self.swap = WeightsSwap()
         self.p = ParamSet(self, (*PARAMS, AUTOSTART), before_change=self._before_change)
+        self.executor_threads = 2 if self.p['parameter_thread'] else 1
         self.status = StatusReporter(self)
         self.timeline = convert.Timeline()
         self.throttle = Throttle(self)
