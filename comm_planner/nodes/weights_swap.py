@@ -3,18 +3,19 @@
     ros2 param set /planner weights_path /path/to/new.weights.yaml      # on a ROS install
     comm-planner set-weights /path/to/new.weights.yaml                  # anywhere
 
-The update is served by the parameter services: with the planner's `parameter_thread` in
-another executor thread than the planning (its subscriptions and cycle timer share one mutually
-exclusive callback group, the parameter services are in the node's default group), by default
-between two planning callbacks of the one executor thread. There `WeightsSwap.prepare` loads
-the file (io.weights validation), checks that the belief updater's beliefs still fit it (the
-same theta_md / theta_THWF bins as the weights in use) and plans one synthetic scene with it (nodes.convert.warm_up). A file that fails is refused: the reason is
-the parameter result, and goes to the status and to /diagnostics (`weights_refused`); the
-weights in use stay. A good file waits as the pending model; the planning thread takes it at the
-next cycle boundary (`take`, before a new scene state is handled or at the cycle timer, never
-during a plan), so every decision is planned with one weights file, and the Decision's
-weights_id says which. The swap, the new file's digest and the cycle from which it plans are
-logged and published (status message, /diagnostics `weights_since_cycle`, `weights_swaps`).
+The update is served by the parameter services: with the planner's `parameter_thread` in another
+executor thread than the planning (its subscriptions and cycle timer share one mutually exclusive
+callback group, the parameter services are in the node's default group), by default between two
+planning callbacks of the one executor thread. There `WeightsSwap.prepare` loads the file
+(io.weights validation), checks that the belief updater's beliefs still fit it (the same theta_md /
+theta_THWF bins as the weights in use) and plans one synthetic scene with it
+(nodes.convert.warm_up). A file that fails is refused: the reason is the parameter result, and goes
+to the status and to /diagnostics (`weights_refused`); the weights in use stay. A good file waits
+as the pending model; the planning thread takes it at the next cycle boundary (`take`, before a new
+scene state is handled or at the cycle timer, never during a plan), so every decision is planned
+with one weights file, and the Decision's weights_id says which. The swap, the new file's digest
+and the cycle from which it plans are logged and published (status message, /diagnostics
+`weights_since_cycle`, `weights_swaps`).
 """
 from __future__ import annotations
 
