@@ -6,7 +6,8 @@ set_parameters service for a broken weights file (refused, with the reason, and 
 runs `comm-planner set-weights B`. Every decision before the swap equals A's offline plan of its
 scene state (core.plan.plan_scene), every decision after equals B's, the switch happens once,
 between two decisions, and the cycle it took effect at is the one the planner logged,
-published on /diagnostics and `set-weights` printed.
+published on /diagnostics and `set-weights` printed; with the update served between planning
+callbacks (the default) and in a thread of its own (parameter_thread).
 """
 from __future__ import annotations
 
@@ -47,7 +48,8 @@ def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:12]
 
 
-def test_weights_swapped_during_a_replay(ros_env, tmp_path):
+@pytest.mark.parametrize('parameter_thread', [False, True])
+def test_weights_swapped_during_a_replay(ros_env, tmp_path, parameter_thread):
     from comm_planner_msgs.msg import Decision
     from diagnostic_msgs.msg import DiagnosticArray
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -81,7 +83,8 @@ def test_weights_swapped_during_a_replay(ros_env, tmp_path):
     try:
         start_nodes(group, ['belief_updater', 'planner'], {
             'belief_updater': common,
-            'planner': {**common, 'beliefs_wait_s': 5.0, 'use_belief_priors': False}})
+            'planner': {**common, 'beliefs_wait_s': 5.0, 'use_belief_priors': False,
+                        'parameter_thread': parameter_thread}})
         probe.wait_matched({'decision': 1, '/diagnostics': 2}, 180.0)
         probe.spin_until(setp.service_is_ready, 120.0, 'the planner set_parameters service')
         start_nodes(group, ['perception_replay'], {'perception_replay': {
