@@ -118,6 +118,9 @@ class CommMonitor(Node):
         self.valid = 0
         self.gated = 0                    # decisions where the safety gate pruned candidates
         self.fallbacks: Counter[str] = Counter()   # decisions by the gate's fallback
+        self.status.diagnostics.values_from(lambda: {
+            'cycles': self.cycles, 'valid': self.valid, 'misses': self.cycles - self.valid,
+            'gate_pruned': self.gated, 'gate_fallbacks': sum(self.fallbacks.values())})
         self.recorder = None
         if self.p['record_path']:
             try:

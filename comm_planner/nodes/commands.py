@@ -4,6 +4,7 @@ run:          start perception_replay, belief_updater, planner and comm_monitor 
               processes with the same parameter files, show the P-I / P-P line of each cycle,
               stop them cleanly at the end of the bag (or on Ctrl-C) and print a summary.
 echo:         print the messages of a topic as YAML (any type the package knows).
+set-weights:  swap a running planner's weights file (its weights_path, SetParameters).
 plot-planes:  draw the P-I and P-P trajectories of a recorded run (MCAP bag of comm_planes).
 """
 from __future__ import annotations
@@ -18,10 +19,15 @@ from pathlib import Path
 from typing import Any
 
 from comm_planner.errors import BagError, CommPlannerError, ConfigError
+from comm_planner.nodes.lifecycle import MANAGED_NODES
 
 START_TIMEOUT_S = 180.0   # node start-up (imports, warm-up) + discovery; minutes on a busy machine
 DRAIN_QUIET_S = 5.0   # end of bag: give up on the frames in flight after this long without one
 MAX_RESPAWNS = 5   # per node and run: a node that keeps dying (bad config) is left dead
+# the suite's internal edges, node -> the topics its subscriptions must have matched (DDS level,
+# as the node reports in its /diagnostics matched_in) before the replay starts; scene_state is
+# the replay's own wait (wait_for_subscribers)
+INTERNAL_EDGES = {'planner': ('/beliefs',), 'comm_monitor': ('/beliefs', '/decision')}
 CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / 'config'
 
 
@@ -86,6 +92,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument('--field', default=None, help='print only this field (dotted, e.g. pride)')
     e.set_defaults(func=cmd_echo)
 
+    sw = subparsers.add_parser(
+        'set-weights', help="swap a running planner's weights file (its weights_path)",
+        description='Set the weights_path parameter of a running planner (the SetParameters '
+                    'service, as `ros2 param set /planner weights_path FILE`): the planner loads '
+                    'and validates FILE and swaps it in at its next cycle, or refuses it with '
+                    'the reason and keeps its weights. Waits until /diagnostics shows the swap.')
+    sw.add_argument('weights', help='weights file (comm_planner.weights/1 YAML)')
+    sw.add_argument('--node', default='planner',
+                    help='the planner node (default planner; e.g. /car1/planner)')
+    sw.add_argument('--timeout', type=float, default=60.0,
+                    help='give up after this many seconds (60)')
+    sw.set_defaults(func=cmd_set_weights)
+
     pp = subparsers.add_parser('plot-planes', help='draw P-I / P-P trajectories of a recording',
                                description='Read comm_planes from a recorded MCAP bag and '
                                            'draw the P-I and P-P trajectories.')
@@ -128,6 +147,8 @@ def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     # replay start before the planner matched: its first frames were lost (stress run)
     rp['wait_for_subscribers'] = 3 + bool(args.record) + bool(getattr(args, 'foxglove', False))
     rp['wait_timeout_s'] = START_TIMEOUT_S   # the graph already lists them: matching follows
+    for n in MANAGED_NODES:   # the runner drives their lifecycle (configure, activate)
+        o[n]['autostart'] = False
     if args.weights:
         o['planner']['weights_path'] = str(Path(args.weights).resolve())
         o['belief_updater']['weights_path'] = str(Path(args.weights).resolve())
@@ -179,7 +200,10 @@ class Watcher:
     def __init__(self) -> None:
         import rclpy
         from comm_planner_msgs.msg import CommPlanes, Decision, PlannerStatus, SceneState
+        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
+
+        from comm_planner.nodes.diagnostics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
 
         from comm_planner.nodes.common import RECORD_QOS as STREAM_QOS   # counts: keep all
         from comm_planner.nodes.common import STATUS_QOS
@@ -192,6 +216,7 @@ class Watcher:
         self.no_plan_reasons: dict[str, int] = {}
         self.planes: list[Any] = []
         self.status: dict[str, str] = {}
+        self._lifecycle: dict[str, Any] = {}   # node name -> ChangeState client
         n = self.node
         n.create_subscription(SceneState, 'scene_state', self._on_state, STREAM_QOS)
         self._sub_decision = n.create_subscription(Decision, 'decision', self._on_decision,
@@ -199,6 +224,9 @@ class Watcher:
         self._sub_planes = n.create_subscription(CommPlanes, 'comm_planes', self._on_planes,
                                                  STREAM_QOS)
         n.create_subscription(PlannerStatus, 'status', self._on_status, STATUS_QOS)
+        self.matched_in: dict[str, dict[str, int]] = {}   # node -> topic -> matched publishers
+        n.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics,
+                              DIAGNOSTICS_QOS)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(n)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -225,20 +253,59 @@ class Watcher:
     def _on_planes(self, msg: Any) -> None:
         self.planes.append(msg)
 
+    def _on_diagnostics(self, msg: Any) -> None:
+        from comm_planner.nodes.diagnostics import parse_edges
+        for st in msg.status:
+            node = st.name.split(':')[0].lstrip('/')
+            for kv in st.values:
+                if kv.key == 'matched_in':
+                    self.matched_in[node] = parse_edges(kv.value)
+
+    def edges_matched(self) -> bool:
+        """Every internal edge (INTERNAL_EDGES) matched at the DDS level, as the subscribing
+        node reports it."""
+        return all(self.matched_in.get(node, {}).get(topic, 0) >= 1
+                   for node, topics in INTERNAL_EDGES.items() for topic in topics)
+
     def _on_status(self, msg: Any) -> None:
         self.status[msg.node] = f'{("OK", "WARN", "ERROR")[min(msg.level, 2)]}: {msg.message}'
 
+    def change_state(self, name: str, transition: str, check: Any, t_end: float) -> bool:
+        """Ask managed node `name` for a lifecycle transition ('configure', 'activate', ...)
+        over its change_state service; its success. `check()` raises when a node died."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        client = self._lifecycle.get(name)
+        if client is None:
+            client = self._lifecycle[name] = self.node.create_client(
+                ChangeState, f'{name}/change_state')
+        while not client.service_is_ready():
+            check()
+            if time.monotonic() > t_end:
+                raise CommPlannerError(f'{name}/change_state did not appear within '
+                                       f'{START_TIMEOUT_S:g} s')
+            time.sleep(0.05)
+        fut = client.call_async(ChangeState.Request(transition=Transition(label=transition)))
+        while not fut.done():
+            check()
+            if time.monotonic() > t_end:
+                raise CommPlannerError(f'{name} did not answer {transition} within '
+                                       f'{START_TIMEOUT_S:g} s')
+            time.sleep(0.02)
+        return bool(fut.result().success)
+
     def ready(self, state_readers: int) -> bool:
-        """All nodes discovered (graph counts; `state_readers` subscribe to scene_state), and
-        the runner's own subscriptions to what it counts (decision, comm_planes) matched at the
-        DDS level."""
+        """All nodes discovered (graph counts; `state_readers` subscribe to scene_state), the
+        runner's own subscriptions to what it counts (decision, comm_planes) matched at the DDS
+        level, and every internal edge matched at the DDS level (edges_matched)."""
         n = self.node
         return (n.count_subscribers('scene_state') >= state_readers
                 and n.count_subscribers('beliefs') >= 1
                 and n.count_subscribers('decision') >= 2 and n.count_publishers('comm_planes') >= 1
                 and n.count_publishers('decision') >= 1 and n.count_publishers('beliefs') >= 1
                 and self._sub_decision.get_publisher_count() >= 1
-                and self._sub_planes.get_publisher_count() >= 1)
+                and self._sub_planes.get_publisher_count() >= 1
+                and self.edges_matched())
 
     def close(self) -> None:
         import rclpy
@@ -327,12 +394,25 @@ def cmd_run(args: argparse.Namespace) -> int:
                                            overrides[name]))
         t_end = time.monotonic() + START_TIMEOUT_S
         state_readers = overrides['perception_replay']['wait_for_subscribers']
-        while not (watcher.ready(state_readers) and (serving or 'foxglove_bridge' not in nodes)):
+
+        def check_started() -> None:
             for name in nodes:
                 code = group.returncode(name)
                 if code is not None:
                     raise CommPlannerError(f'{name} exited with status {code} during start-up:'
                                            f' {" | ".join(group.children[name].lines[-3:])}')
+
+        for name in MANAGED_NODES:   # configure (weights loaded and checked), then activate
+            for transition in ('configure', 'activate'):
+                if not watcher.change_state(name, transition, check_started, t_end):
+                    t_why = time.monotonic() + 5.0   # the status with the reason, on its topic
+                    while 'failed' not in watcher.status.get(name, '') and \
+                            time.monotonic() < t_why:
+                        time.sleep(0.05)
+                    raise CommPlannerError(f'{name} refused to {transition}: '
+                                           f'{watcher.status.get(name, "(no status)")}')
+        while not (watcher.ready(state_readers) and (serving or 'foxglove_bridge' not in nodes)):
+            check_started()
             if time.monotonic() > t_end:
                 raise CommPlannerError(
                     f'the nodes did not start and discover each other within '
@@ -356,6 +436,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                     continue
                 if args.respawn and restarts.get(name, 0) < MAX_RESPAWNS:
                     time.sleep(args.respawn_delay)
+                    if name in MANAGED_NODES:   # nobody drives a respawned one: it starts itself
+                        group.children[name].cmd += ['-p', 'autostart:=true']
                     group.restart(name)
                     restarts[name] = group.children[name].restarts
                     print(f'comm-planner run: {name} exited with status {code}; respawned '
@@ -445,6 +527,72 @@ def cmd_echo(args: argparse.Namespace) -> int:
             return 1
     except KeyboardInterrupt:
         pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return 0
+
+
+# -- set-weights -------------------------------------------------------------------------------
+def cmd_set_weights(args: argparse.Namespace) -> int:
+    """weights_path of a running planner over its set_parameters service; then wait for the
+    planner's /diagnostics to show the new file's digest in use."""
+    import hashlib
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.executors import SingleThreadedExecutor
+
+    from comm_planner.nodes.diagnostics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
+    path = Path(args.weights).resolve()
+    if not path.is_file():
+        raise ConfigError(f'{args.weights}: no such weights file.')
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=[])
+    node = rclpy.create_node('comm_planner_set_weights', context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    target = args.node if args.node.startswith('/') else f'/{args.node}'
+    t_end = time.monotonic() + args.timeout
+    seen: dict[str, str] = {}
+
+    def on_diag(msg: Any) -> None:
+        for st in msg.status:
+            if st.name == f'{target}: status':
+                seen.update({kv.key: kv.value for kv in st.values})
+                seen['message'] = st.message
+
+    def spin_until(cond: Any, what: str) -> None:
+        while not cond():
+            if time.monotonic() > t_end:
+                raise CommPlannerError(f'{what} within {args.timeout:g} s (is the planner '
+                                       f'running in ROS_DOMAIN_ID '
+                                       f'{os.environ.get("ROS_DOMAIN_ID", "0")}?)')
+            executor.spin_once(timeout_sec=0.1)
+
+    try:
+        node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_diag, DIAGNOSTICS_QOS)
+        client = node.create_client(SetParameters, f'{target}/set_parameters')
+        spin_until(client.service_is_ready, f'no {target}/set_parameters service')
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(path))
+        fut = client.call_async(SetParameters.Request(
+            parameters=[Parameter(name='weights_path', value=value)]))
+        spin_until(fut.done, f'no answer from {target}/set_parameters')
+        result = fut.result().results[0]
+        if not result.successful:
+            print(f'comm-planner set-weights: {target} refused {path}: {result.reason}',
+                  file=sys.stderr)
+            return 1
+        print(f'{target}: weights_path {path} accepted (digest {digest}); waiting for the swap',
+              flush=True)
+        spin_until(lambda: seen.get('weights_digest') == digest,
+                   f'{target} did not report the swap on {DIAGNOSTICS_TOPIC}')
+        print(f'{target}: planning with {path} (digest {digest}) from cycle '
+              f'{seen.get("weights_since_cycle", "?")}', flush=True)
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -35,7 +35,8 @@ from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STREAM_
 from comm_planner.nodes.params import Param, ParamSet
 
 PARAMS = (
-    Param('bag', '', 'pair bag folder of the episode.', read_only=True),
+    Param('bag', '', 'pair bag folder of the episode.', read_only=True, check=lambda v, _: None
+          if v else 'bag is required: the pair bag folder of the episode (-p bag:=bags/S001).'),
     Param('weights_path', '', 'weights file (as the planner; the level1 object and the '
           'lattice); empty = the shipped config/default_weights.yaml.', read_only=True),
     Param('object_model', 'idm', "object model ('sumo': SUMO's driver, world sumo only).",
@@ -145,6 +146,8 @@ class Simulator(Node):
             world = SumoWorld()
         self.ep = Episode(load_episode_input(self.p['bag']), self.model, self.cfg, world=world)
         self.t0_ns = self.ep.inp.t0_ns
+        self.status.diagnostics.values_from(lambda: {'step': self.ep.current.k,
+                                                     'steps': self.ep.n_steps})
         self.pub = self.create_publisher(SceneState, 'scene_state', STREAM_QOS)
         self.clock_pub = self.create_publisher(Clock, '/clock', LATEST_QOS)
         self._lock = threading.Lock()
