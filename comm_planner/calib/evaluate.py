@@ -121,9 +121,43 @@ def scene_metrics(s: M.CalibScene, res: G.GameResult) -> dict[str, Any]:
             'top': [int(i) for i in top]}
 
 
+def choice_figures(res: G.GameResult, theta_sc: torch.Tensor) -> dict[str, Any]:
+    """Where the ego's choice of one scene comes from (issue 24).
+
+    The ego's log-odds over its candidates are l_e = sum_j u_je + const with
+    u_j = theta_sc[j] F_j (eq:probs-e; j = functional R_SI, pride, inquiry, beneficence). Over
+    the candidates, Var(l) = sum_j Cov(u_j, l): `cov[j] / var` is the share of the spread of
+    the log-odds that utility j carries (the shares sum to 1; a negative share works against
+    the choice). `sd[j]` is the standard deviation of u_j alone. `mi_chosen` is the
+    information I(e) about theta_THWF (core.channel.mutual_information, before the listening
+    affordance) of the chosen (most probable) candidate, `mi_best` the largest over candidates.
+    `pvar`, `pcov`: the same decomposition with the candidates weighted by the model's own
+    P(e | x0) instead of equally: the spread among the candidates the model actually weighs
+    (the equal weighting is dominated by candidates of negligible probability).
+    """
+    from comm_planner.core.channel import mutual_information
+    lp = res.log_p_ego
+    u = res.F * theta_sc                                             # (E, 4)
+    lc = lp - lp.mean()
+    uc = u - u.mean(0)
+    n = lp.shape[0]
+    p = torch.exp(lp)
+    lw = lp - (p * lp).sum()
+    uw = u - (p[:, None] * u).sum(0)
+    mi = mutual_information(res)
+    chosen = int(torch.argmax(lp))
+    return {'var': float((lc * lc).sum() / n),
+            'cov': [float(x) for x in (uc * lc[:, None]).sum(0) / n],
+            'pvar': float((p * lw * lw).sum()),
+            'pcov': [float(x) for x in (p[:, None] * uw * lw[:, None]).sum(0)],
+            'sd': [float(x) for x in uc.pow(2).mean(0).sqrt()],
+            'mi_chosen': float(mi[chosen]), 'mi_best': float(mi.max())}
+
+
 def evaluate_model(scenes: Sequence[M.CalibScene], w: tuple[Any, Any, Any], cfg: G.GameConfig,
                    feature_variant: str = '') -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Play every scene at weights w; (summary by split, per-scene metrics)."""
+    """Play every scene at weights w; (summary by split, per-scene metrics with their
+    `choice_figures` under 'choice')."""
     wt = M.make_weights(*w)
     per: list[dict[str, Any] | None] = [None] * len(scenes)
     with torch.inference_mode():
@@ -131,8 +165,10 @@ def evaluate_model(scenes: Sequence[M.CalibScene], w: tuple[Any, Any, Any], cfg:
         for tens, idx, _, _ in batch.groups:     # one batched game per lattice size
             res = G.play(tens, wt, cfg)
             for k, i in enumerate(idx.tolist()):
-                m = scene_metrics(scenes[i], scene_result(res, k))
-                m.update(index=scenes[i].index, split=scenes[i].split)
+                rk = scene_result(res, k)
+                m = scene_metrics(scenes[i], rk)
+                m.update(index=scenes[i].index, split=scenes[i].split,
+                         choice=choice_figures(rk, wt.theta_sc))
                 per[i] = m
     done = [p for p in per if p is not None]
     return summarise(done), done
@@ -156,6 +192,18 @@ def summarise(per: Sequence[dict[str, Any]]) -> dict[str, Any]:
             out[split] = {k: None for k in ('fde3', 'fde1', 'h', 'h_obj')}
         out[split]['n'] = len(rows)
     return out
+
+
+def compact_scenes(per: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per-scene metrics and choice figures of one model as columns (for the result file):
+    index, split, fde3, h, var, cov (S, 4), pvar, pcov (S, 4), sd (S, 4), mi_chosen, mi_best."""
+    def r(x: float) -> float:
+        return float(f'{x:.6g}')
+    return {'index': [int(p['index']) for p in per], 'split': [p['split'] for p in per],
+            'fde3': [r(p['fde3']) for p in per], 'h': [r(p['h']) for p in per],
+            **{k: [r(p['choice'][k]) for p in per] for k in ('var', 'pvar', 'mi_chosen',
+                                                             'mi_best')},
+            **{k: [[r(x) for x in p['choice'][k]] for p in per] for k in ('cov', 'pcov', 'sd')}}
 
 
 # ---- one pair ---------------------------------------------------------------------------------
@@ -284,7 +332,8 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
                  'theta_e': dict(zip(FEATURE_NAMES, np.asarray(w[0]).tolist())),
                  'theta_o': dict(zip(FEATURE_NAMES, np.asarray(w[1]).tolist())),
                  'theta_sc': dict(zip(SC_NAMES, np.asarray(w[2]).tolist())),
-                 'game': game_settings(cfg, prior), **summ}
+                 'game': game_settings(cfg, prior), **summ,
+                 'scenes': compact_scenes(per)}
         if fit is not None:
             entry['train_ll'] = fit.train_ll
             entry['start_ll'] = fit.start_ll
