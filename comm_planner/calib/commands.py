@@ -77,9 +77,17 @@ def register(subparsers: Any) -> None:
                    help="take each pair's MIRL weights from an earlier evaluate folder instead "
                         'of refitting (for extra C-MIRL variants on the same MIRL)')
     p.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
-    p.add_argument('--split', choices=('random', 'blocked'), default='random',
+    p.add_argument('--split', nargs='+', default=['random'], metavar='SPLIT',
                    help="random: the pair's stored split (the paper's, default); blocked: the "
-                        'last 30 %% of the scenes as test, no train window overlapping them')
+                        'last 30 %% of the scenes as test, no train window overlapping them; '
+                        '"drivers K": K folds of pairs grouped so that no driver or time window '
+                        'is in two folds, each model calibrated on the pooled train scenes of '
+                        'the other folds and tested on every scene of the held-out pairs '
+                        '(docs/calibration.md)')
+    p.add_argument('--shipped-weights', type=Path, default=DEFAULT_WEIGHTS, metavar='WEIGHTS',
+                   help='with --split drivers: also evaluate this weights file as is on every '
+                        'pair it was not fitted on (default config/default_weights.yaml; '
+                        '"none": skip)')
     _engine(p)
     _common(p)
     p.set_defaults(func=cmd_evaluate)
@@ -102,6 +110,9 @@ def register(subparsers: Any) -> None:
                    help='an evaluate folder made with --split blocked, reported beside')
     p.add_argument('--timings', type=Path, default=None,
                    help='a Markdown file of measured timings placed after the convergence')
+    p.add_argument('--drivers', type=Path, default=None, metavar='RESULTS',
+                   help='an evaluate folder made with --split drivers K (new drivers as the '
+                        'test), reported beside the per-pair protocol')
     p.set_defaults(func=cmd_report)
 
 
@@ -308,11 +319,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                     if k not in ('prior_md', 'prior_thwf')}
     elif args.fixed:
         raise CalibrationError('--fixed evaluates a given model: add --weights WEIGHTS.yaml.')
+    split, k = _parse_split(args.split)
+    if split == 'drivers':
+        return _evaluate_drivers(args, bags, k, init, game)
     settings = E.EvalSettings(models=tuple(args.models), priors=tuple(args.priors),
                               refit_mirl_per_prior=args.refit_priors, calib=_calib_config(args),
                               init=init, game=game, fixed=args.fixed,
                               core_config=str(args.core_config or ''),
-                              mirl_from=str(args.mirl_from or ''), split=args.split)
+                              mirl_from=str(args.mirl_from or ''), split=split)
     args.out.mkdir(parents=True, exist_ok=True)
     log.info('%d pair bag(s) -> %s (%d worker(s)); models %s; priors %s', len(bags), args.out,
              args.workers, ', '.join(settings.models), ', '.join(settings.priors))
@@ -328,6 +342,45 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     print(f'{len(files) - len(bad)} pair(s) evaluated into {args.out}'
           + (f'; {len(bad)} failed:\n  ' + '\n  '.join(bad) if bad else ''))
     return 0 if len(bad) < len(files) else 2
+
+
+def _parse_split(words: list[str]) -> tuple[str, int]:
+    """--split random | blocked | drivers K -> (split, K or 0)."""
+    if words in (['random'], ['blocked']):
+        return words[0], 0
+    if len(words) == 2 and words[0] == 'drivers':
+        try:
+            k = int(words[1])
+        except ValueError:
+            k = 0
+        if k >= 2:
+            return 'drivers', k
+    raise CalibrationError(f'--split {" ".join(words)}: give random, blocked or "drivers K" '
+                           'with K >= 2 folds (e.g. --split drivers 3).')
+
+
+def _evaluate_drivers(args: argparse.Namespace, bags: list[Path], k: int, init: dict[str, Any],
+                      game: dict[str, Any]) -> int:
+    """evaluate --split drivers K: the K folds (calib/drivers.py), then the shipped weights."""
+    from comm_planner.calib import drivers as D
+    from comm_planner.calib import evaluate as E
+    if args.fixed or args.mirl_from:
+        raise CalibrationError('--split drivers calibrates every fold itself: leave out --fixed '
+                               'and --mirl-from.')
+    if args.scheduler or args.local_cluster:
+        raise CalibrationError('--split drivers runs its folds in a local process pool '
+                               '(--workers); the Dask engine is for the per-pair protocol.')
+    settings = E.EvalSettings(models=tuple(args.models), priors=(), refit_mirl_per_prior=False,
+                              calib=_calib_config(args), init=init, game=game,
+                              core_config=str(args.core_config or ''))
+    log.info('%d pair bag(s) -> %s: driver split, %d folds (%d worker(s)); models %s', len(bags),
+             args.out, k, args.workers, ', '.join(settings.models))
+    D.run_driver_folds(bags, args.out, settings, k, workers=args.workers,
+                       provenance={'command': _command_line()})
+    if str(args.shipped_weights) != 'none':
+        D.shipped_weights_eval(args.shipped_weights, bags, args.out / 'shipped.json')
+    print(f'driver split ({k} folds) evaluated into {args.out}')
+    return 0
 
 
 def cmd_compare_readings(args: argparse.Namespace) -> int:
@@ -360,6 +413,6 @@ def cmd_report(args: argparse.Namespace) -> int:
     from comm_planner.calib import report as R
     out = R.write_report(args.results, args.out, case=args.case, command=_command_line(),
                          notes=args.notes, extra=args.extra, blocked=args.blocked,
-                         timings=args.timings)
+                         timings=args.timings, drivers=args.drivers)
     print(f'wrote {out}')
     return 0

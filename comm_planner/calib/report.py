@@ -17,7 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from comm_planner.calib.evaluate import load_results
+from comm_planner.calib import report_stats as RS
+from comm_planner.calib import stats as S
+from comm_planner.calib.evaluate import _json_default, load_results
 from comm_planner.calib.variants import PRIORS, VARIANTS
 from comm_planner.io.weights import SC_NAMES, atomic_write_text
 
@@ -144,63 +146,6 @@ def theta_sc_table(pairs: Sequence[dict[str, Any]]) -> str:
         lines.append(f'| {k} | {n} | ' + ' | '.join(cells)
                      + f' | {pp["pride"][0]:.3f} ({pp["pride"][1]:.3f}) | '
                      f'{pp["inquiry"][0]:.3f} |')
-    return '\n'.join(lines) + '\n'
-
-
-MATTERS_NATS = 0.01    # "matters": a difference of test H larger than this
-
-
-def claims_table(pairs: Sequence[dict[str, Any]]) -> str:
-    """The paper's claims about communication (abstract, 5-5, 5-7), ours beside the paper's:
-    one row per claim and kind, with the figures compared and whether the claim holds.
-    Needs the models mirl, cmirl, no_pride, no_inquiry, no_listening under the kind's prior."""
-    lines = ['| claim | kind | ours | holds (ours) | paper | holds (paper) |',
-             '|---|---|---|---|---|---|']
-
-    def agg(name: str, kind: str) -> dict[str, Any] | None:
-        return aggregate(pairs, kind, lambda p, n=name: f'{n}@{p["base_prior"]}')
-
-    def yn(b: bool) -> str:
-        return 'yes' if b else '**no**'
-
-    sc = theta_sc_by_kind(pairs)
-    for kind in KINDS:
-        pa = PAPER_ABLATION[kind]
-        a = {n: agg(n, kind) for n in ('mirl', 'cmirl', 'no_pride', 'no_inquiry',
-                                        'no_listening')}
-        if any(v is None for v in a.values()):
-            continue
-        # (claim, x, y, x_lower): the claim holds when x's figure is below (above) y's
-        for claim, x, y, x_lower in (
-                ('C-MIRL beats MIRL', 'cmirl', 'mirl', True),
-                ('without inquiry is worse than without pride', 'no_inquiry', 'no_pride',
-                 False)):
-            for met, i, unit in (('fde3', 1, ' m'), ('h', 2, ' nats')):
-                ox, oy = a[x][met + '_test'], a[y][met + '_test']
-                px, py = pa[x][i], pa[y][i]
-                lines.append(
-                    f'| {claim} (test {met.upper()}) | {kind} | {_f(ox)} vs {_f(oy)}{unit} | '
-                    f'{yn(ox < oy if x_lower else ox > oy)} | {_f(px)} vs {_f(py)}{unit} | '
-                    f'{yn(px < py if x_lower else px > py)} |')
-        c = a['cmirl']
-        nl = a['no_listening']
-        lines.append(
-            f'| the listening affordance matters: without it, test H is worse by more than '
-            f'{MATTERS_NATS} nats | {kind} | {_f(nl["h_test"])} vs {_f(c["h_test"])} nats | '
-            f'{yn(nl["h_test"] > c["h_test"] + MATTERS_NATS)} | '
-            f'{_f(pa["no_listening"][2])} vs {_f(pa["cmirl"][2])} nats | '
-            f'{yn(pa["no_listening"][2] > pa["cmirl"][2] + MATTERS_NATS)} |')
-        if sc[kind]['pride']:
-            sd_p, sd_i = float(np.std(sc[kind]['pride'])), float(np.std(sc[kind]['inquiry']))
-            lines.append(
-                f'| θ_inquiry varies more across drivers than θ_pride (std over pairs) | {kind} | '
-                f'{sd_i:.3f} vs {sd_p:.3f} | {yn(sd_i > sd_p)} | abstract; θ_pride var '
-                f'{PAPER_SC[kind]["pride"][1]:.3f}, θ_inquiry var not given | (stated) |')
-            mp = float(np.mean(sc[kind]['pride']))
-            lines.append(
-                f'| sign of θ_pride (mean over pairs) | {kind} | {mp:+.3f} | '
-                f'{yn(mp < 0)} (negative as the paper) | {PAPER_SC[kind]["pride"][0]:+.3f} | '
-                f'negative |')
     return '\n'.join(lines) + '\n'
 
 
@@ -509,7 +454,7 @@ def case_tables(p: dict[str, Any]) -> str:
 def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None = None,
                  command: str = '', notes: str | Path | None = None,
                  extra: Sequence[str | Path] = (), blocked: str | Path | None = None,
-                 timings: str | Path | None = None) -> Path:
+                 timings: str | Path | None = None, drivers: str | Path | None = None) -> Path:
     """Write out_dir/README.md (tables) and the PNG figures; returns the Markdown path.
 
     notes: a Markdown file whose text is placed after the summary (hand-written discussion).
@@ -517,6 +462,7 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
     entries are added to the same pairs (entries already present are kept).
     blocked: an evaluate folder made with --split blocked (its MIRL / C-MIRL beside ours).
     timings: a Markdown file with measured timings (bench output), placed after convergence.
+    drivers: an evaluate folder made with --split drivers K (new drivers as the test).
     Also writes out_dir/convergence.md: every pair and stage, how it stopped.
     """
     run, pairs = load_results(Path(results_dir))
@@ -578,11 +524,76 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
                f'{len(nb)}; pairs it could not use (no train scene left): '
                f'{", ".join(p["pair_id"] for p in bpairs if p.get("error")) or "none"}. Both '
                'splits on the pairs both runs have:', '', blocked_table(bpairs, pairs), '']
-    claims = claims_table(pairs)
-    if claims.count('\n') > 2:
-        md += ["## The paper's claims about communication, checked", '',
-               "Means over the pairs of each kind (test scenes), under the kind's prior; "
-               '"holds" compares the two figures of the row.', '', claims, '']
+    dfolds: list[dict[str, Any]] = []
+    drun: dict[str, Any] = {}
+    dshipped = None
+    if drivers is not None:
+        from comm_planner.calib.drivers import load_driver_run
+        drun, dfolds, dshipped = load_driver_run(Path(drivers))
+    claim_rows = RS.claims(pairs, PAPER_ABLATION, PAPER_SC, RS.driver_pairs(dfolds) or None)
+    if claim_rows:
+        vc = RS.verdict_counts(claim_rows)
+        md += ["## The paper's claims about communication, with their uncertainty", '',
+               'Per claim a paired difference over pairs (one value per pair: its mean over its '
+               "test scenes, under the kind's prior), its 95 % bootstrap interval (pairs "
+               f'resampled, seed {S.SEED}, {S.N_BOOT} resamples), the pairs where x is lower / '
+               'equal / higher, and the exact sign-test p. **holds**: the interval excludes 0 '
+               "in the claim's direction; **no evidence**: it contains 0; **does not hold**: "
+               'it excludes 0 the other way. The spread claim bootstraps both standard '
+               'deviations and their ratio (against 1); the sign claim the mean (against 0).',
+               '', RS.claims_md(claim_rows), '',
+               f'Verdicts: {len(vc["holds"])} hold, {len(vc["no evidence"])} have no evidence '
+               f'either way, {len(vc["does not hold"])} do not hold.', '']
+        md += ['### Every comparison of the tables, with its interval', '',
+               "x − y over the pairs of the kind (test scenes); the verdict is against the "
+               "paper's own direction (the sign of its difference; none where the paper has no "
+               'number). Mandatory: 3 pairs, so no interval can exclude 0 with any weight and '
+               'the sign test cannot go below 0.25.', '']
+        all_cmp: dict[str, Any] = {}
+        for kind in KINDS:
+            rows = RS.comparisons(pairs, kind, PAPER_ABLATION, PAPER_PRIOR)
+            all_cmp[kind] = rows
+            if rows:
+                md += [f'**{kind}**', '', RS.comparisons_md(rows), '']
+        stats_summary = {
+            'claims': [{**{k: v for k, v in c.items() if k != 'result'},
+                        'result': c['result'].as_dict()} for c in claim_rows],
+            'comparisons': {k: [{**{a: b for a, b in r.items() if a != 'result'},
+                                 'result': r['result'].as_dict()} for r in rows]
+                            for k, rows in all_cmp.items()}}
+    else:
+        stats_summary = {}
+    ch = RS.choice_by_model(pairs)
+    if ch:
+        RS.fig_choice(ch, out / 'choice.png')
+        cmp_ = RS.choice_share_comparison(ch)
+        md += ['## Where the choice comes from', '',
+               "Over all scenes (train and test) of all pairs, at each model's fitted weights "
+               "(the kind's prior): the ego's log-odds over its candidates are the sum of the "
+               'weighted utilities θ_j R_j (eq:probs-e), so the variance of the log-odds over '
+               'the candidates is the sum of the covariances of each θ_j R_j with the log-odds; '
+               'the share of utility j is its covariance over the variance, summed over scenes '
+               "(P-weighted: candidates weighted by the model's own P(ζ_E | x0), i.e. among the "
+               'candidates the model actually weighs; equal: all 35 alike, dominated by '
+               'hopeless candidates). A negative share works against the choice. I(e) = '
+               "information of the object's response about its θ_THWF if the ego takes "
+               'candidate e (core.channel.mutual_information, before the listening '
+               'affordance) [nats].', '', RS.choice_md(ch), '']
+        if cmp_ is not None:
+            md += [f'C-MIRL, per pair, share of inquiry − share of pride (P-weighted): '
+                   f'{cmp_.mean_diff:+.4f} [{cmp_.ci_low:+.4f}, {cmp_.ci_high:+.4f}] over '
+                   f'{cmp_.n} pairs, inquiry lower in {cmp_.n_lower}, higher in '
+                   f'{cmp_.n_higher} (sign p {cmp_.p_sign:.2g}): the claim "inquiry matters '
+                   f'more than pride" in the choice itself: **{cmp_.verdict}**.', '']
+        md += ['![choice](choice.png)', '']
+        stats_summary['choice'] = {n: {k: v for k, v in c.items() if k != 'per_pair'}
+                                   for n, c in ch.items()}
+    if drivers is not None:
+        md += ['## New drivers as the test (driver split)', '',
+               'The per-pair protocol fits and tests each model on the same driver. Here every '
+               'model is calibrated on the pooled train scenes of the pairs of the other folds '
+               'and tested on every scene of pairs whose drivers and time window it has never '
+               'seen.', '', RS.driver_table(drun, dfolds, pairs, dshipped), '']
     md += ['## Calibrated θ_sc by kind (paper 5-5, Fig. θ_sc)', '', theta_sc_table(pairs), '',
            '![theta_sc](theta_sc.png)', '']
     nest, bad = nesting_table(pairs)
@@ -614,7 +625,9 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
     path = out / 'README.md'
     atomic_write_text(path, '\n'.join(md))
     atomic_write_text(out / 'convergence.md', convergence_table(pairs))
-    atomic_write_text(out / 'summary.json', json.dumps(summary(pairs), indent=1))
+    atomic_write_text(out / 'summary.json',
+                      json.dumps({**summary(pairs), 'uncertainty': stats_summary}, indent=1,
+                                 default=_json_default))
     return path
 
 
