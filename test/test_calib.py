@@ -254,7 +254,11 @@ def test_evaluate_resumes_and_report(tmp_path: Path, calibrated: Path) -> None:
         not in text
     conv = (tmp_path / 'rep' / 'convergence.md').read_text()
     assert '| S001 | mirl@bimodal | mirl | 3 |' in conv and '**NO** | max_iterations' in conv
-    for png in ('fde_per_model.png', 'theta_sc.png', 'case.png'):
+    # issue 24: every claim with its interval and verdict, where the choice comes from
+    assert "claims about communication, with their uncertainty" in text
+    assert '| C-MIRL beats MIRL (test FDE3) | discretionary | 1 |' in text
+    assert '## Where the choice comes from' in text and '![choice](choice.png)' in text
+    for png in ('fde_per_model.png', 'theta_sc.png', 'case.png', 'choice.png'):
         assert (tmp_path / 'rep' / png).read_bytes()[:4] == b'\x89PNG'
     # a per-pair model can be written as a weights file
     wf = E.weights_file_from(r['models']['cmirl@bimodal'], r['scales'], {'pairs': ['S001']},

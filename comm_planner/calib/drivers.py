@@ -339,8 +339,9 @@ def shipped_weights_eval(weights_path: Path, bags: Sequence[Path], out_file: Pat
     v = variant(wf.model) if wf.model in VARIANTS else None
     fv = v.features if v is not None else ''
     w = (wf.theta_e_array, wf.theta_o_array, wf.theta_sc_array)
-    out: dict[str, Any] = {'format': 'comm_planner.shipped_eval/1', 'weights': str(weights_path),
-                           'model': wf.model, 'fitted_pairs': sorted(fitted), 'pairs': {}}
+    out: dict[str, Any] = {'format': 'comm_planner.shipped_eval/1',
+                           'weights': shown_path(weights_path), 'model': wf.model,
+                           'fitted_pairs': sorted(fitted), 'pairs': {}}
     for p in sorted(recs):
         if p in fitted:
             continue
@@ -358,6 +359,15 @@ def shipped_weights_eval(weights_path: Path, bags: Sequence[Path], out_file: Pat
                  '' if groups[p] not in fitted_groups else ' [shares a group with a fitted pair]')
     atomic_write_text(out_file, json.dumps(out, indent=1, default=E._json_default))
     return out
+
+
+def shown_path(path: str | Path) -> str:
+    """The path as the report shows it: relative to the repository when inside it."""
+    repo = Path(__file__).resolve().parents[2]
+    try:
+        return str(Path(path).resolve().relative_to(repo))
+    except ValueError:
+        return str(path)
 
 
 def load_driver_run(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]],

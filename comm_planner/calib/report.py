@@ -580,7 +580,7 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
                'candidate e (core.channel.mutual_information, before the listening '
                'affordance) [nats].', '', RS.choice_md(ch), '']
         if cmp_ is not None:
-            md += [f'C-MIRL, per pair, share of inquiry − share of pride (P-weighted): '
+            md += [f'C-MIRL, per pair, |share of inquiry| − |share of pride| (P-weighted): '
                    f'{cmp_.mean_diff:+.4f} [{cmp_.ci_low:+.4f}, {cmp_.ci_high:+.4f}] over '
                    f'{cmp_.n} pairs, inquiry lower in {cmp_.n_lower}, higher in '
                    f'{cmp_.n_higher} (sign p {cmp_.p_sign:.2g}): the claim "inquiry matters '

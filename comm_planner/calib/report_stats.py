@@ -96,7 +96,9 @@ def comparisons(pairs: Sequence[dict[str, Any]], kind: str, paper_ablation: dict
             pyv = py[col] if py else None
             d = paper_direction(pxv, pyv)
             out.append({'section': section, 'label': label, 'metric': mlabel, 'unit': unit,
-                        'pairs': ids, 'paper_diff': None if not d else pxv - pyv,
+                        'pairs': ids,
+                        'paper_diff': None if (not d or pxv is None or pyv is None)
+                        else pxv - pyv,
                         'result': S.paired(x, y, d)})
 
     def base(name: str) -> Callable[[Any], str]:
@@ -111,10 +113,12 @@ def comparisons(pairs: Sequence[dict[str, Any]], kind: str, paper_ablation: dict
             add('ablations', f'{v.label} − C-MIRL', base(name), base('cmirl'), pa.get(name),
                 pa.get('cmirl'))
     default = 'uniform' if kind == 'mandatory' else 'bimodal'
+    def at(prior: str) -> Callable[[Any], str]:
+        return lambda p: f'cmirl@{prior}'
+
     for prior in PRIORS:
         if prior != default:
-            add('priors', f'C-MIRL {prior} − C-MIRL {default}',
-                lambda p, q=prior: f'cmirl@{q}', lambda p, q=default: f'cmirl@{q}',
+            add('priors', f'C-MIRL {prior} − C-MIRL {default}', at(prior), at(default),
                 pp.get(prior), pp.get(default))
     return out
 
@@ -307,14 +311,15 @@ def choice_md(ch: dict[str, dict[str, Any]]) -> str:
 
 
 def choice_share_comparison(ch: dict[str, dict[str, Any]]) -> S.Paired | None:
-    """C-MIRL: the inquiry share against the pride share of the P-weighted log-odds variance,
-    paired over pairs (the claim 'inquiry matters more than pride' asks for 'higher')."""
+    """C-MIRL: |share| of inquiry against |share| of pride in the P-weighted log-odds variance,
+    paired over pairs (the claim 'inquiry matters more than pride' asks for 'higher'; the
+    magnitude, as a share of either sign moves the choice)."""
     c = ch.get('cmirl')
     if not c or len(c['per_pair']) < 2:
         return None
     ids = sorted(c['per_pair'])
-    return S.paired([c['per_pair'][i][0] for i in ids], [c['per_pair'][i][1] for i in ids],
-                    'higher')
+    return S.paired([abs(c['per_pair'][i][0]) for i in ids],
+                    [abs(c['per_pair'][i][1]) for i in ids], 'higher')
 
 
 def fig_choice(ch: dict[str, dict[str, Any]], path: Path) -> None:
@@ -345,11 +350,11 @@ def fig_choice(ch: dict[str, dict[str, Any]], path: Path) -> None:
         ax.set_ylabel('|share of Var(log-odds)|', fontsize=8)
     axes.flat[0].legend(fontsize=7, title='hollow = negative share', title_fontsize=7)
     ax = axes.flat[len(names)]
-    lab = [VARIANTS[n].label.replace(' Affordance', ' aff.') for n in ch]
+    ticks = [VARIANTS[n].label.replace(' Affordance', ' aff.') for n in ch]
     xi = np.arange(len(ch))
     ax.bar(xi - 0.2, [ch[n]['mi_chosen_mean'] for n in ch], 0.38, label='chosen candidate')
     ax.bar(xi + 0.2, [ch[n]['mi_best_mean'] for n in ch], 0.38, label='most informative')
-    ax.set_xticks(xi, lab, rotation=50, ha='right', fontsize=7)
+    ax.set_xticks(xi, ticks, rotation=50, ha='right', fontsize=7)
     ax.set_ylabel('I(ζ_O; θ_THWF | e) mean [nats]', fontsize=8)
     ax.set_title('information about the other driver', fontsize=9)
     ax.legend(fontsize=7)
@@ -466,7 +471,12 @@ def shipped_md(shipped: dict[str, Any], by_id: dict[str, Any],
                dp: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
     """The shipped weights on the pairs they were not fitted on, beside C-MIRL of the driver
     split and C-MIRL fitted per pair (test scenes), on the same pairs."""
+    from comm_planner.calib.drivers import shown_path
     rows = shipped['pairs']
+    shipped = {**shipped, 'weights': shown_path(shipped['weights'])}
+    if not rows:
+        return [f'The shipped weights (`{shipped["weights"]}`) were fitted on every pair given '
+                f'({", ".join(shipped["fitted_pairs"])}): no pair is left to test them on.', '']
     md = [f'**The shipped weights** (`{shipped["weights"]}`, {shipped["model"]}, fitted on '
           f'{", ".join(shipped["fitted_pairs"])}) as they are, on every scene of the pairs they '
           'were not fitted on:', '',
