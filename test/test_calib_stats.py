@@ -169,3 +169,22 @@ def test_bad_input() -> None:
         S.paired([], [])
     with pytest.raises(CalibrationError, match='direction'):
         S.verdict(0.1, 0.2, 'better')
+
+
+def test_too_few_pairs_give_no_evidence() -> None:
+    """Three pairs all lower: the bootstrap interval is inside [min, max] < 0, but three values
+    are no evidence (sign p 0.25); six all lower are (p 0.031).
+    Kills: a verdict from the interval alone at n = 3 (the mandatory rows)."""
+    r3 = S.paired([1.0, 2.0, 3.0], [1.5, 2.4, 3.3], 'lower')
+    assert r3.ci_high < 0 and r3.verdict == 'no evidence' and r3.p_sign == pytest.approx(0.25)
+    r6 = S.paired([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], [1.5, 2.4, 3.3, 4.2, 5.6, 6.1], 'lower')
+    assert r6.verdict == 'holds' and r6.p_sign == pytest.approx(2 / 64)
+    assert S.spread_ratio([0.0, 5.0], [0.0, 1.0]).verdict == 'no evidence'
+
+
+def test_spread_ratio_with_a_degenerate_resample() -> None:
+    """Two pairs: a resample of one pair twice has sd 0; the ratio interval stays finite at
+    the low end and the verdict is still given (no nan)."""
+    r = S.spread_ratio([0.0, 1.0, 0.5, 2.0, 1.0, 3.0, 2.5], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    assert not math.isnan(r.ratio_ci[0]) and not math.isnan(r.ratio_ci[1])
+    assert r.verdict in S.VERDICTS

@@ -544,11 +544,18 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
                '', RS.claims_md(claim_rows), '',
                f'Verdicts: {len(vc["holds"])} hold, {len(vc["no evidence"])} have no evidence '
                f'either way, {len(vc["does not hold"])} do not hold.', '']
+        for v, label in (('holds', 'Hold'), ('no evidence', 'No evidence either way'),
+                         ('does not hold', 'Do not hold (the interval excludes 0 the other '
+                                           'way)')):
+            if vc[v]:
+                md += [f'- **{label}:** ' + '; '.join(vc[v]) + '.']
+        md += ['']
         md += ['### Every comparison of the tables, with its interval', '',
                "x − y over the pairs of the kind (test scenes); the verdict is against the "
                "paper's own direction (the sign of its difference; none where the paper has no "
-               'number). Mandatory: 3 pairs, so no interval can exclude 0 with any weight and '
-               'the sign test cannot go below 0.25.', '']
+               f'number). A comparison over fewer than {S.MIN_PAIRS} pairs (the 3 mandatory '
+               'pairs) gets "no evidence" whatever its interval: the bootstrap of 3 values has 10 '
+               'distinct resamples and the sign test cannot go below 0.25.', '']
         all_cmp: dict[str, Any] = {}
         for kind in KINDS:
             rows = RS.comparisons(pairs, kind, PAPER_ABLATION, PAPER_PRIOR)

@@ -8,8 +8,12 @@ the pair's mean test FDE3 under each model). It reports
     over the pairs that are not equal).
 A claim has a direction ('lower': x below y, 'higher'); its verdict is
     'holds'          the interval excludes 0 on the claim's side,
-    'no evidence'    the interval contains 0,
+    'no evidence'    the interval contains 0, or it rests on fewer than MIN_PAIRS pairs,
     'does not hold'  the interval excludes 0 on the other side.
+Below MIN_PAIRS = 6 pairs no verdict but 'no evidence' is given: the bootstrap of n values has
+only C(2n-1, n) distinct resamples (10 for n = 3), its interval is then about the range of the
+values, and the sign test cannot reach 0.05 (its smallest p is 2 / 2^n: 0.25 for 3 pairs,
+0.031 for 6).
 The spread of weights across drivers (a claim about two standard deviations) is bootstrapped the
 same way: pairs resampled jointly, intervals of both standard deviations and of their ratio.
 """
@@ -28,6 +32,7 @@ N_BOOT = 10_000
 SEED = 0
 LEVEL = 0.95
 EQUAL_TOL = 1e-9
+MIN_PAIRS = 6
 DIRECTIONS = ('lower', 'higher')
 VERDICTS = ('holds', 'no evidence', 'does not hold')
 
@@ -90,11 +95,12 @@ class Paired:
         return asdict(self)
 
 
-def verdict(ci_low: float, ci_high: float, direction: str) -> str:
-    """'holds' / 'no evidence' / 'does not hold' of a claim that x - y is `direction` of 0."""
+def verdict(ci_low: float, ci_high: float, direction: str, n: int = MIN_PAIRS) -> str:
+    """'holds' / 'no evidence' / 'does not hold' of a claim that x - y is `direction` of 0,
+    from its interval over n pairs (fewer than MIN_PAIRS: 'no evidence')."""
     if direction not in DIRECTIONS:
         raise CalibrationError(f'direction must be one of {DIRECTIONS}, got {direction!r}.')
-    if math.isnan(ci_low) or math.isnan(ci_high):
+    if math.isnan(ci_low) or math.isnan(ci_high) or n < MIN_PAIRS:
         return 'no evidence'
     below, above = ci_high < 0, ci_low > 0
     if not (below or above):
@@ -118,7 +124,8 @@ def paired(x: ArrayLike, y: ArrayLike, direction: str = '', n_boot: int = N_BOOT
     return Paired(n=len(d), mean_x=float(a.mean()), mean_y=float(b.mean()),
                   mean_diff=float(d.mean()), ci_low=lo, ci_high=hi, n_lower=n_lo,
                   n_equal=len(d) - n_lo - n_hi, n_higher=n_hi, p_sign=sign_test_p(n_lo, n_hi),
-                  direction=direction, verdict=verdict(lo, hi, direction) if direction else '')
+                  direction=direction,
+                  verdict=verdict(lo, hi, direction, len(d)) if direction else '')
 
 
 @dataclass(frozen=True)
@@ -149,20 +156,21 @@ def spread_ratio(x: ArrayLike, y: ArrayLike, n_boot: int = N_BOOT, seed: int = S
     idx = _resample_index(len(a), n_boot, seed)
     sx, sy = a[idx].std(axis=1), b[idx].std(axis=1)
     with np.errstate(divide='ignore', invalid='ignore'):
-        r = sx / sy
+        r = sx / sy                 # inf where a resample has sd_y = 0; nan (0 / 0) left out
     q = [(1 - level) / 2, (1 + level) / 2]
 
     def ci(v: np.ndarray) -> tuple[float, float]:
-        lo, hi = np.quantile(v, q)
+        # no interpolation: an infinite ratio stays infinite instead of becoming nan
+        lo, hi = np.nanquantile(v, q, method='inverted_cdf')
         return float(lo), float(hi)
 
-    r_ci = ci(np.where(np.isnan(r), np.inf, r))
+    r_ci = ci(r)
     ratio = float(a.std() / b.std()) if b.std() > 0 else math.inf
     return SpreadRatio(n=len(a), sd_x=float(a.std()), sd_x_ci=ci(sx), sd_y=float(b.std()),
                        sd_y_ci=ci(sy), ratio=ratio, ratio_ci=r_ci,
                        verdict=verdict(math.log(r_ci[0]) if r_ci[0] > 0 else -math.inf,
                                        math.log(r_ci[1]) if r_ci[1] > 0 else -math.inf,
-                                       'higher'))
+                                       'higher', len(a)))
 
 
 def mean_sign(x: ArrayLike, direction: str, n_boot: int = N_BOOT, seed: int = SEED,
@@ -172,5 +180,5 @@ def mean_sign(x: ArrayLike, direction: str, n_boot: int = N_BOOT, seed: int = SE
     return paired(a, np.zeros_like(a), direction, n_boot, seed, level)
 
 
-__all__ = ['Paired', 'SpreadRatio', 'paired', 'spread_ratio', 'mean_sign', 'sign_test_p',
-           'bootstrap_mean_ci', 'verdict', 'N_BOOT', 'SEED', 'LEVEL', 'VERDICTS']
+__all__ = ['MIN_PAIRS', 'Paired', 'SpreadRatio', 'paired', 'spread_ratio', 'mean_sign',
+           'sign_test_p', 'bootstrap_mean_ci', 'verdict', 'N_BOOT', 'SEED', 'LEVEL', 'VERDICTS']
