@@ -394,6 +394,10 @@ def driver_table(run: dict[str, Any], folds: Sequence[dict[str, Any]],
               + '; '.join(f'{g}: {", ".join(members[g])}' for g in sorted(members)) + '.')
     for kind, why in plan.get('left_out', {}).items():
         md.append(f'Left out: {kind} ({why}).')
+    n_plan = sum(len(kp['folds']) for kp in plan.get('kinds', {}).values())
+    if len(folds) < n_plan:
+        md += ['', f'**Partial run: {len(folds)} of the {n_plan} folds have results**; the '
+               'tables below rest on those alone (rerun the same evaluate command: it resumes).']
     md.append('')
     for kind, kp in plan.get('kinds', {}).items():
         md.append(f'Folds ({kind}, prior {kp["prior"]}): ' + '; '.join(
@@ -447,6 +451,9 @@ def driver_table(run: dict[str, Any], folds: Sequence[dict[str, Any]],
     md.append('')
     if shipped:
         md += shipped_md(shipped, by_id, dp)
+    else:
+        md += ['The shipped weights have not been evaluated in this folder (no shipped.json).',
+               '']
     md += ['', '**How every fold fit stopped** (L-BFGS-B to the optimality test of the per-pair '
            'protocol):', '', '| fold | test pairs | train scenes | model | stage | iterations | '
            'evaluations | ‖grad‖∞ | rel. change | stopped | converged |',
