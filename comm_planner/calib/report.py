@@ -466,14 +466,24 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
     Also writes out_dir/convergence.md: every pair and stage, how it stopped.
     """
     run, pairs = load_results(Path(results_dir))
+    sources: list[str] = []
     for ex in extra:
-        _, more = load_results(Path(ex))
+        erun, more = load_results(Path(ex))
         by_id = {p['pair_id']: p for p in more if not p.get('error')}
+        have = {p['pair_id'] for p in pairs}
+        added = [q for q in more if q['pair_id'] not in have]
         for p in pairs:
             q = by_id.get(p['pair_id'])
             if q is not None and not p.get('error'):
                 for k, m in q['models'].items():
                     p['models'].setdefault(k, m)
+        pairs += added       # pairs the main folder lacks come from the extra folder whole
+        models = ', '.join(erun.get('settings', {}).get('models', []))
+        sources.append(f'`{ex}` (made by `{erun.get("command", "comm-planner evaluate")}`; '
+                       f'models {models}) adds its models to the pairs both folders have'
+                       + (f' and {len(added)} pair(s) of its own: '
+                          + ', '.join(q['pair_id'] for q in added) if added else '') + '.')
+    pairs.sort(key=lambda q: q['pair_id'])
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ok, failed = _ok(pairs), [p for p in pairs if p.get('error')]
@@ -489,6 +499,10 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
           "final displacement error at t0 + 3 s [m]; H = mean −log P of the human's matched "
           'ego candidate [nats] (35 candidates: uniform = 3.555). The paper reports one H per '
           'model; we give test and train.', '']
+    if sources:
+        md += ['Further evaluate folders: ' + ' '.join(sources) + ' A table row rests on the '
+               'pairs that have its model (the pairs column); the fits of a model that two '
+               'folders both hold are the same (same settings, deterministic).', '']
     n_bags = len(run.get('bags', []))
     if n_bags > len(pairs):
         md += [f'**Partial run: {len(pairs)} of the {n_bags} pairs of this run have results**; '
