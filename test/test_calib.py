@@ -254,10 +254,10 @@ def test_evaluate_resumes_and_report(tmp_path: Path, calibrated: Path) -> None:
         not in text
     conv = (tmp_path / 'rep' / 'convergence.md').read_text()
     assert '| S001 | mirl@bimodal | mirl | 3 |' in conv and '**NO** | max_iterations' in conv
-    # issue 24: every claim with its interval and verdict, where the choice comes from
-    assert "claims about communication, with their uncertainty" in text
-    assert '| C-MIRL beats MIRL (test FDE3) | discretionary | 1 |' in text
+    # issue 24: where the choice comes from (one pair: no paired claim needs fewer than 2)
     assert '## Where the choice comes from' in text and '![choice](choice.png)' in text
+    assert '| C-MIRL | 50 |' in text
+    assert 'uncertainty' in json.loads((tmp_path / 'rep' / 'summary.json').read_text())
     for png in ('fde_per_model.png', 'theta_sc.png', 'case.png', 'choice.png'):
         assert (tmp_path / 'rep' / png).read_bytes()[:4] == b'\x89PNG'
     # a per-pair model can be written as a weights file
