@@ -18,6 +18,7 @@ import itertools
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -109,3 +110,21 @@ def ros_env(monkeypatch: pytest.MonkeyPatch) -> RosEnv:
     monkeypatch.delenv('ROS_STATIC_PEERS', raising=False)
     monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
     return RosEnv(domain_id=domain, env=dict(os.environ))
+
+
+# -- closed-loop fixtures shared by test_sim*.py and test_sumo_world.py ----------------------
+@pytest.fixture(scope='module')
+def model() -> Any:
+    """The closed loop's model of the shipped weights (closed_loop.inputs.load_sim_model)."""
+    import torch
+
+    from comm_planner.closed_loop.inputs import load_sim_model
+    torch.set_num_threads(1)
+    return load_sim_model(None)[0]
+
+
+@pytest.fixture(scope='module')
+def inp() -> Any:
+    """The episode input of the shipped pair S001 (closed_loop.inputs.load_episode_input)."""
+    from comm_planner.closed_loop.inputs import load_episode_input
+    return load_episode_input(Path(__file__).resolve().parents[1] / 'bags' / 'S001')

@@ -166,3 +166,21 @@ def scene_state_msgs(bag: Path) -> list[tuple[int, Any]]:
         for _, t_ns, raw in reader.messages(connections=conns):
             out.append((int(t_ns), deserialize_message(bytes(raw), SceneState)))
     return out
+
+
+def start_planning_nodes(group: Any, tmp_path: Path) -> None:
+    """Belief updater and planner for a closed loop over DDS, as the offline loop plans:
+    per_scene beliefs (the weights file's priors), the planner with the file's priors and
+    without waiting for beliefs, generous input ages (a loaded machine must not refuse).
+    Node-specific values come from a parameter file: a global -p does not override the shipped
+    files' node-specific entries."""
+    from comm_planner.nodes.commands import node_params_files
+    from comm_planner.nodes.runner import node_command
+    params = tmp_path / 'closed_loop.params.yaml'
+    params.write_text(
+        'belief_updater:\n  ros__parameters:\n    mode: per_scene\n    max_input_age_s: 60.0\n'
+        'planner:\n  ros__parameters:\n    max_input_age_s: 60.0\n'
+        '    require_beliefs: false\n    use_belief_priors: false\n')
+    for name in ('belief_updater', 'planner'):
+        group.start(name, node_command(name, node_params_files(name, [str(params)]),
+                                       {'use_sim_time': True}))

@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from nodes_support import smallest_bag, start_nodes
+from nodes_support import smallest_bag, start_nodes, start_planning_nodes
 
 pytestmark = pytest.mark.ros
 
@@ -24,27 +24,15 @@ def test_ros_episode_equals_offline(ros_env, tmp_path, object_model):
 
     from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model
     from comm_planner.core.sim import Episode, SimConfig
-    from comm_planner.nodes.commands import node_params_files
-    from comm_planner.nodes.runner import ProcessGroup, node_command
+    from comm_planner.nodes.runner import ProcessGroup
 
     torch.set_num_threads(1)
     bag = smallest_bag()
     out = tmp_path / 'episode.json'
     lines: list[str] = []
     group = ProcessGroup(lambda name, line: lines.append(f'[{name}] {line}'))
-    # node-specific values must come from a parameter file (a global -p does not override the
-    # shipped files' node-specific entries). Generous ages: a loaded machine must not refuse.
-    # per_scene beliefs carry the weights file's priors: the planner uses those directly (it
-    # would plan with whichever beliefs it processed last, k or older under load).
-    params = tmp_path / 'closed_loop.params.yaml'
-    params.write_text(
-        'belief_updater:\n  ros__parameters:\n    mode: per_scene\n    max_input_age_s: 60.0\n'
-        'planner:\n  ros__parameters:\n    max_input_age_s: 60.0\n'
-        '    require_beliefs: false\n    use_belief_priors: false\n')
     try:
-        for name in ('belief_updater', 'planner'):
-            group.start(name, node_command(name, node_params_files(name, [str(params)]),
-                                           {'use_sim_time': True}))
+        start_planning_nodes(group, tmp_path)   # per_scene beliefs: the offline loop's priors
         start_nodes(group, ['simulator'], {'simulator': {
             'bag': str(bag), 'object_model': object_model, 'duration_s': DURATION_S,
             'belief_mode': 'per_scene', 'out_path': str(out), 'wait_for_subscribers': 2,

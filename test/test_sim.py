@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model
+from comm_planner.closed_loop.inputs import load_sim_model
 from comm_planner.core.game import play
 from comm_planner.core.plan import prepare_scene
 from comm_planner.core.scene import Road, VehicleState
@@ -19,17 +19,6 @@ from comm_planner.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 BAG = REPO / 'bags' / 'S001'
-
-
-@pytest.fixture(scope='module')
-def model():
-    torch.set_num_threads(1)
-    return load_sim_model(None)[0]
-
-
-@pytest.fixture(scope='module')
-def inp():
-    return load_episode_input(BAG)
 
 
 # -- IDM (Treiber et al. 2000) ------------------------------------------------------------------

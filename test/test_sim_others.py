@@ -9,24 +9,12 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import torch
 
-from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model, others_arrays
+from comm_planner.closed_loop.inputs import others_arrays
 from comm_planner.core.sim import Episode, SimConfig, replay_others
 
 REPO = Path(__file__).resolve().parents[1]
 BAG = REPO / 'bags' / 'S001'
-
-
-@pytest.fixture(scope='module')
-def model():
-    torch.set_num_threads(1)
-    return load_sim_model(None)[0]
-
-
-@pytest.fixture(scope='module')
-def inp():
-    return load_episode_input(BAG)
 
 
 def _others(inp, rows):

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model
 from comm_planner.core.scene import VehicleState
@@ -29,17 +28,6 @@ from comm_planner.closed_loop.sumo_world import (  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 BAG = REPO / 'bags' / 'S001'
 LOG = SumoSettings(traffic='log', leaders='log')
-
-
-@pytest.fixture(scope='module')
-def model():
-    torch.set_num_threads(1)
-    return load_sim_model(None)[0]
-
-
-@pytest.fixture(scope='module')
-def inp():
-    return load_episode_input(BAG)
 
 
 def _with_others(inp: EpisodeInput) -> EpisodeInput:
@@ -401,24 +389,16 @@ def test_ros_simulator_in_the_sumo_world_equals_offline(ros_env, tmp_path):
     # the simulator node with world sumo (its own libsumo, in its process), planner and belief
     # updater over DDS; the offline SUMO episode in this process: SUMO is deterministic, so the
     # two are the same step by step
-    from nodes_support import smallest_bag, start_nodes
+    from nodes_support import smallest_bag, start_nodes, start_planning_nodes
 
-    from comm_planner.nodes.commands import node_params_files
-    from comm_planner.nodes.runner import ProcessGroup, node_command
+    from comm_planner.nodes.runner import ProcessGroup
     bag = smallest_bag()
     duration = 2.0
     out = tmp_path / 'episode.json'
     lines: list[str] = []
     group = ProcessGroup(lambda name, line: lines.append(f'[{name}] {line}'))
-    params = tmp_path / 'closed_loop.params.yaml'
-    params.write_text(
-        'belief_updater:\n  ros__parameters:\n    mode: per_scene\n    max_input_age_s: 60.0\n'
-        'planner:\n  ros__parameters:\n    max_input_age_s: 60.0\n'
-        '    require_beliefs: false\n    use_belief_priors: false\n')
     try:
-        for name in ('belief_updater', 'planner'):
-            group.start(name, node_command(name, node_params_files(name, [str(params)]),
-                                           {'use_sim_time': True}))
+        start_planning_nodes(group, tmp_path)   # per_scene beliefs: the offline loop's priors
         start_nodes(group, ['simulator'], {'simulator': {
             'bag': str(bag), 'object_model': 'sumo', 'world': 'sumo', 'duration_s': duration,
             'belief_mode': 'per_scene', 'out_path': str(out), 'wait_for_subscribers': 2,
