@@ -82,6 +82,8 @@ VALUE_KEYS: dict[str, dict[str, str]] = {
         'cycles': 'decisions received',
         'valid': 'decisions turned into plane values',
         'misses': 'decisions without plane values',
+        'gate_pruned': 'decisions where the safety gate removed candidates',
+        'gate_fallbacks': 'decisions where no candidate was safe (the gate fell back)',
     },
     'perception_replay': {
         **COMMON_KEYS,
