@@ -92,6 +92,24 @@ def test_weights_swapped_during_a_replay(ros_env, tmp_path, parameter_thread):
             'wait_timeout_s': 300.0}})
         probe.wait_count(decisions, 30, 'the first decisions',
                          lambda: group.alive('perception_replay'))
+        # hold the replay while the new file is set: the command's start-up (seconds) must not
+        # race the end of a short as-fast replay; the planner's cycle timer swaps it in while
+        # the replay waits, and every decision after the resume is planned with B
+        replay = probe.node.create_client(SetParameters, '/perception_replay/set_parameters')
+        probe.spin_until(replay.service_is_ready, 60.0, 'the replay set_parameters service')
+
+        def set_paused(on: bool) -> None:
+            v = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=on)
+            f = replay.call_async(SetParameters.Request(
+                parameters=[Parameter(name='paused', value=v)]))
+            probe.spin_until(f.done, 60.0, f'the replay paused={on}')
+            assert f.result().results[0].successful, f.result().results[0].reason
+
+        set_paused(True)
+        n_held = len(decisions)
+        t_quiet = time.monotonic() + 2.0      # the frame in flight, if any, is answered
+        probe.spin_until(lambda: time.monotonic() > t_quiet, 5.0, 'the replay to hold')
+        assert len(decisions) <= n_held + 1 < len(frames) - 1, (n_held, len(decisions))
 
         value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(broken))
         fut = setp.call_async(SetParameters.Request(
@@ -106,6 +124,7 @@ def test_weights_swapped_during_a_replay(ros_env, tmp_path, parameter_thread):
             stderr=subprocess.PIPE, text=True)
         probe.spin_until(lambda: cli.poll() is not None, 150.0, 'comm-planner set-weights')
         out, err = cli.communicate()
+        set_paused(False)
         probe.wait_count(decisions, len(frames), 'decisions',
                          lambda: group.alive('perception_replay'))
         probe.spin_until(lambda: not group.alive('perception_replay'), 60.0, 'the replay end')
