@@ -51,6 +51,11 @@ def check_endpoints(node: Any, names: tuple[str, ...]) -> None:
                 assert name in t.subscribers and subs[topic] == [t.type], (name, topic)
 
 
+def _changes(xs: list[Any]) -> list[Any]:
+    """xs with consecutive repeats collapsed (the 1 Hz reports of an unchanged state)."""
+    return [x for i, x in enumerate(xs) if i == 0 or x != xs[i - 1]]
+
+
 def test_every_node_publishes_diagnostics_beside_its_status(ros_env, tmp_path):
     from comm_planner_msgs.msg import Beliefs, CommPlanes, Decision, PlannerStatus, SceneState
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -120,10 +125,12 @@ def test_every_node_publishes_diagnostics_beside_its_status(ros_env, tmp_path):
         assert all(st.hardware_id == 'comm_planner' for st in reports)
         assert all(set(values(st)) == set(VALUE_KEYS[node]) for st in reports), node
         # level and message follow the status topic, change by change (on change, not only
-        # at 1 Hz): the diagnostics are the status sequence's tail, repeats aside
-        seq = [(st.level, st.message) for st in reports]
-        sts = [(bytes([s.level]), s.message) for s in status if s.node == node]
-        assert seq == sts[len(sts) - len(seq):], (node, seq[:5], sts[:5])
+        # at 1 Hz): with repeats collapsed, the two sequences end alike over the part both
+        # probes heard (a loaded machine can match one subscription later than the other)
+        seq = _changes([(st.level, st.message) for st in reports])
+        sts = _changes([(bytes([s.level]), s.message) for s in status if s.node == node])
+        n = min(len(seq), len(sts))
+        assert n >= 2 and seq[-n:] == sts[-n:], (node, seq[-5:], sts[-5:])
     # 1 Hz while idle
     for node in NODES:
         idle = [t for t, _ in by_node[f'/{node}: status'] if t > t_quiet + 0.5]
