@@ -254,7 +254,7 @@ def test_evaluate_resumes_and_report(tmp_path: Path, calibrated: Path) -> None:
         not in text
     conv = (tmp_path / 'rep' / 'convergence.md').read_text()
     assert '| S001 | mirl@bimodal | mirl | 3 |' in conv and '**NO** | max_iterations' in conv
-    # issue 24: where the choice comes from (one pair: no paired claim needs fewer than 2)
+    # where the choice comes from is reported for one pair too (no paired claim: they need 2)
     assert '## Where the choice comes from' in text and '![choice](choice.png)' in text
     assert '| C-MIRL | 50 |' in text
     assert 'uncertainty' in json.loads((tmp_path / 'rep' / 'summary.json').read_text())

@@ -77,7 +77,7 @@ class EvalSettings:
                                    f'{", ".join(SPLITS)}.')
 
     def to_json(self) -> dict[str, Any]:
-        d = json.loads(json.dumps(dataclasses.asdict(self), default=_json_default))
+        d = json.loads(json.dumps(dataclasses.asdict(self), default=json_default))
         if not d['mirl_from']:      # absent unless used (keeps older digests, so resume works)
             del d['mirl_from']
         if d['split'] == 'random':
@@ -97,7 +97,8 @@ class EvalSettings:
         return cls(**d)
 
 
-def _json_default(o: Any) -> Any:
+def json_default(o: Any) -> Any:
+    """json.dumps default= for numpy arrays and scalars, tuples, sets and paths."""
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, np.generic):
@@ -507,7 +508,7 @@ def _job(bag_dir: str, settings_json: dict[str, Any], out_file: str | None
             'not_converged': res.get('not_converged', [])}
     if out_file is None:
         return {**info, 'result': res}
-    atomic_write_text(out_file, json.dumps(res, indent=1, default=_json_default))
+    atomic_write_text(out_file, json.dumps(res, indent=1, default=json_default))
     return info
 
 
@@ -535,7 +536,7 @@ def run_many(bags: Sequence[Path], out_dir: Path, settings: EvalSettings, worker
                                    f'{old.get("digest")} != {settings.digest}); give another '
                                    '--out folder, or delete it to start again.')
         run['bags'] = sorted(set(old.get('bags', [])) | set(run['bags']))
-    atomic_write_text(run_file, json.dumps(run, indent=1, default=_json_default))
+    atomic_write_text(run_file, json.dumps(run, indent=1, default=json_default))
     todo, files = [], []
     for b in bags:
         f = pairs_dir / f'{Path(b).name}.json'
@@ -643,7 +644,7 @@ def _run_dask(todo: Sequence[tuple[str, str]], sj: dict[str, Any], t0: float,
         for done_n, fut in enumerate(as_completed(list(futs)), start=1):
             r = fut.result()
             res = r.pop('result')
-            atomic_write_text(futs[fut], json.dumps(res, indent=1, default=_json_default))
+            atomic_write_text(futs[fut], json.dumps(res, indent=1, default=json_default))
             _progress(r, done_n, len(todo), t0)
     finally:
         client.close()

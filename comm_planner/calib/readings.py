@@ -145,7 +145,7 @@ def pair_readings(bag_dir: str, base_json: dict[str, Any], readings: dict[str, d
                    'settings_digest': settings.digest, 'error': f'{type(exc).__name__}: {exc}',
                    'reading': {'name': name, **reading}}
         f.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(f, json.dumps(res, indent=1, default=E._json_default))
+        atomic_write_text(f, json.dumps(res, indent=1, default=E.json_default))
         done.append({'pair_id': rec.pair_id, 'reading': name, 'error': res.get('error'),
                      'seconds': time.perf_counter() - t0})
     return done
@@ -166,7 +166,7 @@ def run_readings(bags: Sequence[Path], out_root: Path, base: E.EvalSettings,
         atomic_write_text(d / 'run.json', json.dumps(
             {'format': E.RUN_FORMAT, 'settings': s.to_json(), 'digest': s.digest,
              'bags': [str(b) for b in bags], 'code': E.code_version(), 'reading': name},
-            indent=1, default=E._json_default))
+            indent=1, default=E.json_default))
     bj = base.to_json()
     t0 = time.perf_counter()
     n = 0

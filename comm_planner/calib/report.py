@@ -19,7 +19,7 @@ import numpy as np
 
 from comm_planner.calib import report_stats as RS
 from comm_planner.calib import stats as S
-from comm_planner.calib.evaluate import _json_default, load_results
+from comm_planner.calib.evaluate import json_default, load_results
 from comm_planner.calib.variants import PRIORS, VARIANTS
 from comm_planner.io.weights import SC_NAMES, atomic_write_text
 
@@ -648,7 +648,7 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
     atomic_write_text(out / 'convergence.md', convergence_table(pairs))
     atomic_write_text(out / 'summary.json',
                       json.dumps({**summary(pairs), 'uncertainty': stats_summary}, indent=1,
-                                 default=_json_default))
+                                 default=json_default))
     return path
 
 

@@ -50,9 +50,11 @@ class Managed(LifecycleNode):
     unconfigured_reason = ''
 
     def configure_node(self) -> None:
+        """The node's configure step (each managed node defines it)."""
         raise NotImplementedError
 
     def cleanup_node(self) -> None:
+        """The node's cleanup step (each managed node defines it)."""
         raise NotImplementedError
 
     def activated(self) -> None:
