@@ -44,7 +44,8 @@ from comm_planner.calib import mirl as M
 from comm_planner.calib.variants import VARIANTS, default_prior
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError
-from comm_planner.io.weights import SC_NAMES, apply_game_settings, atomic_write_text, game_settings
+from comm_planner.io.files import atomic_write_text, json_default
+from comm_planner.io.weights import SC_NAMES, apply_game_settings, game_settings
 
 log = logging.getLogger(__name__)
 
@@ -211,7 +212,7 @@ def fold_job(kind: str, fold: int, train_bags: Sequence[str], test_bags: Sequenc
                     'converged': fit.converged and mirl.converged})
     out['timing'] = {'total_s': time.perf_counter() - t_all, 'cpu_s': time.process_time() - c_all}
     out['not_converged'] = sorted(k for k, m in out['models'].items() if not m['converged'])
-    atomic_write_text(out_file, json.dumps(out, indent=1, default=E.json_default))
+    atomic_write_text(out_file, json.dumps(out, indent=1, default=json_default))
     return {'fold': fold, 'seconds': out['timing']['total_s'],
             'not_converged': out['not_converged']}
 
@@ -257,7 +258,7 @@ def run_driver_folds(bags: Sequence[Path], out_dir: Path, settings: E.EvalSettin
     plan = plan_folds(bags, k)
     digest = hashlib.sha256(json.dumps({'settings': settings.to_json(), 'k': k,
                                         'plan': plan['kinds']}, sort_keys=True,
-                                       default=E.json_default).encode()).hexdigest()[:16]
+                                       default=json_default).encode()).hexdigest()[:16]
     run_file = out_dir / 'run.json'
     if run_file.is_file():
         old = json.loads(run_file.read_text())
@@ -267,7 +268,7 @@ def run_driver_folds(bags: Sequence[Path], out_dir: Path, settings: E.EvalSettin
     run = {'format': DRIVERS_RUN_FORMAT, 'split': 'drivers', 'k': k, 'digest': digest,
            'settings': settings.to_json(), 'plan': plan, 'code': E.code_version(),
            **(provenance or {})}
-    atomic_write_text(run_file, json.dumps(run, indent=1, default=E.json_default))
+    atomic_write_text(run_file, json.dumps(run, indent=1, default=json_default))
     sj = settings.to_json()
     todo = []
     for kind, kp in plan['kinds'].items():
@@ -357,7 +358,7 @@ def shipped_weights_eval(weights_path: Path, bags: Sequence[Path], out_file: Pat
         log.info('shipped weights on %s: FDE3 %.3f m, H %.3f nats (%d scenes)%s', p,
                  summ['test']['fde3'], summ['test']['h'], summ['test']['n'],
                  '' if groups[p] not in fitted_groups else ' [shares a group with a fitted pair]')
-    atomic_write_text(out_file, json.dumps(out, indent=1, default=E.json_default))
+    atomic_write_text(out_file, json.dumps(out, indent=1, default=json_default))
     return out
 
 

@@ -42,8 +42,8 @@ from comm_planner.core import game as G
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError, CommPlannerError
 from comm_planner.io.extract import DT_S
-from comm_planner.io.weights import (
-    SC_NAMES, WeightsFile, apply_game_settings, atomic_write_text, game_settings)
+from comm_planner.io.files import atomic_write_text, json_default
+from comm_planner.io.weights import SC_NAMES, WeightsFile, apply_game_settings, game_settings
 
 log = logging.getLogger(__name__)
 
@@ -95,19 +95,6 @@ class EvalSettings:
         d['models'] = tuple(d['models'])
         d['priors'] = tuple(d['priors'])
         return cls(**d)
-
-
-def json_default(o: Any) -> Any:
-    """json.dumps default= for numpy arrays and scalars, tuples, sets and paths."""
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, (tuple, set)):
-        return list(o)
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f'not JSON serialisable: {type(o).__name__}')
 
 
 # ---- metrics ----------------------------------------------------------------------------------

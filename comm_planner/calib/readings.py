@@ -34,7 +34,8 @@ from comm_planner.core import game as G
 from comm_planner.core.channel import golden_figures, scene_channel
 from comm_planner.core.readings import READINGS
 from comm_planner.errors import CalibrationError, CommPlannerError
-from comm_planner.io.weights import apply_game_settings, atomic_write_text
+from comm_planner.io.files import atomic_write_text, json_default
+from comm_planner.io.weights import apply_game_settings
 
 log = logging.getLogger(__name__)
 
@@ -145,7 +146,7 @@ def pair_readings(bag_dir: str, base_json: dict[str, Any], readings: dict[str, d
                    'settings_digest': settings.digest, 'error': f'{type(exc).__name__}: {exc}',
                    'reading': {'name': name, **reading}}
         f.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(f, json.dumps(res, indent=1, default=E.json_default))
+        atomic_write_text(f, json.dumps(res, indent=1, default=json_default))
         done.append({'pair_id': rec.pair_id, 'reading': name, 'error': res.get('error'),
                      'seconds': time.perf_counter() - t0})
     return done
@@ -166,7 +167,7 @@ def run_readings(bags: Sequence[Path], out_root: Path, base: E.EvalSettings,
         atomic_write_text(d / 'run.json', json.dumps(
             {'format': E.RUN_FORMAT, 'settings': s.to_json(), 'digest': s.digest,
              'bags': [str(b) for b in bags], 'code': E.code_version(), 'reading': name},
-            indent=1, default=E.json_default))
+            indent=1, default=json_default))
     bj = base.to_json()
     t0 = time.perf_counter()
     n = 0

@@ -19,9 +19,10 @@ import numpy as np
 
 from comm_planner.calib import report_stats as RS
 from comm_planner.calib import stats as S
-from comm_planner.calib.evaluate import json_default, load_results
+from comm_planner.calib.evaluate import load_results
 from comm_planner.calib.variants import PRIORS, VARIANTS
-from comm_planner.io.weights import SC_NAMES, atomic_write_text
+from comm_planner.io.files import atomic_write_text, json_default
+from comm_planner.io.weights import SC_NAMES
 
 KINDS = ('mandatory', 'discretionary')
 # The paper's numbers (Tables md/dis ablation and md/dis prior; 24 mandatory and 16

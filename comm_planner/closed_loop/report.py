@@ -266,7 +266,7 @@ def figures(recs: Sequence[dict[str, Any]], out_dir: Path, max_pairs: int = 3) -
 def write_report(recs: Sequence[dict[str, Any]], out: Path, title: str,
                  diffs: Sequence[tuple[str, str]] = (), max_fig_pairs: int = 3
                  ) -> dict[str, Any]:
-    from comm_planner.io.weights import atomic_write_text
+    from comm_planner.io.files import atomic_write_text
     agg = aggregate(recs)
     atomic_write_text(out / 'summary.json', json.dumps(agg, indent=1, allow_nan=True))
     md = markdown(agg, recs, title, diffs)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import math
 import os
 import time
 from collections.abc import Sequence
@@ -19,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from comm_planner.errors import CommPlannerError, ConfigError
+from comm_planner.io.files import atomic_write_text, json_ready
 
 log = logging.getLogger('comm_planner.simulate')
 
@@ -77,26 +77,6 @@ def _sha(path: str) -> str:
         return ''
 
 
-def _json_default(o: Any) -> Any:
-    import numpy as np
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.integer, np.floating, np.bool_)):
-        return o.item()
-    raise TypeError(f'not JSON serialisable: {type(o).__name__}')
-
-
-def _clean(v: Any) -> Any:
-    """inf / NaN -> None (JSON has neither)."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    return v
-
-
 def run_job(job: Job) -> dict[str, Any]:
     """One episode (in a worker): the record of core.sim.Episode.run plus the job."""
     import torch
@@ -113,11 +93,10 @@ def run_job(job: Job) -> dict[str, Any]:
     rec.update({'job': job.key(), 'digest': job.digest(), 'variant': job.variant,
                 'object': job.object_label, 'weights': wdesc,
                 'wall_s': time.perf_counter() - t0})
-    return _clean(json.loads(json.dumps(rec, default=_json_default)))
+    return json_ready(rec)
 
 
 def _worker(job: Job, out: str) -> tuple[str, dict[str, Any] | None, str]:
-    from comm_planner.io.weights import atomic_write_text
     try:
         rec = run_job(job)
     except CommPlannerError as exc:

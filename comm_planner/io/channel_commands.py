@@ -293,8 +293,8 @@ def run_diagnose_channel(args: argparse.Namespace) -> int:
     from comm_planner.core.plan import config_path, load_core_config
     from comm_planner.io.bagio import find_pair_bags, load_record
     from comm_planner.io.scenes import load_pair
-    from comm_planner.io.weights import (atomic_write_text, file_game_settings, load_weights,
-                                         to_core)
+    from comm_planner.io.files import atomic_write_text
+    from comm_planner.io.weights import file_game_settings, load_weights, to_core
 
     if args.every < 1:
         raise ConfigError(f'--every must be >= 1, got {args.every}.')

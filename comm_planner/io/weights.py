@@ -27,8 +27,6 @@ leaves a half-written weights file behind.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +38,7 @@ import yaml
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.core.readings import LEGACY_READING, READINGS
 from comm_planner.errors import WeightsError
+from comm_planner.io.files import atomic_write_text
 
 FORMAT = 'comm_planner.weights/1'
 OLDER_FORMATS = ('comm_planner.weights/0',)
@@ -314,30 +313,6 @@ def save_weights(wf: WeightsFile, path: str | Path) -> Path:
     atomic_write_text(p, text)
     return p
 
-
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write `text` to `path` atomically: a temp file in the same folder, fsync, os.replace.
-
-    A crash (or an exception) leaves either the old file or none, never half a file, and no
-    temp file behind.
-    """
-    p = Path(path)
-    folder = p.parent if str(p.parent) else Path('.')
-    fd, tmp = tempfile.mkstemp(prefix=f'.{p.name}.', suffix='.tmp', dir=folder)
-    try:
-        with os.fdopen(fd, 'w', encoding='utf-8') as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)       # mkstemp makes 0600; weights and results are shared files
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return p
 
 
 def game_settings(cfg: Any, prior: str | None = None) -> dict[str, Any]:

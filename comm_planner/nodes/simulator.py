@@ -252,13 +252,11 @@ class Simulator(Node):
     def write(self) -> None:
         if not self.p['out_path']:
             return
-        from comm_planner.closed_loop.runner import _clean, _json_default
-        from comm_planner.io.weights import atomic_write_text
+        from comm_planner.io.files import atomic_write_text, json_ready
         rec = self.ep.record()
         rec['source'] = 'ros'
         atomic_write_text(Path(self.p['out_path']),
-                          json.dumps(_clean(json.loads(json.dumps(rec, default=_json_default))),
-                                     allow_nan=False))
+                          json.dumps(json_ready(rec), allow_nan=False))
 
     def close(self) -> None:
         self._stop.set()

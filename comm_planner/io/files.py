@@ -1,0 +1,74 @@
+"""Writing results: one atomic writer and one JSON encoding for every output of the package.
+
+Every output (weights, results, summaries, READMEs, figures) goes through `atomic_write_text` /
+`atomic_write_bytes`: a temporary file in the destination folder, fsync, then os.replace, so a
+crash or an exception leaves the old file or none, never half a file, and no temp file behind.
+
+`json_default` is the `json.dumps(default=...)` hook for numpy arrays and scalars, tuples, sets
+and paths; `json_ready` turns a record into plain JSON values (non-finite floats -> null, since
+strict JSON has neither) so that it can be written with allow_nan=False.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write `data` to `path` atomically (temp file in the same folder, fsync, os.replace)."""
+    p = Path(path)
+    folder = p.parent if str(p.parent) else Path('.')
+    fd, tmp = tempfile.mkstemp(prefix=f'.{p.name}.', suffix='.tmp', dir=folder)
+    try:
+        with os.fdopen(fd, 'wb') as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)       # mkstemp makes 0600; weights and results are shared files
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return p
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write `text` (UTF-8) to `path` atomically; see `atomic_write_bytes`."""
+    return atomic_write_bytes(path, text.encode('utf-8'))
+
+
+def json_default(o: Any) -> Any:
+    """json.dumps default= for numpy arrays and scalars, tuples, sets and paths."""
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, (tuple, set)):
+        return list(o)
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f'not JSON serialisable: {type(o).__name__}')
+
+
+def json_ready(v: Any) -> Any:
+    """`v` as plain JSON values: numpy via `json_default`, inf / NaN -> None."""
+    return _finite(json.loads(json.dumps(v, default=json_default)))
+
+
+def _finite(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_finite(x) for x in v]
+    return v
