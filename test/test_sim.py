@@ -194,10 +194,31 @@ def test_simulate_command_json_resume_report(tmp_path, caplog):
     assert rec['metrics']['true_bin'] == 0 and rec['stop_reason'] == 'duration'
     readme = (out / 'README.md').read_text()
     assert '| default | log | 1 (0) |' in readme and 'P(true bin)' in readme
-    assert (out / 'figures' / 'closed_loop_S001.png').is_file()
+    for png in ('closed_loop_S001.png', 'summary.png', 'outcomes.png'):
+        assert (out / 'figures' / png).read_bytes()[:4] == b'\x89PNG'
+        assert f'](figures/{png})' in readme
     caplog.set_level(logging.INFO, logger='comm_planner.simulate')
     assert main(argv) == 0
     assert 'resume: 2 of 2 episodes already' in caplog.text
+
+
+def test_outcome_codes_follow_the_metrics():
+    # the outcome matrix's colours: a collision outranks everything; the human's tactics need
+    # the tactical flag; a crossing without it is 'other gap or time'; no crossing where the
+    # human crossed is 'no lane change'; no human crossing or a flagged episode is 'nothing to
+    # compare'
+    from comm_planner.closed_loop.report import OUTCOMES, outcome
+
+    def rec(flags=(), **m):
+        return {'flags': list(flags), 'metrics': {'human_cross_t_s': 4.0, 'cross_t_s': None, **m}}
+    cases = [(rec(collision=True, tactical_agreement=True, cross_t_s=3.0), 'collision'),
+             (rec(tactical_agreement=True, cross_t_s=3.0), "the human's tactics"),
+             (rec(tactical_agreement=False, cross_t_s=9.0), 'lane change, other gap'),
+             (rec(tactical_agreement=False), 'no lane change'),
+             (rec(human_cross_t_s=None), 'no human crossing'),
+             (rec(['off_road'], collision=True), 'no human crossing')]
+    for r, want in cases:
+        assert OUTCOMES[outcome(r)][1].startswith(want), (r, want)
 
 
 def test_simulate_command_errors(tmp_path, capsys):

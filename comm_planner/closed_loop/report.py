@@ -215,46 +215,142 @@ def markdown(agg: dict[str, Any], recs: Sequence[dict[str, Any]], title: str,
     return '\n'.join(lines)
 
 
-def figures(recs: Sequence[dict[str, Any]], out_dir: Path, max_pairs: int = 3) -> list[Path]:
-    """Per pair (first `max_pairs`): paths in the road frame, belief over time, P-I / P-P
-    trajectory, one line per (variant, object) episode of seed 0... the lowest seed."""
+# outcome of one episode for the outcome matrix: (code, label, colour), most severe first
+OUTCOMES = (
+    (0, 'collision', '#d62728'),
+    (1, "the human's tactics (lane change, gap, ±3 s)", '#2ca02c'),
+    (2, 'lane change, other gap or time', '#ffbf00'),
+    (3, 'no lane change', '#c7c7c7'),
+    (4, 'no human crossing to compare / flagged', '#ffffff'),
+)
+FOREST = (   # (metric, label, how) of the summary figure, one panel each
+    ('collision', 'collision rate [%]', 'rate'),
+    ('tactical_agreement', "the human's tactics [%]", 'rate'),
+    ('crossed', 'lane change made [%]', 'rate'),
+    ('min_thw_s', 'min THW [s]', 'mean'),
+)
+
+
+def outcome(rec: dict[str, Any]) -> int:
+    """Code of OUTCOMES for one episode."""
+    m = rec['metrics']
+    if rec['flags']:
+        return 4
+    if m.get('collision'):
+        return 0
+    if m.get('tactical_agreement'):
+        return 1
+    if m.get('cross_t_s') is not None:
+        return 2
+    return 3 if m.get('human_cross_t_s') is not None else 4
+
+
+def _plt() -> Any:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    return plt
+
+
+def summary_figure(agg: dict[str, Any], path: Path) -> Path:
+    """Rates and means with their intervals: one panel per metric (FOREST), one row per
+    (variant, object)."""
+    plt = _plt()
+    rows = [(v, o) for v in agg for o in agg[v]]
+    fig, axes = plt.subplots(1, len(FOREST), figsize=(3.6 * len(FOREST), 0.9 + 0.32 * len(rows)),
+                             sharey=True, squeeze=False)
+    y = np.arange(len(rows))[::-1]
+    for ax, (metric, label, how) in zip(axes[0], FOREST):
+        scale = 100.0 if how == 'rate' else 1.0
+        for yi, (v, o) in zip(y, rows):
+            d = agg[v][o].get(metric)
+            if not d:
+                continue
+            m, lo, hi = (d['mean'] * scale, d['lo'] * scale, d['hi'] * scale)
+            ax.plot([lo, hi], [yi, yi], '-', color='0.4', lw=1.5)
+            ax.plot([m], [yi], 'o', color='C3' if 'nogate' in v else 'C0', ms=5)
+        ax.set(xlabel=label)
+        ax.grid(axis='x', alpha=0.3)
+    axes[0][0].set_yticks(y, [f'{v} / {o}' for v, o in rows], fontsize=8)
+    fig.suptitle('means with 95 % cluster-bootstrap intervals over pairs (red: gate off)',
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def outcome_figure(recs: Sequence[dict[str, Any]], path: Path) -> Path:
+    """Every episode's outcome: one column per (variant, object), one row per pair (the lowest
+    seed), coloured by OUTCOMES."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+    plt = _plt()
+    cols = sorted({(r['variant'], r['object']) for r in recs},
+                  key=lambda c: (c[1], c[0].endswith('_nogate'), c[0]))
+    pairs = sorted({r['pair_id'] for r in recs})
+    grid = np.full((len(pairs), len(cols)), 4)
+    s0 = {}
+    for r in recs:
+        s0[r['pair_id']] = min(s0.get(r['pair_id'], r['job']['seed']), r['job']['seed'])
+    for r in recs:
+        if r['job']['seed'] == s0[r['pair_id']]:
+            grid[pairs.index(r['pair_id']), cols.index((r['variant'], r['object']))] = outcome(r)
+    cmap = ListedColormap([c for _, _, c in OUTCOMES])
+    fig, ax = plt.subplots(figsize=(5.8 + 0.55 * len(cols), 1.8 + 0.17 * len(pairs)))
+    ax.imshow(grid, cmap=cmap, vmin=-0.5, vmax=len(OUTCOMES) - 0.5, aspect='auto',
+              interpolation='nearest')
+    ax.set_xticks(range(len(cols)), [f'{v}\n{o}' for v, o in cols], rotation=90, fontsize=7)
+    ax.set_yticks(range(len(pairs)), pairs, fontsize=6)
+    ax.set_xticks(np.arange(len(cols) + 1) - 0.5, minor=True)
+    ax.set_yticks(np.arange(len(pairs) + 1) - 0.5, minor=True)
+    ax.grid(which='minor', color='w', lw=0.6)
+    ax.tick_params(which='minor', length=0)
+    ax.legend(handles=[Patch(facecolor=c, edgecolor='0.5', label=lab) for _, lab, c in OUTCOMES],
+              loc='upper left', bbox_to_anchor=(1.02, 1.0), fontsize=7, frameon=False)
+    ax.set_title('outcome of every episode', fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def figures(recs: Sequence[dict[str, Any]], out_dir: Path, max_pairs: int = 3) -> list[Path]:
+    """Per pair (first `max_pairs`): one panel per variant with the ego's path (solid) and the
+    object's (dotted) for each object model, the lowest seed; titled with the outcome."""
+    plt = _plt()
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    pairs = sorted({r['pair_id'] for r in recs})[:max_pairs]
-    for pair in pairs:
+    variants = sorted({r['variant'] for r in recs}, key=lambda v: (v.endswith('_nogate'), v))
+    objects = sorted({r['object'] for r in recs})
+    for pair in sorted({r['pair_id'] for r in recs})[:max_pairs]:
         rs = [r for r in recs if r['pair_id'] == pair]
         s0 = min(r['job']['seed'] for r in rs)
-        rs = sorted((r for r in rs if r['job']['seed'] == s0),
-                    key=lambda r: (r['object'], r['variant']))
-        fig, ax = plt.subplots(1, 3, figsize=(16, 4.5))
-        for i, r in enumerate(rs):
-            tr = r['trace']
-            c = f'C{i % 10}'
-            e = np.array(tr['ego'])
-            o = np.array(tr['obj'])
-            lab = f'{r["variant"]} / {r["object"]}'
-            ax[0].plot(e[:, 0], e[:, 1], '-', color=c, label=f'ego {lab}')
-            ax[0].plot(o[:, 0], o[:, 1], ':', color=c)
-            if 'p_true' in tr:
-                t = np.array(tr['t_s'])
-                p = np.array([np.nan if v is None else v for v in tr['p_true']])
-                ax[1].plot(t, p, color=c, label=lab)
-            pi = np.array([[np.nan if v is None else v for v in (a, b)] for a, b in
-                           zip(tr['pi_tendency'], tr['pp_tendency'])])
-            ax[2].plot(pi[:, 0], pi[:, 1], '.-', color=c, ms=2, lw=0.7, label=lab)
-        ax[0].invert_yaxis()
-        ax[0].set(xlabel='x [m]', ylabel='y [m] (+right)',
-                  title=f'{pair}: ego (solid) and object (dotted)')
-        ax[0].legend(fontsize=6)
-        ax[1].set(xlabel='t [s]', ylabel='P(true θ_THWF bin)', ylim=(0, 1),
-                  title='ego belief on the true bin (level1)')
-        if ax[1].lines:
-            ax[1].legend(fontsize=6)
-        ax[2].set(xlabel='P-I tendency (+expression)', ylabel='P-P tendency (+directive)',
-                  title='communication planes over the episode')
+        ncol = min(4, len(variants))
+        nrow = -(-len(variants) // ncol)
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 2.6 * nrow), squeeze=False,
+                                 sharex=True, sharey=True)
+        for ax, var in zip(axes.flat, variants):
+            words = []
+            for r in rs:
+                if r['variant'] != var or r['job']['seed'] != s0:
+                    continue
+                c = f'C{objects.index(r["object"]) % 10}'
+                e, o = np.array(r['trace']['ego']), np.array(r['trace']['obj'])
+                ax.plot(e[:, 0], e[:, 1], '-', color=c, label=f'ego ({r["object"]} object)')
+                ax.plot(o[:, 0], o[:, 1], ':', color=c)
+                words.append(f'{r["object"]}: {OUTCOMES[outcome(r)][1].split(" (")[0]}')
+            ax.set_title(f'{var}\n' + '; '.join(words), fontsize=7)
+            ax.legend(fontsize=6)
+        for ax in axes.flat[len(variants):]:
+            ax.set_visible(False)
+        axes[0][0].invert_yaxis()
+        for ax in axes[-1]:
+            ax.set_xlabel('x [m]')
+        for ax in axes[:, 0]:
+            ax.set_ylabel('y [m] (+right)')
+        fig.suptitle(f'{pair}: ego (solid) and object (dotted), one panel per variant',
+                     fontsize=9)
         fig.tight_layout()
         p = out_dir / f'closed_loop_{pair}.png'
         fig.savefig(p, dpi=90)
@@ -270,9 +366,11 @@ def write_report(recs: Sequence[dict[str, Any]], out: Path, title: str,
     agg = aggregate(recs)
     atomic_write_text(out / 'summary.json', json.dumps(agg, indent=1, allow_nan=True))
     md = markdown(agg, recs, title, diffs)
-    figs = figures(recs, out / 'figures', max_fig_pairs) if max_fig_pairs > 0 else []
-    if figs:
-        md += '\n## Figures\n\n' + '\n'.join(
-            f'![{p.stem}](figures/{p.name})' for p in figs) + '\n'
+    (out / 'figures').mkdir(parents=True, exist_ok=True)
+    figs = [summary_figure(agg, out / 'figures' / 'summary.png'),
+            outcome_figure(recs, out / 'figures' / 'outcomes.png')]
+    figs += figures(recs, out / 'figures', max_fig_pairs) if max_fig_pairs > 0 else []
+    md += '\n## Figures\n\n' + '\n'.join(
+        f'![{p.stem}](figures/{p.name})' for p in figs) + '\n'
     atomic_write_text(out / 'README.md', md)
     return agg
