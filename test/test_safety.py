@@ -123,6 +123,63 @@ def test_b_safe_by_hand():
     assert not failed[:, RULE['b_safe']].any()
 
 
+def test_acc_model_by_hand():
+    """The ACC model (Kesting, Treiber & Helbing 2010) by hand, IDM of Treiber et al. Table I.
+    Cut-in at the follower's own speed (v = v_l = 25 m/s, s = 15 m, a_l = 0): the IDM brakes at
+    a = 0.73 (1 - (25/33.3)^4 - (42/15)^2) = -5.22 m/s^2; the CAH is 0 (v_l (v - v_l) = 0 <= 0,
+    a_CAH = v^2 * 0 / v_l^2); a_IDM < a_CAH, so a_ACC = 0.01 a_IDM + 0.99 (0 + 1.67
+    tanh(a_IDM / 1.67)) = -1.70: a gentle response, within b_safe = 4. A faster follower
+    (v = 30, v_l = 20, s = 15, a_l = 0): v_l (v - v_l) = 200 > 0, a_CAH = 0 - 10^2 / 30 =
+    -3.33 (the deceleration that just avoids the collision); the IDM is at its -9 clip;
+    a_ACC = -0.09 + 0.99 (-3.33 + 1.67 tanh(-5.67 / 1.67)) = -5.04 < -4. A braking leader
+    (v = v_l = 20, s = 10, a_l = -2): v_l (v - v_l) = 0 <= 40, a_CAH = 400 (-2) / (400 + 40)
+    = -1.82; a leader 30 m ahead: the IDM's -0.30 is above that CAH, and the ACC is the IDM."""
+    idm = IdmParams()
+    a_idm = 0.73 * (1 - (25 / idm.v0_mps) ** 4 - (42.0 / 15.0) ** 2)
+    assert idm.accel(25.0, 15.0, 25.0) == pytest.approx(a_idm) and a_idm == pytest.approx(-5.224,
+                                                                                          abs=1e-3)
+    want = 0.01 * a_idm + 0.99 * 1.67 * math.tanh(a_idm / 1.67)
+    assert float(idm.acc_accel_array(25.0, 15.0, 25.0, 0.0)) == pytest.approx(want, rel=1e-12)
+    assert want == pytest.approx(-1.699, abs=1e-3)
+    cah = -100.0 / 30.0
+    want = 0.01 * -9.0 + 0.99 * (cah + 1.67 * math.tanh((-9.0 - cah) / 1.67))
+    assert float(idm.acc_accel_array(30.0, 15.0, 20.0, 0.0)) == pytest.approx(want, rel=1e-12)
+    assert want == pytest.approx(-5.04, abs=1e-2)
+    cah = 400 * -2.0 / (400 + 40)
+    a_idm = idm.accel(20.0, 10.0, 20.0)
+    assert a_idm < cah
+    want = 0.01 * a_idm + 0.99 * (cah + 1.67 * math.tanh((a_idm - cah) / 1.67))
+    assert float(idm.acc_accel_array(20.0, 10.0, 20.0, -2.0)) == pytest.approx(want, rel=1e-12)
+    a_idm = idm.accel(20.0, 30.0, 20.0)
+    assert a_idm > 400 * -2.0 / (400 + 120)
+    assert float(idm.acc_accel_array(20.0, 30.0, 20.0, -2.0)) == a_idm
+    # where the IDM asks for less braking than the CAH, the ACC is the IDM (free road, far leader)
+    assert float(idm.acc_accel_array(20.0, 200.0, 25.0, 0.0)) == idm.accel(20.0, 200.0, 25.0)
+    # broadcast over arrays, and never below the physical limit
+    a = idm.acc_accel_array(np.array([30.0, 40.0]), np.array([15.0, 0.0]), 0.0, -8.0)
+    assert a.shape == (2,) and (a >= -idm.b_max_mps2).all()
+
+
+def test_b_safe_with_the_acc_follower_admits_a_cut_in_at_its_speed():
+    """The follower 12 m behind the ego's rear at the ego's speed (20 m/s): at that gap the
+    IDM follower brakes at 0.73 (1 - (20/33.3)^4 - (34/12)^2) = -5.2 m/s^2, beyond b_safe, the
+    ACC follower (no approach: a_CAH >= 0) at about -1.7: fewer entering candidates fail b_safe
+    with it, and none that passes with the IDM; a follower 10 m/s faster fails with both."""
+    sc = scene(ego_v=20.0, obj=(-4.8 - 12.0, 1.8, 20.0))
+    acc = dataclasses.replace(CFG, follower_model='acc')
+    ego, _, f_idm = run_check(sc)
+    _, _, f_acc = run_check(sc, cfg=acc)
+    enter = ego.lateral_target == 1.0
+    assert f_idm[enter, RULE['b_safe']].sum() > f_acc[enter, RULE['b_safe']].sum()
+    assert not (f_acc[:, RULE['b_safe']] & ~f_idm[:, RULE['b_safe']]).any()
+    sc = scene(ego_v=20.0, obj=(-4.8 - 12.0, 1.8, 30.0))
+    _, _, f_acc = run_check(sc, cfg=acc)
+    assert f_acc[enter, RULE['b_safe']].all()
+    with pytest.raises(ConfigError, match='follower_model must be one of idm, acc'):
+        from_mapping(SafetyConfig, {**to_mapping(SafetyConfig()), 'follower_model': 'gipps'},
+                     'core.yaml')
+
+
 def test_overlap_with_others_and_plausible_object_responses():
     """A car of `others` standing in the target lane 35 m ahead: every candidate entering the
     target lane reaches it once inside the lane; the object beside the ego: every candidate

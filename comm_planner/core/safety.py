@@ -24,10 +24,12 @@ Rules (a candidate fails a rule if it fails it at any t, against any vehicle):
                worst-case deceleration of V: V may brake at b_V at any moment and the ego,
                responding after rho, still stops behind it;
     b_safe     the deceleration the ego imposes on a new follower (a vehicle behind it that it
-               did not overlap laterally at t = 0) exceeds b_safe: the follower's IDM
+               did not overlap laterally at t = 0) exceeds b_safe: the follower's
                acceleration behind the ego (core.idm, follower at its constant-speed
-               prediction) is < -b_safe (MOBIL's safety criterion, Kesting, Treiber &
-               Helbing 2007, Transp. Res. Rec. 1999, eq. 2);
+               prediction; `follower_model` 'idm': the IDM, 'acc': the ACC model, which
+               does not over-react to a cut-in at the follower's own speed) is < -b_safe
+               (MOBIL's safety criterion, Kesting, Treiber & Helbing 2007, Transp. Res.
+               Rec. 1999, eq. 2);
     lane_end   any part of the ego's footprint is in a lane beyond that lane's end.
 
 When no candidate passes, the fallback (never "no decision"): the least severe of the lattice's
@@ -60,6 +62,7 @@ from comm_planner.errors import ConfigError
 GATE_RULES = ('overlap', 'rss_front', 'b_safe', 'lane_end')
 EMERGENCY_STOPS = ('brake', 'abort')            # fallbacks executed as the emergency stop
 FALLBACKS = EMERGENCY_STOPS + ('least_risk',)
+FOLLOWER_MODELS = ('idm', 'acc')                # the new follower's response (b_safe rule)
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,7 @@ class SafetyConfig:
     obj_min_prob: float = 1e-3          # object responses below this P(zeta_O | zeta_E) ignored
     leader_width_m: float = 1.9         # width of the leaders (not in the scene arrays) [m]
     follower_idm: IdmParams = field(default_factory=IdmParams)   # the new follower's model
+    follower_model: str = 'idm'         # 'idm' | 'acc': how the new follower responds (b_safe)
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -106,6 +110,9 @@ class SafetyConfig:
             raise ConfigError(f'safety.obj_min_prob must be in [0, 1), got {self.obj_min_prob}.')
         if not isinstance(self.follower_idm, IdmParams):
             raise ConfigError('safety.follower_idm must be a mapping of IDM parameters.')
+        if self.follower_model not in FOLLOWER_MODELS:
+            raise ConfigError('safety.follower_model must be one of '
+                              f'{", ".join(FOLLOWER_MODELS)}, got {self.follower_model!r}.')
 
 
 @dataclass(frozen=True)
@@ -200,7 +207,10 @@ def _check(scene: Scene, ego: Trajectories, obj: Trajectories, p_obj_given_ego: 
     # MOBIL: the new follower's IDM deceleration behind the ego
     lat0 = (np.abs(scene.ego.y_m - vall[:, 0, 1])
             < 0.5 * (we + vall[:, 0, 4]) + cfg.lat_margin_m)                           # (V,)
-    a_fol = cfg.follower_idm.accel_array(vv, xe - le - xv, ve)
+    if cfg.follower_model == 'acc':   # behind the ego, which accelerates as its candidate does
+        a_fol = cfg.follower_idm.acc_accel_array(vv, xe - le - xv, ve, ego.ax_mps2[:, None, 1:])
+    else:
+        a_fol = cfg.follower_idm.accel_array(vv, xe - le - xv, ve)
     bsafe = lat & ~ahead & ~lat0[None, :, None] & (a_fol < -cfg.b_safe_mps2)
     # the object under each of its plausible responses (footprint overlap)
     o = scene.obj
