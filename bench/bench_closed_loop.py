@@ -7,7 +7,8 @@ cycle, and a whole episode against real time, on one core (torch 1 thread).
 
 Targets (issues "Closed loop", 22): step <= 1.2 x planning cycle; a 15 s episode >= 10x faster
 than real time; the belief update <= 2 ms per frame. The planning cycle is what the planner node
-does per frame: core.plan prepare_scene + plan_prepared on the online scene. Prints medians and
+does per frame: core.plan prepare_scene + plan_prepared on the online scene, without and with
+the safety gate (the planner node's default, which the closed loop's step runs). Prints medians and
 the load average (the machine may be shared). With --baseline REV the code of git revision REV
 runs beside today's, interleaved (bench/beside.py), and the ratios are printed.
 SUMO world (issue 20; skipped without libsumo): one world step with 40 vehicles (SUMO drives 39,
@@ -58,21 +59,24 @@ def measure(bag: str, duration: float, obj: str) -> dict[str, float]:
         step.append((t2 - t0, c2 - c0))
     ep.update_beliefs()
     wall, cpu = time.perf_counter() - t_ep, time.process_time() - c_ep
-    cycle = []
+    cycle, gated = [], []
     for s in ep.steps[:-1:3]:   # the planner node's cycle on the same scenes
         sc = ep.scene(s)
-        t0, c0 = time.perf_counter(), time.process_time()
-        with torch.inference_mode():
-            plan_prepared(prepare_scene(sc, model.core, model.scales), model.weights,
-                          model.core.game)
-        cycle.append((time.perf_counter() - t0, time.process_time() - c0))
+        for safety, xs in ((None, cycle), (model.core.safety, gated)):
+            t0, c0 = time.perf_counter(), time.process_time()
+            with torch.inference_mode():
+                plan_prepared(prepare_scene(sc, model.core, model.scales), model.weights,
+                              model.core.game, None, 3, safety)
+            xs.append((time.perf_counter() - t0, time.process_time() - c0))
     out: dict[str, float] = {}
-    for name, xs in (('cycle', cycle), ('plan_simulate', plan_sim), ('beliefs', beliefs),
-                     ('step', step)):
+    for name, xs in (('cycle', cycle), ('cycle_gated', gated), ('plan_simulate', plan_sim),
+                     ('beliefs', beliefs), ('step', step)):
         out[name + '_s'] = statistics.median(x[0] for x in xs) if xs else float('nan')
         out[name + '_cpu_s'] = statistics.median(x[1] for x in xs) if xs else float('nan')
     out['step_over_cycle'] = out['step_s'] / out['cycle_s']
     out['step_over_cycle_cpu'] = out['step_cpu_s'] / out['cycle_cpu_s']
+    out['step_over_gated'] = out['step_s'] / out['cycle_gated_s']
+    out['step_over_gated_cpu'] = out['step_cpu_s'] / out['cycle_gated_cpu_s']
     out['realtime_x'] = ep.current.t_s / wall
     out['realtime_cpu_x'] = ep.current.t_s / cpu
     out['steps'] = float(len(step))
@@ -107,13 +111,15 @@ def main() -> int:
           'wall / CPU')
     for name, label, target in (
             ('cycle', 'planning cycle (prepare_scene + plan_prepared)', ''),
+            ('cycle_gated', 'planning cycle with the safety gate (the node\'s)', ''),
             ('plan_simulate', 'step plan + simulate', ''),
             ('beliefs', 'step beliefs (full observed window)', '   target <= 2 ms'),
             ('step', 'full step (beliefs + plan + simulate)', '')):
         print(f'  {label:48s} {1e3 * f[name + "_s"]:7.2f} / {1e3 * f[name + "_cpu_s"]:7.2f} ms'
               f'{target}')
     print(f'  full step / cycle: {f["step_over_cycle"]:.2f} (CPU {f["step_over_cycle_cpu"]:.2f}; '
-          'target <= 1.2)')
+          'target <= 1.2); / the gated cycle: '
+          f'{f["step_over_gated"]:.2f} (CPU {f["step_over_gated_cpu"]:.2f})')
     print(f'  episode: {args.duration:g} s simulated at {f["realtime_x"]:.1f}x real time wall, '
           f'{f["realtime_cpu_x"]:.1f}x per CPU second (target >= 10x)')
     if not args.no_sumo:

@@ -1,6 +1,6 @@
 """Numbers unchanged: today's code and git revision REV give the same outputs, bit for bit.
 
-    .venv/bin/python bench/check_exact.py [--rev bec3369] [--every 7]
+    .venv/bin/python bench/check_exact.py [--rev bec3369] [--every 7] [--closed-loop 10]
 
 Runs the same worker on both trees (REV exported with `git archive REV | tar -x`, as the
 benchmarks do, bench/beside.py) over every `--every`-th scene of each shipped pair and compares:
@@ -9,7 +9,9 @@ benchmarks do, bench/beside.py) over every `--every`-th scene of each shipped pa
     prejudice per object candidate, planes;
   * observed_beliefs of each scene (its logged futures as the observed window);
   * one C-MIRL batch of S001's train scenes: mean L_E, L_O and the gradients w.r.t. theta_E,
-    theta_O, theta_sc (what the optimiser sees: equal values give equal calibrations).
+    theta_O, theta_sc (what the optimiser sees: equal values give equal calibrations);
+  * two closed-loop episodes of S001 (core.sim.Episode: IDM object with recursive beliefs,
+    level-1 object with per-scene beliefs): every step's states, choice, beliefs and planes.
 Prints, per quantity, whether it is bitwise equal and the largest absolute difference; exits 1
 when anything differs. Not a speed figure: a check that the speed-ups changed no number.
 """
@@ -31,7 +33,7 @@ import beside  # noqa: E402
 REPO = beside.REPO
 
 
-def worker(bags: Path, every: int, out: Path) -> None:
+def worker(bags: Path, every: int, out: Path, closed_loop_s: float) -> None:
     import dataclasses
 
     import torch
@@ -82,7 +84,27 @@ def worker(bags: Path, every: int, out: Path) -> None:
                     ('grad theta_o', to.grad), ('grad theta_sc', tsc.grad)):
         assert v is not None
         res[f'cmirl batch.{name}'] = [v.detach().numpy().copy()]
+    # the closed loop (core.sim.Episode): every step's states, choice, beliefs and planes
+    from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model
+    from comm_planner.core.sim import Episode, SimConfig
+    model, _ = load_sim_model(None)
+    inp = load_episode_input(bags / 'S001')
+    for obj, mode, thwf in (('idm', 'recursive', None), ('level1', 'per_scene', -2.5)):
+        ep = Episode(inp, model, SimConfig(object_model=obj, duration_s=closed_loop_s,
+                                           belief_mode=mode, true_thwf=thwf))
+        ep.run()
+        for st in ep.steps:
+            for k in EPISODE_FIELDS:
+                v = getattr(st, k)
+                res.setdefault(f'episode {obj} {mode}.{k}', []).append(
+                    np.asarray(np.nan if v is None else v, dtype=float))
     out.write_bytes(pickle.dumps(res))
+
+
+EPISODE_FIELDS = ('ego', 'obj', 'chosen', 'chosen_prob', 'lateral_target', 'post_thwf',
+                  'post_md', 'prior_thwf', 'prior_md', 'prejudice', 'pride', 'inquiry',
+                  'pi_tendency', 'pi_intensity', 'pp_tendency', 'pp_intensity', 'obj_choice',
+                  'n_pruned', 'game_chosen')
 
 
 def main() -> int:
@@ -90,11 +112,13 @@ def main() -> int:
     ap.add_argument('--rev', default='bec3369')
     ap.add_argument('--bags', type=Path, default=REPO / 'bags')
     ap.add_argument('--every', type=int, default=7, help='every N-th scene of each pair')
+    ap.add_argument('--closed-loop', type=float, default=10.0, metavar='S',
+                    help='length of the two closed-loop episodes of S001 compared [s]')
     ap.add_argument('--worker', type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker is not None:
         beside.tree_root()
-        worker(args.bags, args.every, args.worker)
+        worker(args.bags, args.every, args.worker, args.closed_loop)
         return 0
     with tempfile.TemporaryDirectory(prefix='exact-old-') as tmp:
         old_tree = Path(tmp) / 'tree'
@@ -106,7 +130,8 @@ def main() -> int:
             env = {**os.environ, beside.TREE_ENV: str(tree), 'PYTHONPATH': str(tree),
                    'OMP_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1'}
             subprocess.run([sys.executable, __file__, '--worker', str(out), '--bags',
-                            str(args.bags.resolve()), '--every', str(args.every)], env=env,
+                            str(args.bags.resolve()), '--every', str(args.every),
+                            '--closed-loop', str(args.closed_loop)], env=env,
                            cwd=REPO, check=True)
             got[which] = pickle.loads(out.read_bytes())
     print(f"today's tree against {args.rev} = {sha[:12]}, every {args.every}-th scene of "
@@ -118,9 +143,10 @@ def main() -> int:
             bad += 1
             continue
         a, b = got['new'][k], got['old'][k]
-        same = len(a) == len(b) and all(x.shape == y.shape and np.array_equal(x, y)
-                                        for x, y in zip(a, b))
-        diff = max((float(np.max(np.abs(x.astype(float) - y.astype(float)))) if x.size else 0.0
+        # NaN (a step not planned: the last instant) counts as equal to NaN in the same place
+        same = len(a) == len(b) and all(
+            x.shape == y.shape and np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b))
+        diff = max((float(np.nanmax(np.abs(x.astype(float) - y.astype(float)), initial=0.0))
                     for x, y in zip(a, b) if x.shape == y.shape), default=0.0)
         bad += not same
         print(f'  {k:40s} {len(a):4d} x  bitwise {"equal" if same else "DIFFERENT"}   '

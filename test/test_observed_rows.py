@@ -122,3 +122,30 @@ def test_observed_features_need_the_observed_motion():
         observed_features(make_scene(), SMALL)
     with pytest.raises(SceneError, match='observed motion'):
         observed_beliefs(make_scene(), default_weights(), CoreConfig(), np.ones(9))
+
+
+@settings(max_examples=6, deadline=None)
+@given(sc=scenes())
+def test_given_lattices_give_the_same_features_and_wrong_ones_are_refused(sc):
+    """The closed loop hands the belief update the lattices of its planning cycle: with the
+    scene's own lattices the features are bitwise those sampled inside; lattices of another
+    start state (a window one step off) or of another size are a SceneError."""
+    from comm_planner.core.lattice import sample_ego, sample_object
+    sc = _observed(sc)
+    fc = FeatureConfig()
+    lat = (sample_ego(sc, SMALL), sample_object(sc, SMALL))
+    a, b = observed_features(sc, SMALL, fc), observed_features(sc, SMALL, fc, lat)
+    assert np.array_equal(a.f_ego_l0, b.f_ego_l0) and (a.human_ego, a.human_obj) == \
+        (b.human_ego, b.human_obj)
+    for name in ROW_FIELDS:
+        assert np.array_equal(getattr(a.row, name), getattr(b.row, name)), name
+    full_a, full_b = compute_features(sc, SMALL, fc), compute_features(sc, SMALL, fc, lat)
+    for name in ROW_FIELDS:
+        assert np.array_equal(getattr(full_a, name), getattr(full_b, name)), name
+    moved = dataclasses.replace(sc, ego=dataclasses.replace(sc.ego, x_m=sc.ego.x_m + 0.1))
+    with pytest.raises(SceneError, match='does not start at the scene'):
+        observed_features(moved, SMALL, fc, lat)
+    with pytest.raises(SceneError, match='does not start at the scene'):
+        compute_features(sc, SMALL, fc, (sample_ego(moved, SMALL), lat[1]))
+    with pytest.raises(SceneError, match='has shape'):
+        observed_features(sc, SMALL, fc, (sample_ego(sc), lat[1]))   # 35 rows, not 6

@@ -12,6 +12,7 @@ import torch
 from comm_planner.closed_loop.inputs import load_sim_model
 from comm_planner.core.game import play
 from comm_planner.core.plan import prepare_scene
+from comm_planner.core.priors import PriorConfig
 from comm_planner.core.scene import Road, VehicleState
 from comm_planner.core.sim import (Episode, EpisodeInput, IdmParams, SimConfig, Step,
                                    collisions, headways, level1_response, thwf_bin)
@@ -231,3 +232,63 @@ def test_level1_response_does_not_depend_on_the_priors(inp, model):
                              centers)
         r1 = level1_response(play(prep.tensors, model.weights, skewed), e, b, -1.0, centers)
         np.testing.assert_allclose(r0, r1, rtol=0, atol=1e-12)
+
+
+def test_every_step_equals_the_planner_and_belief_updater_computed_afresh(inp, model):
+    # the episode reuses its planning cycle's work (the lattices in advance and in the belief
+    # update of the window starting there, the priors' constants): each step must equal what
+    # the planner and the belief updater compute from scratch on the same states, bit for bit
+    from comm_planner.core.lattice import sample_ego, sample_object
+    from comm_planner.core.plan import observed_beliefs, plan_prepared
+    from comm_planner.core.sim import custom_priors
+    core = model.core
+    ep = Episode(inp, model, SimConfig(object_model='level1', true_thwf=-2.5, duration_s=3.6,
+                                       belief_mode='recursive', level1_choice='mode'))
+    n_observed = 0
+    while not ep.done:
+        prior_md, prior_thwf = ep.prior_md.copy(), ep.prior_thwf.copy()
+        window = ep.observed_scene()
+        out = ep.update_beliefs()
+        if window is not None:
+            n_observed += 1
+            want = observed_beliefs(window, model.weights, core, model.scales,
+                                    dataclasses.replace(
+                                        core.game,
+                                        prior_md=PriorConfig('custom', probs=tuple(prior_md)),
+                                        prior_thwf=PriorConfig('custom',
+                                                               probs=tuple(prior_thwf))))
+            for k in ('post_md', 'post_thwf', 'prejudice'):
+                assert np.array_equal(out[k], want[k]), k
+        s = ep.current
+        scene = ep.scene()
+        fresh = plan_prepared(prepare_scene(scene, core, model.scales), model.weights,
+                              custom_priors(core, s.prior_md, s.prior_thwf), None, 5,
+                              core.safety)
+        p, res = ep.plan()
+        assert np.array_equal(p.probs, fresh.probs) and p.chosen == fresh.chosen
+        ep.advance(p.chosen, res)
+        ego_c, obj_c = sample_ego(scene, model.lattice), sample_object(scene, model.lattice)
+        assert ep.current.ego[0] == ego_c.x_m[p.chosen, 1]
+        assert ep.current.ego[1] == ego_c.y_m[p.chosen, 1]
+        assert ep.current.obj[0] == obj_c.x_m[s.obj_choice, 1]
+    assert n_observed >= 6       # windows with a full horizon were updated
+
+
+def test_game_config_with_priors_is_the_config_with_custom_priors(model):
+    g = model.core.game
+    before = {k: v.clone() for k, v in g._consts.items()}
+    pm, pt = np.array([0.5, 0.2, 0.1, 0.1, 0.05, 0.05]), np.array([0.7, 0.1, 0.1, 0.1])
+    fast = g.with_priors(pm, pt)
+    slow = dataclasses.replace(g, prior_md=PriorConfig('custom', probs=tuple(pm)),
+                               prior_thwf=PriorConfig('custom', probs=tuple(pt)))
+    assert fast == slow
+    assert np.array_equal(fast.p0_md, slow.p0_md) and np.array_equal(fast.p0_thwf, slow.p0_thwf)
+    assert fast._consts.keys() == slow._consts.keys()
+    for k, v in slow._consts.items():
+        assert torch.equal(fast._consts[k], v), k
+    for k, v in before.items():             # the base config keeps its own priors
+        assert torch.equal(g._consts[k], v), k
+    with pytest.raises(ConfigError, match='custom prior has 3 probabilities'):
+        g.with_priors([0.2, 0.3, 0.5], pt)
+    with pytest.raises(ConfigError, match='finite and >= 0'):
+        g.with_priors(pm, [0.5, -0.1, 0.3, 0.3])

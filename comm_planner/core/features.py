@@ -72,7 +72,7 @@ from scipy.special import expit
 
 from comm_planner.core.lattice import (LatticeConfig, Trajectories, sample_ego,
                                        sample_next_rows, sample_object)
-from comm_planner.core.scene import Scene
+from comm_planner.core.scene import Scene, VehicleState
 from comm_planner.errors import ConfigError, SceneError
 
 FEATURE_NAMES = ('speed', 'accel_x', 'accel_y', 'jerk', 'thwf_risk', 'thwb_risk',
@@ -555,16 +555,33 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
 
 
 def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
-                     feature_cfg: FeatureConfig | None = None) -> SceneFeatures:
+                     feature_cfg: FeatureConfig | None = None,
+                     lattices: tuple[Trajectories, Trajectories] | None = None
+                     ) -> SceneFeatures:
     """All weight-independent features of one scene (sec 3-1-L_0 eq:6, 3-2, 3-4, eq17).
 
     Returns SceneFeatures with f_ego, f_obj (nE, nO, 9), f_ego_l0 (nE, 9), headways
     (nE, nO, n_t) [s] capped at thw_cap_s, next-horizon features and affordance conditions
     (nE, nO), c_if (nE,), and the matched human candidates when the scene has logged futures.
+    lattices: (sample_ego, sample_object) of `scene` when the caller has them (checked as in
+    observed_features), else sampled here.
     """
     lc, fc = _configs(lattice_cfg, feature_cfg)
     _check_scene(scene, lc)
-    return _features(scene, lc, fc, sample_ego(scene, lc), sample_object(scene, lc))
+    ego, obj = _lattices(scene, lc, lattices)
+    return _features(scene, lc, fc, ego, obj)
+
+
+def _lattices(scene: Scene, lc: LatticeConfig,
+              lattices: tuple[Trajectories, Trajectories] | None
+              ) -> tuple[Trajectories, Trajectories]:
+    """The scene's ego and object lattices: sampled, or the given ones checked."""
+    if lattices is None:
+        return sample_ego(scene, lc), sample_object(scene, lc)
+    ego, obj = lattices
+    _check_lattice(ego, scene.ego, lc.n_ego, lc.n_t, 'ego')
+    _check_lattice(obj, scene.obj, lc.n_obj, lc.n_t, 'object')
+    return ego, obj
 
 
 @dataclass(frozen=True)
@@ -583,18 +600,24 @@ class ObservedFeatures:
 
 
 def observed_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
-                      feature_cfg: FeatureConfig | None = None) -> ObservedFeatures:
+                      feature_cfg: FeatureConfig | None = None,
+                      lattices: tuple[Trajectories, Trajectories] | None = None
+                      ) -> ObservedFeatures:
     """The features of `scene` that the beliefs after its observed motion depend on: the
     level-0 features of every ego candidate and all features of the matched one (1/nE of the
     object and next-horizon work of compute_features, the same numbers).
 
-    Raises SceneError when the scene has no ego_future / obj_future (nothing observed)."""
+    lattices: (sample_ego, sample_object) of `scene` when the caller has them already (the
+    closed loop keeps those of its planning cycle at the window's first instant, whose start
+    states and road are the window's); sampled here when None. Raises SceneError when the
+    scene has no ego_future / obj_future (nothing observed) or when given lattices do not start
+    at the scene's ego and object states."""
     lc, fc = _configs(lattice_cfg, feature_cfg)
     _check_scene(scene, lc)
     if scene.ego_future is None or scene.obj_future is None:
         raise SceneError('observed beliefs need the observed motion: give the scene ego_future '
                          'and obj_future (the last horizon of logged positions).')
-    ego, obj = sample_ego(scene, lc), sample_object(scene, lc)
+    ego, obj = _lattices(scene, lc, lattices)
     he, _ = _match(ego, scene.ego_future)
     ho, _ = _match(obj, scene.obj_future)
     assert he is not None and ho is not None
@@ -605,6 +628,19 @@ def observed_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
     rows = np.array([he])
     row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows])
     return ObservedFeatures(row, f_l0, he, ho)
+
+
+def _check_lattice(traj: Trajectories, state: VehicleState, n: int, n_t: int, who: str) -> None:
+    """A lattice handed in for a scene: its shape, and every candidate starting at the scene's
+    state (x, y, vx at t = 0), else SceneError."""
+    x = np.asarray(traj.x_m)
+    if x.shape != (n, n_t):
+        raise SceneError(f'the given {who} lattice has shape {x.shape}, the lattice config '
+                         f'makes ({n}, {n_t}); pass the lattices of this scene.')
+    if not ((x[:, 0] == state.x_m).all() and (np.asarray(traj.y_m)[:, 0] == state.y_m).all()
+            and (np.asarray(traj.vx_mps)[:, 0] == state.vx_mps).all()):
+        raise SceneError(f"the given {who} lattice does not start at the scene's {who} state; "
+                         'pass the lattices sampled from this scene (or none).')
 
 
 def feature_scales(features: Sequence[SceneFeatures]) -> np.ndarray:

@@ -32,6 +32,7 @@ Modelling choices taken here (all documented in docs/core.md):
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -151,16 +152,43 @@ class GameConfig:
             return self._build_consts()
 
     def _build_consts(self) -> dict[str, torch.Tensor]:
-        p0_md = torch.as_tensor(self.p0_md, dtype=DTYPE)
-        p0_thwf = torch.as_tensor(self.p0_thwf, dtype=DTYPE)
         return {
             'md': torch.as_tensor(self.md_centers, dtype=DTYPE),
             'thwf': torch.as_tensor(self.thwf_centers, dtype=DTYPE),
-            'p0_md': p0_md, 'log_p0_md': torch.log(p0_md),
-            'p0_thwf': p0_thwf, 'log_p0_thwf': torch.log(p0_thwf),
             'sc_mask': torch.tensor([self.use_si, self.use_pride, self.use_inquiry,
                                      self.use_benef], dtype=DTYPE),
+            **self._prior_consts(),
         }
+
+    def _prior_consts(self) -> dict[str, torch.Tensor]:
+        p0_md = torch.as_tensor(self.p0_md, dtype=DTYPE)
+        p0_thwf = torch.as_tensor(self.p0_thwf, dtype=DTYPE)
+        return {'p0_md': p0_md, 'log_p0_md': torch.log(p0_md),
+                'p0_thwf': p0_thwf, 'log_p0_thwf': torch.log(p0_thwf)}
+
+    def with_priors(self, probs_md: Sequence[float] | np.ndarray,
+                    probs_thwf: Sequence[float] | np.ndarray) -> GameConfig:
+        """This config with explicit ('custom') priors over the two belief bins.
+
+        Equal to dataclasses.replace(self, prior_md=PriorConfig('custom', probs=...), ...) (the
+        priors validated by prior_probs, ConfigError as there), without validating the other
+        settings again and with this config's bin constants shared: the closed loop and the
+        nodes change only the priors, every cycle."""
+        pm = PriorConfig('custom', probs=tuple(float(x) for x in probs_md))
+        pt = PriorConfig('custom', probs=tuple(float(x) for x in probs_thwf))
+        new = object.__new__(GameConfig)
+        for f in dataclasses.fields(self):
+            object.__setattr__(new, f.name, getattr(self, f.name))
+        object.__setattr__(new, 'prior_md', pm)
+        object.__setattr__(new, 'prior_thwf', pt)
+        _ = new.p0_md, new.p0_thwf          # a prior that does not match its bins fails here
+        base = self._consts
+        with torch.inference_mode(False):
+            new.__dict__['_consts'] = {'md': base['md'], 'thwf': base['thwf'],
+                                       'sc_mask': base['sc_mask'], **new._prior_consts()}
+        for name in ('md_centers', 'thwf_centers'):
+            new.__dict__[name] = getattr(self, name)
+        return new
 
 
 def _as_vector(value: Any, names: Sequence[str], what: str) -> torch.Tensor:

@@ -36,7 +36,7 @@ from comm_planner.core.features import (FEATURE_NAMES, FeatureConfig, SceneFeatu
 from comm_planner.core.game import (SC_NAMES, GameConfig, GameResult, SceneTensors, Weights,
                                     observed_posteriors, play, prejudice, scales_vector,
                                     to_tensors)
-from comm_planner.core.lattice import LatticeConfig
+from comm_planner.core.lattice import LatticeConfig, Trajectories
 from comm_planner.core.planes import Planes, compute_planes
 from comm_planner.core.safety import GateResult, SafetyConfig, gate
 from comm_planner.core.scene import Scene
@@ -282,9 +282,13 @@ def override_theta_sc(weights: Weights, **values: float | None) -> Weights:
 # beliefs from observed motion (the belief updater)
 
 def observed_beliefs(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,
-                     game_cfg: GameConfig | None = None) -> dict[str, Any]:
+                     game_cfg: GameConfig | None = None,
+                     lattices: tuple[Trajectories, Trajectories] | None = None
+                     ) -> dict[str, Any]:
     """Beliefs after observing the motion of `scene` (its ego_future / obj_future are the
     observed window t - T .. t), with the priors of `game_cfg` (default core_cfg.game).
+    lattices: the scene's ego and object lattices when the caller has them (the closed loop:
+    those of the planning cycle at the window's first instant), else sampled here.
 
     mu(theta_md | zeta_E*) (sec 3-1) and the ego's posterior over theta_THWF after zeta_O*
     (eq:preju, eq:obj_clar), zeta_E*, zeta_O* = the candidates matched to the observed motion.
@@ -293,11 +297,11 @@ def observed_beliefs(scene: Scene, weights: Weights, core_cfg: CoreConfig, scale
     """
     game_cfg = core_cfg.game if game_cfg is None else game_cfg
     if game_cfg.feature_scales != 'dataset':
-        return _observed_beliefs_full(scene, weights, core_cfg, scales, game_cfg)
+        return _observed_beliefs_full(scene, weights, core_cfg, scales, game_cfg, lattices)
     # Only the matched ego candidate's row and the level-0 features of all candidates enter the
     # two beliefs (core.game.observed_posteriors): 1/nE of the level-1 work, the same numbers.
     sc = scales_vector(scales)
-    obs = observed_features(scene, core_cfg.lattice, core_cfg.features)
+    obs = observed_features(scene, core_cfg.lattice, core_cfg.features, lattices)
     with torch.inference_mode():
         t_row = to_tensors(obs.row, sc, 'dataset', core_cfg.features.thw_cap_s)
         f_e0 = torch.as_tensor(obs.f_ego_l0 / sc, dtype=torch.float64)
@@ -311,10 +315,12 @@ def observed_beliefs(scene: Scene, weights: Weights, core_cfg: CoreConfig, scale
 
 
 def _observed_beliefs_full(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,
-                           game_cfg: GameConfig) -> dict[str, Any]:
+                           game_cfg: GameConfig,
+                           lattices: tuple[Trajectories, Trajectories] | None
+                           ) -> dict[str, Any]:
     """observed_beliefs through the whole game (the reading feature_scales = 'scene', whose
     normalisation needs every candidate pair of the scene)."""
-    feats = compute_features(scene, core_cfg.lattice, core_cfg.features)
+    feats = compute_features(scene, core_cfg.lattice, core_cfg.features, lattices)
     if feats.human_ego is None or feats.human_obj is None:
         raise SceneError('observed beliefs need the observed motion: give the scene ego_future '
                          'and obj_future (the last horizon of logged positions).')

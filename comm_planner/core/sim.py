@@ -55,12 +55,11 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from comm_planner.core.game import GameResult, Weights, play
+from comm_planner.core.game import GameConfig, GameResult, Weights, play
 from comm_planner.core.idm import IdmParams
-from comm_planner.core.lattice import LatticeConfig, sample_ego, sample_object
-from comm_planner.core.plan import (CoreConfig, Plan, forget, observed_beliefs, prepare_scene,
-                                    summarise)
-from comm_planner.core.priors import PriorConfig
+from comm_planner.core.lattice import LatticeConfig, Trajectories, sample_ego, sample_object
+from comm_planner.core.plan import (CoreConfig, Plan, PreparedScene, forget, observed_beliefs,
+                                    prepare_scene, summarise)
 from comm_planner.core.safety import (EMERGENCY_STOPS, FALLBACKS, emergency_trajectory,
                                       fallback_lane)
 from comm_planner.core.scene import Road, Scene, VehicleState, fill_track, snapshot_scene
@@ -341,12 +340,10 @@ def replay_others(inp: EpisodeInput, n: int, dt_s: float) -> tuple[np.ndarray, n
     return out, present
 
 
-def custom_priors(core: CoreConfig, prior_md: np.ndarray, prior_thwf: np.ndarray) -> Any:
+def custom_priors(core: CoreConfig, prior_md: np.ndarray, prior_thwf: np.ndarray) -> GameConfig:
     """GameConfig with explicit priors (as the planner and belief updater build from the
-    Beliefs message: nodes.convert.game_with_priors)."""
-    return dataclasses.replace(
-        core.game, prior_md=PriorConfig('custom', probs=tuple(float(x) for x in prior_md)),
-        prior_thwf=PriorConfig('custom', probs=tuple(float(x) for x in prior_thwf)))
+    Beliefs message: nodes.convert.game_with_priors), GameConfig.with_priors."""
+    return core.game.with_priors(prior_md, prior_thwf)
 
 
 def thwf_bin(core: CoreConfig, value: float) -> int:
@@ -412,6 +409,12 @@ class Episode:
         self.stop_reason = ''
         self.flags: list[str] = []
         self.world_summary: dict[str, Any] | None = None
+        # what the planning cycle of step k computed and later parts of the loop reuse: the
+        # prepared scene (advance: the online scene, the ego and object lattices) and, for the
+        # observed windows starting at step k, the two lattices (a window's start states and
+        # road are those of the cycle at its first instant, so are its lattices)
+        self._prep: tuple[int, PreparedScene] | None = None
+        self._lattices: dict[int, tuple[Trajectories, Trajectories]] = {}
         ws = self.world.reset(self)
         self.obj = ws.obj.copy()
         self._push(ws)
@@ -517,8 +520,12 @@ class Episode:
                    'post_thwf': prior_thwf, 'prejudice': 0.0, 'observed': False}
         else:
             m = self.model
+            k0 = self.k - self.n_t + 1                  # the window's first step
+            for old in [j for j in self._lattices if j < k0]:
+                del self._lattices[old]
             out = observed_beliefs(scene, m.weights, m.core, m.scales,
-                                   custom_priors(m.core, prior_md, prior_thwf))
+                                   custom_priors(m.core, prior_md, prior_thwf),
+                                   self._lattices.get(k0))
             out['observed'] = True
             if self.cfg.belief_mode == 'recursive':
                 f = self.cfg.forgetting
@@ -549,6 +556,8 @@ class Episode:
         m = self.model
         game_cfg = custom_priors(m.core, s.prior_md, s.prior_thwf)
         prep = prepare_scene(self.scene(s), m.core, m.scales)
+        self._prep = (s.k, prep)
+        self._lattices[s.k] = (prep.features.ego, prep.features.obj)
         with torch.inference_mode():
             t1 = time.perf_counter()
             result = play(prep.tensors, m.weights, game_cfg)
@@ -585,7 +594,8 @@ class Episode:
             raise SceneError(f'episode already stopped: {self.stop_reason}')
         s = self.current
         lat = self.model.lattice
-        scene = self.scene(s)
+        prep = self._prep[1] if self._prep is not None and self._prep[0] == s.k else None
+        scene = self.scene(s) if prep is None else prep.scene
         n_ego = lat.n_ego
         if not 0 <= chosen < n_ego:
             raise SceneError(f'chosen ego candidate {chosen} outside the {n_ego} candidates.')
@@ -600,10 +610,11 @@ class Episode:
                                          fallback_lane(scene)[0])
             row = 0
         else:
-            ego_c, row = sample_ego(scene, lat), chosen
+            ego_c = sample_ego(scene, lat) if prep is None else prep.features.ego
+            row = chosen
         ego_next = np.array([getattr(ego_c, c)[row, 1] for c in STATE_COLS])
         obj_next = (None if self.cfg.object_model == 'sumo'
-                    else self._object_next(s, scene, chosen, result))
+                    else self._object_next(s, scene, chosen, result, prep))
         ws = self.world.step(self, ego_next, obj_next)
         self.ego, self.obj = ego_next, ws.obj.copy()
         self.k += 1
@@ -612,8 +623,8 @@ class Episode:
         if not self.stop_reason:
             self._check_stop()
 
-    def _object_next(self, s: Step, scene: Scene, chosen: int,
-                     result: GameResult | None) -> np.ndarray:
+    def _object_next(self, s: Step, scene: Scene, chosen: int, result: GameResult | None,
+                     prep: PreparedScene | None) -> np.ndarray:
         model = self.cfg.object_model
         if model == 'log':
             return self.obj_log[self.k + 1].copy()
@@ -621,9 +632,10 @@ class Episode:
             return self._idm_next(s)
         if result is None:
             m = self.model
+            if prep is None:
+                prep = prepare_scene(scene, m.core, m.scales)
             with torch.inference_mode():
-                result = play(prepare_scene(scene, m.core, m.scales).tensors, m.weights,
-                              m.core.game)
+                result = play(prep.tensors, m.weights, m.core.game)
         belief = s.post_md if s.post_md is not None else self.p0_md
         assert self.cfg.true_thwf is not None
         p = level1_response(result, chosen, belief, self.cfg.true_thwf,
@@ -633,7 +645,7 @@ class Episode:
         else:
             o = int(self.rng.choice(len(p), p=p))
         s.obj_choice = o
-        oc = sample_object(scene, self.model.lattice)
+        oc = sample_object(scene, self.model.lattice) if prep is None else prep.features.obj
         return np.array([getattr(oc, c)[o, 1] for c in STATE_COLS])
 
     def ego_in_target_lane(self, ego: np.ndarray) -> bool:
