@@ -111,7 +111,7 @@ def main() -> int:
           'wall / CPU')
     for name, label, target in (
             ('cycle', 'planning cycle (prepare_scene + plan_prepared)', ''),
-            ('cycle_gated', 'planning cycle with the safety gate (the node\'s)', ''),
+            ('cycle_gated', "planning cycle with the safety gate (the node's)", ''),
             ('plan_simulate', 'step plan + simulate', ''),
             ('beliefs', 'step beliefs (full observed window)', '   target <= 2 ms'),
             ('step', 'full step (beliefs + plan + simulate)', '')):

@@ -107,6 +107,11 @@ EPISODE_FIELDS = ('ego', 'obj', 'chosen', 'chosen_prob', 'lateral_target', 'post
                   'n_pruned', 'game_chosen')
 
 
+def _max_abs(x: np.ndarray, y: np.ndarray) -> float:
+    d = np.abs(x.astype(float) - y.astype(float))
+    return float(np.max(d[~np.isnan(d)], initial=0.0))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--rev', default='bec3369')
@@ -146,8 +151,7 @@ def main() -> int:
         # NaN (a step not planned: the last instant) counts as equal to NaN in the same place
         same = len(a) == len(b) and all(
             x.shape == y.shape and np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b))
-        diff = max((float(np.nanmax(np.abs(x.astype(float) - y.astype(float)), initial=0.0))
-                    for x, y in zip(a, b) if x.shape == y.shape), default=0.0)
+        diff = max((_max_abs(x, y) for x, y in zip(a, b) if x.shape == y.shape), default=0.0)
         bad += not same
         print(f'  {k:40s} {len(a):4d} x  bitwise {"equal" if same else "DIFFERENT"}   '
               f'max |diff| {diff:.3g}')

@@ -83,10 +83,38 @@ def test_next_move_and_virtual_front_match_the_equations(next_move, weight, mix,
                                                          sigma):
     cfg = GameConfig(next_move=next_move, next_md_weight=weight, virtual_mix=mix,
                      missing_leader=leader, thwf_feature=thwf, sigma_next=sigma)
-    r = play(to_tensors(_features(), SCALES, thw_cap_s=CAP), _weights(), cfg)
     p, vf = _by_hand(cfg)
-    np.testing.assert_allclose(r.p_lc[0].numpy(), p, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(r.vf[0].numpy(), vf, rtol=1e-12, atol=1e-14)
+    for for_game in (None, cfg):    # every reading's tensors, or only those cfg reads
+        r = play(to_tensors(_features(), SCALES, thw_cap_s=CAP, for_game=for_game), _weights(),
+                 cfg)
+        np.testing.assert_allclose(r.p_lc[0].numpy(), p, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(r.vf[0].numpy(), vf, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize('mix,leader', list(itertools.product(('headway', 'risk'),
+                                                               ('cap', 'none'))))
+def test_tensors_built_for_a_reading_play_it_bitwise_and_refuse_the_others(mix, leader):
+    """to_tensors(for_game=cfg) skips the reading tensors cfg does not read: the game of cfg
+    is bitwise the same; a game of a reading that needs them is refused, and so is a batch
+    mixing both kinds."""
+    from comm_planner.core.game import READING_FIELDS, needs_reading_tensors, stack_tensors
+    from comm_planner.errors import SceneError
+    cfg = GameConfig(virtual_mix=mix, missing_leader=leader)
+    full = to_tensors(_features(), SCALES, thw_cap_s=CAP)
+    lean = to_tensors(_features(), SCALES, thw_cap_s=CAP, for_game=cfg)
+    a, b = play(full, _weights(), cfg), play(lean, _weights(), cfg)
+    for name in ('vf', 'log_p_l1', 'F', 'log_p_ego'):
+        assert torch.equal(getattr(a, name), getattr(b, name)), name
+    skipped = [k for k in READING_FIELDS if getattr(lean, k) is None]
+    assert skipped == ([] if needs_reading_tensors(cfg) else list(READING_FIELDS))
+    assert needs_reading_tensors(cfg) == ((mix, leader) != ('headway', 'cap'))
+    if skipped:
+        for other in (GameConfig(virtual_mix='risk'), GameConfig(missing_leader='none')):
+            with pytest.raises(ConfigError, match='rebuild them with to_tensors'):
+                play(lean, _weights(), other)
+        with pytest.raises(SceneError, match='build them alike'):
+            stack_tensors([full, lean])
+        assert stack_tensors([lean, lean]).risk_virt is None
 
 
 def test_the_combinations_differ_where_the_equations_do():

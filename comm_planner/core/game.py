@@ -306,12 +306,15 @@ class SceneTensors:
     c_ex: torch.Tensor          # (E, O) C_EX = C_CF + C_LC
     c_li: torch.Tensor          # (E, O) C_LI = C_IF (C_CF - C_LC)
     inv_scale_thwf: Any         # 1 / scale[thwf_risk] (float; (S, 1, 1, 1) tensor when batched)
-    # for the channel readings (READINGS): weight-independent parts of the virtual feature
-    neg_thw_led: torch.Tensor   # (E, O, T) -THW_O where a real leader is in range, else -inf
-    risk_lead: torch.Tensor     # (E, O) sum_t exp(-THW_O) (missing leader at the cap)
-    risk_lead_led: torch.Tensor  # (E, O) sum_t exp(-THW_O) over samples with a real leader
-    risk_virt: torch.Tensor     # (E, O) sum_t exp(-THW'_O)
-    risk_virt_free: torch.Tensor  # (E, O) sum_t exp(-THW'_O) over samples without a leader
+    # for the channel readings other than virtual_mix = 'headway' with missing_leader = 'cap'
+    # (READINGS): weight-independent parts of the virtual feature; None when to_tensors was
+    # asked for the tensors of a game that does not read them (`needs_reading_tensors`)
+    neg_thw_led: torch.Tensor | None     # (E, O, T) -THW_O where a real leader is in range,
+                                         # else -inf
+    risk_lead: torch.Tensor | None       # (E, O) sum_t exp(-THW_O) (missing leader at the cap)
+    risk_lead_led: torch.Tensor | None   # (E, O) sum_t exp(-THW_O), samples with a real leader
+    risk_virt: torch.Tensor | None       # (E, O) sum_t exp(-THW'_O)
+    risk_virt_free: torch.Tensor | None  # (E, O) sum_t exp(-THW'_O), samples without a leader
     feature_scales: str = 'dataset'   # the normalisation the tensors were built with
 
     @property
@@ -365,8 +368,18 @@ def scene_scales(features: SceneFeatures, fallback: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(own) & (own > 0), own, fallback)
 
 
+READING_FIELDS = ('neg_thw_led', 'risk_lead', 'risk_lead_led', 'risk_virt', 'risk_virt_free')
+
+
+def needs_reading_tensors(cfg: GameConfig) -> bool:
+    """Whether the game of `cfg` reads SceneTensors' READING_FIELDS (every channel reading but
+    virtual_mix = 'headway' with missing_leader = 'cap')."""
+    return not (cfg.virtual_mix == 'headway' and cfg.missing_leader == 'cap')
+
+
 def to_tensors(features: SceneFeatures, scales: Any, feature_scales: str = 'dataset',
-               thw_cap_s: float = FeatureConfig.thw_cap_s) -> SceneTensors:
+               thw_cap_s: float = FeatureConfig.thw_cap_s,
+               for_game: GameConfig | None = None) -> SceneTensors:
     """Normalise the weight-independent features of one scene and move them to torch (once).
 
     scales: (9,) per-feature scales (array or name -> scale), computed over a whole data set by
@@ -374,8 +387,12 @@ def to_tensors(features: SceneFeatures, scales: Any, feature_scales: str = 'data
     'dataset' normalises with `scales`; 'scene' with the scene's own scales (scene_scales, with
     `scales` where a feature is 0 throughout the scene). thw_cap_s: the features' headway cap
     (FeatureConfig.thw_cap_s); a headway at the cap means "no real leader in range" for the
-    reading missing_leader = 'none'. Raises SceneError for empty lattices,
-    shape mismatches and NaN/inf, ConfigError for invalid scales or reading.
+    reading missing_leader = 'none'. for_game: build only the tensors the game of this config
+    reads (READING_FIELDS None when it does not read them: two full-size exponentials fewer for
+    the default reading; playing those tensors with a reading that needs them is a ConfigError);
+    None: the tensors of every reading (calibration plays several readings on one scene).
+    Raises SceneError for empty lattices, shape mismatches and NaN/inf, ConfigError for invalid
+    scales or reading.
     """
     sc = scales_vector(scales)
     if feature_scales not in READINGS['feature_scales']:
@@ -406,20 +423,24 @@ def to_tensors(features: SceneFeatures, scales: Any, feature_scales: str = 'data
 
     if feature_scales == 'scene':
         sc = scene_scales(features, sc)
-    # a real leader (FV2, or the ego once in the target lane) is "in range" below the cap
-    led = thw_lead < thw_cap_s
-    r_lead_t = np.exp(-thw_lead)
-    r_virt_t = np.exp(-thw_ego)
 
     def t(a: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.ascontiguousarray(a), dtype=DTYPE)
 
     with torch.inference_mode(False):   # cached tensors must serve autograd too
+        reading: dict[str, torch.Tensor | None] = dict.fromkeys(READING_FIELDS)
+        if for_game is None or needs_reading_tensors(for_game):
+            # a real leader (FV2, or the ego once in the target lane) is "in range" below the cap
+            led = thw_lead < thw_cap_s
+            r_lead_t = np.exp(-thw_lead)
+            r_virt_t = np.exp(-thw_ego)
+            reading = {'neg_thw_led': t(np.where(led, -thw_lead, -np.inf)),
+                       'risk_lead': t(r_lead_t.sum(-1)),
+                       'risk_lead_led': t((r_lead_t * led).sum(-1)),
+                       'risk_virt': t(r_virt_t.sum(-1)),
+                       'risk_virt_free': t((r_virt_t * ~led).sum(-1))}
         return SceneTensors(
-            neg_thw_led=t(np.where(led, -thw_lead, -np.inf)),
-            risk_lead=t(r_lead_t.sum(-1)), risk_lead_led=t((r_lead_t * led).sum(-1)),
-            risk_virt=t(r_virt_t.sum(-1)), risk_virt_free=t((r_virt_t * ~led).sum(-1)),
-            feature_scales=feature_scales,
+            **reading, feature_scales=feature_scales,
             f_e0=t(f_ego_l0 / sc), f_e=t(f_ego / sc), f_o=t(f_obj / sc),
             neg_thw_lead=t(-thw_lead), neg_thw_delta=t(-(thw_ego - thw_lead)),
             next_front=t(nxt['next_d_front'] / sc[I_THWF]),
@@ -577,15 +598,16 @@ def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameCo
     #    missing_leader 'none': a sample without a real leader in range has no leader term,
     #    p e^-THW'_O (under 'cap' the missing leader sits at the headway cap). Normalised by
     #    the thwf_risk scale (thwf_feature 'normalised') or not ('raw').
-    if cfg.virtual_mix == 'headway':
-        if cfg.missing_leader == 'cap':
-            vf = _VirtualFront.apply(p_lc, t.neg_thw_lead, t.neg_thw_delta)
-        else:
-            vf = _VirtualFront.apply(p_lc, t.neg_thw_led, t.neg_thw_delta) \
-                + p_lc * t.risk_virt_free.unsqueeze(-2)
+    if cfg.virtual_mix == 'headway' and cfg.missing_leader == 'cap':
+        vf = _VirtualFront.apply(p_lc, t.neg_thw_lead, t.neg_thw_delta)
     else:
-        r_lead = t.risk_lead if cfg.missing_leader == 'cap' else t.risk_lead_led
-        vf = r_lead.unsqueeze(-2) + p_lc * (t.risk_virt - r_lead).unsqueeze(-2)
+        r = _reading_tensors(t, cfg)
+        if cfg.virtual_mix == 'headway':
+            vf = _VirtualFront.apply(p_lc, r['neg_thw_led'], t.neg_thw_delta) \
+                + p_lc * r['risk_virt_free'].unsqueeze(-2)
+        else:
+            r_lead = r['risk_lead'] if cfg.missing_leader == 'cap' else r['risk_lead_led']
+            vf = r_lead.unsqueeze(-2) + p_lc * (r['risk_virt'] - r_lead).unsqueeze(-2)
     if cfg.thwf_feature == 'normalised':
         vf = vf * t.inv_scale_thwf
 
@@ -594,6 +616,18 @@ def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameCo
     r_o = base_o.unsqueeze(-2).unsqueeze(-2) + thwf[:, None] * vf.unsqueeze(-2)  # (E, M, Q, O)
     log_p_l1 = torch.log_softmax(r_o, dim=-1)
     return p_lc, vf, r_o, log_p_l1
+
+
+def _reading_tensors(t: SceneTensors, cfg: GameConfig) -> dict[str, torch.Tensor]:
+    """READING_FIELDS of `t`, ConfigError when they were not built (to_tensors for_game)."""
+    out = {k: getattr(t, k) for k in READING_FIELDS}
+    if any(v is None for v in out.values()):
+        raise ConfigError(f'the scene tensors were built for the reading virtual_mix = '
+                          f"'headway', missing_leader = 'cap' only; the game config asks for "
+                          f'virtual_mix = {cfg.virtual_mix!r}, missing_leader = '
+                          f'{cfg.missing_leader!r}: rebuild them with to_tensors(..., '
+                          'for_game=this config) or for_game=None.')
+    return out
 
 
 def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
@@ -676,15 +710,21 @@ def stack_tensors(scenes: Sequence[SceneTensors]) -> SceneTensors:
     if len(shapes) != 1:
         raise SceneError(f'stack_tensors: scenes of different lattice sizes {sorted(shapes)}; '
                          'group them by size first (game.group_by_shape).')
-    fields = ('f_e0', 'f_e', 'f_o', 'neg_thw_lead', 'neg_thw_delta', 'next_front',
-              'next_rear', 'next_md', 'c_ex', 'c_li', 'neg_thw_led', 'risk_lead',
-              'risk_lead_led', 'risk_virt', 'risk_virt_free')
+    fields: tuple[str, ...] = ('f_e0', 'f_e', 'f_o', 'neg_thw_lead', 'neg_thw_delta',
+                               'next_front', 'next_rear', 'next_md', 'c_ex', 'c_li')
+    built = {s.neg_thw_led is not None for s in scenes}
+    if len(built) != 1:
+        raise SceneError('stack_tensors: some scenes were built without the reading tensors '
+                         '(to_tensors for_game), others with them; build them alike.')
+    if built.pop():
+        fields += READING_FIELDS
     modes = {s.feature_scales for s in scenes}
     if len(modes) != 1:
         raise SceneError(f'stack_tensors: scenes normalised with different feature_scales '
                          f'{sorted(modes)}.')
     with torch.inference_mode(False):
-        kw: dict[str, Any] = {k: torch.stack([getattr(s, k) for s in scenes]) for k in fields}
+        kw: dict[str, Any] = dict.fromkeys(READING_FIELDS)
+        kw.update({k: torch.stack([getattr(s, k) for s in scenes]) for k in fields})
         kw['inv_scale_thwf'] = torch.tensor([float(s.inv_scale_thwf) for s in scenes],
                                             dtype=DTYPE).reshape(-1, 1, 1, 1)
         kw['feature_scales'] = modes.pop()

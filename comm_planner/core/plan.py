@@ -168,11 +168,14 @@ class Plan:
 
 
 def prepare_scene(scene: Scene, core_cfg: CoreConfig, scales: Any) -> PreparedScene:
-    """Features of `scene` (core.features.compute_features) and their normalised tensors."""
+    """Features of `scene` (core.features.compute_features) and their normalised tensors:
+    those the game of core_cfg.game's channel reading reads (to_tensors for_game; play them
+    with a GameConfig of that reading, any priors)."""
     t0 = time.perf_counter()
     sc = scales_vector(scales)
     feats = compute_features(scene, core_cfg.lattice, core_cfg.features)
-    tens = to_tensors(feats, sc, core_cfg.game.feature_scales, core_cfg.features.thw_cap_s)
+    tens = to_tensors(feats, sc, core_cfg.game.feature_scales, core_cfg.features.thw_cap_s,
+                      core_cfg.game)
     return PreparedScene(scene, feats, tens, sc, time.perf_counter() - t0)
 
 
@@ -303,7 +306,7 @@ def observed_beliefs(scene: Scene, weights: Weights, core_cfg: CoreConfig, scale
     sc = scales_vector(scales)
     obs = observed_features(scene, core_cfg.lattice, core_cfg.features, lattices)
     with torch.inference_mode():
-        t_row = to_tensors(obs.row, sc, 'dataset', core_cfg.features.thw_cap_s)
+        t_row = to_tensors(obs.row, sc, 'dataset', core_cfg.features.thw_cap_s, game_cfg)
         f_e0 = torch.as_tensor(obs.f_ego_l0 / sc, dtype=torch.float64)
         log_md, log_post, kl = observed_posteriors(t_row, f_e0, obs.human_ego, 0, obs.human_obj,
                                                    weights, game_cfg)
@@ -327,7 +330,7 @@ def _observed_beliefs_full(scene: Scene, weights: Weights, core_cfg: CoreConfig,
     he, ho = int(feats.human_ego), int(feats.human_obj)
     with torch.inference_mode():
         res = play(to_tensors(feats, scales, game_cfg.feature_scales,
-                              core_cfg.features.thw_cap_s), weights, game_cfg)
+                              core_cfg.features.thw_cap_s, game_cfg), weights, game_cfg)
         log_post, kl = prejudice(res, he, ho)
         post_md = torch.exp(res.log_mu_md[he]).numpy().copy()
         post_thwf = torch.exp(log_post).numpy().copy()
