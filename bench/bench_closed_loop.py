@@ -60,13 +60,19 @@ def measure(bag: str, duration: float, obj: str) -> dict[str, float]:
     ep.update_beliefs()
     wall, cpu = time.perf_counter() - t_ep, time.process_time() - c_ep
     cycle, gated = [], []
+    # a revision before the safety gate (no CoreConfig.safety) has no gated cycle: its step
+    # runs the cycle without it, which then stands for both
+    safety = getattr(model.core, 'safety', None)
     for s in ep.steps[:-1:3]:   # the planner node's cycle on the same scenes
         sc = ep.scene(s)
-        for safety, xs in ((None, cycle), (model.core.safety, gated)):
+        for gate, xs in ((False, cycle), (True, gated)):
             t0, c0 = time.perf_counter(), time.process_time()
             with torch.inference_mode():
-                plan_prepared(prepare_scene(sc, model.core, model.scales), model.weights,
-                              model.core.game, None, 3, safety)
+                prep = prepare_scene(sc, model.core, model.scales)
+                if gate and safety is not None:
+                    plan_prepared(prep, model.weights, model.core.game, None, 3, safety)
+                else:
+                    plan_prepared(prep, model.weights, model.core.game)
             xs.append((time.perf_counter() - t0, time.process_time() - c0))
     out: dict[str, float] = {}
     for name, xs in (('cycle', cycle), ('cycle_gated', gated), ('plan_simulate', plan_sim),
