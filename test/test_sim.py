@@ -240,7 +240,6 @@ def test_every_step_equals_the_planner_and_belief_updater_computed_afresh(inp, m
     # the planner and the belief updater compute from scratch on the same states, bit for bit
     from comm_planner.core.lattice import sample_ego, sample_object
     from comm_planner.core.plan import observed_beliefs, plan_prepared
-    from comm_planner.core.sim import custom_priors
     core = model.core
     ep = Episode(inp, model, SimConfig(object_model='level1', true_thwf=-2.5, duration_s=3.6,
                                        belief_mode='recursive', level1_choice='mode'))
@@ -252,17 +251,13 @@ def test_every_step_equals_the_planner_and_belief_updater_computed_afresh(inp, m
         if window is not None:
             n_observed += 1
             want = observed_beliefs(window, model.weights, core, model.scales,
-                                    dataclasses.replace(
-                                        core.game,
-                                        prior_md=PriorConfig('custom', probs=tuple(prior_md)),
-                                        prior_thwf=PriorConfig('custom',
-                                                               probs=tuple(prior_thwf))))
+                                    _replaced_priors(core.game, prior_md, prior_thwf))
             for k in ('post_md', 'post_thwf', 'prejudice'):
                 assert np.array_equal(out[k], want[k]), k
         s = ep.current
         scene = ep.scene()
         fresh = plan_prepared(prepare_scene(scene, core, model.scales), model.weights,
-                              custom_priors(core, s.prior_md, s.prior_thwf), None, 5,
+                              _replaced_priors(core.game, s.prior_md, s.prior_thwf), None, 5,
                               core.safety)
         p, res = ep.plan()
         assert np.array_equal(p.probs, fresh.probs) and p.chosen == fresh.chosen
@@ -274,13 +269,18 @@ def test_every_step_equals_the_planner_and_belief_updater_computed_afresh(inp, m
     assert n_observed >= 6       # windows with a full horizon were updated
 
 
+def _replaced_priors(game, prior_md, prior_thwf):
+    """The game config with custom priors, built field by field (not GameConfig.with_priors)."""
+    return dataclasses.replace(game, prior_md=PriorConfig('custom', probs=tuple(prior_md)),
+                               prior_thwf=PriorConfig('custom', probs=tuple(prior_thwf)))
+
+
 def test_game_config_with_priors_is_the_config_with_custom_priors(model):
     g = model.core.game
     before = {k: v.clone() for k, v in g._consts.items()}
     pm, pt = np.array([0.5, 0.2, 0.1, 0.1, 0.05, 0.05]), np.array([0.7, 0.1, 0.1, 0.1])
     fast = g.with_priors(pm, pt)
-    slow = dataclasses.replace(g, prior_md=PriorConfig('custom', probs=tuple(pm)),
-                               prior_thwf=PriorConfig('custom', probs=tuple(pt)))
+    slow = _replaced_priors(g, pm, pt)
     assert fast == slow
     assert np.array_equal(fast.p0_md, slow.p0_md) and np.array_equal(fast.p0_thwf, slow.p0_thwf)
     assert fast._consts.keys() == slow._consts.keys()
