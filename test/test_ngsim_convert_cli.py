@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from comm_planner.cli import main
 from comm_planner.io import extract
-from comm_planner.io.commands import Progress
+from comm_planner.cli.bags import Progress
 from comm_planner.io.ngsim import TRACK_DTYPES, Rejects, Tracks
 from comm_planner.io.sites import SITES
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from comm_planner.cli import build_parser
-from comm_planner.nodes.commands import START_TIMEOUT_S, run_overrides
+from comm_planner.cli.nodes import START_TIMEOUT_S, run_overrides
 
 
 @pytest.mark.parametrize('record', [False, True])

@@ -210,7 +210,7 @@ def test_simulate_command_errors(tmp_path, capsys):
 
 
 def test_command_choices_are_the_cores():
-    from comm_planner.closed_loop import commands
+    from comm_planner.cli import simulate as commands
     from comm_planner.core import sim
     assert commands.BELIEF_MODES == sim.BELIEF_MODES
     assert commands.LEVEL1_CHOICES == sim.LEVEL1_CHOICES

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from comm_planner.closed_loop.commands import jobs_from_args
+from comm_planner.cli.simulate import jobs_from_args
 from comm_planner.closed_loop.inputs import load_sim_model, parse_planner_settings
 from comm_planner.errors import CommPlannerError, ConfigError
 

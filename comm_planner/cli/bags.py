@@ -1,4 +1,4 @@
-"""`comm-planner convert-ngsim` and `comm-planner bag-info` (registered by comm_planner/cli.py)."""
+"""`comm-planner convert-ngsim` and `comm-planner bag-info` (registered by comm_planner/cli)."""
 from __future__ import annotations
 
 import argparse

@@ -1,4 +1,4 @@
-"""The `comm-planner` command. Each part of the suite registers its own subcommands.
+"""The `comm-planner` command: one module of this package per command group.
 
 A module listed in COMMAND_MODULES defines `register(subparsers)`, which adds its subcommands
 with `subparsers.add_parser(name, help=..., description=...)` and sets `func=<callable(args)>`
@@ -17,12 +17,12 @@ from comm_planner import __version__
 from comm_planner.errors import CommPlannerError
 
 COMMAND_MODULES = (
-    'comm_planner.io.commands',      # convert-ngsim, bag-info
-    'comm_planner.io.plan_commands', # plan-scene
-    'comm_planner.io.channel_commands',   # diagnose-channel
-    'comm_planner.calib.commands',   # calibrate, evaluate, report, compare-readings
-    'comm_planner.nodes.commands',   # run, echo, set-weights, plot-planes
-    'comm_planner.closed_loop.commands',   # simulate
+    'comm_planner.cli.bags',          # convert-ngsim, bag-info
+    'comm_planner.cli.plan',          # plan-scene
+    'comm_planner.cli.channel',       # diagnose-channel
+    'comm_planner.cli.calibration',   # calibrate, evaluate, report, compare-readings
+    'comm_planner.cli.nodes',         # run, echo, set-weights, plot-planes
+    'comm_planner.cli.simulate',      # simulate
 )
 
 
@@ -35,13 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('-v', '--verbose', action='store_true', help='log debug messages')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:   # that part of the suite is not there yet
-                continue
-            raise
-        module.register(sub)
+        importlib.import_module(name).register(sub)
     return parser
 
 
@@ -62,6 +56,3 @@ def main(argv: list[str] | None = None) -> int:
         print(f'comm-planner {args.command}: interrupted', file=sys.stderr)
         return 130
 
-
-if __name__ == '__main__':
-    sys.exit(main())
