@@ -80,7 +80,7 @@ def worker(bag: Path, epochs: int, full: bool) -> dict[str, float]:
     prep = M.prepare(items, core.lattice, core.features)
     train = prep.train
     batch = M.scene_batch(train)
-    cfg = E._game_cfg(settings, 'bimodal', {})
+    cfg = E.game_cfg(settings, 'bimodal', {})
     sc = (1.0, 0.5, 0.5, 0.1)
     _epoch(train, batch, cfg, sc, True)
     cb = np.asarray([_epoch(train, batch, cfg, sc, True) for _ in range(epochs)])
@@ -106,7 +106,7 @@ def worker(bag: Path, epochs: int, full: bool) -> dict[str, float]:
     if full:
         ccfg = M.CalibConfig()
         t0, c0 = time.perf_counter(), time.process_time()
-        fit = M.fit_mirl(train, E._init_weights(settings)[:2], cfg, ccfg)
+        fit = M.fit_mirl(train, E.init_weights(settings)[:2], cfg, ccfg)
         M.fit_cmirl(train, fit, cfg, ccfg)
         out['calibrate_pair_s'] = time.perf_counter() - t0
         out['calibrate_pair_cpu_s'] = time.process_time() - c0
@@ -124,7 +124,7 @@ def profile(bag: Path) -> int:
     core = E.core_config(settings)
     prep = M.prepare(items, core.lattice, core.features)
     batch = M.scene_batch(prep.train)
-    cfg = E._game_cfg(settings, 'bimodal', {})
+    cfg = E.game_cfg(settings, 'bimodal', {})
     sc = (1.0, 0.5, 0.5, 0.1)
     _epoch(prep.train, batch, cfg, sc, True)
     with torch_profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
@@ -179,7 +179,7 @@ def main() -> int:
     batch = M.scene_batch(train)
     print(f'stacking the train scenes ({len(batch.groups)} lattice size(s)): '
           f'{1e3 * (time.perf_counter() - t0):.1f} ms')
-    cfg = E._game_cfg(settings, 'bimodal', {})
+    cfg = E.game_cfg(settings, 'bimodal', {})
     sc = (1.0, 0.5, 0.5, 0.1)
     _epoch(train, batch, cfg, sc, True)          # warm-up
     cb = [_epoch(train, batch, cfg, sc, True) for _ in range(args.epochs)]
@@ -192,7 +192,7 @@ def main() -> int:
     print(f'MIRL epoch, batched: {_stats(mb)}')
     ccfg = M.CalibConfig()
     t0, c0 = time.perf_counter(), time.process_time()
-    fit = M.fit_mirl(train, E._init_weights(settings)[:2], cfg, ccfg)
+    fit = M.fit_mirl(train, E.init_weights(settings)[:2], cfg, ccfg)
     t_m = time.perf_counter() - t0
     cm = M.fit_cmirl(train, fit, cfg, ccfg)
     t_all, c_all = time.perf_counter() - t0, time.process_time() - c0

@@ -83,7 +83,7 @@ def main() -> int:
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
 
-    from comm_planner.cli.nodes import node_params_files
+    from comm_planner.nodes.suite import node_params_files
     from comm_planner.nodes.common import stamp_ns
     from comm_planner.nodes.convert import default_weights_path
     from comm_planner.nodes.perception_replay import read_frames

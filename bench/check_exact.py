@@ -72,7 +72,7 @@ def worker(bags: Path, every: int, out: Path) -> None:
     settings = E.EvalSettings()
     core = E.core_config(settings)
     prep = M.prepare(items, core.lattice, core.features)
-    gcfg = E._game_cfg(settings, 'bimodal', {})
+    gcfg = E.game_cfg(settings, 'bimodal', {})
     te = (w.theta_e * 0.1).clone().requires_grad_(True)
     to = (w.theta_o * 0.1).clone().requires_grad_(True)
     tsc = torch.tensor((1.0, 0.5, 0.5, 0.1), dtype=torch.float64, requires_grad=True)

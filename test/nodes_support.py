@@ -148,7 +148,7 @@ class Probe:
 
 def start_nodes(group: Any, names: list[str], overrides: dict[str, dict[str, Any]]) -> None:
     """Start nodes as processes with the shipped parameter files and per-node overrides."""
-    from comm_planner.cli.nodes import node_params_files
+    from comm_planner.nodes.suite import node_params_files
     from comm_planner.nodes.runner import node_command
     for name in names:
         group.start(name, node_command(name, node_params_files(name, []),
@@ -174,7 +174,7 @@ def start_planning_nodes(group: Any, tmp_path: Path) -> None:
     without waiting for beliefs, generous input ages (a loaded machine must not refuse).
     Node-specific values come from a parameter file: a global -p does not override the shipped
     files' node-specific entries."""
-    from comm_planner.cli.nodes import node_params_files
+    from comm_planner.nodes.suite import node_params_files
     from comm_planner.nodes.runner import node_command
     params = tmp_path / 'closed_loop.params.yaml'
     params.write_text(

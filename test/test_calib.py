@@ -37,7 +37,7 @@ def prepared() -> M.Prepared:
 
 @pytest.fixture(scope='module')
 def cfg() -> G.GameConfig:
-    return E._game_cfg(E.EvalSettings(), 'bimodal', {})
+    return E.game_cfg(E.EvalSettings(), 'bimodal', {})
 
 
 def _init() -> tuple[np.ndarray, np.ndarray]:

@@ -42,7 +42,7 @@ def scenes() -> list[M.CalibScene]:
 @pytest.mark.parametrize('mode', ['mi', 'minkl', 'maxkl'])
 def test_batch_equals_single_scene_values_and_gradients(scenes: list[M.CalibScene],
                                                         mode: str) -> None:
-    cfg = E._game_cfg(E.EvalSettings(), 'bimodal', {'inquiry_mode': mode})
+    cfg = E.game_cfg(E.EvalSettings(), 'bimodal', {'inquiry_mode': mode})
     rng = np.random.default_rng(3)
     w0 = G.default_weights()
     te = torch.tensor(w0.theta_e.numpy() * rng.uniform(0.3, 1.5, 9), requires_grad=True)
@@ -108,7 +108,7 @@ def _grad_j(train: list[M.CalibScene], te: np.ndarray, to: np.ndarray, cfg: G.Ga
 
 def test_mirl_and_cmirl_converge_to_a_kkt_point(scenes: list[M.CalibScene]) -> None:
     train = [s for s in scenes[:11] if s.split == 'train']
-    cfg = E._game_cfg(E.EvalSettings(), 'bimodal', {})
+    cfg = E.game_cfg(E.EvalSettings(), 'bimodal', {})
     ccfg = M.CalibConfig()
     w0 = G.default_weights()
     fit = M.fit_mirl(train, (w0.theta_e.numpy(), w0.theta_o.numpy()), cfg, ccfg)
@@ -146,7 +146,7 @@ def test_mirl_and_cmirl_converge_to_a_kkt_point(scenes: list[M.CalibScene]) -> N
 
 def test_a_capped_fit_is_flagged_not_converged(scenes: list[M.CalibScene]) -> None:
     train = [s for s in scenes[:11] if s.split == 'train']
-    cfg = E._game_cfg(E.EvalSettings(), 'bimodal', {})
+    cfg = E.game_cfg(E.EvalSettings(), 'bimodal', {})
     w0 = G.default_weights()
     fit = M.fit_mirl(train, (w0.theta_e.numpy(), w0.theta_o.numpy()), cfg,
                      M.CalibConfig(iterations=2))

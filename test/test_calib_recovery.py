@@ -48,7 +48,7 @@ def scenes() -> list[M.CalibScene]:
 
 @pytest.fixture(scope='module')
 def cfg() -> G.GameConfig:
-    return E._game_cfg(E.EvalSettings(), 'uniform', {})
+    return E.game_cfg(E.EvalSettings(), 'uniform', {})
 
 
 def _draws(scenes, w: G.Weights, cfg: G.GameConfig, per_scene: int, seed: int):

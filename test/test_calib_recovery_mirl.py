@@ -90,7 +90,7 @@ def scenes() -> dict[int, list[M.CalibScene]]:
 
 @pytest.fixture(scope='module')
 def cfg() -> G.GameConfig:
-    return E._game_cfg(E.EvalSettings(), 'uniform', {})
+    return E.game_cfg(E.EvalSettings(), 'uniform', {})
 
 
 def _log_joint(tens, te: np.ndarray, to: np.ndarray, cfg: G.GameConfig) -> np.ndarray:

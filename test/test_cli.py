@@ -85,6 +85,30 @@ def test_each_subcommand_has_help(name: str, capsys: pytest.CaptureFixture[str])
     assert len(out.splitlines()) > 3, f'{name} --help explains nothing:\n{out}'
 
 
+def test_every_subcommand_help_names_its_flags(capsys: pytest.CaptureFixture[str]) -> None:
+    """`comm-planner NAME --help` exits 0 and names every flag NAME takes (each group's
+    module registers them: a flag added without help text or lost in a move shows here)."""
+    parsers = subcommands()
+    assert {'compare-readings', 'simulate', 'calibrate', 'run', 'convert-ngsim'} <= set(parsers)
+    for name, sub in sorted(parsers.items()):
+        with pytest.raises(SystemExit) as exit_info:
+            build_parser().parse_args([name, '--help'])
+        assert exit_info.value.code == 0, name
+        out = capsys.readouterr().out
+        flags = [o for a in sub._actions for o in a.option_strings if o != '-h']
+        assert flags, f'{name} takes no flag'
+        missing = [f for f in flags if f not in out]
+        assert not missing, f'{name} --help does not name {missing}:\n{out}'
+
+
+def test_command_modules_are_the_cli_package() -> None:
+    """Every command group is a module of comm_planner/cli, and each one registers."""
+    from comm_planner import cli
+    assert all(m.startswith('comm_planner.cli.') for m in cli.COMMAND_MODULES)
+    files = {p.stem for p in Path(cli.__file__).parent.glob('*.py')} - {'__init__', '__main__'}
+    assert {m.rsplit('.', 1)[1] for m in cli.COMMAND_MODULES} == files
+
+
 def test_no_subcommand_prints_usage_and_fails() -> None:
     proc = cli()
     assert proc.returncode == 2

@@ -16,7 +16,7 @@ from comm_planner.core.features import FeatureConfig, compute_features
 from comm_planner.core.game import play, to_tensors
 from comm_planner.core.plan import load_core_config
 from comm_planner.core.scene import Road, VehicleState, snapshot_scene
-from comm_planner.cli.channel import leader_thw_t0
+from comm_planner.calib.channel_diagnosis import leader_thw_t0
 from comm_planner.io.scenes import load_pair
 from comm_planner.io.weights import load_weights, to_core
 

@@ -19,7 +19,7 @@ def cli(env: dict, *args: str, timeout_s: float = 600.0) -> subprocess.Completed
 
 def test_run_once_shows_planes_records_and_stops_on_its_own(ros_env, tmp_path):
     from comm_planner.io.bagio import load_record
-    from comm_planner.cli.nodes import read_planes
+    from comm_planner.io.planes_plot import read_planes
     bag = smallest_bag()
     n_frames = load_record(bag).counts['messages']
     weights = write_weights(tmp_path / 'w.yaml', bag)

@@ -222,7 +222,7 @@ def test_stalled_publisher_makes_the_planner_report_stale_input_and_publish_noth
 
 
 def test_restart_of_one_node_leaves_the_others_running(rig):
-    from comm_planner.cli.nodes import node_params_files
+    from comm_planner.nodes.suite import node_params_files
     from comm_planner.nodes.runner import node_command
     k = 0
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from comm_planner.cli.nodes import planes_figure
+from comm_planner.io.planes_plot import planes_figure
 
 
 def row(t_s: float, pride: float, inquiry: float, prejudice: float, pair: str = 'S1') -> dict:

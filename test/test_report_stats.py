@@ -108,7 +108,7 @@ def played() -> tuple[list[M.CalibScene], tuple, G.GameConfig]:
     core = E.core_config(E.EvalSettings())
     prep = M.prepare(items[:6], core.lattice, core.features,
                      feature_scales=core.game.feature_scales)
-    cfg = E._game_cfg(E.EvalSettings(), 'bimodal', {})
+    cfg = E.game_cfg(E.EvalSettings(), 'bimodal', {})
     d = G.default_weights()
     return prep.scenes, (d.theta_e.numpy(), d.theta_o.numpy(),
                          np.array([1.3, 0.8, -0.6, 0.2])), cfg

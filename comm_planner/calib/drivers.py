@@ -166,7 +166,7 @@ def fold_job(kind: str, fold: int, train_bags: Sequence[str], test_bags: Sequenc
                         features=te_feats, feature_scales=fscales)
     train, test = prep_tr.train, prep_te.scenes
     pair_of = [s.pair_id for s in test]
-    init = E._init_weights(settings)
+    init = E.init_weights(settings)
     out: dict[str, Any] = {
         'format': FOLD_FORMAT, 'kind': kind, 'fold': fold, 'prior': prior, 'settings_digest':
         E.EvalSettings.from_json(settings_json).digest,
@@ -175,7 +175,7 @@ def fold_job(kind: str, fold: int, train_bags: Sequence[str], test_bags: Sequenc
         'n_train': len(train), 'n_test': len(test),
         'dropped': prep_tr.dropped + prep_te.dropped,
         'scales': dict(zip(FEATURE_NAMES, prep_tr.scales.tolist())), 'models': {}}
-    cfg = E._game_cfg(settings, prior, {})
+    cfg = E.game_cfg(settings, prior, {})
 
     def record(name: str, w: tuple[Any, Any, Any], cfg_v: Any, fv: str, fit: M.FitResult,
                extra: dict[str, Any] | None = None) -> None:
@@ -205,7 +205,7 @@ def fold_job(kind: str, fold: int, train_bags: Sequence[str], test_bags: Sequenc
             fit = M.fit_mirl(train, init[:2], cfg, settings.calib, v.features)
             record(name, (fit.theta_e, fit.theta_o, fit.theta_sc), cfg, v.features, fit)
         else:
-            cfg_v = E._game_cfg(settings, prior, v.game)
+            cfg_v = E.game_cfg(settings, prior, v.game)
             fit = M.fit_cmirl(train, mirl, cfg_v, settings.calib, v.features)
             record(name, (fit.theta_e, fit.theta_o, fit.theta_sc), cfg_v, v.features, fit,
                    {'mirl_train_ll': mirl.train_ll, 'mirl_converged': mirl.converged,

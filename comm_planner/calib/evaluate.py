@@ -263,12 +263,12 @@ def _core(path: str) -> Any:
     return load_core_config(path or None)
 
 
-def _game_cfg(settings: EvalSettings, prior: str, overrides: dict[str, Any]) -> G.GameConfig:
+def game_cfg(settings: EvalSettings, prior: str, overrides: dict[str, Any]) -> G.GameConfig:
     return apply_game_settings(core_config(settings).game,
                                {**settings.game, 'prior': prior, **overrides})
 
 
-def _init_weights(settings: EvalSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def init_weights(settings: EvalSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     d = G.default_weights()
     te = settings.init.get('theta_e', d.theta_e.tolist())
     to = settings.init.get('theta_o', d.theta_o.tolist())
@@ -309,7 +309,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
                    'tensors_s_per_scene': float(np.mean(prep.tensor_s_per_scene))},
         'models': {},
     }
-    init = _init_weights(settings)
+    init = init_weights(settings)
     per_scene: dict[str, list[dict[str, Any]]] = {}
 
     def record(key: str, name: str, prior: str, w: tuple[Any, Any, Any], cfg: G.GameConfig,
@@ -336,7 +336,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
     mirl_fits: dict[str, M.FitResult] = {}
     for prior in priors:
         is_base = prior == base_prior
-        cfg_p = _game_cfg(settings, prior, {})
+        cfg_p = game_cfg(settings, prior, {})
         names = [m for m in wanted if is_base or m in ('mirl', 'cmirl')]
         if not names:
             continue
@@ -373,7 +373,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
                     (fit.theta_e, fit.theta_o, fit.theta_sc)
                 record(key, name, prior, w, cfg_p, v.features, fit)
                 continue
-            cfg_v = _game_cfg(settings, prior, v.game)
+            cfg_v = game_cfg(settings, prior, v.game)
             if settings.fixed:
                 record(key, name, prior, init, cfg_v, v.features, None)
                 continue
@@ -387,7 +387,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
     mk, ck = f'mirl@{base_prior}', f'cmirl@{base_prior}'
     if mk in out['models'] and ck in out['models']:
         out['case'] = case_data(prep, out['models'][mk], out['models'][ck], per_scene[mk],
-                                per_scene[ck], _game_cfg(settings, base_prior, {}))
+                                per_scene[ck], game_cfg(settings, base_prior, {}))
     out['timing']['total_s'] = time.perf_counter() - t_all
     out['timing']['cpu_s'] = time.process_time() - c_all      # this process's CPU time
     ep = [lg['seconds'] / max(1, lg.get('evaluations', lg['iterations']))

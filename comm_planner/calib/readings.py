@@ -133,7 +133,7 @@ def pair_readings(bag_dir: str, base_json: dict[str, Any], readings: dict[str, d
             prior = res['base_prior']
             entry = res['models'][f'cmirl@{prior}']
             w = _weights_of(entry)
-            cfg = E._game_cfg(settings, prior, {})
+            cfg = E.game_cfg(settings, prior, {})
             prep = keep['prep']
             res['channel'] = channel_figures(prep, w, cfg)
             core_r = dataclasses.replace(core, game=cfg)

@@ -20,7 +20,8 @@ COMMAND_MODULES = (
     'comm_planner.cli.bags',          # convert-ngsim, bag-info
     'comm_planner.cli.plan',          # plan-scene
     'comm_planner.cli.channel',       # diagnose-channel
-    'comm_planner.cli.calibration',   # calibrate, evaluate, report, compare-readings
+    'comm_planner.cli.calibration',   # calibrate
+    'comm_planner.cli.evaluation',    # evaluate, report, compare-readings
     'comm_planner.cli.nodes',         # run, echo, set-weights, plot-planes
     'comm_planner.cli.simulate',      # simulate
 )

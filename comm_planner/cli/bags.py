@@ -8,9 +8,6 @@ import time
 from collections import Counter
 from pathlib import Path
 
-import yaml
-
-from comm_planner.errors import BagError, InputDataError
 from comm_planner.io.sites import LOCATIONS
 
 log = logging.getLogger('comm_planner.io')
@@ -41,8 +38,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.add_argument('path', type=Path, metavar='DIR', help='folder of pair bags or one pair bag')
     q.set_defaults(func=run_bag_info)
 
-
-SUMMARY_NAME = 'summary.yaml'
 
 
 class Progress:
@@ -128,89 +123,33 @@ def summary_text(periods: list[dict]) -> str:
 
 
 def run_convert(args: argparse.Namespace) -> int:
-    from comm_planner.io import bagio   # scipy: imported only when used
-    if args.location not in LOCATIONS:
-        raise InputDataError(f'unknown location {args.location!r}; NGSIM locations are '
-                             f'{", ".join(LOCATIONS)}.')
-    bagio.check_out_dir(args.out)
+    from comm_planner.io.conversion import convert_ngsim
     t0 = time.perf_counter()
     progress = Progress(args.inputs)
     try:
-        return _convert(args, plan_progress=progress, t0=t0)
+        c = convert_ngsim(args.inputs, args.out, progress, location=args.location,
+                          seed=args.seed, pairs=args.pairs, force=args.force)
     finally:
         progress.close()
-
-
-def _convert(args: argparse.Namespace, plan_progress: Progress, t0: float) -> int:
-    from comm_planner.io import bagio, extract   # scipy: imported only when used
-    plan = extract.plan_inputs(args.inputs, args.location, progress=plan_progress.read)
-    jobs = plan.jobs
-    if args.pairs:
-        wanted = [s.strip() for s in args.pairs.split(',') if s.strip()]
-        have = {j.spec.pair_id for j in jobs}
-        unknown = [w for w in wanted if w not in have]
-        if unknown:
-            raise InputDataError(f'--pairs: {", ".join(unknown)} not among the converted pairs '
-                                 f'({len(have)} pairs: {", ".join(sorted(have)[:8])}, ...).')
-        jobs = [j for j in jobs if j.spec.pair_id in wanted]
-    if not jobs:
-        raise InputDataError('no lane-change pair found in the input; see the rejects: '
-                             f'{plan.rejects.as_dict()}.')
-    existing = [j.spec.pair_id for j in jobs if (args.out / j.spec.pair_id).exists()]
-    if (args.out / bagio.INDEX_NAME).exists():
-        existing.append(bagio.INDEX_NAME)
-    if existing and not args.force:
-        raise BagError(f'{args.out}: {", ".join(existing[:5])}'
-                       f'{" ..." if len(existing) > 5 else ""} exist(s) already, not '
-                       'overwriting (use --force to replace them).')
-    records = []
-    plan_progress.start_pairs(len(jobs))
-    for i, (_job, pd) in enumerate(plan.build_all(args.seed, jobs), 1):
-        if pd is not None:
-            records.append(bagio.write_pair_bag(pd, args.out, args.seed, force=args.force))
-        plan_progress.pair(i, pd is not None)
-    plan_progress.close()
-    if not records:
-        raise InputDataError('no pair gave a full 3 s scene; see the rejects: '
-                             f'{plan.rejects.as_dict()}.')
-    bagio.write_index(args.out, records, plan.rejects.as_dict(), plan.rows_read,
-                      [str(p) for p in args.inputs], args.seed)
-    periods = [s for s in plan.summary() if not args.pairs or sum(s['pairs_kept'].values())]
-    text = yaml.safe_dump({'format': 'comm_planner/conversion-summary/1', 'seed': args.seed,
-                           'periods': periods}, sort_keys=False)
-    tmp = args.out / f'.{SUMMARY_NAME}.partial'
-    tmp.write_text(text, encoding='utf-8')
-    tmp.replace(args.out / SUMMARY_NAME)
+    records = c.records
     kinds = Counter(r.kind for r in records)
     n_sc = sum(r.n_scenes for r in records)
     short = sum(r.n_scenes < r.counts['scenes_wanted'] for r in records)
     print(f'{len(records)} pairs ({", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))}), '
           f'{n_sc} scenes ({short} pairs with fewer than 50), '
-          f'{sum(r.counts["messages"] for r in records)} messages, from {plan.rows_read} rows '
+          f'{sum(r.counts["messages"] for r in records)} messages, from {c.rows_read} rows '
           f'in {time.perf_counter() - t0:.1f} s -> {args.out}')
-    for reason, n in plan.rejects.as_dict().items():
+    for reason, n in c.rejects.items():
         print(f'  {n:8d}  {reason}')
-    print(f'per site and period ({args.out / SUMMARY_NAME}):')
-    print(summary_text(periods))
+    print(f'per site and period ({c.summary_path}):')
+    print(summary_text(c.periods))
     return 0
 
 
 def run_bag_info(args: argparse.Namespace) -> int:
-    from comm_planner.io import bagio
-    bags = bagio.find_pair_bags(args.path)
-    rows = []
-    damaged: dict[str, list[str]] = {}
-    for bag in bags:
-        problems = bagio.check_bag(bag)
-        if problems:
-            damaged[bag.name] = problems
-            continue
-        rec = bagio.load_record(bag)
-        meta = bagio.load_yaml_text((bag / 'metadata.yaml').read_text(encoding='utf-8'))
-        info = meta.get('rosbag2_bagfile_information', {})
-        topics = {t['topic_metadata']['name']: t['message_count']
-                  for t in info.get('topics_with_message_count', [])}
-        rows.append((rec, topics.get(bagio.TOPIC, 0)))
+    from comm_planner.io.conversion import survey_bags
+    survey = survey_bags(args.path)
+    bags, rows, damaged = survey.bags, survey.rows, survey.damaged
     w = sys.stdout.write
     w(f'{"pair":<34} {"kind":<13} {"period":<20} {"msgs":>5} {"scenes":>6} {"train":>5} '
       f'{"test":>4} {"window_s":>8}\n')
@@ -222,9 +161,8 @@ def run_bag_info(args: argparse.Namespace) -> int:
     kinds = Counter(r.kind for r, _ in rows)
     w(f'{len(rows)} pairs ({", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))}), '
       f'{sum(r.n_scenes for r, _ in rows)} scenes, {sum(n for _, n in rows)} messages\n')
-    index = Path(args.path) / bagio.INDEX_NAME
-    if index.is_file():
-        data = yaml.safe_load(index.read_text(encoding='utf-8')) or {}
+    data = survey.index
+    if data is not None:
         rej = data.get('rejects') or {}
         w(f'conversion: {data.get("rows_read", "?")} rows read, seed {data.get("seed")}; '
           f'{"no rejects" if not rej else "rejects/repairs:"}\n')

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,9 +18,6 @@ from comm_planner.errors import ConfigError
 if TYPE_CHECKING:
     from comm_planner.core.plan import Plan
     from comm_planner.core.scene import Scene
-
-log = logging.getLogger('comm_planner.plan_scene')
-
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -53,41 +49,17 @@ def _fmt(xs: np.ndarray, f: str = '{:7.3f}') -> str:
 
 
 def run_plan_scene(args: argparse.Namespace) -> int:
-    import torch
-
-    from comm_planner.core.features import compute_features, feature_scales
-    from comm_planner.core.game import default_weights
-    from comm_planner.core.plan import load_core_config, plan_prepared, prepare_scene
-    from comm_planner.io.scenes import load_pair
+    from comm_planner.io.scenes import plan_bag_scene
 
     if args.top < 1:
         raise ConfigError(f'--top must be >= 1, got {args.top}.')
-    torch.set_num_threads(1)   # small tensors: threads only add overhead (bench/bench_game.py)
-    core_cfg = load_core_config(args.config)
-    pair = load_pair(args.bag)
-    scene = pair.scene(args.scene)
-    if args.weights is not None:
-        from comm_planner.io.weights import load_weights, to_core
-        wf = load_weights(args.weights)
-        weights, core_cfg, scales = to_core(wf, core_cfg)
-        source = f'{args.weights} (model {wf.model}), scales from the file'
-    else:
-        weights = default_weights()
-        log.info('computing feature scales over the %d scenes of %s', pair.n_scenes,
-                 pair.pair_id)
-        scales = feature_scales([compute_features(pair.scene(i), core_cfg.lattice,
-                                                  core_cfg.features)
-                                 for i in range(pair.n_scenes)])
-        source = (f'built-in defaults (core.game.default_weights), scales over the '
-                  f'{pair.n_scenes} scenes of {pair.pair_id}')
-    prep = prepare_scene(scene, core_cfg, scales)
-    plan = plan_prepared(prep, weights, core_cfg.game, observed_obj=prep.features.human_obj,
-                         top_k=args.top, safety=None if args.no_gate else core_cfg.safety)
+    r = plan_bag_scene(args.bag, args.scene, weights_path=args.weights,
+                       core_config=args.config, top_k=args.top, gate=not args.no_gate)
     if args.json:
-        json.dump(plan.as_dict(), sys.stdout, indent=1)
+        json.dump(r.plan.as_dict(), sys.stdout, indent=1)
         print()
         return 0
-    _print_plan(plan, scene, source, prep.tensors.n_obj)
+    _print_plan(r.plan, r.scene, r.source, r.n_obj)
     return 0
 
 

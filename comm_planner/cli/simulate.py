@@ -12,13 +12,8 @@ default: the file's stem).
 from __future__ import annotations
 
 import argparse
-import logging
 from pathlib import Path
 from typing import Any
-
-from comm_planner.errors import ConfigError
-
-log = logging.getLogger('comm_planner.simulate')
 
 
 # as core.sim's BELIEF_MODES / LEVEL1_CHOICES (SimConfig checks them again); not imported here:
@@ -80,104 +75,22 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=cmd_simulate)
 
 
-def _pair_path(path: str, pair_id: str) -> str:
-    """A weights path with '{pair}' replaced by the pair id (each pair's own weights)."""
-    return path.replace('{pair}', pair_id)
-
-
-def _weights(specs: list[str]) -> list[tuple[str, str]]:
-    out = []
-    for s in specs:
-        label, _, path = s.rpartition('=') if '=' in s else ('', '', s)
-        if path and '{pair}' not in path and not Path(path).is_file():
-            raise ConfigError(f'--weights: {path}: no such file.')
-        out.append((label or (Path(path).stem if path else 'default'), path))
-    labels = [label for label, _ in out]
-    if len(set(labels)) != len(labels):
-        raise ConfigError(f'--weights: labels must differ, got {labels}; use LABEL=PATH.')
-    return out
-
-
 def jobs_from_args(args: argparse.Namespace) -> list[Any]:
-    from comm_planner.closed_loop.inputs import load_sim_model, parse_planner_settings
-    from comm_planner.closed_loop.runner import Job
-    from comm_planner.core.sim import OBJECT_MODELS
-    from comm_planner.io.bagio import find_pair_bags, load_record
-    bad = [o for o in args.objects if o not in OBJECT_MODELS]
-    if bad:
-        raise ConfigError(f'unknown object model(s) {", ".join(bad)}; known models: '
-                          f'{", ".join(OBJECT_MODELS)}.')
-    world = getattr(args, 'world', 'pure')
-    if 'sumo' in args.objects and world != 'sumo':
-        raise ConfigError("--object sumo is SUMO's own driver: it needs --world sumo.")
-    settings: tuple[tuple[str, Any], ...] = ()
-    if world == 'sumo':
-        from comm_planner.closed_loop.sumo_world import check_available
-        check_available()   # libsumo and netconvert, before any work
-        leaders = args.leaders or ('nearest' if args.traffic == 'sumo' else 'log')
-        settings = (('traffic', args.traffic), ('leaders', leaders))
-    if args.episodes < 1:
-        raise ConfigError(f'--episodes must be >= 1, got {args.episodes}.')
-    bags = []
-    for b in args.bags:
-        found = find_pair_bags(b)
-        if not found:
-            raise ConfigError(f'{b}: no pair bags found (a pair bag holds pair.yaml).')
-        bags += found
-    weights = _weights(args.weights)
-    planner: dict[str, dict[str, Any]] = {}
-    for spec in args.planner:
-        label, colon, planner_spec = spec.partition(':')
-        if not colon or label not in dict(weights):
-            raise ConfigError(f'--planner {spec!r}: expected LABEL:K=V[,K=V] with LABEL one of '
-                              f'the --weights labels ({", ".join(dict(weights))}).')
-        planner[label] = parse_planner_settings(planner_spec)
-    pair_ids = [load_record(b).pair_id for b in bags]
-    models = {}
-    for label, path in weights:   # lattice mismatch or invalid file: fail before any work
-        for p in sorted({_pair_path(path, pid) for pid in pair_ids}):
-            models[label] = load_sim_model(p or None, args.core_config, planner.get(label))[0]
-    sim = {'duration_s': args.duration, 'belief_mode': args.belief_mode,
-           'forgetting': args.forgetting, 'level1_choice': args.level1_choice}
-    jobs = []
-    for obj in args.objects:
-        if obj == 'level1':
-            if not args.true_thwf:
-                raise ConfigError("--object level1 needs --true-thwf V [V ...] or 'bins'.")
-            if args.true_thwf == ['bins']:
-                thwfs = [float(v) for v in next(iter(models.values())).core.game.thwf_centers]
-            else:
-                try:
-                    thwfs = [float(v) for v in args.true_thwf]
-                except ValueError as exc:
-                    raise ConfigError(f'--true-thwf: {exc}') from None
-        else:
-            thwfs = [None]
-        for bag, pid in zip(bags, pair_ids):
-            for label, path in weights:
-                for v in thwfs:
-                    for s in range(args.seed, args.seed + args.episodes):
-                        jobs.append(Job(str(bag), pid, label, _pair_path(path, pid), obj, v, s,
-                                        sim,
-                                        str(args.core_config or ''),
-                                        tuple(sorted(planner.get(label, {}).items())),
-                                        world=world, world_settings=settings))
-    return jobs
+    """The episodes of the command line (closed_loop.runner.build_jobs)."""
+    from comm_planner.closed_loop.runner import build_jobs
+    return build_jobs(args.bags, args.objects, args.weights, planner_specs=args.planner,
+                      true_thwf=args.true_thwf, episodes=args.episodes, seed=args.seed,
+                      duration_s=args.duration, belief_mode=args.belief_mode,
+                      forgetting=args.forgetting, level1_choice=args.level1_choice,
+                      core_config=args.core_config, world=getattr(args, 'world', 'pure'),
+                      traffic=getattr(args, 'traffic', 'sumo'),
+                      leaders=getattr(args, 'leaders', None))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from comm_planner.closed_loop.report import write_report
-    from comm_planner.closed_loop.runner import run_jobs
+    from comm_planner.closed_loop.runner import simulate
     args.out.mkdir(parents=True, exist_ok=True)
     jobs = jobs_from_args(args)
-    log.info('%d episodes (%d workers) -> %s', len(jobs), args.workers, args.out)
-    recs = run_jobs(jobs, args.out, args.workers)
-    diffs = []
-    for d in args.diff or []:
-        a, _, b = d.partition(':')
-        if not a or not b:
-            raise ConfigError(f'--diff {d!r}: expected A:B (two variant labels).')
-        diffs.append((a, b))
-    write_report(recs, args.out, args.title, diffs, args.figures)
+    recs = simulate(jobs, args.out, args.workers, args.title, args.diff or [], args.figures)
     print(f'{len(recs)} of {len(jobs)} episodes; report: {args.out / "README.md"}')
     return 0 if len(recs) == len(jobs) else 1

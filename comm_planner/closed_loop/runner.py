@@ -154,3 +154,112 @@ def run_jobs(jobs: Sequence[Job], out: Path, workers: int = 2) -> list[dict[str,
         (out / 'failures.txt').write_text('\n'.join(failures) + '\n')
         log.warning('%d episode(s) failed; see %s', len(failures), out / 'failures.txt')
     return done
+
+
+def _pair_path(path: str, pair_id: str) -> str:
+    """A weights path with '{pair}' replaced by the pair id (each pair's own weights)."""
+    return path.replace('{pair}', pair_id)
+
+
+def _weights(specs: list[str]) -> list[tuple[str, str]]:
+    out = []
+    for s in specs:
+        label, _, path = s.rpartition('=') if '=' in s else ('', '', s)
+        if path and '{pair}' not in path and not Path(path).is_file():
+            raise ConfigError(f'--weights: {path}: no such file.')
+        out.append((label or (Path(path).stem if path else 'default'), path))
+    labels = [label for label, _ in out]
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f'--weights: labels must differ, got {labels}; use LABEL=PATH.')
+    return out
+
+
+def build_jobs(bags: Sequence[Path | str], objects: Sequence[str], weights: Sequence[str], *,
+               planner_specs: Sequence[str] = (), true_thwf: Sequence[str] | None = None,
+               episodes: int = 1, seed: int = 0, duration_s: float = 15.0,
+               belief_mode: str = 'recursive', forgetting: float = 0.1,
+               level1_choice: str = 'sample', core_config: Path | str | None = None,
+               world: str = 'pure', traffic: str = 'sumo', leaders: str | None = None
+               ) -> list[Job]:
+    """Every (pair, weights file, object setting, seed) of `comm-planner simulate` as a Job,
+    checked before any work: object models, worlds, weights files (LABEL=PATH, '{pair}'),
+    planner settings (LABEL:K=V[,K=V]), true theta_THWF values and each pair's lattice."""
+    from comm_planner.closed_loop.inputs import load_sim_model, parse_planner_settings
+    from comm_planner.core.sim import OBJECT_MODELS
+    from comm_planner.io.bagio import find_pair_bags, load_record
+    bad = [o for o in objects if o not in OBJECT_MODELS]
+    if bad:
+        raise ConfigError(f'unknown object model(s) {", ".join(bad)}; known models: '
+                          f'{", ".join(OBJECT_MODELS)}.')
+    if 'sumo' in objects and world != 'sumo':
+        raise ConfigError("--object sumo is SUMO's own driver: it needs --world sumo.")
+    settings: tuple[tuple[str, Any], ...] = ()
+    if world == 'sumo':
+        from comm_planner.closed_loop.sumo_world import check_available
+        check_available()   # libsumo and netconvert, before any work
+        leaders = leaders or ('nearest' if traffic == 'sumo' else 'log')
+        settings = (('traffic', traffic), ('leaders', leaders))
+    if episodes < 1:
+        raise ConfigError(f'--episodes must be >= 1, got {episodes}.')
+    pair_bags: list[Path] = []
+    for b in bags:
+        found = find_pair_bags(b)
+        if not found:
+            raise ConfigError(f'{b}: no pair bags found (a pair bag holds pair.yaml).')
+        pair_bags += found
+    labelled = _weights(weights)
+    planner: dict[str, dict[str, Any]] = {}
+    for spec in planner_specs:
+        label, colon, planner_spec = spec.partition(':')
+        if not colon or label not in dict(labelled):
+            raise ConfigError(f'--planner {spec!r}: expected LABEL:K=V[,K=V] with LABEL one of '
+                              f'the --weights labels ({", ".join(dict(labelled))}).')
+        planner[label] = parse_planner_settings(planner_spec)
+    pair_ids = [load_record(b).pair_id for b in pair_bags]
+    models = {}
+    for label, path in labelled:   # lattice mismatch or invalid file: fail before any work
+        for p in sorted({_pair_path(path, pid) for pid in pair_ids}):
+            models[label] = load_sim_model(p or None, core_config, planner.get(label))[0]
+    sim = {'duration_s': duration_s, 'belief_mode': belief_mode,
+           'forgetting': forgetting, 'level1_choice': level1_choice}
+    jobs = []
+    for obj in objects:
+        if obj == 'level1':
+            if not true_thwf:
+                raise ConfigError("--object level1 needs --true-thwf V [V ...] or 'bins'.")
+            if true_thwf == ['bins']:
+                thwfs = [float(v) for v in next(iter(models.values())).core.game.thwf_centers]
+            else:
+                try:
+                    thwfs = [float(v) for v in true_thwf]
+                except ValueError as exc:
+                    raise ConfigError(f'--true-thwf: {exc}') from None
+        else:
+            thwfs = [None]
+        for bag, pid in zip(pair_bags, pair_ids):
+            for label, path in labelled:
+                for v in thwfs:
+                    for s in range(seed, seed + episodes):
+                        jobs.append(Job(str(bag), pid, label, _pair_path(path, pid), obj, v, s,
+                                        sim,
+                                        str(core_config or ''),
+                                        tuple(sorted(planner.get(label, {}).items())),
+                                        world=world, world_settings=settings))
+    return jobs
+
+
+def simulate(jobs: Sequence[Job], out: Path, workers: int, title: str,
+             diff_specs: Sequence[str], figures: int) -> list[dict[str, Any]]:
+    """Run `jobs` into `out` (resuming) and write the report (closed_loop/report.py): README.md
+    with the paired differences of `diff_specs` (A:B variant labels), summary.json, figures."""
+    from comm_planner.closed_loop.report import write_report
+    log.info('%d episodes (%d workers) -> %s', len(jobs), workers, out)
+    recs = run_jobs(list(jobs), out, workers)
+    diffs = []
+    for d in diff_specs:
+        a, _, b = d.partition(':')
+        if not a or not b:
+            raise ConfigError(f'--diff {d!r}: expected A:B (two variant labels).')
+        diffs.append((a, b))
+    write_report(recs, out, title, diffs, figures)
+    return recs

@@ -456,3 +456,20 @@ def check_bag(bag_dir: Path) -> list[str]:
     if expected_msgs is not None and expected_msgs != n_scene:
         problems.append(f'{TOPIC}: pair.yaml says {expected_msgs} messages, {n_scene} read')
     return problems
+
+
+def select_bags(path: Path, pairs: list[str] | None) -> list[Path]:
+    """The pair bags of BAGS (a folder of bags or one bag), optionally only `pairs`."""
+    if not Path(path).exists():
+        raise BagError(f'{path}: no such folder; give a folder of pair bags or one pair bag.')
+    if Path(path).is_dir() and not any(Path(path).iterdir()):
+        raise BagError(f'{path}: the folder is empty; convert NGSIM pairs into it first '
+                       '(comm-planner convert-ngsim INPUT --out FOLDER).')
+    bags = find_pair_bags(Path(path))
+    if pairs:
+        want = set(pairs)
+        bags = [b for b in bags if b.name in want]
+        missing = sorted(want - {b.name for b in bags})
+        if missing:
+            raise BagError(f'{path}: no pair bag(s) {", ".join(missing)} here.')
+    return bags

@@ -10,10 +10,11 @@ Symbols: n_t = N_H horizon samples; dt = 0.1 s; x, y road frame [m]; vx [m/s]; L
 """
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,6 +25,11 @@ from comm_planner.io.bagio import (
     PairRecord, find_pair_bags, load_record, read_messages,
 )
 from comm_planner.io.extract import DT_S, ROLES, SCENE_SAMPLES
+
+if TYPE_CHECKING:
+    from comm_planner.core.plan import Plan
+
+log = logging.getLogger('comm_planner.plan_scene')
 
 STATE_FIELDS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2', 'x_raw_m', 'y_raw_m',
                 'v_raw_mps', 'a_raw_mps2', 'length_m', 'width_m')
@@ -174,3 +180,50 @@ def iter_scenes(path: str | Path, split: str | None = None) -> Iterator[Scene]:
     """Every scene of every pair under `path` (optionally only 'train' or 'test')."""
     for pair in iter_pairs(path):
         yield from pair.scenes(split)
+
+
+@dataclass(frozen=True)
+class PlannedScene:
+    """`plan_bag_scene`'s answer: the plan, its scene, where the weights came from and the
+    number of object candidates."""
+
+    plan: Plan
+    scene: Scene
+    source: str
+    n_obj: int
+
+
+def plan_bag_scene(bag: Path, index: int, weights_path: Path | None = None,
+                   core_config: Path | None = None, top_k: int = 5,
+                   gate: bool = True) -> PlannedScene:
+    """Plan scene `index` of a pair bag (core.plan.plan_prepared) with a weights file, or
+    without one the documented default weights (core.game.default_weights) with feature
+    scales over all scenes of the pair. The prejudice uses the logged object motion."""
+    import torch
+
+    from comm_planner.core.features import compute_features, feature_scales
+    from comm_planner.core.game import default_weights
+    from comm_planner.core.plan import load_core_config, plan_prepared, prepare_scene
+
+    torch.set_num_threads(1)   # small tensors: threads only add overhead (bench/bench_game.py)
+    core_cfg = load_core_config(core_config)
+    pair = load_pair(bag)
+    scene = pair.scene(index)
+    if weights_path is not None:
+        from comm_planner.io.weights import load_weights, to_core
+        wf = load_weights(weights_path)
+        weights, core_cfg, scales = to_core(wf, core_cfg)
+        source = f'{weights_path} (model {wf.model}), scales from the file'
+    else:
+        weights = default_weights()
+        log.info('computing feature scales over the %d scenes of %s', pair.n_scenes,
+                 pair.pair_id)
+        scales = feature_scales([compute_features(pair.scene(i), core_cfg.lattice,
+                                                  core_cfg.features)
+                                 for i in range(pair.n_scenes)])
+        source = (f'built-in defaults (core.game.default_weights), scales over the '
+                  f'{pair.n_scenes} scenes of {pair.pair_id}')
+    prep = prepare_scene(scene, core_cfg, scales)
+    plan = plan_prepared(prep, weights, core_cfg.game, observed_obj=prep.features.human_obj,
+                         top_k=top_k, safety=core_cfg.safety if gate else None)
+    return PlannedScene(plan, scene, source, prep.tensors.n_obj)
