@@ -49,8 +49,9 @@ beside.tree_root()        # today's tree, or the one the --baseline driver names
 
 from comm_planner.core.features import compute_features, feature_scales  # noqa: E402
 from comm_planner.core.game import default_weights, play  # noqa: E402
-from comm_planner.core.plan import (CoreConfig, load_core_config, plan_prepared,  # noqa: E402
+from comm_planner.core.plan import (CoreConfig, plan_prepared,  # noqa: E402
                                     prepare_scene, summarise)
+from comm_planner.io.model import load_core_config  # noqa: E402
 from comm_planner.io.scenes import load_pair  # noqa: E402
 
 

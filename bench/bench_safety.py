@@ -30,7 +30,7 @@ from comm_planner.core.plan import prepare_scene, summarise  # noqa: E402
 from comm_planner.core.safety import gate  # noqa: E402
 from comm_planner.io.bagio import find_pair_bags  # noqa: E402
 from comm_planner.io.scenes import load_pair, scene_from_snapshot  # noqa: E402
-from comm_planner.nodes.convert import load_model  # noqa: E402
+from comm_planner.nodes.convert import load_planner_model  # noqa: E402
 
 
 def online_scenes(bags: Path, per_pair: int) -> list:
@@ -54,7 +54,7 @@ def main() -> int:
     ap.add_argument('--repeat', type=int, default=5)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    model = load_model(None)
+    model = load_planner_model(None)
     on = model.core.safety
     off = dataclasses.replace(on, enabled=False)
     scenes = online_scenes(args.bags, args.scenes_per_pair)

@@ -85,7 +85,7 @@ def main() -> int:
 
     from comm_planner.nodes.suite import node_params_files
     from comm_planner.nodes.common import stamp_ns
-    from comm_planner.nodes.convert import default_weights_path
+    from comm_planner.io.model import default_weights_path
     from comm_planner.nodes.perception_replay import read_frames
     from comm_planner.nodes.runner import ProcessGroup, node_command
 

@@ -40,7 +40,8 @@ def worker(bags: Path, every: int, out: Path) -> None:
     from comm_planner.calib import mirl as M
     from comm_planner.core import game as G
     from comm_planner.core.features import compute_features, feature_scales
-    from comm_planner.core.plan import load_core_config, observed_beliefs, plan_scene
+    from comm_planner.core.plan import observed_beliefs, plan_scene
+    from comm_planner.io.model import load_core_config
     from comm_planner.io.scenes import iter_pairs
     beside.one_core()
     res: dict[str, list] = {}

@@ -65,7 +65,7 @@ def main() -> int:
 
     from comm_planner.nodes.suite import node_params_files
     from comm_planner.nodes.common import RECORD_QOS, stamp_ns
-    from comm_planner.nodes.convert import default_weights_path
+    from comm_planner.io.model import default_weights_path
     from comm_planner.nodes.runner import ProcessGroup, interrupt_on_signals, node_command
 
     weights = Path(args.weights) if args.weights else default_weights_path()

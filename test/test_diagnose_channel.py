@@ -14,7 +14,7 @@ from comm_planner.cli import main
 from comm_planner.core.channel import cut_in_scene, scene_channel
 from comm_planner.core.features import FeatureConfig, compute_features
 from comm_planner.core.game import play, to_tensors
-from comm_planner.core.plan import load_core_config
+from comm_planner.io.model import load_core_config
 from comm_planner.core.scene import Road, VehicleState, snapshot_scene
 from comm_planner.calib.channel_diagnosis import leader_thw_t0
 from comm_planner.io.scenes import load_pair
@@ -49,6 +49,17 @@ def test_writes_every_file_and_one_row_per_selected_scene(run) -> None:
     assert summary['all']['n_scenes'] == len(rows)
     assert [g['gap_m'] for g in summary['golden']] == [8.0, 10.0, 12.0]
     assert (out / 'response.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_written_files_show_the_weights_relative_to_the_repository(run) -> None:
+    """The shipped weights are found by an absolute path; the files name them as the
+    repository does (docs/results/channel.md is made from them)."""
+    out, _, pairs_md = run
+    assert 'Weights: config/default_weights.yaml (model ' in pairs_md
+    assert json.loads((out / 'summary.json').read_text())['weights'] == \
+        'config/default_weights.yaml'
+    for name in ('pairs.md', 'golden.md', 'summary.json', 'scenes.csv'):
+        assert str(REPO) not in (out / name).read_text(), name
 
 
 def test_a_row_equals_the_core_figures_of_its_scene(run) -> None:

@@ -14,8 +14,8 @@ from comm_planner.config import to_mapping
 from comm_planner.core.features import compute_features, feature_scales
 from comm_planner.core.game import GameConfig, default_weights, play
 from comm_planner.core.planes import compute_planes
-from comm_planner.core.plan import (CORE_YAML, CoreConfig, load_core_config, plan_prepared,
-                                    plan_scene, prepare_scene)
+from comm_planner.core.plan import CoreConfig, plan_prepared, plan_scene, prepare_scene
+from comm_planner.io.model import CORE_YAML, load_core_config
 from comm_planner.core.priors import PriorConfig
 from comm_planner.errors import ConfigError, SceneError
 

@@ -149,7 +149,7 @@ def test_gradients_flow_through_every_branch(mix, leader, move):
 
 def test_every_option_rejects_unknown_values_and_the_legacy_reading_is_listed_first():
     from comm_planner.config import load_yaml
-    from comm_planner.core.plan import CORE_YAML, load_core_config
+    from comm_planner.io.model import CORE_YAML, load_core_config
     assert load_core_config().game == GameConfig()      # config/core.yaml = the code default
     assert 'sigma_next' in load_yaml(CORE_YAML)['game']
     for k, allowed in READINGS.items():

@@ -1,9 +1,13 @@
 """House lint and type checks run as part of the suite (ruff.toml, mypy.ini at the repo root)."""
 from __future__ import annotations
 
+import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -29,7 +33,6 @@ def test_mypy_pure_modules() -> None:
 def test_core_imports_nothing_above_it() -> None:
     """The pure core imports neither io, calib, nodes, the CLI nor ROS (imports run one way:
     nodes / io / calib -> core -> config). Kills a command or any I/O moved back into core/."""
-    import ast
     banned = ('comm_planner.io', 'comm_planner.calib', 'comm_planner.nodes', 'comm_planner.cli',
               'rclpy', 'rosbags', 'mcap')
     found = []
@@ -40,3 +43,120 @@ def test_core_imports_nothing_above_it() -> None:
             found += [f'{path.name}: {n}' for n in names
                       if any(n == b or n.startswith(b + '.') for b in banned)]
     assert not found, found
+
+
+def _package_sources() -> list[Path]:
+    return sorted((REPO / 'comm_planner').rglob('*.py'))
+
+
+def test_the_core_reads_no_file() -> None:
+    """core/ takes configs and arrays: no open(), no read_text / write_text, no YAML (io.model
+    reads config/core.yaml)."""
+    pattern = re.compile(r'\bopen\(|\.read_text\(|\.write_text\(|\.read_bytes\(|load_yaml|'
+                         r'^\s*import yaml|^\s*from yaml', re.MULTILINE)
+    found = [f'{p.name}: {m.group(0).strip()}'
+             for p in sorted((REPO / 'comm_planner' / 'core').glob('*.py'))
+             for m in pattern.finditer(p.read_text())]
+    assert not found, found
+
+
+def test_one_resource_locator_and_one_model_loader() -> None:
+    """Only comm_planner/resources.py locates files from the package's own location
+    (__file__), and only io/model.py turns a weights file into core objects (to_core)."""
+    by_file = [p for p in _package_sources() if '__file__' in p.read_text()]
+    assert [str(p.relative_to(REPO)) for p in by_file] == ['comm_planner/resources.py']
+    callers = [str(p.relative_to(REPO)) for p in _package_sources()
+               if re.search(r'(?<!def )\bto_core\(', p.read_text())]
+    assert callers == ['comm_planner/io/model.py'], callers
+
+
+def _ours(module: str) -> bool:
+    return module == 'comm_planner' or module.startswith('comm_planner.')
+
+
+def _package(module: str) -> str:
+    """The part of the suite a module belongs to: comm_planner.io.scenes -> io,
+    comm_planner.errors -> errors."""
+    parts = module.split('.')
+    return parts[1] if len(parts) > 1 else parts[0]
+
+
+def _imports() -> list[tuple[str, str, str]]:
+    """(importing file, imported module, imported name or '') of every comm_planner import in
+    the package, function-level imports included; `import a.b as m` / `from a import b as m`
+    followed by `m._x` counts as importing `_x` from the module."""
+    out = []
+    for path in _package_sources():
+        rel = path.relative_to(REPO).with_suffix('')
+        tree = ast.parse(path.read_text(), str(path))
+        aliases: dict[str, str] = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and _ours(node.module):
+                for a in node.names:
+                    out.append((str(rel), node.module, a.name))
+                    aliases[a.asname or a.name] = f'{node.module}.{a.name}'
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if _ours(a.name):
+                        out.append((str(rel), a.name, ''))
+                        aliases[a.asname or a.name] = a.name
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                    and node.value.id in aliases:
+                out.append((str(rel), aliases[node.value.id], node.attr))
+    return out
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith('_') and not name.startswith('__')
+
+
+def test_no_private_name_crosses_a_package() -> None:
+    """A name with a leading underscore is used only inside its own part of the suite (core,
+    io, calib, nodes, closed_loop, cli): what another part needs is public where it lives."""
+    found = []
+    for importer, module, name in _imports():
+        me = _package('.'.join(Path(importer).parts))
+        # `from comm_planner.io import scenes` imports the module comm_planner.io.scenes
+        target = module if module != 'comm_planner' else f'comm_planner.{name}'
+        if _package(target) != me and (_is_private(name) or
+                                       any(_is_private(p) for p in target.split('.'))):
+            found.append(f'{importer}: {module} {name}')
+    assert not found, found
+
+
+def test_the_parts_import_one_way() -> None:
+    """No two parts of the suite import each other (closed_loop and nodes, io and calib, ...);
+    only the CLI imports the CLI."""
+    edges = {(_package('.'.join(Path(i).parts)), _package(m if m != 'comm_planner' else
+                                                          f'comm_planner.{n}'))
+             for i, m, n in _imports()}
+    edges = {(a, b) for a, b in edges if a != b}
+    mutual = sorted((a, b) for a, b in edges if (b, a) in edges and a < b)
+    assert not mutual, mutual
+    assert not [a for a, b in edges if b == 'cli'], 'only comm_planner/cli imports the CLI'
+
+
+# an absolute path of a machine: a folder tmp, work, home, root or Users under the root
+MACHINE_PATH = re.compile(r'(?<![\w.~$/-])/(?:tmp|work|home|root|Users)/')
+
+
+def test_no_committed_file_holds_a_machine_path() -> None:
+    """Docs, code and data name paths relative to the repository, by placeholder (BAGS/,
+    RESULTS/) or by $COMM_PLANNER_SHARED / ../shared: never a folder of the machine that wrote
+    them. Text files only (a NUL byte in the first 8 kB marks a binary)."""
+    proc = subprocess.run(['git', 'ls-files', '-z'], cwd=REPO, capture_output=True, timeout=60)
+    if proc.returncode != 0:
+        pytest.skip(f'not a git checkout: {proc.stderr.decode(errors="replace").strip()}')
+    found = []
+    for name in proc.stdout.decode().split('\0'):
+        path = REPO / name
+        if not name or not path.is_file():
+            continue
+        data = path.read_bytes()
+        if b'\0' in data[:8192]:
+            continue
+        for i, line in enumerate(data.decode('utf-8', errors='replace').splitlines(), 1):
+            if MACHINE_PATH.search(line):
+                found.append(f'{name}:{i}: {line.strip()[:120]}')
+    assert not found, '\n'.join(found)

@@ -100,7 +100,7 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
     assert moved >= len(beliefs) - 31, (moved, len(beliefs))
 
     # the equality with the offline core, for every scene of the pair
-    model = convert.load_model(weights)
+    model = convert.load_planner_model(weights)
     msg_at = {t: m for t, m in frames}
     for s in record.scenes:
         t = int(s['start_stamp_ns'])

@@ -74,7 +74,7 @@ def test_the_game_plays_with_the_documented_priors(prior):
     The prior a weights file names (game: prior) is what a real scene's game uses as P0."""
     from comm_planner.core.features import compute_features, feature_scales
     from comm_planner.core.game import default_weights, play, to_tensors
-    from comm_planner.core.plan import load_core_config
+    from comm_planner.io.model import load_core_config
     from comm_planner.io.scenes import load_pair
     from comm_planner.io.weights import apply_game_settings
     core = load_core_config()

@@ -16,7 +16,8 @@ from comm_planner.core.features import compute_features, feature_scales
 from comm_planner.core.game import default_weights
 from comm_planner.core.idm import IdmParams
 from comm_planner.core.lattice import LatticeConfig, sample_ego, sample_object
-from comm_planner.core.plan import CoreConfig, load_core_config, plan_scene
+from comm_planner.core.plan import CoreConfig, plan_scene
+from comm_planner.io.model import load_core_config
 from comm_planner.core.safety import (GATE_RULES, SafetyConfig, check, fallback_candidate,
                                       gate)
 from comm_planner.core.scene import Road, VehicleState, snapshot_scene

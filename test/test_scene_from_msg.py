@@ -27,7 +27,7 @@ def test_scene_from_msg_equals_the_offline_state_and_hand_extrapolated_leaders()
     pid = 'S008'                                            # a pair with leaders
     pair = load_pair(REPO / 'bags' / pid)
     msgs = dict(bagio.read_messages_mcap(pair.bag_dir))    # the independent mcap decoder
-    model = convert.load_model(None)
+    model = convert.load_planner_model(None)
     n_t, dt = 31, 0.1                                       # 3 s horizon at 10 Hz (paper 5-1)
     leaders_seen = 0
     for sc in pair.record.scenes[::7]:

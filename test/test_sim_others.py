@@ -99,6 +99,6 @@ def test_simulator_node_publishes_the_others_the_planner_plans_with(inp, model):
     ep = Episode(src, model, SimConfig(object_model='log', duration_s=0.5))
     msg = state_msg(ep, ep.inp.t0_ns, model.core.features.leader_width_m)
     assert [v.id for v in msg.others] == [11]
-    got, reason = convert.scene_from_msg(msg, convert.load_model(None))
+    got, reason = convert.scene_from_msg(msg, convert.load_planner_model(None))
     assert reason == ''
     np.testing.assert_allclose(got.others, ep.scene().others, rtol=0, atol=1e-12)

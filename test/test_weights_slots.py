@@ -47,7 +47,7 @@ def test_every_weight_reaches_the_planner_in_its_slot(weights_file: Path) -> Non
     """Kills: theta_E and theta_O swapped in io.weights.to_core (or in the planner's loader),
     any two features' weights swapped, values taken by file position instead of by name,
     scales swapped with weights, the game settings of the file not applied."""
-    model = convert.load_model(weights_file)          # what the planner node loads
+    model = convert.load_planner_model(weights_file)          # what the planner node loads
     w = model.weights
     np.testing.assert_array_equal(w.theta_e.numpy(), [THETA_E[k] for k in FEATURES])
     np.testing.assert_array_equal(w.theta_o.numpy(), [THETA_O[k] for k in FEATURES])
@@ -67,7 +67,7 @@ def test_the_game_weights_ego_and_object_features_with_their_own_theta(
     from comm_planner.core.features import compute_features
     from comm_planner.core.game import play, to_tensors
     from comm_planner.io.scenes import load_pair
-    model = convert.load_model(weights_file)
+    model = convert.load_planner_model(weights_file)
     feats = compute_features(load_pair(REPO / 'bags' / 'S001').scene(3), model.lattice,
                              model.features)
     with torch.inference_mode():
@@ -95,7 +95,7 @@ def test_the_files_game_lattice_and_feature_settings_reach_the_planner(tmp_path:
     base configuration dropped."""
     import dataclasses
 
-    from comm_planner.core.plan import load_core_config
+    from comm_planner.io.model import load_core_config
     from comm_planner.io.weights import load_weights, to_core
     data = yaml.safe_load((REPO / 'config' / 'default_weights.yaml').read_text())
     data['game'] = {'prior': 'normal', 'prior_thwf': 'beta', 'use_pride': False,
@@ -104,7 +104,7 @@ def test_the_files_game_lattice_and_feature_settings_reach_the_planner(tmp_path:
     data['features'] = {'thw_cap_s': 8.0}
     p = tmp_path / 'settings.yaml'
     p.write_text(yaml.safe_dump(data, sort_keys=False))
-    model = convert.load_model(p)
+    model = convert.load_planner_model(p)
     g = model.game
     assert (g.prior_md.name, g.prior_thwf.name) == ('normal', 'beta')
     assert (g.use_pride, g.use_inquiry, g.inquiry_mode, g.sigma_next) == (False, True, 'maxkl',
@@ -124,7 +124,7 @@ def test_the_files_game_lattice_and_feature_settings_reach_the_planner(tmp_path:
 def test_bad_game_settings_are_named(tmp_path: Path) -> None:
     """Kills: the unknown-key and prior-name checks of apply_game_settings removed or their
     messages emptied."""
-    from comm_planner.core.plan import load_core_config
+    from comm_planner.io.model import load_core_config
     from comm_planner.errors import WeightsError
     from comm_planner.io.weights import apply_game_settings
     game = load_core_config().game

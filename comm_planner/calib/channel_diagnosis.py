@@ -272,25 +272,25 @@ def diagnose_channel(bags_path: Path, out: Path, weights_path: Path | None = Non
     import torch
 
     from comm_planner.core.channel import golden_figures
-    from comm_planner.core.plan import config_path, load_core_config
     from comm_planner.io.bagio import find_pair_bags, load_record
     from comm_planner.io.scenes import load_pair
     from comm_planner.io.files import atomic_write_text, json_ready
-    from comm_planner.io.weights import file_game_settings, load_weights, to_core
+    from comm_planner.io.model import load_core_config, load_model
+    from comm_planner.io.weights import file_game_settings
+    from comm_planner.resources import shown_path
 
     if every < 1:
         raise ConfigError(f'--every must be >= 1, got {every}.')
     want = parse_scene(scene)
     torch.set_num_threads(1)   # small tensors: threads only add overhead (bench/bench_game.py)
     bags = find_pair_bags(bags_path)
-    wpath = Path(weights_path) if weights_path is not None else \
-        config_path('default_weights.yaml')
-    wf = load_weights(wpath)
-    weights, core_cfg, scales = to_core(wf, load_core_config(core_config))
+    model = load_model(weights_path, load_core_config(core_config))
+    wpath, wf = model.path, model.file
+    weights, core_cfg, scales = model.weights, model.core, model.scales
     if not gate:
         core_cfg = dataclasses.replace(
             core_cfg, safety=dataclasses.replace(core_cfg.safety, enabled=False))
-    source = f'{wpath} (model {wf.model})'
+    source = f'{shown_path(wpath)} (model {wf.model})'
     if want is not None:   # check the figure's scene before any work
         bag = next((b for b in bags if b.name == want[0]), None)
         if bag is None:
@@ -337,7 +337,7 @@ def diagnose_channel(bags_path: Path, out: Path, weights_path: Path | None = Non
             f'most H(θ_THWF) = {h:.4f} nats); ΔR = max - min over the ego candidates.\n\n'
             f'{table}\n')),
         atomic_write_text(out / 'summary.json', json.dumps(json_ready({
-            'format': 'comm_planner.channel_diagnosis/1', 'weights': str(wpath),
+            'format': 'comm_planner.channel_diagnosis/1', 'weights': shown_path(wpath),
             'model': wf.model, 'game': file_game_settings(wf), 'every': every,
             'h_thwf_nats': h, 'pairs': {k: v for k, v in aggs.items() if k != 'all'},
             'all': aggs['all'], 'golden': golden,

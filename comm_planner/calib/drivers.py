@@ -46,6 +46,7 @@ from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError
 from comm_planner.io.files import atomic_write_text, json_default
 from comm_planner.io.weights import SC_NAMES, apply_game_settings, game_settings
+from comm_planner.resources import shown_path
 
 log = logging.getLogger(__name__)
 
@@ -360,15 +361,6 @@ def shipped_weights_eval(weights_path: Path, bags: Sequence[Path], out_file: Pat
                  '' if groups[p] not in fitted_groups else ' [shares a group with a fitted pair]')
     atomic_write_text(out_file, json.dumps(out, indent=1, default=json_default))
     return out
-
-
-def shown_path(path: str | Path) -> str:
-    """The path as the report shows it: relative to the repository when inside it."""
-    repo = Path(__file__).resolve().parents[2]
-    try:
-        return str(Path(path).resolve().relative_to(repo))
-    except ValueError:
-        return str(path)
 
 
 def load_driver_run(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]],

@@ -259,7 +259,7 @@ def core_config(settings: EvalSettings) -> Any:
 
 @functools.lru_cache(maxsize=4)
 def _core(path: str) -> Any:
-    from comm_planner.core.plan import load_core_config
+    from comm_planner.io.model import load_core_config
     return load_core_config(path or None)
 
 
@@ -642,9 +642,11 @@ def _run_dask(todo: Sequence[tuple[str, str]], sj: dict[str, Any], t0: float,
 def code_version() -> str:
     """`git describe --always --dirty` of the repository (or 'unknown')."""
     import subprocess
+
+    from comm_planner.resources import checkout_root
     try:
         return subprocess.run(['git', 'describe', '--always', '--dirty'], capture_output=True,
-                              text=True, cwd=Path(__file__).resolve().parent, timeout=10,
+                              text=True, cwd=checkout_root(), timeout=10,
                               check=True).stdout.strip() or 'unknown'
     except (OSError, subprocess.SubprocessError):
         return 'unknown'

@@ -19,6 +19,7 @@ import numpy as np
 from comm_planner.calib import stats as S
 from comm_planner.calib.variants import PRIORS, VARIANTS
 from comm_planner.io.weights import SC_NAMES
+from comm_planner.resources import shown_command, shown_path
 
 KINDS = ('mandatory', 'discretionary')
 METRICS = (('fde3', 'FDE3', 'm', 1), ('h', 'H', 'nats', 2))   # key, label, unit, paper column
@@ -388,7 +389,8 @@ def driver_table(run: dict[str, Any], folds: Sequence[dict[str, Any]],
     plan = run.get('plan', {})
     groups = plan.get('groups', {})
     members = {g: sorted(p for p, x in groups.items() if x == g) for g in set(groups.values())}
-    md.append(f'Made by `{run.get("command", "comm-planner evaluate --split drivers")}`. '
+    md.append('Made by '
+              f'`{shown_command(run.get("command", "comm-planner evaluate --split drivers"))}`. '
               f'{k} folds; groups of pairs that share no driver and no time window '
               '(calib/drivers.py): '
               + '; '.join(f'{g}: {", ".join(members[g])}' for g in sorted(members)) + '.')
@@ -478,7 +480,6 @@ def shipped_md(shipped: dict[str, Any], by_id: dict[str, Any],
                dp: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
     """The shipped weights on the pairs they were not fitted on, beside C-MIRL of the driver
     split and C-MIRL fitted per pair (test scenes), on the same pairs."""
-    from comm_planner.calib.drivers import shown_path
     rows = shipped['pairs']
     shipped = {**shipped, 'weights': shown_path(shipped['weights'])}
     if not rows:

@@ -15,11 +15,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from comm_planner.resources import config_path, shown_command
+
 
 log = logging.getLogger(__name__)
 
-REPO = Path(__file__).resolve().parents[2]
-DEFAULT_WEIGHTS = REPO / 'config' / 'default_weights.yaml'
+DEFAULT_WEIGHTS = config_path('default_weights.yaml')
 
 
 def register(subparsers: Any) -> None:
@@ -98,8 +99,9 @@ def calib_config(args: argparse.Namespace) -> Any:
 
 
 def command_line() -> str:
-    """This invocation, for the provenance of what it writes."""
-    return 'comm-planner ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
+    """This invocation, for the provenance of what it writes (paths as resources.shown_path
+    shows them: no absolute path of this machine)."""
+    return shown_command('comm-planner ' + ' '.join(shlex.quote(a) for a in sys.argv[1:]))
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:

@@ -11,7 +11,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from comm_planner.cli.calibration import (DEFAULT_WEIGHTS, REPO, add_engine_args, add_fit_args,
+from comm_planner.resources import config_path
+from comm_planner.cli.calibration import (DEFAULT_WEIGHTS, add_engine_args, add_fit_args,
                                           calib_config, command_line)
 
 
@@ -90,7 +91,7 @@ def register(subparsers: Any) -> None:
                     '(OUT/readings.md, OUT/readings.json). Resumes. --summary-only re-reads OUT.')
     p.add_argument('bags', type=Path, help='a folder of pair bags, or one pair bag')
     p.add_argument('--out', type=Path, required=True, help='results folder')
-    p.add_argument('--readings', type=Path, default=REPO / 'config' / 'readings.yaml',
+    p.add_argument('--readings', type=Path, default=config_path('readings.yaml'),
                    help='readings file (default config/readings.yaml)')
     p.add_argument('--only', nargs='+', default=None, metavar='READING',
                    help='run only these readings of the file')

@@ -12,7 +12,7 @@ from comm_planner.config import to_mapping
 from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel, crossing
 from comm_planner.io.extract import DT_S
 from comm_planner.errors import BagError, ConfigError
-from comm_planner.io.scenes import Pair, _state, load_pair
+from comm_planner.io.scenes import Pair, load_pair, vehicle_state
 
 
 OTHER_COLS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2', 'length_m', 'width_m')
@@ -84,7 +84,7 @@ def episode_input(pair: Pair, msgs: list[tuple[int, Any]] | None = None) -> Epis
                           DT_S)
     return EpisodeInput(
         pair_id=pair.pair_id, kind=pair.kind, road=pair.road,
-        t0_s=float(pair.t_ns[k0]) * 1e-9, frame0=int(pair.frames[k0]), ego=_state(ego, k0),
+        t0_s=float(pair.t_ns[k0]) * 1e-9, frame0=int(pair.frames[k0]), ego=vehicle_state(ego, k0),
         obj_size=(float(obj.values['length_m'][k0]), float(obj.values['width_m'][k0])),
         obj=np.nan_to_num(o), obj_valid=obj.valid[sl].copy(), lead_target=lt,
         lead_target_valid=lt_ok, lead_origin=lo, lead_origin_valid=lo_ok,
@@ -135,13 +135,11 @@ def load_sim_model(weights_path: str | Path | None, core_config: str | Path | No
     motions in the planner and in the simulator. `planner`: settings of PLANNER_SETTINGS
     (gate on / off, theta_pride / theta_inquiry replacing the file's), as the planner node's
     parameters."""
-    from comm_planner.core.plan import load_core_config, override_theta_sc
-    from comm_planner.io.weights import load_weights, to_core
-    from comm_planner.nodes.convert import default_weights_path
-    p = Path(weights_path) if weights_path else default_weights_path()
-    wf = load_weights(p)
+    from comm_planner.core.plan import override_theta_sc
+    from comm_planner.io.model import load_core_config, load_model
     base = load_core_config(core_config)
-    weights, core, scales = to_core(wf, base)
+    m = load_model(weights_path, base)
+    p, wf, weights, core, scales = m.path, m.file, m.weights, m.core, m.scales
     want, got = to_mapping(base.lattice), to_mapping(core.lattice)
     diff = sorted(k for k in want if want[k] != got[k])
     if diff:

@@ -23,13 +23,11 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from comm_planner.config import from_mapping, load_yaml
 from comm_planner.core import info
 from comm_planner.core.features import (FEATURE_NAMES, FeatureConfig, SceneFeatures,
                                         compute_features, observed_features)
@@ -42,24 +40,10 @@ from comm_planner.core.safety import GateResult, SafetyConfig, gate
 from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError, SceneError
 
-def config_path(name: str) -> Path:
-    """A shipped file of config/: in the source checkout (config/ beside the package), else in
-    the installed package's share folder (colcon / ament: <prefix>/share/comm_planner/config,
-    with the package in <prefix>/lib/pythonX.Y/site-packages). Path logic only, no ROS import."""
-    here = Path(__file__).resolve()
-    src = here.parents[2] / 'config' / name
-    if src.is_file() or len(here.parents) < 6:
-        return src
-    installed = here.parents[5] / 'share' / 'comm_planner' / 'config' / name
-    return installed if installed.is_file() else src
-
-
-CORE_YAML = config_path('core.yaml')
-
-
 @dataclass(frozen=True)
 class CoreConfig:
-    """The core's configuration: config/core.yaml, one section per dataclass."""
+    """The core's configuration: config/core.yaml (io.model.load_core_config reads it), one
+    section per dataclass."""
 
     lattice: LatticeConfig = LatticeConfig()
     features: FeatureConfig = FeatureConfig()
@@ -72,13 +56,6 @@ class CoreConfig:
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f'core config: {name} must be a mapping of '
                                   f'{cls.__name__} settings.')
-
-
-def load_core_config(path: str | Path | None = None) -> CoreConfig:
-    """CoreConfig from a YAML file (default: the repository's config/core.yaml), strictly:
-    an unknown key anywhere is a ConfigError naming the file and the key."""
-    p = Path(path) if path is not None else CORE_YAML
-    return from_mapping(CoreConfig, load_yaml(p), str(p))
 
 
 # --------------------------------------------------------------------------------------------

@@ -22,6 +22,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from comm_planner.errors import BagError
+from comm_planner.resources import checkout_root
 
 PACKAGE = 'comm_planner_msgs'
 SCENE_STATE = f'{PACKAGE}/msg/SceneState'
@@ -48,7 +49,7 @@ def msg_dir() -> Path:
     env = os.environ.get('COMM_PLANNER_MSG_DIR')
     if env:
         candidates.append(Path(env))
-    candidates.append(Path(__file__).resolve().parents[2] / 'msg_defs' / 'msg')
+    candidates.append(checkout_root() / 'msg_defs' / 'msg')
     candidates.extend(_installed_share_dirs())
     for cand in candidates:
         if (cand / 'SceneState.msg').is_file():

@@ -92,7 +92,7 @@ class Pair:
         ego, obj = (self.roles[r] for r in ('ego', 'object'))
         return Scene(
             pair_id=self.pair_id, index=i, t0_s=float(self.t_ns[k]) * 1e-9, kind=self.kind,
-            ego=_state(ego, k), obj=_state(obj, k), road=self.road,
+            ego=vehicle_state(ego, k), obj=vehicle_state(obj, k), road=self.road,
             lead_target=leader_track(self.frames, self.roles['lead_target'], k, h),
             lead_origin=leader_track(self.frames, self.roles['lead_origin'], k, h),
             ego_future=np.stack([ego.values['x_m'][sl], ego.values['y_m'][sl]], axis=1),
@@ -104,7 +104,8 @@ class Pair:
                 yield self.scene(s['index'])
 
 
-def _state(r: RoleArrays, k: int) -> VehicleState:
+def vehicle_state(r: RoleArrays, k: int) -> VehicleState:
+    """The VehicleState of role arrays `r` at sample `k`."""
     v = r.values
     return VehicleState(x_m=float(v['x_m'][k]), y_m=float(v['y_m'][k]),
                         vx_mps=float(v['vx_mps'][k]), vy_mps=float(v['vy_mps'][k]),
@@ -203,17 +204,17 @@ def plan_bag_scene(bag: Path, index: int, weights_path: Path | None = None,
 
     from comm_planner.core.features import compute_features, feature_scales
     from comm_planner.core.game import default_weights
-    from comm_planner.core.plan import load_core_config, plan_prepared, prepare_scene
+    from comm_planner.core.plan import plan_prepared, prepare_scene
+    from comm_planner.io.model import load_core_config, load_model
 
     torch.set_num_threads(1)   # small tensors: threads only add overhead (bench/bench_game.py)
     core_cfg = load_core_config(core_config)
     pair = load_pair(bag)
     scene = pair.scene(index)
     if weights_path is not None:
-        from comm_planner.io.weights import load_weights, to_core
-        wf = load_weights(weights_path)
-        weights, core_cfg, scales = to_core(wf, core_cfg)
-        source = f'{weights_path} (model {wf.model}), scales from the file'
+        m = load_model(weights_path, core_cfg)
+        weights, core_cfg, scales = m.weights, m.core, m.scales
+        source = f'{weights_path} (model {m.file.model}), scales from the file'
     else:
         weights = default_weights()
         log.info('computing feature scales over the %d scenes of %s', pair.n_scenes,

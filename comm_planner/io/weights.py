@@ -369,7 +369,8 @@ def to_core(wf: WeightsFile, base: Any = None) -> tuple[Any, Any, np.ndarray]:
     from comm_planner.core.features import FeatureConfig
     from comm_planner.core.game import Weights, scales_vector
     from comm_planner.core.lattice import LatticeConfig
-    from comm_planner.core.plan import CoreConfig, load_core_config
+    from comm_planner.core.plan import CoreConfig
+    from comm_planner.io.model import load_core_config
     base = load_core_config() if base is None else base
     where = f'weights file ({wf.model})'
     lattice = from_mapping(LatticeConfig, {**to_mapping(base.lattice), **dict(wf.lattice)},

@@ -77,7 +77,7 @@ class BeliefUpdater(Managed):
         """Load and validate the weights (CommPlannerError with the reason), warm up, create
         the publisher and the subscription."""
         from comm_planner_msgs.msg import Beliefs, SceneState
-        self.model = convert.load_model(self.p['weights_path'] or None)
+        self.model = convert.load_planner_model(self.p['weights_path'] or None)
         g = self.model.game
         self.p0_md = np.asarray(g.p0_md, dtype=np.float64)
         self.p0_thwf = np.asarray(g.p0_thwf, dtype=np.float64)

@@ -266,14 +266,7 @@ class Model:
         return int(round(self.lattice.horizon_s / self.lattice.dt_s)) + 1
 
 
-def default_weights_path() -> Path:
-    """The shipped weights: config/ of the source checkout, else the installed package's share
-    folder (a colcon / ament install puts config/ in share/comm_planner/config)."""
-    from comm_planner.core.plan import config_path
-    return config_path('default_weights.yaml')
-
-
-def load_model(path: str | Path | None, theta_pride: float | None = None,
+def load_planner_model(path: str | Path | None, theta_pride: float | None = None,
                theta_inquiry: float | None = None, safety_gate: bool = True) -> Model:
     """Load and validate a weights file (WeightsError with the reason when it is unusable).
 
@@ -281,10 +274,9 @@ def load_model(path: str | Path | None, theta_pride: float | None = None,
     the file's); safety_gate: the safety gate (core.safety) on or off.
     """
     from comm_planner.core.plan import override_theta_sc
-    from comm_planner.io.weights import load_weights, to_core
-    p = Path(path) if path else default_weights_path()
-    wf = load_weights(p)
-    weights, core_cfg, scales = to_core(wf)
+    from comm_planner.io.model import load_model
+    m = load_model(path)
+    p, wf, weights, core_cfg, scales = m.path, m.file, m.weights, m.core, m.scales
     given = {k: float(v) for k, v in (('pride', theta_pride), ('inquiry', theta_inquiry))
              if v is not None and not math.isnan(float(v))}
     if given:

@@ -26,8 +26,9 @@ import json
 import sys
 from pathlib import Path
 
-LAYOUT_FILE = Path(__file__).resolve().parents[2] / 'config' / 'foxglove' / \
-    'comm_planner.layout.json'
+from comm_planner.resources import config_path
+
+LAYOUT_FILE = config_path('foxglove/comm_planner.layout.json')
 NODE_NAMES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor',
               'foxglove_bridge')
 LEVEL_COLOURS = (('0', '#3cb44b', 'OK'), ('1', '#ffc107', 'WARN'), ('2', '#e6194b', 'ERROR'))

@@ -127,9 +127,10 @@ class Planner(Managed):
         self.start()
 
     def load_model(self, path: str) -> Any:
-        """convert.load_model with this planner's settings: the safety gate, and theta_pride /
-        theta_inquiry in place of the file's where overridden ('' = the shipped weights)."""
-        return convert.load_model(
+        """convert.load_planner_model with this planner's settings: the safety gate, and
+        theta_pride / theta_inquiry in place of the file's where overridden ('' = the shipped
+        weights)."""
+        return convert.load_planner_model(
             path or None,
             theta_pride=self.p['theta_pride'] if self.p['override_theta_pride'] else None,
             theta_inquiry=self.p['theta_inquiry'] if self.p['override_theta_inquiry'] else None,

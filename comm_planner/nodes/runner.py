@@ -19,10 +19,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import comm_planner
+from comm_planner.resources import checkout_root
 
 NODES = ('belief_updater', 'planner', 'comm_monitor', 'perception_replay')
-PACKAGE_ROOT = Path(comm_planner.__file__).resolve().parent.parent
+PACKAGE_ROOT = checkout_root()   # the folder holding the package (the children's PYTHONPATH)
 
 
 def node_command(name: str, params_files: list[Path], overrides: dict[str, object],

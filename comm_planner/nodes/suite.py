@@ -13,6 +13,7 @@ from typing import Any
 
 from comm_planner.errors import CommPlannerError, ConfigError
 from comm_planner.nodes.lifecycle import MANAGED_NODES
+from comm_planner.resources import config_path
 
 START_TIMEOUT_S = 180.0   # node start-up (imports, warm-up) + discovery; minutes on a busy machine
 DRAIN_QUIET_S = 5.0   # end of bag: give up on the frames in flight after this long without one
@@ -21,12 +22,11 @@ MAX_RESPAWNS = 5   # per node and run: a node that keeps dying (bad config) is l
 # as the node reports in its /diagnostics matched_in) before the replay starts; scene_state is
 # the replay's own wait (wait_for_subscribers)
 INTERNAL_EDGES = {'planner': ('/beliefs',), 'comm_monitor': ('/beliefs', '/decision')}
-CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / 'config'
 
 
 def node_params_files(name: str, extra: list[str]) -> list[Path]:
     files = []
-    default = CONFIG_DIR / f'{name}.params.yaml'
+    default = config_path(f'{name}.params.yaml')
     if default.is_file():
         files.append(default)
     for f in extra:

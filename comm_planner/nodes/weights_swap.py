@@ -41,9 +41,9 @@ class WeightsSwap:
                 load: Callable[[str], Any] | None = None) -> str | None:
         """Load and validate `path` ('' = the shipped weights) against the model in use;
         the reason when it is unusable (the update is then refused), else None (pending).
-        load: how the node loads a weights file (default convert.load_model)."""
+        load: how the node loads a weights file (default convert.load_planner_model)."""
         try:
-            model = load(path) if load is not None else convert.load_model(path or None)
+            model = load(path) if load is not None else convert.load_planner_model(path or None)
             reason = compatibility(model, current)
             if not reason:
                 convert.warm_up(model)   # plans a synthetic scene: the file is usable
