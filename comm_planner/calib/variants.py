@@ -21,9 +21,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from comm_planner.core.names import NAMED_PRIORS
 from comm_planner.errors import CalibrationError
 
-PRIORS = ('uniform', 'normal', 'bimodal', 'beta')
+PRIORS = NAMED_PRIORS
 DEFAULT_PRIOR = {'mandatory': 'uniform', 'discretionary': 'bimodal'}
 
 

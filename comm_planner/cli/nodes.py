@@ -13,6 +13,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from comm_planner.core.names import OBJECT_MODELS
 from comm_planner.errors import ConfigError
 from comm_planner.nodes.lifecycle import MANAGED_NODES
 from comm_planner.nodes.suite import START_TIMEOUT_S
@@ -53,7 +54,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--closed-loop', action='store_true',
                    help='closed loop: the simulator node (core/sim.py) drives the first pair '
                         "of --bag from the planner's decisions instead of perception_replay")
-    p.add_argument('--object', default='idm', choices=('log', 'idm', 'level1'),
+    p.add_argument('--object', default='idm',
+                   choices=tuple(m for m in OBJECT_MODELS if m != 'sumo'),
                    help='closed loop: object model (default idm)')
     p.add_argument('--true-thwf', type=float, default=None,
                    help='closed loop, level1: the hidden true theta_THWF')

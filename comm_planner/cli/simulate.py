@@ -16,14 +16,8 @@ from pathlib import Path
 from typing import Any
 
 
-# as core.sim's BELIEF_MODES / LEVEL1_CHOICES (SimConfig checks them again); not imported here:
-# `comm-planner --help` must not load torch
-BELIEF_MODES = ('per_scene', 'recursive')
-LEVEL1_CHOICES = ('sample', 'mode')
-WORLDS = ('pure', 'sumo')
-# as closed_loop.sumo_world's TRAFFIC_MODES / LEADER_MODES (SumoSettings checks them again)
-TRAFFIC_MODES = ('sumo', 'log')
-LEADER_MODES = ('nearest', 'log')
+from comm_planner.closed_loop import LEADER_MODES, TRAFFIC_MODES, WORLDS  # noqa: F401
+from comm_planner.core.names import BELIEF_MODES, LEVEL1_CHOICES  # noqa: F401 (torch-free)
 
 
 def register(subparsers: Any) -> None:

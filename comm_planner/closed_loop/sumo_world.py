@@ -57,6 +57,8 @@ from typing import Any
 
 import numpy as np
 
+from comm_planner.closed_loop import LEADER_MODES, TRAFFIC_MODES
+from comm_planner.core.names import OBJECT_MODELS
 from comm_planner.core.sim import Episode, IdmParams, WorldState
 from comm_planner.errors import CommPlannerError, ConfigError
 
@@ -64,8 +66,6 @@ log = logging.getLogger('comm_planner.sumo')
 
 SETUP_HINT = ('run `bash scripts/setup.sh` (it installs eclipse-sumo and libsumo from '
               'requirements.lock)')
-TRAFFIC_MODES = ('sumo', 'log')
-LEADER_MODES = ('nearest', 'log')
 LC_MODELS = ('SL2015', 'LC2013')
 MAX_LANES = 10
 MAX_SPEED_MPS = 50.0          # vehicle types' physical top speed; desired speed = lane limit v0
@@ -343,7 +343,7 @@ class SumoWorld:
     """core.sim.World with SUMO (see the module docstring)."""
 
     name: str = 'sumo'
-    object_models: tuple[str, ...] = ('log', 'idm', 'level1', 'sumo')
+    object_models: tuple[str, ...] = OBJECT_MODELS
 
     def __init__(self, settings: SumoSettings | None = None) -> None:
         self.s = settings or SumoSettings()

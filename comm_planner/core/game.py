@@ -45,12 +45,12 @@ from comm_planner.core import info
 from comm_planner.core.features import (
     FEATURE_NAMES, I_COLLISION, I_MD, I_SOCIAL, I_THWB, I_THWF, N_FEATURES, FeatureConfig,
     SceneFeatures)
+from comm_planner.core.names import SC_NAMES  # noqa: F401 (re-exported)
 from comm_planner.core.priors import BinsConfig, PriorConfig, prior_probs
 from comm_planner.core.readings import LEGACY_READING, READINGS  # noqa: F401 (re-exported)
 from comm_planner.errors import ConfigError, SceneError, WeightsError
 
 DTYPE = torch.float64
-SC_NAMES = ('si', 'pride', 'inquiry', 'benef')
 INQUIRY_MODES = ('mi', 'minkl', 'maxkl')
 COLLISION_WEIGHT = -10.0       # fixed weight of the collision feature (3-1-L_0)
 RISK_WEIGHT_CAP = -0.01        # thwf_risk and social_impact weights are at most this (3-1-L_0)

@@ -26,9 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from comm_planner.core.names import PRIOR_NAMES
 from comm_planner.errors import ConfigError
-
-PRIOR_NAMES = ('uniform', 'normal', 'bimodal', 'beta', 'custom')
 
 
 @dataclass(frozen=True)

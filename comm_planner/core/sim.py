@@ -60,15 +60,13 @@ from comm_planner.core.idm import IdmParams
 from comm_planner.core.lattice import LatticeConfig, sample_ego, sample_object
 from comm_planner.core.plan import (CoreConfig, Plan, forget, observed_beliefs, prepare_scene,
                                     summarise)
+from comm_planner.core.names import BELIEF_MODES, LEVEL1_CHOICES, OBJECT_MODELS  # noqa: F401
 from comm_planner.core.priors import PriorConfig
 from comm_planner.core.safety import (EMERGENCY_STOPS, FALLBACKS, emergency_trajectory,
                                       fallback_lane)
 from comm_planner.core.scene import Road, Scene, VehicleState, fill_track, snapshot_scene
 from comm_planner.errors import ConfigError, SceneError
 
-OBJECT_MODELS = ('log', 'idm', 'level1', 'sumo')   # 'sumo': the world drives it (SUMO only)
-BELIEF_MODES = ('per_scene', 'recursive')
-LEVEL1_CHOICES = ('sample', 'mode')
 STATE_COLS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2')
 
 

@@ -37,15 +37,15 @@ import yaml
 
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.core.readings import LEGACY_READING, READINGS
+from comm_planner.core.names import NAMED_PRIORS, SC_NAMES
 from comm_planner.errors import WeightsError
 from comm_planner.io.files import atomic_write_text
 
 FORMAT = 'comm_planner.weights/1'
 OLDER_FORMATS = ('comm_planner.weights/0',)
-SC_NAMES = ('si', 'pride', 'inquiry', 'benef')
 MODELS = ('default', 'mirl', 'mirl_no_md', 'cmirl', 'no_pride', 'no_inquiry', 'minkl',
           'maxkl', 'no_expression', 'no_listening')
-PRIOR_NAMES = ('uniform', 'normal', 'bimodal', 'beta')
+PRIOR_NAMES = NAMED_PRIORS
 # game settings a weights file may carry (core.game.GameConfig switches, by name)
 GAME_BOOL_KEYS = ('use_si', 'use_pride', 'use_inquiry', 'use_benef',
                   'expression_affordance', 'listening_affordance')

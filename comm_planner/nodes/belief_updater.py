@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from comm_planner.core.names import BELIEF_MODES
 from comm_planner.core.plan import forget
 from comm_planner.errors import CommPlannerError
 from comm_planner.nodes import convert
@@ -39,7 +40,7 @@ PARAMS = (
     Param('weights_path', '', 'weights file (as the planner); empty = the shipped '
           'config/default_weights.yaml. Can be changed while unconfigured (lifecycle).'),
     Param('mode', 'per_scene', 'per_scene: fresh prior per window (paper); recursive: carry the '
-          'posterior forward with forgetting.', choices=('per_scene', 'recursive')),
+          'posterior forward with forgetting.', choices=BELIEF_MODES),
     Param('forgetting', 0.1, 'recursive mode: weight of the weights-file prior in the next '
           'prior, p ∝ post^(1-f) p0^f [-].', min=0.0, max=1.0),
     Param('max_input_age_s', 0.35, 'scene states older than this are not used [s].',

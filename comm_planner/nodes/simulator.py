@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 from rclpy.node import Node
 
+from comm_planner.closed_loop import WORLDS
+from comm_planner.core.names import BELIEF_MODES, LEVEL1_CHOICES, OBJECT_MODELS
 from comm_planner.errors import CommPlannerError
 from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STREAM_QOS,
                                        StatusReporter, ns_to_stamp, run_node, stamp_ns)
@@ -40,20 +42,20 @@ PARAMS = (
     Param('weights_path', '', 'weights file (as the planner; the level1 object and the '
           'lattice); empty = the shipped config/default_weights.yaml.', read_only=True),
     Param('object_model', 'idm', "object model ('sumo': SUMO's driver, world sumo only).",
-          choices=('log', 'idm', 'level1', 'sumo'), read_only=True),
+          choices=OBJECT_MODELS, read_only=True),
     Param('world', 'pure', 'what moves every vehicle but the ego: pure (the logs) or sumo '
           '(Eclipse SUMO, SUMO traffic, nearest leaders; docs/closed_loop.md).',
-          choices=('pure', 'sumo'), read_only=True),
+          choices=WORLDS, read_only=True),
     Param('true_thwf', '', 'level1: the hidden true theta_THWF (a number; empty for the '
           'other models).', read_only=True),
     Param('seed', 0, 'seed of the level1 object.', min=0, max=2**31 - 1, read_only=True),
     Param('duration_s', 15.0, 'episode length [s].', min=0.1, max=3600.0, read_only=True),
     Param('belief_mode', 'per_scene', "the belief updater's mode (recorded in the episode).",
-          choices=('per_scene', 'recursive'), read_only=True),
+          choices=BELIEF_MODES, read_only=True),
     Param('forgetting', 0.1, "the belief updater's forgetting (recorded).", min=0.0, max=1.0,
           read_only=True),
     Param('level1_choice', 'sample', 'level1: sample its response or take the most probable.',
-          choices=('sample', 'mode'), read_only=True),
+          choices=LEVEL1_CHOICES, read_only=True),
     Param('out_path', '', 'episode record (JSON) written at the end; empty = none.',
           read_only=True),
     Param('answer_timeout_s', 20.0, 'how long to wait for the decision and beliefs of a step '
