@@ -11,6 +11,7 @@ setting in the environment wins) and the domain is ROS_DOMAIN_ID (default 0).
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import itertools
 import os
@@ -177,7 +178,7 @@ def receive(names: list[str], timeout_s: float) -> dict[str, Any]:
     try:
         for name in names:
             node.create_subscription(types[name], f'{TOPIC_PREFIX}/{name}',
-                                     lambda m, n=name: received.setdefault(n, m), qos())
+                                     functools.partial(received.setdefault, name), qos())
         child = spawn_publisher(names, timeout_s)
         deadline = time.monotonic() + timeout_s
         while len(received) < len(names) and time.monotonic() < deadline:

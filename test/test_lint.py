@@ -24,7 +24,7 @@ def test_ruff_is_clean() -> None:
 
 
 def test_mypy_pure_modules() -> None:
-    """mypy over the pure modules named in mypy.ini (comm_planner/core, config.py, errors.py)."""
+    """mypy over the whole package (mypy.ini: files = comm_planner), strict on definitions."""
     proc = _run('mypy', '--config-file', 'mypy.ini')
     assert proc.returncode == 0, f'mypy found problems:\n{proc.stdout}{proc.stderr}'
     assert 'Success' in proc.stdout, proc.stdout
@@ -160,3 +160,35 @@ def test_no_committed_file_holds_a_machine_path() -> None:
             if MACHINE_PATH.search(line):
                 found.append(f'{name}:{i}: {line.strip()[:120]}')
     assert not found, '\n'.join(found)
+
+
+def test_design_doc_lists_every_module() -> None:
+    """docs/design.md's layout tree has one line per module of the package, and none more."""
+    text = (REPO / 'docs' / 'design.md').read_text()
+    tree = text[text.index('\ncomm_planner/\n'):]
+    tree = tree[:tree.index('```')]
+    listed, folder = set(), ''
+    for line in tree.splitlines()[2:]:
+        name = line.split()[0] if line.strip() else ''
+        if line.startswith('  ') and not line.startswith('    ') and name.endswith('/'):
+            folder = name
+        elif name.endswith('.py'):
+            listed.add((folder if line.startswith('    ') else '') + name)
+    modules = {str(p.relative_to(REPO / 'comm_planner')) for p in _package_sources()
+               if p.name != '__init__.py' or p.parent.name == 'closed_loop' or
+               p.parent == REPO / 'comm_planner' or p.parent.name == 'cli'}
+    assert listed == modules, (sorted(modules - listed), sorted(listed - modules))
+
+
+def test_no_single_letter_module_alias() -> None:
+    """A module is imported under its own name or a word (`import ... as evaluate`), never as
+    `E`, `M`, `RS`: the name says which module a call goes to (xml.etree.ElementTree as ET,
+    the convention of its own documentation, excepted)."""
+    found = []
+    for path in _package_sources():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                found += [f'{path.relative_to(REPO)}: {a.name} as {a.asname}' for a in node.names
+                          if a.asname and len(a.asname) <= 2 and a.asname.isupper()
+                          and a.asname != 'ET']
+    assert not found, found

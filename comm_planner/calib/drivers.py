@@ -39,8 +39,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from comm_planner.calib import evaluate as E
-from comm_planner.calib import mirl as M
+from comm_planner.calib import evaluate as evaluate
+from comm_planner.calib import mirl as mirl_fit
 from comm_planner.calib.variants import VARIANTS, default_prior
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError
@@ -123,11 +123,11 @@ def assign_folds(groups: dict[str, str], sizes: dict[str, int], k: int) -> dict[
 def _items(bag: str, split: str, core: Any, train_only: bool
            ) -> tuple[Any, list[tuple[Any, str]], list[Any]]:
     """(record, items relabelled `split`, features) of one pair (train_only: its train scenes)."""
-    rec, items = E.load_items(Path(bag))
+    rec, items = evaluate.load_items(Path(bag))
     if train_only:
         items = [it for it in items if it[1] == 'train']
     items = [(sc, split) for sc, _ in items]
-    return rec, items, M.scene_features(items, core.lattice, core.features)
+    return rec, items, mirl_fit.scene_features(items, core.lattice, core.features)
 
 
 def _per_pair(per: Sequence[dict[str, Any]], pair_of: Sequence[str]) -> dict[str, Any]:
@@ -146,8 +146,8 @@ def fold_job(kind: str, fold: int, train_bags: Sequence[str], test_bags: Sequenc
     evaluate it on every scene of `test_bags`; writes out_file atomically."""
     torch.set_num_threads(1)
     t_all, c_all = time.perf_counter(), time.process_time()
-    settings = E.EvalSettings.from_json(settings_json)
-    core = E.core_config(settings)
+    settings = evaluate.EvalSettings.from_json(settings_json)
+    core = evaluate.core_config(settings)
     tr_items: list[Any] = []
     tr_feats: list[Any] = []
     for b in train_bags:
@@ -155,7 +155,7 @@ def fold_job(kind: str, fold: int, train_bags: Sequence[str], test_bags: Sequenc
         tr_items += its
         tr_feats += fx
     fscales = apply_game_settings(core.game, settings.game).feature_scales
-    prep_tr = M.prepare(tr_items, core.lattice, core.features, features=tr_feats,
+    prep_tr = mirl_fit.prepare(tr_items, core.lattice, core.features, features=tr_feats,
                         feature_scales=fscales)
     te_items: list[Any] = []
     te_feats: list[Any] = []
@@ -163,32 +163,33 @@ def fold_job(kind: str, fold: int, train_bags: Sequence[str], test_bags: Sequenc
         _, its, fx = _items(b, 'test', core, train_only=False)
         te_items += its
         te_feats += fx
-    prep_te = M.prepare(te_items, core.lattice, core.features, scales=prep_tr.scales,
+    prep_te = mirl_fit.prepare(te_items, core.lattice, core.features, scales=prep_tr.scales,
                         features=te_feats, feature_scales=fscales)
     train, test = prep_tr.train, prep_te.scenes
     pair_of = [s.pair_id for s in test]
-    init = E.init_weights(settings)
+    init = evaluate.init_weights(settings)
     out: dict[str, Any] = {
         'format': FOLD_FORMAT, 'kind': kind, 'fold': fold, 'prior': prior, 'settings_digest':
-        E.EvalSettings.from_json(settings_json).digest,
+        evaluate.EvalSettings.from_json(settings_json).digest,
         'train_pairs': sorted(Path(b).name for b in train_bags),
         'test_pairs': sorted(Path(b).name for b in test_bags),
         'n_train': len(train), 'n_test': len(test),
         'dropped': prep_tr.dropped + prep_te.dropped,
         'scales': dict(zip(FEATURE_NAMES, prep_tr.scales.tolist())), 'models': {}}
-    cfg = E.game_cfg(settings, prior, {})
+    cfg = evaluate.game_cfg(settings, prior, {})
 
-    def record(name: str, w: tuple[Any, Any, Any], cfg_v: Any, fv: str, fit: M.FitResult,
+    def record(name: str, w: tuple[Any, Any, Any], cfg_v: Any, fv: str, fit: mirl_fit.FitResult,
                extra: dict[str, Any] | None = None) -> None:
-        _, per_tr = E.evaluate_model(train, w, cfg_v, fv)
-        _, per_te = E.evaluate_model(test, w, cfg_v, fv)
+        _, per_tr = evaluate.evaluate_model(train, w, cfg_v, fv)
+        _, per_te = evaluate.evaluate_model(test, w, cfg_v, fv)
         entry = {'model': name, 'prior': prior, 'feature_variant': fv,
                  'theta_e': dict(zip(FEATURE_NAMES, np.asarray(w[0]).tolist())),
                  'theta_o': dict(zip(FEATURE_NAMES, np.asarray(w[1]).tolist())),
                  'theta_sc': dict(zip(SC_NAMES, np.asarray(w[2]).tolist())),
                  'game': game_settings(cfg_v, prior),
-                 'train': E.summarise(per_tr)['train'], 'test': E.summarise(per_te)['test'],
-                 'pairs': _per_pair(per_te, pair_of), 'scenes': E.compact_scenes(per_te),
+                 'train': evaluate.summarise(per_tr)['train'],
+                 'test': evaluate.summarise(per_te)['test'],
+                 'pairs': _per_pair(per_te, pair_of), 'scenes': evaluate.compact_scenes(per_te),
                  'test_pair': pair_of, 'train_ll': fit.train_ll, 'start_ll': fit.start_ll,
                  'log': [lg.summary(every=10) for lg in fit.logs], 'converged': fit.converged}
         entry.update(extra or {})
@@ -197,17 +198,17 @@ def fold_job(kind: str, fold: int, train_bags: Sequence[str], test_bags: Sequenc
                  entry['test']['fde3'], entry['test']['h'], entry['test']['n'],
                  'converged' if entry['converged'] else 'NOT CONVERGED')
 
-    mirl = M.fit_mirl(train, init[:2], cfg, settings.calib)
+    mirl = mirl_fit.fit_mirl(train, init[:2], cfg, settings.calib)
     for name in settings.models:
         v = VARIANTS[name]
         if name == 'mirl':
             record(name, (mirl.theta_e, mirl.theta_o, mirl.theta_sc), cfg, '', mirl)
         elif v.stage == 'mirl':
-            fit = M.fit_mirl(train, init[:2], cfg, settings.calib, v.features)
+            fit = mirl_fit.fit_mirl(train, init[:2], cfg, settings.calib, v.features)
             record(name, (fit.theta_e, fit.theta_o, fit.theta_sc), cfg, v.features, fit)
         else:
-            cfg_v = E.game_cfg(settings, prior, v.game)
-            fit = M.fit_cmirl(train, mirl, cfg_v, settings.calib, v.features)
+            cfg_v = evaluate.game_cfg(settings, prior, v.game)
+            fit = mirl_fit.fit_cmirl(train, mirl, cfg_v, settings.calib, v.features)
             record(name, (fit.theta_e, fit.theta_o, fit.theta_sc), cfg_v, v.features, fit,
                    {'mirl_train_ll': mirl.train_ll, 'mirl_converged': mirl.converged,
                     'converged': fit.converged and mirl.converged})
@@ -248,7 +249,7 @@ def plan_folds(bags: Sequence[Path], k: int) -> dict[str, Any]:
     return plan
 
 
-def run_driver_folds(bags: Sequence[Path], out_dir: Path, settings: E.EvalSettings, k: int,
+def run_driver_folds(bags: Sequence[Path], out_dir: Path, settings: evaluate.EvalSettings, k: int,
                      workers: int = 1, provenance: dict[str, Any] | None = None) -> Path:
     """Every fold of every kind into out_dir/folds/<kind>-<i>.json (resumable: a fold file with
     the same settings digest is not redone); out_dir/run.json holds the plan."""
@@ -267,7 +268,7 @@ def run_driver_folds(bags: Sequence[Path], out_dir: Path, settings: E.EvalSettin
             raise CalibrationError(f'{out_dir} holds a driver split made with other settings or '
                                    'pairs; give another --out folder, or delete it.')
     run = {'format': DRIVERS_RUN_FORMAT, 'split': 'drivers', 'k': k, 'digest': digest,
-           'settings': settings.to_json(), 'plan': plan, 'code': E.code_version(),
+           'settings': settings.to_json(), 'plan': plan, 'code': evaluate.code_version(),
            **(provenance or {})}
     atomic_write_text(run_file, json.dumps(run, indent=1, default=json_default))
     sj = settings.to_json()
@@ -334,8 +335,8 @@ def shipped_weights_eval(weights_path: Path, bags: Sequence[Path], out_file: Pat
             srcs[p] = load_record(fb).source
     groups = driver_groups(srcs)
     fitted_groups = {groups[p] for p in fitted}
-    settings = E.EvalSettings()
-    core = E.core_config(settings)
+    settings = evaluate.EvalSettings()
+    core = evaluate.core_config(settings)
     game = {k: x for k, x in file_game_settings(wf).items() if k not in ('prior_md',
                                                                              'prior_thwf')}
     v = variant(wf.model) if wf.model in VARIANTS else None
@@ -347,15 +348,15 @@ def shipped_weights_eval(weights_path: Path, bags: Sequence[Path], out_file: Pat
     for p in sorted(recs):
         if p in fitted:
             continue
-        _, items = E.load_items(Path(next(b for b in bags if Path(b).name == p)))
+        _, items = evaluate.load_items(Path(next(b for b in bags if Path(b).name == p)))
         items = [(sc, 'test') for sc, _ in items]
-        prep = M.prepare(items, core.lattice, core.features, scales=wf.scales_array,
+        prep = mirl_fit.prepare(items, core.lattice, core.features, scales=wf.scales_array,
                          feature_scales=apply_game_settings(core.game, game).feature_scales)
         cfg = apply_game_settings(core.game, game)
-        summ, per = E.evaluate_model(prep.scenes, w, cfg, fv)
+        summ, per = evaluate.evaluate_model(prep.scenes, w, cfg, fv)
         out['pairs'][p] = {'kind': recs[p].kind, 'group': groups[p],
                            'shares_group_with_fitted': groups[p] in fitted_groups,
-                           **summ['test'], 'scenes': E.compact_scenes(per)}
+                           **summ['test'], 'scenes': evaluate.compact_scenes(per)}
         log.info('shipped weights on %s: FDE3 %.3f m, H %.3f nats (%d scenes)%s', p,
                  summ['test']['fde3'], summ['test']['h'], summ['test']['n'],
                  '' if groups[p] not in fitted_groups else ' [shares a group with a fitted pair]')

@@ -35,10 +35,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from comm_planner.calib import mirl as M
+from comm_planner.calib import mirl as mirl
 from comm_planner.calib.variants import (
     PAPER_MODELS, PRIORS, VARIANTS, check_prior, default_prior, variant)
-from comm_planner.core import game as G
+from comm_planner.core import game as core_game
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError, CommPlannerError
 from comm_planner.io.extract import DT_S
@@ -59,7 +59,7 @@ class EvalSettings:
     models: tuple[str, ...] = PAPER_MODELS
     priors: tuple[str, ...] = PRIORS          # C-MIRL (and MIRL) under each prior
     refit_mirl_per_prior: bool = True         # False: other priors reuse the default-prior MIRL
-    calib: M.CalibConfig = M.CalibConfig()
+    calib: mirl.CalibConfig = mirl.CalibConfig()
     init: dict[str, Any] = field(default_factory=dict)   # theta_e/theta_o of the start point
     game: dict[str, Any] = field(default_factory=dict)   # base game settings (weights format)
     fixed: bool = False                       # True: evaluate `init` as is (no calibration)
@@ -91,7 +91,7 @@ class EvalSettings:
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> EvalSettings:
         d = dict(d)
-        d['calib'] = M.CalibConfig(**d['calib'])
+        d['calib'] = mirl.CalibConfig(**d['calib'])
         d['models'] = tuple(d['models'])
         d['priors'] = tuple(d['priors'])
         return cls(**d)
@@ -99,17 +99,17 @@ class EvalSettings:
 
 # ---- metrics ----------------------------------------------------------------------------------
 
-def scene_metrics(s: M.CalibScene, res: G.GameResult) -> dict[str, Any]:
+def scene_metrics(s: mirl.CalibScene, res: core_game.GameResult) -> dict[str, Any]:
     """FDE3, H, H_obj and the top-3 candidates of one scene (module docstring)."""
     lp = res.log_p_ego.detach().numpy()
     top = np.argsort(-lp, kind='stable')[:TOP_K]
     d = np.hypot(*(s.ego_end_xy[top] - s.human_end_xy).T)
     return {'fde3': float(d.min()), 'fde1': float(d[0]), 'h': float(-lp[s.human_ego]),
-            'h_obj': float(-M.obj_log_probs(res)[s.human_ego, s.human_obj]),
+            'h_obj': float(-mirl.obj_log_probs(res)[s.human_ego, s.human_obj]),
             'top': [int(i) for i in top]}
 
 
-def choice_figures(res: G.GameResult, theta_sc: torch.Tensor) -> dict[str, Any]:
+def choice_figures(res: core_game.GameResult, theta_sc: torch.Tensor) -> dict[str, Any]:
     """Where the ego's choice of one scene comes from (issue 24).
 
     The ego's log-odds over its candidates are l_e = sum_j u_je + const with
@@ -142,16 +142,17 @@ def choice_figures(res: G.GameResult, theta_sc: torch.Tensor) -> dict[str, Any]:
             'mi_chosen': float(mi[chosen]), 'mi_best': float(mi.max())}
 
 
-def evaluate_model(scenes: Sequence[M.CalibScene], w: tuple[Any, Any, Any], cfg: G.GameConfig,
-                   feature_variant: str = '') -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def evaluate_model(scenes: Sequence[mirl.CalibScene], w: tuple[Any, Any, Any],
+                   cfg: core_game.GameConfig, feature_variant: str = ''
+                   ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Play every scene at weights w; (summary by split, per-scene metrics with their
     `choice_figures` under 'choice')."""
-    wt = M.make_weights(*w)
+    wt = mirl.make_weights(*w)
     per: list[dict[str, Any] | None] = [None] * len(scenes)
     with torch.inference_mode():
-        batch = M.scene_batch(scenes, feature_variant)
+        batch = mirl.scene_batch(scenes, feature_variant)
         for tens, idx, _, _ in batch.groups:     # one batched game per lattice size
-            res = G.play(tens, wt, cfg)
+            res = core_game.play(tens, wt, cfg)
             for k, i in enumerate(idx.tolist()):
                 rk = scene_result(res, k)
                 m = scene_metrics(scenes[i], rk)
@@ -162,9 +163,9 @@ def evaluate_model(scenes: Sequence[M.CalibScene], w: tuple[Any, Any, Any], cfg:
     return summarise(done), done
 
 
-def scene_result(res: G.GameResult, k: int) -> G.GameResult:
+def scene_result(res: core_game.GameResult, k: int) -> core_game.GameResult:
     """Scene k of a batched GameResult (the per-scene fields; the priors are shared)."""
-    return G.GameResult(**{f.name: (getattr(res, f.name) if f.name.startswith('log_p0')
+    return core_game.GameResult(**{f.name: (getattr(res, f.name) if f.name.startswith('log_p0')
                                     else getattr(res, f.name)[k])
                            for f in dataclasses.fields(res)})
 
@@ -263,16 +264,17 @@ def _core(path: str) -> Any:
     return load_core_config(path or None)
 
 
-def game_cfg(settings: EvalSettings, prior: str, overrides: dict[str, Any]) -> G.GameConfig:
+def game_cfg(settings: EvalSettings, prior: str,
+             overrides: dict[str, Any]) -> core_game.GameConfig:
     return apply_game_settings(core_config(settings).game,
                                {**settings.game, 'prior': prior, **overrides})
 
 
 def init_weights(settings: EvalSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    d = G.default_weights()
+    d = core_game.default_weights()
     te = settings.init.get('theta_e', d.theta_e.tolist())
     to = settings.init.get('theta_o', d.theta_o.tolist())
-    tsc = settings.init.get('theta_sc', list(M.SC_MIRL))
+    tsc = settings.init.get('theta_sc', list(mirl.SC_MIRL))
     return (np.asarray(te, float), np.asarray(to, float), np.asarray(tsc, float))
 
 
@@ -281,9 +283,10 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
              ) -> dict[str, Any]:
     """Calibrate and evaluate every requested model on one pair; a JSON-ready result.
 
-    features: the pair's scene features (M.scene_features of load_items' items) when the caller
+    features: the pair's scene features (mirl.scene_features of load_items' items) when the caller
     has them already (compare-readings: once per pair for every reading), else computed here.
-    keep: if given, receives 'prep' (the M.Prepared scenes), for callers that go on playing them.
+    keep: if given, receives 'prep' (the mirl.Prepared scenes), for callers that go on playing
+    them.
     """
     t_all, c_all = time.perf_counter(), time.process_time()
     bag_dir = Path(bag_dir)
@@ -293,7 +296,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
     scales = None
     if settings.fixed and 'scales' in settings.init:
         scales = np.asarray(settings.init['scales'], float)
-    prep = M.prepare(items, lc, fc, scales, features=features,
+    prep = mirl.prepare(items, lc, fc, scales, features=features,
                      feature_scales=apply_game_settings(core.game, settings.game).feature_scales)
     if keep is not None:
         keep['prep'] = prep
@@ -312,8 +315,8 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
     init = init_weights(settings)
     per_scene: dict[str, list[dict[str, Any]]] = {}
 
-    def record(key: str, name: str, prior: str, w: tuple[Any, Any, Any], cfg: G.GameConfig,
-               fv: str, fit: M.FitResult | None, extra: dict[str, Any] | None = None) -> None:
+    def record(key: str, name: str, prior: str, w: tuple[Any, Any, Any], cfg: core_game.GameConfig,
+               fv: str, fit: mirl.FitResult | None, extra: dict[str, Any] | None = None) -> None:
         summ, per = evaluate_model(prep.scenes, w, cfg, fv)
         per_scene[key] = per
         entry = {'model': name, 'prior': prior, 'feature_variant': fv,
@@ -333,7 +336,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
 
     wanted = list(settings.models)
     priors = [base_prior] + [p for p in settings.priors if p != base_prior]
-    mirl_fits: dict[str, M.FitResult] = {}
+    mirl_fits: dict[str, mirl.FitResult] = {}
     for prior in priors:
         is_base = prior == base_prior
         cfg_p = game_cfg(settings, prior, {})
@@ -344,17 +347,17 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
         if need_mirl:
             if settings.fixed:
                 fit = None
-                w_m = (init[0], init[1], np.asarray(M.SC_MIRL))
+                w_m = (init[0], init[1], np.asarray(mirl.SC_MIRL))
             elif settings.mirl_from and (is_base or settings.refit_mirl_per_prior):
                 fit = _mirl_from(settings.mirl_from, rec.pair_id, prior, train, cfg_p)
                 w_m = (fit.theta_e, fit.theta_o, fit.theta_sc)
             elif is_base or settings.refit_mirl_per_prior:
-                fit = M.fit_mirl(train, init[:2], cfg_p, settings.calib)
+                fit = mirl.fit_mirl(train, init[:2], cfg_p, settings.calib)
                 w_m = (fit.theta_e, fit.theta_o, fit.theta_sc)
             else:   # reuse the default-prior MIRL weights; its likelihood under this prior:
                 b = mirl_fits[base_prior]
-                le, lo = M.train_loglik(train, (b.theta_e, b.theta_o, b.theta_sc),
-                                        M.mirl_game_config(cfg_p))
+                le, lo = mirl.train_loglik(train, (b.theta_e, b.theta_o, b.theta_sc),
+                                        mirl.mirl_game_config(cfg_p))
                 fit = dataclasses.replace(b, train_ll=le + lo, start_ll=le + lo, logs=[])
                 w_m = (b.theta_e, b.theta_o, b.theta_sc)
             if fit is not None:
@@ -367,9 +370,9 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
             if name == 'mirl':
                 continue
             if v.stage == 'mirl':     # mirl_no_md
-                fit = None if settings.fixed else M.fit_mirl(train, init[:2], cfg_p,
+                fit = None if settings.fixed else mirl.fit_mirl(train, init[:2], cfg_p,
                                                              settings.calib, v.features)
-                w = (init[0], init[1], np.asarray(M.SC_MIRL)) if fit is None else \
+                w = (init[0], init[1], np.asarray(mirl.SC_MIRL)) if fit is None else \
                     (fit.theta_e, fit.theta_o, fit.theta_sc)
                 record(key, name, prior, w, cfg_p, v.features, fit)
                 continue
@@ -378,7 +381,7 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
                 record(key, name, prior, init, cfg_v, v.features, None)
                 continue
             base = mirl_fits[prior]
-            fit = M.fit_cmirl(train, base, cfg_v, settings.calib, v.features)
+            fit = mirl.fit_cmirl(train, base, cfg_v, settings.calib, v.features)
             record(key, name, prior, (fit.theta_e, fit.theta_o, fit.theta_sc), cfg_v,
                    v.features, fit, {'mirl_train_ll': base.train_ll,
                                      'nests': bool(fit.train_ll >= base.train_ll - 1e-9),
@@ -399,8 +402,8 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
     return out
 
 
-def _mirl_from(results_dir: str, pair_id: str, prior: str, train: Sequence[M.CalibScene],
-               cfg: G.GameConfig) -> M.FitResult:
+def _mirl_from(results_dir: str, pair_id: str, prior: str, train: Sequence[mirl.CalibScene],
+               cfg: core_game.GameConfig) -> mirl.FitResult:
     """MIRL's weights of `pair_id` under `prior` from an earlier evaluate run (no refit)."""
     f = Path(results_dir) / 'pairs' / f'{pair_id}.json'
     if not f.is_file():
@@ -409,9 +412,9 @@ def _mirl_from(results_dir: str, pair_id: str, prior: str, train: Sequence[M.Cal
     if m is None:
         raise CalibrationError(f'{f}: no mirl@{prior} weights to take MIRL from.')
     w = (np.array([m['theta_e'][k] for k in FEATURE_NAMES]),
-         np.array([m['theta_o'][k] for k in FEATURE_NAMES]), np.asarray(M.SC_MIRL))
-    le, lo = M.train_loglik(train, w, M.mirl_game_config(cfg))
-    return M.FitResult(w[0], w[1], w[2], [], le + lo, le + lo)
+         np.array([m['theta_o'][k] for k in FEATURE_NAMES]), np.asarray(mirl.SC_MIRL))
+    le, lo = mirl.train_loglik(train, w, mirl.mirl_game_config(cfg))
+    return mirl.FitResult(w[0], w[1], w[2], [], le + lo, le + lo)
 
 
 def _label(lateral_fraction: float, dv: float) -> str:
@@ -419,8 +422,8 @@ def _label(lateral_fraction: float, dv: float) -> str:
     return f'{lat}(v0{dv:+.0f})' if abs(dv) > 0.05 else f'{lat}(v0)'
 
 
-def case_data(prep: M.Prepared, mirl_m: dict[str, Any], cmirl_m: dict[str, Any],
-              per_m: list[dict[str, Any]], per_c: list[dict[str, Any]], cfg: G.GameConfig
+def case_data(prep: mirl.Prepared, mirl_m: dict[str, Any], cmirl_m: dict[str, Any],
+              per_m: list[dict[str, Any]], per_c: list[dict[str, Any]], cfg: core_game.GameConfig
               ) -> dict[str, Any]:
     """The data of a vehicle-195-like case figure (5-2): per scene the human's and the models'
     (top-1) end lateral position and speed; for the scene where C-MIRL gains most over MIRL
@@ -451,12 +454,12 @@ def case_data(prep: M.Prepared, mirl_m: dict[str, Any], cmirl_m: dict[str, Any],
                               'md_bins': cfg.md_centers.tolist(),
                               'fde_gain_m': float(gain[k])}
     for name, m, per in (('mirl', mirl_m, per_m), ('cmirl', cmirl_m, per_c)):
-        w = M.make_weights([m['theta_e'][f] for f in FEATURE_NAMES],
+        w = mirl.make_weights([m['theta_e'][f] for f in FEATURE_NAMES],
                            [m['theta_o'][f] for f in FEATURE_NAMES],
                            [m['theta_sc'][n] for n in SC_NAMES])
         cfg_full = apply_game_settings(cfg, m['game'])
         with torch.inference_mode():
-            res = G.play(s.tensors, w, cfg_full)
+            res = core_game.play(s.tensors, w, cfg_full)
         e = per[k]['top'][0]
         m_star = int(torch.argmax(res.log_mu_md[e]))
         ego = s.features.ego
@@ -570,7 +573,7 @@ def _features_job(bag_dir: str, settings_json: dict[str, Any]) -> tuple[Any, lis
     settings = EvalSettings.from_json(settings_json)
     rec, items = load_items(Path(bag_dir), settings.split)
     core = core_config(settings)
-    return rec, items, M.scene_features(items, core.lattice, core.features)
+    return rec, items, mirl.scene_features(items, core.lattice, core.features)
 
 
 def bag_features(bags: Sequence[Path], settings: EvalSettings, workers: int = 1,

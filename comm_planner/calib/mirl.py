@@ -37,8 +37,8 @@ of core.game.effective_weights), theta_sc is free. The L2 term is written into J
 line search) is recorded with converged = False and its reason, and evaluate / report flag it.
 Every stage records iterations, function evaluations, seconds, the final gradient norm and
 relative change (StageLog). Adam (optimizer='adam', lr 0.05, Huang et al.; stop when the
-relative change stays below rel_tol for `patience` steps) is kept to measure the speed-up against
-the earlier code; its result is the best iterate by J.
+relative change stays below rel_tol for `patience` steps) is the paper's optimiser, kept for
+comparison with L-BFGS-B; its result is the best iterate by J.
 No randomness is involved: the same data and settings give the same weights bit for bit (torch
 CPU, float64). The stored weights are the effective ones.
 
@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from comm_planner.core import game as G
+from comm_planner.core import game as game
 from comm_planner.core.features import (
     FEATURE_NAMES, I_COLLISION, I_MD, I_SOCIAL, I_THWF, SceneFeatures, compute_features)
 from comm_planner.core.scene import Scene
@@ -134,7 +134,7 @@ class CalibScene:
             if feature_variant != 'no_md':
                 raise CalibrationError(f'unknown feature variant {feature_variant!r}.')
             f = drop_md(self.features)
-            self._variants[feature_variant] = G.to_tensors(
+            self._variants[feature_variant] = game.to_tensors(
                 f, self._scales, self.tensors.feature_scales, self._thw_cap_s)
         return self._variants[feature_variant]
 
@@ -217,7 +217,7 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
     t_times: list[float] = []
     for scene, split, f, h_ego, h_obj in feats:
         t = time.perf_counter()
-        tens = G.to_tensors(f, scales, feature_scales, feature_cfg.thw_cap_s)
+        tens = game.to_tensors(f, scales, feature_scales, feature_cfg.thw_cap_s)
         t_times.append(time.perf_counter() - t)
         ego, obj = f.ego, f.obj
         fut = np.asarray(scene.ego_future, dtype=np.float64)
@@ -252,17 +252,17 @@ def scene_features(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature
 # ---- weights <-> tensors ---------------------------------------------------------------------
 
 def make_weights(theta_e: Any, theta_o: Any, theta_sc: Any, requires_grad: bool = False
-                 ) -> G.Weights:
+                 ) -> game.Weights:
     def t(v: Any) -> torch.Tensor:
         return torch.tensor(np.asarray(v, dtype=np.float64), dtype=torch.float64,
                             requires_grad=requires_grad)
-    return G.Weights(theta_e=t(theta_e), theta_o=t(theta_o), theta_sc=t(theta_sc))
+    return game.Weights(theta_e=t(theta_e), theta_o=t(theta_o), theta_sc=t(theta_sc))
 
 
-def weights_numpy(w: G.Weights, effective: bool = True) -> tuple[np.ndarray, ...]:
+def weights_numpy(w: game.Weights, effective: bool = True) -> tuple[np.ndarray, ...]:
     """(theta_e, theta_o, theta_sc) as float64 arrays; effective=True applies the fixed weights."""
     with torch.no_grad():
-        te, to = G.effective_weights(w) if effective else (w.theta_e, w.theta_o)
+        te, to = game.effective_weights(w) if effective else (w.theta_e, w.theta_o)
         return tuple(np.array(v.detach().cpu().numpy(), dtype=np.float64)
                      for v in (te, to, w.theta_sc))
 
@@ -314,32 +314,32 @@ def scene_batch(scenes: Sequence[CalibScene], feature_variant: str = '') -> Scen
 
 def _stack(scenes: Sequence[CalibScene], tens: list[Any]) -> SceneBatch:
     groups = []
-    for idx in G.group_by_shape(tens):
-        groups.append((G.stack_tensors([tens[i] for i in idx]), torch.tensor(idx),
+    for idx in game.group_by_shape(tens):
+        groups.append((game.stack_tensors([tens[i] for i in idx]), torch.tensor(idx),
                        torch.tensor([scenes[i].human_ego for i in idx]),
                        torch.tensor([scenes[i].human_obj for i in idx])))
     return SceneBatch(groups, len(scenes))
 
 
-def batch_loglik(batch: SceneBatch, w: G.Weights, cfg: Any
+def batch_loglik(batch: SceneBatch, w: game.Weights, cfg: Any
                  ) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean (L_E, L_O) over the batch's scenes: one game.play per lattice size."""
     le = lo = torch.zeros((), dtype=torch.float64)
     for tens, _, he, ho in batch.groups:
-        r = G.play(tens, w, cfg)
+        r = game.play(tens, w, cfg)
         k = torch.arange(len(he))
         le = le + r.log_p_ego[k, he].sum()
         lo = lo + r.log_p_obj_given_ego[k, he, ho].sum()
     return le / batch.n, lo / batch.n
 
 
-def batch_utilities(batch: SceneBatch, w: G.Weights, cfg: Any
+def batch_utilities(batch: SceneBatch, w: game.Weights, cfg: Any
                     ) -> tuple[list[torch.Tensor], torch.Tensor]:
     """Per group the utilities F (S_g, E, 4) at w (no gradient), and mean L_O over the batch."""
     out, lo = [], torch.zeros((), dtype=torch.float64)
     with torch.no_grad():
         for tens, _, he, ho in batch.groups:
-            r = G.play(tens, w, cfg)
+            r = game.play(tens, w, cfg)
             out.append(r.F.detach())
             lo = lo + r.log_p_obj_given_ego[torch.arange(len(he)), he, ho].sum()
     return out, lo / batch.n
@@ -414,7 +414,7 @@ class ParamSpace:
 
     def slots(self, name: str) -> list[int]:
         if name == 'theta_sc':
-            return [i for i in range(len(G.SC_NAMES)) if (name, i) not in self.held]
+            return [i for i in range(len(game.SC_NAMES)) if (name, i) not in self.held]
         return [i for i in range(len(FEATURE_NAMES))
                 if i != I_COLLISION and (name, i) not in self.held]
 
@@ -423,7 +423,7 @@ class ParamSpace:
         for n in self.names:
             for i in self.slots(n):
                 capped = n != 'theta_sc' and i in (I_THWF, I_SOCIAL)
-                ub.append(G.RISK_WEIGHT_CAP if capped else np.inf)
+                ub.append(game.RISK_WEIGHT_CAP if capped else np.inf)
         return np.asarray(ub, dtype=np.float64)
 
     def pack(self, vals: dict[str, np.ndarray]) -> np.ndarray:
@@ -638,11 +638,11 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
         start = {'theta_e': te0, 'theta_o': to0, 'theta_sc': sc}
 
         def loglik(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-            return batch_loglik(batch, G.Weights(**wd), cfg_m)
+            return batch_loglik(batch, game.Weights(**wd), cfg_m)
         zero = {'theta_e': np.zeros(9), 'theta_o': np.zeros(9), 'theta_sc': sc}
         wd, rec = _lbfgs_stage(space, start, loglik, zero, ccfg, ccfg.iterations, 'mirl',
                                len(train))
-        wb = G.Weights(theta_e=torch.tensor(wd['theta_e']), theta_o=torch.tensor(wd['theta_o']),
+        wb = game.Weights(theta_e=torch.tensor(wd['theta_e']), theta_o=torch.tensor(wd['theta_o']),
                        theta_sc=torch.tensor(sc))
     else:
         w = make_weights(te0, to0, SC_MIRL, requires_grad=True)
@@ -651,12 +651,12 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
         anchor = {k: torch.zeros_like(v) for k, v in params.items()}
 
         def closure() -> tuple[torch.Tensor, torch.Tensor]:
-            return batch_loglik(batch, G.Weights(theta_e=params['theta_e'],
+            return batch_loglik(batch, game.Weights(theta_e=params['theta_e'],
                                                  theta_o=params['theta_o'],
                                                  theta_sc=w.theta_sc), cfg_m)
         best, rec = _adam_loop(params, closure, anchor, ccfg, ccfg.iterations, 'mirl',
                                len(train))
-        wb = G.Weights(theta_e=best['theta_e'], theta_o=best['theta_o'], theta_sc=w.theta_sc)
+        wb = game.Weights(theta_e=best['theta_e'], theta_o=best['theta_o'], theta_sc=w.theta_sc)
     te, to, tsc = weights_numpy(wb)
     i = rec.best_iteration
     return FitResult(te, to, tsc, [rec], rec.ll_ego[i] + rec.ll_obj[i],
@@ -706,7 +706,7 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
     def ll_sc(theta_sc: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         le = torch.zeros((), dtype=torch.float64)
         for (_, _, he, _), u in zip(batch.groups, utilities, strict=True):
-            le = le + G.ego_log_probs(u, theta_sc)[torch.arange(len(he)), he].sum()
+            le = le + game.ego_log_probs(u, theta_sc)[torch.arange(len(he)), he].sum()
         return le / batch.n, ll_o_fixed
 
     if ccfg.optimizer == 'lbfgs':
@@ -731,14 +731,14 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
         check_nests(start_ll, mirl.train_ll, end_ll, 'theta_sc stage')
     if ccfg.joint_iterations > 0:
         def ll_joint(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-            return batch_loglik(batch, G.Weights(**wd), cfg)
+            return batch_loglik(batch, game.Weights(**wd), cfg)
         start_j = {'theta_e': np.asarray(te), 'theta_o': np.asarray(to),
                    'theta_sc': np.asarray(tsc)}
         if ccfg.optimizer == 'lbfgs':
             wj, rec_j = _lbfgs_stage(ParamSpace(('theta_e', 'theta_o', 'theta_sc')), start_j,
                                      ll_joint, start_j, ccfg, ccfg.joint_iterations,
                                      'cmirl_joint', len(train))
-            te, to, tsc = weights_numpy(G.Weights(**{k: torch.tensor(v)
+            te, to, tsc = weights_numpy(game.Weights(**{k: torch.tensor(v)
                                                      for k, v in wj.items()}))
         else:
             w = make_weights(te, to, tsc, requires_grad=True)
@@ -746,7 +746,7 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
             anchor_j = {k: v.detach().clone() for k, v in params_j.items()}
             best_j, rec_j = _adam_loop(params_j, lambda: ll_joint(params_j), anchor_j, ccfg,
                                        ccfg.joint_iterations, 'cmirl_joint', len(train))
-            te, to, tsc = weights_numpy(G.Weights(**best_j))
+            te, to, tsc = weights_numpy(game.Weights(**best_j))
         logs.append(rec_j)
         joint_end = rec_j.ll_ego[rec_j.best_iteration] + rec_j.ll_obj[rec_j.best_iteration]
         if check_nesting:

@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from comm_planner.calib import evaluate as E
-from comm_planner.calib import mirl as M
+from comm_planner.calib import evaluate as evaluate
+from comm_planner.calib import mirl as mirl
 from comm_planner.config import load_yaml
-from comm_planner.core import game as G
+from comm_planner.core import game as game
 from comm_planner.core.channel import golden_figures, scene_channel
 from comm_planner.core.readings import READINGS
 from comm_planner.errors import CalibrationError, CommPlannerError
@@ -72,29 +72,30 @@ def load_readings(path: str | Path) -> dict[str, dict[str, Any]]:
             raise CalibrationError(f'{p}: reading {name!r}: unknown setting(s) {bad}; known: '
                                    f'{", ".join(READING_SETTING_KEYS)}.')
         try:
-            apply_game_settings(G.GameConfig(), dict(settings))
+            apply_game_settings(game.GameConfig(), dict(settings))
         except CommPlannerError as exc:
             raise CalibrationError(f'{p}: reading {name!r}: {exc}') from None
         out[str(name)] = dict(settings)
     return out
 
 
-def _reading_settings(base: E.EvalSettings, reading: Mapping[str, Any]) -> E.EvalSettings:
+def _reading_settings(base: evaluate.EvalSettings,
+                      reading: Mapping[str, Any]) -> evaluate.EvalSettings:
     return dataclasses.replace(base, game={**base.game, **reading})
 
 
-def channel_figures(prep: M.Prepared, w: tuple[Any, Any, Any], cfg: G.GameConfig
+def channel_figures(prep: mirl.Prepared, w: tuple[Any, Any, Any], cfg: game.GameConfig
                     ) -> list[dict[str, Any]]:
     """scene_channel of every scene of `prep` at weights w (one dict per scene)."""
-    wt = M.make_weights(*w)
+    wt = mirl.make_weights(*w)
     out: list[dict[str, Any] | None] = [None] * len(prep.scenes)
     with torch.inference_mode():
-        batch = M.scene_batch(prep.scenes)
+        batch = mirl.scene_batch(prep.scenes)
         for tens, idx, _, _ in batch.groups:
-            res = G.play(tens, wt, cfg)
+            res = game.play(tens, wt, cfg)
             for k, i in enumerate(idx.tolist()):
                 s = prep.scenes[i]
-                m = scene_channel(E.scene_result(res, k), s.features.ego.lateral_target)
+                m = scene_channel(evaluate.scene_result(res, k), s.features.ego.lateral_target)
                 out[i] = {'index': s.index, 'split': s.split, **m.as_dict()}
     return [o for o in out if o is not None]
 
@@ -103,7 +104,7 @@ def _weights_of(entry: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.nd
     from comm_planner.core.features import FEATURE_NAMES
     return (np.array([entry['theta_e'][n] for n in FEATURE_NAMES]),
             np.array([entry['theta_o'][n] for n in FEATURE_NAMES]),
-            np.array([entry['theta_sc'][n] for n in G.SC_NAMES]))
+            np.array([entry['theta_sc'][n] for n in game.SC_NAMES]))
 
 
 def pair_readings(bag_dir: str, base_json: dict[str, Any], readings: dict[str, dict[str, Any]],
@@ -111,10 +112,10 @@ def pair_readings(bag_dir: str, base_json: dict[str, Any], readings: dict[str, d
     """One pair through every reading (features once); writes each reading's result file.
     Returns one short record per reading (pair, reading, seconds, error)."""
     torch.set_num_threads(1)
-    base = E.EvalSettings.from_json(base_json)
-    rec, items = E.load_items(Path(bag_dir), base.split)
-    core = E.core_config(base)
-    feats = M.scene_features(items, core.lattice, core.features)
+    base = evaluate.EvalSettings.from_json(base_json)
+    rec, items = evaluate.load_items(Path(bag_dir), base.split)
+    core = evaluate.core_config(base)
+    feats = mirl.scene_features(items, core.lattice, core.features)
     done = []
     for name, reading in readings.items():
         settings = _reading_settings(base, reading)
@@ -129,20 +130,20 @@ def pair_readings(bag_dir: str, base_json: dict[str, Any], readings: dict[str, d
         t0 = time.perf_counter()
         try:
             keep: dict[str, Any] = {}
-            res = E.run_pair(bag_dir, settings, features=feats, keep=keep)
+            res = evaluate.run_pair(bag_dir, settings, features=feats, keep=keep)
             prior = res['base_prior']
             entry = res['models'][f'cmirl@{prior}']
             w = _weights_of(entry)
-            cfg = E.game_cfg(settings, prior, {})
+            cfg = evaluate.game_cfg(settings, prior, {})
             prep = keep['prep']
             res['channel'] = channel_figures(prep, w, cfg)
             core_r = dataclasses.replace(core, game=cfg)
-            wt = G.Weights.from_values(*w)
+            wt = game.Weights.from_values(*w)
             res['golden'] = [golden_figures(wt, core_r, prep.scales, g).as_dict()
                              for g in GOLDEN_GAPS_M]
             res['reading'] = {'name': name, **reading}
         except CommPlannerError as exc:
-            res = {'format': E.RESULT_FORMAT, 'bag': bag_dir, 'pair_id': rec.pair_id,
+            res = {'format': evaluate.RESULT_FORMAT, 'bag': bag_dir, 'pair_id': rec.pair_id,
                    'settings_digest': settings.digest, 'error': f'{type(exc).__name__}: {exc}',
                    'reading': {'name': name, **reading}}
         f.parent.mkdir(parents=True, exist_ok=True)
@@ -152,7 +153,7 @@ def pair_readings(bag_dir: str, base_json: dict[str, Any], readings: dict[str, d
     return done
 
 
-def run_readings(bags: Sequence[Path], out_root: Path, base: E.EvalSettings,
+def run_readings(bags: Sequence[Path], out_root: Path, base: evaluate.EvalSettings,
                  readings: dict[str, dict[str, Any]], workers: int = 2) -> None:
     """pair_readings for every bag (a process pool of `workers`), resumable; then each
     reading's run.json, so that `comm-planner report OUT/<reading>` works."""
@@ -165,8 +166,8 @@ def run_readings(bags: Sequence[Path], out_root: Path, base: E.EvalSettings,
         d = out_root / name
         (d / 'pairs').mkdir(parents=True, exist_ok=True)
         atomic_write_text(d / 'run.json', json.dumps(
-            {'format': E.RUN_FORMAT, 'settings': s.to_json(), 'digest': s.digest,
-             'bags': [str(b) for b in bags], 'code': E.code_version(), 'reading': name},
+            {'format': evaluate.RUN_FORMAT, 'settings': s.to_json(), 'digest': s.digest,
+             'bags': [str(b) for b in bags], 'code': evaluate.code_version(), 'reading': name},
             indent=1, default=json_default))
     bj = base.to_json()
     t0 = time.perf_counter()
@@ -181,7 +182,7 @@ def run_readings(bags: Sequence[Path], out_root: Path, base: E.EvalSettings,
         return
     ctx = mp.get_context('spawn')
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                initializer=E._worker_init) as pool:
+                                initializer=evaluate._worker_init) as pool:
         futs = [pool.submit(pair_readings, *a) for a in args]
         for fut in cf.as_completed(futs):
             n += 1
@@ -232,7 +233,7 @@ def summarise_reading(results: list[dict[str, Any]]) -> dict[str, Any]:
         gold[f'{gap:g}'] = {k: float(np.median([g[k] for g in rows])) for k in (
             'mi_toward_nats', 'mi_back_nats', 'inquiry_toward', 'inquiry_back', 'v_averse_mps',
             'v_indifferent_mps', 'v0_mps', 'tv_md_toward', 'pbar_keep_max', 'h_thwf_nats')}
-    th_sc = np.array([[model(r, 'cmirl')['theta_sc'][n] for n in G.SC_NAMES] for r in results])
+    th_sc = np.array([[model(r, 'cmirl')['theta_sc'][n] for n in game.SC_NAMES] for r in results])
     out = {
         'n_pairs': len(results),
         'converged': int(sum(bool(model(r, 'cmirl').get('converged')) for r in results)),
@@ -242,8 +243,8 @@ def summarise_reading(results: list[dict[str, Any]]) -> dict[str, Any]:
         'fde3_test_cmirl': mean_of('cmirl', 'test', 'fde3'),
         'fde3_test_mirl': mean_of('mirl', 'test', 'fde3'),
         'h_obj_test_cmirl': mean_of('cmirl', 'test', 'h_obj'),
-        'theta_sc_median': dict(zip(G.SC_NAMES, np.median(th_sc, 0).tolist())),
-        'theta_sc_std': dict(zip(G.SC_NAMES, np.std(th_sc, 0).tolist())),
+        'theta_sc_median': dict(zip(game.SC_NAMES, np.median(th_sc, 0).tolist())),
+        'theta_sc_std': dict(zip(game.SC_NAMES, np.std(th_sc, 0).tolist())),
         'channel': med, 'golden': gold,
     }
     for kind in ('mandatory', 'discretionary'):

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from comm_planner.calib import report_stats as RS
-from comm_planner.calib import stats as S
+from comm_planner.calib import report_stats as report_stats
+from comm_planner.calib import stats as paired_stats
 from comm_planner.calib.evaluate import load_results
 from comm_planner.calib.variants import PRIORS, VARIANTS
 from comm_planner.io.files import atomic_write_text, json_default
@@ -548,18 +548,20 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
     if drivers is not None:
         from comm_planner.calib.drivers import load_driver_run
         drun, dfolds, dshipped = load_driver_run(Path(drivers))
-    claim_rows = RS.claims(pairs, PAPER_ABLATION, PAPER_SC, RS.driver_pairs(dfolds) or None)
+    claim_rows = report_stats.claims(pairs, PAPER_ABLATION, PAPER_SC,
+                                     report_stats.driver_pairs(dfolds) or None)
     if claim_rows:
-        vc = RS.verdict_counts(claim_rows)
+        vc = report_stats.verdict_counts(claim_rows)
         md += ["## The paper's claims about communication, with their uncertainty", '',
                'Per claim a paired difference over pairs (one value per pair: its mean over its '
                "test scenes, under the kind's prior), its 95 % bootstrap interval (pairs "
-               f'resampled, seed {S.SEED}, {S.N_BOOT} resamples), the pairs where x is lower / '
+               f'resampled, seed {paired_stats.SEED}, {paired_stats.N_BOOT} resamples), the pairs '
+               'where x is lower / '
                'equal / higher, and the exact sign-test p. **holds**: the interval excludes 0 '
                "in the claim's direction; **no evidence**: it contains 0; **does not hold**: "
                'it excludes 0 the other way. The spread claim bootstraps both standard '
                'deviations and their ratio (against 1); the sign claim the mean (against 0).',
-               '', RS.claims_md(claim_rows), '',
+               '', report_stats.claims_md(claim_rows), '',
                f'Verdicts: {len(vc["holds"])} hold, {len(vc["no evidence"])} have no evidence '
                f'either way, {len(vc["does not hold"])} do not hold.', '']
         for v, label in (('holds', 'Hold'), ('no evidence', 'No evidence either way'),
@@ -571,15 +573,16 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
         md += ['### Every comparison of the tables, with its interval', '',
                "x − y over the pairs of the kind (test scenes); the verdict is against the "
                "paper's own direction (the sign of its difference; none where the paper has no "
-               f'number). A comparison over fewer than {S.MIN_PAIRS} pairs (the 3 mandatory '
+               f'number). A comparison over fewer than {paired_stats.MIN_PAIRS} pairs (the 3 '
+               'mandatory '
                'pairs) gets "no evidence" whatever its interval: the bootstrap of 3 values has 10 '
                'distinct resamples and the sign test cannot go below 0.25.', '']
         all_cmp: dict[str, Any] = {}
         for kind in KINDS:
-            rows = RS.comparisons(pairs, kind, PAPER_ABLATION, PAPER_PRIOR)
+            rows = report_stats.comparisons(pairs, kind, PAPER_ABLATION, PAPER_PRIOR)
             all_cmp[kind] = rows
             if rows:
-                md += [f'**{kind}**', '', RS.comparisons_md(rows), '']
+                md += [f'**{kind}**', '', report_stats.comparisons_md(rows), '']
         stats_summary = {
             'claims': [{**{k: v for k, v in c.items() if k != 'result'},
                         'result': c['result'].as_dict()} for c in claim_rows],
@@ -588,10 +591,10 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
                             for k, rows in all_cmp.items()}}
     else:
         stats_summary = {}
-    ch = RS.choice_by_model(pairs)
+    ch = report_stats.choice_by_model(pairs)
     if ch:
-        RS.fig_choice(ch, out / 'choice.png')
-        cmp_ = RS.choice_share_comparison(ch)
+        report_stats.fig_choice(ch, out / 'choice.png')
+        cmp_ = report_stats.choice_share_comparison(ch)
         md += ['## Where the choice comes from', '',
                "Over all scenes (train and test) of all pairs, at each model's fitted weights "
                "(the kind's prior): the ego's log-odds over its candidates are the sum of the "
@@ -603,7 +606,7 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
                'hopeless candidates). A negative share works against the choice. I(e) = '
                "information of the object's response about its θ_THWF if the ego takes "
                'candidate e (core.channel.mutual_information, before the listening '
-               'affordance) [nats].', '', RS.choice_md(ch), '']
+               'affordance) [nats].', '', report_stats.choice_md(ch), '']
         if cmp_ is not None:
             md += [f'C-MIRL, per pair, |share of inquiry| − |share of pride| (P-weighted): '
                    f'{cmp_.mean_diff:+.4f} [{cmp_.ci_low:+.4f}, {cmp_.ci_high:+.4f}] over '
@@ -618,7 +621,7 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
                'The per-pair protocol fits and tests each model on the same driver. Here every '
                'model is calibrated on the pooled train scenes of the pairs of the other folds '
                'and tested on every scene of pairs whose drivers and time window it has never '
-               'seen.', '', RS.driver_table(drun, dfolds, pairs, dshipped), '']
+               'seen.', '', report_stats.driver_table(drun, dfolds, pairs, dshipped), '']
     md += ['## Calibrated θ_sc by kind (paper 5-5, Fig. θ_sc)', '', theta_sc_table(pairs), '',
            '![theta_sc](theta_sc.png)', '']
     nest, bad = nesting_table(pairs)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from comm_planner.calib import stats as S
+from comm_planner.calib import stats as stats
 from comm_planner.calib.variants import PRIORS, VARIANTS
 from comm_planner.io.weights import SC_NAMES
 from comm_planner.resources import shown_command, shown_path
@@ -55,7 +55,7 @@ def paper_direction(px: float | None, py: float | None) -> str:
     return 'lower' if px < py else 'higher'
 
 
-def _fmt_ci(r: S.Paired, nd: int = 3) -> str:
+def _fmt_ci(r: stats.Paired, nd: int = 3) -> str:
     return f'{r.mean_diff:+.{nd}f} [{r.ci_low:+.{nd}f}, {r.ci_high:+.{nd}f}]'
 
 
@@ -63,7 +63,7 @@ def _fmt_p(p: float) -> str:
     return f'{p:.2g}' if p < 0.01 else f'{p:.2f}'
 
 
-def _verdict_cell(r: S.Paired) -> str:
+def _verdict_cell(r: stats.Paired) -> str:
     if not r.verdict:
         return '(no paper direction)'
     return {'holds': 'holds', 'no evidence': 'no evidence',
@@ -74,7 +74,7 @@ COMPARE_HEAD = ('| comparison | metric | pairs | x | y | x − y [95 % CI] | low
                 '| sign p | paper x − y | verdict |\n|---|---|---|---|---|---|---|---|---|---|\n')
 
 
-def _row(label: str, met: str, unit: str, r: S.Paired, pd: float | None) -> str:
+def _row(label: str, met: str, unit: str, r: stats.Paired, pd: float | None) -> str:
     return (f'| {label} | test {met} [{unit}] | {r.n} | {r.mean_x:.3f} | {r.mean_y:.3f} | '
             f'{_fmt_ci(r)} | {r.n_lower} / {r.n_equal} / {r.n_higher} | {_fmt_p(r.p_sign)} | '
             + ('–' if pd is None else f'{pd:+.3f}') + f' | {_verdict_cell(r)} |')
@@ -100,7 +100,7 @@ def comparisons(pairs: Sequence[dict[str, Any]], kind: str, paper_ablation: dict
                         'pairs': ids,
                         'paper_diff': None if (not d or pxv is None or pyv is None)
                         else pxv - pyv,
-                        'result': S.paired(x, y, d)})
+                        'result': stats.paired(x, y, d)})
 
     def base(name: str) -> Callable[[Any], str]:
         return lambda p: f'{name}@{p["base_prior"]}'
@@ -164,7 +164,7 @@ def claims(pairs: Sequence[dict[str, Any]], paper_ablation: dict[str, Any],
                     continue
                 px, py = pa.get(x), pa.get(y)
                 out.append({'claim': f'{claim} (test {mlabel})', 'kind': kind, 'unit': unit,
-                            'test': 'per pair', 'result': S.paired(xs, ys, direction),
+                            'test': 'per pair', 'result': stats.paired(xs, ys, direction),
                             'paper': (f'{px[col]:.3f} vs {py[col]:.3f}' if px and py else '–'),
                             'paper_holds': (None if not (px and py) else
                                             paper_direction(px[col], py[col]) == direction)})
@@ -172,11 +172,11 @@ def claims(pairs: Sequence[dict[str, Any]], paper_ablation: dict[str, Any],
         if len(pride) >= 2:
             out.append({'claim': 'θ_inquiry varies more across drivers than θ_pride (sd over '
                                  'pairs)', 'kind': kind, 'test': 'spread',
-                        'result': S.spread_ratio(inq, pride),
+                        'result': stats.spread_ratio(inq, pride),
                         'paper': f'θ_pride var {paper_sc[kind]["pride"][1]:.3f}; θ_inquiry '
                                  'var not given', 'paper_holds': None})
             out.append({'claim': 'θ_pride is negative (mean over pairs)', 'kind': kind,
-                        'unit': '', 'test': 'sign', 'result': S.mean_sign(pride, 'lower'),
+                        'unit': '', 'test': 'sign', 'result': stats.mean_sign(pride, 'lower'),
                         'paper': f'{paper_sc[kind]["pride"][0]:+.3f}', 'paper_holds': True})
     if drivers:
         for kind, d in drivers.items():
@@ -194,7 +194,7 @@ def claims(pairs: Sequence[dict[str, Any]], paper_ablation: dict[str, Any],
                         continue
                     out.append({'claim': f'{claim} (held-out {mlabel})', 'kind': kind,
                                 'unit': unit, 'test': 'driver split',
-                                'result': S.paired([d[x][i][met] for i in ids],
+                                'result': stats.paired([d[x][i][met] for i in ids],
                                                    [d[y][i][met] for i in ids], direction),
                                 'paper': '"strong generalization" (not tested there)',
                                 'paper_holds': None})
@@ -208,7 +208,7 @@ def claims_md(rows: Sequence[dict[str, Any]]) -> str:
     for c in rows:
         r = c['result']
         ph = '–' if c['paper_holds'] is None else ('yes' if c['paper_holds'] else 'no')
-        if isinstance(r, S.SpreadRatio):
+        if isinstance(r, stats.SpreadRatio):
             fig = (f'sd θ_inquiry {r.sd_x:.3f} [{r.sd_x_ci[0]:.3f}, {r.sd_x_ci[1]:.3f}], '
                    f'sd θ_pride {r.sd_y:.3f} [{r.sd_y_ci[0]:.3f}, {r.sd_y_ci[1]:.3f}], ratio '
                    f'{r.ratio:.2f} [{r.ratio_ci[0]:.2f}, {r.ratio_ci[1]:.2f}]')
@@ -230,7 +230,7 @@ def _verdict_word(v: str) -> str:
 
 
 def verdict_counts(rows: Sequence[dict[str, Any]]) -> dict[str, list[str]]:
-    out: dict[str, list[str]] = {v: [] for v in S.VERDICTS}
+    out: dict[str, list[str]] = {v: [] for v in stats.VERDICTS}
     for c in rows:
         out[c['result'].verdict].append(f'{c["claim"]} ({c["kind"]})')
     return out
@@ -311,7 +311,7 @@ def choice_md(ch: dict[str, dict[str, Any]]) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def choice_share_comparison(ch: dict[str, dict[str, Any]]) -> S.Paired | None:
+def choice_share_comparison(ch: dict[str, dict[str, Any]]) -> stats.Paired | None:
     """C-MIRL: |share| of inquiry against |share| of pride in the P-weighted log-odds variance,
     paired over pairs (the claim 'inquiry matters more than pride' asks for 'higher'; the
     magnitude, as a share of either sign moves the choice)."""
@@ -319,7 +319,7 @@ def choice_share_comparison(ch: dict[str, dict[str, Any]]) -> S.Paired | None:
     if not c or len(c['per_pair']) < 2:
         return None
     ids = sorted(c['per_pair'])
-    return S.paired([abs(c['per_pair'][i][0]) for i in ids],
+    return stats.paired([abs(c['per_pair'][i][0]) for i in ids],
                     [abs(c['per_pair'][i][1]) for i in ids], 'higher')
 
 
@@ -434,7 +434,8 @@ def driver_table(run: dict[str, Any], folds: Sequence[dict[str, Any]],
                 continue
             ids = sorted(set(models[x]) & set(models[y]))
             for met, mlabel, unit, _ in METRICS:
-                r = S.paired([models[x][i][met] for i in ids], [models[y][i][met] for i in ids])
+                r = stats.paired([models[x][i][met] for i in ids],
+                                 [models[y][i][met] for i in ids])
                 md.append(_row(f'{kind}: {VARIANTS[x].label} − {VARIANTS[y].label} (new drivers)',
                                mlabel, unit, r, None))
         for name in ('mirl', 'cmirl'):
@@ -445,7 +446,7 @@ def driver_table(run: dict[str, Any], folds: Sequence[dict[str, Any]],
             for met, mlabel, unit, _ in METRICS:
                 if len(ids) < 2:
                     continue
-                r = S.paired([models[name][i][met] for i in ids],
+                r = stats.paired([models[name][i][met] for i in ids],
                              [by_id[i]['models'][f'{name}@{by_id[i]["base_prior"]}']['test'][met]
                               for i in ids])
                 md.append(_row(f'{kind}: {VARIANTS[name].label}, new drivers − own driver',

@@ -7,6 +7,7 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any, TextIO
 
 from comm_planner.io.sites import LOCATIONS
 
@@ -44,7 +45,7 @@ class Progress:
     """Progress of a long conversion: a tqdm bar on a terminal (rows read, then pairs and bags
     with their ETA), plain log lines (every tenth) when the output is not a terminal."""
 
-    def __init__(self, inputs: list[Path], stream=None) -> None:
+    def __init__(self, inputs: list[Path], stream: TextIO | None = None) -> None:
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, 'isatty', lambda: False)())
         files = [Path(p) for p in inputs if Path(p).is_file()]
@@ -54,11 +55,11 @@ class Progress:
                           for f in d.glob(pat) if f.is_file()]
         self.total_bytes = sum(Path(p).stat().st_size for p in files)
         self._done: dict[str, int] = {}
-        self._bar = None
+        self._bar: Any = None   # tqdm bar (terminal only)
         self._next_line = 0.1
         self._t0 = time.perf_counter()
 
-    def _tqdm(self, **kw):
+    def _tqdm(self, **kw: Any) -> Any:
         from tqdm import tqdm
         return tqdm(file=self.stream, dynamic_ncols=True, **kw)
 

@@ -65,8 +65,8 @@ def add_fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--pairs', nargs='+', default=None, metavar='PAIR_ID',
                    help='only these pairs (ids or bag folder names)')
     p.add_argument('--optimizer', choices=('lbfgs', 'adam'), default='lbfgs',
-                   help='lbfgs: L-BFGS-B to the optimality test (default); adam: the earlier '
-                        'Adam loop (for comparison)')
+                   help='lbfgs: L-BFGS-B to the optimality test (default); adam: the Adam loop '
+                        'of Huang et al. (for comparison)')
     p.add_argument('--iterations', type=int, default=500,
                    help='MIRL: iteration cap; a fit that reaches it is flagged not converged '
                         '(default 500)')

@@ -82,7 +82,7 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=cmd_report)
 
     p = subparsers.add_parser(
-        'compare-readings', help='run the channel readings through MIRL / C-MIRL (issue 11)',
+        'compare-readings', help='run the channel readings through MIRL / C-MIRL',
         description='Every reading of READINGS (a comm_planner.readings/1 YAML, default '
                     'config/readings.yaml) through MIRL and C-MIRL on every pair in BAGS, the '
                     "pair's features computed once for all readings; per reading, the result "

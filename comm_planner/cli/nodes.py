@@ -119,8 +119,8 @@ def run_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     rp['loop'] = bool(args.loop) and not args.once
     rp['exit_at_end'] = True
     # scene_state readers the replay waits for (DDS-matched): belief_updater, planner, this
-    # runner, + the monitor's recorder, + the bridge. A count short of the real one let the
-    # replay start before the planner matched: its first frames were lost (stress run)
+    # runner, + the monitor's recorder, + the bridge. A count short of the real one would let
+    # the replay start before the planner matched, and its first frames would be lost
     rp['wait_for_subscribers'] = 3 + bool(args.record) + bool(getattr(args, 'foxglove', False))
     rp['wait_timeout_s'] = START_TIMEOUT_S   # the graph already lists them: matching follows
     for n in MANAGED_NODES:   # the runner drives their lifecycle (configure, activate)

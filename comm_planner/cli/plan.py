@@ -16,7 +16,7 @@ import numpy as np
 from comm_planner.errors import ConfigError
 
 if TYPE_CHECKING:
-    from comm_planner.core.plan import Plan
+    from comm_planner.core.plan import ScenePlan
     from comm_planner.core.scene import Scene
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -63,7 +63,7 @@ def run_plan_scene(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_plan(plan: Plan, scene: Scene, source: str, n_obj: int) -> None:
+def _print_plan(plan: ScenePlan, scene: Scene, source: str, n_obj: int) -> None:
     out = print
     n_e = plan.probs.size
     out(f'pair {plan.pair_id} scene {plan.scene_index} ({scene.kind}), t0 = {scene.t0_s:.1f} s: '

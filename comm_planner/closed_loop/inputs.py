@@ -72,7 +72,7 @@ def episode_input(pair: Pair, msgs: list[tuple[int, Any]] | None = None) -> Epis
         return np.nan_to_num(t), r.valid[sl].copy()
 
     lt, lt_ok = lead('lead_target')
-    lo, lo_ok = lead('lead_origin')
+    lo_track, lo_ok = lead('lead_origin')
     if msgs is not None and len(msgs) != len(pair.frames):
         raise BagError(f'{pair.bag_dir}: {len(msgs)} messages for {len(pair.frames)} frames; '
                        'read the messages of the same bag.')
@@ -87,7 +87,7 @@ def episode_input(pair: Pair, msgs: list[tuple[int, Any]] | None = None) -> Epis
         t0_s=float(pair.t_ns[k0]) * 1e-9, frame0=int(pair.frames[k0]), ego=vehicle_state(ego, k0),
         obj_size=(float(obj.values['length_m'][k0]), float(obj.values['width_m'][k0])),
         obj=np.nan_to_num(o), obj_valid=obj.valid[sl].copy(), lead_target=lt,
-        lead_target_valid=lt_ok, lead_origin=lo, lead_origin_valid=lo_ok,
+        lead_target_valid=lt_ok, lead_origin=lo_track, lead_origin_valid=lo_ok,
         t0_ns=int(pair.t_ns[k0]), human_cross_t_s=h_t, human_gap=h_gap,
         others_ids=None if oth is None else oth[0], others=None if oth is None else oth[1],
         others_valid=None if oth is None else oth[2])

@@ -256,10 +256,10 @@ def figures(recs: Sequence[dict[str, Any]], out_dir: Path, max_pairs: int = 3) -
         ax[2].set(xlabel='P-I tendency (+expression)', ylabel='P-P tendency (+directive)',
                   title='communication planes over the episode')
         fig.tight_layout()
-        p = out_dir / f'closed_loop_{pair}.png'
-        fig.savefig(p, dpi=90)
+        png = out_dir / f'closed_loop_{pair}.png'
+        fig.savefig(png, dpi=90)
         plt.close(fig)
-        written.append(p)
+        written.append(png)
     return written
 
 

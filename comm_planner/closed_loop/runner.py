@@ -203,11 +203,11 @@ def build_jobs(bags: Sequence[Path | str], objects: Sequence[str], weights: Sequ
         raise ConfigError(f'--episodes must be >= 1, got {episodes}.')
     pair_bags: list[Path] = []
     for b in bags:
-        found = find_pair_bags(b)
+        found = find_pair_bags(Path(b))
         if not found:
             raise ConfigError(f'{b}: no pair bags found (a pair bag holds pair.yaml).')
         pair_bags += found
-    labelled = _weights(weights)
+    labelled = _weights(list(weights))
     planner: dict[str, dict[str, Any]] = {}
     for spec in planner_specs:
         label, colon, planner_spec = spec.partition(':')
@@ -224,6 +224,7 @@ def build_jobs(bags: Sequence[Path | str], objects: Sequence[str], weights: Sequ
            'forgetting': forgetting, 'level1_choice': level1_choice}
     jobs = []
     for obj in objects:
+        thwfs: list[float | None]
         if obj == 'level1':
             if not true_thwf:
                 raise ConfigError("--object level1 needs --true-thwf V [V ...] or 'bins'.")

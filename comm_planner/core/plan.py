@@ -85,7 +85,7 @@ class BeliefOut:
 
 
 @dataclass(frozen=True)
-class Plan:
+class ScenePlan:
     """Everything one planning cycle produces, as numpy arrays and floats.
 
     E ego candidates, O object candidates, n_t samples, K = top-k.
@@ -162,8 +162,8 @@ def _belief(name: str, bins: Any, log_prior: torch.Tensor, log_post: torch.Tenso
 
 def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: GameConfig,
               observed_obj: int | None = None, top_k: int = 3, game_s: float = math.nan,
-              safety: SafetyConfig | None = None) -> Plan:
-    """Turn a GameResult into a Plan (chosen action, beliefs, prejudice, planes).
+              safety: SafetyConfig | None = None) -> ScenePlan:
+    """Turn a GameResult into a ScenePlan (chosen action, beliefs, prejudice, planes).
 
     safety: the safety gate (core.safety); None or disabled: the game's most probable
     candidate is executed. With the gate, the executed candidate is the most probable safe one
@@ -199,7 +199,7 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
     ego = prep.features.ego
     path, row = (ego, chosen) if gated is None or gated.trajectory is None \
         else (gated.trajectory, 0)
-    return Plan(
+    return ScenePlan(
         pair_id=prep.scene.pair_id, scene_index=prep.scene.index, chosen=chosen, probs=probs,
         top_indices=top, top_probs=probs[top],
         entropy_nats=float(info.entropy(result.log_p_ego)), t_s=np.asarray(ego.t_s),
@@ -221,7 +221,7 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
 
 def plan_prepared(prep: PreparedScene, weights: Weights, game_cfg: GameConfig,
                   observed_obj: int | None = None, top_k: int = 3,
-                  safety: SafetyConfig | None = None) -> Plan:
+                  safety: SafetyConfig | None = None) -> ScenePlan:
     """Game + beliefs + planes for a prepared scene (no gradients); `safety` as summarise."""
     t0 = time.perf_counter()
     with torch.inference_mode():
@@ -231,7 +231,7 @@ def plan_prepared(prep: PreparedScene, weights: Weights, game_cfg: GameConfig,
 
 
 def plan_scene(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,
-               observed_obj: int | None = None, top_k: int = 3) -> Plan:
+               observed_obj: int | None = None, top_k: int = 3) -> ScenePlan:
     """One full planning cycle: features + level-2 game + safety gate (core_cfg.safety) +
     beliefs + planes (numpy out)."""
     return plan_prepared(prepare_scene(scene, core_cfg, scales), weights, core_cfg.game,

@@ -58,7 +58,7 @@ import torch
 from comm_planner.core.game import GameResult, Weights, play
 from comm_planner.core.idm import IdmParams
 from comm_planner.core.lattice import LatticeConfig, sample_ego, sample_object
-from comm_planner.core.plan import (CoreConfig, Plan, forget, observed_beliefs, prepare_scene,
+from comm_planner.core.plan import (CoreConfig, ScenePlan, forget, observed_beliefs, prepare_scene,
                                     summarise)
 from comm_planner.core.names import BELIEF_MODES, LEVEL1_CHOICES, OBJECT_MODELS  # noqa: F401
 from comm_planner.core.priors import PriorConfig
@@ -535,7 +535,7 @@ class Episode:
         s.beliefs_observed = bool(out.get('observed', True))
 
     # -- step 2: plan ----------------------------------------------------------------------
-    def plan(self) -> tuple[Plan, GameResult]:
+    def plan(self) -> tuple[ScenePlan, GameResult]:
         """core.plan on the current scene with the priors of the current beliefs (as
         nodes.convert.plan: prepare_scene, then the game and summarise of plan_prepared)."""
         import time

@@ -52,7 +52,7 @@ def convert_ngsim(inputs: Sequence[Path], out: Path, progress: ConversionProgres
         raise InputDataError(f'unknown location {location!r}; NGSIM locations are '
                              f'{", ".join(LOCATIONS)}.')
     bagio.check_out_dir(out)
-    plan = extract.plan_inputs(inputs, location, progress=progress.read)
+    plan = extract.plan_inputs(list(inputs), location, progress=progress.read)
     jobs = plan.jobs
     if pairs:
         wanted = [s.strip() for s in pairs.split(',') if s.strip()]

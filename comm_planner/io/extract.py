@@ -744,7 +744,7 @@ class PeriodSummary:
 
 
 @dataclass
-class Plan:
+class ConversionPlan:
     """Every pair of the inputs, not yet built. `build_all` builds them one at a time, in
     batches of periods, so memory grows neither with the number of pairs nor with the file."""
 
@@ -818,7 +818,7 @@ def official_files_in(folder: Path) -> list[Path]:
 
 def plan_inputs(inputs: list[Path], location: str, rejects: Rejects | None = None,
                 progress: Callable[[str, int, int], None] | None = None,
-                max_rows: int = MAX_ROWS_IN_MEMORY) -> Plan:
+                max_rows: int = MAX_ROWS_IN_MEMORY) -> ConversionPlan:
     """Read every input (pair-extract folders, official files, folders of official files) and
     list its pairs."""
     rejects = rejects or Rejects()
@@ -867,7 +867,7 @@ def plan_inputs(inputs: list[Path], location: str, rejects: Rejects | None = Non
     if dup:
         raise InputDataError(f'pair id(s) {", ".join(dup[:5])} come from more than one input; '
                              'convert those inputs into separate output folders.')
-    return Plan(jobs, rejects, rows, [str(p) for p in inputs], periods)
+    return ConversionPlan(jobs, rejects, rows, [str(p) for p in inputs], periods)
 
 
 def convert_inputs(inputs: list[Path], location: str, seed: int, rejects: Rejects | None = None,

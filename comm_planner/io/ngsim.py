@@ -29,7 +29,7 @@ from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
@@ -671,7 +671,7 @@ def _column_plan(fmt: OfficialFormat, texts: tuple[str, ...] = ()
     return sorted(cols, key=lambda x: x[1])
 
 
-def _other_locations(loc, mask: np.ndarray) -> Counter[str]:
+def _other_locations(loc: Any, mask: np.ndarray) -> Counter[str]:
     """Rows of other locations of a block, by name (the skip reasons name them)."""
     import polars as pl
     if mask.all():
@@ -682,13 +682,13 @@ def _other_locations(loc, mask: np.ndarray) -> Counter[str]:
 
 def _parse_typed(block: _Block, fmt: OfficialFormat, location: str,
                  texts: tuple[str, ...] = ()
-                 ) -> tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]:
+                 ) -> tuple[dict[str, Any], np.ndarray, Counter[str]]:
     """Fast path: polars parses the kept columns as typed numbers. Returns (columns of the rows
     of `location`, their mask, rows of other locations by name); raises _BlockError on
     anything it cannot vouch for."""
     import polars as pl
     plan = _column_plan(fmt, texts)
-    overrides = {}
+    overrides: dict[str, Any] = {}
     for canon, j in plan:
         if canon == 'location' or canon in texts:
             overrides[f'column_{j}'] = pl.String
@@ -703,12 +703,11 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str,
         raise _BlockError(str(exc)) from None
     if df.width != len(plan) or df.height != len(_block_lines(block)):
         raise _BlockError('shape')
-    mask = None
+    mask: np.ndarray | None = None
     others: Counter[str] = Counter()
     if fmt.has_location:
         loc = df.get_column(f'column_{fmt.colmap["location"]}')
-        mask = (loc.str.strip_chars().str.to_lowercase() == location).fill_null(False)
-        mask = mask.to_numpy()
+        mask = (loc.str.strip_chars().str.to_lowercase() == location).fill_null(False).to_numpy()
         others = _other_locations(loc, mask)
     out: dict = {}
     for canon, j in plan:
@@ -721,7 +720,7 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str,
         arr = s.to_numpy()
         if mask is not None and not mask.all():
             arr = arr[mask]
-            nulls = s.is_null().to_numpy()[mask].any()
+            nulls = bool(s.is_null().to_numpy()[mask].any())
         else:
             nulls = s.null_count() > 0
         kind = FIELDS[canon][0]
@@ -741,7 +740,7 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str,
 
 def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str,
                    texts: tuple[str, ...] = ()
-                   ) -> tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]:
+                   ) -> tuple[dict[str, Any], np.ndarray, Counter[str]]:
     """Slow path: every kept cell as text, validated cell by cell (vectorised), so that the
     first bad cell of the block is reported with file, line and column."""
     import polars as pl
@@ -758,8 +757,7 @@ def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str
     names = _names(fmt)
     if fmt.has_location:
         loc = df.get_column(f'column_{fmt.colmap["location"]}')
-        mask = (loc.str.strip_chars().str.to_lowercase() == location).fill_null(False)
-        mask = mask.to_numpy()
+        mask = (loc.str.strip_chars().str.to_lowercase() == location).fill_null(False).to_numpy()
         others = _other_locations(loc, mask)
     else:
         mask = np.ones(df.height, bool)

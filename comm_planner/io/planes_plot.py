@@ -21,7 +21,7 @@ def read_planes(bag: str | Path, topic: str = '/comm_planes') -> list[dict[str, 
         if not conns:
             raise BagError(f'{path}: no {topic} topic; record with comm-planner run --record.')
         for conn, _t, raw in reader.messages(connections=conns):
-            m = reader.deserialize(raw, conn.msgtype)
+            m: Any = reader.deserialize(raw, conn.msgtype)
             d = {k: getattr(m, k) for k in ('pair_id', 'valid', 'pride', 'inquiry', 'prejudice',
                                             'pride_min', 'pride_max', 'inquiry_min',
                                             'inquiry_max', 'prejudice_min', 'prejudice_max',
@@ -108,6 +108,7 @@ def planes_figure(rows: list[dict[str, Any]]) -> Any:
         ax.set_ylabel('pride [-]')
         twin.set_ylabel(f'{key} [nats]')
         twin.legend(fontsize=7, loc='upper right')
+    assert sc is not None, 'planes_figure needs at least one row'
     fig.colorbar(sc, ax=list(axes[0]), label='time since the start of the pair [s]',
                  shrink=0.8)
     return fig

@@ -27,7 +27,7 @@ from comm_planner.io.bagio import (
 from comm_planner.io.extract import DT_S, ROLES, SCENE_SAMPLES
 
 if TYPE_CHECKING:
-    from comm_planner.core.plan import Plan
+    from comm_planner.core.plan import ScenePlan
 
 log = logging.getLogger('comm_planner.plan_scene')
 
@@ -188,7 +188,7 @@ class PlannedScene:
     """`plan_bag_scene`'s answer: the plan, its scene, where the weights came from and the
     number of object candidates."""
 
-    plan: Plan
+    plan: ScenePlan
     scene: Scene
     source: str
     n_obj: int

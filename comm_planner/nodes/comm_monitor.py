@@ -18,6 +18,7 @@ Subscribes: decision, beliefs (+ every recorded topic).  Publishes: comm_planes,
 """
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from collections import Counter, OrderedDict
@@ -92,7 +93,7 @@ class Recorder:
                 from rclpy.qos import QoSProfile, ReliabilityPolicy
                 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
             node.create_subscription(convert.message_class(type_name), topic,
-                                     lambda raw, c=conn: self.write(c, raw), qos, raw=True)
+                                     functools.partial(self.write, conn), qos, raw=True)
 
     def write(self, conn: Any, raw: bytes) -> None:
         self.writer.write(conn, self.node.get_clock().now().nanoseconds, raw)

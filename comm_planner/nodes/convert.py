@@ -1,7 +1,7 @@
 """Conversions between ROS messages and the core's objects, and generic message helpers.
 
 The only place (with the node modules) that knows both the message classes and the core:
-SceneState -> core Scene (via comm_planner.io.scenes' online builder), core Plan -> Decision,
+SceneState -> core Scene (via comm_planner.io.scenes' online builder), core ScenePlan -> Decision,
 planes -> CommPlanes, beliefs -> Beliefs, and any message -> plain dict / YAML (for `echo`,
 because rosidl_runtime_py is not on PyPI).
 
@@ -17,10 +17,17 @@ import importlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
+
+if TYPE_CHECKING:
+    from comm_planner.core.features import FeatureConfig, SceneFeatures
+    from comm_planner.core.game import GameConfig, Weights
+    from comm_planner.core.lattice import LatticeConfig
+    from comm_planner.core.plan import CoreConfig, ScenePlan
+    from comm_planner.core.scene import Road, Scene, VehicleState
 
 
 # -- generic message helpers -------------------------------------------------------------------
@@ -138,8 +145,8 @@ class Timeline:
     can process it before the last scene states of the previous pair, and the first state of
     the new pair can arrive while the clock still shows the previous pair's time. Either way
     the clock is minutes away from a stamp that is perfectly in sequence, and the state would be
-    refused as 'from the future' or as stale although nothing is wrong (both seen in the 30-min
-    soaks of issue 9, always the last state of a pair or the first of the next).
+    refused as 'from the future' or as stale although nothing is wrong (always the last state of
+    a pair or the first of the next).
 
     So a state is not compared with the clock when it is the first of a pair, or when it
     continues its pair's own sequence (newer than the pair's previous state by at most
@@ -244,13 +251,13 @@ class Model:
     path: str
     name: str
     weights_id: str
-    weights: Any          # core.game.Weights
-    game: Any             # core.game.GameConfig
-    lattice: Any          # core.lattice.LatticeConfig
-    features: Any         # core.features.FeatureConfig
+    weights: Weights
+    game: GameConfig
+    lattice: LatticeConfig
+    features: FeatureConfig
     scales: np.ndarray    # (9,)
     theta_sc: np.ndarray  # (4,) as used (after any override)
-    core: Any = None      # core.plan.CoreConfig (its `safety`: the gate as used)
+    core: CoreConfig      # its `safety`: the gate as used
     theta_sc_overridden: bool = False   # theta_pride / theta_inquiry set apart from the file
 
     @property
@@ -290,11 +297,11 @@ def load_planner_model(path: str | Path | None, theta_pride: float | None = None
                  weights.theta_sc.detach().numpy().copy(), core_cfg, bool(given))
 
 
-def game_with_priors(game: Any, prior_md: np.ndarray | None, prior_thwf: np.ndarray | None
-                     ) -> Any:
+def game_with_priors(game: GameConfig, prior_md: np.ndarray | None,
+                     prior_thwf: np.ndarray | None) -> GameConfig:
     """GameConfig with explicit (custom) priors, e.g. carried forward by the belief updater."""
     from comm_planner.core.priors import PriorConfig
-    changes = {}
+    changes: dict[str, Any] = {}
     if prior_md is not None:
         changes['prior_md'] = PriorConfig('custom', probs=tuple(float(x) for x in prior_md))
     if prior_thwf is not None:
@@ -308,7 +315,7 @@ def priors_from_beliefs(b: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 # -- SceneState -> core Scene --------------------------------------------------------------------
-def vehicle_state(v: Any) -> Any:
+def vehicle_state(v: Any) -> VehicleState:
     """VehicleState msg -> core VehicleState (SceneError on NaN)."""
     from comm_planner.core.scene import VehicleState
     return VehicleState(x_m=float(v.x_m), y_m=float(v.y_m), vx_mps=float(v.vx_mps),
@@ -317,7 +324,7 @@ def vehicle_state(v: Any) -> Any:
                         width_m=float(v.width_m))
 
 
-def road(msg: Any) -> Any:
+def road(msg: Any) -> Road:
     from comm_planner.core.scene import Road
     return Road(origin_center_y_m=float(msg.origin_center_y_m),
                 target_center_y_m=float(msg.target_center_y_m),
@@ -337,7 +344,7 @@ def _others(vs: Any) -> np.ndarray | None:
     return np.asarray(rows, dtype=np.float64) if rows else None
 
 
-def scene_from_msg(msg: Any, model: Model) -> tuple[Any, str]:
+def scene_from_msg(msg: Any, model: Model) -> tuple[Scene | None, str]:
     """(core Scene, '') for a plannable SceneState, else (None, reason).
 
     Online scene: the state at the message's stamp, leaders extrapolated at constant speed
@@ -360,7 +367,7 @@ def scene_from_msg(msg: Any, model: Model) -> tuple[Any, str]:
     return scene, ''
 
 
-def observed_scene(window: list[Any], model: Model) -> Any:
+def observed_scene(window: list[Any], model: Model) -> Scene:
     """Core Scene that starts at window[0] with the observed motion of the window as the
     humans' futures and the leaders' observed tracks (gaps extrapolated, io.scenes.fill_track).
     """
@@ -372,9 +379,9 @@ def observed_scene(window: list[Any], model: Model) -> Any:
 
     def track(role: str) -> np.ndarray | None:
         vs = [getattr(m, role) for m in window]
-        return fill_track(frames, np.array([v.valid for v in vs]),
-                          *(np.array([getattr(v, f) for v in vs], dtype=np.float64)
-                            for f in ('x_m', 'y_m', 'vx_mps', 'length_m')), 0, n)
+        x, y, vx, length = (np.array([getattr(v, f) for v in vs], dtype=np.float64)
+                            for f in ('x_m', 'y_m', 'vx_mps', 'length_m'))
+        return fill_track(frames, np.array([v.valid for v in vs]), x, y, vx, length, 0, n)
 
     def xy(role: str) -> np.ndarray:
         return np.array([[getattr(m, role).x_m, getattr(m, role).y_m] for m in window])
@@ -429,7 +436,7 @@ def warm_up(model: Model, beliefs: bool = False) -> None:
         return
     msg = synthetic_state()
     scene, reason = scene_from_msg(msg, model)
-    if reason:
+    if scene is None:
         raise AssertionError(f'warm-up state refused: {reason}')
     p, kl_o, feats = plan(scene, model, None, 3)
     d = decision_msg(msg, p, kl_o, model, 'road', 0.0)
@@ -438,10 +445,10 @@ def warm_up(model: Model, beliefs: bool = False) -> None:
 
 
 # -- planning ----------------------------------------------------------------------------------
-def plan(scene: Any, model: Model, priors: tuple[np.ndarray, np.ndarray] | None,
-         top_k: int) -> tuple[Any, np.ndarray, Any]:
+def plan(scene: Scene, model: Model, priors: tuple[np.ndarray, np.ndarray] | None,
+         top_k: int) -> tuple[ScenePlan, np.ndarray, SceneFeatures]:
     """core.plan.plan_prepared on `scene`; the beliefs' priors replace the weights file's when
-    given. Returns (Plan, the chosen action's prejudice after every object candidate (O,),
+    given. Returns (ScenePlan, the chosen action's prejudice after every object candidate (O,),
     which the planes' bounds come from and the Decision carries to comm_monitor,
     SceneFeatures (lattices, for the markers))."""
     from comm_planner.core.plan import plan_prepared, prepare_scene
@@ -478,7 +485,7 @@ def path_msg(state: Any, p: Any, frame_id: str) -> Any:
 
 def decision_msg(state: Any, p: Any, obj_prejudice: np.ndarray, model: Model, frame_id: str,
                  compute_s: float) -> Any:
-    """Decision of a plan (core.plan.Plan) for scene state `state`."""
+    """Decision of a plan (core.plan.ScenePlan) for scene state `state`."""
     from comm_planner_msgs.msg import Decision, Utilities
     d = Decision()
     d.header = _stamped_header(state, frame_id)

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import sys
 import threading
-from typing import Any
+from typing import Any, cast
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -128,7 +128,9 @@ class FoxgloveBridge(Node):
         try:
             self.server = foxglove.start_server(
                 name=self.p['server_name'], host=host, port=port,
-                capabilities=[Capability.Time], server_listener=self.listener,
+                capabilities=[Capability.Time],
+                # the SDK calls the ServerListener callbacks a listener defines (duck typing)
+                server_listener=cast('foxglove.ServerListener', self.listener),
                 context=self.ctx, message_backlog_size=self.p['message_backlog'])
         except RuntimeError as exc:
             hint = ('the port is in use (another comm-planner run --foxglove or Foxglove '
@@ -167,7 +169,8 @@ class FoxgloveBridge(Node):
 
     @guarded
     def on_clock(self, raw: bytes) -> None:
-        clock = self.ts.deserialize_cdr(bytes(raw), 'rosgraph_msgs/msg/Clock').clock
+        msg: Any = self.ts.deserialize_cdr(bytes(raw), 'rosgraph_msgs/msg/Clock')
+        clock = msg.clock
         self.clock_ns = int(clock.sec) * 1_000_000_000 + int(clock.nanosec)
         self.server.broadcast_time(self.clock_ns)
         self.forward('/clock', self.channels['/clock'], raw)

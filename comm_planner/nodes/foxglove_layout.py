@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any, Literal
 
 from comm_planner.resources import config_path
 
@@ -34,10 +35,10 @@ NODE_NAMES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor',
 LEVEL_COLOURS = (('0', '#3cb44b', 'OK'), ('1', '#ffc107', 'WARN'), ('2', '#e6194b', 'ERROR'))
 
 
-def build_layout():  # noqa: ANN201 - foxglove.layouts.Layout (optional import)
+def build_layout() -> Any:   # foxglove.layouts.Layout (foxglove is an optional import)
     import foxglove.layouts as fl
 
-    def series(path: str, label: str, **kw: object) -> fl.PlotSeries:
+    def series(path: str, label: str, **kw: Any) -> fl.PlotSeries:
         return fl.PlotSeries(value=path, label=label, enabled=True,
                              timestamp_method='headerStamp', **kw)
 
@@ -61,7 +62,8 @@ def build_layout():  # noqa: ANN201 - foxglove.layouts.Layout (optional import)
             camera_state=fl.ThreeDeeCameraState(perspective=False, distance=60.0, phi=0.0,
                                                 theta_offset=90.0)))
 
-    def split(direction: str, *items: tuple[float, object]) -> fl.SplitContainer:
+    def split(direction: Literal['row', 'column'], *items: tuple[float, Any]
+              ) -> fl.SplitContainer:
         return fl.SplitContainer(direction=direction, items=[
             fl.SplitItem(proportion=p, content=c) for p, c in items])
 

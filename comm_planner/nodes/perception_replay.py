@@ -13,11 +13,13 @@ Subscribes: decision (Decision), beliefs (Beliefs): used when as_fast_as_planner
 """
 from __future__ import annotations
 
+import functools
 import struct
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from rclpy.node import Node
 
@@ -143,7 +145,7 @@ class PerceptionReplay(Node):
         for topic in self.p['sync_topics']:
             cls = Decision if topic == 'decision' else Beliefs
             self._sync_subs[topic] = self.create_subscription(
-                cls, topic, lambda m, t=topic: self._on_answer(t, m), STREAM_QOS)
+                cls, topic, functools.partial(self._on_answer, topic), STREAM_QOS)
         self.bags = find_bags(self.p['bag'])
         self._wake = threading.Event()
         self.done = False
@@ -164,7 +166,7 @@ class PerceptionReplay(Node):
         self.get_logger().info(f'parameters changed: {changed}')
         self._wake.set()
 
-    def _on_answer(self, topic: str, msg) -> None:
+    def _on_answer(self, topic: str, msg: Any) -> None:
         if stamp_ns(msg.header.stamp) != self._waiting_ns:
             return
         self._seen.add(topic)

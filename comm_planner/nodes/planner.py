@@ -25,7 +25,7 @@ import math
 import re
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
@@ -36,6 +36,9 @@ from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STATUS_
 from comm_planner.nodes.lifecycle import AUTOSTART, Managed
 from comm_planner.nodes.params import Param, ParamSet, Throttle
 from comm_planner.nodes.weights_swap import WeightsSwap
+
+if TYPE_CHECKING:
+    from comm_planner.core.scene import Scene
 
 PARAMS = (
     Param('weights_path', '', 'weights file (comm_planner.weights/1 YAML); empty = the shipped '
@@ -88,7 +91,7 @@ class Input:
     """The newest scene state as received: message, core scene (None if invalid), reason."""
 
     msg: Any
-    scene: Any
+    scene: Scene | None
     reason: str
     received_s: float   # time.monotonic() at receipt
     planned: bool = False
@@ -126,7 +129,7 @@ class Planner(Managed):
         self.status.diagnostics.values_from(self.diagnostic_values)
         self.start()
 
-    def load_model(self, path: str) -> Any:
+    def load_model(self, path: str) -> convert.Model:
         """convert.load_planner_model with this planner's settings: the safety gate, and
         theta_pride / theta_inquiry in place of the file's where overridden ('' = the shipped
         weights)."""
@@ -186,7 +189,7 @@ class Planner(Managed):
             clock_age = self.clock_age_s(self.state.msg.header.stamp)
             # a clock that ran far ahead of the wall-time age is another pair's timeline: the
             # replay moved on (its /clock arrives before the next pair's first state) while
-            # this state, the last of its pair, waited to be planned (the soak's misses)
+            # this state, the last of its pair, waited to be planned: judged by wall time
             if clock_age <= age + convert.CLOCK_NEAR_S:
                 age = max(age, clock_age)
         return age
@@ -377,6 +380,7 @@ class Planner(Managed):
         self.plan(s)
 
     def plan(self, s: Input) -> None:
+        assert s.scene is not None, 'an input without a scene is refused before planning'
         t0 = time.perf_counter()
         try:
             priors = (convert.priors_from_beliefs(self.beliefs)

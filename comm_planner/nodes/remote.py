@@ -7,9 +7,24 @@ import os
 import sys
 import time
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 from comm_planner.errors import CommPlannerError, ConfigError
+
+
+def _node(name: str) -> tuple[Any, Any, Any]:
+    """(context, node, executor) of a command-line node of its own, on loopback unless the
+    environment says otherwise."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=[])
+    node = rclpy.create_node(name, context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    return ctx, node, executor
 
 
 def echo_topic(topic_name: str, type_name: str | None = None, count: int = 0,
@@ -18,16 +33,10 @@ def echo_topic(topic_name: str, type_name: str | None = None, count: int = 0,
     or `timeout_s` (0: never); the type from the graph unless `type_name` is given. Exit
     status 1 when fewer than `count` messages came."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     from comm_planner.nodes.convert import message_class, msg_to_dict, msg_to_yaml
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, args=[])
-    node = rclpy.create_node('comm_planner_echo', context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
+    ctx, node, executor = _node('comm_planner_echo')
     topic = node.resolve_topic_name(topic_name)
     t_start = time.monotonic()
     n = 0
@@ -94,19 +103,13 @@ def set_weights(weights: str | Path, node_name: str = 'planner', timeout_s: floa
     from diagnostic_msgs.msg import DiagnosticArray
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
-    from rclpy.executors import SingleThreadedExecutor
 
     from comm_planner.nodes.diagnostics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
     path = Path(weights).resolve()
     if not path.is_file():
         raise ConfigError(f'{weights}: no such weights file.')
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, args=[])
-    node = rclpy.create_node('comm_planner_set_weights', context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
+    ctx, node, executor = _node('comm_planner_set_weights')
     target = node_name if node_name.startswith('/') else f'/{node_name}'
     t_end = time.monotonic() + timeout_s
     seen: dict[str, str] = {}
@@ -117,7 +120,7 @@ def set_weights(weights: str | Path, node_name: str = 'planner', timeout_s: floa
                 seen.update({kv.key: kv.value for kv in st.values})
                 seen['message'] = st.message
 
-    def spin_until(cond: Any, what: str) -> None:
+    def spin_until(cond: Callable[[], bool], what: str) -> None:
         while not cond():
             if time.monotonic() > t_end:
                 raise CommPlannerError(f'{what} within {timeout_s:g} s (is the planner '

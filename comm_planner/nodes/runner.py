@@ -160,23 +160,25 @@ class ProcessGroup:
         c = self.children.get(name)
         return c.proc.poll() if c and c.proc else None
 
-    def stop(self, names: list[str] | None = None, grace_s: float = 20.0) -> dict[str, int]:
+    def stop(self, names: list[str] | None = None,
+             grace_s: float = 20.0) -> dict[str, int | None]:
         """SIGINT each, wait up to grace_s (a node on a loaded machine can take several seconds
         to close its DDS participant), then SIGTERM, then SIGKILL. Returns the exit codes."""
         names = [n for n in (names or list(self.children)) if n in self.children]
         live = [self.children[n] for n in names if self.alive(n)]
-        for c in live:
-            c.proc.send_signal(signal.SIGINT)
+        procs = [c.proc for c in live if c.proc is not None]
+        for proc in procs:
+            proc.send_signal(signal.SIGINT)
         for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 2.0), (None, 2.0)):
             t_end = time.monotonic() + wait_s
-            while time.monotonic() < t_end and any(c.proc.poll() is None for c in live):
+            while time.monotonic() < t_end and any(p.poll() is None for p in procs):
                 time.sleep(0.02)
-            left = [c for c in live if c.proc.poll() is None]
+            left = [p for p in procs if p.poll() is None]
             if not left or sig is None:
                 break
-            for c in left:
-                c.proc.send_signal(sig)
+            for proc in left:
+                proc.send_signal(sig)
         for c in live:
             if c.reader is not None:
                 c.reader.join(timeout=1.0)
-        return {n: self.children[n].proc.poll() for n in names if self.children[n].proc}
+        return {n: pr.poll() for n in names if (pr := self.children[n].proc) is not None}

@@ -9,6 +9,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 from comm_planner.errors import CommPlannerError, ConfigError
@@ -112,7 +113,8 @@ class Watcher:
     def _on_status(self, msg: Any) -> None:
         self.status[msg.node] = f'{("OK", "WARN", "ERROR")[min(msg.level, 2)]}: {msg.message}'
 
-    def change_state(self, name: str, transition: str, check: Any, t_end: float) -> bool:
+    def change_state(self, name: str, transition: str, check: Callable[[], None],
+                     t_end: float) -> bool:
         """Ask managed node `name` for a lifecycle transition ('configure', 'activate', ...)
         over its change_state service; its success. `check()` raises when a node died."""
         from lifecycle_msgs.msg import Transition
@@ -121,19 +123,17 @@ class Watcher:
         if client is None:
             client = self._lifecycle[name] = self.node.create_client(
                 ChangeState, f'{name}/change_state')
-        while not client.service_is_ready():
-            check()
-            if time.monotonic() > t_end:
-                raise CommPlannerError(f'{name}/change_state did not appear within '
-                                       f'{START_TIMEOUT_S:g} s')
-            time.sleep(0.05)
+
+        def wait(done: Callable[[], bool], what: str, poll_s: float) -> None:
+            while not done():
+                check()
+                if time.monotonic() > t_end:
+                    raise CommPlannerError(f'{what} within {START_TIMEOUT_S:g} s')
+                time.sleep(poll_s)
+
+        wait(client.service_is_ready, f'{name}/change_state did not appear', 0.05)
         fut = client.call_async(ChangeState.Request(transition=Transition(label=transition)))
-        while not fut.done():
-            check()
-            if time.monotonic() > t_end:
-                raise CommPlannerError(f'{name} did not answer {transition} within '
-                                       f'{START_TIMEOUT_S:g} s')
-            time.sleep(0.02)
+        wait(fut.done, f'{name} did not answer {transition}', 0.02)
         return bool(fut.result().success)
 
     def ready(self, state_readers: int) -> bool:
@@ -190,8 +190,8 @@ def summarize(w: Watcher, wall_s: float, dead: dict[str, int] | None = None,
 def drain(watcher: Watcher, quiet_s: float = DRAIN_QUIET_S) -> None:
     """End of bag: let the frames in flight through planner and monitor. Waits until every
     scene state the runner saw has its plane values, or until none came for `quiet_s` (a dead
-    node). The former fixed rule (stop after 1 s without plane values) could stop the nodes with
-    frames still queued on a loaded machine."""
+    node): a fixed quiet time after the last plane values would stop the nodes with frames still
+    queued on a loaded machine."""
     t_last, n_last = time.monotonic(), len(watcher.planes)
     while len(watcher.planes) < watcher.states:
         if len(watcher.planes) != n_last:
