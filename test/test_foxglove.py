@@ -64,7 +64,7 @@ def test_clients_get_the_bytes_the_nodes_published(ros_env, tmp_path):
     from comm_planner.io.msgtypes import get_comm_typestore
     from comm_planner.nodes.comm_monitor import RECORD_TOPICS
     from comm_planner.nodes.common import STATUS_QOS
-    from comm_planner.nodes.convert import message_class
+    from comm_planner.nodes.messages import message_class
     from comm_planner.nodes.runner import ProcessGroup
 
     ts = get_comm_typestore()

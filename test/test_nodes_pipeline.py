@@ -31,6 +31,7 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
     from comm_planner.core.plan import plan_scene
     from comm_planner.io.bagio import load_record
     from comm_planner.nodes import convert
+    from comm_planner.nodes import planner_model
     from comm_planner.nodes.runner import ProcessGroup
 
     bag = smallest_bag()
@@ -100,7 +101,7 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
     assert moved >= len(beliefs) - 31, (moved, len(beliefs))
 
     # the equality with the offline core, for every scene of the pair
-    model = convert.load_planner_model(weights)
+    model = planner_model.load_planner_model(weights)
     msg_at = {t: m for t, m in frames}
     for s in record.scenes:
         t = int(s['start_stamp_ns'])

@@ -55,7 +55,7 @@ def test_weights_swapped_during_a_replay(ros_env, tmp_path, parameter_thread):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
 
-    from comm_planner.nodes import convert
+    from comm_planner.nodes import planner_model
     from comm_planner.nodes.common import RECORD_QOS, stamp_ns
     from comm_planner.nodes.runner import ProcessGroup, child_env
 
@@ -67,7 +67,7 @@ def test_weights_swapped_during_a_replay(ros_env, tmp_path, parameter_thread):
     data = yaml.safe_load(a.read_text())
     data['theta_sc'].pop('pride')
     broken.write_text(yaml.safe_dump(data))
-    model_a, model_b = convert.load_planner_model(a), convert.load_planner_model(b)
+    model_a, model_b = planner_model.load_planner_model(a), planner_model.load_planner_model(b)
 
     probe = Probe(ros_env.domain_id)
     decisions = probe.collect('decision', Decision)

@@ -15,6 +15,7 @@ import pytest
 from comm_planner.io import bagio
 from comm_planner.io.scenes import load_pair
 from comm_planner.nodes import convert
+from comm_planner.nodes import planner_model
 
 REPO = Path(__file__).resolve().parents[1]
 FIELDS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2', 'length_m', 'width_m')
@@ -27,7 +28,7 @@ def test_scene_from_msg_equals_the_offline_state_and_hand_extrapolated_leaders()
     pid = 'S008'                                            # a pair with leaders
     pair = load_pair(REPO / 'bags' / pid)
     msgs = dict(bagio.read_messages_mcap(pair.bag_dir))    # the independent mcap decoder
-    model = convert.load_planner_model(None)
+    model = planner_model.load_planner_model(None)
     n_t, dt = 31, 0.1                                       # 3 s horizon at 10 Hz (paper 5-1)
     leaders_seen = 0
     for sc in pair.record.scenes[::7]:

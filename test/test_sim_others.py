@@ -94,11 +94,12 @@ def test_others_arrays_one_track_per_id():
 def test_simulator_node_publishes_the_others_the_planner_plans_with(inp, model):
     pytest.importorskip('comm_planner_msgs')
     from comm_planner.nodes import convert
+    from comm_planner.nodes import planner_model
     from comm_planner.nodes.simulator import state_msg
     src = _others(inp, [(range(8), inp.ego.x_m + 40.0, inp.road.target_center_y_m, 9.0)])
     ep = Episode(src, model, SimConfig(object_model='log', duration_s=0.5))
     msg = state_msg(ep, ep.inp.t0_ns, model.core.features.leader_width_m)
     assert [v.id for v in msg.others] == [11]
-    got, reason = convert.scene_from_msg(msg, convert.load_planner_model(None))
+    got, reason = convert.scene_from_msg(msg, planner_model.load_planner_model(None))
     assert reason == ''
     np.testing.assert_allclose(got.others, ep.scene().others, rtol=0, atol=1e-12)

@@ -1,4 +1,4 @@
-"""convert.Timeline: which scene states a node compares with its (sim) clock (issue 9 soaks).
+"""checks.Timeline: which scene states a node compares with its (sim) clock (issue 9 soaks).
 
 Kills: a pair's last state refused as 'from the future' / its age taken from another pair's
 clock because the replay's /clock of the next pair was processed first (the soaks' misses, at
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from comm_planner.nodes.convert import NEW_TIMELINE_GRACE, Timeline
+from comm_planner.nodes.checks import NEW_TIMELINE_GRACE, Timeline
 
 S = 1_000_000_000
 TOL = 0.5

@@ -14,7 +14,7 @@ import pytest
 import torch
 import yaml
 
-from comm_planner.nodes import convert
+from comm_planner.nodes import planner_model
 
 REPO = Path(__file__).resolve().parents[1]
 # the feature order of the paper's reward vector (3-1-L_0), as the weights format documents it
@@ -47,7 +47,7 @@ def test_every_weight_reaches_the_planner_in_its_slot(weights_file: Path) -> Non
     """Kills: theta_E and theta_O swapped in io.weights.to_core (or in the planner's loader),
     any two features' weights swapped, values taken by file position instead of by name,
     scales swapped with weights, the game settings of the file not applied."""
-    model = convert.load_planner_model(weights_file)          # what the planner node loads
+    model = planner_model.load_planner_model(weights_file)          # what the planner node loads
     w = model.weights
     np.testing.assert_array_equal(w.theta_e.numpy(), [THETA_E[k] for k in FEATURES])
     np.testing.assert_array_equal(w.theta_o.numpy(), [THETA_O[k] for k in FEATURES])
@@ -67,7 +67,7 @@ def test_the_game_weights_ego_and_object_features_with_their_own_theta(
     from comm_planner.core.features import compute_features
     from comm_planner.core.game import play, to_tensors
     from comm_planner.io.scenes import load_pair
-    model = convert.load_planner_model(weights_file)
+    model = planner_model.load_planner_model(weights_file)
     feats = compute_features(load_pair(REPO / 'bags' / 'S001').scene(3), model.lattice,
                              model.features)
     with torch.inference_mode():
@@ -104,7 +104,7 @@ def test_the_files_game_lattice_and_feature_settings_reach_the_planner(tmp_path:
     data['features'] = {'thw_cap_s': 8.0}
     p = tmp_path / 'settings.yaml'
     p.write_text(yaml.safe_dump(data, sort_keys=False))
-    model = convert.load_planner_model(p)
+    model = planner_model.load_planner_model(p)
     g = model.game
     assert (g.prior_md.name, g.prior_thwf.name) == ('normal', 'beta')
     assert (g.use_pride, g.use_inquiry, g.inquiry_mode, g.sigma_next) == (False, True, 'maxkl',

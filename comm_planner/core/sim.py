@@ -341,7 +341,7 @@ def replay_others(inp: EpisodeInput, n: int, dt_s: float) -> tuple[np.ndarray, n
 
 def custom_priors(core: CoreConfig, prior_md: np.ndarray, prior_thwf: np.ndarray) -> Any:
     """GameConfig with explicit priors (as the planner and belief updater build from the
-    Beliefs message: nodes.convert.game_with_priors)."""
+    Beliefs message: nodes.planner_model.game_with_priors)."""
     return dataclasses.replace(
         core.game, prior_md=PriorConfig('custom', probs=tuple(float(x) for x in prior_md)),
         prior_thwf=PriorConfig('custom', probs=tuple(float(x) for x in prior_thwf)))

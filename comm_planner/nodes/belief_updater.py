@@ -31,6 +31,8 @@ from comm_planner.core.names import BELIEF_MODES
 from comm_planner.core.plan import forget
 from comm_planner.errors import CommPlannerError
 from comm_planner.nodes import convert
+from comm_planner.nodes import planner_model
+from comm_planner.nodes import checks
 from comm_planner.nodes.common import (INPUT_QOS, OK, STREAM_QOS, WARN, StatusReporter, guarded,
                                        run_node, stamp_ns)
 from comm_planner.nodes.lifecycle import AUTOSTART, Managed
@@ -68,7 +70,7 @@ class BeliefUpdater(Managed):
         self.counts = {'cycles': 0, 'misses': 0, 'inactive_ignored': 0}
         self.cycle_time_s = math.nan
         self.status.diagnostics.values_from(self.diagnostic_values)
-        self.timeline = convert.Timeline()
+        self.timeline = checks.Timeline()
         self.throttle = Throttle(self)
         self.model: Any = None
         self.endpoints: tuple[Any, ...] = ()
@@ -78,7 +80,7 @@ class BeliefUpdater(Managed):
         """Load and validate the weights (CommPlannerError with the reason), warm up, create
         the publisher and the subscription."""
         from comm_planner_msgs.msg import Beliefs, SceneState
-        self.model = convert.load_planner_model(self.p['weights_path'] or None)
+        self.model = planner_model.load_planner_model(self.p['weights_path'] or None)
         g = self.model.game
         self.p0_md = np.asarray(g.p0_md, dtype=np.float64)
         self.p0_thwf = np.asarray(g.p0_thwf, dtype=np.float64)
@@ -128,11 +130,11 @@ class BeliefUpdater(Managed):
         judge = self.timeline.judge(msg, now, self.p['future_tolerance_s'])
         clock = self.p['stamp_check'] == 'clock' and judge
         now_ns = now if clock else None
-        reason = convert.check_stamp(t_ns, None if last is None else stamp_ns(last.header.stamp),
+        reason = checks.check_stamp(t_ns, None if last is None else stamp_ns(last.header.stamp),
                                      last is not None and last.pair_id == msg.pair_id, now_ns,
                                      self.p['future_tolerance_s'])
         if not reason:
-            reason = convert.check_state(msg)
+            reason = checks.check_state(msg)
         if reason:
             self.throttle.warn(None, f'{msg.pair_id}: {reason}')
             self.publish(msg, None, reason)

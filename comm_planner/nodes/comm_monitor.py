@@ -29,6 +29,8 @@ from rclpy.node import Node
 
 from comm_planner.errors import CommPlannerError, ConfigError
 from comm_planner.nodes import convert
+from comm_planner.nodes import messages
+from comm_planner.nodes import markers
 from comm_planner.nodes.common import (INPUT_QOS, LATEST_QOS, OK, RECORD_QOS, RECORD_STATUS_QOS,
                                        STREAM_QOS, WARN,
                                        StatusReporter, guarded, run_node, stamp_ns)
@@ -92,7 +94,7 @@ class Recorder:
             if topic == '/clock':
                 from rclpy.qos import QoSProfile, ReliabilityPolicy
                 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-            node.create_subscription(convert.message_class(type_name), topic,
+            node.create_subscription(messages.message_class(type_name), topic,
                                      functools.partial(self.write, conn), qos, raw=True)
 
     def write(self, conn: Any, raw: bytes) -> None:
@@ -164,7 +166,7 @@ class CommMonitor(Node):
         c = convert.planes_msg(d, planes)
         self.pub.publish(c)
         if self.p['publish_markers']:
-            self.pub_markers.publish(convert.planes_markers(c, self.p['markers_frame_id']))
+            self.pub_markers.publish(markers.planes_markers(c, self.p['markers_frame_id']))
         if planes is not None:
             self.valid += 1
             self.status.set(OK, 'publishing plane values')

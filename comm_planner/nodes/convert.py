@@ -1,201 +1,32 @@
-"""Conversions between ROS messages and the core's objects, and generic message helpers.
+"""Conversions between ROS messages and the core's objects.
 
 The only place (with the node modules) that knows both the message classes and the core:
 SceneState -> core Scene (via comm_planner.io.scenes' online builder), core ScenePlan -> Decision,
-planes -> CommPlanes, beliefs -> Beliefs, and any message -> plain dict / YAML (for `echo`,
-because rosidl_runtime_py is not on PyPI).
+planes -> CommPlanes, beliefs -> Beliefs, the observed window -> the observed scene, and the
+warm-up plan of a synthetic state. Beside it: nodes/messages.py (generic message helpers),
+nodes/checks.py (input checks, the stamp timeline), nodes/planner_model.py (the model the nodes
+play), nodes/markers.py (markers).
 
 Symbols: theta_md (object's belief over the ego's mandatory-LC preference, 6 bins over [0, 9]),
 theta_thwf (ego's belief over the object's headway preference, 4 bins over [-4, 0]).
 """
 from __future__ import annotations
 
-import array
-import dataclasses
-import hashlib
-import importlib
 import math
-from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import yaml
 
 if TYPE_CHECKING:
-    from comm_planner.core.features import FeatureConfig, SceneFeatures
-    from comm_planner.core.game import GameConfig, Weights
-    from comm_planner.core.lattice import LatticeConfig
-    from comm_planner.core.plan import CoreConfig, ScenePlan
+    from comm_planner.core.features import SceneFeatures
+    from comm_planner.core.plan import ScenePlan
     from comm_planner.core.scene import Road, Scene, VehicleState
 
 
-# -- generic message helpers -------------------------------------------------------------------
-def message_class(type_name: str) -> type:
-    """'pkg/msg/Name' (or 'pkg/Name') -> the Python message class."""
-    parts = type_name.split('/')
-    if len(parts) == 2:
-        parts = [parts[0], 'msg', parts[1]]
-    if len(parts) != 3 or not all(parts):
-        raise ValueError(f'not a message type name: {type_name!r} (want pkg/msg/Name).')
-    try:
-        module = importlib.import_module(f'{parts[0]}.{parts[1]}')
-        return getattr(module, parts[2])
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f'unknown message type {type_name!r}: {exc}') from exc
-
-
-def msg_to_dict(msg: Any) -> Any:
-    """A ROS message (nested) -> plain Python (dicts, lists, floats, ints, str)."""
-    if hasattr(msg, 'get_fields_and_field_types'):
-        return {name: msg_to_dict(getattr(msg, name))
-                for name in msg.get_fields_and_field_types()}
-    if isinstance(msg, (list, tuple, array.array)):
-        return [msg_to_dict(v) for v in msg]
-    if isinstance(msg, np.ndarray):
-        return [msg_to_dict(v) for v in msg.tolist()]
-    if isinstance(msg, (bytes, bytearray)):
-        return list(msg)
-    if isinstance(msg, np.generic):
-        return msg.item()
-    return msg
-
-
-def msg_to_yaml(msg: Any) -> str:
-    """YAML text of a message as `ros2 topic echo` prints it (nan/inf spelt .nan/.inf)."""
-    return yaml.safe_dump(msg_to_dict(msg), sort_keys=False, default_flow_style=None,
-                          width=99)
-
-
-def finite_or_nan(x: float) -> float:
-    return float(x) if math.isfinite(x) else math.nan
-
-
-# -- input checks ------------------------------------------------------------------------------
-# Plausibility limits of a scene state (beyond them the state is a sensor / log error).
-SPEED_RANGE_MPS = (-1.0, 70.0)      # longitudinal speed [m/s]
-LAT_SPEED_LIMIT_MPS = 10.0          # |vy| [m/s]
-ACCEL_LIMIT_MPS2 = 20.0             # |ax|, |ay| [m/s^2]
-POSITION_LIMIT_M = 1.0e6            # |x|, |y| [m]
-LANE_WIDTH_RANGE_M = (2.0, 7.0)     # [m]
-SIZE_RANGE_M = (0.5, 30.0)          # vehicle length / width [m]
-
-
-def check_vehicle(v: Any, what: str) -> str:
-    """Reason why vehicle state `v` (VehicleState msg) cannot be planned with ('' if fine)."""
-    if not v.valid:
-        return f'{what} missing (valid=false)'
-    for name in ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2', 'length_m', 'width_m'):
-        value = getattr(v, name)
-        if not math.isfinite(value):
-            return f'{what}.{name} is {value}'
-    if abs(v.x_m) > POSITION_LIMIT_M or abs(v.y_m) > POSITION_LIMIT_M:
-        return f'{what} position ({v.x_m:.1f}, {v.y_m:.1f}) m out of range'
-    if not SPEED_RANGE_MPS[0] <= v.vx_mps <= SPEED_RANGE_MPS[1]:
-        return f'{what}.vx_mps = {v.vx_mps:.2f} outside {SPEED_RANGE_MPS} m/s'
-    if abs(v.vy_mps) > LAT_SPEED_LIMIT_MPS:
-        return f'{what}.vy_mps = {v.vy_mps:.2f} beyond +-{LAT_SPEED_LIMIT_MPS} m/s'
-    if max(abs(v.ax_mps2), abs(v.ay_mps2)) > ACCEL_LIMIT_MPS2:
-        return f'{what} acceleration ({v.ax_mps2:.1f}, {v.ay_mps2:.1f}) m/s^2 beyond ' \
-               f'+-{ACCEL_LIMIT_MPS2}'
-    for name in ('length_m', 'width_m'):
-        value = getattr(v, name)
-        if not SIZE_RANGE_M[0] <= value <= SIZE_RANGE_M[1]:
-            return f'{what}.{name} = {value:.2f} outside {SIZE_RANGE_M} m'
-    return ''
-
-
-def check_state(msg: Any) -> str:
-    """Reason why a SceneState cannot be planned with ('' if fine). Missing leaders are fine."""
-    if msg.kind not in ('mandatory', 'discretionary'):
-        return f'kind {msg.kind!r} is neither mandatory nor discretionary'
-    for what in ('ego', 'object'):
-        reason = check_vehicle(getattr(msg, what), what)
-        if reason:
-            return reason
-    for what in ('lead_target', 'lead_origin'):
-        v = getattr(msg, what)
-        if v.valid:
-            reason = check_vehicle(v, what)
-            if reason:
-                return reason
-    for name in ('origin_center_y_m', 'target_center_y_m', 'lane_width_m'):
-        if not math.isfinite(getattr(msg, name)):
-            return f'{name} is {getattr(msg, name)}'
-    if not LANE_WIDTH_RANGE_M[0] <= msg.lane_width_m <= LANE_WIDTH_RANGE_M[1]:
-        return f'lane_width_m = {msg.lane_width_m:.2f} outside {LANE_WIDTH_RANGE_M} m'
-    if msg.origin_center_y_m == msg.target_center_y_m:
-        return 'origin and target lane centres coincide'
-    for name in ('origin_lane_end_x_m', 'target_lane_end_x_m'):
-        value = getattr(msg, name)
-        if math.isnan(value) or value == -math.inf:
-            return f'{name} is {value} (use +inf for a through lane)'
-    return ''
-
-
-NEW_TIMELINE_GRACE = 10   # at most this many states in a row go unjudged against the clock
-CLOCK_NEAR_S = 2.0        # a state within this of its pair's previous one continues the pair
-
-
-class Timeline:
-    """Whether a node should compare a scene state's stamp with its (sim) clock.
-
-    /clock and scene_state are separate topics with no ordering between them. When a replay
-    moves on to the next pair (or loops back), it publishes that pair's /clock first; a node
-    can process it before the last scene states of the previous pair, and the first state of
-    the new pair can arrive while the clock still shows the previous pair's time. Either way
-    the clock is minutes away from a stamp that is perfectly in sequence, and the state would be
-    refused as 'from the future' or as stale although nothing is wrong (always the last state of
-    a pair or the first of the next).
-
-    So a state is not compared with the clock when it is the first of a pair, or when it
-    continues its pair's own sequence (newer than the pair's previous state by at most
-    CLOCK_NEAR_S) while the clock is farther than that from it: then the clock, not the stamp,
-    is on another timeline, and the state's age is judged by the time since receipt. At most
-    NEW_TIMELINE_GRACE states in a row go unjudged; after that (a clock that stays off the
-    stamps) every state is judged. A stamp that jumps ahead of its own pair (10 s, say) is
-    judged, and refused if it is ahead of the clock.
-    """
-
-    def __init__(self) -> None:
-        self.pair_id: str | None = None
-        self.last_ns = 0
-        self.unjudged = 0
-
-    def judge(self, msg: Any, now_ns: int, tolerance_s: float) -> bool:
-        """True: compare msg's stamp with the clock (now_ns). Call once per received state."""
-        t_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        near_ns = max(CLOCK_NEAR_S, tolerance_s) * 1e9
-        if msg.pair_id != self.pair_id:
-            self.pair_id, self.last_ns, self.unjudged = msg.pair_id, t_ns, 1
-            return False
-        continues = 0 < t_ns - self.last_ns <= CLOCK_NEAR_S * 1e9
-        self.last_ns = max(self.last_ns, t_ns)
-        if continues and abs(now_ns - t_ns) > near_ns and self.unjudged < NEW_TIMELINE_GRACE:
-            self.unjudged += 1
-            return False
-        self.unjudged = 0
-        return True
-
-
-def check_stamp(t_ns: int, last_ns: int | None, same_pair: bool, now_ns: int | None,
-                future_tolerance_s: float) -> str:
-    """Reason to reject a message stamped `t_ns` ('' to accept).
-
-    now_ns: the node clock (None: do not compare stamps with the clock). A stamp more than
-    `future_tolerance_s` ahead of the clock is 'from the future'. A stamp not newer than the
-    newest accepted one of the same pair is 'out of order', unless the clock itself went back
-    behind that stamp (a replay that restarted or looped: accepted, history starts afresh).
-    """
-    if now_ns is not None and t_ns > now_ns + future_tolerance_s * 1e9:
-        return (f'from the future: stamp {(t_ns - now_ns) * 1e-9:.2f} s ahead of the clock '
-                f'(> future_tolerance_s {future_tolerance_s})')
-    if last_ns is not None and t_ns <= last_ns:
-        restarted = now_ns is not None and now_ns < last_ns
-        if (same_pair or now_ns is not None) and not restarted:
-            return (f'out of order: stamp {(last_ns - t_ns) * 1e-9:.2f} s older than the newest '
-                    'accepted one')
-    return ''
+from comm_planner.nodes.checks import check_state
+from comm_planner.nodes.markers import plan_markers, planes_markers
+from comm_planner.nodes.messages import finite_or_nan, stamped_header  # noqa: F401
+from comm_planner.nodes.planner_model import Model, game_with_priors
 
 
 # -- beliefs -------------------------------------------------------------------------------------
@@ -230,88 +61,6 @@ def belief_msg(name: str, centers: np.ndarray, edges: np.ndarray, prior: np.ndar
     b.kl_nats = float(kl_nats(posterior, prior) if kl is None else kl)
     b.entropy_nats = entropy_nats(posterior)
     return b
-
-
-def check_belief(b: Any, n_bins: int, what: str) -> str:
-    """Reason why a Belief message is unusable ('' if fine)."""
-    for name in ('prior', 'posterior'):
-        p = np.asarray(getattr(b, name), dtype=float)
-        if p.shape != (n_bins,):
-            return f'{what}.{name} has {p.size} bins, the game has {n_bins}'
-        if not np.isfinite(p).all() or (p < 0).any() or abs(p.sum() - 1.0) > 1e-6:
-            return f'{what}.{name} is not a probability vector'
-    return ''
-
-
-# -- the model the planner and the belief updater play ---------------------------------------
-@dataclass
-class Model:
-    """Weights file + core configuration, loaded once per node."""
-
-    path: str
-    name: str
-    weights_id: str
-    weights: Weights
-    game: GameConfig
-    lattice: LatticeConfig
-    features: FeatureConfig
-    scales: np.ndarray    # (9,)
-    theta_sc: np.ndarray  # (4,) as used (after any override)
-    core: CoreConfig      # its `safety`: the gate as used
-    theta_sc_overridden: bool = False   # theta_pride / theta_inquiry set apart from the file
-
-    @property
-    def n_ego(self) -> int:
-        return len(self.lattice.ego_lateral_fractions) * len(self.lattice.ego_speed_offsets_mps)
-
-    @property
-    def n_obj(self) -> int:
-        return len(self.lattice.obj_lateral_offsets_m) * len(self.lattice.obj_speed_offsets_mps)
-
-    @property
-    def n_t(self) -> int:
-        return int(round(self.lattice.horizon_s / self.lattice.dt_s)) + 1
-
-
-def load_planner_model(path: str | Path | None, theta_pride: float | None = None,
-               theta_inquiry: float | None = None, safety_gate: bool = True) -> Model:
-    """Load and validate a weights file (WeightsError with the reason when it is unusable).
-
-    theta_pride / theta_inquiry: planner settings that replace the file's values (None or NaN:
-    the file's); safety_gate: the safety gate (core.safety) on or off.
-    """
-    from comm_planner.core.plan import override_theta_sc
-    from comm_planner.io.model import load_model
-    m = load_model(path)
-    p, wf, weights, core_cfg, scales = m.path, m.file, m.weights, m.core, m.scales
-    given = {k: float(v) for k, v in (('pride', theta_pride), ('inquiry', theta_inquiry))
-             if v is not None and not math.isnan(float(v))}
-    if given:
-        weights = override_theta_sc(weights, **given)
-    if core_cfg.safety.enabled != bool(safety_gate):
-        core_cfg = dataclasses.replace(
-            core_cfg, safety=dataclasses.replace(core_cfg.safety, enabled=bool(safety_gate)))
-    digest = hashlib.sha256(p.read_bytes()).hexdigest()[:12]
-    return Model(str(p), wf.model, digest, weights, core_cfg.game, core_cfg.lattice,
-                 core_cfg.features, np.asarray(scales, dtype=np.float64),
-                 weights.theta_sc.detach().numpy().copy(), core_cfg, bool(given))
-
-
-def game_with_priors(game: GameConfig, prior_md: np.ndarray | None,
-                     prior_thwf: np.ndarray | None) -> GameConfig:
-    """GameConfig with explicit (custom) priors, e.g. carried forward by the belief updater."""
-    from comm_planner.core.priors import PriorConfig
-    changes: dict[str, Any] = {}
-    if prior_md is not None:
-        changes['prior_md'] = PriorConfig('custom', probs=tuple(float(x) for x in prior_md))
-    if prior_thwf is not None:
-        changes['prior_thwf'] = PriorConfig('custom', probs=tuple(float(x) for x in prior_thwf))
-    return dataclasses.replace(game, **changes) if changes else game
-
-
-def priors_from_beliefs(b: Any) -> tuple[np.ndarray, np.ndarray]:
-    return (np.asarray(b.theta_md.prior, dtype=np.float64),
-            np.asarray(b.theta_thwf.prior, dtype=np.float64))
 
 
 # -- SceneState -> core Scene --------------------------------------------------------------------
@@ -458,17 +207,12 @@ def plan(scene: Scene, model: Model, priors: tuple[np.ndarray, np.ndarray] | Non
     return p, np.asarray(p.obj_prejudice_nats), prep.features
 
 
-def _stamped_header(msg: Any, frame_id: str) -> Any:
-    from std_msgs.msg import Header
-    return Header(stamp=msg.header.stamp, frame_id=frame_id)
-
-
 def path_msg(state: Any, p: Any, frame_id: str) -> Any:
     """nav_msgs/Path of the chosen trajectory; pose stamps = state stamp + t [s]."""
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Path as PathMsg
     from comm_planner.nodes.common import ns_to_stamp, stamp_ns
-    path = PathMsg(header=_stamped_header(state, frame_id))
+    path = PathMsg(header=stamped_header(state, frame_id))
     t0 = stamp_ns(state.header.stamp)
     x, y = np.asarray(p.path_x_m), np.asarray(p.path_y_m)
     yaw = np.arctan2(np.gradient(y), np.gradient(x)) if len(x) > 1 else np.zeros_like(x)
@@ -488,7 +232,7 @@ def decision_msg(state: Any, p: Any, obj_prejudice: np.ndarray, model: Model, fr
     """Decision of a plan (core.plan.ScenePlan) for scene state `state`."""
     from comm_planner_msgs.msg import Decision, Utilities
     d = Decision()
-    d.header = _stamped_header(state, frame_id)
+    d.header = stamped_header(state, frame_id)
     d.pair_id = state.pair_id
     d.valid = True
     d.status = 'ok'
@@ -572,105 +316,3 @@ def planes_msg(d: Any, planes: Any | None, status_text: str = '') -> Any:
                  'pp_tendency', 'pp_intensity'):
         setattr(c, name, float(values.get(name, math.nan)))
     return c
-
-
-# -- markers (RViz / Foxglove) -------------------------------------------------------------------
-def _color(r: float, g: float, b: float, a: float = 1.0) -> Any:
-    from std_msgs.msg import ColorRGBA
-    return ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a))
-
-
-def _strip(header: Any, ns: str, mid: int, x: np.ndarray, y: np.ndarray, width_m: float,
-           color: Any) -> Any:
-    from geometry_msgs.msg import Point
-    from visualization_msgs.msg import Marker
-    m = Marker(header=header, ns=ns, id=mid, type=Marker.LINE_STRIP, action=Marker.ADD)
-    m.pose.orientation.w = 1.0
-    m.scale.x = float(width_m)
-    m.color = color
-    m.points = [Point(x=float(a), y=float(b), z=0.0) for a, b in zip(x, y)]
-    return m
-
-
-def _box(header: Any, ns: str, mid: int, v: Any, color: Any) -> Any:
-    from visualization_msgs.msg import Marker
-    m = Marker(header=header, ns=ns, id=mid, type=Marker.CUBE, action=Marker.ADD)
-    m.pose.position.x = float(v.x_m - 0.5 * v.length_m)   # x is the front bumper
-    m.pose.position.y = float(v.y_m)
-    m.pose.orientation.w = 1.0
-    m.scale.x, m.scale.y, m.scale.z = float(v.length_m), float(v.width_m), 1.5
-    m.color = color
-    return m
-
-
-def plan_markers(state: Any, p: Any, feats: Any, frame_id: str) -> Any:
-    """MarkerArray: ego lattice coloured by P(zeta_E | x0) (blue = unlikely, red = likely),
-    the chosen trajectory (green, thick), the object's predicted responses P(zeta_O | zeta_E*)
-    (orange, alpha = probability), and the vehicles at t0 (boxes)."""
-    from visualization_msgs.msg import Marker, MarkerArray
-    header = _stamped_header(state, frame_id)
-    out = MarkerArray()
-    out.markers.append(Marker(header=header, action=Marker.DELETEALL))
-    probs = np.asarray(p.probs)
-    rel = probs / probs.max() if probs.max() > 0 else probs
-    ego = feats.ego
-    every = slice(None, None, 3)   # every 3rd sample (0.3 s) is enough to draw the lattices
-    for i in range(ego.n):
-        out.markers.append(_strip(header, 'lattice', i, ego.x_m[i, every], ego.y_m[i, every], 0.08,
-                                  _color(rel[i], 0.2, 1.0 - rel[i], 0.25 + 0.75 * rel[i])))
-    out.markers.append(_strip(header, 'chosen', 0, p.path_x_m, p.path_y_m, 0.35,
-                              _color(0.1, 0.9, 0.2)))
-    po = np.asarray(p.obj_probs)
-    rel_o = po / po.max() if po.max() > 0 else po
-    obj = feats.obj
-    for j in range(obj.n):
-        out.markers.append(_strip(header, 'object_responses', j, obj.x_m[j, every],
-                                  obj.y_m[j, every], 0.08,
-                                  _color(1.0, 0.55, 0.0, 0.1 + 0.9 * rel_o[j])))
-    for k, (role, col) in enumerate((('ego', _color(0.1, 0.9, 0.2, 0.8)),
-                                     ('object', _color(1.0, 0.55, 0.0, 0.8)),
-                                     ('lead_target', _color(0.6, 0.6, 0.6, 0.8)),
-                                     ('lead_origin', _color(0.6, 0.6, 0.6, 0.8)))):
-        v = getattr(state, role)
-        if v.valid:
-            out.markers.append(_box(header, 'vehicles', k, v, col))
-    return out
-
-
-def planes_markers(c: Any, frame_id: str) -> Any:
-    """MarkerArray of the plane points: the P-I and P-P unit squares (normalised by the bounds)
-    side by side at the origin of `frame_id`, a sphere at (pride_n, inquiry_n) and at
-    (pride_n, prejudice_n), and a text with the values."""
-    from geometry_msgs.msg import Point
-    from visualization_msgs.msg import Marker, MarkerArray
-
-    from comm_planner.core.planes import normalise
-    header = _stamped_header(c, frame_id)
-    out = MarkerArray()
-    if not c.valid:
-        out.markers.append(Marker(header=header, action=Marker.DELETEALL))
-        return out
-    p_n = normalise(c.pride, c.pride_min, c.pride_max)
-    pts = ((0.0, normalise(c.inquiry, c.inquiry_min, c.inquiry_max), 'P-I'),
-           (1.5, normalise(c.prejudice, c.prejudice_min, c.prejudice_max), 'P-P'))
-    for k, (x0, b_n, label) in enumerate(pts):
-        sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], dtype=float)
-        out.markers.append(_strip(header, 'planes_frame', k, x0 + sq[:, 0], sq[:, 1], 0.01,
-                                  _color(0.8, 0.8, 0.8)))
-        m = Marker(header=header, ns='planes_point', id=k, type=Marker.SPHERE, action=Marker.ADD)
-        m.pose.position = Point(x=x0 + p_n, y=b_n, z=0.0)
-        m.pose.orientation.w = 1.0
-        m.scale.x = m.scale.y = m.scale.z = 0.06
-        m.color = _color(0.9, 0.1, 0.1)
-        out.markers.append(m)
-        t = Marker(header=header, ns='planes_text', id=k, type=Marker.TEXT_VIEW_FACING,
-                   action=Marker.ADD)
-        t.pose.position = Point(x=x0 + 0.5, y=1.15, z=0.0)
-        t.pose.orientation.w = 1.0
-        t.scale.z = 0.08
-        t.color = _color(1.0, 1.0, 1.0)
-        t.text = (f'P-I  tendency {c.pi_tendency:+.2f}  intensity {c.pi_intensity:.2f}'
-                  if label == 'P-I' else
-                  f'P-P  tendency {c.pp_tendency:+.2f}  intensity {c.pp_intensity:.2f}')
-        out.markers.append(t)
-    return out

@@ -136,7 +136,7 @@ def reading_text(game: Any) -> str:
 
 
 def model_values(model: Any) -> dict[str, Any]:
-    """MODEL_KEYS of a nodes.convert.Model (empty while unconfigured: None)."""
+    """MODEL_KEYS of a nodes.planner_model.Model (empty while unconfigured: None)."""
     if model is None:
         return dict.fromkeys(MODEL_KEYS, '')
     return {'weights_digest': model.weights_id, 'weights_path': model.path,

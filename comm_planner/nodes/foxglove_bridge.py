@@ -35,7 +35,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from comm_planner.errors import ConfigError
-from comm_planner.nodes import convert
+from comm_planner.nodes import messages
 from comm_planner.nodes.comm_monitor import RECORD_TOPICS
 from comm_planner.nodes.common import INPUT_QOS, OK, STATUS_QOS, StatusReporter, guarded, run_node
 from comm_planner.nodes.common import steady_clock
@@ -151,7 +151,7 @@ class FoxgloveBridge(Node):
             self.forwarded[name] = 0
             cb = self.on_clock if topic == '/clock' else (
                 lambda raw, n=name, c=ch: self.forward(n, c, raw))
-            self.create_subscription(convert.message_class(type_name), topic, cb,
+            self.create_subscription(messages.message_class(type_name), topic, cb,
                                      topic_qos(topic), raw=True)
         self.create_timer(0.5, self.report, clock=steady_clock())
         print(f'foxglove_bridge: serving {len(self.channels)} topics on {self.url}',

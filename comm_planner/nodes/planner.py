@@ -9,7 +9,7 @@ Decision with valid=false and the reason, and the reason goes to `status` (Plann
 well.
 
 Input checks (each reason logged once per 5 s, the node keeps running):
-  invalid   NaN / inf / out-of-range state, missing ego or object (nodes/convert.check_state);
+  invalid   NaN / inf / out-of-range state, missing ego or object (nodes/checks.check_state);
   future    header stamp more than `future_tolerance_s` ahead of the node's clock;
   past      stamp older than the newest accepted one (out of order);
   stale     newest input older than `max_input_age_s` (stamp vs clock, or time since receipt);
@@ -31,6 +31,9 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
 from comm_planner.errors import CommPlannerError, ConfigError
 from comm_planner.nodes import convert
+from comm_planner.nodes import planner_model
+from comm_planner.nodes import markers
+from comm_planner.nodes import checks
 from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STATUS_QOS, STREAM_QOS,
                                        WARN, StatusReporter, guarded, stamp_ns, steady_clock)
 from comm_planner.nodes.lifecycle import AUTOSTART, Managed
@@ -112,9 +115,9 @@ class Planner(Managed):
         self.p = ParamSet(self, (*PARAMS, AUTOSTART), before_change=self._before_change)
         self.executor_threads = 2 if self.p['parameter_thread'] else 1
         self.status = StatusReporter(self)
-        self.timeline = convert.Timeline()
+        self.timeline = checks.Timeline()
         self.throttle = Throttle(self)
-        self.model: Any = None            # convert.Model, loaded by configure
+        self.model: Any = None            # planner_model.Model, loaded by configure
         self.state: Input | None = None
         self.beliefs: Any = None          # newest valid Beliefs
         self.beliefs_refused = ''         # why the newest beliefs were not usable
@@ -129,11 +132,11 @@ class Planner(Managed):
         self.status.diagnostics.values_from(self.diagnostic_values)
         self.start()
 
-    def load_model(self, path: str) -> convert.Model:
-        """convert.load_planner_model with this planner's settings: the safety gate, and
+    def load_model(self, path: str) -> planner_model.Model:
+        """planner_model.load_planner_model with this planner's settings: the safety gate, and
         theta_pride / theta_inquiry in place of the file's where overridden ('' = the shipped
         weights)."""
-        return convert.load_planner_model(
+        return planner_model.load_planner_model(
             path or None,
             theta_pride=self.p['theta_pride'] if self.p['override_theta_pride'] else None,
             theta_inquiry=self.p['theta_inquiry'] if self.p['override_theta_inquiry'] else None,
@@ -190,7 +193,7 @@ class Planner(Managed):
             # a clock that ran far ahead of the wall-time age is another pair's timeline: the
             # replay moved on (its /clock arrives before the next pair's first state) while
             # this state, the last of its pair, waited to be planned: judged by wall time
-            if clock_age <= age + convert.CLOCK_NEAR_S:
+            if clock_age <= age + checks.CLOCK_NEAR_S:
                 age = max(age, clock_age)
         return age
 
@@ -236,11 +239,11 @@ class Planner(Managed):
         t_ns = stamp_ns(msg.header.stamp)
         last = self.state.msg if self.state is not None else None
         # a pair's first states start a new timeline: /clock and scene_state are separate
-        # topics, so the clock may still show the previous pair's time (convert.Timeline)
+        # topics, so the clock may still show the previous pair's time (checks.Timeline)
         now = self.get_clock().now().nanoseconds
         fresh = not self.timeline.judge(msg, now, self.p['future_tolerance_s'])
         clock = self.p['stamp_check'] == 'clock' and not fresh
-        reason = convert.check_stamp(
+        reason = checks.check_stamp(
             t_ns, None if last is None else stamp_ns(last.header.stamp),
             last is not None and last.pair_id == msg.pair_id,
             now if clock else None,
@@ -286,8 +289,8 @@ class Planner(Managed):
             self.beliefs_refused = msg.status
             return
         g = self.model.game
-        reason = (convert.check_belief(msg.theta_md, len(g.md_centers), 'theta_md')
-                  or convert.check_belief(msg.theta_thwf, len(g.thwf_centers), 'theta_thwf'))
+        reason = (checks.check_belief(msg.theta_md, len(g.md_centers), 'theta_md')
+                  or checks.check_belief(msg.theta_thwf, len(g.thwf_centers), 'theta_thwf'))
         if reason:
             self.throttle.warn(None, f'beliefs unusable: {reason}')
             self.beliefs_refused = reason
@@ -383,7 +386,7 @@ class Planner(Managed):
         assert s.scene is not None, 'an input without a scene is refused before planning'
         t0 = time.perf_counter()
         try:
-            priors = (convert.priors_from_beliefs(self.beliefs)
+            priors = (planner_model.priors_from_beliefs(self.beliefs)
                       if self.p['use_belief_priors'] and self.beliefs is not None else None)
             result, obj_prej, feats = convert.plan(s.scene, self.model, priors, self.p['top_k'])
         except (CommPlannerError, ValueError, RuntimeError) as exc:
@@ -397,7 +400,7 @@ class Planner(Managed):
         self.cycles += 1
         self.pub_path.publish(decision.path)
         if self.p['publish_markers'] and self.plans % self.p['markers_every'] == 0:
-            self.pub_markers.publish(convert.plan_markers(s.msg, result, feats,
+            self.pub_markers.publish(markers.plan_markers(s.msg, result, feats,
                                                                   self.p['frame_id']))
         self.plans += 1
         self.status.set(OK, 'planning', plan_published=True, input_age_s=self.input_age_s())

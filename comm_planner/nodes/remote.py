@@ -35,7 +35,7 @@ def echo_topic(topic_name: str, type_name: str | None = None, count: int = 0,
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    from comm_planner.nodes.convert import message_class, msg_to_dict, msg_to_yaml
+    from comm_planner.nodes.messages import message_class, msg_to_dict, msg_to_yaml
     ctx, node, executor = _node('comm_planner_echo')
     topic = node.resolve_topic_name(topic_name)
     t_start = time.monotonic()

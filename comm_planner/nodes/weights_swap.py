@@ -25,6 +25,7 @@ from typing import Any
 
 from comm_planner.errors import CommPlannerError
 from comm_planner.nodes import convert
+from comm_planner.nodes import planner_model
 
 
 class WeightsSwap:
@@ -32,7 +33,7 @@ class WeightsSwap:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._pending: Any = None      # convert.Model waiting for the next cycle boundary
+        self._pending: Any = None      # planner_model.Model waiting for the next cycle boundary
         self.swaps = 0
         self.since_cycle = 1           # first cycle (1-based) planned with the weights in use
         self.refused = ''              # why the last update was refused ('' = none was)
@@ -41,9 +42,11 @@ class WeightsSwap:
                 load: Callable[[str], Any] | None = None) -> str | None:
         """Load and validate `path` ('' = the shipped weights) against the model in use;
         the reason when it is unusable (the update is then refused), else None (pending).
-        load: how the node loads a weights file (default convert.load_planner_model)."""
+        load: how the node loads a weights file (default
+        planner_model.load_planner_model)."""
         try:
-            model = load(path) if load is not None else convert.load_planner_model(path or None)
+            model = (load(path) if load is not None
+                     else planner_model.load_planner_model(path or None))
             reason = compatibility(model, current)
             if not reason:
                 convert.warm_up(model)   # plans a synthetic scene: the file is usable
