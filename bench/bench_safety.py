@@ -30,7 +30,7 @@ from comm_planner.core.plan import prepare_scene, summarise  # noqa: E402
 from comm_planner.core.safety import gate  # noqa: E402
 from comm_planner.io.bagio import find_pair_bags  # noqa: E402
 from comm_planner.io.scenes import load_pair, scene_from_snapshot  # noqa: E402
-from comm_planner.nodes.convert import load_planner_model  # noqa: E402
+from comm_planner.nodes.planner_model import load_planner_model  # noqa: E402
 
 
 def online_scenes(bags: Path, per_pair: int) -> list:

@@ -47,7 +47,7 @@ def main() -> None:
         items += E.load_items(bag)[1]
     core = E.core_config(E.EvalSettings())
     scenes = M.prepare(items, core.lattice, core.features).scenes
-    cfg = M.mirl_game_config(E._game_cfg(E.EvalSettings(), 'uniform', {}))
+    cfg = M.mirl_game_config(E.game_cfg(E.EvalSettings(), 'uniform', {}))
     d = G.default_weights()
     te, to = 0.5 * d.theta_e.numpy(), 0.5 * d.theta_o.numpy()
     te[I_COLLISION] = to[I_COLLISION] = G.COLLISION_WEIGHT
