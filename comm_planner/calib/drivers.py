@@ -1,4 +1,4 @@
-"""New drivers as the test: K-fold over groups of pairs (issue 24; `evaluate --split drivers K`).
+"""New drivers as the test: K-fold over groups of pairs (`evaluate --split drivers K`).
 
 The per-pair protocol (calib/evaluate.py) fits and tests every model on the same driver. Here
 the pairs are grouped so that no driver and no time window is in two groups, the groups are

@@ -110,7 +110,7 @@ def scene_metrics(s: mirl.CalibScene, res: core_game.GameResult) -> dict[str, An
 
 
 def choice_figures(res: core_game.GameResult, theta_sc: torch.Tensor) -> dict[str, Any]:
-    """Where the ego's choice of one scene comes from (issue 24).
+    """Where the ego's choice of one scene comes from (docs/calibration.md).
 
     The ego's log-odds over its candidates are l_e = sum_j u_je + const with
     u_j = theta_sc[j] F_j (eq:probs-e; j = functional R_SI, pride, inquiry, beneficence). Over
@@ -203,7 +203,7 @@ BLOCKED_TEST_FRACTION = 0.3
 
 def blocked_split(t0_s: Sequence[float], horizon_s: float,
                   test_fraction: float = BLOCKED_TEST_FRACTION) -> list[str | None]:
-    """The blocked split of a pair's scenes (issue 14): no test window overlaps a train window.
+    """The blocked split of a pair's scenes: no test window overlaps a train window.
 
     Scenes are 3-s windows whose starts are a few frames apart, so the paper's random split tests
     interpolation between overlapping windows. Here the last `test_fraction` of the scenes (by

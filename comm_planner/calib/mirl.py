@@ -25,7 +25,7 @@ Optionally (`joint_iterations`) C-MIRL then fine-tunes all weights together, fro
 Start: MIRL starts at init_scale (0.1) times the start weights (core.game.default_weights or a
 weights file): a near-uniform, high-entropy choice model.
 
-Optimiser and optimality test (issue 10): every stage minimises -J with L-BFGS-B (scipy's
+Optimiser and optimality test: every stage minimises -J with L-BFGS-B (scipy's
 bounded limited-memory quasi-Newton method, float64, gradients by autograd through the batched
 game). The bounds of the model are exact: the collision weight is not a free variable (fixed at
 -10), the thwf_risk and social_impact weights of both agents are bounded above by -0.01 (the cap

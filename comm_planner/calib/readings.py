@@ -1,4 +1,5 @@
-"""`comm-planner compare-readings`: the channel readings through the protocol (issue 11).
+"""`comm-planner compare-readings`: the channel readings through the pre-registered protocol
+(docs/results/readings_preregistration.md).
 
 Every reading (config/readings.yaml: a name -> game settings of core/readings.py and sigma_next)
 is run through MIRL and C-MIRL on every pair, with the pair's features computed once for all

@@ -269,7 +269,7 @@ def budget_text(run: dict[str, Any], pairs: Sequence[dict[str, Any]]) -> str:
 
 
 def blocked_table(blocked: Sequence[dict[str, Any]], random_: Sequence[dict[str, Any]]) -> str:
-    """MIRL and C-MIRL under the blocked split beside the random split (issue 14), on the pairs
+    """MIRL and C-MIRL under the blocked split beside the random split, on the pairs
     both runs could use (short pairs have no train scene left under the blocked split)."""
     both = {p['pair_id'] for p in _ok(blocked)} & {p['pair_id'] for p in _ok(random_)}
     blocked = [p for p in blocked if p['pair_id'] in both]

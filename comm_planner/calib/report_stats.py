@@ -1,4 +1,4 @@
-"""The report's statements with their uncertainty (issue 24): paired intervals for every
+"""The report's statements with their uncertainty: paired intervals for every
 comparison, the claims with verdicts, where the ego's choice comes from, and the driver split.
 
 Every comparison is over pairs (calib/stats.py): one value per pair and model (the pair's mean

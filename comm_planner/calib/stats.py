@@ -1,4 +1,4 @@
-"""Paired comparisons over pairs with their uncertainty (issue 24). Pure numpy / scipy.
+"""Paired comparisons over pairs with their uncertainty. Pure numpy / scipy.
 
 A comparison of two models is over pairs (drivers): d_i = x_i - y_i, one value per pair (e.g.
 the pair's mean test FDE3 under each model). It reports

@@ -1,4 +1,4 @@
-"""Diagnostics of the communicative channels of one scene (issue 11; paper 3-2, 3-4, Fig. 195).
+"""Diagnostics of the communicative channels of one scene (paper 3-2, 3-4, Fig. 195).
 
 Pure numpy/torch, no ROS. From one played game (core.game.play) it measures whether the two
 channels of the model are alive:
@@ -127,8 +127,8 @@ def _keep_max(pbar: torch.Tensor, ego_lateral: Any) -> float:
 
 
 # --------------------------------------------------------------------------------------------
-# the golden channel scene (issue 11, check 3): a cut-in whose best response must depend on
-# the object's headway preference
+# the golden channel scene (docs/results/readings_preregistration.md, check 3): a cut-in whose
+# best response must depend on the object's headway preference
 
 GOLDEN_SPEED_MPS = 15.0
 GOLDEN_LEADER_AHEAD_M = 40.0
