@@ -83,9 +83,9 @@ def main() -> int:
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
 
-    from comm_planner.nodes.commands import node_params_files
+    from comm_planner.nodes.suite import node_params_files
     from comm_planner.nodes.common import stamp_ns
-    from comm_planner.nodes.convert import default_weights_path
+    from comm_planner.io.model import default_weights_path
     from comm_planner.nodes.perception_replay import read_frames
     from comm_planner.nodes.runner import ProcessGroup, node_command
 

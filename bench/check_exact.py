@@ -42,7 +42,8 @@ def worker(bags: Path, every: int, out: Path, closed_loop_s: float) -> None:
     from comm_planner.calib import mirl as M
     from comm_planner.core import game as G
     from comm_planner.core.features import compute_features, feature_scales
-    from comm_planner.core.plan import load_core_config, observed_beliefs, plan_scene
+    from comm_planner.core.plan import observed_beliefs, plan_scene
+    from comm_planner.io.model import load_core_config
     from comm_planner.io.scenes import iter_pairs
     beside.one_core()
     res: dict[str, list] = {}
@@ -74,7 +75,7 @@ def worker(bags: Path, every: int, out: Path, closed_loop_s: float) -> None:
     settings = E.EvalSettings()
     core = E.core_config(settings)
     prep = M.prepare(items, core.lattice, core.features)
-    gcfg = E._game_cfg(settings, 'bimodal', {})
+    gcfg = E.game_cfg(settings, 'bimodal', {})
     te = (w.theta_e * 0.1).clone().requires_grad_(True)
     to = (w.theta_o * 0.1).clone().requires_grad_(True)
     tsc = torch.tensor((1.0, 0.5, 0.5, 0.1), dtype=torch.float64, requires_grad=True)

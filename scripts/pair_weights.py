@@ -21,7 +21,7 @@ sys.path.insert(0, str(REPO))
 
 from comm_planner.calib.evaluate import load_results, weights_file_from  # noqa: E402
 from comm_planner.config import to_mapping  # noqa: E402
-from comm_planner.core.plan import load_core_config  # noqa: E402
+from comm_planner.io.model import load_core_config  # noqa: E402
 from comm_planner.io.weights import save_weights  # noqa: E402
 
 

@@ -290,7 +290,7 @@ def outcome_figure(recs: Sequence[dict[str, Any]], path: Path) -> Path:
                   key=lambda c: (c[1], c[0].endswith('_nogate'), c[0]))
     pairs = sorted({r['pair_id'] for r in recs})
     grid = np.full((len(pairs), len(cols)), 4)
-    s0 = {}
+    s0: dict[str, int] = {}
     for r in recs:
         s0[r['pair_id']] = min(s0.get(r['pair_id'], r['job']['seed']), r['job']['seed'])
     for r in recs:
@@ -352,10 +352,10 @@ def figures(recs: Sequence[dict[str, Any]], out_dir: Path, max_pairs: int = 3) -
         fig.suptitle(f'{pair}: ego (solid) and object (dotted), one panel per variant',
                      fontsize=9)
         fig.tight_layout()
-        p = out_dir / f'closed_loop_{pair}.png'
-        fig.savefig(p, dpi=90)
+        png = out_dir / f'closed_loop_{pair}.png'
+        fig.savefig(png, dpi=90)
         plt.close(fig)
-        written.append(p)
+        written.append(png)
     return written
 
 

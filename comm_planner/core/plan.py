@@ -23,13 +23,11 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from comm_planner.config import from_mapping, load_yaml
 from comm_planner.core import info
 from comm_planner.core.features import (FEATURE_NAMES, FeatureConfig, SceneFeatures,
                                         compute_features, observed_features)
@@ -42,24 +40,10 @@ from comm_planner.core.safety import GateResult, SafetyConfig, gate
 from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError, SceneError
 
-def config_path(name: str) -> Path:
-    """A shipped file of config/: in the source checkout (config/ beside the package), else in
-    the installed package's share folder (colcon / ament: <prefix>/share/comm_planner/config,
-    with the package in <prefix>/lib/pythonX.Y/site-packages). Path logic only, no ROS import."""
-    here = Path(__file__).resolve()
-    src = here.parents[2] / 'config' / name
-    if src.is_file() or len(here.parents) < 6:
-        return src
-    installed = here.parents[5] / 'share' / 'comm_planner' / 'config' / name
-    return installed if installed.is_file() else src
-
-
-CORE_YAML = config_path('core.yaml')
-
-
 @dataclass(frozen=True)
 class CoreConfig:
-    """The core's configuration: config/core.yaml, one section per dataclass."""
+    """The core's configuration: config/core.yaml (io.model.load_core_config reads it), one
+    section per dataclass."""
 
     lattice: LatticeConfig = LatticeConfig()
     features: FeatureConfig = FeatureConfig()
@@ -72,13 +56,6 @@ class CoreConfig:
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f'core config: {name} must be a mapping of '
                                   f'{cls.__name__} settings.')
-
-
-def load_core_config(path: str | Path | None = None) -> CoreConfig:
-    """CoreConfig from a YAML file (default: the repository's config/core.yaml), strictly:
-    an unknown key anywhere is a ConfigError naming the file and the key."""
-    p = Path(path) if path is not None else CORE_YAML
-    return from_mapping(CoreConfig, load_yaml(p), str(p))
 
 
 # --------------------------------------------------------------------------------------------
@@ -108,7 +85,7 @@ class BeliefOut:
 
 
 @dataclass(frozen=True)
-class Plan:
+class ScenePlan:
     """Everything one planning cycle produces, as numpy arrays and floats.
 
     E ego candidates, O object candidates, n_t samples, K = top-k.
@@ -188,8 +165,8 @@ def _belief(name: str, bins: Any, log_prior: torch.Tensor, log_post: torch.Tenso
 
 def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: GameConfig,
               observed_obj: int | None = None, top_k: int = 3, game_s: float = math.nan,
-              safety: SafetyConfig | None = None) -> Plan:
-    """Turn a GameResult into a Plan (chosen action, beliefs, prejudice, planes).
+              safety: SafetyConfig | None = None) -> ScenePlan:
+    """Turn a GameResult into a ScenePlan (chosen action, beliefs, prejudice, planes).
 
     safety: the safety gate (core.safety); None or disabled: the game's most probable
     candidate is executed. With the gate, the executed candidate is the most probable safe one
@@ -225,7 +202,7 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
     ego = prep.features.ego
     path, row = (ego, chosen) if gated is None or gated.trajectory is None \
         else (gated.trajectory, 0)
-    return Plan(
+    return ScenePlan(
         pair_id=prep.scene.pair_id, scene_index=prep.scene.index, chosen=chosen, probs=probs,
         top_indices=top, top_probs=probs[top],
         entropy_nats=float(info.entropy(result.log_p_ego)), t_s=np.asarray(ego.t_s),
@@ -247,7 +224,7 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
 
 def plan_prepared(prep: PreparedScene, weights: Weights, game_cfg: GameConfig,
                   observed_obj: int | None = None, top_k: int = 3,
-                  safety: SafetyConfig | None = None) -> Plan:
+                  safety: SafetyConfig | None = None) -> ScenePlan:
     """Game + beliefs + planes for a prepared scene (no gradients); `safety` as summarise."""
     t0 = time.perf_counter()
     with torch.inference_mode():
@@ -257,7 +234,7 @@ def plan_prepared(prep: PreparedScene, weights: Weights, game_cfg: GameConfig,
 
 
 def plan_scene(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,
-               observed_obj: int | None = None, top_k: int = 3) -> Plan:
+               observed_obj: int | None = None, top_k: int = 3) -> ScenePlan:
     """One full planning cycle: features + level-2 game + safety gate (core_cfg.safety) +
     beliefs + planes (numpy out)."""
     return plan_prepared(prepare_scene(scene, core_cfg, scales), weights, core_cfg.game,

@@ -58,16 +58,14 @@ import torch
 from comm_planner.core.game import GameConfig, GameResult, Weights, play
 from comm_planner.core.idm import IdmParams
 from comm_planner.core.lattice import LatticeConfig, Trajectories, sample_ego, sample_object
-from comm_planner.core.plan import (CoreConfig, Plan, PreparedScene, forget, observed_beliefs,
-                                    prepare_scene, summarise)
+from comm_planner.core.names import BELIEF_MODES, LEVEL1_CHOICES, OBJECT_MODELS  # noqa: F401
+from comm_planner.core.plan import (CoreConfig, PreparedScene, ScenePlan, forget,
+                                    observed_beliefs, prepare_scene, summarise)
 from comm_planner.core.safety import (EMERGENCY_STOPS, FALLBACKS, emergency_trajectory,
                                       fallback_lane)
 from comm_planner.core.scene import Road, Scene, VehicleState, fill_track, snapshot_scene
 from comm_planner.errors import ConfigError, SceneError
 
-OBJECT_MODELS = ('log', 'idm', 'level1', 'sumo')   # 'sumo': the world drives it (SUMO only)
-BELIEF_MODES = ('per_scene', 'recursive')
-LEVEL1_CHOICES = ('sample', 'mode')
 STATE_COLS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2')
 
 
@@ -342,7 +340,7 @@ def replay_others(inp: EpisodeInput, n: int, dt_s: float) -> tuple[np.ndarray, n
 
 def custom_priors(core: CoreConfig, prior_md: np.ndarray, prior_thwf: np.ndarray) -> GameConfig:
     """GameConfig with explicit priors (as the planner and belief updater build from the
-    Beliefs message: nodes.convert.game_with_priors), GameConfig.with_priors."""
+    Beliefs message: nodes.planner_model.game_with_priors), GameConfig.with_priors."""
     return core.game.with_priors(prior_md, prior_thwf)
 
 
@@ -544,7 +542,7 @@ class Episode:
         s.beliefs_observed = bool(out.get('observed', True))
 
     # -- step 2: plan ----------------------------------------------------------------------
-    def plan(self) -> tuple[Plan, GameResult]:
+    def plan(self) -> tuple[ScenePlan, GameResult]:
         """core.plan on the current scene with the priors of the current beliefs (as
         nodes.convert.plan: prepare_scene, then the game and summarise of plan_prepared)."""
         import time

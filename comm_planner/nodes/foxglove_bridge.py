@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import sys
 import threading
-from typing import Any
+from typing import Any, cast
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from comm_planner.errors import ConfigError
-from comm_planner.nodes import convert
+from comm_planner.nodes import messages
 from comm_planner.nodes.comm_monitor import RECORD_TOPICS
 from comm_planner.nodes.common import INPUT_QOS, OK, STATUS_QOS, StatusReporter, guarded, run_node
 from comm_planner.nodes.common import steady_clock
@@ -128,7 +128,9 @@ class FoxgloveBridge(Node):
         try:
             self.server = foxglove.start_server(
                 name=self.p['server_name'], host=host, port=port,
-                capabilities=[Capability.Time], server_listener=self.listener,
+                capabilities=[Capability.Time],
+                # the SDK calls the ServerListener callbacks a listener defines (duck typing)
+                server_listener=cast('foxglove.ServerListener', self.listener),
                 context=self.ctx, message_backlog_size=self.p['message_backlog'])
         except RuntimeError as exc:
             hint = ('the port is in use (another comm-planner run --foxglove or Foxglove '
@@ -149,7 +151,7 @@ class FoxgloveBridge(Node):
             self.forwarded[name] = 0
             cb = self.on_clock if topic == '/clock' else (
                 lambda raw, n=name, c=ch: self.forward(n, c, raw))
-            self.create_subscription(convert.message_class(type_name), topic, cb,
+            self.create_subscription(messages.message_class(type_name), topic, cb,
                                      topic_qos(topic), raw=True)
         self.create_timer(0.5, self.report, clock=steady_clock())
         print(f'foxglove_bridge: serving {len(self.channels)} topics on {self.url}',
@@ -167,7 +169,8 @@ class FoxgloveBridge(Node):
 
     @guarded
     def on_clock(self, raw: bytes) -> None:
-        clock = self.ts.deserialize_cdr(bytes(raw), 'rosgraph_msgs/msg/Clock').clock
+        msg: Any = self.ts.deserialize_cdr(bytes(raw), 'rosgraph_msgs/msg/Clock')
+        clock = msg.clock
         self.clock_ns = int(clock.sec) * 1_000_000_000 + int(clock.nanosec)
         self.server.broadcast_time(self.clock_ns)
         self.forward('/clock', self.channels['/clock'], raw)

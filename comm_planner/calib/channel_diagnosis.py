@@ -1,4 +1,4 @@
-"""`comm-planner diagnose-channel`: the channel figures of every scene of some pair bags.
+"""Channel diagnostics of pair bags (`comm-planner diagnose-channel`, docs/core.md).
 
 For one weights file (its lattice, features and game settings: its reading, io.weights.to_core)
 every selected scene is played (core.game.play) and measured with core.channel.scene_channel
@@ -19,7 +19,6 @@ leader, core.game.to_tensors, for the object's own leader).
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import io
@@ -61,38 +60,6 @@ AGGREGATES = (
     ('p_lc_max', 'max p_LC', 'p_lc_max'),
     ('pbar_keep_max', 'max p̄ LK', 'pbar_keep_max'),
 )
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        'diagnose-channel', help='channel figures (TV, I, p_LC) of every scene of pair bags',
-        description='Play every N-th scene of the pair bags with one weights file (its lattice, '
-                    'features and game reading) and measure the communicative channels '
-                    '(core/channel.py): per scene the spread of each utility, the mutual '
-                    'information I(e) between the object response and theta_THWF, the total '
-                    'variations TV_thwf and TV_md, the next-move prediction p_LC and whether '
-                    'the object has a real leader in range. Writes scenes.csv, pairs.md, '
-                    'summary.json, golden.md (the cut-in scene) and response.png (the '
-                    "object's response per theta_THWF bin, the paper's Fig. 195) into --out.")
-    p.add_argument('bags', type=Path, metavar='BAGS',
-                   help='a pair bag folder (bags/<pair_id>) or a folder of pair bags')
-    p.add_argument('--weights', type=Path, default=None, metavar='FILE',
-                   help='weights YAML (comm_planner.weights/1); default: the shipped weights '
-                        '(config/default_weights.yaml), as the planner')
-    p.add_argument('--config', type=Path, default=None, metavar='YAML',
-                   help='core configuration the weights file overrides (default: '
-                        'config/core.yaml of the package)')
-    p.add_argument('--every', type=int, default=1, metavar='N',
-                   help='take scenes 0, N, 2N, ... of each pair (default 1: all)')
-    p.add_argument('--out', type=Path, required=True, metavar='DIR',
-                   help='output folder (created; its files are replaced)')
-    p.add_argument('--scene', default=None, metavar='PAIR:INDEX',
-                   help='the scene of response.png (e.g. S001:10); default: the selected scene '
-                        'with the largest I(e*)')
-    p.add_argument('--no-gate', action='store_true',
-                   help="e* = the game's most probable candidate; default: the candidate the "
-                        'planner executes (after the safety gate, config/core.yaml safety)')
-    p.set_defaults(func=run_diagnose_channel)
 
 
 # ---- per scene ------------------------------------------------------------------------------
@@ -269,7 +236,7 @@ def _scene_panel(pl: Played) -> dict[str, Any]:
                      f'H(θ_THWF) = {m.h_thwf_nats:.3f} nats'}
 
 
-# ---- the command ----------------------------------------------------------------------------
+# ---- the diagnosis ----------------------------------------------------------------------------
 
 def parse_scene(text: str | None) -> tuple[str, int] | None:
     """PAIR:INDEX -> (pair, index); ConfigError naming the bad value."""
@@ -286,44 +253,59 @@ def parse_scene(text: str | None) -> tuple[str, int] | None:
     return pair, index
 
 
-def run_diagnose_channel(args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class Diagnosis:
+    """What `diagnose_channel` wrote: the pairs table, H(theta_THWF), the figure's scene."""
+
+    table: str
+    h_thwf_nats: float
+    figure_scene: str
+    written: list[Path]
+
+
+def diagnose_channel(bags_path: Path, out: Path, weights_path: Path | None = None,
+                     core_config: Path | None = None, every: int = 1,
+                     scene: str | None = None, gate: bool = True) -> Diagnosis:
+    """Play every `every`-th scene of the pair bags under `bags_path` with one weights file
+    (default: the shipped weights) and write scenes.csv, pairs.md, summary.json, golden.md and
+    response.png into `out` (module docstring). `scene` (PAIR:INDEX) picks the figure's scene."""
     import torch
 
     from comm_planner.core.channel import golden_figures
-    from comm_planner.core.plan import config_path, load_core_config
     from comm_planner.io.bagio import find_pair_bags, load_record
     from comm_planner.io.scenes import load_pair
-    from comm_planner.io.files import atomic_write_text
-    from comm_planner.io.weights import file_game_settings, load_weights, to_core
+    from comm_planner.io.files import atomic_write_text, json_ready
+    from comm_planner.io.model import load_core_config, load_model
+    from comm_planner.io.weights import file_game_settings
+    from comm_planner.resources import shown_path
 
-    if args.every < 1:
-        raise ConfigError(f'--every must be >= 1, got {args.every}.')
-    want = parse_scene(args.scene)
+    if every < 1:
+        raise ConfigError(f'--every must be >= 1, got {every}.')
+    want = parse_scene(scene)
     torch.set_num_threads(1)   # small tensors: threads only add overhead (bench/bench_game.py)
-    bags = find_pair_bags(args.bags)
-    wpath = Path(args.weights) if args.weights is not None else \
-        config_path('default_weights.yaml')
-    wf = load_weights(wpath)
-    weights, core_cfg, scales = to_core(wf, load_core_config(args.config))
-    if args.no_gate:
+    bags = find_pair_bags(bags_path)
+    model = load_model(weights_path, load_core_config(core_config))
+    wpath, wf = model.path, model.file
+    weights, core_cfg, scales = model.weights, model.core, model.scales
+    if not gate:
         core_cfg = dataclasses.replace(
             core_cfg, safety=dataclasses.replace(core_cfg.safety, enabled=False))
-    source = f'{wpath} (model {wf.model})'
+    source = f'{shown_path(wpath)} (model {wf.model})'
     if want is not None:   # check the figure's scene before any work
         bag = next((b for b in bags if b.name == want[0]), None)
         if bag is None:
-            raise ConfigError(f'--scene {args.scene}: no pair {want[0]!r} in {args.bags} '
+            raise ConfigError(f'--scene {scene}: no pair {want[0]!r} in {bags_path} '
                               f'(pairs: {", ".join(b.name for b in bags)}).')
         n = load_record(bag).n_scenes
         if want[1] >= n:
-            raise ConfigError(f'--scene {args.scene}: pair {want[0]} has {n} scene(s), '
+            raise ConfigError(f'--scene {scene}: pair {want[0]} has {n} scene(s), '
                               f'indices 0 .. {n - 1}.')
 
     played: list[Played] = []
     figure: Played | None = None
     for bag in bags:
         pair = load_pair(bag)
-        sel = list(range(0, pair.n_scenes, args.every))
+        sel = list(range(0, pair.n_scenes, every))
         log.info('%s: %d of %d scenes', pair.pair_id, len(sel), pair.n_scenes)
         for i in sel:
             played.append(play_scene(pair.scene(i), weights, core_cfg, scales))
@@ -331,7 +313,7 @@ def run_diagnose_channel(args: argparse.Namespace) -> int:
             figure = next((p for p in played[-len(sel):] if p.row.index == want[1]), None) \
                 or play_scene(pair.scene(want[1]), weights, core_cfg, scales)
     if not played:
-        raise BagError(f'{args.bags}: no scenes to diagnose.')
+        raise BagError(f'{bags_path}: no scenes to diagnose.')
     if figure is None:
         figure = max(played, key=lambda p: p.row.metrics.mi_chosen_nats)
     rows = [p.row for p in played]
@@ -342,7 +324,7 @@ def run_diagnose_channel(args: argparse.Namespace) -> int:
     aggs['all'] = aggregate(rows)
     golden = [golden_figures(weights, core_cfg, scales, g).as_dict() for g in GOLDEN_GAPS_M]
 
-    out = Path(args.out)
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     table = pairs_table(aggs)
     h = rows[0].metrics.h_thwf_nats
@@ -350,13 +332,13 @@ def run_diagnose_channel(args: argparse.Namespace) -> int:
         atomic_write_text(out / 'scenes.csv', _csv_text(rows)),
         atomic_write_text(out / 'pairs.md', (
             f'# Channel figures per pair (comm-planner diagnose-channel)\n\n'
-            f'Weights: {source}; every {args.every}. scene. Medians over the scenes; leader = '
+            f'Weights: {source}; every {every}. scene. Medians over the scenes; leader = '
             f'share of scenes with a real leader of the object in range at t0; I in nats (at '
             f'most H(θ_THWF) = {h:.4f} nats); ΔR = max - min over the ego candidates.\n\n'
             f'{table}\n')),
-        atomic_write_text(out / 'summary.json', json.dumps(_plain({
-            'format': 'comm_planner.channel_diagnosis/1', 'weights': str(wpath),
-            'model': wf.model, 'game': _plain(file_game_settings(wf)), 'every': args.every,
+        atomic_write_text(out / 'summary.json', json.dumps(json_ready({
+            'format': 'comm_planner.channel_diagnosis/1', 'weights': shown_path(wpath),
+            'model': wf.model, 'game': file_game_settings(wf), 'every': every,
             'h_thwf_nats': h, 'pairs': {k: v for k, v in aggs.items() if k != 'all'},
             'all': aggs['all'], 'golden': golden,
             'figure_scene': {'pair_id': figure.row.pair_id, 'index': figure.row.index,
@@ -373,19 +355,4 @@ def run_diagnose_channel(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
     plt.close(fig)
     written.append(png)
-    print(table)
-    print(f'\nH(θ_THWF) = {h:.4f} nats; figure scene {figure.row.pair_id}:{figure.row.index}')
-    for p in written:
-        print(f'wrote {p}')
-    return 0
-
-
-def _plain(v: Any) -> Any:
-    """JSON-ready: non-finite floats become null (strict JSON), unknown objects their str."""
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    return v if isinstance(v, (str, int, bool)) or v is None else str(v)
+    return Diagnosis(table, h, f'{figure.row.pair_id}:{figure.row.index}', written)

@@ -1,0 +1,116 @@
+"""`comm-planner calibrate` and the flags the calibration commands share (docs/calibration.md).
+
+calibrate BAGS --out WEIGHTS.yaml   one model from the train scenes of every pair in BAGS (pooled)
+evaluate BAGS --out RESULTS         per-pair calibration + evaluation of every variant (tables)
+report RESULTS --out DIR            Markdown tables (ours beside the paper's) and PNG figures
+compare-readings BAGS --out DIR     the channel readings through MIRL / C-MIRL, checks, choice
+BAGS is a folder of pair bags or one pair bag (comm-planner convert-ngsim makes them).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from comm_planner.resources import config_path, shown_command
+
+
+log = logging.getLogger(__name__)
+
+DEFAULT_WEIGHTS = config_path('default_weights.yaml')
+
+
+def register(subparsers: Any) -> None:
+    from comm_planner.calib.variants import MODEL_NAMES, PRIORS
+    p = subparsers.add_parser(
+        'calibrate', help='calibrate MIRL / C-MIRL weights from pair bags',
+        description='Maximum-entropy multi-agent IRL (paper 4-0): MIRL fits the functional '
+                    'weights of ego and object, then C-MIRL the social-compatibility weights, '
+                    'on the train scenes of every pair in BAGS (pooled). Writes a weights file '
+                    'atomically.')
+    p.add_argument('bags', type=Path, help='a folder of pair bags, or one pair bag')
+    p.add_argument('--out', type=Path, required=True, help='weights file to write (YAML)')
+    p.add_argument('--model', default='cmirl', choices=MODEL_NAMES,
+                   help='model variant (default cmirl)')
+    p.add_argument('--prior', choices=PRIORS, default=None,
+                   help='prior of both beliefs (default: uniform for mandatory, bimodal for '
+                        'discretionary pairs; uniform for a mix)')
+    add_fit_args(p)
+    p.add_argument('--init', type=Path, default=None,
+                   help='weights file to start from (default: the core default weights)')
+    p.add_argument('--description', default=None,
+                   help="text for the weights file's description (default: generated)")
+    p.add_argument('--workers', type=int, default=1,
+                   help='processes for the per-pair feature computation (default 1)')
+    add_engine_args(p)
+    p.set_defaults(func=cmd_calibrate)
+
+
+def add_engine_args(p: argparse.ArgumentParser) -> None:
+    """--scheduler | --local-cluster: where the pairs run (docs/calibration.md)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                   help='run the pairs on the Dask cluster whose scheduler is at ADDRESS '
+                        '(e.g. tcp://10.0.0.5:8786; docs/calibration.md) instead of --workers')
+    g.add_argument('--local-cluster', type=int, default=0, metavar='N',
+                   help='start a Dask LocalCluster of N worker processes on 127.0.0.1 and run '
+                        'the pairs on it')
+
+
+def add_fit_args(p: argparse.ArgumentParser) -> None:
+    """The fit's settings (calib.mirl.CalibConfig) and --pairs, --core-config."""
+    p.add_argument('--pairs', nargs='+', default=None, metavar='PAIR_ID',
+                   help='only these pairs (ids or bag folder names)')
+    p.add_argument('--optimizer', choices=('lbfgs', 'adam'), default='lbfgs',
+                   help='lbfgs: L-BFGS-B to the optimality test (default); adam: the Adam loop '
+                        'of Huang et al. (for comparison)')
+    p.add_argument('--iterations', type=int, default=500,
+                   help='MIRL: iteration cap; a fit that reaches it is flagged not converged '
+                        '(default 500)')
+    p.add_argument('--sc-iterations', type=int, default=500,
+                   help='C-MIRL theta_sc stage: iteration cap (default 500)')
+    p.add_argument('--joint-iterations', type=int, default=0,
+                   help='C-MIRL: then fit all weights jointly, at most this many iterations '
+                        '(default 0: off)')
+    p.add_argument('--gtol', type=float, default=1e-6,
+                   help='converged: projected gradient inf-norm of the objective <= GTOL '
+                        '(default 1e-6) ...')
+    p.add_argument('--tol', type=float, default=1e-9,
+                   help='... and relative change of the objective in the last iteration <= TOL '
+                        '(default 1e-9)')
+    p.add_argument('--lr', type=float, default=0.05, help='Adam only: learning rate (0.05)')
+    p.add_argument('--l2', type=float, default=0.01, help='L2 weight (default 0.01)')
+    p.add_argument('--patience', type=int, default=10,
+                   help='Adam only: the relative change stays below TOL this many iterations')
+    p.add_argument('--core-config', type=Path, default=None,
+                   help='core YAML (lattice, features, game); default config/core.yaml')
+
+
+def calib_config(args: argparse.Namespace) -> Any:
+    """The CalibConfig of add_fit_args' flags."""
+    from comm_planner.calib.mirl import CalibConfig
+    return CalibConfig(iterations=args.iterations, sc_iterations=args.sc_iterations,
+                       joint_iterations=args.joint_iterations, lr=args.lr, l2=args.l2,
+                       rel_tol=args.tol, patience=args.patience, optimizer=args.optimizer,
+                       gtol=args.gtol)
+
+
+def command_line() -> str:
+    """This invocation, for the provenance of what it writes (paths as resources.shown_path
+    shows them: no absolute path of this machine)."""
+    return shown_command('comm-planner ' + ' '.join(shlex.quote(a) for a in sys.argv[1:]))
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from comm_planner.calib.pipeline import calibrate
+    c = calibrate(args.bags, args.out, args.model, calib_config(args), pairs=args.pairs,
+                  core_config=args.core_config, prior=args.prior, init_path=args.init,
+                  description=args.description, workers=args.workers,
+                  scheduler=args.scheduler, local_cluster=args.local_cluster,
+                  command=command_line())
+    print(f'wrote {c.path} ({c.model}, {c.n_train} train scenes, train '
+          f'log-likelihood {c.train_ll:.4f})')
+    return 0
