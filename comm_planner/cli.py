@@ -15,6 +15,7 @@ import sys
 
 from comm_planner import __version__
 from comm_planner.errors import CommPlannerError
+from comm_planner.io import checks
 
 COMMAND_MODULES = (
     'comm_planner.io.commands',      # convert-ngsim, bag-info
@@ -54,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     try:
+        checks.check_args(args, checks.positional_names(parser, args.command))
         return int(args.func(args) or 0)
     except CommPlannerError as exc:
         print(f'comm-planner {args.command}: error: {exc}', file=sys.stderr)

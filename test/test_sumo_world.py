@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
 import pytest
 
 from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model
@@ -347,7 +348,8 @@ def _bad_bag(tmp_path: Path) -> Path:
     """A copy of S001 as pair X001 whose origin lane ends behind every vehicle."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from comm_planner.io.bagio import SCENE_STATE, TOPIC, get_comm_typestore, read_messages
+    from comm_planner.io.bagio import (SCENE_STATE, TOPIC, file_sha256, get_comm_typestore,
+                                       read_messages)
     msgs = read_messages(BAG)
     out = tmp_path / 'X001'
     store = get_comm_typestore()
@@ -358,8 +360,10 @@ def _bad_bag(tmp_path: Path) -> Path:
         m = dataclasses.replace(m, pair_id='X001', origin_lane_end_x_m=-500.0)
         w.write(conn, t, store.serialize_cdr(m, SCENE_STATE))
     w.close()
-    rec = (BAG / 'pair.yaml').read_text().replace('pair_id: S001', 'pair_id: X001')
-    (out / 'pair.yaml').write_text(rec)
+    rec = yaml.safe_load((BAG / 'pair.yaml').read_text())
+    rec['pair_id'] = 'X001'
+    rec['digests'] = {f.name: file_sha256(f) for f in out.glob('*.mcap')}
+    (out / 'pair.yaml').write_text(yaml.safe_dump(rec, sort_keys=False))
     return out
 
 

@@ -293,6 +293,9 @@ def find_pair_bags(path: Path) -> list[Path]:
     path = Path(path)
     if not path.exists():
         raise BagError(f'{path}: no such folder.')
+    if not path.is_dir():
+        raise BagError(f'{path}: is a file, not a folder; give the pair bag folder that holds '
+                       f'it ({path.parent}) or a folder of pair bags.')
     if is_pair_bag(path):
         return [path]
     bags = sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith('.')
@@ -303,16 +306,71 @@ def find_pair_bags(path: Path) -> list[Path]:
     return bags
 
 
+def reconvert_hint(bag_dir: Path, pair_id: str | None = None) -> str:
+    """The command that replaces the pair bag `bag_dir` (for the messages that refuse it)."""
+    bag_dir = Path(bag_dir)
+    pid = pair_id or bag_dir.name
+    source = 'SOURCE'
+    try:   # the conversion's input, as index.yaml beside the bags records it
+        index = load_yaml_text((bag_dir.parent / INDEX_NAME).read_text(encoding='utf-8'))
+        source = ' '.join(index['inputs']) or source
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        pass
+    return (f'replace it with comm-planner convert-ngsim {source} --out {bag_dir.parent} '
+            f'--pairs {pid} --force ({source}: the NGSIM input it was converted from; the '
+            'shipped sample: scripts/rebuild_sample_bags.sh)')
+
+
 def load_record(bag_dir: Path) -> PairRecord:
     path = Path(bag_dir) / RECORD_NAME
     if not path.is_file():
         raise BagError(f'{bag_dir}: no {RECORD_NAME}; this is not a comm_planner pair bag (or '
-                       'it was not completely written). Convert it again.')
+                       f'it was not completely written): {reconvert_hint(bag_dir)}.')
     try:
         data = load_yaml_text(path.read_text(encoding='utf-8'))
     except yaml.YAMLError as exc:
         raise BagError(f'{path}: not valid YAML ({exc}).') from exc
     return PairRecord.from_dict(data, str(path))
+
+
+# (resolved path, size, mtime ns) of every MCAP whose SHA-256 matched its pair.yaml in this
+# process: a pair bag is hashed once per process, again only when the file changed
+_VERIFIED: dict[tuple[str, int, int], str] = {}
+
+
+def verify_pair_bag(bag_dir: Path) -> PairRecord:
+    """The pair record of `bag_dir`, after checking each MCAP against the SHA-256 its pair.yaml
+    recorded (BagError, with the command that replaces the bag, when pair.yaml is missing, holds
+    no digest, or a file differs). Every reader of a pair bag calls this first: rosbags stores
+    no CRCs, so a changed byte would otherwise be read as a valid position."""
+    bag_dir = Path(bag_dir)
+    record = load_record(bag_dir)
+    files = sorted(bag_dir.glob('*.mcap'))
+    if not files:
+        raise BagError(f'{bag_dir}: no .mcap file; {reconvert_hint(bag_dir, record.pair_id)}.')
+    if not record.digests:
+        raise BagError(f'{bag_dir / RECORD_NAME}: records no SHA-256 of the MCAP file(s) (written '
+                       f'before digests existed), so the bag cannot be checked; '
+                       f'{reconvert_hint(bag_dir, record.pair_id)}.')
+    for f in files:
+        want = record.digests.get(f.name)
+        if want is None:
+            raise BagError(f'{f}: not named in the digests of {RECORD_NAME}; '
+                           f'{reconvert_hint(bag_dir, record.pair_id)}.')
+        st = f.stat()
+        key = (str(f.resolve()), st.st_size, st.st_mtime_ns)
+        if _VERIFIED.get(key) == want:
+            continue
+        if file_sha256(f) != want:
+            raise BagError(f'{f}: content fails the SHA-256 recorded in {RECORD_NAME} (the file '
+                           f'was changed, truncated or damaged after it was written); '
+                           f'{reconvert_hint(bag_dir, record.pair_id)}.')
+        _VERIFIED[key] = want
+    missing = sorted(set(record.digests) - {f.name for f in files})
+    if missing:
+        raise BagError(f'{bag_dir}: {", ".join(missing)} (named in {RECORD_NAME}) missing; '
+                       f'{reconvert_hint(bag_dir, record.pair_id)}.')
+    return record
 
 
 def read_messages(bag_dir: Path) -> list[tuple[int, Any]]:
@@ -322,6 +380,7 @@ def read_messages(bag_dir: Path) -> list[tuple[int, Any]]:
     bag_dir = Path(bag_dir)
     if not is_pair_bag(bag_dir):
         raise BagError(f'{bag_dir}: no metadata.yaml; not a rosbag2 folder.')
+    verify_pair_bag(bag_dir)
     out: list[tuple[int, Any]] = []
     try:
         with AnyReader([bag_dir], default_typestore=get_comm_typestore()) as reader:
@@ -349,6 +408,7 @@ def read_messages_mcap(bag_dir: Path) -> list[tuple[int, Any]]:
     files = sorted(Path(bag_dir).glob('*.mcap'))
     if not files:
         raise BagError(f'{bag_dir}: no .mcap file.')
+    verify_pair_bag(bag_dir)
     out: list[tuple[int, Any]] = []
     try:
         for f in files:

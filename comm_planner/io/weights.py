@@ -143,6 +143,10 @@ def load_weights(path: str | Path, models: Iterable[str] | None = None) -> Weigh
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise WeightsError(f'{p}: not a YAML file ({exc}); a weights file is YAML written by '
                            '`comm-planner calibrate`.') from exc
+    if data is None:
+        raise WeightsError(f'{p}: the file is empty; a weights file is YAML written by '
+                           '`comm-planner calibrate` (the repo ships '
+                           'config/default_weights.yaml).')
     wf = parse_weights(data, str(p))
     if models is not None:
         accepted = tuple(models)

@@ -40,16 +40,25 @@ class PairFrames:
 
 
 def find_bags(root: str | Path) -> list[Path]:
-    """A bag folder (holds metadata.yaml) or a folder of bag folders -> sorted bag folders."""
+    """A pair bag folder or a folder of them -> sorted bag folders, each checked against the
+    SHA-256 of its pair.yaml (io.bagio.verify_pair_bag: a bag without pair.yaml, or whose bytes
+    changed, is refused with the command that replaces it)."""
+    from comm_planner.io.bagio import verify_pair_bag
     p = Path(root)
+    if p.is_file():
+        raise BagError(f'{p}: is a file, not a folder; give the pair bag folder that holds it '
+                       f'({p.parent}) or a folder of them, e.g. bags/.')
     if (p / 'metadata.yaml').is_file():
-        return [p]
-    if not p.is_dir():
+        bags = [p]
+    elif not p.is_dir():
         raise BagError(f'{p}: no such bag folder; give a rosbag2 folder (with metadata.yaml) '
                        'or a folder of them, e.g. bags/.')
-    bags = sorted(d for d in p.iterdir() if (d / 'metadata.yaml').is_file())
+    else:
+        bags = sorted(d for d in p.iterdir() if (d / 'metadata.yaml').is_file())
     if not bags:
         raise BagError(f'{p}: holds no rosbag2 folders (no */metadata.yaml).')
+    for bag in bags:
+        verify_pair_bag(bag)
     return bags
 
 
@@ -65,6 +74,9 @@ def header_stamp_ns(raw: bytes | memoryview) -> int:
 def read_frames(bag: Path) -> PairFrames:
     """All /scene_state messages of one bag, in log order, as raw CDR."""
     from rosbags.rosbag2 import Reader
+
+    from comm_planner.io.bagio import verify_pair_bag
+    verify_pair_bag(bag)
     try:
         with Reader(bag) as reader:
             conns = [c for c in reader.connections if c.topic == SCENE_TOPIC]

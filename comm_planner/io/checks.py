@@ -1,0 +1,254 @@
+"""The arguments of every command, checked before any work (one table, one set of checks).
+
+`check_args(args)` runs from the command dispatcher before the command's own function: every
+path of the right kind (a folder of pair bags, each bag's digest checked; an existing file; an
+output folder that is not a file or a bag; an output file that is not a folder, in a folder
+that exists and is writable), every number in its range, every weights file valid. A bad
+argument is one ConfigError line naming the flag, the value and what to do; no work was done
+and nothing was written.
+
+The rules are keyed by command and argparse `dest`; a command not in the table is not checked
+here (its own code still checks what it reads). The checks themselves are also used directly
+(`output_file`, `output_folder`, `pair_bags`) by code that resolves a path later.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from comm_planner.errors import BagError, CommPlannerError, ConfigError
+
+Check = Callable[[Any, str, argparse.Namespace], None]
+
+
+# -- paths --------------------------------------------------------------------------------------
+def input_file(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
+    """An existing, readable regular file."""
+    if value is None:
+        return
+    p = Path(value)
+    if not p.exists():
+        raise ConfigError(f'{flag} {p}: no such file.')
+    if p.is_dir():
+        raise ConfigError(f'{flag} {p}: is a folder; give a file.')
+    if not os.access(p, os.R_OK):
+        raise ConfigError(f'{flag} {p}: not readable (permissions).')
+
+
+def input_folder(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
+    """An existing folder."""
+    if value is None:
+        return
+    p = Path(value)
+    if not p.exists():
+        raise ConfigError(f'{flag} {p}: no such folder.')
+    if not p.is_dir():
+        raise ConfigError(f'{flag} {p}: is a file, not a folder; give the folder that holds '
+                          f'it ({p.parent}) or another folder.')
+
+
+def _writable_folder(folder: Path, flag: str, what: Path) -> None:
+    probe = folder
+    while not probe.exists():   # the nearest existing ancestor decides whether mkdir can work
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ConfigError(f'{flag} {what}: cannot create the output folder ({probe} is a file); '
+                          'choose another location.')
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ConfigError(f'{flag} {what}: {probe} is not writable; choose another location.')
+
+
+def output_file(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
+    """A file to write: not a folder, in an existing writable folder."""
+    if value is None:
+        return
+    p = Path(value)
+    if p.is_dir():
+        raise ConfigError(f'{flag} {p}: is a folder; give a file name (e.g. {p / "out"}...).')
+    parent = p.parent if str(p.parent) else Path('.')
+    if not parent.exists():
+        raise ConfigError(f'{flag} {p}: no such folder {parent}; create it first.')
+    if not parent.is_dir():
+        raise ConfigError(f'{flag} {p}: {parent} is a file, not a folder.')
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f'{flag} {p}: the folder {parent} is not writable.')
+    if p.exists() and not os.access(p, os.W_OK) and not os.access(parent, os.W_OK):
+        raise ConfigError(f'{flag} {p}: not writable.')
+
+
+def output_folder(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
+    """A folder to write into: not a file, creatable and writable."""
+    if value is None:
+        return
+    p = Path(value)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f'{flag} {p}: exists and is a file, not a folder; give a folder (an '
+                          'earlier result is never replaced by a folder).')
+    _writable_folder(p, flag, p)
+
+
+def results_folder(value: Any, flag: str, args: argparse.Namespace | None = None) -> None:
+    """A results folder (output_folder), and not a pair bag or a folder of them, which its files
+    would mix into. An existing results folder is fine: the commands that write one resume in
+    it or replace their own files atomically."""
+    output_folder(value, flag, args)
+    p = Path(value) if value is not None else None
+    if p is not None and p.is_dir() and ((p / 'metadata.yaml').is_file() or any(
+            (d / 'metadata.yaml').is_file() for d in p.iterdir() if d.is_dir())):
+        raise ConfigError(f'{flag} {p}: holds bags; give a folder of its own for the results.')
+
+
+def new_folder(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
+    """A folder the command creates (a recording): must not exist yet, its parent writable."""
+    if value is None:
+        return
+    p = Path(value)
+    if p.exists():
+        raise ConfigError(f'{flag} {p}: exists already; not overwriting it (give a new folder).')
+    _writable_folder(p, flag, p)
+
+
+def pair_bags(value: Any, flag: str, args: argparse.Namespace | None = None) -> None:
+    """A pair bag folder or a folder of them; each (of --pairs, when given) passes its digest
+    check (io.bagio.verify_pair_bag)."""
+    if value is None:
+        return
+    from comm_planner.io import bagio
+    for v in value if isinstance(value, list) else [value]:
+        p = Path(v)
+        if p.exists() and not p.is_dir():
+            raise BagError(f'{flag} {p}: is a file, not a folder; give the pair bag folder that '
+                           f'holds it ({p.parent}) or a folder of pair bags.')
+        bags = bagio.find_pair_bags(p)
+        want = getattr(args, 'pairs', None)
+        if isinstance(want, str):
+            want = [s.strip() for s in want.split(',') if s.strip()]
+        if want:
+            bags = [b for b in bags if b.name in set(want)]   # the command names the rest
+        for bag in bags:
+            bagio.verify_pair_bag(bag)
+
+
+def weights_file(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
+    """A valid weights file ('none' and '' pass: the commands read them as 'no file')."""
+    if value is None or str(value) in ('', 'none'):
+        return
+    from comm_planner.io.weights import load_weights
+    if '{pair}' in str(value):   # simulate's per-pair pattern: checked per pair by simulate
+        return
+    input_file(value, flag)
+    load_weights(value)
+
+
+def labelled_weights(value: Any, flag: str, args: argparse.Namespace | None = None) -> None:
+    """simulate's [LABEL=]FILE list."""
+    for v in value or []:
+        weights_file(str(v).partition('=')[2] if '=' in str(v) else v, flag, args)
+
+
+def input_paths(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
+    """Existing files or folders."""
+    for v in value or []:
+        if not Path(v).exists():
+            raise ConfigError(f'{flag} {v}: no such file or folder.')
+
+
+def input_files(value: Any, flag: str, args: argparse.Namespace | None = None) -> None:
+    for v in value or []:
+        input_file(v, flag, args)
+
+
+# -- numbers ------------------------------------------------------------------------------------
+def number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
+           what: str = '') -> Check:
+    """A finite number in [lo, hi] ((lo, hi] with lo_open)."""
+    def check(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
+        if value is None:
+            return
+        v = float(value)
+        if lo is not None and hi is not None:
+            rng = f'in {"(" if lo_open else "["}{lo:g}, {hi:g}]'
+        elif lo is not None:
+            rng = f'{">" if lo_open else ">="} {lo:g}'
+        else:
+            rng = f'<= {hi:g}' if hi is not None else 'finite'
+        bad = not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) \
+            or (hi is not None and v > hi)
+        if bad:
+            raise ConfigError(f'{flag} must be {rng}{f" ({what})" if what else ""}, got '
+                              f'{value}.')
+    return check
+
+
+COUNT = number(0)                    # iterations, figures, counts
+POSITIVE_INT = number(1)             # workers, episodes, every, top, patience
+POSITIVE = number(0.0, lo_open=True)  # durations, rates, tolerances
+NON_NEGATIVE = number(0.0)
+
+_CALIB: dict[str, Check] = {
+    'bags': pair_bags, 'core_config': input_file, 'iterations': COUNT, 'sc_iterations': COUNT,
+    'joint_iterations': COUNT, 'gtol': POSITIVE, 'tol': POSITIVE, 'lr': POSITIVE,
+    'l2': NON_NEGATIVE, 'patience': POSITIVE_INT, 'workers': POSITIVE_INT,
+    'local_cluster': COUNT}
+
+RULES: dict[str, dict[str, Check]] = {
+    'convert-ngsim': {'out': output_folder, 'inputs': input_paths},
+    'bag-info': {'path': input_folder},
+    'plan-scene': {'bag': pair_bags, 'scene': COUNT, 'weights': weights_file,
+                   'top': POSITIVE_INT, 'config': input_file},
+    'diagnose-channel': {'bags': pair_bags, 'weights': weights_file, 'config': input_file,
+                         'every': POSITIVE_INT, 'out': results_folder},
+    'calibrate': {**_CALIB, 'out': output_file, 'init': weights_file},
+    'evaluate': {**_CALIB, 'out': results_folder, 'weights': weights_file,
+                 'mirl_from': input_folder, 'shipped_weights': weights_file},
+    'compare-readings': {**_CALIB, 'out': results_folder, 'readings': input_file},
+    'report': {'results': input_folder, 'out': results_folder},
+    'simulate': {'bags': pair_bags, 'weights': labelled_weights, 'episodes': POSITIVE_INT,
+                 'duration': POSITIVE, 'forgetting': number(0.0, 1.0), 'workers': POSITIVE_INT,
+                 'figures': COUNT, 'core_config': input_file, 'out': results_folder,
+                 'true_thwf': lambda v, f, a: None if v is None or v == ['bins'] else [
+                     number()(x, f, a) for x in v]},
+    'run': {'bag': pair_bags, 'rate': POSITIVE, 'weights': weights_file,
+            'params': input_files, 'record': new_folder, 'respawn_delay': NON_NEGATIVE,
+            'duration': POSITIVE, 'episode_out': output_file, 'timeout': NON_NEGATIVE,
+            'foxglove_port': number(0, 65535), 'true_thwf': number()},
+    'echo': {'count': COUNT, 'timeout': NON_NEGATIVE},
+    'set-weights': {'weights': weights_file, 'timeout': POSITIVE},
+    'plot-planes': {'bag': input_folder, 'out': output_file},
+}
+
+
+def flag_name(dest: str, parser_dests: dict[str, str] | None = None) -> str:
+    """How the user wrote the argument: '--sc-iterations', or the metavar of a positional."""
+    if parser_dests and dest in parser_dests:
+        return parser_dests[dest]
+    return '--' + dest.replace('_', '-')
+
+
+def check_args(args: argparse.Namespace, positionals: dict[str, str] | None = None) -> None:
+    """Check every argument of `args.command` that RULES names (CommPlannerError on the first
+    bad one). `positionals`: dest -> the name to show for a positional argument."""
+    rules = RULES.get(getattr(args, 'command', '') or '', {})
+    for dest, check in rules.items():
+        if not hasattr(args, dest):
+            continue
+        try:
+            check(getattr(args, dest), flag_name(dest, positionals), args)
+        except CommPlannerError:
+            raise
+        except (TypeError, ValueError) as exc:   # a value of another type than the rule's
+            raise ConfigError(f'{flag_name(dest, positionals)}: {exc}') from exc
+
+
+def positional_names(parser: argparse.ArgumentParser, command: str) -> dict[str, str]:
+    """dest -> metavar (or dest in capitals) of the positional arguments of `command`."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
+            sub = action.choices[command]
+            return {a.dest: (a.metavar if isinstance(a.metavar, str) else a.dest.upper())
+                    for a in sub._actions if not a.option_strings}
+    return {}
