@@ -4,7 +4,8 @@ A module listed in COMMAND_MODULES defines `register(subparsers)`, which adds it
 with `subparsers.add_parser(name, help=..., description=...)` and sets `func=<callable(args)>`
 via `set_defaults`; the callable returns an exit status. Errors derived from CommPlannerError
 are printed as one clear line and exit with status 2; anything else is a bug and shows its
-traceback.
+traceback. The arguments are checked before the command runs (io/checks.py); a stop signal
+ends it cleanly with one line and status 128 + the signal (comm_planner/interrupts.py).
 """
 from __future__ import annotations
 
@@ -12,8 +13,9 @@ import argparse
 import importlib
 import logging
 import sys
+import time
 
-from comm_planner import __version__
+from comm_planner import __version__, interrupts
 from comm_planner.errors import CommPlannerError
 from comm_planner.io import checks
 
@@ -54,15 +56,17 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, 'func', None):
         parser.print_help(sys.stderr)
         return 2
-    try:
-        checks.check_args(args, checks.positional_names(parser, args.command))
-        return int(args.func(args) or 0)
-    except CommPlannerError as exc:
-        print(f'comm-planner {args.command}: error: {exc}', file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f'comm-planner {args.command}: interrupted', file=sys.stderr)
-        return 130
+    t0_s = time.time()
+    with interrupts.stop_on_signals():   # the except clauses too: a second signal is ignored
+        try:
+            checks.check_args(args, checks.positional_names(parser, args.command))
+            return int(args.func(args) or 0)
+        except CommPlannerError as exc:
+            print(f'comm-planner {args.command}: error: {exc}', file=sys.stderr)
+            return 2
+        except KeyboardInterrupt as exc:
+            print(interrupts.stop_line(args.command, exc, args, t0_s), file=sys.stderr)
+            return interrupts.exit_status(exc)
 
 
 if __name__ == '__main__':

@@ -207,3 +207,145 @@ def test_a_file_given_where_a_bag_folder_is_wanted_is_named(command, tmp_path, r
     out = tmp_path / 'out'
     r = cli(_reader_args(command, root / 'S001' / 'S001.mcap', out), tmp_path, ros_env.env)
     r.clear_error('S001.mcap', 'not a folder')
+
+
+# -- 2. clean stops: a signal at a seeded random point of the work -------------------------------
+@dataclass(frozen=True)
+class StopCase:
+    command: str
+    args: tuple[str, ...]   # {bags} {out} {fixture} are filled in
+    marker: str             # a line of the output once the work runs; the signal follows it
+    max_delay_s: float      # ... after a seeded random delay in [0, max_delay_s]
+    sig: signal.Signals
+    to_group: bool          # the whole process group (a terminal's Ctrl-C) or the command alone
+    out: str = 'out'        # what the command writes (a folder, or a file name)
+
+
+STOPS = [
+    StopCase('calibrate', ('{bags}', '--out', '{out}', '--workers', '2'),
+             'computing features once per scene', 1.5, signal.SIGINT, True, 'w.yaml'),
+    StopCase('evaluate', ('{bags}', '--pairs', 'S001', 'S002', '--out', '{out}', '--workers', '2',
+                          '--models', 'mirl', '--priors', '--iterations', '20'),
+             'pair bag(s) ->', 3.0, signal.SIGTERM, False),
+    StopCase('compare-readings', ('{bags}', '--pairs', 'S001', 'S002', '--out', '{out}',
+                                  '--only', 's30_raw', '--workers', '2', '--iterations', '20'),
+             'reading(s) ->', 3.0, signal.SIGINT, False),
+    StopCase('simulate', ('{bags}', '--object', 'idm', '--duration', '4', '--workers', '2',
+                          '--figures', '0', '--out', '{out}'),
+             'episodes (2 workers)', 4.0, signal.SIGTERM, True),
+    StopCase('run', ('--bag', '{bags}/S001', '--quiet'), 'PI ', 3.0, signal.SIGTERM, False),
+    StopCase('convert-ngsim', ('{fixture}', '--out', '{out}'), 'comm_planner.io: read', 0.2,
+             signal.SIGINT, True),
+]
+
+
+def _fill(case: StopCase, bags: Path, out: Path) -> list[str]:
+    fixture = REPO / 'test' / 'fixtures' / 'ngsim_official'
+    return [case.command] + [a.format(bags=bags, out=out, fixture=fixture) for a in case.args]
+
+
+def interrupt(args: list[str], cwd: Path, env: dict[str, str], marker: str, delay_s: float,
+              sig: signal.Signals, to_group: bool, timeout_s: float = 300.0) -> Result:
+    """Start `comm-planner ARGS`, send `sig` `delay_s` after the first output line holding
+    `marker`, wait for the end; check that no process of it is left."""
+    import threading
+    proc, tag = start(args, cwd, env)
+    lines: list[str] = []
+    seen = threading.Event()
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if marker in line:
+                seen.set()
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        t_end = time.monotonic() + timeout_s
+        while not seen.wait(0.1) and proc.poll() is None and time.monotonic() < t_end:
+            pass
+        assert seen.is_set(), f'{marker!r} never came:\n{"".join(lines)}'
+        time.sleep(delay_s)
+        assert proc.poll() is None, f'ended before the signal:\n{"".join(lines)}'
+        (os.killpg(proc.pid, sig) if to_group else proc.send_signal(sig))
+        proc.wait(timeout=120)
+        reader.join(timeout=10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert_no_process_left(tag)
+    return Result(proc.returncode, ''.join(lines))
+
+
+def assert_clean_stop(r: Result, command: str, sig: signal.Signals) -> None:
+    """Status 128 + the signal, one line saying what was stopped, no traceback from anyone."""
+    assert r.rc == 128 + int(sig), r.out
+    assert 'Traceback' not in r.out and 'KeyboardInterrupt' not in r.out, r.out
+    said = [ln for ln in r.out.splitlines()
+            if ln.startswith(f'comm-planner {command}: interrupted by {sig.name}')]
+    assert len(said) == 1, r.out
+
+
+def assert_kept(before: dict[str, str], after: dict[str, str]) -> None:
+    """Every file that was there before is there unchanged; no temporary file was left."""
+    changed = {f for f, h in before.items() if after.get(f) != h}
+    assert not changed, f'earlier results changed or lost: {sorted(changed)}'
+    temps = [f for f in after if Path(f).name.startswith('.') and f.endswith('.tmp')]
+    assert not temps, temps
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('case', STOPS, ids=[c.command for c in STOPS])
+def test_a_stop_signal_at_a_random_point_stops_the_command_cleanly(case, tmp_path, ros_env):
+    """Kills: pool workers left running after SIGTERM (evaluate, ~540 MB each); SIGINT to the
+    parent alone not stopping it; `run` exiting 0 after SIGTERM mid-replay; a KeyboardInterrupt
+    traceback from a child; an earlier result replaced by a stopped run."""
+    import random
+    rng = random.Random(f'faults-{case.command}')   # seeded: the same points on every run
+    bags = copy_bags(tmp_path, 'S001', 'S002', 'S008', 'S019', 'S022', 'S023')
+    out = tmp_path / case.out
+    if case.out.endswith('.yaml'):   # an earlier weights file that a stopped run must keep
+        shutil.copy(WEIGHTS, out)
+    else:                            # an earlier result in the folder
+        out.mkdir()
+        (out / 'earlier.txt').write_text('an earlier result\n')
+    before = tree_hash(out)
+    r = interrupt(_fill(case, bags, out), tmp_path, ros_env.env, case.marker,
+                  rng.uniform(0.0, case.max_delay_s), case.sig, case.to_group)
+    assert_clean_stop(r, case.command, case.sig)
+    assert_kept(before, tree_hash(out))
+    if case.command == 'run':
+        assert 'perception_replay: OK: finished' not in r.out, r.out
+    if case.command == 'convert-ngsim':   # no half bag: every pair folder is complete
+        for d in out.iterdir():
+            if d.is_dir():
+                assert not d.name.startswith('.'), d
+                from comm_planner.io import bagio
+                assert bagio.check_bag(d) == [], d
+
+
+@pytest.mark.ros
+def test_a_stopped_simulate_resumes_where_it_stopped_and_keeps_what_it_had(tmp_path, ros_env):
+    """Two stops at seeded random points, then a run to the end: each run keeps every episode
+    the earlier ones finished (unchanged) and does only the rest."""
+    import random
+    rng = random.Random('faults-resume')
+    bags = copy_bags(tmp_path, 'S001', 'S002', 'S008', 'S019', 'S022', 'S023')
+    out = tmp_path / 'sim'
+    args = ['simulate', str(bags), '--object', 'idm', '--duration', '4', '--workers', '2',
+            '--figures', '0', '--out', str(out)]
+    r = interrupt(args, tmp_path, ros_env.env, 'episodes (2 workers)',
+                  rng.uniform(2.0, 5.0), signal.SIGINT, True)
+    assert_clean_stop(r, 'simulate', signal.SIGINT)
+    kept = tree_hash(out / 'episodes')
+    n = len(kept)
+    assert f'{n} episode(s) finished before the stop' in r.out, r.out
+    assert not (out / 'README.md').exists()
+    r = cli(args, tmp_path, ros_env.env)
+    assert r.rc == 0, r.out
+    if n:
+        assert f'resume: {n} of 6 episodes already in' in r.out, r.out
+    assert_kept(kept, tree_hash(out / 'episodes'))
+    assert len(list((out / 'episodes').rglob('*.json'))) == 6
+    assert (out / 'README.md').is_file()

@@ -30,7 +30,6 @@ import concurrent.futures as cf
 import hashlib
 import json
 import logging
-import multiprocessing as mp
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -44,6 +43,7 @@ from comm_planner.calib import mirl as M
 from comm_planner.calib.variants import VARIANTS, default_prior
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError
+from comm_planner.interrupts import worker_pool
 from comm_planner.io.files import atomic_write_text, json_default
 from comm_planner.io.weights import SC_NAMES, apply_game_settings, game_settings
 
@@ -290,8 +290,7 @@ def run_driver_folds(bags: Sequence[Path], out_dir: Path, settings: E.EvalSettin
         for n, r in enumerate(done, 1):
             _progress(r, n, len(todo), t0)
     else:
-        ctx = mp.get_context('spawn')
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with worker_pool(workers) as pool:   # workers end with an interrupt
             futs = [pool.submit(fold_job, *t) for t in todo]
             for n, fut in enumerate(cf.as_completed(futs), 1):
                 _progress(fut.result(), n, len(todo), t0)

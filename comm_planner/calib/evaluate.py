@@ -25,7 +25,6 @@ import functools
 import hashlib
 import json
 import logging
-import multiprocessing as mp
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,6 +40,7 @@ from comm_planner.calib.variants import (
 from comm_planner.core import game as G
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError, CommPlannerError
+from comm_planner.interrupts import worker_pool
 from comm_planner.io.extract import DT_S
 from comm_planner.io.files import atomic_write_text, json_default
 from comm_planner.io.weights import SC_NAMES, WeightsFile, apply_game_settings, game_settings
@@ -554,9 +554,7 @@ def run_many(bags: Sequence[Path], out_dir: Path, settings: EvalSettings, worker
             done_n += 1
             _progress(r, done_n, len(todo), t0)
         return files
-    ctx = mp.get_context('spawn')
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                initializer=_worker_init) as pool:
+    with worker_pool(workers, _worker_init) as pool:   # workers end with an interrupt
         futs = [pool.submit(_job, b, sj, f) for b, f in todo]
         for fut in cf.as_completed(futs):
             done_n += 1
@@ -590,9 +588,7 @@ def bag_features(bags: Sequence[Path], settings: EvalSettings, workers: int = 1,
                 cluster.close()
     if workers <= 1:
         return [_features_job(str(b), sj) for b in bags]
-    ctx = mp.get_context('spawn')
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                initializer=_worker_init) as pool:
+    with worker_pool(workers, _worker_init) as pool:
         return list(pool.map(_features_job, [str(b) for b in bags], [sj] * len(bags)))
 
 

@@ -18,7 +18,6 @@ import concurrent.futures as cf
 import dataclasses
 import json
 import logging
-import multiprocessing as mp
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -34,6 +33,7 @@ from comm_planner.core import game as G
 from comm_planner.core.channel import golden_figures, scene_channel
 from comm_planner.core.readings import READINGS
 from comm_planner.errors import CalibrationError, CommPlannerError
+from comm_planner.interrupts import worker_pool
 from comm_planner.io.files import atomic_write_text, json_default
 from comm_planner.io.weights import apply_game_settings
 
@@ -179,9 +179,7 @@ def run_readings(bags: Sequence[Path], out_root: Path, base: E.EvalSettings,
             n += 1
             _progress(recs, n, len(args), t0)
         return
-    ctx = mp.get_context('spawn')
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                initializer=E._worker_init) as pool:
+    with worker_pool(workers, E._worker_init) as pool:   # workers end with an interrupt
         futs = [pool.submit(pair_readings, *a) for a in args]
         for fut in cf.as_completed(futs):
             n += 1

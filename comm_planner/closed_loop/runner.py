@@ -12,12 +12,13 @@ import logging
 import os
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from comm_planner.errors import CommPlannerError, ConfigError
+from comm_planner.interrupts import worker_pool
 from comm_planner.io.files import atomic_write_text, json_ready
 
 log = logging.getLogger('comm_planner.simulate')
@@ -132,7 +133,8 @@ def run_jobs(jobs: Sequence[Job], out: Path, workers: int = 2) -> list[dict[str,
     t0 = time.perf_counter()
     if todo:
         os.environ.setdefault('OMP_NUM_THREADS', '1')
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
+        # fork, as before (the workers share the parent's imports); they end with an interrupt
+        with worker_pool(min(workers, len(todo)), context='fork') as pool:
             futs = {pool.submit(_worker, j, str(out)): j for j in todo}
             for n, f in enumerate(as_completed(futs), 1):
                 j = futs[f]
@@ -151,6 +153,6 @@ def run_jobs(jobs: Sequence[Job], out: Path, workers: int = 2) -> list[dict[str,
                          j.object_label, j.pair_id, j.seed, rec['stop_reason'],
                          'yes' if m['lane_change_completed'] else 'no', rec['wall_s'], el, eta)
     if failures:
-        (out / 'failures.txt').write_text('\n'.join(failures) + '\n')
+        atomic_write_text(out / 'failures.txt', '\n'.join(failures) + '\n')
         log.warning('%d episode(s) failed; see %s', len(failures), out / 'failures.txt')
     return done

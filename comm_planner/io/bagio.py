@@ -32,6 +32,7 @@ import numpy as np
 import yaml
 
 from comm_planner.errors import BagError
+from comm_planner.interrupts import deferred_signals
 from comm_planner.io.extract import ROLES, DT_S, MAX_SCENES, PairData, Series
 from comm_planner.io.msgtypes import SCENE_STATE, VEHICLE_STATE, get_comm_typestore, type_hash
 from comm_planner.io.sites import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M
@@ -245,15 +246,16 @@ def write_pair_bag(pd: PairData, out_dir: Path, seed: int, force: bool = False) 
         record.digests = {f.name: file_sha256(f) for f in sorted(bag_path.glob('*.mcap'))}
         text = dump_yaml(asdict(record))
         (bag_path / RECORD_NAME).write_text(text, encoding='utf-8')
-        if final.exists():
-            old = out_dir / f'.replaced-{pd.spec.pair_id}'
-            if old.exists():
+        with deferred_signals():   # a stop between the two renames would lose the old bag
+            if final.exists():
+                old = out_dir / f'.replaced-{pd.spec.pair_id}'
+                if old.exists():
+                    shutil.rmtree(old)
+                final.rename(old)
+                bag_path.rename(final)
                 shutil.rmtree(old)
-            final.rename(old)
-            bag_path.rename(final)
-            shutil.rmtree(old)
-        else:
-            bag_path.rename(final)
+            else:
+                bag_path.rename(final)
     except OSError as exc:
         raise BagError(f'{final}: writing failed ({exc.strerror or exc}); nothing was left in '
                        'place.') from exc

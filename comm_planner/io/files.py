@@ -19,12 +19,15 @@ from typing import Any
 
 import numpy as np
 
+from comm_planner.interrupts import PENDING_FILES
+
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write `data` to `path` atomically (temp file in the same folder, fsync, os.replace)."""
     p = Path(path)
     folder = p.parent if str(p.parent) else Path('.')
     fd, tmp = tempfile.mkstemp(prefix=f'.{p.name}.', suffix='.tmp', dir=folder)
+    PENDING_FILES.add(tmp)   # a worker ended by a signal removes it (comm_planner/interrupts.py)
     try:
         with os.fdopen(fd, 'wb') as fh:
             fh.write(data)
@@ -38,6 +41,8 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
         except FileNotFoundError:
             pass
         raise
+    finally:
+        PENDING_FILES.discard(tmp)
     return p
 
 

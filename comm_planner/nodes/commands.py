@@ -361,7 +361,7 @@ def drain(watcher: Watcher, quiet_s: float = DRAIN_QUIET_S) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from comm_planner.nodes.perception_replay import find_bags
-    from comm_planner.nodes.runner import ProcessGroup, interrupt_on_signals, node_command
+    from comm_planner.nodes.runner import ProcessGroup, node_command
     find_bags(args.bag)   # fail early with a clear message
     for var, default in (('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),):
         os.environ.setdefault(var, default)
@@ -378,7 +378,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         elif not args.quiet:
             print(f'[{name}] {line}', file=sys.stderr, flush=True)
 
-    interrupt_on_signals()   # SIGINT / SIGTERM / SIGHUP stop the nodes as Ctrl-C does
     group = ProcessGroup(printer)
     watcher = Watcher()
     t0 = time.monotonic()
@@ -388,6 +387,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     dead: dict[str, int] = {}
     restarts: dict[str, int] = {}
     driver = 'simulator' if args.closed_loop else 'perception_replay'
+    stopped: KeyboardInterrupt | None = None
     try:
         for name in nodes:
             group.start(name, node_command(name, node_params_files(name, args.params),
@@ -448,7 +448,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                            else 'use --respawn to restart dead nodes')
                     print(f'comm-planner run: {name} exited with status {code}; the others '
                           f'keep running ({why})', file=sys.stderr, flush=True)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        stopped = exc
         print('comm-planner run: interrupted, stopping the nodes', file=sys.stderr, flush=True)
     finally:
         codes = group.stop(['perception_replay', 'simulator', 'comm_monitor', 'planner',
@@ -460,6 +461,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     bad.update(dead)
     if bad:
         print(f'comm-planner run: exit codes {bad}', file=sys.stderr)
+    if stopped is not None:   # the dispatcher's one line and status 130 / 143, never 0
+        raise stopped
     return rc or (1 if bad else 0)
 
 

@@ -205,6 +205,9 @@ class PerceptionReplay(Node):
                     self._play(read_frames(bag))
                 if not self.p['loop']:
                     break
+            if self._stop.is_set():   # stopped mid-pass: never reported as finished
+                self.status.set(WARN, f'stopped after {self.played} frames (not finished)')
+                return
             self.status.set(OK, f'finished: {self.played} frames from {len(self._selected())} '
                                 f'pair(s)')
             self.get_logger().info(f'finished: played {self.played} frames'

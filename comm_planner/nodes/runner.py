@@ -61,12 +61,8 @@ def interrupt_on_signals() -> None:
     stress script). Such a `comm-planner run` never stopped on the SIGINT / Ctrl-C it is
     documented to stop on (the respawn test hung for 600 s under scripts/stress_test.sh).
     """
-    def interrupt(signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt(f'signal {signum}')
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, interrupt)
-    if signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN:
-        signal.signal(signal.SIGHUP, interrupt)
+    from comm_planner.interrupts import install_stop_handlers
+    install_stop_handlers()   # the one implementation, also behind every comm-planner command
 
 
 RUNNER_PID_ENV = 'COMM_PLANNER_RUNNER_PID'   # set for the nodes a ProcessGroup starts
