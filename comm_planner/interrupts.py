@@ -77,7 +77,7 @@ def install_stop_handlers() -> dict[int, Any]:
     returns the handlers they had."""
     sigs = [s for s in STOP_SIGNALS
             if s != signal.SIGHUP or signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN]
-    old = {s: signal.getsignal(s) for s in sigs}
+    old: dict[int, Any] = {s: signal.getsignal(s) for s in sigs}
     _state['stopping'] = False
     for s in sigs:
         signal.signal(s, _raise_once)

@@ -349,3 +349,62 @@ def test_a_stopped_simulate_resumes_where_it_stopped_and_keeps_what_it_had(tmp_p
     assert_kept(kept, tree_hash(out / 'episodes'))
     assert len(list((out / 'episodes').rglob('*.json'))) == 6
     assert (out / 'README.md').is_file()
+
+
+# -- 3. arguments checked before any work ------------------------------------------------------
+# (arguments; {bags} {tmp} filled in; files made first: 'folder/', 'file', 'empty.yaml'), words
+# the answer holds. Each is answered before any work: within the start-up time, nothing written.
+BAD_ARGS = [
+    (['calibrate', '{bags}', '--out', '{tmp}/folder'], ['--out', 'is a folder']),
+    (['calibrate', '{bags}', '--out', '{tmp}/w.yaml', '--init', '{tmp}/empty.yaml'],
+     ['empty.yaml', 'empty']),
+    (['calibrate', '{bags}', '--out', '{tmp}/w.yaml', '--gtol', '-1'], ['--gtol', '> 0']),
+    (['evaluate', '{bags}', '--out', '{tmp}/file'], ['--out', 'is a file']),
+    (['evaluate', '{bags}', '--out', '{bags}'], ['--out', 'holds bags']),
+    (['simulate', '{bags}', '--object', 'idm', '--duration', '0', '--out', '{tmp}/o'],
+     ['--duration', '> 0']),
+    (['simulate', '{bags}', '--object', 'idm', '--forgetting', '2', '--out', '{tmp}/o'],
+     ['--forgetting', 'in [0, 1]']),
+    (['simulate', '{bags}', '--object', 'idm', '--weights', '{tmp}/folder', '--out', '{tmp}/o'],
+     ['--weights', 'is a folder']),
+    (['diagnose-channel', '{bags}', '--out', '{tmp}/file/x'], ['cannot create the output']),
+    (['plan-scene', '{bags}/S001', '--scene', '-1'], ['--scene', '>= 0']),
+    (['plot-planes', '{tmp}/folder', '--out', '{tmp}/folder'], ['--out', 'is a folder']),
+    (['run', '--bag', '{bags}', '--record', '{bags}'], ['--record', 'exists already']),
+    (['run', '--bag', '{bags}', '--timeout', 'nan'], ['--timeout', '>= 0']),
+    (['convert-ngsim', '{tmp}/nothing.csv', '--out', '{tmp}/o'], ['nothing.csv', 'no such']),
+    (['report', '{tmp}/nothing', '--out', '{tmp}/o'], ['RESULTS', 'no such folder']),
+]
+
+
+@pytest.mark.parametrize('args,words', BAD_ARGS, ids=[' '.join(a[:2] + a[-2:-1]) for a, _ in
+                                                      BAD_ARGS])
+def test_a_bad_argument_is_named_before_any_work(args, words, tmp_path):
+    bags = copy_bags(tmp_path, 'S001')
+    (tmp_path / 'folder').mkdir()
+    (tmp_path / 'file').write_text('an earlier result\n')
+    (tmp_path / 'empty.yaml').write_text('')
+    before = tree_hash(tmp_path)
+    r = cli([a.format(bags=bags, tmp=tmp_path) for a in args], tmp_path)
+    r.clear_error(*words)
+    assert r.rc == 2 and 'INFO' not in r.out, r.out   # no work began
+    assert tree_hash(tmp_path) == before
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('params,words', [
+    ('planner:\n  ros__parameters:\n    weights_path: {tmp}/empty.yaml\n', ['empty']),
+    ('planner:\n  ros__parameters:\n    top_k: 0\n', ['node planner', 'top_k', 'params.yaml']),
+    ('[1, 2\n', ['params.yaml', 'YAML']),
+], ids=['empty weights', 'out of range', 'not YAML'])
+def test_run_checks_weights_and_parameters_before_starting_a_node(params, words, tmp_path,
+                                                                  ros_env):
+    """Kills: a broken weights file passed to `run` reported 5-10 s later by the planner, with
+    a child's KeyboardInterrupt traceback in the output."""
+    (tmp_path / 'empty.yaml').write_text('')
+    (tmp_path / 'params.yaml').write_text(params.format(tmp=tmp_path))
+    r = cli(['run', '--bag', str(BAGS / 'S001'), '--params', str(tmp_path / 'params.yaml')],
+            tmp_path, ros_env.env)
+    r.clear_error(*words)
+    assert 'Nothing was started' in r.out or 'nothing was started' in r.out or 'YAML' in r.out
+    assert '[planner]' not in r.out and '[belief_updater]' not in r.out, r.out

@@ -73,14 +73,15 @@ def test_echo_prints_messages_as_yaml(ros_env):
 
 
 def test_run_stops_with_the_reason_when_a_node_cannot_start(ros_env, tmp_path):
+    """The weights file the planner would refuse at configure is refused before any node
+    starts (io/checks.py, nodes/runner.check_before_start), with the reason."""
     bad = tmp_path / 'bad.yaml'
     bad.write_text('format: comm_planner.weights/0\n')
     proc = cli(ros_env.env, 'run', '--bag', str(smallest_bag()), '--weights', str(bad),
                '--quiet', timeout_s=180.0)
     assert proc.returncode == 2
-    # the managed nodes stay unconfigured: the runner's configure is refused, with the reason
-    assert 'refused to configure: ERROR: unconfigured: configure failed' in proc.stderr
     assert 'older than' in proc.stderr and str(bad) in proc.stderr
+    assert 'refused to configure' not in proc.stderr   # no node was started to refuse it
     assert 'Traceback' not in proc.stderr
 
 
@@ -171,7 +172,7 @@ def test_run_respawns_a_killed_planner_and_planning_resumes(ros_env, tmp_path):
     rc, out, err = _run_and_kill_planner(ros_env.env, tmp_path, respawn=True)
     assert rc != -9, (f'run killed: it did not stop within {STOP_S:g} s of SIGINT, or 10 plane '
                       f'lines did not come within 600 s; last lines {out[-3:]}')
-    assert rc == 0, (out[-10:], err[-2000:])
+    assert rc == 130, (out[-10:], err[-2000:])   # a looping run ends by the SIGINT: 130
     assert 'planner exited with status -9; respawned (restart 1)' in err
     planner_line = next(ln for ln in out if ln.startswith('  planner: '))
     assert '[restarted 1x]' in planner_line and 'DEAD' not in planner_line, planner_line

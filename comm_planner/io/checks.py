@@ -22,7 +22,7 @@ from typing import Any
 
 from comm_planner.errors import BagError, CommPlannerError, ConfigError
 
-Check = Callable[[Any, str, argparse.Namespace], None]
+Check = Callable[[Any, str, argparse.Namespace | None], None]
 
 
 # -- paths --------------------------------------------------------------------------------------
@@ -184,6 +184,13 @@ def number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = 
     return check
 
 
+def thwf_values(value: Any, flag: str, args: argparse.Namespace | None = None) -> None:
+    """simulate --true-thwf: 'bins' or finite numbers."""
+    for v in value or []:
+        if v != 'bins':
+            number()(v, flag, args)
+
+
 COUNT = number(0)                    # iterations, figures, counts
 POSITIVE_INT = number(1)             # workers, episodes, every, top, patience
 POSITIVE = number(0.0, lo_open=True)  # durations, rates, tolerances
@@ -210,8 +217,7 @@ RULES: dict[str, dict[str, Check]] = {
     'simulate': {'bags': pair_bags, 'weights': labelled_weights, 'episodes': POSITIVE_INT,
                  'duration': POSITIVE, 'forgetting': number(0.0, 1.0), 'workers': POSITIVE_INT,
                  'figures': COUNT, 'core_config': input_file, 'out': results_folder,
-                 'true_thwf': lambda v, f, a: None if v is None or v == ['bins'] else [
-                     number()(x, f, a) for x in v]},
+                 'true_thwf': thwf_values},
     'run': {'bag': pair_bags, 'rate': POSITIVE, 'weights': weights_file,
             'params': input_files, 'record': new_folder, 'respawn_delay': NON_NEGATIVE,
             'duration': POSITIVE, 'episode_out': output_file, 'timeout': NON_NEGATIVE,

@@ -361,11 +361,14 @@ def drain(watcher: Watcher, quiet_s: float = DRAIN_QUIET_S) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from comm_planner.nodes.perception_replay import find_bags
-    from comm_planner.nodes.runner import ProcessGroup, node_command
+    from comm_planner.nodes.runner import ProcessGroup, check_before_start, node_command
     find_bags(args.bag)   # fail early with a clear message
     for var, default in (('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),):
         os.environ.setdefault(var, default)
     overrides = run_overrides(args)
+    check_before_start([n for n in overrides if n != ('perception_replay' if args.closed_loop
+                                                      else 'simulator')],
+                       lambda n: node_params_files(n, args.params), overrides)
 
     serving: list[str] = []   # the foxglove_bridge's 'serving ... on ws://...' line
 

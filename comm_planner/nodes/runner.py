@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import comm_planner
 
@@ -176,3 +177,82 @@ class ProcessGroup:
             if c.reader is not None:
                 c.reader.join(timeout=1.0)
         return {n: self.children[n].proc.poll() for n in names if self.children[n].proc}
+
+
+# -- before any node starts ---------------------------------------------------------------------
+def file_parameters(node: str, files: list[Path]) -> dict[str, tuple[object, str]]:
+    """name -> (value, file) that ROS 2 parameter files give node `node` (its own section and
+    the '/**' wildcard, later files over earlier ones; nested keys joined with '.')."""
+    import yaml
+
+    from comm_planner.errors import ConfigError
+
+    def flat(d: dict, prefix: str = '') -> dict[str, object]:
+        out: dict[str, object] = {}
+        for k, v in d.items():
+            out.update(flat(v, f'{prefix}{k}.') if isinstance(v, dict) else {f'{prefix}{k}': v})
+        return out
+
+    values: dict[str, tuple[object, str]] = {}
+    for f in files:
+        try:
+            data = yaml.safe_load(Path(f).read_text(encoding='utf-8')) or {}
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+            raise ConfigError(f'{f}: not a readable YAML parameter file ({exc}).') from exc
+        if not isinstance(data, dict):
+            raise ConfigError(f'{f}: a parameter file maps node names to '
+                              f'"ros__parameters: ..."; got {type(data).__name__}.')
+        for key in ('/**', node, f'/{node}'):
+            section = data.get(key)
+            if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
+                given = flat(section['ros__parameters'])
+                values.update({k: (v, str(f)) for k, v in given.items()})
+    return values
+
+
+def check_before_start(nodes: list[str], params_files: Callable[[str], list[Path]],
+                       overrides: dict[str, dict[str, object]]) -> None:
+    """What each node would refuse at start-up, checked here before any node starts (ConfigError
+    naming the node, the parameter, where its value came from, and the reason): every declared
+    parameter against its range, choices and checks (the nodes' own PARAMS tables), and the
+    weights file the planner and the belief updater would load, with the planner's settings."""
+    from comm_planner.errors import CommPlannerError, ConfigError
+    from comm_planner.nodes.interfaces import params_of
+    for node in nodes:
+        specs = {s.name: s for s in params_of(node)}
+        given = file_parameters(node, params_files(node))
+        given.update({k: (v, 'the command line') for k, v in overrides.get(node, {}).items()})
+        values: dict[str, Any] = {n: s.default for n, s in specs.items()}
+        values.update({k: v for k, (v, _) in given.items() if k in specs})
+        for name, spec in specs.items():
+            reason = spec.validate(values[name], values)
+            if reason:
+                where = given.get(name, (None, 'its default'))[1]
+                raise ConfigError(f'node {node}: {reason} (value from {where}); nothing was '
+                                  'started.')
+        if node in ('planner', 'belief_updater'):
+            from comm_planner.nodes import convert
+            p = values.get('weights_path') or None
+            try:
+                convert.load_model(
+                    p, safety_gate=bool(values.get('safety_gate', True)),
+                    theta_pride=values['theta_pride'] if values.get('override_theta_pride')
+                    else None,
+                    theta_inquiry=values['theta_inquiry'] if values.get('override_theta_inquiry')
+                    else None)
+            except CommPlannerError as exc:
+                raise ConfigError(f'node {node}: weights_path: {exc} Nothing was started.'
+                                  ) from exc
+        if node == 'simulator':   # the episode settings, as the simulator builds them
+            from comm_planner.core.sim import SimConfig
+            thwf = str(values['true_thwf']).strip()
+            try:
+                SimConfig(object_model=str(values['object_model']),
+                          true_thwf=float(thwf) if thwf else None,
+                          seed=int(values['seed']),
+                          duration_s=float(values['duration_s']),
+                          belief_mode=str(values['belief_mode']),
+                          forgetting=float(values['forgetting']),
+                          level1_choice=str(values['level1_choice']))
+            except (CommPlannerError, ValueError) as exc:
+                raise ConfigError(f'node simulator: {exc} Nothing was started.') from exc
