@@ -408,3 +408,75 @@ def test_run_checks_weights_and_parameters_before_starting_a_node(params, words,
     r.clear_error(*words)
     assert 'Nothing was started' in r.out or 'nothing was started' in r.out or 'YAML' in r.out
     assert '[planner]' not in r.out and '[belief_updater]' not in r.out, r.out
+
+
+# -- 4. messages that say what to do -----------------------------------------------------------
+OFFICIAL = REPO / 'test' / 'fixtures' / 'ngsim_official' / 'trajectories-0750am-0805am.txt'
+
+
+def _official_copy(tmp: Path, edit) -> Path:
+    """A copy of the 18-column official fixture with `edit(lines) -> text` applied."""
+    d = tmp / 'ngsim'
+    d.mkdir()
+    f = d / OFFICIAL.name
+    f.write_text(edit(OFFICIAL.read_text().splitlines()))
+    return f
+
+
+def _cut(line: str, cells: int) -> str:
+    return '   '.join(line.split()[:cells])
+
+
+@pytest.mark.parametrize('where,words', [
+    ('middle', ['line 21: 7 columns, expected 18', 'Line 21 is cut after column 7 of 18',
+                'middle of the file']),
+    ('end', ['line 754: 7 columns, expected 18', 'ends in the middle of line 754',
+             'truncated']),
+])
+def test_a_cut_line_is_named_with_where_it_is(where, words, tmp_path):
+    """Kills: a line cut in the middle of a file called "the last line"."""
+    def edit(lines: list[str]) -> str:
+        if where == 'middle':
+            lines[20] = _cut(lines[20], 7)
+            return '\n'.join(lines) + '\n'
+        return '\n'.join(lines) + '\n' + _cut(lines[30], 7)   # no newline: the file ends in it
+    f = _official_copy(tmp_path, edit)
+    r = cli(['convert-ngsim', str(f), '--out', str(tmp_path / 'o')], tmp_path)
+    r.clear_error(f.name, *words)
+    if where == 'middle':
+        assert 'last line' not in r.out
+    assert not (tmp_path / 'o' / 'index.yaml').exists()
+
+
+def test_a_negative_raw_speed_is_warned_with_file_line_and_column(tmp_path):
+    """Kills: negative raw speeds passing without a word."""
+    def edit(lines: list[str]) -> str:
+        for k, v in ((4, '-36.28'), (9, '-2.5')):
+            cells = lines[k].split()
+            cells[11] = v
+            lines[k] = '   '.join(cells)
+        return '\n'.join(lines) + '\n'
+    f = _official_copy(tmp_path, edit)
+    r = cli(['convert-ngsim', str(f), '--out', str(tmp_path / 'o')], tmp_path)
+    assert r.rc == 0, r.out
+    warned = [ln for ln in r.out.splitlines() if 'negative raw speed' in ln]
+    assert len(warned) == 1, r.out   # once per file, with the count
+    assert f'{f.name}: line 5, column 12 (v_Vel): -36.28' in warned[0]
+    assert '2 such row(s)' in warned[0]
+
+
+def test_a_start_up_error_keeps_the_line_that_names_the_file(tmp_path):
+    """Kills: `run --quiet` cutting a node's start-up error to its last three lines, which
+    dropped the first line of a multi-line message (the one naming the file)."""
+    from comm_planner.errors import WeightsError
+    from comm_planner.io.weights import load_weights
+    from comm_planner.nodes.runner import startup_error
+    bad = tmp_path / 'broken.yaml'
+    bad.write_text('model: [cmirl\n')
+    with pytest.raises(WeightsError) as exc:
+        load_weights(bad)
+    said = f'error: {exc.value}'.splitlines()   # what common.run_node prints, line by line
+    assert len(said) > 3, said   # a multi-line message: the case that lost the file name
+    lines = ['[INFO] [planner]: starting', *said]
+    assert str(bad) in startup_error(lines)
+    assert startup_error(['a', 'b', 'c', 'd']) == 'b | c | d'   # no error line: the last three

@@ -22,6 +22,7 @@ from __future__ import annotations
 import csv
 import gzip
 import io
+import logging
 import math
 import re
 import zlib
@@ -110,6 +111,33 @@ def _note_sentinels(rejects: Rejects, path: Path | str, time_headway: np.ndarray
     if sent.any():
         rejects.add('repaired: time_headway 9999.99 sentinel -> inf', int(sent.sum()),
                     f'{path}:{int(lines[np.argmax(sent)])}')
+
+
+class NegativeSpeeds:
+    """Rows of one file whose raw speed (v_Vel) is negative: kept as logged (the bags' smoothed
+    state comes from the positions), but a speed cannot be negative, so the reader warns once
+    per file with the first line, column and value and the count."""
+
+    def __init__(self, path: Path | str, colno: int) -> None:
+        self.path, self.colno, self.n, self.first = path, colno, 0, ''
+
+    def note(self, v: np.ndarray, lines: np.ndarray) -> None:
+        neg = np.asarray(v, dtype=float) < 0
+        if neg.any():
+            if not self.first:
+                i = int(np.argmax(neg))
+                self.first = (f'line {int(lines[i])}, column {self.colno} (v_Vel): '
+                              f'{float(v[i]):g}')
+            self.n += int(neg.sum())
+
+    def warn(self) -> None:
+        if self.n:
+            log.warning('%s: %s is a negative raw speed (%d such row(s) in this file); kept as '
+                        'logged: the bags take their speeds from the smoothed positions, but '
+                        'check the file', self.path, self.first, self.n)
+
+
+log = logging.getLogger('comm_planner.io')
 
 
 @dataclass
@@ -206,11 +234,21 @@ def _colmap(path: Path, header: list[str], required: Iterable[str]) -> dict[str,
 
 
 def _check_width(path: Path, lineno: int, fields: list[str], width: int, last: bool) -> None:
-    if len(fields) != width:
-        hint = (' The file looks truncated (last line is incomplete); download it again.'
-                if last or len(fields) < width else '')
-        raise InputDataError(f'{path}: line {lineno}: {len(fields)} columns, expected {width}.'
-                             + hint)
+    """A line of another width than the header's: say where and what it looks like (`last`:
+    it is the file's last line and has no newline, i.e. the file ends in it)."""
+    if len(fields) == width:
+        return
+    n = len(fields)
+    if last:
+        hint = (f' The file ends in the middle of line {lineno} (it stops after column {n} of '
+                f'{width}, without a newline): it is truncated; download it again.')
+    elif n < width:
+        hint = (f' Line {lineno} is cut after column {n} of {width}, in the middle of the file '
+                '(not at its end): a damaged copy or an edit; fix that line or '
+                'download the file again.')
+    else:
+        hint = f' Line {lineno} has {n - width} cell(s) too many: a stray separator?'
+    raise InputDataError(f'{path}: line {lineno}: {n} columns, expected {width}.' + hint)
 
 
 # ----------------------------------------------------------------------------- pair extract
@@ -307,6 +345,7 @@ def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None 
     texts = ('site', 'period')
     parts: dict[str, list] = {k: [] for k in (*_CANON_TO_TRACK, 'line', 'period')}
     site = ''
+    negative = NegativeSpeeds(path, cm['v_vel'] + 1)
     for block in _prefetch(_iter_blocks(path, fmt, False, None)):
         try:
             _check_block_widths(path, block, fmt)
@@ -328,10 +367,12 @@ def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None 
         code = per.replace_strict({n: i for i, n in enumerate(periods)},
                                   return_dtype=pl.Int32).to_numpy()
         _note_sentinels(rejects, path, cols['time_headway'], lines)
+        negative.note(cols['v_vel'], lines)
         for k in _CANON_TO_TRACK:
             parts[k].append(cols[k])
         parts['line'].append(lines)
         parts['period'].append(code)
+    negative.warn()
     out: dict[str, np.ndarray] = {}
     for canon, tcol in _CANON_TO_TRACK.items():
         arr = np.concatenate(parts.pop(canon)) if parts[canon] else np.zeros(0)
@@ -833,6 +874,7 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (*_CANON_TO_TRACK, 'line')}
     n_rows = 0
     seen: Counter[str] = Counter()
+    negative = NegativeSpeeds(path, fmt.colmap['v_vel'] + 1)
     for block in _prefetch(_iter_blocks(path, fmt, whitespace, progress)):
         try:
             _check_block_widths(path, block, fmt)
@@ -842,10 +884,12 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
         seen.update(others)
         lines = _block_lines(block)[mask]
         _note_sentinels(rejects, path, cols['time_headway'], lines)
+        negative.note(cols['v_vel'], lines)
         for k in _CANON_TO_TRACK:
             parts[k].append(cols[k])
         parts['line'].append(lines)
         n_rows += len(lines)
+    negative.warn()
     for loc, n in sorted(seen.items()):
         rejects.add(f'skipped row: location {loc} (not {location})', n, str(path))
     if n_rows == 0:

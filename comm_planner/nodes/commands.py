@@ -361,7 +361,8 @@ def drain(watcher: Watcher, quiet_s: float = DRAIN_QUIET_S) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from comm_planner.nodes.perception_replay import find_bags
-    from comm_planner.nodes.runner import ProcessGroup, check_before_start, node_command
+    from comm_planner.nodes.runner import (ProcessGroup, check_before_start, node_command,
+                                           startup_error)
     find_bags(args.bag)   # fail early with a clear message
     for var, default in (('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),):
         os.environ.setdefault(var, default)
@@ -403,7 +404,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 code = group.returncode(name)
                 if code is not None:
                     raise CommPlannerError(f'{name} exited with status {code} during start-up:'
-                                           f' {" | ".join(group.children[name].lines[-3:])}')
+                                           f' {startup_error(group.children[name].lines)}')
 
         for name in MANAGED_NODES:   # configure (weights loaded and checked), then activate
             for transition in ('configure', 'activate'):

@@ -179,6 +179,16 @@ class ProcessGroup:
         return {n: self.children[n].proc.poll() for n in names if self.children[n].proc}
 
 
+def startup_error(lines: list[str], keep: int = 3) -> str:
+    """What a node that died during start-up said, for the runner's one-line error: from its
+    last `error: ...` line (common.run_node's format, which names the file or parameter) to the
+    end, so that a message of several lines (a YAML error) keeps its first line; else its last
+    `keep` lines."""
+    starts = [i for i, ln in enumerate(lines) if ln.startswith('error: ')]
+    tail = lines[starts[-1]:] if starts else lines[-keep:]
+    return ' | '.join(ln.strip() for ln in tail if ln.strip())
+
+
 # -- before any node starts ---------------------------------------------------------------------
 def file_parameters(node: str, files: list[Path]) -> dict[str, tuple[object, str]]:
     """name -> (value, file) that ROS 2 parameter files give node `node` (its own section and
