@@ -374,6 +374,12 @@ BAD_ARGS = [
     (['run', '--bag', '{bags}', '--timeout', 'nan'], ['--timeout', '>= 0']),
     (['convert-ngsim', '{tmp}/nothing.csv', '--out', '{tmp}/o'], ['nothing.csv', 'no such']),
     (['report', '{tmp}/nothing', '--out', '{tmp}/o'], ['RESULTS', 'no such folder']),
+    (['run', '--bag', '{bags}', '--pairs', 'S999'], ['--pairs', 'S999', 'holds S001']),
+    (['evaluate', '{bags}', '--mirl-from', '{bags}/S001', '--out', '{tmp}/o'],
+     ['--mirl-from', 'not an evaluate output folder']),
+    (['simulate', '{bags}', '--object', 'level1', '--true-thwf', 'abc', '--out', '{tmp}/o'],
+     ['--true-thwf must be a number', "'abc'"]),
+    (['calibrate', '{tmp}/folder', '--out', '{tmp}/w.yaml'], ['folder', 'no pair bags']),
 ]
 
 
@@ -480,3 +486,13 @@ def test_a_start_up_error_keeps_the_line_that_names_the_file(tmp_path):
     lines = ['[INFO] [planner]: starting', *said]
     assert str(bad) in startup_error(lines)
     assert startup_error(['a', 'b', 'c', 'd']) == 'b | c | d'   # no error line: the last three
+
+
+def test_a_pair_folder_without_metadata_is_named_not_skipped(tmp_path):
+    """Kills: a folder of bags in which a pair without metadata.yaml was skipped in silence
+    (and, given alone, called "no pair bags here")."""
+    bags = copy_bags(tmp_path, 'S001', 'S002')
+    (bags / 'S002' / 'metadata.yaml').unlink()
+    for target in (bags, bags / 'S002'):
+        r = cli(['calibrate', str(target), '--out', str(tmp_path / 'w.yaml')], tmp_path)
+        r.clear_error('S002', 'no metadata.yaml', 'incomplete', '--pairs S002 --force')

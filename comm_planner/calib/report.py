@@ -21,7 +21,7 @@ from comm_planner.calib import report_stats as RS
 from comm_planner.calib import stats as S
 from comm_planner.calib.evaluate import load_results
 from comm_planner.calib.variants import PRIORS, VARIANTS
-from comm_planner.io.files import atomic_write_text, json_default
+from comm_planner.io.files import atomic_write_text, json_default, save_figure
 from comm_planner.io.weights import SC_NAMES
 
 KINDS = ('mandatory', 'discretionary')
@@ -343,7 +343,7 @@ def fig_fde(pairs: Sequence[dict[str, Any]], path: Path) -> None:
         ax.grid(axis='y', alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -370,7 +370,7 @@ def fig_theta_sc(pairs: Sequence[dict[str, Any]], path: Path) -> None:
     ax.set_title('C-MIRL θ_sc per pair, by kind')
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -430,7 +430,7 @@ def fig_case(p: dict[str, Any], path: Path) -> None:
                      f'{m["theta_md_perceived"]:.2f})', fontsize=9)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 

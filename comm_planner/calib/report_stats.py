@@ -361,7 +361,8 @@ def fig_choice(ch: dict[str, dict[str, Any]], path: Path) -> None:
     for a in list(axes.flat)[len(names) + 1:]:
         a.axis('off')
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    from comm_planner.io.files import save_figure
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 

@@ -257,7 +257,8 @@ def figures(recs: Sequence[dict[str, Any]], out_dir: Path, max_pairs: int = 3) -
                   title='communication planes over the episode')
         fig.tight_layout()
         p = out_dir / f'closed_loop_{pair}.png'
-        fig.savefig(p, dpi=90)
+        from comm_planner.io.files import save_figure
+        save_figure(fig, p, dpi=90)
         plt.close(fig)
         written.append(p)
     return written

@@ -33,6 +33,7 @@ import yaml
 
 from comm_planner.errors import BagError
 from comm_planner.interrupts import deferred_signals
+from comm_planner.io.files import atomic_write_text
 from comm_planner.io.extract import ROLES, DT_S, MAX_SCENES, PairData, Series
 from comm_planner.io.msgtypes import SCENE_STATE, VEHICLE_STATE, get_comm_typestore, type_hash
 from comm_planner.io.sites import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M
@@ -279,10 +280,7 @@ def write_index(out_dir: Path, records: list[PairRecord], rejects: dict[str, int
                   for r in sorted(records, key=lambda r: r.pair_id)],
         'rejects': dict(rejects),
     }
-    tmp = out_dir / f'.partial-{INDEX_NAME}'
-    tmp.write_text(dump_yaml(data), encoding='utf-8')
-    tmp.replace(out_dir / INDEX_NAME)
-    return out_dir / INDEX_NAME
+    return atomic_write_text(out_dir / INDEX_NAME, dump_yaml(data))
 
 
 # ----------------------------------------------------------------------------- reading
@@ -300,12 +298,26 @@ def find_pair_bags(path: Path) -> list[Path]:
                        f'it ({path.parent}) or a folder of pair bags.')
     if is_pair_bag(path):
         return [path]
-    bags = sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith('.')
-                  and is_pair_bag(p))
+    _refuse_incomplete(path)
+    subdirs = sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith('.'))
+    for p in subdirs:   # a pair folder without metadata.yaml is named, never skipped
+        _refuse_incomplete(p)
+    bags = [p for p in subdirs if is_pair_bag(p)]
     if not bags:
         raise BagError(f'{path}: no pair bags here (a pair bag is a folder with metadata.yaml '
                        'and pair.yaml); run comm-planner convert-ngsim first.')
     return bags
+
+
+def _refuse_incomplete(path: Path) -> None:
+    """BagError when `path` holds the parts of a pair bag (pair.yaml, an MCAP) but no
+    metadata.yaml."""
+    if is_pair_bag(path):
+        return
+    parts = [f.name for f in (path / RECORD_NAME, *sorted(path.glob('*.mcap'))) if f.is_file()]
+    if parts:
+        raise BagError(f'{path}: holds {", ".join(parts)} but no metadata.yaml: the pair bag is '
+                       f'incomplete; {reconvert_hint(path)}.')
 
 
 def reconvert_hint(bag_dir: Path, pair_id: str | None = None) -> str:
@@ -331,7 +343,8 @@ def load_record(bag_dir: Path) -> PairRecord:
     try:
         data = load_yaml_text(path.read_text(encoding='utf-8'))
     except yaml.YAMLError as exc:
-        raise BagError(f'{path}: not valid YAML ({exc}).') from exc
+        raise BagError(f'{path}: not valid YAML ({exc}); {reconvert_hint(Path(bag_dir))}.'
+                       ) from exc
     return PairRecord.from_dict(data, str(path))
 
 

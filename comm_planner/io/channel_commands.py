@@ -369,7 +369,8 @@ def run_diagnose_channel(args: argparse.Namespace) -> int:
                            _golden_panel(weights, core_cfg, scales)],
                           np.asarray(core_cfg.game.thwf_centers, dtype=float))
     png = out / 'response.png'
-    fig.savefig(png, dpi=120)
+    from comm_planner.io.files import save_figure
+    save_figure(fig, png, dpi=120)
     import matplotlib.pyplot as plt
     plt.close(fig)
     written.append(png)

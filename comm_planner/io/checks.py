@@ -128,9 +128,25 @@ def pair_bags(value: Any, flag: str, args: argparse.Namespace | None = None) -> 
         if isinstance(want, str):
             want = [s.strip() for s in want.split(',') if s.strip()]
         if want:
-            bags = [b for b in bags if b.name in set(want)]   # the command names the rest
+            names = {b.name for b in bags}
+            missing = [w for w in want if w not in names]
+            if missing:
+                raise BagError(f'--pairs: no pair bag {", ".join(missing)} in {p} (it holds '
+                               f'{", ".join(sorted(names)[:8])}{" ..." if len(names) > 8 else ""}'
+                               ').')
+            bags = [b for b in bags if b.name in set(want)]
         for bag in bags:
             bagio.verify_pair_bag(bag)
+
+
+def results_input(value: Any, flag: str, args: argparse.Namespace | None = None) -> None:
+    """An `evaluate` output folder (run.json and pairs/)."""
+    if value is None:
+        return
+    input_folder(value, flag, args)
+    if not (Path(value) / 'run.json').is_file() or not (Path(value) / 'pairs').is_dir():
+        raise ConfigError(f'{flag} {value}: not an evaluate output folder (no run.json and '
+                          'pairs/); give the --out folder of an earlier `comm-planner evaluate`.')
 
 
 def weights_file(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
@@ -169,7 +185,10 @@ def number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = 
     def check(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
         if value is None:
             return
-        v = float(value)
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f'{flag} must be a number, got {value!r}.') from None
         if lo is not None and hi is not None:
             rng = f'in {"(" if lo_open else "["}{lo:g}, {hi:g}]'
         elif lo is not None:
@@ -211,7 +230,7 @@ RULES: dict[str, dict[str, Check]] = {
                          'every': POSITIVE_INT, 'out': results_folder},
     'calibrate': {**_CALIB, 'out': output_file, 'init': weights_file},
     'evaluate': {**_CALIB, 'out': results_folder, 'weights': weights_file,
-                 'mirl_from': input_folder, 'shipped_weights': weights_file},
+                 'mirl_from': results_input, 'shipped_weights': weights_file},
     'compare-readings': {**_CALIB, 'out': results_folder, 'readings': input_file},
     'report': {'results': input_folder, 'out': results_folder},
     'simulate': {'bags': pair_bags, 'weights': labelled_weights, 'episodes': POSITIVE_INT,
@@ -239,7 +258,8 @@ def check_args(args: argparse.Namespace, positionals: dict[str, str] | None = No
     """Check every argument of `args.command` that RULES names (CommPlannerError on the first
     bad one). `positionals`: dest -> the name to show for a positional argument."""
     rules = RULES.get(getattr(args, 'command', '') or '', {})
-    for dest, check in rules.items():
+    reads = (pair_bags, weights_file, labelled_weights)   # these read files: after the rest
+    for dest, check in sorted(rules.items(), key=lambda kv: kv[1] in reads):
         if not hasattr(args, dest):
             continue
         try:

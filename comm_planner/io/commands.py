@@ -11,6 +11,7 @@ from pathlib import Path
 import yaml
 
 from comm_planner.errors import BagError, InputDataError
+from comm_planner.io.files import atomic_write_text
 from comm_planner.io.sites import LOCATIONS
 
 log = logging.getLogger('comm_planner.io')
@@ -178,9 +179,7 @@ def _convert(args: argparse.Namespace, plan_progress: Progress, t0: float) -> in
     periods = [s for s in plan.summary() if not args.pairs or sum(s['pairs_kept'].values())]
     text = yaml.safe_dump({'format': 'comm_planner/conversion-summary/1', 'seed': args.seed,
                            'periods': periods}, sort_keys=False)
-    tmp = args.out / f'.{SUMMARY_NAME}.partial'
-    tmp.write_text(text, encoding='utf-8')
-    tmp.replace(args.out / SUMMARY_NAME)
+    atomic_write_text(args.out / SUMMARY_NAME, text)
     kinds = Counter(r.kind for r in records)
     n_sc = sum(r.n_scenes for r in records)
     short = sum(r.n_scenes < r.counts['scenes_wanted'] for r in records)

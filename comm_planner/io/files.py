@@ -1,8 +1,9 @@
 """Writing results: one atomic writer and one JSON encoding for every output of the package.
 
 Every output (weights, results, summaries, READMEs, figures) goes through `atomic_write_text` /
-`atomic_write_bytes`: a temporary file in the destination folder, fsync, then os.replace, so a
-crash or an exception leaves the old file or none, never half a file, and no temp file behind.
+`atomic_write_bytes` (figures through `save_figure`): a temporary file in the destination
+folder, fsync, then os.replace, so a crash, an exception or a stop signal leaves the old file or
+none, never half a file, and no temp file behind.
 
 `json_default` is the `json.dumps(default=...)` hook for numpy arrays and scalars, tuples, sets
 and paths; `json_ready` turns a record into plain JSON values (non-finite floats -> null, since
@@ -49,6 +50,15 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write `text` (UTF-8) to `path` atomically; see `atomic_write_bytes`."""
     return atomic_write_bytes(path, text.encode('utf-8'))
+
+
+def save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:
+    """A matplotlib figure written atomically (rendered in memory in the format of the file's
+    suffix, then `atomic_write_bytes`); kwargs go to `fig.savefig` (dpi, ...)."""
+    import io
+    buf = io.BytesIO()
+    fig.savefig(buf, format=Path(path).suffix.lstrip('.').lower() or 'png', **kwargs)
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def json_default(o: Any) -> Any:

@@ -639,7 +639,8 @@ def cmd_plot_planes(args: argparse.Namespace) -> int:
     fig = planes_figure(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
+    from comm_planner.io.files import save_figure
+    save_figure(fig, out, dpi=120)
     n_pairs = len({r['pair_id'] for r in rows})
     print(f'wrote {out} ({len(rows)} plane values, {n_pairs} pair(s))')
     return 0
