@@ -380,6 +380,8 @@ BAD_ARGS = [
     (['simulate', '{bags}', '--object', 'level1', '--true-thwf', 'abc', '--out', '{tmp}/o'],
      ['--true-thwf must be a number', "'abc'"]),
     (['calibrate', '{tmp}/folder', '--out', '{tmp}/w.yaml'], ['folder', 'no pair bags']),
+    (['simulate', '{bags}', '--object', 'idm', '--diff', 'a', '--out', '{tmp}/o'],
+     ['--diff', 'expected A:B']),   # was found only after every episode had run
 ]
 
 

@@ -178,6 +178,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if not a or not b:
             raise ConfigError(f'--diff {d!r}: expected A:B (two variant labels).')
         diffs.append((a, b))
+    if not recs:   # an empty run never replaces an earlier report
+        raise ConfigError(f'no episode finished (see {args.out / "failures.txt"}); no report '
+                          'written.')
     write_report(recs, args.out, args.title, diffs, args.figures)
     print(f'{len(recs)} of {len(jobs)} episodes; report: {args.out / "README.md"}')
     return 0 if len(recs) == len(jobs) else 1

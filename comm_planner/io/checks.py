@@ -210,6 +210,15 @@ def thwf_values(value: Any, flag: str, args: argparse.Namespace | None = None) -
             number()(v, flag, args)
 
 
+def diff_pairs(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
+    """simulate --diff: A:B pairs of two labels."""
+    for v in value or []:
+        a, _, b = str(v).partition(':')
+        if not a or not b:
+            raise ConfigError(f'{flag} {v!r}: expected A:B (two variant labels, e.g. '
+                              'gated:ungated).')
+
+
 COUNT = number(0)                    # iterations, figures, counts
 POSITIVE_INT = number(1)             # workers, episodes, every, top, patience
 POSITIVE = number(0.0, lo_open=True)  # durations, rates, tolerances
@@ -236,7 +245,7 @@ RULES: dict[str, dict[str, Check]] = {
     'simulate': {'bags': pair_bags, 'weights': labelled_weights, 'episodes': POSITIVE_INT,
                  'duration': POSITIVE, 'forgetting': number(0.0, 1.0), 'workers': POSITIVE_INT,
                  'figures': COUNT, 'core_config': input_file, 'out': results_folder,
-                 'true_thwf': thwf_values},
+                 'true_thwf': thwf_values, 'diff': diff_pairs},
     'run': {'bag': pair_bags, 'rate': POSITIVE, 'weights': weights_file,
             'params': input_files, 'record': new_folder, 'respawn_delay': NON_NEGATIVE,
             'duration': POSITIVE, 'episode_out': output_file, 'timeout': NON_NEGATIVE,
