@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from comm_planner.io.files import save_figure
+
 # (metric, label, how): 'rate' of a boolean, 'mean' of a number (None = not defined: skipped)
 METRICS = (
     ('collision', 'collision rate', 'rate'),
@@ -275,7 +277,7 @@ def summary_figure(agg: dict[str, Any], path: Path) -> Path:
     fig.suptitle('means with 95 % cluster-bootstrap intervals over pairs (red: gate off)',
                  fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
     return path
 
@@ -310,7 +312,7 @@ def outcome_figure(recs: Sequence[dict[str, Any]], path: Path) -> Path:
               loc='upper left', bbox_to_anchor=(1.02, 1.0), fontsize=7, frameon=False)
     ax.set_title('outcome of every episode', fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
     return path
 
@@ -353,7 +355,7 @@ def figures(recs: Sequence[dict[str, Any]], out_dir: Path, max_pairs: int = 3) -
                      fontsize=9)
         fig.tight_layout()
         png = out_dir / f'closed_loop_{pair}.png'
-        fig.savefig(png, dpi=90)
+        save_figure(fig, png, dpi=90)
         plt.close(fig)
         written.append(png)
     return written

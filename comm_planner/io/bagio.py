@@ -32,6 +32,8 @@ import numpy as np
 import yaml
 
 from comm_planner.errors import BagError
+from comm_planner.interrupts import deferred_signals
+from comm_planner.io.files import atomic_write_text
 from comm_planner.io.extract import ROLES, DT_S, MAX_SCENES, PairData, Series
 from comm_planner.io.msgtypes import SCENE_STATE, VEHICLE_STATE, get_comm_typestore, type_hash
 from comm_planner.io.sites import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M
@@ -245,15 +247,16 @@ def write_pair_bag(pd: PairData, out_dir: Path, seed: int, force: bool = False) 
         record.digests = {f.name: file_sha256(f) for f in sorted(bag_path.glob('*.mcap'))}
         text = dump_yaml(asdict(record))
         (bag_path / RECORD_NAME).write_text(text, encoding='utf-8')
-        if final.exists():
-            old = out_dir / f'.replaced-{pd.spec.pair_id}'
-            if old.exists():
+        with deferred_signals():   # a stop between the two renames would lose the old bag
+            if final.exists():
+                old = out_dir / f'.replaced-{pd.spec.pair_id}'
+                if old.exists():
+                    shutil.rmtree(old)
+                final.rename(old)
+                bag_path.rename(final)
                 shutil.rmtree(old)
-            final.rename(old)
-            bag_path.rename(final)
-            shutil.rmtree(old)
-        else:
-            bag_path.rename(final)
+            else:
+                bag_path.rename(final)
     except OSError as exc:
         raise BagError(f'{final}: writing failed ({exc.strerror or exc}); nothing was left in '
                        'place.') from exc
@@ -277,10 +280,7 @@ def write_index(out_dir: Path, records: list[PairRecord], rejects: dict[str, int
                   for r in sorted(records, key=lambda r: r.pair_id)],
         'rejects': dict(rejects),
     }
-    tmp = out_dir / f'.partial-{INDEX_NAME}'
-    tmp.write_text(dump_yaml(data), encoding='utf-8')
-    tmp.replace(out_dir / INDEX_NAME)
-    return out_dir / INDEX_NAME
+    return atomic_write_text(out_dir / INDEX_NAME, dump_yaml(data))
 
 
 # ----------------------------------------------------------------------------- reading
@@ -293,26 +293,99 @@ def find_pair_bags(path: Path) -> list[Path]:
     path = Path(path)
     if not path.exists():
         raise BagError(f'{path}: no such folder.')
+    if not path.is_dir():
+        raise BagError(f'{path}: is a file, not a folder; give the pair bag folder that holds '
+                       f'it ({path.parent}) or a folder of pair bags.')
     if is_pair_bag(path):
         return [path]
-    bags = sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith('.')
-                  and is_pair_bag(p))
+    _refuse_incomplete(path)
+    subdirs = sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith('.'))
+    for p in subdirs:   # a pair folder without metadata.yaml is named, never skipped
+        _refuse_incomplete(p)
+    bags = [p for p in subdirs if is_pair_bag(p)]
     if not bags:
         raise BagError(f'{path}: no pair bags here (a pair bag is a folder with metadata.yaml '
                        'and pair.yaml); run comm-planner convert-ngsim first.')
     return bags
 
 
+def _refuse_incomplete(path: Path) -> None:
+    """BagError when `path` holds the parts of a pair bag (pair.yaml, an MCAP) but no
+    metadata.yaml."""
+    if is_pair_bag(path):
+        return
+    parts = [f.name for f in (path / RECORD_NAME, *sorted(path.glob('*.mcap'))) if f.is_file()]
+    if parts:
+        raise BagError(f'{path}: holds {", ".join(parts)} but no metadata.yaml: the pair bag is '
+                       f'incomplete; {reconvert_hint(path)}.')
+
+
+def reconvert_hint(bag_dir: Path, pair_id: str | None = None) -> str:
+    """The command that replaces the pair bag `bag_dir` (for the messages that refuse it)."""
+    bag_dir = Path(bag_dir)
+    pid = pair_id or bag_dir.name
+    source = 'SOURCE'
+    try:   # the conversion's input, as index.yaml beside the bags records it
+        index = load_yaml_text((bag_dir.parent / INDEX_NAME).read_text(encoding='utf-8'))
+        source = ' '.join(index['inputs']) or source
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        pass
+    return (f'replace it with comm-planner convert-ngsim {source} --out {bag_dir.parent} '
+            f'--pairs {pid} --force ({source}: the NGSIM input it was converted from; the '
+            'shipped sample: scripts/rebuild_sample_bags.sh)')
+
+
 def load_record(bag_dir: Path) -> PairRecord:
     path = Path(bag_dir) / RECORD_NAME
     if not path.is_file():
         raise BagError(f'{bag_dir}: no {RECORD_NAME}; this is not a comm_planner pair bag (or '
-                       'it was not completely written). Convert it again.')
+                       f'it was not completely written): {reconvert_hint(bag_dir)}.')
     try:
         data = load_yaml_text(path.read_text(encoding='utf-8'))
     except yaml.YAMLError as exc:
-        raise BagError(f'{path}: not valid YAML ({exc}).') from exc
+        raise BagError(f'{path}: not valid YAML ({exc}); {reconvert_hint(Path(bag_dir))}.'
+                       ) from exc
     return PairRecord.from_dict(data, str(path))
+
+
+# (resolved path, size, mtime ns) of every MCAP whose SHA-256 matched its pair.yaml in this
+# process: a pair bag is hashed once per process, again only when the file changed
+_VERIFIED: dict[tuple[str, int, int], str] = {}
+
+
+def verify_pair_bag(bag_dir: Path) -> PairRecord:
+    """The pair record of `bag_dir`, after checking each MCAP against the SHA-256 its pair.yaml
+    recorded (BagError, with the command that replaces the bag, when pair.yaml is missing, holds
+    no digest, or a file differs). Every reader of a pair bag calls this first: rosbags stores
+    no CRCs, so a changed byte would otherwise be read as a valid position."""
+    bag_dir = Path(bag_dir)
+    record = load_record(bag_dir)
+    files = sorted(bag_dir.glob('*.mcap'))
+    if not files:
+        raise BagError(f'{bag_dir}: no .mcap file; {reconvert_hint(bag_dir, record.pair_id)}.')
+    if not record.digests:
+        raise BagError(f'{bag_dir / RECORD_NAME}: records no SHA-256 of the MCAP file(s) (written '
+                       f'before digests existed), so the bag cannot be checked; '
+                       f'{reconvert_hint(bag_dir, record.pair_id)}.')
+    for f in files:
+        want = record.digests.get(f.name)
+        if want is None:
+            raise BagError(f'{f}: not named in the digests of {RECORD_NAME}; '
+                           f'{reconvert_hint(bag_dir, record.pair_id)}.')
+        st = f.stat()
+        key = (str(f.resolve()), st.st_size, st.st_mtime_ns)
+        if _VERIFIED.get(key) == want:
+            continue
+        if file_sha256(f) != want:
+            raise BagError(f'{f}: content fails the SHA-256 recorded in {RECORD_NAME} (the file '
+                           f'was changed, truncated or damaged after it was written); '
+                           f'{reconvert_hint(bag_dir, record.pair_id)}.')
+        _VERIFIED[key] = want
+    missing = sorted(set(record.digests) - {f.name for f in files})
+    if missing:
+        raise BagError(f'{bag_dir}: {", ".join(missing)} (named in {RECORD_NAME}) missing; '
+                       f'{reconvert_hint(bag_dir, record.pair_id)}.')
+    return record
 
 
 def read_messages(bag_dir: Path) -> list[tuple[int, Any]]:
@@ -322,6 +395,7 @@ def read_messages(bag_dir: Path) -> list[tuple[int, Any]]:
     bag_dir = Path(bag_dir)
     if not is_pair_bag(bag_dir):
         raise BagError(f'{bag_dir}: no metadata.yaml; not a rosbag2 folder.')
+    verify_pair_bag(bag_dir)
     out: list[tuple[int, Any]] = []
     try:
         with AnyReader([bag_dir], default_typestore=get_comm_typestore()) as reader:
@@ -349,6 +423,7 @@ def read_messages_mcap(bag_dir: Path) -> list[tuple[int, Any]]:
     files = sorted(Path(bag_dir).glob('*.mcap'))
     if not files:
         raise BagError(f'{bag_dir}: no .mcap file.')
+    verify_pair_bag(bag_dir)
     out: list[tuple[int, Any]] = []
     try:
         for f in files:

@@ -42,7 +42,8 @@ def plot_planes(bag: str | Path, out: str | Path, topic: str = '/comm_planes'
     fig = planes_figure(rows)
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    from comm_planner.io.files import save_figure
+    save_figure(fig, path, dpi=120)
     return path, len(rows), len({r['pair_id'] for r in rows})
 
 

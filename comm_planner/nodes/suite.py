@@ -210,9 +210,14 @@ def run_suite(overrides: dict[str, dict[str, Any]], params: list[str], *,
     (perception_replay, or the simulator with `closed_loop`); print the P-I / P-P line of every
     cycle, respawn dead nodes with `respawn`, stop at the driver's end (or after `timeout_s`,
     or on Ctrl-C) and print the summary. Returns the exit status of the run."""
-    from comm_planner.nodes.runner import ProcessGroup, interrupt_on_signals, node_command
+    from comm_planner.nodes.runner import (ProcessGroup, check_before_start, node_command,
+                                           startup_error)
     for var, default in (('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),):
         os.environ.setdefault(var, default)
+    # what a node would refuse at start-up is refused here, before any node starts
+    check_before_start([n for n in overrides if n != ('perception_replay' if closed_loop
+                                                      else 'simulator')],
+                       lambda n: node_params_files(n, params), overrides)
 
     serving: list[str] = []   # the foxglove_bridge's 'serving ... on ws://...' line
 
@@ -225,7 +230,6 @@ def run_suite(overrides: dict[str, dict[str, Any]], params: list[str], *,
         elif not quiet:
             print(f'[{name}] {line}', file=sys.stderr, flush=True)
 
-    interrupt_on_signals()   # SIGINT / SIGTERM / SIGHUP stop the nodes as Ctrl-C does
     group = ProcessGroup(printer)
     watcher = Watcher()
     t0 = time.monotonic()
@@ -235,6 +239,7 @@ def run_suite(overrides: dict[str, dict[str, Any]], params: list[str], *,
     dead: dict[str, int] = {}
     restarts: dict[str, int] = {}
     driver = 'simulator' if closed_loop else 'perception_replay'
+    stopped: KeyboardInterrupt | None = None
     try:
         for name in nodes:
             group.start(name, node_command(name, node_params_files(name, params),
@@ -247,7 +252,7 @@ def run_suite(overrides: dict[str, dict[str, Any]], params: list[str], *,
                 code = group.returncode(name)
                 if code is not None:
                     raise CommPlannerError(f'{name} exited with status {code} during start-up:'
-                                           f' {" | ".join(group.children[name].lines[-3:])}')
+                                           f' {startup_error(group.children[name].lines)}')
 
         for name in MANAGED_NODES:   # configure (weights loaded and checked), then activate
             for transition in ('configure', 'activate'):
@@ -295,7 +300,8 @@ def run_suite(overrides: dict[str, dict[str, Any]], params: list[str], *,
                            else 'use --respawn to restart dead nodes')
                     print(f'comm-planner run: {name} exited with status {code}; the others '
                           f'keep running ({why})', file=sys.stderr, flush=True)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        stopped = exc
         print('comm-planner run: interrupted, stopping the nodes', file=sys.stderr, flush=True)
     finally:
         codes = group.stop(['perception_replay', 'simulator', 'comm_monitor', 'planner',
@@ -307,4 +313,6 @@ def run_suite(overrides: dict[str, dict[str, Any]], params: list[str], *,
     bad.update(dead)
     if bad:
         print(f'comm-planner run: exit codes {bad}', file=sys.stderr)
+    if stopped is not None:   # the dispatcher's one line and status 130 / 143, never 0
+        raise stopped
     return rc or (1 if bad else 0)
