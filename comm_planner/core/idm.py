@@ -8,7 +8,7 @@ change imposes on the new follower). One implementation, vectorised over any bro
 
 The IDM over-reacts to a cut-in: a leader that appears at a gap s well below the desired s*
 makes (s*/s)^2 large, and the IDM brakes hard even when the leader is as fast as the follower
-and the situation needs no braking at all. The ACC model (Kesting et al. 2010, eqs. 2.3-2.5)
+and the situation needs no braking at all. The ACC model of Kesting et al. (2010)
 bounds that with the constant-acceleration heuristic (CAH), the acceleration that just avoids a
 collision if the leader keeps its acceleration a_l (a~_l = min(a_l, a_max)):
 
@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 GAP_FLOOR_M = 0.1   # the gap s is floored here so that s*/s stays finite [m]
-ACC_COOLNESS = 0.99  # c of the ACC model (Kesting et al. 2010, sec. 2c)
+ACC_COOLNESS = 0.99  # c, the "coolness" of the ACC model (Kesting et al. 2010)
 
 
 @dataclass(frozen=True)

@@ -204,7 +204,7 @@ def _check(scene: Scene, ego: Trajectories, obj: Trajectories, p_obj_given_ego: 
     d_min = (ve * rho + 0.5 * a_plus * rho * rho + v_resp * v_resp / (2.0 * cfg.ego_brake_mps2)
              - vv * vv / (2.0 * cfg.other_brake_max_mps2))
     rss = lat & ahead & (xv - lv - xe < d_min)
-    # MOBIL: the new follower's IDM deceleration behind the ego
+    # MOBIL: the new follower's deceleration behind the ego (its IDM or ACC response)
     lat0 = (np.abs(scene.ego.y_m - vall[:, 0, 1])
             < 0.5 * (we + vall[:, 0, 4]) + cfg.lat_margin_m)                           # (V,)
     if cfg.follower_model == 'acc':   # behind the ego, which accelerates as its candidate does
