@@ -1,7 +1,7 @@
 """Test reference: the hand-written NGSIM reader and pair finder that the columnar reader
-(comm_planner/io/ngsim.py, io/extract.py) replaced, kept verbatim for the equivalence test
-(test/test_ngsim_columnar.py) and the speed ratio of bench/bench_convert.py. Not used by the
-product.
+(comm_planner/io/ngsim.py, ngsim_extract.py, pairs.py, extract.py) replaced, kept verbatim for the
+equivalence test (test/test_ngsim_columnar.py) and the speed ratio of bench/bench_convert.py.
+Not used by the product.
 
 Line by line with the csv module / str.split, numpy per block of 10,000 lines, two passes
 (pass 1: compact columns and pair finding with Python loops over vehicles; pass 2: the full
@@ -20,15 +20,15 @@ from pathlib import Path
 import numpy as np
 
 from comm_planner.errors import InputDataError
-from comm_planner.io.extract import (
+from comm_planner.io.ngsim import (
+    CANON_TO_TRACK, FIELDS, LOCATIONS, OFFICIAL_18, TIME_HEADWAY_SENTINEL_S, TRACK_DTYPES,
+    OfficialFormat, Rejects, Tracks, check_width, column_map, open_text, parse_cell,
+    period_name, sniff_official, text_lines,
+)
+from comm_planner.io.ngsim_extract import EXTRACT_TRACK_COLUMNS
+from comm_planner.io.pairs import (
     HOLD_FRAMES, OTHERS_RANGE_M, POST_FRAMES, PRE_FRAMES, SG_WINDOW, PairSpec, _group_index,
     _official_pair_id, lateral_lane,
-)
-from comm_planner.io.ngsim import (
-    _CANON_TO_TRACK, FIELDS, LOCATIONS, OFFICIAL_18, TIME_HEADWAY_SENTINEL_S, TRACK_DTYPES,
-    OfficialFormat, Rejects, Tracks, _cell, _check_width, _colmap, _lines, open_text,
-    EXTRACT_TRACK_COLUMNS,
-    period_name, sniff_official,
 )
 from comm_planner.io.sites import FREEWAYS, FT_M, SITES, SiteLayout
 
@@ -71,18 +71,18 @@ def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None 
     buf = _ColumnBuffer()
     site = ''
     with open_text(path) as fh:
-        reader = csv.reader(_lines(path, fh))
+        reader = csv.reader(text_lines(path, fh))
         try:
             header = next(reader)
         except StopIteration:
             raise InputDataError(f'{path}: empty file.') from None
-        cm = _colmap(path, header, [c.lower() for c in EXTRACT_TRACK_COLUMNS
+        cm = column_map(path, header, [c.lower() for c in EXTRACT_TRACK_COLUMNS
                                     if c not in ('Total_Frames', 'v_Class')])
         width = len(header)
         pending: list[str] | None = None
         for lineno, row in enumerate(reader, 2):
             if pending is not None:
-                _check_width(path, lineno - 1, pending, width, False)
+                check_width(path, lineno - 1, pending, width, False)
             pending = row
             if not row:
                 pending = None
@@ -100,10 +100,10 @@ def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None 
             values: dict[str, float | int] = {'period': periods.index(per), 'line': lineno,
                                               'file': file_code}
             size_assumed = False
-            for canon, tcol in _CANON_TO_TRACK.items():
+            for canon, tcol in CANON_TO_TRACK.items():
                 kind, _feet = FIELDS[canon]
                 j = cm[canon]
-                v = _cell(path, lineno, header[j], j + 1, row[j], kind)
+                v = parse_cell(path, lineno, header[j], j + 1, row[j], kind)
                 values[tcol] = v
             if math.isnan(values['length_m']) or math.isnan(values['width_m']):
                 size_assumed = True
@@ -113,7 +113,7 @@ def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None 
                             f'{path}:{lineno}')
             buf.append(values, size_assumed)
         if pending:
-            _check_width(path, lineno, pending, width, True)
+            check_width(path, lineno, pending, width, True)
     cols, assumed = buf.finish()
     tracks = Tracks(site or 'us-101', periods, files if files is not None else [str(path)],
                     cols, assumed)
@@ -190,7 +190,7 @@ class Chunk:
             lines = self.lines if select is None else self.lines[select]
             names = _names(self.fmt)
             for ln, t in zip(lines, col if select is None else [col[i] for i in select]):
-                _cell(path, int(ln), names[j], j + 1, t, kind)
+                parse_cell(path, int(ln), names[j], j + 1, t, kind)
             raise AssertionError('unreachable: a cell failed in bulk but not alone') from None
         if kind == 'io':
             arr = np.where(np.isnan(arr), 0.0, arr)
@@ -209,7 +209,7 @@ def iter_official_chunks(path: Path, location: str, rejects: Rejects,
         raise InputDataError(f'unknown location {location!r}; NGSIM locations are '
                              f'{", ".join(LOCATIONS)}.')
     with open_text(path) as fh:
-        lines = _lines(path, fh)
+        lines = text_lines(path, fh)
         try:
             first = next(lines)
         except StopIteration:
@@ -244,7 +244,7 @@ def iter_official_chunks(path: Path, location: str, rejects: Rejects,
                         keep[i] = False
                         continue
                     last = done and i == len(block) - 1 and not block[i].endswith('\n')
-                    _check_width(path, int(linenos[i]), cells[i], width, last)
+                    check_width(path, int(linenos[i]), cells[i], width, last)
                 cells = [c for c, k in zip(cells, keep) if k]
                 linenos = linenos[keep]
             if loc_j is not None:
@@ -286,10 +286,10 @@ def parse_official_row(path: Path, lineno: int, cells: list[str], fmt: OfficialF
     also 'offset_ms' (Global_Time - 100 * Frame_ID, the period key) and 'size_assumed'."""
     names = _names(fmt)
     v: dict = {}
-    for canon, tcol in _CANON_TO_TRACK.items():
+    for canon, tcol in CANON_TO_TRACK.items():
         kind, feet = FIELDS[canon]
         j = fmt.colmap[canon]
-        x = _cell(path, lineno, names[j], j + 1, cells[j], kind)
+        x = parse_cell(path, lineno, names[j], j + 1, cells[j], kind)
         v[tcol] = x * FT_M if feet else x
     v['size_assumed'] = (math.isnan(v['length_m']) or math.isnan(v['width_m'])
                          or v['length_m'] <= 0 or v['width_m'] <= 0)
@@ -304,7 +304,7 @@ def chunk_to_track_columns(path: Path, chunk: Chunk, select: np.ndarray | None =
     """Every required column of (selected rows of) a chunk, validated, SI, TRACK_DTYPES names;
     plus 'offset_ms', 'line' and 'size_assumed'. Sentinel time headways become +inf."""
     out: dict[str, np.ndarray] = {}
-    for canon, tcol in _CANON_TO_TRACK.items():
+    for canon, tcol in CANON_TO_TRACK.items():
         arr = chunk.column(path, canon, select)
         if FIELDS[canon][1]:
             arr = arr * FT_M

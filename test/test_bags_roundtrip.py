@@ -108,8 +108,8 @@ def test_every_row_comes_out_with_both_readers(tmp_path, source):
     if source == 'official':
         tracks, _specs, _ends, _ = extract.read_official(inputs, 'us-101', Rejects())
     else:
-        from comm_planner.io import ngsim
-        _pairs, tracks = ngsim.read_extract_folder(EXTRACT, Rejects())
+        from comm_planner.io import ngsim_extract
+        _pairs, tracks = ngsim_extract.read_extract_folder(EXTRACT, Rejects())
     assert conv.pairs
     for pd in conv.pairs:
         bag = tmp_path / pd.spec.pair_id
@@ -245,10 +245,10 @@ def test_shipped_sample_bags_rebuild_byte_identical(shared_dir, tmp_path):
 def test_all_shared_pairs_round_trip(shared_dir, tmp_path):
     folders = sorted(p for p in shared_dir.glob('ngsim*') if (p / 'pairs.csv').is_file())
     conv = _convert(folders, tmp_path)
-    from comm_planner.io import ngsim
+    from comm_planner.io import ngsim_extract
     n_pairs = 0
     for folder in folders:
-        _p, tracks = ngsim.read_extract_folder(folder, Rejects())
+        _p, tracks = ngsim_extract.read_extract_folder(folder, Rejects())
         for pd in conv.pairs:
             if Path(pd.spec.source_files[0]).parent != folder:
                 continue

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from comm_planner.errors import InputDataError
-from comm_planner.io import extract, ngsim
+from comm_planner.io import extract, ngsim, ngsim_extract
 from comm_planner.io.ngsim import Rejects
 
 FIX = Path(__file__).resolve().parent / 'fixtures'
@@ -233,7 +233,7 @@ def test_block_boundaries_do_not_matter(tmp_path, monkeypatch):
 def _assert_same_extract(path: Path) -> None:
     r_old, r_new = Rejects(), Rejects()
     a = legacy.read_extract_tracks(path, r_old)
-    b = ngsim.read_extract_tracks(path, r_new)
+    b = ngsim_extract.read_extract_tracks(path, r_new)
     assert a.site == b.site and a.periods == b.periods and a.files == b.files
     _assert_same_table(a.cols, b.cols)
     assert np.array_equal(a.size_assumed, b.size_assumed)
@@ -253,14 +253,14 @@ def test_extract_reader_equals_the_hand_written_one(tmp_path):
     cells[7] = 'north'
     bad.write_text('\n'.join(lines[:30] + [','.join(cells)] + lines[31:]) + '\n')
     old = _message(legacy.read_extract_tracks, bad, Rejects())
-    assert _message(ngsim.read_extract_tracks, bad, Rejects()) == old
+    assert _message(ngsim_extract.read_extract_tracks, bad, Rejects()) == old
     assert 'line 31, column 8' in old
     other = tmp_path / 'site.csv'
     j = lines[0].split(',').index('site')
     cells = lines[12].split(',')
     cells[j] = 'i-80'
     other.write_text('\n'.join(lines[:12] + [','.join(cells)] + lines[13:]) + '\n')
-    assert _message(ngsim.read_extract_tracks, other, Rejects()) == \
+    assert _message(ngsim_extract.read_extract_tracks, other, Rejects()) == \
         _message(legacy.read_extract_tracks, other, Rejects())
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from comm_planner.errors import InputDataError
-from comm_planner.io import extract, ngsim
+from comm_planner.io import extract, ngsim, ngsim_extract
 from comm_planner.io.ngsim import Rejects
 
 FIX = Path(__file__).resolve().parent / 'fixtures'
@@ -96,7 +96,7 @@ def test_csv_variants_header_case_and_19th_location(tmp_path):
 
 def test_pair_extract_reader_counts_sentinels_and_keeps_every_row():
     rej = Rejects()
-    pairs, tracks = ngsim.read_extract_folder(EXTRACT, rej)
+    pairs, tracks = ngsim_extract.read_extract_folder(EXTRACT, rej)
     assert [p.pair_id for p in pairs] == ['S001', 'S002']
     ref = extract_rows()
     assert len(tracks) == len(ref)
@@ -168,7 +168,7 @@ def test_truncated_csv_and_gzip(tmp_path):
     data = (EXTRACT / 'tracks.csv.gz').read_bytes()
     gz.write_bytes(data[: len(data) // 2])
     with pytest.raises(InputDataError, match='truncated or corrupt'):
-        ngsim.read_extract_tracks(gz, Rejects())
+        ngsim_extract.read_extract_tracks(gz, Rejects())
 
 
 def test_wrong_column_count_without_header(tmp_path):
@@ -180,14 +180,14 @@ def test_wrong_column_count_without_header(tmp_path):
 def test_extract_folder_missing_tracks(tmp_path):
     shutil.copy(EXTRACT / 'pairs.csv', tmp_path / 'pairs.csv')
     with pytest.raises(InputDataError, match='no tracks.csv'):
-        ngsim.read_extract_folder(tmp_path, Rejects())
+        ngsim_extract.read_extract_folder(tmp_path, Rejects())
 
 
 def test_pairs_csv_bad_kind(tmp_path):
     text = (EXTRACT / 'pairs.csv').read_text().replace('discretionary', 'optional', 1)
     p = _write(tmp_path, 'pairs.csv', text)
     with pytest.raises(InputDataError, match=r'pairs\.csv: line 2, column \d+ \(kind\)'):
-        ngsim.read_extract_pairs(p)
+        ngsim_extract.read_extract_pairs(p)
 
 
 # ----------------------------------------------------------------------------- repairs
@@ -268,7 +268,7 @@ def test_pair_extract_reader_counts_real_sentinels():
     constant leaves 9999.99-s headways and a zero count). The pair-extract layout of the same 12
     real rows: 9 repaired to +inf, counted once each, with the first one's line."""
     rej = Rejects()
-    pairs, tracks = ngsim.read_extract_folder(SENTINEL, rej)
+    pairs, tracks = ngsim_extract.read_extract_folder(SENTINEL, rej)
     assert pairs == [] and len(tracks) == 12
     key = 'repaired: time_headway 9999.99 sentinel -> inf'
     assert rej.counts[key] == 9

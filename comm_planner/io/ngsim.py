@@ -6,7 +6,8 @@ Formats (docs/bags.md, "Inputs", describes them for users):
   every location in one file (filter by ``Location``), feet;
 - official per-period files: 18 whitespace-separated columns without a header (``.txt``), or
   CSV re-publications with a header and optionally ``Location`` as a 19th column, feet;
-- the pair-extract format of shared/ngsim*: ``pairs.csv`` + ``tracks.csv.gz``, SI units.
+- the pair-extract format of shared/ngsim*: ``pairs.csv`` + ``tracks.csv.gz``, SI units
+  (its readers are in `comm_planner.io.ngsim_extract`, on this module's block reader).
 
 Official files are read by a columnar reader (`read_official_columns`, on polars) in blocks
 of CHUNK_BYTES: typed columns straight from the bytes, the location filtered block by block.
@@ -58,13 +59,6 @@ OFFICIAL_25 = ('Vehicle_ID', 'Frame_ID', 'Total_Frames', 'Global_Time', 'Local_X
 OFFICIAL_18 = ('Vehicle_ID', 'Frame_ID', 'Total_Frames', 'Global_Time', 'Local_X', 'Local_Y',
                'Global_X', 'Global_Y', 'v_Length', 'v_Width', 'v_Class', 'v_Vel', 'v_Acc',
                'Lane_ID', 'Preceding', 'Following', 'Space_Headway', 'Time_Headway')
-EXTRACT_TRACK_COLUMNS = ('site', 'period', 'Vehicle_ID', 'Frame_ID', 'Total_Frames',
-                         'Global_Time', 'Local_X', 'Local_Y', 'v_Length', 'v_Width', 'v_Class',
-                         'v_Vel', 'v_Acc', 'Lane_ID', 'Preceding', 'Following', 'Space_Headway',
-                         'Time_Headway')
-PAIR_COLUMNS = ('pair_id', 'site', 'period', 'ego_id', 'object_id', 'lead_target_id',
-                'lead_origin_id', 'origin_lane', 'target_lane', 'direction', 't_cross',
-                'cross_frame', 'start_frame', 'end_frame', 'kind')
 
 # Columns of a Tracks table (SI, road frame) and their dtypes.
 TRACK_DTYPES: dict[str, type] = {
@@ -74,7 +68,7 @@ TRACK_DTYPES: dict[str, type] = {
     'preceding': np.int64, 'following': np.int64, 'space_headway_m': np.float64,
     'time_headway_s': np.float64, 'line': np.int64, 'file': np.int32,
 }
-_CANON_TO_TRACK = {'vehicle_id': 'vid', 'frame_id': 'frame', 'global_time': 't_ms',
+CANON_TO_TRACK = {'vehicle_id': 'vid', 'frame_id': 'frame', 'global_time': 't_ms',
                    'local_y': 'x_m', 'local_x': 'y_m', 'v_length': 'length_m',
                    'v_width': 'width_m', 'v_class': 'v_class', 'v_vel': 'v_mps',
                    'v_acc': 'a_mps2', 'lane_id': 'lane', 'preceding': 'preceding',
@@ -104,7 +98,7 @@ class Rejects:
         return {k: int(self.counts[k]) for k in sorted(self.counts)}
 
 
-def _note_sentinels(rejects: Rejects, path: Path | str, time_headway: np.ndarray,
+def note_sentinels(rejects: Rejects, path: Path | str, time_headway: np.ndarray,
                     lines: np.ndarray) -> None:
     """Count one block's time_headway sentinels (repaired to inf), with the first line seen."""
     sent = time_headway == TIME_HEADWAY_SENTINEL_S
@@ -180,7 +174,7 @@ def open_text(path: Path) -> IO[str]:
         raise InputDataError(f'{path}: cannot read ({exc.strerror or exc}).') from exc
 
 
-def _lines(path: Path, fh: IO[str]) -> Iterator[str]:
+def text_lines(path: Path, fh: IO[str]) -> Iterator[str]:
     """Lines of a text file; a truncated gzip stream or bad encoding is an InputDataError."""
     lineno = 0
     try:
@@ -197,7 +191,7 @@ def _canon(name: str) -> str:
     return name.strip().lower()
 
 
-def _cell(path: Path, lineno: int, colname: str, colno: int, text: str, kind: str) -> float:
+def parse_cell(path: Path, lineno: int, colname: str, colno: int, text: str, kind: str) -> float:
     """Parse one cell; kinds 'i', 'f' (required) and 'io', 'fo' (empty -> NaN / 0)."""
     s = text.strip()
     if not s:
@@ -221,7 +215,7 @@ def _cell(path: Path, lineno: int, colname: str, colno: int, text: str, kind: st
     return value
 
 
-def _colmap(path: Path, header: list[str], required: Iterable[str]) -> dict[str, int]:
+def column_map(path: Path, header: list[str], required: Iterable[str]) -> dict[str, int]:
     canon = [_canon(h) for h in header]
     dup = sorted({c for c in canon if canon.count(c) > 1})
     if dup:
@@ -233,7 +227,7 @@ def _colmap(path: Path, header: list[str], required: Iterable[str]) -> dict[str,
     return {c: i for i, c in enumerate(canon)}
 
 
-def _check_width(path: Path, lineno: int, fields: list[str], width: int, last: bool) -> None:
+def check_width(path: Path, lineno: int, fields: list[str], width: int, last: bool) -> None:
     """A line of another width than the header's: say where and what it looks like (`last`:
     it is the file's last line and has no newline, i.e. the file ends in it)."""
     if len(fields) == width:
@@ -249,143 +243,6 @@ def _check_width(path: Path, lineno: int, fields: list[str], width: int, last: b
     else:
         hint = f' Line {lineno} has {n - width} cell(s) too many: a stray separator?'
     raise InputDataError(f'{path}: line {lineno}: {n} columns, expected {width}.' + hint)
-
-
-# ----------------------------------------------------------------------------- pair extract
-@dataclass(frozen=True)
-class ExtractPair:
-    """One row of a pair-extract `pairs.csv` (ids: 0 = none, -1 = exists but not in the copy)."""
-
-    pair_id: str
-    site: str
-    period: str
-    ego_id: int
-    object_id: int
-    lead_target_id: int
-    lead_origin_id: int
-    origin_lane: int
-    target_lane: int
-    direction: str
-    t_cross_ms: int
-    cross_frame: int
-    start_frame: int
-    end_frame: int
-    kind: str
-    ambiguous: bool
-    notes: str
-    line: int
-
-
-def read_extract_pairs(path: Path) -> list[ExtractPair]:
-    """Read and validate a pair-extract `pairs.csv`."""
-    path = Path(path)
-    with open_text(path) as fh:
-        reader = csv.reader(_lines(path, fh))
-        try:
-            header = next(reader)
-        except StopIteration:
-            raise InputDataError(f'{path}: empty file; expected a header with '
-                                 f'{", ".join(PAIR_COLUMNS)}.') from None
-        cm = {c: i for i, c in enumerate(h.strip() for h in header)}
-        missing = [c for c in PAIR_COLUMNS if c not in cm]
-        if missing:
-            raise InputDataError(f'{path}: line 1: missing column(s) {", ".join(missing)}.')
-        pairs: list[ExtractPair] = []
-        for lineno, row in enumerate(reader, 2):
-            if not row:
-                continue
-            _check_width(path, lineno, row, len(header), False)
-
-            def num(name: str, _row: list[str] = row, _ln: int = lineno) -> int:
-                return int(_cell(path, _ln, name, cm[name] + 1, _row[cm[name]], 'i'))
-            kind = row[cm['kind']].strip()
-            if kind not in ('mandatory', 'discretionary'):
-                raise InputDataError(f'{path}: line {lineno}, column {cm["kind"] + 1} (kind): '
-                                     f'{kind!r}; expected mandatory or discretionary.')
-            amb = row[cm['ambiguous']].strip() if 'ambiguous' in cm else '0'
-            pairs.append(ExtractPair(
-                pair_id=row[cm['pair_id']].strip(), site=row[cm['site']].strip().lower(),
-                period=row[cm['period']].strip(), ego_id=num('ego_id'),
-                object_id=num('object_id'), lead_target_id=num('lead_target_id'),
-                lead_origin_id=num('lead_origin_id'), origin_lane=num('origin_lane'),
-                target_lane=num('target_lane'), direction=row[cm['direction']].strip(),
-                t_cross_ms=num('t_cross'), cross_frame=num('cross_frame'),
-                start_frame=num('start_frame'), end_frame=num('end_frame'), kind=kind,
-                ambiguous=amb in ('1', 'true', 'True'),
-                notes=row[cm['notes']].strip() if 'notes' in cm else '', line=lineno))
-    ids = [p.pair_id for p in pairs]
-    dup = sorted({i for i in ids if ids.count(i) > 1})
-    if dup:
-        raise InputDataError(f'{path}: duplicate pair_id(s) {", ".join(dup)}.')
-    return pairs
-
-
-def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None = None,
-                        file_code: int = 0, files: list[str] | None = None) -> Tracks:
-    """Read a pair-extract `tracks.csv(.gz)` (SI units) into a Tracks table (columnar, in
-    blocks, like the official files).
-
-    Duplicate (period, Vehicle_ID, Frame_ID) rows are dropped and counted; empty sizes get the
-    assumed default later (`size_assumed`); 9999.99 time headways become +inf (counted).
-    """
-    import polars as pl
-    path = Path(path)
-    periods = [] if periods is None else periods
-    with open_text(path) as fh:
-        first = next(_lines(path, fh), None)
-    if first is None or not first.strip():
-        raise InputDataError(f'{path}: empty file.')
-    header = next(csv.reader([first.rstrip('\r\n')]))
-    cm = _colmap(path, header, [c.lower() for c in EXTRACT_TRACK_COLUMNS
-                                if c not in ('Total_Frames', 'v_Class')])
-    missing = [c for c in _CANON_TO_TRACK if c not in cm]
-    if missing:
-        raise InputDataError(f'{path}: line 1: missing column(s) {", ".join(missing)}.')
-    fmt = OfficialFormat(',', header, cm, len(header), False)
-    texts = ('site', 'period')
-    parts: dict[str, list] = {k: [] for k in (*_CANON_TO_TRACK, 'line', 'period')}
-    site = ''
-    negative = NegativeSpeeds(path, cm['v_vel'] + 1)
-    for block in _prefetch(_iter_blocks(path, fmt, False, None)):
-        try:
-            _check_block_widths(path, block, fmt)
-            cols, _mask, _ = _parse_typed(block, fmt, '', texts)
-        except _BlockError:
-            cols, _mask, _ = _parse_strings(path, block, fmt, '', texts)
-        lines = _block_lines(block)
-        sites = cols['site'].fill_null('').str.strip_chars().str.to_lowercase()
-        site = site or sites[0]
-        bad = (sites != site).to_numpy()
-        if bad.any():
-            r = int(np.argmax(bad))
-            raise InputDataError(f'{path}: line {int(lines[r])}, column {cm["site"] + 1} '
-                                 f'(site): {sites[r]!r}; one file holds one site ({site!r}).')
-        per = cols['period'].fill_null('').str.strip_chars()
-        for name in per.unique(maintain_order=True).to_list():
-            if name not in periods:
-                periods.append(name)
-        code = per.replace_strict({n: i for i, n in enumerate(periods)},
-                                  return_dtype=pl.Int32).to_numpy()
-        _note_sentinels(rejects, path, cols['time_headway'], lines)
-        negative.note(cols['v_vel'], lines)
-        for k in _CANON_TO_TRACK:
-            parts[k].append(cols[k])
-        parts['line'].append(lines)
-        parts['period'].append(code)
-    negative.warn()
-    out: dict[str, np.ndarray] = {}
-    for canon, tcol in _CANON_TO_TRACK.items():
-        arr = np.concatenate(parts.pop(canon)) if parts[canon] else np.zeros(0)
-        out[tcol] = arr.astype(TRACK_DTYPES[tcol])
-    out['time_headway_s'] = np.where(out['time_headway_s'] == TIME_HEADWAY_SENTINEL_S,
-                                     np.inf, out['time_headway_s'])
-    for k in ('line', 'period'):
-        out[k] = (np.concatenate(parts[k]) if parts[k] else np.zeros(0)).astype(TRACK_DTYPES[k])
-    out['file'] = np.full(len(out['vid']), file_code, np.int32)
-    assumed = np.isnan(out['length_m']) | np.isnan(out['width_m'])
-    tracks = Tracks(site or 'us-101', periods, files if files is not None else [str(path)],
-                    {k: out[k] for k in TRACK_DTYPES}, assumed)
-    return dedupe(tracks, rejects, str(path))
 
 
 def row_key(period: np.ndarray, vid: np.ndarray, frame: np.ndarray) -> np.ndarray | None:
@@ -447,26 +304,6 @@ def dedupe(tracks: Tracks, rejects: Rejects, where: str) -> Tracks:
     return dedupe_ordered(tracks, rejects, where)[0]
 
 
-def read_extract_folder(folder: Path, rejects: Rejects) -> tuple[list[ExtractPair], Tracks]:
-    """Read `pairs.csv` and `tracks.csv.gz` (or `tracks.csv`) of one pair-extract folder."""
-    folder = Path(folder)
-    pairs_path = folder / 'pairs.csv'
-    tracks_path = folder / 'tracks.csv.gz'
-    if not tracks_path.exists():
-        tracks_path = folder / 'tracks.csv'
-    for p in (pairs_path, tracks_path):
-        if not p.is_file():
-            raise InputDataError(f'{folder}: no {p.name}; a pair-extract folder holds pairs.csv '
-                                 'and tracks.csv.gz.')
-    pairs = read_extract_pairs(pairs_path)
-    tracks = read_extract_tracks(tracks_path, rejects, files=[str(tracks_path)])
-    return pairs, tracks
-
-
-def is_extract_folder(path: Path) -> bool:
-    return Path(path).is_dir() and (Path(path) / 'pairs.csv').is_file()
-
-
 # ----------------------------------------------------------------------------- official
 _PERIOD_RE = re.compile(r'trajectories-(.+?)(?:\.(?:txt|csv))?(?:\.gz)?$', re.IGNORECASE)
 
@@ -510,7 +347,7 @@ def sniff_official(path: Path, first_line: str) -> OfficialFormat:
     except ValueError:
         has_header = True
     if has_header:
-        cm = _colmap(path, cells, REQUIRED)
+        cm = column_map(path, cells, REQUIRED)
         return OfficialFormat(delim, cells, cm, len(cells), 'location' in cm)
     if len(cells) == 18:
         cm = {_canon(c): i for i, c in enumerate(OFFICIAL_18)}
@@ -536,7 +373,7 @@ def _names(fmt: OfficialFormat) -> list[str]:
     return fmt.header or list(OFFICIAL_18)
 
 
-class _BlockError(Exception):
+class BlockError(Exception):
     """The fast typed parse of a block failed: re-read it cell by cell (strings)."""
 
 
@@ -551,7 +388,7 @@ class _Block:
     newline_end: bool = True  # the file's last line ends with a newline
 
 
-def _block_lines(block: _Block) -> np.ndarray:
+def block_lines(block: _Block) -> np.ndarray:
     if block.lines is not None:
         return block.lines
     n = block.data.count(b'\n') + (0 if block.data.endswith(b'\n') else 1)
@@ -570,10 +407,10 @@ def _drop_empty_lines(block: _Block) -> _Block:
                   block.newline_end)
 
 
-def _check_block_widths(path: Path, block: _Block, fmt: OfficialFormat) -> None:
+def check_block_widths(path: Path, block: _Block, fmt: OfficialFormat) -> None:
     """Every line has fmt.width cells (else the error of the first bad line; a short last line
     of the file is called truncated). Fast path: count the separators of the whole block."""
-    lines = _block_lines(block)
+    lines = block_lines(block)
     if b'"' not in block.data and block.data.count(b',') == (fmt.width - 1) * len(lines):
         return   # and polars refuses any line with more cells, so none has fewer
     text = block.data.decode('utf-8', errors='replace')
@@ -582,10 +419,10 @@ def _check_block_widths(path: Path, block: _Block, fmt: OfficialFormat) -> None:
     for i, (ln, cells) in enumerate(zip(lines, rows)):
         if len(cells) != fmt.width:
             last = block.eof and i == len(rows) - 1 and not block.newline_end
-            _check_width(path, int(ln), cells, fmt.width, last)
+            check_width(path, int(ln), cells, fmt.width, last)
 
 
-def _iter_blocks(path: Path, fmt: OfficialFormat, whitespace: bool,
+def iter_blocks(path: Path, fmt: OfficialFormat, whitespace: bool,
                  progress: Callable[[int, int], None] | None) -> Iterator[_Block]:
     """Blocks of whole lines after the header, as comma-separated bytes (a whitespace
     separated file has its runs of blanks turned into single commas)."""
@@ -642,7 +479,7 @@ def _iter_blocks(path: Path, fmt: OfficialFormat, whitespace: bool,
                 n_lines = data.count(b'\n') + (0 if data.endswith(b'\n') else 1)
                 block = _drop_empty_lines(block)
             else:
-                n_lines = len(_block_lines(block))
+                n_lines = len(block_lines(block))
             lineno += n_lines
             if len(block.data):
                 yield block
@@ -655,7 +492,7 @@ def _iter_blocks(path: Path, fmt: OfficialFormat, whitespace: bool,
                 break
 
 
-def _prefetch(blocks: Iterator[_Block]) -> Iterator[_Block]:
+def prefetch_blocks(blocks: Iterator[_Block]) -> Iterator[_Block]:
     """Read and split the next block in a thread while the caller parses this one (polars
     releases the GIL): the two cores overlap I/O + splitting with parsing. At most two blocks
     are in memory; the producer's exceptions are raised here, in order."""
@@ -705,7 +542,7 @@ def _column_plan(fmt: OfficialFormat, texts: tuple[str, ...] = ()
                  ) -> list[tuple[str, int]]:
     """(canonical name, file column index) of the columns the reader keeps; `texts` are
     kept as text (returned as polars Series), like `location`."""
-    cols = [(c, fmt.colmap[c]) for c in _CANON_TO_TRACK]
+    cols = [(c, fmt.colmap[c]) for c in CANON_TO_TRACK]
     cols += [(c, fmt.colmap[c]) for c in texts]
     if fmt.has_location:
         cols.append(('location', fmt.colmap['location']))
@@ -721,11 +558,11 @@ def _other_locations(loc: Any, mask: np.ndarray) -> Counter[str]:
     return Counter({str(k): int(n) for k, n in names.value_counts().iter_rows()})
 
 
-def _parse_typed(block: _Block, fmt: OfficialFormat, location: str,
+def parse_typed(block: _Block, fmt: OfficialFormat, location: str,
                  texts: tuple[str, ...] = ()
                  ) -> tuple[dict[str, Any], np.ndarray, Counter[str]]:
     """Fast path: polars parses the kept columns as typed numbers. Returns (columns of the rows
-    of `location`, their mask, rows of other locations by name); raises _BlockError on
+    of `location`, their mask, rows of other locations by name); raises BlockError on
     anything it cannot vouch for."""
     import polars as pl
     plan = _column_plan(fmt, texts)
@@ -741,9 +578,9 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str,
                          schema_overrides=overrides, infer_schema=False, quote_char='"',
                          )
     except pl.exceptions.PolarsError as exc:   # a cell polars cannot parse: find it below
-        raise _BlockError(str(exc)) from None
-    if df.width != len(plan) or df.height != len(_block_lines(block)):
-        raise _BlockError('shape')
+        raise BlockError(str(exc)) from None
+    if df.width != len(plan) or df.height != len(block_lines(block)):
+        raise BlockError('shape')
     mask: np.ndarray | None = None
     others: Counter[str] = Counter()
     if fmt.has_location:
@@ -766,7 +603,7 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str,
             nulls = s.null_count() > 0
         kind = FIELDS[canon][0]
         if nulls and kind not in ('fo', 'io'):
-            raise _BlockError('empty cell')
+            raise BlockError('empty cell')
         if kind in _INT_KINDS:
             if nulls:   # optional integer: empty -> 0
                 arr = np.where(np.isnan(arr.astype(np.float64)), 0, arr).astype(np.int64)
@@ -774,24 +611,24 @@ def _parse_typed(block: _Block, fmt: OfficialFormat, location: str,
             arr = np.asarray(arr, np.float64)
             fin = np.isfinite(arr)
             if not fin.all() and not (kind == 'fo' and (fin | np.isnan(arr)).all()):
-                raise _BlockError('non-finite')
+                raise BlockError('non-finite')
         out[canon] = arr
     return out, (np.ones(df.height, bool) if mask is None else mask), others
 
 
-def _parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str,
+def parse_strings(path: Path, block: _Block, fmt: OfficialFormat, location: str,
                    texts: tuple[str, ...] = ()
                    ) -> tuple[dict[str, Any], np.ndarray, Counter[str]]:
     """Slow path: every kept cell as text, validated cell by cell (vectorised), so that the
     first bad cell of the block is reported with file, line and column."""
     import polars as pl
-    lines = _block_lines(block)
+    lines = block_lines(block)
     try:
         block.data.decode('utf-8')
     except UnicodeDecodeError as exc:
         at = int(lines[block.data[:exc.start].count(b'\n')])
         raise InputDataError(f'{path}: line {at}: not UTF-8 text ({exc.reason}).') from None
-    _check_block_widths(path, block, fmt)
+    check_block_widths(path, block, fmt)
     plan = _column_plan(fmt, texts)
     df = pl.read_csv(block.data, has_header=False, columns=[j for _, j in plan],
                      infer_schema=False, quote_char='"')
@@ -862,28 +699,28 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
         raise InputDataError(f'unknown location {location!r}; NGSIM locations are '
                              f'{", ".join(LOCATIONS)}.')
     with open_text(path) as fh:
-        first = next(_lines(path, fh), None)
+        first = next(text_lines(path, fh), None)
     if first is None:
         raise InputDataError(f'{path}: empty file.')
     fmt = sniff_official(path, first)
     whitespace = fmt.delimiter is None
     if whitespace:
         fmt = OfficialFormat(',', fmt.header, fmt.colmap, fmt.width, fmt.has_location)
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in (*_CANON_TO_TRACK, 'line')}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in (*CANON_TO_TRACK, 'line')}
     n_rows = 0
     seen: Counter[str] = Counter()
     negative = NegativeSpeeds(path, fmt.colmap['v_vel'] + 1)
-    for block in _prefetch(_iter_blocks(path, fmt, whitespace, progress)):
+    for block in prefetch_blocks(iter_blocks(path, fmt, whitespace, progress)):
         try:
-            _check_block_widths(path, block, fmt)
-            cols, mask, others = _parse_typed(block, fmt, location)
-        except _BlockError:
-            cols, mask, others = _parse_strings(path, block, fmt, location)
+            check_block_widths(path, block, fmt)
+            cols, mask, others = parse_typed(block, fmt, location)
+        except BlockError:
+            cols, mask, others = parse_strings(path, block, fmt, location)
         seen.update(others)
-        lines = _block_lines(block)[mask]
-        _note_sentinels(rejects, path, cols['time_headway'], lines)
+        lines = block_lines(block)[mask]
+        note_sentinels(rejects, path, cols['time_headway'], lines)
         negative.note(cols['v_vel'], lines)
-        for k in _CANON_TO_TRACK:
+        for k in CANON_TO_TRACK:
             parts[k].append(cols[k])
         parts['line'].append(lines)
         n_rows += len(lines)
@@ -895,7 +732,7 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
         raise InputDataError(f'{path}: no rows for location {location!r} (locations in the '
                              f'file: {have}); pass --location.')
     out: dict[str, np.ndarray] = {}
-    for canon, tcol in _CANON_TO_TRACK.items():   # column by column: ~1x the final memory
+    for canon, tcol in CANON_TO_TRACK.items():   # column by column: ~1x the final memory
         arr = np.concatenate(parts.pop(canon))
         if FIELDS[canon][1]:
             arr = arr * FT_M
