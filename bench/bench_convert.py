@@ -64,7 +64,7 @@ def child(mode: str, inputs: list[str], out: str) -> None:
     import polars  # noqa: F401  (imports are not timed)
 
     from comm_planner.cli import main as cli_main
-    from comm_planner.io import bagio, extract, pairs
+    from comm_planner.io import bagio, extract, pair_building
     from comm_planner.io.ngsim import Rejects
     ru = resource.getrusage(resource.RUSAGE_SELF)
     res: dict = {'cpu0': ru.ru_utime + ru.ru_stime}
@@ -85,12 +85,12 @@ def child(mode: str, inputs: list[str], out: str) -> None:
         rej = Rejects()
         scan = legacy.scan_official_pairs([Path(p) for p in inputs], 'us-101', rej)
         tracks = legacy.collect_tracks(scan)
-        index = pairs.TrackIndex(tracks, rej)
+        index = pair_building.TrackIndex(tracks, rej)
         code = {n: i for i, n in enumerate(scan.periods)}
         n = 0
         Path(out).mkdir(parents=True, exist_ok=True)
         for spec in scan.specs:
-            pd = pairs.build_pair(spec, index, 0, rej, scan.ends.get(code[spec.period]))
+            pd = pair_building.build_pair(spec, index, 0, rej, scan.ends.get(code[spec.period]))
             if pd is not None:
                 bagio.write_pair_bag(pd, Path(out), 0, force=True)
                 n += 1

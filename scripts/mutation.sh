@@ -40,14 +40,14 @@ declare -A TESTS=(
   [comm_planner/core/plan.py]="test/test_game_plan.py"
   [comm_planner/core/channel.py]="test/test_channel_golden.py test/test_diagnose_channel.py"
   [comm_planner/io/weights.py]="test/test_weights.py test/test_weights_slots.py"
-  [comm_planner/io/pairs.py]="test/test_ngsim_extract.py test/test_ngsim_readers.py"
+  [comm_planner/io/pair_building.py]="test/test_ngsim_extract.py test/test_ngsim_readers.py"
   [comm_planner/io/extract.py]="test/test_ngsim_extract.py test/test_ngsim_readers.py"
   [comm_planner/calib/evaluate.py]="test/test_metrics_by_hand.py test/test_calib_separation.py test/test_calib.py"
 )
 ORDER=(comm_planner/core/priors.py comm_planner/core/info.py comm_planner/core/planes.py
        comm_planner/core/scene.py comm_planner/core/lattice.py comm_planner/core/features.py
        comm_planner/core/game.py comm_planner/core/plan.py comm_planner/core/channel.py
-       comm_planner/io/weights.py comm_planner/io/pairs.py comm_planner/io/extract.py
+       comm_planner/io/weights.py comm_planner/io/pair_building.py comm_planner/io/extract.py
        comm_planner/calib/evaluate.py)
 mods=()
 for m in "${@:-${ORDER[@]}}"; do

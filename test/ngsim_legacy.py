@@ -1,7 +1,7 @@
 """Test reference: the hand-written NGSIM reader and pair finder that the columnar reader
-(comm_planner/io/ngsim.py, ngsim_extract.py, pairs.py, extract.py) replaced, kept verbatim for the
-equivalence test (test/test_ngsim_columnar.py) and the speed ratio of bench/bench_convert.py.
-Not used by the product.
+(comm_planner/io/ngsim.py, ngsim_extract.py, pair_building.py, extract.py) replaced, kept
+verbatim for the equivalence test (test/test_ngsim_columnar.py) and the speed ratio of
+bench/bench_convert.py. Not used by the product.
 
 Line by line with the csv module / str.split, numpy per block of 10,000 lines, two passes
 (pass 1: compact columns and pair finding with Python loops over vehicles; pass 2: the full
@@ -26,7 +26,7 @@ from comm_planner.io.ngsim import (
     period_name, sniff_official, text_lines,
 )
 from comm_planner.io.ngsim_extract import EXTRACT_TRACK_COLUMNS
-from comm_planner.io.pairs import (
+from comm_planner.io.pair_building import (
     HOLD_FRAMES, OTHERS_RANGE_M, POST_FRAMES, PRE_FRAMES, SG_WINDOW, PairSpec, _group_index,
     _official_pair_id, lateral_lane,
 )

@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from comm_planner.cli import main
-from comm_planner.io import extract, pairs
+from comm_planner.io import extract, pair_building
 from comm_planner.cli.bags import Progress
 from comm_planner.io.ngsim import TRACK_DTYPES, Rejects, Tracks
 from comm_planner.io.sites import SITES
@@ -150,7 +150,7 @@ def _tracks(period, vid, frame, lane, following, preceding) -> Tracks:
 def _both(t: Tracks) -> tuple[list, list, dict, dict]:
     r_old, r_new = Rejects(), Rejects()
     a = legacy.find_pairs(t, SITES['us-101'], r_old, ['f'])
-    b = pairs.find_pairs(t, SITES['us-101'], r_new, ['f'])
+    b = pair_building.find_pairs(t, SITES['us-101'], r_new, ['f'])
     return [vars(s) for s in a], [vars(s) for s in b], dict(r_old.counts), dict(r_new.counts)
 
 

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from comm_planner.io import extract, pairs
+from comm_planner.io import extract, pair_building
 from comm_planner.io.ngsim import Rejects
 from comm_planner.io.sites import SITES, layout_for
 
@@ -54,8 +54,8 @@ def test_kind_from_the_site_layout():
 
 def test_lateral_lanes_of_us101_ramps_are_one_lane():
     lanes = np.array([5, 6, 7, 8])
-    assert pairs.lateral_lane(SITES['us-101'], lanes).tolist() == [5, 6, 6, 6]
-    assert pairs.lateral_lane(SITES['i-80'], lanes).tolist() == [5, 6, 7, 8]
+    assert pair_building.lateral_lane(SITES['us-101'], lanes).tolist() == [5, 6, 6, 6]
+    assert pair_building.lateral_lane(SITES['i-80'], lanes).tolist() == [5, 6, 7, 8]
 
 
 def test_savitzky_golay_is_exact_on_cubics_and_splits_at_gaps():
@@ -63,7 +63,7 @@ def test_savitzky_golay_is_exact_on_cubics_and_splits_at_gaps():
     x = 3.0 + 12.0 * t + 0.4 * t**2 - 0.05 * t**3
     y = 2.0 - 0.3 * t**2
     frames = np.arange(100, 160)
-    s = pairs.smooth_track(frames, x, y)
+    s = pair_building.smooth_track(frames, x, y)
     np.testing.assert_allclose(s['x_m'], x, atol=1e-9)
     np.testing.assert_allclose(s['vx_mps'], 12.0 + 0.8 * t - 0.15 * t**2, atol=1e-8)
     np.testing.assert_allclose(s['ax_mps2'], 0.8 - 0.3 * t, atol=1e-7)
@@ -72,12 +72,12 @@ def test_savitzky_golay_is_exact_on_cubics_and_splits_at_gaps():
     frames_gap = np.concatenate([np.arange(0, 30), np.arange(40, 70)])
     xg = np.concatenate([np.full(30, 10.0), np.full(30, 50.0)])
     rej = Rejects()
-    sg = pairs.smooth_track(frames_gap, xg, np.zeros(60), rej, 'v1')
+    sg = pair_building.smooth_track(frames_gap, xg, np.zeros(60), rej, 'v1')
     np.testing.assert_allclose(sg['x_m'], xg, atol=1e-9)
     np.testing.assert_allclose(sg['vx_mps'], 0.0, atol=1e-9)
     assert rej.counts['repaired: frame gap (track smoothed in separate segments)'] == 1
     # tiny segments keep their raw values
-    s2 = pairs.smooth_track(np.array([5, 6]), np.array([1.0, 2.0]), np.array([0.0, 0.0]))
+    s2 = pair_building.smooth_track(np.array([5, 6]), np.array([1.0, 2.0]), np.array([0.0, 0.0]))
     np.testing.assert_allclose(s2['x_m'], [1.0, 2.0])
     np.testing.assert_allclose(s2['vx_mps'], [10.0, 10.0])
 
@@ -87,7 +87,8 @@ def _cut(n: int, seed: int = 0, pair: str = 'P', gap: tuple[int, int] | None = N
     valid = np.ones(n, bool)
     if gap:
         valid[gap[0]:gap[1]] = False
-    return pairs.cut_scenes(pair, frames, frames * 100_000_000, valid, np.ones(n, bool), seed)
+    return pair_building.cut_scenes(pair, frames, frames * 100_000_000, valid, np.ones(n, bool),
+                                    seed)
 
 
 def test_full_window_gives_50_evenly_spread_scenes_split_35_15():
@@ -123,7 +124,7 @@ def test_every_scene_has_a_full_valid_horizon(n, g0, glen):
     scenes, n_starts = _cut(n, gap=(g0, g0 + glen))
     valid = np.ones(n, bool)
     valid[g0:g0 + glen] = False
-    assert len(scenes) == min(pairs.MAX_SCENES, n_starts)
+    assert len(scenes) == min(pair_building.MAX_SCENES, n_starts)
     for s in scenes:
         k = s.start_frame - 1000
         assert valid[k:k + 31].all() and k + 31 <= n

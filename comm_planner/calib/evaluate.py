@@ -41,7 +41,7 @@ from comm_planner.core import game as core_game
 from comm_planner.core.features import FEATURE_NAMES
 from comm_planner.errors import CalibrationError, CommPlannerError
 from comm_planner.interrupts import worker_pool
-from comm_planner.io.pairs import DT_S
+from comm_planner.io.pair_building import DT_S
 from comm_planner.io.files import atomic_write_text, json_default
 from comm_planner.io.weights import SC_NAMES, WeightsFile, apply_game_settings, game_settings
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from comm_planner.config import to_mapping
 from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel, crossing
-from comm_planner.io.pairs import DT_S
+from comm_planner.io.pair_building import DT_S
 from comm_planner.errors import BagError, ConfigError
 from comm_planner.io.scenes import Pair, load_pair, vehicle_state
 

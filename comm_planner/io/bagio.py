@@ -34,7 +34,7 @@ import yaml
 from comm_planner.errors import BagError
 from comm_planner.interrupts import deferred_signals
 from comm_planner.io.files import atomic_write_text
-from comm_planner.io.pairs import ROLES, DT_S, MAX_SCENES, PairData, Series
+from comm_planner.io.pair_building import ROLES, DT_S, MAX_SCENES, PairData, Series
 from comm_planner.io.msgtypes import SCENE_STATE, VEHICLE_STATE, get_comm_typestore, type_hash
 from comm_planner.io.sites import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M
 

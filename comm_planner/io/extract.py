@@ -1,7 +1,7 @@
 """Conversion planning over input files: which pairs each input holds and how to build them.
 
 Official NGSIM files are scanned once (columnar, validated, all periods), their pairs found
-(`comm_planner.io.pairs.find_pairs`) and only the rows the pairs need kept; pair-extract
+(`comm_planner.io.pair_building.find_pairs`) and only the rows the pairs need kept; pair-extract
 folders are read whole. The plan lists one job per pair; periods of official files are
 collected in batches of at most MAX_ROWS_IN_MEMORY rows and released after their last pair.
 """
@@ -17,7 +17,7 @@ import numpy as np
 from comm_planner.errors import InputDataError
 from comm_planner.io import ngsim, ngsim_extract
 from comm_planner.io.ngsim import Rejects, Tracks
-from comm_planner.io.pairs import (
+from comm_planner.io.pair_building import (
     MAX_SCENES, OTHERS_RANGE_M, SG_WINDOW, PairData, PairSpec, PeriodCounts, TrackIndex,
     build_pair, find_pairs, observed_lane_ends, scan_x, specs_from_extract,
 )

@@ -24,7 +24,7 @@ from comm_planner.errors import BagError
 from comm_planner.io.bagio import (
     PairRecord, find_pair_bags, load_record, read_messages,
 )
-from comm_planner.io.pairs import DT_S, ROLES, SCENE_SAMPLES
+from comm_planner.io.pair_building import DT_S, ROLES, SCENE_SAMPLES
 
 if TYPE_CHECKING:
     from comm_planner.core.plan import ScenePlan
