@@ -27,13 +27,13 @@ def _nudge(a: np.ndarray, ulps: int) -> np.ndarray:
     return out
 
 
-def _perturbed(pd: pair_building.PairData, ulps: int) -> pair_building.PairData:
+def _perturbed(pd: pair_building.BuiltPair, ulps: int) -> pair_building.BuiltPair:
     def series(s: pair_building.Series) -> pair_building.Series:
         return pair_building.Series(vid=s.vid, valid=s.valid, lane=s.lane, rows=s.rows,
                               size_assumed=s.size_assumed,
                               values={k: _nudge(v, ulps) if k in bagio.QUANTISED_FIELDS else v
                                       for k, v in s.values.items()})
-    return pair_building.PairData(
+    return pair_building.BuiltPair(
         spec=pd.spec, frames=pd.frames, t_ns=pd.t_ns,
         roles={r: series(s) for r, s in pd.roles.items()}, others_k=pd.others_k,
         others=series(pd.others), others_vid=pd.others_vid,

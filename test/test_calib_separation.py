@@ -2,9 +2,9 @@
 weights, through the two entry points (`comm-planner calibrate`, and `evaluate`'s per-pair run).
 
 The human motion of chosen scenes is moved (end point 12 m further and one lane over, so another
-lattice candidate matches) where every loader gets its scenes (io.scenes.Pair.scene); features
-and normalisation scales do not depend on the human motion, so with the test scenes moved the
-weights must be bit for bit the same, and with one train scene moved they must not.
+lattice candidate matches) where every loader gets its scenes (io.scenes.LoadedPair.scene);
+features and normalisation scales do not depend on the human motion, so with the test scenes
+moved the weights must be bit for bit the same, and with one train scene moved they must not.
 """
 from __future__ import annotations
 
@@ -30,9 +30,9 @@ ITER = ['--iterations', '4', '--sc-iterations', '15']
 
 
 def _move_humans(monkeypatch: pytest.MonkeyPatch, indices: list[int]) -> None:
-    original = S.Pair.scene
+    original = S.LoadedPair.scene
 
-    def scene(self: S.Pair, i: int):   # noqa: ANN202
+    def scene(self: S.LoadedPair, i: int):   # noqa: ANN202
         sc = original(self, i)
         if i not in indices:
             return sc
@@ -40,7 +40,7 @@ def _move_humans(monkeypatch: pytest.MonkeyPatch, indices: list[int]) -> None:
         import dataclasses
         return dataclasses.replace(sc, ego_future=sc.ego_future + ramp * [12.0, -3.7],
                                    obj_future=sc.obj_future + ramp * [-9.0, 0.0])
-    monkeypatch.setattr(S.Pair, 'scene', scene)
+    monkeypatch.setattr(S.LoadedPair, 'scene', scene)
 
 
 def _calibrate(tmp_path: Path, name: str) -> tuple[np.ndarray, ...]:

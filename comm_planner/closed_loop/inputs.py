@@ -12,7 +12,7 @@ from comm_planner.config import to_mapping
 from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel, crossing
 from comm_planner.io.pair_building import DT_S
 from comm_planner.errors import BagError, ConfigError
-from comm_planner.io.scenes import Pair, load_pair, vehicle_state
+from comm_planner.io.scenes import LoadedPair, load_pair, vehicle_state
 
 
 OTHER_COLS = ('x_m', 'y_m', 'vx_mps', 'vy_mps', 'ax_mps2', 'ay_mps2', 'length_m', 'width_m')
@@ -40,7 +40,7 @@ def others_arrays(msgs: list[tuple[int, Any]], k0: int
     return np.array(ids, dtype=np.int64), out, ok
 
 
-def episode_input(pair: Pair, msgs: list[tuple[int, Any]] | None = None) -> EpisodeInput:
+def episode_input(pair: LoadedPair, msgs: list[tuple[int, Any]] | None = None) -> EpisodeInput:
     """The episode of a pair: from the first frame where ego and object are both logged and
     the ego's centre is inside the road model (the origin and the target lane). A pair window
     can open while the ego is still in a third lane, finishing an earlier lane change into the

@@ -34,7 +34,7 @@ import yaml
 from comm_planner.errors import BagError
 from comm_planner.interrupts import deferred_signals
 from comm_planner.io.files import atomic_write_text
-from comm_planner.io.pair_building import ROLES, DT_S, MAX_SCENES, PairData, Series
+from comm_planner.io.pair_building import ROLES, DT_S, MAX_SCENES, BuiltPair, Series
 from comm_planner.io.msgtypes import SCENE_STATE, VEHICLE_STATE, get_comm_typestore, type_hash
 from comm_planner.io.sites import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M
 
@@ -98,7 +98,7 @@ class PairRecord:
         return len(self.scenes)
 
 
-def make_record(pd: PairData, seed: int) -> PairRecord:
+def make_record(pd: BuiltPair, seed: int) -> PairRecord:
     s = pd.spec
     cross = int(np.searchsorted(pd.frames, s.cross_frame))
     pre_s = round(float(s.cross_frame - pd.frames[0]) * DT_S, 3)
@@ -174,7 +174,7 @@ def _vehicle(cls: type, vid: int, s: Series | None, k: int) -> Any:
                width_m=float(v['width_m'][k]))
 
 
-def pair_messages(pd: PairData) -> Iterator[tuple[int, Any]]:
+def pair_messages(pd: BuiltPair) -> Iterator[tuple[int, Any]]:
     """(stamp ns, SceneState) for every frame of the pair's window, in time order."""
     store = get_comm_typestore()
     S = store.types[SCENE_STATE]
@@ -220,7 +220,7 @@ def check_out_dir(out_dir: Path) -> None:
         raise BagError(f'{out_dir}: output folder is not writable; choose another --out.')
 
 
-def write_pair_bag(pd: PairData, out_dir: Path, seed: int, force: bool = False) -> PairRecord:
+def write_pair_bag(pd: BuiltPair, out_dir: Path, seed: int, force: bool = False) -> PairRecord:
     """Write `<out_dir>/<pair_id>/` atomically; refuse to replace an existing one unless force.
 
     Returns the PairRecord written to its pair.yaml."""

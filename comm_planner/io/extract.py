@@ -18,7 +18,7 @@ from comm_planner.errors import InputDataError
 from comm_planner.io import ngsim, ngsim_extract
 from comm_planner.io.ngsim import Rejects, Tracks
 from comm_planner.io.pair_building import (
-    MAX_SCENES, OTHERS_RANGE_M, SG_WINDOW, PairData, PairSpec, PeriodCounts, TrackIndex,
+    MAX_SCENES, OTHERS_RANGE_M, SG_WINDOW, BuiltPair, PairSpec, PeriodCounts, TrackIndex,
     build_pair, find_pairs, observed_lane_ends, scan_x, specs_from_extract,
 )
 from comm_planner.io.sites import FREEWAYS, SITES
@@ -203,7 +203,7 @@ class Job:
     source: _Source
     ends: dict[int, float] | None = None
 
-    def build(self, seed: int, rejects: Rejects) -> PairData | None:
+    def build(self, seed: int, rejects: Rejects) -> BuiltPair | None:
         return build_pair(self.spec, self.source.get(), seed, rejects, self.ends)
 
 
@@ -251,7 +251,7 @@ class ConversionPlan:
     periods: dict[tuple[str, str, str], PeriodSummary] = field(default_factory=dict)
 
     def build_all(self, seed: int, jobs: list[Job] | None = None
-                  ) -> Iterator[tuple[Job, PairData | None]]:
+                  ) -> Iterator[tuple[Job, BuiltPair | None]]:
         jobs = self.jobs if jobs is None else jobs
         for i, job in enumerate(jobs):
             local = Rejects()
@@ -278,7 +278,7 @@ class ConversionPlan:
 
 @dataclass
 class Conversion:
-    pairs: list[PairData]
+    pairs: list[BuiltPair]
     rejects: Rejects
     rows_read: int
     inputs: list[str]

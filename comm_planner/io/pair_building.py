@@ -124,7 +124,10 @@ class SceneCut:
 
 
 @dataclass
-class PairData:
+class BuiltPair:
+    """A pair built from the tracks, in memory: the roles' smoothed series over the window, the
+    further vehicles, the road and the scene cuts (what one pair bag is written from)."""
+
     spec: PairSpec
     frames: np.ndarray            # (n,) ego frames of the window
     t_ns: np.ndarray              # (n,) log stamps [ns]
@@ -260,7 +263,7 @@ def cut_scenes(pair_id: str, frames: np.ndarray, t_ns: np.ndarray, ego_valid: np
 
 
 def build_pair(spec: PairSpec, index: TrackIndex, seed: int, rejects: Rejects,
-               observed_ends: dict[int, float] | None = None) -> PairData | None:
+               observed_ends: dict[int, float] | None = None) -> BuiltPair | None:
     """Gather a pair's rows, smooth them, fix the road geometry and cut the scenes.
 
     Returns None (and counts the reason) when the pair cannot give a single full scene.
@@ -324,7 +327,7 @@ def build_pair(spec: PairSpec, index: TrackIndex, seed: int, rejects: Rejects,
     for s in roles.values():
         index.used[s.rows] = True
     index.used[cand] = True
-    return PairData(spec, frames, t_ns, roles, kpos_c.astype(np.int64), others, o_vid, road,
+    return BuiltPair(spec, frames, t_ns, roles, kpos_c.astype(np.int64), others, o_vid, road,
                     end_source, scenes, n_starts)
 
 

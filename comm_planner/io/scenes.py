@@ -46,7 +46,7 @@ class RoleArrays:
 
 
 @dataclass(frozen=True)
-class Pair:
+class LoadedPair:
     """A loaded pair bag: per-frame arrays (n frames) and its record."""
 
     record: PairRecord
@@ -152,8 +152,8 @@ def messages_to_arrays(msgs: list[tuple[int, Any]], where: str
     return frames, t_ns, roles, n_others
 
 
-def load_pair(bag_dir: str | Path) -> Pair:
-    """Read a pair bag folder (rosbags AnyReader) and its pair.yaml into a Pair."""
+def load_pair(bag_dir: str | Path) -> LoadedPair:
+    """Read a pair bag folder (rosbags AnyReader) and its pair.yaml into a LoadedPair."""
     bag_dir = Path(bag_dir)
     record = load_record(bag_dir)
     if record.n_scenes == 0:
@@ -168,10 +168,10 @@ def load_pair(bag_dir: str | Path) -> Pair:
     road = Road(origin_center_y_m=m0.origin_center_y_m, target_center_y_m=m0.target_center_y_m,
                 lane_width_m=m0.lane_width_m, origin_lane_end_x_m=m0.origin_lane_end_x_m,
                 target_lane_end_x_m=m0.target_lane_end_x_m)
-    return Pair(record, bag_dir, frames, t_ns, roles, road, n_others)
+    return LoadedPair(record, bag_dir, frames, t_ns, roles, road, n_others)
 
 
-def iter_pairs(path: str | Path) -> Iterator[Pair]:
+def iter_pairs(path: str | Path) -> Iterator[LoadedPair]:
     """Every pair bag in a folder of bags (or the one pair folder given)."""
     for bag in find_pair_bags(Path(path)):
         yield load_pair(bag)
