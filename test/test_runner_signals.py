@@ -25,8 +25,10 @@ CHILD = ('import time\n'
 
 def _child(ignored: tuple[signal.Signals, ...]) -> subprocess.Popen:
     def preexec() -> None:
-        for sig in ignored:
-            signal.signal(sig, signal.SIG_IGN)
+        # exactly the dispositions of the case, whatever this test run inherited (a suite
+        # started under nohup would otherwise hand SIGHUP down ignored to every case)
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
+            signal.signal(sig, signal.SIG_IGN if sig in ignored else signal.SIG_DFL)
     proc = subprocess.Popen([sys.executable, '-c', CHILD], stdout=subprocess.PIPE, text=True,
                             preexec_fn=preexec)
     assert proc.stdout is not None and proc.stdout.readline().strip() == 'ready'
