@@ -67,6 +67,10 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
         probe.wait_matched({'scene_state': 1})
         probe.wait_count(planes, len(frames), 'plane values',
                          lambda: group.alive('perception_replay'))
+        # the last plane value may be taken from the probe's readers before the last scene
+        # state or decision (each topic has its own queue): wait for every topic's count
+        for box, what in ((states, 'scene states'), (decisions, 'decisions')):
+            probe.wait_count(box, len(frames), what, lambda: group.alive('planner'))
         probe.spin_until(lambda: not group.alive('perception_replay'), 30.0,
                          'perception_replay to end at the end of the bag')
         assert group.returncode('perception_replay') == 0
