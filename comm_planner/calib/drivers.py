@@ -148,23 +148,22 @@ def fold_job(kind: str, fold: int, train_bags: Sequence[str], test_bags: Sequenc
     t_all, c_all = time.perf_counter(), time.process_time()
     settings = evaluate.EvalSettings.from_json(settings_json)
     core = evaluate.core_config(settings)
-    tr_items: list[Any] = []
-    tr_feats: list[Any] = []
-    for b in train_bags:
-        _, its, fx = _items(b, 'train', core, train_only=True)
-        tr_items += its
-        tr_feats += fx
+    def pooled(bags: Sequence[str], split: str, train_only: bool) -> tuple[list[Any], list[Any]]:
+        items: list[Any] = []
+        feats: list[Any] = []
+        for b in bags:
+            _, its, fx = _items(b, split, core, train_only=train_only)
+            items += its
+            feats += fx
+        return items, feats
+
+    tr_items, tr_feats = pooled(train_bags, 'train', True)
+    te_items, te_feats = pooled(test_bags, 'test', False)
     fscales = apply_game_settings(core.game, settings.game).feature_scales
     prep_tr = mirl_fit.prepare(tr_items, core.lattice, core.features, features=tr_feats,
-                        feature_scales=fscales)
-    te_items: list[Any] = []
-    te_feats: list[Any] = []
-    for b in test_bags:
-        _, its, fx = _items(b, 'test', core, train_only=False)
-        te_items += its
-        te_feats += fx
+                               feature_scales=fscales)
     prep_te = mirl_fit.prepare(te_items, core.lattice, core.features, scales=prep_tr.scales,
-                        features=te_feats, feature_scales=fscales)
+                               features=te_feats, feature_scales=fscales)
     train, test = prep_tr.train, prep_te.scenes
     pair_of = [s.pair_id for s in test]
     init = evaluate.init_weights(settings)
