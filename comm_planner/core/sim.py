@@ -340,7 +340,7 @@ def replay_others(inp: EpisodeInput, n: int, dt_s: float) -> tuple[np.ndarray, n
 
 def custom_priors(core: CoreConfig, prior_md: np.ndarray, prior_thwf: np.ndarray) -> GameConfig:
     """GameConfig with explicit priors (as the planner and belief updater build from the
-    Beliefs message: nodes.planner_model.game_with_priors), GameConfig.with_priors."""
+    Beliefs message): GameConfig.with_priors, as the nodes do."""
     return core.game.with_priors(prior_md, prior_thwf)
 
 

@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 from comm_planner.nodes.checks import check_state
 from comm_planner.nodes.markers import plan_markers, planes_markers
 from comm_planner.nodes.messages import finite_or_nan, stamped_header  # noqa: F401
-from comm_planner.nodes.planner_model import Model, game_with_priors
+from comm_planner.nodes.planner_model import Model
 
 
 # -- beliefs -------------------------------------------------------------------------------------
@@ -148,7 +148,7 @@ def observed_beliefs(window: list[Any], model: Model, prior_md: np.ndarray,
     t - T .. t) with the given priors."""
     from comm_planner.core.plan import observed_beliefs as core_observed_beliefs
     return core_observed_beliefs(observed_scene(window, model), model.weights, model.core,
-                                 model.scales, game_with_priors(model.game, prior_md, prior_thwf))
+                                 model.scales, model.game.with_priors(prior_md, prior_thwf))
 
 
 def synthetic_state(k: int = 0) -> Any:
@@ -201,7 +201,7 @@ def plan(scene: Scene, model: Model, priors: tuple[np.ndarray, np.ndarray] | Non
     which the planes' bounds come from and the Decision carries to comm_monitor,
     SceneFeatures (lattices, for the markers))."""
     from comm_planner.core.plan import plan_prepared, prepare_scene
-    game_cfg = model.game if priors is None else game_with_priors(model.game, *priors)
+    game_cfg = model.game if priors is None else model.game.with_priors(*priors)
     prep = prepare_scene(scene, model.core, model.scales)
     p = plan_prepared(prep, model.weights, game_cfg, None, top_k, model.core.safety)
     return p, np.asarray(p.obj_prejudice_nats), prep.features

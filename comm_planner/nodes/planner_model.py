@@ -73,18 +73,6 @@ def load_planner_model(path: str | Path | None, theta_pride: float | None = None
                  weights.theta_sc.detach().numpy().copy(), core_cfg, bool(given))
 
 
-def game_with_priors(game: GameConfig, prior_md: np.ndarray | None,
-                     prior_thwf: np.ndarray | None) -> GameConfig:
-    """GameConfig with explicit (custom) priors, e.g. carried forward by the belief updater."""
-    from comm_planner.core.priors import PriorConfig
-    changes: dict[str, Any] = {}
-    if prior_md is not None:
-        changes['prior_md'] = PriorConfig('custom', probs=tuple(float(x) for x in prior_md))
-    if prior_thwf is not None:
-        changes['prior_thwf'] = PriorConfig('custom', probs=tuple(float(x) for x in prior_thwf))
-    return dataclasses.replace(game, **changes) if changes else game
-
-
 def priors_from_beliefs(b: Any) -> tuple[np.ndarray, np.ndarray]:
     return (np.asarray(b.theta_md.prior, dtype=np.float64),
             np.asarray(b.theta_thwf.prior, dtype=np.float64))
