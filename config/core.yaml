@@ -102,3 +102,8 @@ safety:
     b_comf_mps2: 1.67
     delta: 4.0
     b_max_mps2: 9.0
+
+planner:
+  choice: candidate             # which candidate is executed (core.plan.choose): candidate = the
+                                # most probable one; manoeuvre = the most probable one of the more
+                                # probable manoeuvre (lane keeping vs changing, by total probability)

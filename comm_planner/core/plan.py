@@ -8,11 +8,13 @@ caller that re-plans the same scene (new weights or priors) reuses the weight-in
     plan_scene(scene, weights, core_cfg, scales)         # both
 
 Choices (docs/core.md): the chosen ego action is the most probable candidate under
-P(zeta_E | x0) (eq:probs-e); the theta_md belief reported is mu(. | zeta_E*) of that action; the
-theta_THWF posterior and the prejudice are those after the observed object motion `observed_obj`
-(an object-candidate index, e.g. the candidate matched to the logged object); without an
-observation they are the prior and the expected prejudice sum_o P(o | zeta_E*) KL(post_o || P0)
-(the expected posterior equals the prior: Bayesian plausibility).
+P(zeta_E | x0) (eq:probs-e), or with `planner.choice: manoeuvre` the most probable candidate of
+the more probable manoeuvre (`choose`); the theta_md belief reported is mu(. | zeta_E*) of that
+action; the theta_THWF posterior and the prejudice are those after the observed object motion
+`observed_obj` (an object-candidate index, e.g. the candidate matched to the logged object);
+without an observation they are the prior and the expected prejudice
+sum_o P(o | zeta_E*) KL(post_o || P0) (the expected posterior equals the prior: Bayesian
+plausibility).
 
 For these small shapes torch's intra-op threads only add overhead; callers in a hot loop should
 run `torch.set_num_threads(1)` (bench/bench_game.py measures both).
@@ -35,10 +37,47 @@ from comm_planner.core.game import (SC_NAMES, GameConfig, GameResult, SceneTenso
                                     observed_posteriors, play, prejudice, scales_vector,
                                     to_tensors)
 from comm_planner.core.lattice import LatticeConfig, Trajectories
+from comm_planner.core.names import CHOICE_RULES
 from comm_planner.core.planes import Planes, compute_planes
 from comm_planner.core.safety import GateResult, SafetyConfig, gate
 from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError, SceneError
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """How the planner turns the game's distribution into the executed candidate
+    (config/core.yaml `planner`; see `choose`)."""
+
+    choice: str = 'candidate'           # 'candidate' | 'manoeuvre'
+
+    def __post_init__(self) -> None:
+        if self.choice not in CHOICE_RULES:
+            raise ConfigError(f'planner.choice must be one of {", ".join(CHOICE_RULES)}, got '
+                              f'{self.choice!r}.')
+
+
+def choose(probs: np.ndarray, lateral_target: np.ndarray, rule: str = 'candidate') -> int:
+    """The executed candidate of a distribution `probs` (E,) over the ego lattice (the game's
+    P(zeta_E | x0), or the gate's renormalised over the safe set).
+
+    'candidate': arg max over the candidates (ties: the lowest index).
+    'manoeuvre': first the manoeuvre, lane keeping (lateral target 0: the origin-lane centre) or
+    lane changing (every fraction > 0), by its total probability (ties: keeping), then the most
+    probable candidate within it. The tactical decision is then the model's P(change) >= 1/2,
+    whatever the number of candidates each manoeuvre has: the lattice has one lateral target for
+    keeping and four for changing, so the single most probable candidate favours keeping
+    whenever the change's probability is spread over its partial fractions.
+    """
+    p = np.asarray(probs, dtype=np.float64)
+    if rule == 'candidate':
+        return int(np.argmax(p))
+    if rule != 'manoeuvre':
+        raise ConfigError(f'choice rule must be one of {", ".join(CHOICE_RULES)}, got {rule!r}.')
+    change = np.asarray(lateral_target) > 0
+    keep_mass, change_mass = float(p[~change].sum()), float(p[change].sum())
+    group = change if change_mass > keep_mass else ~change
+    return int(np.argmax(np.where(group, p, -np.inf)))
+
 
 @dataclass(frozen=True)
 class CoreConfig:
@@ -49,10 +88,12 @@ class CoreConfig:
     features: FeatureConfig = FeatureConfig()
     game: GameConfig = GameConfig()
     safety: SafetyConfig = SafetyConfig()
+    planner: PlannerConfig = PlannerConfig()
 
     def __post_init__(self) -> None:
         for name, cls in (('lattice', LatticeConfig), ('features', FeatureConfig),
-                          ('game', GameConfig), ('safety', SafetyConfig)):
+                          ('game', GameConfig), ('safety', SafetyConfig),
+                          ('planner', PlannerConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f'core config: {name} must be a mapping of '
                                   f'{cls.__name__} settings.')
@@ -125,7 +166,7 @@ class ScenePlan:
     feature_names: tuple[str, ...] = FEATURE_NAMES
     sc_names: tuple[str, ...] = SC_NAMES
     gate: GateResult | None = None      # the safety gate's result (None: gate off)
-    game_chosen: int = -1               # the game's most probable candidate (ungated)
+    game_chosen: int = -1               # the game's choice without the gate (same rule)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain (JSON/YAML-ready) mapping: arrays become lists."""
@@ -165,13 +206,15 @@ def _belief(name: str, bins: Any, log_prior: torch.Tensor, log_post: torch.Tenso
 
 def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: GameConfig,
               observed_obj: int | None = None, top_k: int = 3, game_s: float = math.nan,
-              safety: SafetyConfig | None = None) -> ScenePlan:
+              safety: SafetyConfig | None = None, choice: str = 'candidate') -> ScenePlan:
     """Turn a GameResult into a ScenePlan (chosen action, beliefs, prejudice, planes).
 
-    safety: the safety gate (core.safety); None or disabled: the game's most probable
-    candidate is executed. With the gate, the executed candidate is the most probable safe one
-    (or the gate's fallback); beliefs, prejudice and the planes are the full game's, read at
-    the executed candidate.
+    safety: the safety gate (core.safety); None or disabled: the game's choice is executed.
+    With the gate, the executed candidate is chosen among the safe ones (the game's
+    probabilities renormalised over them), or is the gate's fallback; beliefs, prejudice and
+    the planes are the full game's, read at the executed candidate. choice: the rule of
+    `choose` ('candidate': the most probable candidate; 'manoeuvre': the most probable
+    candidate of the more probable manoeuvre).
     """
     n_e, n_o = prep.tensors.n_ego, prep.tensors.n_obj
     if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -179,14 +222,18 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
     if observed_obj is not None and not 0 <= observed_obj < n_o:
         raise SceneError(f'observed_obj {observed_obj} outside the {n_o} object candidates.')
     probs = torch.exp(result.log_p_ego).numpy()
+    lateral = np.asarray(prep.features.ego.lateral_target)
     order = np.argsort(-probs, kind='stable')
-    game_chosen = int(order[0])
+    game_chosen = int(order[0]) if choice == 'candidate' else choose(probs, lateral, choice)
     gated: GateResult | None = None
     if safety is not None and safety.enabled:
         gated = gate(prep.scene, prep.features.ego, prep.features.obj, probs,
                      torch.exp(result.log_p_obj_given_ego).numpy(), safety)
         order = np.lexsort((-probs, -gated.probs))     # executable first, then by P
-    chosen = int(order[0])
+    if choice == 'candidate':
+        chosen = int(order[0])
+    else:
+        chosen = choose(probs if gated is None else gated.probs, lateral, choice)
     top = order[:min(top_k, n_e)]
     log_post_all, kl_all = prejudice(result, chosen)                    # (O, Q), (O,)
     obj_probs = torch.exp(result.log_p_obj_given_ego[chosen]).numpy()
@@ -224,21 +271,23 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
 
 def plan_prepared(prep: PreparedScene, weights: Weights, game_cfg: GameConfig,
                   observed_obj: int | None = None, top_k: int = 3,
-                  safety: SafetyConfig | None = None) -> ScenePlan:
-    """Game + beliefs + planes for a prepared scene (no gradients); `safety` as summarise."""
+                  safety: SafetyConfig | None = None, choice: str = 'candidate') -> ScenePlan:
+    """Game + beliefs + planes for a prepared scene (no gradients); `safety` and `choice` as
+    summarise."""
     t0 = time.perf_counter()
     with torch.inference_mode():
         result = play(prep.tensors, weights, game_cfg)
         game_s = time.perf_counter() - t0
-        return summarise(prep, result, weights, game_cfg, observed_obj, top_k, game_s, safety)
+        return summarise(prep, result, weights, game_cfg, observed_obj, top_k, game_s, safety,
+                         choice)
 
 
 def plan_scene(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,
                observed_obj: int | None = None, top_k: int = 3) -> ScenePlan:
     """One full planning cycle: features + level-2 game + safety gate (core_cfg.safety) +
-    beliefs + planes (numpy out)."""
+    the choice rule (core_cfg.planner) + beliefs + planes (numpy out)."""
     return plan_prepared(prepare_scene(scene, core_cfg, scales), weights, core_cfg.game,
-                         observed_obj, top_k, core_cfg.safety)
+                         observed_obj, top_k, core_cfg.safety, core_cfg.planner.choice)
 
 
 def override_theta_sc(weights: Weights, **values: float | None) -> Weights:

@@ -203,7 +203,7 @@ class Step:
     plan_s: float = math.nan              # wall time of the planning cycle [s]
     n_pruned: int = 0                     # ego candidates the safety gate removed
     fallback: str = ''                    # the gate's fallback used: '' | 'brake' | 'abort'
-    game_chosen: int = -1                 # the game's most probable candidate (ungated)
+    game_chosen: int = -1                 # the game's choice without the gate
     others: np.ndarray | None = None      # (m, 5) x, y, vx, length, width of the further vehicles
     others_ids: tuple[str, ...] = ()      # their names ('other_<logged id>')
     world_collisions: tuple[tuple[str, str, str], ...] = ()   # (collider, victim, kind) the
@@ -560,7 +560,7 @@ class Episode:
             t1 = time.perf_counter()
             result = play(prep.tensors, m.weights, game_cfg)
             p = summarise(prep, result, m.weights, game_cfg, None, 5, time.perf_counter() - t1,
-                          m.core.safety)
+                          m.core.safety, m.core.planner.choice)
         s.plan_s = time.perf_counter() - t0
         g = p.gate
         self.record_plan(p.chosen, float(p.probs[p.chosen]), float(p.lateral_target[p.chosen]),

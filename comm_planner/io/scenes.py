@@ -226,5 +226,6 @@ def plan_bag_scene(bag: Path, index: int, weights_path: Path | None = None,
                   f'{pair.n_scenes} scenes of {pair.pair_id}')
     prep = prepare_scene(scene, core_cfg, scales)
     plan = plan_prepared(prep, weights, core_cfg.game, observed_obj=prep.features.human_obj,
-                         top_k=top_k, safety=core_cfg.safety if gate else None)
+                         top_k=top_k, safety=core_cfg.safety if gate else None,
+                         choice=core_cfg.planner.choice)
     return PlannedScene(plan, scene, source, prep.tensors.n_obj)

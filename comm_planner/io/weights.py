@@ -383,4 +383,5 @@ def to_core(wf: WeightsFile, base: Any = None) -> tuple[Any, Any, np.ndarray]:
                             f'{where}: features')
     game = apply_game_settings(base.game, file_game_settings(wf))
     weights = Weights.from_values(wf.theta_e, wf.theta_o, wf.theta_sc)
-    return weights, CoreConfig(lattice, features, game, base.safety), scales_vector(wf.scales)
+    core = CoreConfig(lattice, features, game, base.safety, base.planner)
+    return weights, core, scales_vector(wf.scales)

@@ -203,7 +203,8 @@ def plan(scene: Scene, model: Model, priors: tuple[np.ndarray, np.ndarray] | Non
     from comm_planner.core.plan import plan_prepared, prepare_scene
     game_cfg = model.game if priors is None else model.game.with_priors(*priors)
     prep = prepare_scene(scene, model.core, model.scales)
-    p = plan_prepared(prep, model.weights, game_cfg, None, top_k, model.core.safety)
+    p = plan_prepared(prep, model.weights, game_cfg, None, top_k, model.core.safety,
+                      model.core.planner.choice)
     return p, np.asarray(p.obj_prejudice_nats), prep.features
 
 

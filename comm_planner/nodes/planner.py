@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
+from comm_planner.core.names import CHOICE_RULES
 from comm_planner.errors import CommPlannerError, ConfigError
 from comm_planner.nodes import convert
 from comm_planner.nodes import planner_model
@@ -73,6 +74,9 @@ PARAMS = (
     Param('safety_gate', True, 'execute only candidates that pass the safety gate (core.safety, '
           "config/core.yaml safety); false = the game's most probable candidate.",
           read_only=True),
+    Param('choice', 'candidate', 'which candidate is executed: the most probable one '
+          '(candidate), or the most probable one of the more probable manoeuvre, lane keeping or '
+          'lane changing (manoeuvre; core.plan.choose).', choices=CHOICE_RULES, read_only=True),
     Param('override_theta_pride', False, "plan with theta_pride instead of the weights file's "
           '(recorded in the decision: theta_sc, theta_sc_overridden).', read_only=True),
     Param('theta_pride', 0.0, 'theta_pride used when override_theta_pride is set [-].',
@@ -140,7 +144,7 @@ class Planner(Managed):
             path or None,
             theta_pride=self.p['theta_pride'] if self.p['override_theta_pride'] else None,
             theta_inquiry=self.p['theta_inquiry'] if self.p['override_theta_inquiry'] else None,
-            safety_gate=self.p['safety_gate'])
+            safety_gate=self.p['safety_gate'], choice=self.p['choice'])
 
     def configure_node(self) -> None:
         """Load and validate the weights (CommPlannerError with the reason), warm up, create

@@ -247,6 +247,7 @@ def check_before_start(nodes: list[str], params_files: Callable[[str], list[Path
             try:
                 load_planner_model(
                     p, safety_gate=bool(values.get('safety_gate', True)),
+                    choice=values.get('choice'),
                     theta_pride=values['theta_pride'] if values.get('override_theta_pride')
                     else None,
                     theta_inquiry=values['theta_inquiry'] if values.get('override_theta_inquiry')
