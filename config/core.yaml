@@ -92,8 +92,10 @@ safety:
   lat_margin_m: 0.2             # footprint clearance, lateral [m]
   obj_min_prob: 0.001           # object responses with P(zeta_O | zeta_E) below this are ignored
   leader_width_m: 1.9           # width of the leaders FV1 / FV2 [m]
-  follower_model: idm           # idm | acc: the new follower's response for b_safe (the ACC
-                                # model of Kesting et al. 2010 does not over-react to a cut-in)
+  follower_model: acc           # idm | acc: the new follower's response for b_safe (the ACC
+                                # model of Kesting et al. 2010 does not over-react to a cut-in;
+                                # it predicts the NGSIM followers' responses, the IDM does not:
+                                # scripts/follower_response.py); idm for IDM-driven traffic
   follower_idm:                 # the new follower's IDM (Treiber et al. 2000, Table I)
     v0_mps: 33.333333333333336
     t_headway_s: 1.6

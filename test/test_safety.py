@@ -24,7 +24,7 @@ from comm_planner.core.scene import Road, VehicleState, snapshot_scene
 from comm_planner.errors import ConfigError
 
 ROAD = Road(origin_center_y_m=5.4, target_center_y_m=1.8, lane_width_m=3.6)
-CFG = SafetyConfig()
+CFG = SafetyConfig(follower_model='idm')   # the IDM's b_safe cases by hand (acc: below)
 LAT = LatticeConfig()
 RULE = {r: i for i, r in enumerate(GATE_RULES)}
 

@@ -30,7 +30,9 @@ def test_planner_settings_parse_and_refuse():
     assert parse_planner_settings('gate=off,theta_inquiry=3') == {'gate': False,
                                                                   'theta_inquiry': 3.0}
     assert parse_planner_settings('') == {}
+    assert parse_planner_settings('follower=idm') == {'follower': 'idm'}
     for bad, match in (('gate=maybe', 'expected on or off'), ('theta_pride=x', 'not a number'),
+                       ('follower=gipps', 'expected one of idm, acc'),
                        ('speed=3', 'KEY one of gate'), ('theta_inquiry=nan', 'finite')):
         with pytest.raises(ConfigError, match=match):
             parse_planner_settings(bad)
@@ -41,7 +43,9 @@ def test_settings_reach_the_model():
     assert not m.core.safety.enabled and desc['gate'] is False
     assert float(m.weights.theta_sc[2]) == 3.0
     m0, _ = load_sim_model(WEIGHTS)
-    assert m0.core.safety.enabled
+    assert m0.core.safety.enabled and m0.core.safety.follower_model == 'acc'
+    m1, d1 = load_sim_model(WEIGHTS, None, {'follower': 'idm'})
+    assert m1.core.safety.follower_model == 'idm' == d1['follower_model']
     assert float(m0.weights.theta_sc[1]) == float(m.weights.theta_sc[1])   # pride kept
 
 
@@ -51,6 +55,21 @@ def test_jobs_carry_the_planner_settings_and_a_label_must_exist():
     by = {j.variant: j for j in jobs}
     assert dict(by['b'].planner) == {'gate': False} and by['a'].planner == ()
     assert by['a'].digest() != by['b'].digest()
+
+
+def test_the_core_configuration_is_part_of_an_episodes_key(tmp_path):
+    """An episode planned under another core configuration (say another gate setting) is not
+    resumed as this one: the configuration's bytes are in the key."""
+    from comm_planner.io.model import CORE_YAML
+    same = tmp_path / 'same.yaml'
+    same.write_bytes(CORE_YAML.read_bytes())
+    other = tmp_path / 'other.yaml'
+    other.write_text(CORE_YAML.read_text().replace('follower_model: acc', 'follower_model: idm'))
+    assert other.read_text() != same.read_text()
+    base = jobs_from_args(args())[0]
+    with_same = jobs_from_args(args(core_config=same))[0]
+    with_other = jobs_from_args(args(core_config=other))[0]
+    assert base.key()['core_sha'] == with_same.key()['core_sha'] != with_other.key()['core_sha']
     with pytest.raises(ConfigError, match='LABEL one of the --weights labels'):
         jobs_from_args(args(planner=['zz:gate=off']))
 

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from comm_planner.config import to_mapping
-from comm_planner.core.names import CHOICE_RULES
+from comm_planner.core.names import CHOICE_RULES, FOLLOWER_MODELS
 from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel, crossing
 from comm_planner.io.pair_building import DT_S
 from comm_planner.errors import BagError, ConfigError
@@ -102,12 +102,13 @@ def load_episode_input(bag_dir: str | Path) -> EpisodeInput:
     return episode_input(pair, msgs)
 
 
-PLANNER_SETTINGS = ('gate', 'choice', 'theta_pride', 'theta_inquiry')
+PLANNER_SETTINGS = ('gate', 'choice', 'follower', 'theta_pride', 'theta_inquiry')
 
 
 def parse_planner_settings(text: str) -> dict[str, Any]:
     """'gate=off,choice=manoeuvre,theta_inquiry=3' -> {'gate': False, 'choice': 'manoeuvre',
-    'theta_inquiry': 3.0} (ConfigError with the reason on an unknown key or a bad value)."""
+    'theta_inquiry': 3.0} (ConfigError with the reason on an unknown key or a bad value);
+    follower=idm|acc sets the gate's model of the new follower (safety.follower_model)."""
     out: dict[str, Any] = {}
     for item in filter(None, (t.strip() for t in text.split(','))):
         key, eq, value = item.partition('=')
@@ -118,10 +119,11 @@ def parse_planner_settings(text: str) -> dict[str, Any]:
             if value not in ('on', 'off'):
                 raise ConfigError(f'planner setting gate={value!r}: expected on or off.')
             out[key] = value == 'on'
-        elif key == 'choice':
-            if value not in CHOICE_RULES:
-                raise ConfigError(f'planner setting choice={value!r}: expected one of '
-                                  f'{", ".join(CHOICE_RULES)}.')
+        elif key in ('choice', 'follower'):
+            allowed = CHOICE_RULES if key == 'choice' else FOLLOWER_MODELS
+            if value not in allowed:
+                raise ConfigError(f'planner setting {key}={value!r}: expected one of '
+                                  f'{", ".join(allowed)}.')
             out[key] = value
         else:
             try:
@@ -161,6 +163,9 @@ def load_sim_model(weights_path: str | Path | None, core_config: str | Path | No
     if 'gate' in planner:
         core = dataclasses.replace(core, safety=dataclasses.replace(core.safety,
                                                                     enabled=planner['gate']))
+    if 'follower' in planner:
+        core = dataclasses.replace(core, safety=dataclasses.replace(
+            core.safety, follower_model=planner['follower']))
     if 'choice' in planner:
         core = dataclasses.replace(core, planner=dataclasses.replace(core.planner,
                                                                      choice=planner['choice']))
@@ -169,4 +174,5 @@ def load_sim_model(weights_path: str | Path | None, core_config: str | Path | No
                                              'planner': planner,
                                              'theta_sc': weights.theta_sc.tolist(),
                                              'gate': core.safety.enabled,
-                                             'choice': core.planner.choice}
+                                             'choice': core.planner.choice,
+                                             'follower_model': core.safety.follower_model}

@@ -46,11 +46,16 @@ class Job:
         return label if self.world == 'pure' else f'{label}@{self.world}'
 
     def key(self) -> dict[str, Any]:
+        """What the episode depends on; its digest names the episode for resuming. The core
+        configuration's bytes are in it (the shipped config/core.yaml when none is given), so
+        an episode planned under other gate or lattice settings is not taken for this one."""
+        from comm_planner.io.model import CORE_YAML
         k = {'bag': self.bag, 'variant': self.variant, 'weights': self.weights,
              'weights_sha': _sha(self.weights), 'object_model': self.object_model,
              'true_thwf': self.true_thwf, 'seed': self.seed, 'sim': self.sim,
-             'core_config': self.core_config, 'planner': dict(self.planner)}
-        if self.world != 'pure':   # pure jobs keep the digests of earlier runs (resume)
+             'core_config': self.core_config,
+             'core_sha': _sha(self.core_config or str(CORE_YAML)), 'planner': dict(self.planner)}
+        if self.world != 'pure':
             k['world'] = {'name': self.world, **dict(self.world_settings)}
         return k
 

@@ -12,3 +12,4 @@ OBJECT_MODELS = ('log', 'idm', 'level1', 'sumo')   # core.sim; 'sumo': the world
 BELIEF_MODES = ('per_scene', 'recursive')          # core.sim / the belief updater
 LEVEL1_CHOICES = ('sample', 'mode')                # core.sim: the level-1 object's response
 CHOICE_RULES = ('candidate', 'manoeuvre')          # core.plan: which candidate is executed
+FOLLOWER_MODELS = ('idm', 'acc')                   # core.safety: the new follower's response

@@ -56,13 +56,13 @@ import numpy as np
 
 from comm_planner.core.idm import IdmParams
 from comm_planner.core.lattice import Trajectories, quintic_lateral
+from comm_planner.core.names import FOLLOWER_MODELS
 from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError
 
 GATE_RULES = ('overlap', 'rss_front', 'b_safe', 'lane_end')
 EMERGENCY_STOPS = ('brake', 'abort')            # fallbacks executed as the emergency stop
 FALLBACKS = EMERGENCY_STOPS + ('least_risk',)
-FOLLOWER_MODELS = ('idm', 'acc')                # the new follower's response (b_safe rule)
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,8 @@ class SafetyConfig:
     obj_min_prob: float = 1e-3          # object responses below this P(zeta_O | zeta_E) ignored
     leader_width_m: float = 1.9         # width of the leaders (not in the scene arrays) [m]
     follower_idm: IdmParams = field(default_factory=IdmParams)   # the new follower's model
-    follower_model: str = 'idm'         # 'idm' | 'acc': how the new follower responds (b_safe)
+    follower_model: str = 'acc'         # 'idm' | 'acc': how the new follower responds (b_safe);
+                                        # acc predicts the NGSIM followers (docs/core.md)
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
