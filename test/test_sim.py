@@ -222,6 +222,17 @@ def test_outcome_codes_follow_the_metrics():
         assert OUTCOMES[outcome(r)][1].startswith(want), (r, want)
 
 
+def test_safe_agreement_is_an_agreement_without_a_collision():
+    from comm_planner.closed_loop.report import value
+
+    def rec(**m):
+        return {'metrics': m}
+    assert value(rec(tactical_agreement=True, collision=False), 'safe_agreement') == 1.0
+    assert value(rec(tactical_agreement=True, collision=True), 'safe_agreement') == 0.0
+    assert value(rec(tactical_agreement=False, collision=False), 'safe_agreement') == 0.0
+    assert value(rec(collision=False), 'safe_agreement') is None
+
+
 def test_simulate_command_errors(tmp_path, capsys):
     from comm_planner.cli import main
     assert main(['simulate', str(BAG), '--object', 'bicycle', '--out', str(tmp_path)]) == 2

@@ -42,6 +42,7 @@ LEVEL1_METRICS = (
 )
 TACTICS_METRICS = (
     ('tactical_agreement', "the human's tactics (lane change, gap, ±3 s)", 'rate'),
+    ('safe_agreement', "the human's tactics without a collision", 'rate'),
     ('crossed', 'lane change made (crossing)', 'rate'),
     ('same_gap', "into the human's gap", 'rate'),
     ('abs_cross_dt_s', "|crossing − human's| [s]", 'mean'),
@@ -67,6 +68,9 @@ def value(rec: dict[str, Any], metric: str) -> float | None:
     if metric == 'crossed':
         return None if m.get('human_cross_t_s', None) is None and 'cross_t_s' not in m \
             else float(m.get('cross_t_s') is not None)
+    if metric == 'safe_agreement':   # an agreement that ends in a collision is no success
+        return None if 'tactical_agreement' not in m else \
+            float(bool(m['tactical_agreement']) and not m['collision'])
     if metric == 'abs_cross_dt_s':
         return None if m.get('cross_dt_s') is None else abs(float(m['cross_dt_s']))
     if metric == 'fallback_used':
