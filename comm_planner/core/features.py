@@ -262,10 +262,12 @@ def _extrapolate(lead: _Agent | None, tau: np.ndarray) -> _Agent | None:
 
 class _EgoBlock(NamedTuple):
     f: np.ndarray            # (nE, nO', 9)
-    thw_obj_ego: np.ndarray  # (nE, nO', n_t) object's THW behind the ego (inf = none)
-    thw_ego_obj: np.ndarray  # (nE, nO', n_t) ego's THW behind the object (inf = none)
+    thw_obj_ego: np.ndarray  # (nU, nOU, n_t) object's THW behind the ego (inf = none), per
+                             # distinct longitudinal pair (ge, go groups)
+    thw_ego_obj: np.ndarray  # (nU, nOU, n_t) ego's THW behind the object (inf = none)
     c_cf: np.ndarray         # (nE, nO')
     c_lc: np.ndarray         # (nE, nO')
+    hit_obj: np.ndarray      # (nE, nO', n_t) the ego's and the object's boxes overlap
 
 
 def _kinematic_features(traj: Trajectories) -> np.ndarray:
@@ -301,19 +303,23 @@ def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agen
     eu = _Agent(ev.x[ge[0]], 0.0, ev.v[ge[0]], ev.length, ev.width)
     ou = _Agent(ov.x[:, go[0]], 0.0, np.broadcast_to(ov.v, ov.x.shape)[:, go[0]], ov.length,
                 ov.width)
-    spread = np.ix_(ge[1], go[1])
+    ei, oi = ge[1], go[1]
+    spread = np.ix_(ei, oi)
     thw_ego_obj = _thw(ou, eu, floor)            # ego behind the object
     thw_obj_ego = _thw(eu, ou, floor)            # object behind the ego
     front_t = _min_thw(thw_ego_obj, _thw(lt, eu, floor) if lt is not None else None)
     rear_t = _min_thw(thw_obj_ego, _thw(eu, lt, floor) if lt is not None else None)
-    risk_f = risk_f_o + (w * np.exp(-np.minimum(front_t, cap))[spread]).sum(-1)
-    risk_b = risk_b_o + (w * np.exp(-np.minimum(rear_t, cap))[spread]).sum(-1)
-    hit = _overlap(ev, ov, fc)
+    # what is weighted by w (per ego candidate) is summed per (ego candidate, distinct object
+    # row) and then spread over the object candidates of each row
+    risk_f = risk_f_o + (w * np.exp(-np.minimum(front_t, cap))[ei]).sum(-1)[:, oi]
+    risk_b = risk_b_o + (w * np.exp(-np.minimum(rear_t, cap))[ei]).sum(-1)[:, oi]
+    hit_obj = _overlap(ev, ov, fc)
+    hit = hit_obj
     for lead in (lt, lo):
         if lead is not None:
             hit = hit | _overlap(ev, lead, fc)
     collision = hit.sum(-1)
-    social = _braking(ev, ov, w, fc).sum(-1)
+    social = _braking(ev, ou, w, fc).sum(-1)[:, oi]
     c_cf = (_sigmoid_thw(rear_t[..., -1], fc) * _sigmoid_thw(front_t[..., -1], fc))[spread]
     w_T = w[..., -1]
     x_T = ev.x[..., -1]
@@ -326,7 +332,7 @@ def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agen
     f[..., I_COLLISION] = collision
     f[..., I_SOCIAL] = social
     f[..., I_MD] = md
-    return _EgoBlock(f, thw_obj_ego[spread], thw_ego_obj[spread], c_cf, c_lc)
+    return _EgoBlock(f, thw_obj_ego, thw_ego_obj, c_cf, c_lc, hit_obj)
 
 
 Groups = tuple[np.ndarray, np.ndarray]   # (first, inverse) of distinct_rows
@@ -517,24 +523,31 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
     if f_ego_l0 is None:
         f_ego_l0 = _level0_features(ev, w, kin_e, scene, lc, lt, lo, l_c, fc, ge)
 
-    # object features (nE, nO, 9)
+    # object features (nE, nO, 9). Its headways and braking depend on the object candidate
+    # through its longitudinal row alone: computed per (ego candidate, distinct object row) and
+    # spread over the object candidates of each row; only the boxes need the lateral motion
+    # (the ego-object overlap is the ego block's: the test is symmetric)
+    ei, oi = ge[1], go[1]
+    ou = _Agent(ov.x[:, go[0]], 0.0, ov.v[:, go[0]], ov.length, ov.width)
     in_target = w > fc.obj_lead_switch + W_TIE_TOL                          # (nE, 1, n_t)
-    thw_lead = np.where(in_target, blk.thw_obj_ego, np.inf)
+    thw_lead = np.where(in_target, blk.thw_obj_ego[ei], np.inf)              # (nE, nOU, n_t)
     if lt is not None:
-        thw_lead = np.minimum(thw_lead, _thw(lt, ov, floor))
-    thw_obj_lead = np.minimum(thw_lead, cap)
-    thw_obj_rear = np.where(in_target, blk.thw_ego_obj, np.inf)
-    hit = _overlap(ov, ev, fc)
+        thw_lead = np.minimum(thw_lead, _thw(lt, ou, floor))
+    thw_lead = np.minimum(thw_lead, cap)
+    thw_obj_rear = np.where(in_target, blk.thw_ego_obj[ei], np.inf)
+    hit = blk.hit_obj
     if lt is not None:
         hit = hit | _overlap(ov, lt, fc)
     nE, nO = ego.n, obj.n
     f_obj = np.empty((nE, nO, N_FEATURES))
     f_obj[..., :4] = _kinematic_features(obj)[None]
-    f_obj[..., I_THWF] = np.exp(-thw_obj_lead).sum(-1)
-    f_obj[..., I_THWB] = _risk_sum(thw_obj_rear, cap)
+    f_obj[..., I_THWF] = np.exp(-thw_lead).sum(-1)[:, oi]
+    f_obj[..., I_THWB] = _risk_sum(thw_obj_rear, cap)[:, oi]
     f_obj[..., I_COLLISION] = hit.sum(-1)
-    f_obj[..., I_SOCIAL] = _braking(ov, ev, w, fc).sum(-1)
+    f_obj[..., I_SOCIAL] = _braking(ou, ev, w, fc).sum(-1)[:, oi]
     f_obj[..., I_MD] = 0.0
+    thw_obj_lead = thw_lead[:, oi]
+    thw_obj_ego = np.minimum(blk.thw_obj_ego, cap)[np.ix_(ei, oi)]
 
     # incentive condition (sec 3-4), (nE,)
     v_e_T = ego.terminal_speed_mps
@@ -548,7 +561,7 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
     human_obj, err_o = _match(obj, scene.obj_future)
     return SceneFeatures(
         ego=ego, obj=obj, f_ego=blk.f, f_ego_l0=f_ego_l0, f_obj=f_obj,
-        thw_obj_lead=thw_obj_lead, thw_obj_ego=np.minimum(blk.thw_obj_ego, cap),
+        thw_obj_lead=thw_obj_lead, thw_obj_ego=thw_obj_ego,
         next_d_front=next_d_front, next_rear=next_rear, next_md=next_md,
         c_cf=blk.c_cf, c_lc=blk.c_lc, c_if=c_if, human_ego=human_ego, human_obj=human_obj,
         human_ego_err_m=err_e, human_obj_err_m=err_o)
