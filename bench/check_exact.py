@@ -57,8 +57,9 @@ def worker(bags: Path, every: int, out: Path, closed_loop_s: float) -> None:
             v = getattr(f, fld.name)
             if dataclasses.is_dataclass(v):
                 for g in dataclasses.fields(v):
-                    res.setdefault(f'features.{fld.name}.{g.name}', []).append(
-                        np.asarray(getattr(v, g.name)))
+                    x = getattr(v, g.name)
+                    if isinstance(x, np.ndarray):
+                        res.setdefault(f'features.{fld.name}.{g.name}', []).append(x)
             elif v is not None:
                 res.setdefault(f'features.{fld.name}', []).append(np.asarray(v))
         p = plan_scene(s, w, cfg, scales)

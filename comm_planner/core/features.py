@@ -64,7 +64,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -93,6 +93,30 @@ W_TIE_TOL = 1e-9
 NEXT_CHUNK = 5   # ego candidates per chunk of the next-horizon evaluation (cache size)
 
 
+@dataclass(frozen=True, eq=False)
+class ObjectGroups:
+    """The object candidates grouped by their longitudinal row (x, v_x bitwise equal; the
+    lateral offsets of one terminal speed): first, inverse as `distinct_rows`.
+
+    compute_features computes the headways thw_obj_lead, thw_obj_ego and the next-horizon
+    features once per group and copies them to its members, so that for these arrays column o
+    equals column first[inverse[o]] bit for bit; the game's virtual front (core.game), which
+    reads only them, is then computed once per group. `holds` says whether a SceneFeatures
+    still holds the very arrays the groups were made for (a features object changed with
+    dataclasses.replace does not, and is then played without the groups)."""
+
+    first: np.ndarray
+    inverse: np.ndarray
+    _of: tuple[np.ndarray, ...] = field(repr=False)
+
+    def holds(self, features: SceneFeatures) -> bool:
+        return all(a is b for a, b in zip(self._of, _grouped_arrays(features), strict=True))
+
+
+def _grouped_arrays(f: SceneFeatures) -> tuple[np.ndarray, ...]:
+    return f.thw_obj_lead, f.thw_obj_ego, f.next_d_front, f.next_rear, f.next_md
+
+
 @dataclass(frozen=True)
 class SceneFeatures:
     """All weight-independent quantities of one scene. nE ego, nO object candidates, n_t steps.
@@ -119,6 +143,7 @@ class SceneFeatures:
     # Added by the features engineer (after the contract fields, with defaults):
     human_ego_err_m: float | None = None   # distance human end point -> matched candidate [m]
     human_obj_err_m: float | None = None
+    obj_groups: ObjectGroups | None = None  # object candidates of one longitudinal row
 
 
 def _positive(name: str, value: object, allow_zero: bool = False) -> None:
@@ -559,12 +584,14 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
                                                    lo, l_c, fc, ge, go)
     human_ego, err_e = _match(ego, scene.ego_future)
     human_obj, err_o = _match(obj, scene.obj_future)
+    grouped = (thw_obj_lead, thw_obj_ego, next_d_front, next_rear, next_md)
     return SceneFeatures(
         ego=ego, obj=obj, f_ego=blk.f, f_ego_l0=f_ego_l0, f_obj=f_obj,
         thw_obj_lead=thw_obj_lead, thw_obj_ego=thw_obj_ego,
         next_d_front=next_d_front, next_rear=next_rear, next_md=next_md,
         c_cf=blk.c_cf, c_lc=blk.c_lc, c_if=c_if, human_ego=human_ego, human_obj=human_obj,
-        human_ego_err_m=err_e, human_obj_err_m=err_o)
+        human_ego_err_m=err_e, human_obj_err_m=err_o,
+        obj_groups=ObjectGroups(go[0], go[1], grouped))
 
 
 def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,

@@ -316,6 +316,10 @@ class SceneTensors:
     risk_virt: torch.Tensor | None       # (E, O) sum_t exp(-THW'_O)
     risk_virt_free: torch.Tensor | None  # (E, O) sum_t exp(-THW'_O), samples without a leader
     feature_scales: str = 'dataset'   # the normalisation the tensors were built with
+    # (first, inverse) over the object candidates: the columns of neg_thw_lead, neg_thw_delta
+    # and the next_* tensors are bitwise equal within a group (core.features.ObjectGroups),
+    # so the virtual front is computed once per group; None: every candidate (a batch)
+    obj_groups: tuple[torch.Tensor, torch.Tensor] | None = None
 
     @property
     def n_ego(self) -> int:
@@ -439,8 +443,13 @@ def to_tensors(features: SceneFeatures, scales: Any, feature_scales: str = 'data
                        'risk_lead_led': t((r_lead_t * led).sum(-1)),
                        'risk_virt': t(r_virt_t.sum(-1)),
                        'risk_virt_free': t((r_virt_t * ~led).sum(-1))}
+        groups = features.obj_groups
+        obj_groups = None
+        if groups is not None and len(groups.first) < n_o and groups.holds(features):
+            obj_groups = (torch.as_tensor(groups.first, dtype=torch.int64),
+                          torch.as_tensor(groups.inverse, dtype=torch.int64))
         return SceneTensors(
-            **reading, feature_scales=feature_scales,
+            **reading, feature_scales=feature_scales, obj_groups=obj_groups,
             f_e0=t(f_ego_l0 / sc), f_e=t(f_ego / sc), f_o=t(f_obj / sc),
             neg_thw_lead=t(-thw_lead), neg_thw_delta=t(-(thw_ego - thw_lead)),
             next_front=t(nxt['next_d_front'] / sc[I_THWF]),
@@ -482,6 +491,11 @@ VF_ONE_BLOCK = 1 << 18   # up to this many elements (2 MiB, one planning scene):
 class _VirtualFront(torch.autograd.Function):
     """vf = sum_t exp(a_t + p d_t): p (E, M, O), a = -THW_O, d = -(THW'_O - THW_O) (E, O, T).
 
+    groups (first, inverse) over O (SceneTensors.obj_groups), when p, a and d are bitwise
+    equal within each group of object candidates: without a gradient, vf is computed on the
+    groups' first candidates and copied to the others (the same operations on the same
+    numbers, on a third of the elements for the default object lattice).
+
     The largest tensor of the game is exp(.) over (E, M, O, T); autograd would keep it and pass
     over it three more times in the backward. Here the forward also gives the derivative
     d/dp = sum_t d_t exp(a_t + p d_t) (one batched matrix-vector product, only when a gradient
@@ -494,7 +508,14 @@ class _VirtualFront(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx: Any, p: torch.Tensor, a: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+    def forward(ctx: Any, p: torch.Tensor, a: torch.Tensor, d: torch.Tensor,
+                groups: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+        grad = ctx.needs_input_grad[0]
+        if groups is not None and not grad:
+            first, inverse = groups
+            vf = _VirtualFront.forward(ctx, p.index_select(-1, first),
+                                       a.index_select(-2, first), d.index_select(-2, first))
+            return vf.index_select(-1, inverse)
         n_o, n_t = a.shape[-2:]
         n_m = p.shape[-2]
         lead = a.shape[:-2]
@@ -503,7 +524,6 @@ class _VirtualFront(torch.autograd.Function):
         df = d.reshape(-1, n_o, 1, n_t)
         n = af.shape[0]
         rows = n if n * n_o * n_m * n_t <= VF_ONE_BLOCK else VF_ROWS
-        grad = ctx.needs_input_grad[0]
         vf = torch.empty((n, n_o, n_m), dtype=a.dtype)
         dv = torch.empty((n, n_o, n_m, 1), dtype=a.dtype) if grad else None
         buf = torch.empty((min(rows, n), n_o, n_m, n_t), dtype=a.dtype)
@@ -520,9 +540,9 @@ class _VirtualFront(torch.autograd.Function):
         return vf.reshape(*lead, n_o, n_m).transpose(-1, -2)                # (..., E, M, O)
 
     @staticmethod
-    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, None, None]:
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, None, None, None]:
         (dv,) = ctx.saved_tensors
-        return grad * dv, None, None
+        return grad * dv, None, None, None
 
 
 def inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: torch.Tensor,
@@ -599,7 +619,7 @@ def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameCo
     #    p e^-THW'_O (under 'cap' the missing leader sits at the headway cap). Normalised by
     #    the thwf_risk scale (thwf_feature 'normalised') or not ('raw').
     if cfg.virtual_mix == 'headway' and cfg.missing_leader == 'cap':
-        vf = _VirtualFront.apply(p_lc, t.neg_thw_lead, t.neg_thw_delta)
+        vf = _VirtualFront.apply(p_lc, t.neg_thw_lead, t.neg_thw_delta, t.obj_groups)
     else:
         r = _reading_tensors(t, cfg)
         if cfg.virtual_mix == 'headway':
