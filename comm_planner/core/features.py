@@ -375,10 +375,29 @@ def distinct_rows(*arrays: np.ndarray) -> Groups:
     return first, inverse.reshape(-1)
 
 
+def _long_groups(traj: Trajectories, accel: bool) -> Groups:
+    """distinct_rows of a lattice's longitudinal rows, (x, v_x, a_x) or (x, v_x); once per
+    lattice (Trajectories.cached)."""
+    if traj.n == 1:
+        return np.zeros(1, dtype=np.intp), np.zeros(1, dtype=np.intp)
+    arrays = (traj.x_m, traj.vx_mps, traj.ax_mps2) if accel else (traj.x_m, traj.vx_mps)
+    return traj.cached(('long_groups', accel), lambda: distinct_rows(*arrays))
+
+
+def _next_lc_rows(ego: Trajectories, scene: Scene, lc: LatticeConfig
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """sample_next_rows(ego, scene, lc, 1.0): the LC next rows of every ego candidate, once per
+    lattice and road (they depend on the candidates' end states and the lane centres)."""
+    road = scene.road
+    return ego.cached(('next_lc', road.origin_center_y_m, road.target_center_y_m, lc),
+                      lambda: sample_next_rows(ego, scene, lc, 1.0))
+
+
 def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: float,
                 ov: _Agent, lt: _Agent | None, lo: _Agent | None, l_c: float,
-                fc: FeatureConfig, ge: Groups, go: Groups, chunk: int = NEXT_CHUNK
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                fc: FeatureConfig, ge: Groups, go: Groups,
+                next_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                chunk: int = NEXT_CHUNK) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """next_d_front, next_rear, next_md (nE, nO) of sec 3-2 (see the module docstring).
 
     Once per distinct end state: the next horizon's longitudinal motion (a quartic from the
@@ -389,14 +408,15 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     lateral offsets x 11 speeds: 11 distinct). The LC part is (nU, nOU, nLC, n_t) samples per
     quantity for nU x nOU distinct pairs of end states, evaluated in
     chunks of `chunk` states so that the temporaries stay in cache, with in-place operations;
-    only the lateral end (w at the next end, in md) is per candidate.
+    only the lateral end (w at the next end, in md) is per candidate. next_rows: the LC next
+    rows of `ego` (x, v_x, y at the end: sample_next_rows), computed here when None.
     """
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
     n_t = lc.n_t
     tau = lc.t_s
     lt_n, lo_n = _extrapolate(lt, tau), _extrapolate(lo, tau)
     # LC next rows (fraction 1) of every ego candidate: x, v_x (nE, nLC, n_t), y at the end
-    x_all, v_all, y_end = sample_next_rows(ego, scene, lc, 1.0)
+    x_all, v_all, y_end = _next_lc_rows(ego, scene, lc) if next_rows is None else next_rows
     first, inv = ge           # rows of equal (x, v_x, a_x): equal end states
     x_e, v_e = x_all[first], v_all[first]                                 # (nU, nLC, n_t)
     nU = first.shape[0]
@@ -531,9 +551,12 @@ def _level0_features(ev: _Agent, w: np.ndarray, kin_e: np.ndarray, scene: Scene,
 
 
 def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajectories,
-              obj: Trajectories, f_ego_l0: np.ndarray | None = None) -> SceneFeatures:
+              obj: Trajectories, f_ego_l0: np.ndarray | None = None,
+              next_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+              ) -> SceneFeatures:
     """SceneFeatures of the ego candidates `ego` (the whole lattice, or some of its rows)
-    against the object lattice `obj`; f_ego_l0 computed here unless given."""
+    against the object lattice `obj`; f_ego_l0 and the LC next rows of `ego` computed here
+    unless given."""
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
     l_c = _lane_end(scene, fc)
     lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
@@ -542,8 +565,8 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
     ov = _Agent(obj.x_m[None], obj.y_m[None], obj.vx_mps[None],
                 scene.obj.length_m, scene.obj.width_m)
     kin_e = _kinematic_features(ego)
-    ge = distinct_rows(ego.x_m, ego.vx_mps, ego.ax_mps2)                     # (x, v, a) rows
-    go = distinct_rows(obj.x_m, obj.vx_mps)
+    ge = _long_groups(ego, accel=True)                                       # (x, v, a) rows
+    go = _long_groups(obj, accel=False)
     blk = _ego_block(ev, w, kin_e, ov, lt, lo, l_c, fc, ge, go)
     if f_ego_l0 is None:
         f_ego_l0 = _level0_features(ev, w, kin_e, scene, lc, lt, lo, l_c, fc, ge)
@@ -581,7 +604,7 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
     c_if = np.divide(v_lk, v_lc, out=np.ones(nE), where=v_lk < v_lc)   # min(1, v_LK / v_LC)
 
     next_d_front, next_rear, next_md = _next_block(ego, scene, lc, scene.ego.length_m, ov, lt,
-                                                   lo, l_c, fc, ge, go)
+                                                   lo, l_c, fc, ge, go, next_rows)
     human_ego, err_e = _match(ego, scene.ego_future)
     human_obj, err_o = _match(obj, scene.obj_future)
     grouped = (thw_obj_lead, thw_obj_ego, next_d_front, next_rear, next_md)
@@ -664,9 +687,10 @@ def observed_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
     lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
     ev, w = _ego_agent(ego, scene)
     f_l0 = _level0_features(ev, w, _kinematic_features(ego), scene, lc, lt, lo,
-                            _lane_end(scene, fc), fc, distinct_rows(ego.x_m, ego.vx_mps))
+                            _lane_end(scene, fc), fc, _long_groups(ego, accel=True))
     rows = np.array([he])
-    row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows])
+    nxt = tuple(a[rows] for a in _next_lc_rows(ego, scene, lc))
+    row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows], nxt)
     return ObservedFeatures(row, f_l0, he, ho)
 
 

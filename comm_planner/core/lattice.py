@@ -31,7 +31,9 @@ Modelling choices (documented here and in config/core.yaml):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -39,6 +41,7 @@ from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError, SceneError
 
 OBJ_LATERAL_REFERENCES = ('start', 'lane_centre')
+_T = TypeVar('_T')
 
 
 @dataclass(frozen=True)
@@ -63,6 +66,20 @@ class Trajectories:
     @property
     def n(self) -> int:
         return int(self.x_m.shape[0])
+
+    def cached(self, key: Hashable, make: Callable[[], _T]) -> _T:
+        """make(), computed once per lattice and `key`: for what depends on this lattice's
+        arrays alone and on the hashable settings in `key` (the arrays are never changed in
+        place). The closed loop hands one planning cycle's lattices to a belief update 3 s
+        later, which then reuses, e.g., the cycle's grouping of rows and next-horizon rows."""
+        memo: dict[Hashable, Any] = self.__dict__.setdefault('_memo', {})
+        if key not in memo:
+            memo[key] = make()
+        return memo[key]
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the memo of `cached` (recomputed where needed)."""
+        return {k: v for k, v in self.__dict__.items() if k != '_memo'}
 
     @property
     def n_t(self) -> int:
