@@ -235,6 +235,10 @@ class Weights:
                    _as_vector(theta_o, FEATURE_NAMES, 'theta_o'),
                    _as_vector(theta_sc, SC_NAMES, 'theta_sc'))
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the game's memo of the effective weights (_played_weights)."""
+        return {k: v for k, v in self.__dict__.items() if k != '_played'}
+
     def to_mappings(self) -> dict[str, dict[str, float]]:
         """{'theta_e': {name: value}, 'theta_o': ..., 'theta_sc': ...} (plain floats)."""
         return {
@@ -284,8 +288,30 @@ def effective_weights(w: Weights) -> tuple[torch.Tensor, torch.Tensor]:
     # where, not minimum: at the cap itself the gradient flows in full (a bounded optimiser puts
     # an active weight exactly on its bound and needs the gradient there)
     both = torch.where(both > _CAP, _CAP, both)
-    both = torch.where(_IS_COLLISION, torch.tensor(COLLISION_WEIGHT, dtype=DTYPE), both)
+    both = torch.where(_IS_COLLISION, _COLLISION_W, both)
     return both[0], both[1]
+
+
+_COLLISION_W = torch.tensor(COLLISION_WEIGHT, dtype=DTYPE)
+
+
+def _played_weights(w: Weights) -> tuple[torch.Tensor, torch.Tensor]:
+    """effective_weights(w), kept on `w` for the inference-mode games of one set of weights
+    (the planner's and the belief update's, every cycle): recomputed when a weight tensor was
+    replaced or changed in place (its version counter), never kept for weights that need a
+    gradient or outside inference mode."""
+    te, to = w.theta_e, w.theta_o
+    if not torch.is_inference_mode_enabled() or te.requires_grad or to.requires_grad \
+            or te.is_inference() or to.is_inference():
+        return effective_weights(w)
+    key = (te, to, te._version, to._version)
+    memo = w.__dict__.get('_played')
+    if memo is not None and memo[0][0] is te and memo[0][1] is to \
+            and memo[0][2:] == key[2:]:
+        return memo[1]
+    out = effective_weights(w)
+    w.__dict__['_played'] = (key, out)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -668,7 +694,7 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
       7 the object's response marginal over the beliefs (demo likelihood)
     """
     c = cfg._consts
-    th_e, th_o = effective_weights(w)
+    th_e, th_o = _played_weights(w)
     log_p_l0, log_mu = _level0(t.f_e0, th_e, c)                          # (M, E), (E, M)
     mu = torch.exp(log_mu)
     p_lc, vf, r_o, log_p_l1 = _level1(t, th_e, th_o, cfg)
@@ -798,7 +824,7 @@ def observed_posteriors(t: SceneTensors, f_e0: torch.Tensor, ego_index: int, row
     if not 0 <= obj_index < t.n_obj:
         raise SceneError(f'obj_index {obj_index} outside the {t.n_obj} object candidates.')
     c = cfg._consts
-    th_e, th_o = effective_weights(w)
+    th_e, th_o = _played_weights(w)
     _, log_mu = _level0(f_e0, th_e, c)                                        # (E, M)
     _, _, _, log_p_l1 = _level1(t, th_e, th_o, cfg)                          # (E', M, Q, O)
     log_post, kls = _posterior_thwf(log_mu[ego_index], log_p_l1[row], c['log_p0_thwf'])
