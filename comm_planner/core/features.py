@@ -296,9 +296,10 @@ class _EgoBlock(NamedTuple):
 
 
 def _kinematic_features(traj: Trajectories) -> np.ndarray:
-    """(n, 4): sum v_x, sum |a_x|, sum |a_y|, sum |j_x| over the samples."""
-    return np.stack([traj.vx_mps.sum(-1), np.abs(traj.ax_mps2).sum(-1),
-                     np.abs(traj.ay_mps2).sum(-1), np.abs(traj.jx_mps3).sum(-1)], axis=-1)
+    """(n, 4): sum v_x, sum |a_x|, sum |a_y|, sum |j_x| over the samples (once per lattice)."""
+    return traj.cached('kinematic', lambda: np.stack(
+        [traj.vx_mps.sum(-1), np.abs(traj.ax_mps2).sum(-1), np.abs(traj.ay_mps2).sum(-1),
+         np.abs(traj.jx_mps3).sum(-1)], axis=-1))
 
 
 def _urgency(x_end: np.ndarray, l_c: float, fc: FeatureConfig) -> np.ndarray:
@@ -577,20 +578,33 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
     # (the ego-object overlap is the ego block's: the test is symmetric)
     ei, oi = ge[1], go[1]
     ou = _Agent(ov.x[:, go[0]], 0.0, ov.v[:, go[0]], ov.length, ov.width)
+    # the object's leader is the ego where the ego is in the target lane (w_t > switch), and
+    # FV2: its headway min(THW to the ego, THW to FV2, cap) there, min(THW to FV2, cap)
+    # elsewhere; both, and their risks, per distinct longitudinal pair (ge, go), picked per
+    # ego candidate and sample by in_target (the same numbers as taking the minimum and the
+    # exponential per candidate)
     in_target = w > fc.obj_lead_switch + W_TIE_TOL                          # (nE, 1, n_t)
-    thw_lead = np.where(in_target, blk.thw_obj_ego[ei], np.inf)              # (nE, nOU, n_t)
+    lead_in = blk.thw_obj_ego                                                # (nU, nOU, n_t)
+    lead_out = np.full((1, 1, 1), np.inf)
     if lt is not None:
-        thw_lead = np.minimum(thw_lead, _thw(lt, ou, floor))
-    thw_lead = np.minimum(thw_lead, cap)
-    thw_obj_rear = np.where(in_target, blk.thw_ego_obj[ei], np.inf)
+        thw_lt = _thw(lt, ou, floor)                                         # (1, nOU, n_t)
+        lead_in = np.minimum(lead_in, thw_lt)
+        lead_out = thw_lt
+    lead_in = np.minimum(lead_in, cap)
+    lead_out = np.minimum(lead_out, cap)
+    thw_lead = np.where(in_target, lead_in[ei], lead_out)                    # (nE, nOU, n_t)
+    risk_lead = np.where(in_target, np.exp(-lead_in)[ei], np.exp(-lead_out)).sum(-1)
+    # the object's rear vehicle: the ego where it is in the target lane (behind), else none
+    risk_rear = np.where(in_target, np.exp(-np.minimum(blk.thw_ego_obj, cap))[ei],
+                         np.exp(-np.minimum(np.full((1, 1, 1), np.inf), cap))).sum(-1)
     hit = blk.hit_obj
     if lt is not None:
         hit = hit | _overlap(ov, lt, fc)
     nE, nO = ego.n, obj.n
     f_obj = np.empty((nE, nO, N_FEATURES))
     f_obj[..., :4] = _kinematic_features(obj)[None]
-    f_obj[..., I_THWF] = np.exp(-thw_lead).sum(-1)[:, oi]
-    f_obj[..., I_THWB] = _risk_sum(thw_obj_rear, cap)[:, oi]
+    f_obj[..., I_THWF] = risk_lead[:, oi]
+    f_obj[..., I_THWB] = risk_rear[:, oi]
     f_obj[..., I_COLLISION] = hit.sum(-1)
     f_obj[..., I_SOCIAL] = _braking(ou, ev, w, fc).sum(-1)[:, oi]
     f_obj[..., I_MD] = 0.0
