@@ -115,6 +115,13 @@ def test_next_rows_equal_the_next_lattice_rows():
         np.testing.assert_allclose(y_end, nxt.y_m.reshape(shape)[:, rows, -1], atol=1e-12)
     with pytest.raises(ConfigError, match='not in lattice.next_lateral_fractions'):
         sample_next_rows(ego, sc, cfg, 0.25)
+    # the longitudinal rows of some candidates only: bit for bit those rows of all
+    x, vx, y_end = sample_next_rows(ego, sc, cfg, 1.0)
+    rows = np.array([4, 0, 30])
+    xs, vs, ys = sample_next_rows(ego, sc, cfg, 1.0, rows)
+    np.testing.assert_array_equal(xs, x[rows])
+    np.testing.assert_array_equal(vs, vx[rows])
+    np.testing.assert_array_equal(ys, y_end)
 
 
 def test_lane_centre_reference_and_left_change():

@@ -387,11 +387,14 @@ def _long_groups(traj: Trajectories, accel: bool) -> Groups:
 
 def _next_lc_rows(ego: Trajectories, scene: Scene, lc: LatticeConfig
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """sample_next_rows(ego, scene, lc, 1.0): the LC next rows of every ego candidate, once per
-    lattice and road (they depend on the candidates' end states and the lane centres)."""
+    """sample_next_rows(ego, scene, lc, 1.0, ...) of the LC next rows: x, v_x (nU, nLC, n_t)
+    of each distinct longitudinal end state (the first ego candidate of each group of
+    _long_groups(ego, True)) and y at the end (nE, nLC) of every candidate; once per lattice
+    and road (they depend on the candidates' end states and the lane centres)."""
     road = scene.road
+    first = _long_groups(ego, accel=True)[0]
     return ego.cached(('next_lc', road.origin_center_y_m, road.target_center_y_m, lc),
-                      lambda: sample_next_rows(ego, scene, lc, 1.0))
+                      lambda: sample_next_rows(ego, scene, lc, 1.0, first))
 
 
 def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: float,
@@ -410,17 +413,17 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     quantity for nU x nOU distinct pairs of end states, evaluated in
     chunks of `chunk` states so that the temporaries stay in cache, with in-place operations;
     only the lateral end (w at the next end, in md) is per candidate. next_rows: the LC next
-    rows of `ego` (x, v_x, y at the end: sample_next_rows), computed here when None.
+    rows of `ego` (_next_lc_rows: x, v_x per group of ge, y at the end per candidate),
+    computed here when None.
     """
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
     n_t = lc.n_t
     tau = lc.t_s
     lt_n, lo_n = _extrapolate(lt, tau), _extrapolate(lo, tau)
     # LC next rows (fraction 1) of every ego candidate: x, v_x (nE, nLC, n_t), y at the end
-    x_all, v_all, y_end = _next_lc_rows(ego, scene, lc) if next_rows is None else next_rows
+    x_e, v_e, y_end = _next_lc_rows(ego, scene, lc) if next_rows is None else next_rows
     first, inv = ge           # rows of equal (x, v_x, a_x): equal end states
-    x_e, v_e = x_all[first], v_all[first]                                 # (nU, nLC, n_t)
-    nU = first.shape[0]
+    nU = first.shape[0]       # x_e, v_e: (nU, nLC, n_t)
     # LK: front risk to FV1 (object-independent), (nU,). The LK rows' longitudinal motion is
     # the LC rows' (the quartic does not depend on the lateral fraction).
     if lo_n is not None:
@@ -433,7 +436,7 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     inv_v_e = 1.0 / np.maximum(v_e, floor)
     y0, yc = scene.road.origin_center_y_m, scene.road.target_center_y_m
     w_end = np.clip((y_end - y0) / (yc - y0), 0.0, 1.0)                       # (nE, nLC)
-    u_end = _urgency(x_all[..., -1], l_c, fc)                                 # (nE, nLC)
+    u_end = _urgency(x_e[inv, :, -1], l_c, fc)                                # (nE, nLC)
     ecap = math.exp(-cap)
     if lt_n is not None:
         ev = _Agent(x_e, 0.0, v_e, ego_len, 0.0)
@@ -703,7 +706,9 @@ def observed_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
     f_l0 = _level0_features(ev, w, _kinematic_features(ego), scene, lc, lt, lo,
                             _lane_end(scene, fc), fc, _long_groups(ego, accel=True))
     rows = np.array([he])
-    nxt = tuple(a[rows] for a in _next_lc_rows(ego, scene, lc))
+    x_u, v_u, y_end = _next_lc_rows(ego, scene, lc)
+    g = _long_groups(ego, accel=True)[1][rows]
+    nxt = (x_u[g], v_u[g], y_end[rows])
     row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows], nxt)
     return ObservedFeatures(row, f_l0, he, ho)
 

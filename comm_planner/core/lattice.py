@@ -204,17 +204,30 @@ def quartic_longitudinal(x0: np.ndarray, v0: np.ndarray, a0: np.ndarray, v_T: np
     c3 = (3 (v_T - v0) - 2 a0 T) / (3 T^2), c4 = (a0 T - 2 (v_T - v0)) / (4 T^3).
     Returns x [m], v [m/s], a [m/s^2], jerk [m/s^3], each S + (n_t,).
     """
+    x0, v0, a0, c3, c4, t = _quartic(x0, v0, a0, v_T, horizon_s, t_s)
+    x, v = _quartic_xv(x0, v0, a0, c3, c4, t)
+    a = a0 + t * (6.0 * c3 + 12.0 * c4 * t)
+    j = 6.0 * c3 + 24.0 * c4 * t
+    return x, v, a, j
+
+
+def _quartic(x0: np.ndarray, v0: np.ndarray, a0: np.ndarray, v_T: np.ndarray,
+             horizon_s: float, t_s: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The boundary values and c3, c4 of quartic_longitudinal, broadcast against t."""
     T = float(horizon_s)
     x0, v0, a0, v_T = (np.asarray(a, dtype=np.float64)[..., None] for a in (x0, v0, a0, v_T))
     dv = v_T - v0
     c3 = (3.0 * dv - 2.0 * a0 * T) / (3.0 * T * T)
     c4 = (a0 * T - 2.0 * dv) / (4.0 * T ** 3)
-    t = np.asarray(t_s, dtype=np.float64)
+    return x0, v0, a0, c3, c4, np.asarray(t_s, dtype=np.float64)
+
+
+def _quartic_xv(x0: np.ndarray, v0: np.ndarray, a0: np.ndarray, c3: np.ndarray,
+                c4: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x(t), v(t) of the quartic (Horner form)."""
     x = x0 + t * (v0 + t * (0.5 * a0 + t * (c3 + t * c4)))
     v = v0 + t * (a0 + t * (3.0 * c3 + t * 4.0 * c4))
-    a = a0 + t * (6.0 * c3 + 12.0 * c4 * t)
-    j = 6.0 * c3 + 24.0 * c4 * t
-    return x, v, a, j
+    return x, v
 
 
 def quintic_lateral(y0: np.ndarray, vy0: np.ndarray, ay0: np.ndarray, y_T: np.ndarray,
@@ -354,14 +367,17 @@ def sample_next(ego_end_states: np.ndarray | Trajectories, scene: Scene,
 
 
 def sample_next_rows(ego_end_states: np.ndarray | Trajectories, scene: Scene,
-                     cfg: LatticeConfig | None, fraction: float
+                     cfg: LatticeConfig | None, fraction: float,
+                     longitudinal_rows: np.ndarray | None = None
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The next-horizon rows of one lateral fraction, only what the features need.
 
     Equal to sample_next's rows k with next_lateral_fractions[k // n_speeds] == fraction:
     returns x [m] and vx [m/s] (nE, n_speeds, n_t) and the end lateral position y(T) [m]
     (nE, n_speeds). The features call this instead of sample_next (a third of the rows and
-    three of the eight arrays).
+    three of the eight arrays). longitudinal_rows: x and vx only for these ego candidates
+    ((len(rows), n_speeds, n_t); the features pass one candidate per distinct longitudinal
+    end state, which the others share), y(T) for all.
     """
     cfg = _check_cfg(cfg)
     if isinstance(ego_end_states, Trajectories):
@@ -376,8 +392,9 @@ def sample_next_rows(ego_end_states: np.ndarray | Trajectories, scene: Scene,
     y_T = road.origin_center_y_m + fraction * (road.target_center_y_m - road.origin_center_y_m)
     v_T = np.maximum(s[:, 2:3] + np.asarray(cfg.next_speed_offsets_mps)[None, :],
                      cfg.min_speed_mps)
-    x, vx, _, _ = quartic_longitudinal(s[:, 0:1], s[:, 2:3], s[:, 4:5], v_T, cfg.horizon_s,
-                                       cfg.t_s)
+    rows = slice(None) if longitudinal_rows is None else longitudinal_rows
+    x, vx = _quartic_xv(*_quartic(s[rows, 0:1], s[rows, 2:3], s[rows, 4:5], v_T[rows],
+                                  cfg.horizon_s, cfg.t_s))
     y_end, _, _ = quintic_lateral(s[:, 1:2], s[:, 3:4], s[:, 5:6], np.full_like(v_T, y_T),
                                   cfg.horizon_s, np.array([cfg.horizon_s]))
     return x, vx, y_end[..., 0]
