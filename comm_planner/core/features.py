@@ -90,7 +90,7 @@ I_MD = FEATURE_NAMES.index('md')
 # A lane change from rest at the lane centre reaches w = 0.5 exactly at T / 2 (a sample):
 # "in the target lane" needs w > obj_lead_switch + W_TIE_TOL, so that round-off cannot decide.
 W_TIE_TOL = 1e-9
-NEXT_CHUNK = 5   # ego candidates per chunk of the next-horizon evaluation (cache size)
+NEXT_CHUNK = 8   # distinct ego end states per chunk of the next-horizon evaluation (cache size)
 
 
 @dataclass(frozen=True, eq=False)

@@ -572,11 +572,12 @@ class _VirtualFront(torch.autograd.Function):
 
 
 def inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: torch.Tensor,
-                mode: str) -> torch.Tensor:
-    """I_m(zeta_E) (E, M): the listening-channel information of eq:sc info-inqui and variants."""
+                mode: str, p_l1: torch.Tensor | None = None) -> torch.Tensor:
+    """I_m(zeta_E) (E, M): the listening-channel information of eq:sc info-inqui and variants.
+    p_l1: exp(log_p_l1) when the caller has it (play, without a gradient)."""
     if mode == 'mi':
         # sum_q P0(q) KL(P_L1(. | e, m, q) || sum_q' P0(q') P_L1(. | e, m, q'))
-        kls = info.kl(log_p_l1, log_p_obj_md.unsqueeze(-2), dim=-1)         # (E, M, Q)
+        kls = info.kl(log_p_l1, log_p_obj_md.unsqueeze(-2), dim=-1, p=p_l1)  # (E, M, Q)
         return kls @ p0_thwf
     if mode == 'minkl':
         # worst case over adjacent bins (ref. yu2023): min_q KL(P_q || P_{q+1})
@@ -718,7 +719,10 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     # R_inquiry = e^{E[C_LI]} sum_m mu I_m  (eq:sc inqui, eq:sc info-inqui)
     a_li = torch.exp((p_obj * t.c_li).sum(-1)) if cfg.listening_affordance else one
     if cfg.use_inquiry:
-        inq_md = inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode)
+        # P_L1 = exp(log P_L1) is shared with R_benef where no gradient is taken (with one,
+        # the two exponentials keep calibration's graph, and so its gradients, as they were)
+        inq_md = inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode,
+                            None if log_p_l1.requires_grad else p_l1)
         cols.append(a_li * (mu * inq_md).sum(-1))
     else:
         inq_md = torch.zeros_like(mu)

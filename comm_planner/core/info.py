@@ -33,14 +33,16 @@ def _masked_log_ratio(log_p: torch.Tensor, log_q: torch.Tensor) -> torch.Tensor:
     return diff
 
 
-def kl(log_p: torch.Tensor, log_q: torch.Tensor, dim: int = -1) -> torch.Tensor:
+def kl(log_p: torch.Tensor, log_q: torch.Tensor, dim: int = -1,
+       p: torch.Tensor | None = None) -> torch.Tensor:
     """D_KL[P || Q] along `dim` from log-probabilities (broadcasting), in nats.
 
     Terms with P(x) = 0 are 0; P(x) > 0 with Q(x) = 0 gives +inf. Result >= 0 up to rounding
-    (clamped at 0 so that rounding never yields a tiny negative divergence).
+    (clamped at 0 so that rounding never yields a tiny negative divergence). p: exp(log_p)
+    when the caller has it already (of log_p's own shape), else computed here.
     """
     log_p, log_q = torch.broadcast_tensors(log_p, log_q)
-    terms = torch.exp(log_p) * _masked_log_ratio(log_p, log_q)
+    terms = (torch.exp(log_p) if p is None else p) * _masked_log_ratio(log_p, log_q)
     return terms.sum(dim=dim).clamp(min=0.0)
 
 
