@@ -139,8 +139,10 @@ def _stage_times(s, sc, cfg: CoreConfig, w, repeat: int) -> dict[str, tuple[floa
                                                             fc, ge, go),
         'level-0 (ego x constant-speed object)': lambda: F._level0_features(
             ev, wt, kin, s, lc, lt, lo, l_c, fc, ge),
-        'next horizon': lambda: F._next_block(ego, s, lc, s.ego.length_m, ov, lt, lo, l_c,
-                                              fc, ge, go),
+        # its LC rows sampled in the call (the lattice's memo would keep them otherwise)
+        'next horizon': lambda: F._next_block(
+            ego, s, lc, s.ego.length_m, ov, lt, lo, l_c, fc, ge, go,
+            L.sample_next_rows(ego, s, lc, 1.0, ge[0])),
         'compute_features (all of the above + object)': lambda: compute_features(s, lc, fc),
         'to_tensors': lambda: G.to_tensors(f, sv),
         'play (the game)': lambda: play(tens, w, cfg.game),
