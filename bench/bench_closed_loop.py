@@ -4,6 +4,7 @@ cycle, and a whole episode against real time, on one core (torch 1 thread).
     .venv/bin/python bench/bench_closed_loop.py [--bag bags/S001] [--duration 15] [--object idm]
     .venv/bin/python bench/bench_closed_loop.py --baseline bec3369 [--repeats 3]
     .venv/bin/python bench/bench_closed_loop.py --no-sumo   # without the SUMO world's figures
+    .venv/bin/python bench/bench_closed_loop.py --stages    # the belief update, part by part
 
 Targets (issues "Closed loop", 22): step <= 1.2 x planning cycle; a 15 s episode >= 10x faster
 than real time; the belief update <= 2 ms per frame. The planning cycle is what the planner node
@@ -89,6 +90,90 @@ def measure(bag: str, duration: float, obj: str) -> dict[str, float]:
     return out
 
 
+def stages(bag: str, duration: float, obj: str) -> None:
+    """The closed loop's belief update part by part (today's tree, private functions): on the
+    observed windows of one episode, each with the lattices of its first instant's planning
+    cycle (as Episode.update_beliefs hands them over), the min of 5 calls per window, medians
+    over the windows, CPU ms."""
+    beside.one_core()
+    import numpy as np
+    import torch
+
+    from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model
+    from comm_planner.core import features as F
+    from comm_planner.core import game as G
+    from comm_planner.core.plan import forget, observed_beliefs
+    from comm_planner.core.sim import Episode, SimConfig, custom_priors
+    model, _ = load_sim_model(None)
+    m = model
+    lc, fc = m.core.lattice, m.core.features
+    thwf = -2.5 if obj == 'level1' else None
+    ep = Episode(load_episode_input(bag), model,
+                 SimConfig(object_model=obj, duration_s=duration, true_thwf=thwf))
+    wins = []
+    while not ep.done:
+        lat = ep._lattices.get(ep.k - ep.n_t + 1)
+        if lat is not None:
+            wins.append((ep.observed_scene(), lat, ep.prior_md.copy(), ep.prior_thwf.copy()))
+        ep.update_beliefs()
+        p, res = ep.plan()
+        ep.advance(p.chosen, res)
+
+    def best(fn) -> float:   # type: ignore[no-untyped-def]
+        b = float('inf')
+        for _ in range(5):
+            c0 = time.process_time()
+            fn()
+            b = min(b, time.process_time() - c0)
+        return b
+
+    sv = G.scales_vector(m.scales)
+
+    def parts(sc, lat, pm, pt):   # type: ignore[no-untyped-def]
+        """name -> the call, for one window."""
+        gcfg = custom_priors(m.core, pm, pt)
+        obs = F.observed_features(sc, lc, fc, lat)
+        ego, obj_l = lat
+        lt, lo = F._leader(sc.lead_target, fc), F._leader(sc.lead_origin, fc)
+        ev, w = F._ego_agent(ego, sc)
+        rows = np.array([obs.human_ego])
+        x_u, v_u, y_end = F._next_lc_rows(ego, sc, lc)
+        g = F._long_groups(ego, accel=True)
+        nxt = (x_u[g[1][rows]], v_u[g[1][rows]], y_end[rows])
+        row = F._rows(ego, rows)
+        t_row = G.to_tensors(obs.row, sv, 'dataset', fc.thw_cap_s, gcfg)
+        f_e0 = torch.as_tensor(obs.f_ego_l0 / sv, dtype=torch.float64)
+        return {
+            'observed_beliefs (the update, Episode aside)': lambda: observed_beliefs(
+                sc, m.weights, m.core, m.scales, gcfg, lat),
+            '  observed_features': lambda: F.observed_features(sc, lc, fc, lat),
+            '    level-0 features, all ego candidates': lambda: F._level0_features(
+                ev, w, F._kinematic_features(ego), sc, lc, lt, lo, F._lane_end(sc, fc), fc,
+                g),
+            '    the matched candidate against the object': lambda: F._features(
+                sc, lc, fc, row, obj_l, obs.f_ego_l0[rows], nxt),
+            '  to_tensors (the matched row)': lambda: G.to_tensors(
+                obs.row, sv, 'dataset', fc.thw_cap_s, gcfg),
+            '  observed_posteriors (steps 1-4 of the game)': lambda: G.observed_posteriors(
+                t_row, f_e0, obs.human_ego, 0, obs.human_obj, m.weights, gcfg),
+            "the window's scene (Episode.observed_scene)": ep.observed_scene,
+            'the priors (custom_priors)': lambda: custom_priors(m.core, pm, pt),
+            'the recursive carry-over (forget x 2)': lambda: (
+                forget(pm, ep.p0_md, 0.1), forget(pt, ep.p0_thwf, 0.1)),
+        }
+
+    acc: dict[str, list[float]] = {}
+    with torch.inference_mode():
+        for win in wins:
+            for name, fn in parts(*win).items():
+                acc.setdefault(name, []).append(best(fn))
+    print(f'belief update of the closed loop, {len(wins)} observed windows of a '
+          f'{duration:g}-s episode, one core, min of 5 calls per window, medians; load average '
+          f'{os.getloadavg()[0]:.1f}')
+    for name, v in acc.items():
+        print(f'  {name:52s} {1e3 * statistics.median(v):7.3f} ms CPU')
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--bag', default=str(REPO / 'bags' / 'S001'))
@@ -99,7 +184,13 @@ def main() -> int:
     ap.add_argument('--repeats', type=int, default=3, help='runs per tree with --baseline')
     ap.add_argument('--worker', action='store_true', help=argparse.SUPPRESS)
     ap.add_argument('--no-sumo', action='store_true', help='skip the SUMO world figures')
+    ap.add_argument('--stages', action='store_true',
+                    help="the belief update part by part (today's tree only)")
     args = ap.parse_args()
+    if args.stages:
+        beside.tree_root()
+        stages(args.bag, args.duration, args.object)
+        return 0
     fwd = ['--bag', str(Path(args.bag).resolve()), '--duration', str(args.duration),
            '--object', args.object]
     if args.baseline:
