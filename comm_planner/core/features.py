@@ -556,10 +556,12 @@ def _level0_features(ev: _Agent, w: np.ndarray, kin_e: np.ndarray, scene: Scene,
 
 def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajectories,
               obj: Trajectories, f_ego_l0: np.ndarray | None = None,
-              next_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+              next_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+              matches: tuple[tuple[int | None, float | None], ...] | None = None
               ) -> SceneFeatures:
     """SceneFeatures of the ego candidates `ego` (the whole lattice, or some of its rows)
-    against the object lattice `obj`; f_ego_l0 and the LC next rows of `ego` computed here
+    against the object lattice `obj`; f_ego_l0, the LC next rows of `ego` and the matches of
+    the logged futures ((index, error) of the ego, of the object: _match) computed here
     unless given."""
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
     l_c = _lane_end(scene, fc)
@@ -622,8 +624,9 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
 
     next_d_front, next_rear, next_md = _next_block(ego, scene, lc, scene.ego.length_m, ov, lt,
                                                    lo, l_c, fc, ge, go, next_rows)
-    human_ego, err_e = _match(ego, scene.ego_future)
-    human_obj, err_o = _match(obj, scene.obj_future)
+    (human_ego, err_e), (human_obj, err_o) = (
+        (_match(ego, scene.ego_future), _match(obj, scene.obj_future)) if matches is None
+        else matches)
     grouped = (thw_obj_lead, thw_obj_ego, next_d_front, next_rear, next_md)
     return SceneFeatures(
         ego=ego, obj=obj, f_ego=blk.f, f_ego_l0=f_ego_l0, f_obj=f_obj,
@@ -698,8 +701,8 @@ def observed_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
         raise SceneError('observed beliefs need the observed motion: give the scene ego_future '
                          'and obj_future (the last horizon of logged positions).')
     ego, obj = _lattices(scene, lc, lattices)
-    he, _ = _match(ego, scene.ego_future)
-    ho, _ = _match(obj, scene.obj_future)
+    he, err_e = _match(ego, scene.ego_future)
+    ho, err_o = _match(obj, scene.obj_future)
     assert he is not None and ho is not None
     lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
     ev, w = _ego_agent(ego, scene)
@@ -709,7 +712,9 @@ def observed_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
     x_u, v_u, y_end = _next_lc_rows(ego, scene, lc)
     g = _long_groups(ego, accel=True)[1][rows]
     nxt = (x_u[g], v_u[g], y_end[rows])
-    row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows], nxt)
+    # the row's matches: candidate 0 of the one-row lattice, at the whole lattice's distance
+    row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows], nxt,
+                    ((0, err_e), (ho, err_o)))
     return ObservedFeatures(row, f_l0, he, ho)
 
 
