@@ -283,11 +283,14 @@ def _sample(state: np.ndarray, y_targets: np.ndarray, v_targets: np.ndarray,
     """
     n_lat, n_v = y_targets.shape[-1], v_targets.shape[-1]
     lead = state.shape[:-1]
-    yT = np.broadcast_to(y_targets[..., :, None], lead + (n_lat, n_v))
     vT = np.broadcast_to(v_targets[..., None, :], lead + (n_lat, n_v))
     s = state[..., None, None, :]
-    x, vx, ax, jx = quartic_longitudinal(s[..., 0], s[..., 2], s[..., 4], vT, cfg.horizon_s, t_s)
-    y, vy, ay = quintic_lateral(s[..., 1], s[..., 3], s[..., 5], yT, cfg.horizon_s, t_s)
+    # the longitudinal motion depends on the terminal speed only, the lateral on the lateral
+    # target only: each polynomial is evaluated on its own axis and broadcast below
+    x, vx, ax, jx = quartic_longitudinal(s[..., 0], s[..., 2], s[..., 4],
+                                         v_targets[..., None, :], cfg.horizon_s, t_s)
+    y, vy, ay = quintic_lateral(s[..., 1], s[..., 3], s[..., 5], y_targets[..., :, None],
+                                cfg.horizon_s, t_s)
     n = int(np.prod(lead, dtype=np.int64)) * n_lat * n_v
     shape = (n, t_s.shape[0])
     x, vx, ax, jx = (np.broadcast_to(a, lead + (n_lat, n_v, t_s.shape[0])).reshape(shape)
