@@ -109,3 +109,14 @@ def test_other_readings_and_gradients_take_the_full_path(reading):
     assert torch.equal(r.vf.detach(), r0.vf)
     (r.log_p_ego[0] + r.log_p_obj_given_ego[0, 0]).backward()
     assert wg.theta_e.grad is not None and torch.isfinite(wg.theta_e.grad).all()
+
+
+def test_groups_survive_pickling_and_copies():
+    """Calibration's process pools pickle features: the groups still hold (pickle keeps the
+    identity of the arrays within one object), and the game still uses them."""
+    import copy
+    import pickle
+    f = _bag_features(1)[0]
+    for g in (pickle.loads(pickle.dumps(f)), copy.deepcopy(f)):
+        assert g.obj_groups is not None and g.obj_groups.holds(g)
+        assert to_tensors(g, np.ones(9)).obj_groups is not None
