@@ -64,7 +64,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -90,7 +90,31 @@ I_MD = FEATURE_NAMES.index('md')
 # A lane change from rest at the lane centre reaches w = 0.5 exactly at T / 2 (a sample):
 # "in the target lane" needs w > obj_lead_switch + W_TIE_TOL, so that round-off cannot decide.
 W_TIE_TOL = 1e-9
-NEXT_CHUNK = 5   # ego candidates per chunk of the next-horizon evaluation (cache size)
+NEXT_CHUNK = 8   # distinct ego end states per chunk of the next-horizon evaluation (cache size)
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectGroups:
+    """The object candidates grouped by their longitudinal row (x, v_x bitwise equal; the
+    lateral offsets of one terminal speed): first, inverse as `distinct_rows`.
+
+    compute_features computes the headways thw_obj_lead, thw_obj_ego and the next-horizon
+    features once per group and copies them to its members, so that for these arrays column o
+    equals column first[inverse[o]] bit for bit; the game's virtual front (core.game), which
+    reads only them, is then computed once per group. `holds` says whether a SceneFeatures
+    still holds the very arrays the groups were made for (a features object changed with
+    dataclasses.replace does not, and is then played without the groups)."""
+
+    first: np.ndarray
+    inverse: np.ndarray
+    _of: tuple[np.ndarray, ...] = field(repr=False)
+
+    def holds(self, features: SceneFeatures) -> bool:
+        return all(a is b for a, b in zip(self._of, _grouped_arrays(features), strict=True))
+
+
+def _grouped_arrays(f: SceneFeatures) -> tuple[np.ndarray, ...]:
+    return f.thw_obj_lead, f.thw_obj_ego, f.next_d_front, f.next_rear, f.next_md
 
 
 @dataclass(frozen=True)
@@ -119,6 +143,7 @@ class SceneFeatures:
     # Added by the features engineer (after the contract fields, with defaults):
     human_ego_err_m: float | None = None   # distance human end point -> matched candidate [m]
     human_obj_err_m: float | None = None
+    obj_groups: ObjectGroups | None = None  # object candidates of one longitudinal row
 
 
 def _positive(name: str, value: object, allow_zero: bool = False) -> None:
@@ -262,16 +287,19 @@ def _extrapolate(lead: _Agent | None, tau: np.ndarray) -> _Agent | None:
 
 class _EgoBlock(NamedTuple):
     f: np.ndarray            # (nE, nO', 9)
-    thw_obj_ego: np.ndarray  # (nE, nO', n_t) object's THW behind the ego (inf = none)
-    thw_ego_obj: np.ndarray  # (nE, nO', n_t) ego's THW behind the object (inf = none)
+    thw_obj_ego: np.ndarray  # (nU, nOU, n_t) object's THW behind the ego (inf = none), per
+                             # distinct longitudinal pair (ge, go groups)
+    thw_ego_obj: np.ndarray  # (nU, nOU, n_t) ego's THW behind the object (inf = none)
     c_cf: np.ndarray         # (nE, nO')
     c_lc: np.ndarray         # (nE, nO')
+    hit_obj: np.ndarray      # (nE, nO', n_t) the ego's and the object's boxes overlap
 
 
 def _kinematic_features(traj: Trajectories) -> np.ndarray:
-    """(n, 4): sum v_x, sum |a_x|, sum |a_y|, sum |j_x| over the samples."""
-    return np.stack([traj.vx_mps.sum(-1), np.abs(traj.ax_mps2).sum(-1),
-                     np.abs(traj.ay_mps2).sum(-1), np.abs(traj.jx_mps3).sum(-1)], axis=-1)
+    """(n, 4): sum v_x, sum |a_x|, sum |a_y|, sum |j_x| over the samples (once per lattice)."""
+    return traj.cached('kinematic', lambda: np.stack(
+        [traj.vx_mps.sum(-1), np.abs(traj.ax_mps2).sum(-1), np.abs(traj.ay_mps2).sum(-1),
+         np.abs(traj.jx_mps3).sum(-1)], axis=-1))
 
 
 def _urgency(x_end: np.ndarray, l_c: float, fc: FeatureConfig) -> np.ndarray:
@@ -301,19 +329,23 @@ def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agen
     eu = _Agent(ev.x[ge[0]], 0.0, ev.v[ge[0]], ev.length, ev.width)
     ou = _Agent(ov.x[:, go[0]], 0.0, np.broadcast_to(ov.v, ov.x.shape)[:, go[0]], ov.length,
                 ov.width)
-    spread = np.ix_(ge[1], go[1])
+    ei, oi = ge[1], go[1]
+    spread = np.ix_(ei, oi)
     thw_ego_obj = _thw(ou, eu, floor)            # ego behind the object
     thw_obj_ego = _thw(eu, ou, floor)            # object behind the ego
     front_t = _min_thw(thw_ego_obj, _thw(lt, eu, floor) if lt is not None else None)
     rear_t = _min_thw(thw_obj_ego, _thw(eu, lt, floor) if lt is not None else None)
-    risk_f = risk_f_o + (w * np.exp(-np.minimum(front_t, cap))[spread]).sum(-1)
-    risk_b = risk_b_o + (w * np.exp(-np.minimum(rear_t, cap))[spread]).sum(-1)
-    hit = _overlap(ev, ov, fc)
+    # what is weighted by w (per ego candidate) is summed per (ego candidate, distinct object
+    # row) and then spread over the object candidates of each row
+    risk_f = risk_f_o + (w * np.exp(-np.minimum(front_t, cap))[ei]).sum(-1)[:, oi]
+    risk_b = risk_b_o + (w * np.exp(-np.minimum(rear_t, cap))[ei]).sum(-1)[:, oi]
+    hit_obj = _overlap(ev, ov, fc)
+    hit = hit_obj
     for lead in (lt, lo):
         if lead is not None:
             hit = hit | _overlap(ev, lead, fc)
     collision = hit.sum(-1)
-    social = _braking(ev, ov, w, fc).sum(-1)
+    social = _braking(ev, ou, w, fc).sum(-1)[:, oi]
     c_cf = (_sigmoid_thw(rear_t[..., -1], fc) * _sigmoid_thw(front_t[..., -1], fc))[spread]
     w_T = w[..., -1]
     x_T = ev.x[..., -1]
@@ -326,7 +358,7 @@ def _ego_block(ev: _Agent, w: np.ndarray, kin: np.ndarray, ov: _Agent, lt: _Agen
     f[..., I_COLLISION] = collision
     f[..., I_SOCIAL] = social
     f[..., I_MD] = md
-    return _EgoBlock(f, thw_obj_ego[spread], thw_ego_obj[spread], c_cf, c_lc)
+    return _EgoBlock(f, thw_obj_ego, thw_ego_obj, c_cf, c_lc, hit_obj)
 
 
 Groups = tuple[np.ndarray, np.ndarray]   # (first, inverse) of distinct_rows
@@ -344,10 +376,32 @@ def distinct_rows(*arrays: np.ndarray) -> Groups:
     return first, inverse.reshape(-1)
 
 
+def _long_groups(traj: Trajectories, accel: bool) -> Groups:
+    """distinct_rows of a lattice's longitudinal rows, (x, v_x, a_x) or (x, v_x); once per
+    lattice (Trajectories.cached)."""
+    if traj.n == 1:
+        return np.zeros(1, dtype=np.intp), np.zeros(1, dtype=np.intp)
+    arrays = (traj.x_m, traj.vx_mps, traj.ax_mps2) if accel else (traj.x_m, traj.vx_mps)
+    return traj.cached(('long_groups', accel), lambda: distinct_rows(*arrays))
+
+
+def _next_lc_rows(ego: Trajectories, scene: Scene, lc: LatticeConfig
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """sample_next_rows(ego, scene, lc, 1.0, ...) of the LC next rows: x, v_x (nU, nLC, n_t)
+    of each distinct longitudinal end state (the first ego candidate of each group of
+    _long_groups(ego, True)) and y at the end (nE, nLC) of every candidate; once per lattice
+    and road (they depend on the candidates' end states and the lane centres)."""
+    road = scene.road
+    first = _long_groups(ego, accel=True)[0]
+    return ego.cached(('next_lc', road.origin_center_y_m, road.target_center_y_m, lc),
+                      lambda: sample_next_rows(ego, scene, lc, 1.0, first))
+
+
 def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: float,
                 ov: _Agent, lt: _Agent | None, lo: _Agent | None, l_c: float,
-                fc: FeatureConfig, ge: Groups, go: Groups, chunk: int = NEXT_CHUNK
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                fc: FeatureConfig, ge: Groups, go: Groups,
+                next_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                chunk: int = NEXT_CHUNK) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """next_d_front, next_rear, next_md (nE, nO) of sec 3-2 (see the module docstring).
 
     Once per distinct end state: the next horizon's longitudinal motion (a quartic from the
@@ -358,17 +412,18 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     lateral offsets x 11 speeds: 11 distinct). The LC part is (nU, nOU, nLC, n_t) samples per
     quantity for nU x nOU distinct pairs of end states, evaluated in
     chunks of `chunk` states so that the temporaries stay in cache, with in-place operations;
-    only the lateral end (w at the next end, in md) is per candidate.
+    only the lateral end (w at the next end, in md) is per candidate. next_rows: the LC next
+    rows of `ego` (_next_lc_rows: x, v_x per group of ge, y at the end per candidate),
+    computed here when None.
     """
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
     n_t = lc.n_t
     tau = lc.t_s
     lt_n, lo_n = _extrapolate(lt, tau), _extrapolate(lo, tau)
     # LC next rows (fraction 1) of every ego candidate: x, v_x (nE, nLC, n_t), y at the end
-    x_all, v_all, y_end = sample_next_rows(ego, scene, lc, 1.0)
+    x_e, v_e, y_end = _next_lc_rows(ego, scene, lc) if next_rows is None else next_rows
     first, inv = ge           # rows of equal (x, v_x, a_x): equal end states
-    x_e, v_e = x_all[first], v_all[first]                                 # (nU, nLC, n_t)
-    nU = first.shape[0]
+    nU = first.shape[0]       # x_e, v_e: (nU, nLC, n_t)
     # LK: front risk to FV1 (object-independent), (nU,). The LK rows' longitudinal motion is
     # the LC rows' (the quartic does not depend on the lateral fraction).
     if lo_n is not None:
@@ -381,7 +436,7 @@ def _next_block(ego: Trajectories, scene: Scene, lc: LatticeConfig, ego_len: flo
     inv_v_e = 1.0 / np.maximum(v_e, floor)
     y0, yc = scene.road.origin_center_y_m, scene.road.target_center_y_m
     w_end = np.clip((y_end - y0) / (yc - y0), 0.0, 1.0)                       # (nE, nLC)
-    u_end = _urgency(x_all[..., -1], l_c, fc)                                 # (nE, nLC)
+    u_end = _urgency(x_e[inv, :, -1], l_c, fc)                                # (nE, nLC)
     ecap = math.exp(-cap)
     if lt_n is not None:
         ev = _Agent(x_e, 0.0, v_e, ego_len, 0.0)
@@ -500,9 +555,14 @@ def _level0_features(ev: _Agent, w: np.ndarray, kin_e: np.ndarray, scene: Scene,
 
 
 def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajectories,
-              obj: Trajectories, f_ego_l0: np.ndarray | None = None) -> SceneFeatures:
+              obj: Trajectories, f_ego_l0: np.ndarray | None = None,
+              next_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+              matches: tuple[tuple[int | None, float | None], ...] | None = None
+              ) -> SceneFeatures:
     """SceneFeatures of the ego candidates `ego` (the whole lattice, or some of its rows)
-    against the object lattice `obj`; f_ego_l0 computed here unless given."""
+    against the object lattice `obj`; f_ego_l0, the LC next rows of `ego` and the matches of
+    the logged futures ((index, error) of the ego, of the object: _match) computed here
+    unless given."""
     cap, floor = fc.thw_cap_s, fc.speed_floor_mps
     l_c = _lane_end(scene, fc)
     lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
@@ -511,30 +571,50 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
     ov = _Agent(obj.x_m[None], obj.y_m[None], obj.vx_mps[None],
                 scene.obj.length_m, scene.obj.width_m)
     kin_e = _kinematic_features(ego)
-    ge = distinct_rows(ego.x_m, ego.vx_mps, ego.ax_mps2)                     # (x, v, a) rows
-    go = distinct_rows(obj.x_m, obj.vx_mps)
+    ge = _long_groups(ego, accel=True)                                       # (x, v, a) rows
+    go = _long_groups(obj, accel=False)
     blk = _ego_block(ev, w, kin_e, ov, lt, lo, l_c, fc, ge, go)
     if f_ego_l0 is None:
         f_ego_l0 = _level0_features(ev, w, kin_e, scene, lc, lt, lo, l_c, fc, ge)
 
-    # object features (nE, nO, 9)
+    # object features (nE, nO, 9). Its headways and braking depend on the object candidate
+    # through its longitudinal row alone: computed per (ego candidate, distinct object row) and
+    # spread over the object candidates of each row; only the boxes need the lateral motion
+    # (the ego-object overlap is the ego block's: the test is symmetric)
+    ei, oi = ge[1], go[1]
+    ou = _Agent(ov.x[:, go[0]], 0.0, ov.v[:, go[0]], ov.length, ov.width)
+    # the object's leader is the ego where the ego is in the target lane (w_t > switch), and
+    # FV2: its headway min(THW to the ego, THW to FV2, cap) there, min(THW to FV2, cap)
+    # elsewhere; both, and their risks, per distinct longitudinal pair (ge, go), picked per
+    # ego candidate and sample by in_target (the same numbers as taking the minimum and the
+    # exponential per candidate)
     in_target = w > fc.obj_lead_switch + W_TIE_TOL                          # (nE, 1, n_t)
-    thw_lead = np.where(in_target, blk.thw_obj_ego, np.inf)
+    lead_in = blk.thw_obj_ego                                                # (nU, nOU, n_t)
+    lead_out = np.full((1, 1, 1), np.inf)
     if lt is not None:
-        thw_lead = np.minimum(thw_lead, _thw(lt, ov, floor))
-    thw_obj_lead = np.minimum(thw_lead, cap)
-    thw_obj_rear = np.where(in_target, blk.thw_ego_obj, np.inf)
-    hit = _overlap(ov, ev, fc)
+        thw_lt = _thw(lt, ou, floor)                                         # (1, nOU, n_t)
+        lead_in = np.minimum(lead_in, thw_lt)
+        lead_out = thw_lt
+    lead_in = np.minimum(lead_in, cap)
+    lead_out = np.minimum(lead_out, cap)
+    thw_lead = np.where(in_target, lead_in[ei], lead_out)                    # (nE, nOU, n_t)
+    risk_lead = np.where(in_target, np.exp(-lead_in)[ei], np.exp(-lead_out)).sum(-1)
+    # the object's rear vehicle: the ego where it is in the target lane (behind), else none
+    risk_rear = np.where(in_target, np.exp(-np.minimum(blk.thw_ego_obj, cap))[ei],
+                         np.exp(-np.minimum(np.full((1, 1, 1), np.inf), cap))).sum(-1)
+    hit = blk.hit_obj
     if lt is not None:
         hit = hit | _overlap(ov, lt, fc)
     nE, nO = ego.n, obj.n
     f_obj = np.empty((nE, nO, N_FEATURES))
     f_obj[..., :4] = _kinematic_features(obj)[None]
-    f_obj[..., I_THWF] = np.exp(-thw_obj_lead).sum(-1)
-    f_obj[..., I_THWB] = _risk_sum(thw_obj_rear, cap)
+    f_obj[..., I_THWF] = risk_lead[:, oi]
+    f_obj[..., I_THWB] = risk_rear[:, oi]
     f_obj[..., I_COLLISION] = hit.sum(-1)
-    f_obj[..., I_SOCIAL] = _braking(ov, ev, w, fc).sum(-1)
+    f_obj[..., I_SOCIAL] = _braking(ou, ev, w, fc).sum(-1)[:, oi]
     f_obj[..., I_MD] = 0.0
+    thw_obj_lead = thw_lead[:, oi]
+    thw_obj_ego = np.minimum(blk.thw_obj_ego, cap)[np.ix_(ei, oi)]
 
     # incentive condition (sec 3-4), (nE,)
     v_e_T = ego.terminal_speed_mps
@@ -543,15 +623,18 @@ def _features(scene: Scene, lc: LatticeConfig, fc: FeatureConfig, ego: Trajector
     c_if = np.divide(v_lk, v_lc, out=np.ones(nE), where=v_lk < v_lc)   # min(1, v_LK / v_LC)
 
     next_d_front, next_rear, next_md = _next_block(ego, scene, lc, scene.ego.length_m, ov, lt,
-                                                   lo, l_c, fc, ge, go)
-    human_ego, err_e = _match(ego, scene.ego_future)
-    human_obj, err_o = _match(obj, scene.obj_future)
+                                                   lo, l_c, fc, ge, go, next_rows)
+    (human_ego, err_e), (human_obj, err_o) = (
+        (_match(ego, scene.ego_future), _match(obj, scene.obj_future)) if matches is None
+        else matches)
+    grouped = (thw_obj_lead, thw_obj_ego, next_d_front, next_rear, next_md)
     return SceneFeatures(
         ego=ego, obj=obj, f_ego=blk.f, f_ego_l0=f_ego_l0, f_obj=f_obj,
-        thw_obj_lead=thw_obj_lead, thw_obj_ego=np.minimum(blk.thw_obj_ego, cap),
+        thw_obj_lead=thw_obj_lead, thw_obj_ego=thw_obj_ego,
         next_d_front=next_d_front, next_rear=next_rear, next_md=next_md,
         c_cf=blk.c_cf, c_lc=blk.c_lc, c_if=c_if, human_ego=human_ego, human_obj=human_obj,
-        human_ego_err_m=err_e, human_obj_err_m=err_o)
+        human_ego_err_m=err_e, human_obj_err_m=err_o,
+        obj_groups=ObjectGroups(go[0], go[1], grouped))
 
 
 def compute_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
@@ -618,15 +701,20 @@ def observed_features(scene: Scene, lattice_cfg: LatticeConfig | None = None,
         raise SceneError('observed beliefs need the observed motion: give the scene ego_future '
                          'and obj_future (the last horizon of logged positions).')
     ego, obj = _lattices(scene, lc, lattices)
-    he, _ = _match(ego, scene.ego_future)
-    ho, _ = _match(obj, scene.obj_future)
+    he, err_e = _match(ego, scene.ego_future)
+    ho, err_o = _match(obj, scene.obj_future)
     assert he is not None and ho is not None
     lt, lo = _leader(scene.lead_target, fc), _leader(scene.lead_origin, fc)
     ev, w = _ego_agent(ego, scene)
     f_l0 = _level0_features(ev, w, _kinematic_features(ego), scene, lc, lt, lo,
-                            _lane_end(scene, fc), fc, distinct_rows(ego.x_m, ego.vx_mps))
+                            _lane_end(scene, fc), fc, _long_groups(ego, accel=True))
     rows = np.array([he])
-    row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows])
+    x_u, v_u, y_end = _next_lc_rows(ego, scene, lc)
+    g = _long_groups(ego, accel=True)[1][rows]
+    nxt = (x_u[g], v_u[g], y_end[rows])
+    # the row's matches: candidate 0 of the one-row lattice, at the whole lattice's distance
+    row = _features(scene, lc, fc, _rows(ego, rows), obj, f_l0[rows], nxt,
+                    ((0, err_e), (ho, err_o)))
     return ObservedFeatures(row, f_l0, he, ho)
 
 

@@ -235,6 +235,10 @@ class Weights:
                    _as_vector(theta_o, FEATURE_NAMES, 'theta_o'),
                    _as_vector(theta_sc, SC_NAMES, 'theta_sc'))
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the game's memo of the effective weights (_played_weights)."""
+        return {k: v for k, v in self.__dict__.items() if k != '_played'}
+
     def to_mappings(self) -> dict[str, dict[str, float]]:
         """{'theta_e': {name: value}, 'theta_o': ..., 'theta_sc': ...} (plain floats)."""
         return {
@@ -284,8 +288,30 @@ def effective_weights(w: Weights) -> tuple[torch.Tensor, torch.Tensor]:
     # where, not minimum: at the cap itself the gradient flows in full (a bounded optimiser puts
     # an active weight exactly on its bound and needs the gradient there)
     both = torch.where(both > _CAP, _CAP, both)
-    both = torch.where(_IS_COLLISION, torch.tensor(COLLISION_WEIGHT, dtype=DTYPE), both)
+    both = torch.where(_IS_COLLISION, _COLLISION_W, both)
     return both[0], both[1]
+
+
+_COLLISION_W = torch.tensor(COLLISION_WEIGHT, dtype=DTYPE)
+
+
+def _played_weights(w: Weights) -> tuple[torch.Tensor, torch.Tensor]:
+    """effective_weights(w), kept on `w` for the inference-mode games of one set of weights
+    (the planner's and the belief update's, every cycle): recomputed when a weight tensor was
+    replaced or changed in place (its version counter), never kept for weights that need a
+    gradient or outside inference mode."""
+    te, to = w.theta_e, w.theta_o
+    if not torch.is_inference_mode_enabled() or te.requires_grad or to.requires_grad \
+            or te.is_inference() or to.is_inference():
+        return effective_weights(w)
+    key = (te, to, te._version, to._version)
+    memo = w.__dict__.get('_played')
+    if memo is not None and memo[0][0] is te and memo[0][1] is to \
+            and memo[0][2:] == key[2:]:
+        return memo[1]
+    out = effective_weights(w)
+    w.__dict__['_played'] = (key, out)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -316,6 +342,10 @@ class SceneTensors:
     risk_virt: torch.Tensor | None       # (E, O) sum_t exp(-THW'_O)
     risk_virt_free: torch.Tensor | None  # (E, O) sum_t exp(-THW'_O), samples without a leader
     feature_scales: str = 'dataset'   # the normalisation the tensors were built with
+    # (first, inverse) over the object candidates: the columns of neg_thw_lead, neg_thw_delta
+    # and the next_* tensors are bitwise equal within a group (core.features.ObjectGroups),
+    # so the virtual front is computed once per group; None: every candidate (a batch)
+    obj_groups: tuple[torch.Tensor, torch.Tensor] | None = None
 
     @property
     def n_ego(self) -> int:
@@ -439,8 +469,13 @@ def to_tensors(features: SceneFeatures, scales: Any, feature_scales: str = 'data
                        'risk_lead_led': t((r_lead_t * led).sum(-1)),
                        'risk_virt': t(r_virt_t.sum(-1)),
                        'risk_virt_free': t((r_virt_t * ~led).sum(-1))}
+        groups = features.obj_groups
+        obj_groups = None
+        if groups is not None and len(groups.first) < n_o and groups.holds(features):
+            obj_groups = (torch.as_tensor(groups.first, dtype=torch.int64),
+                          torch.as_tensor(groups.inverse, dtype=torch.int64))
         return SceneTensors(
-            **reading, feature_scales=feature_scales,
+            **reading, feature_scales=feature_scales, obj_groups=obj_groups,
             f_e0=t(f_ego_l0 / sc), f_e=t(f_ego / sc), f_o=t(f_obj / sc),
             neg_thw_lead=t(-thw_lead), neg_thw_delta=t(-(thw_ego - thw_lead)),
             next_front=t(nxt['next_d_front'] / sc[I_THWF]),
@@ -482,6 +517,11 @@ VF_ONE_BLOCK = 1 << 18   # up to this many elements (2 MiB, one planning scene):
 class _VirtualFront(torch.autograd.Function):
     """vf = sum_t exp(a_t + p d_t): p (E, M, O), a = -THW_O, d = -(THW'_O - THW_O) (E, O, T).
 
+    groups (first, inverse) over O (SceneTensors.obj_groups), when p, a and d are bitwise
+    equal within each group of object candidates: without a gradient, vf is computed on the
+    groups' first candidates and copied to the others (the same operations on the same
+    numbers, on a third of the elements for the default object lattice).
+
     The largest tensor of the game is exp(.) over (E, M, O, T); autograd would keep it and pass
     over it three more times in the backward. Here the forward also gives the derivative
     d/dp = sum_t d_t exp(a_t + p d_t) (one batched matrix-vector product, only when a gradient
@@ -494,7 +534,14 @@ class _VirtualFront(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx: Any, p: torch.Tensor, a: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+    def forward(ctx: Any, p: torch.Tensor, a: torch.Tensor, d: torch.Tensor,
+                groups: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+        grad = ctx.needs_input_grad[0]
+        if groups is not None and not grad:
+            first, inverse = groups
+            vf = _VirtualFront.forward(ctx, p.index_select(-1, first),
+                                       a.index_select(-2, first), d.index_select(-2, first))
+            return vf.index_select(-1, inverse)
         n_o, n_t = a.shape[-2:]
         n_m = p.shape[-2]
         lead = a.shape[:-2]
@@ -503,7 +550,6 @@ class _VirtualFront(torch.autograd.Function):
         df = d.reshape(-1, n_o, 1, n_t)
         n = af.shape[0]
         rows = n if n * n_o * n_m * n_t <= VF_ONE_BLOCK else VF_ROWS
-        grad = ctx.needs_input_grad[0]
         vf = torch.empty((n, n_o, n_m), dtype=a.dtype)
         dv = torch.empty((n, n_o, n_m, 1), dtype=a.dtype) if grad else None
         buf = torch.empty((min(rows, n), n_o, n_m, n_t), dtype=a.dtype)
@@ -520,17 +566,18 @@ class _VirtualFront(torch.autograd.Function):
         return vf.reshape(*lead, n_o, n_m).transpose(-1, -2)                # (..., E, M, O)
 
     @staticmethod
-    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, None, None]:
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, None, None, None]:
         (dv,) = ctx.saved_tensors
-        return grad * dv, None, None
+        return grad * dv, None, None, None
 
 
 def inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: torch.Tensor,
-                mode: str) -> torch.Tensor:
-    """I_m(zeta_E) (E, M): the listening-channel information of eq:sc info-inqui and variants."""
+                mode: str, p_l1: torch.Tensor | None = None) -> torch.Tensor:
+    """I_m(zeta_E) (E, M): the listening-channel information of eq:sc info-inqui and variants.
+    p_l1: exp(log_p_l1) when the caller has it (play, without a gradient)."""
     if mode == 'mi':
         # sum_q P0(q) KL(P_L1(. | e, m, q) || sum_q' P0(q') P_L1(. | e, m, q'))
-        kls = info.kl(log_p_l1, log_p_obj_md.unsqueeze(-2), dim=-1)         # (E, M, Q)
+        kls = info.kl(log_p_l1, log_p_obj_md.unsqueeze(-2), dim=-1, p=p_l1)  # (E, M, Q)
         return kls @ p0_thwf
     if mode == 'minkl':
         # worst case over adjacent bins (ref. yu2023): min_q KL(P_q || P_{q+1})
@@ -599,7 +646,7 @@ def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameCo
     #    p e^-THW'_O (under 'cap' the missing leader sits at the headway cap). Normalised by
     #    the thwf_risk scale (thwf_feature 'normalised') or not ('raw').
     if cfg.virtual_mix == 'headway' and cfg.missing_leader == 'cap':
-        vf = _VirtualFront.apply(p_lc, t.neg_thw_lead, t.neg_thw_delta)
+        vf = _VirtualFront.apply(p_lc, t.neg_thw_lead, t.neg_thw_delta, t.obj_groups)
     else:
         r = _reading_tensors(t, cfg)
         if cfg.virtual_mix == 'headway':
@@ -648,7 +695,7 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
       7 the object's response marginal over the beliefs (demo likelihood)
     """
     c = cfg._consts
-    th_e, th_o = effective_weights(w)
+    th_e, th_o = _played_weights(w)
     log_p_l0, log_mu = _level0(t.f_e0, th_e, c)                          # (M, E), (E, M)
     mu = torch.exp(log_mu)
     p_lc, vf, r_o, log_p_l1 = _level1(t, th_e, th_o, cfg)
@@ -672,7 +719,10 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     # R_inquiry = e^{E[C_LI]} sum_m mu I_m  (eq:sc inqui, eq:sc info-inqui)
     a_li = torch.exp((p_obj * t.c_li).sum(-1)) if cfg.listening_affordance else one
     if cfg.use_inquiry:
-        inq_md = inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode)
+        # P_L1 = exp(log P_L1) is shared with R_benef where no gradient is taken (with one,
+        # the two exponentials keep calibration's graph, and so its gradients, as they were)
+        inq_md = inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode,
+                            None if log_p_l1.requires_grad else p_l1)
         cols.append(a_li * (mu * inq_md).sum(-1))
     else:
         inq_md = torch.zeros_like(mu)
@@ -778,7 +828,7 @@ def observed_posteriors(t: SceneTensors, f_e0: torch.Tensor, ego_index: int, row
     if not 0 <= obj_index < t.n_obj:
         raise SceneError(f'obj_index {obj_index} outside the {t.n_obj} object candidates.')
     c = cfg._consts
-    th_e, th_o = effective_weights(w)
+    th_e, th_o = _played_weights(w)
     _, log_mu = _level0(f_e0, th_e, c)                                        # (E, M)
     _, _, _, log_p_l1 = _level1(t, th_e, th_o, cfg)                          # (E', M, Q, O)
     log_post, kls = _posterior_thwf(log_mu[ego_index], log_p_l1[row], c['log_p0_thwf'])
