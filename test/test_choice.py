@@ -127,3 +127,11 @@ def test_plan_applies_the_rule_over_the_safe_set(others):
     if man.gate.safe.any():
         assert man.gate.safe[man.chosen]
     assert cand.chosen == int(np.argmax(cand.gate.probs))
+
+
+def test_the_planner_nodes_model_carries_the_rule():
+    from comm_planner.nodes.planner_model import load_planner_model
+    assert load_planner_model(None).core.planner.choice == 'candidate'
+    assert load_planner_model(None, choice='manoeuvre').core.planner.choice == 'manoeuvre'
+    with pytest.raises(ConfigError, match='planner.choice must be one of'):
+        load_planner_model(None, choice='best')

@@ -57,6 +57,9 @@ def test_planner_refuses_an_invalid_parameter_at_start_up(ros_env, tmp_path):
     proc = run_planner(ros_env.env, f'weights_path:={weights}', 'stamp_check:=sometimes')
     assert proc.returncode == 2
     assert 'stamp_check' in proc.stdout + proc.stderr and 'clock' in proc.stdout + proc.stderr
+    proc = run_planner(ros_env.env, f'weights_path:={weights}', 'choice:=best')
+    assert proc.returncode == 2
+    assert 'choice' in proc.stdout + proc.stderr and 'manoeuvre' in proc.stdout + proc.stderr
 
 
 def test_invalid_parameter_updates_are_rejected_with_the_reason(ros_env, tmp_path):
