@@ -2,7 +2,6 @@
 ACC predictions, on the shipped bags."""
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -10,21 +9,14 @@ import numpy as np
 import pytest
 
 from comm_planner.io.model import load_core_config
+from scripts_support import load_script
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location('follower_response',
-                                                  REPO / 'scripts' / 'follower_response.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_predictions_are_the_gate_models_at_the_logged_states(tmp_path, capsys):
     out = tmp_path / 'f.json'
-    assert _script().main([str(REPO / 'bags'), '--out', str(out)]) == 0
+    assert load_script('follower_response').main([str(REPO / 'bags'), '--out', str(out)]) == 0
     doc = json.loads(out.read_text())
     rows, summary = doc['pairs'], doc['summary']
     assert rows and summary['pairs'] == len(rows)

@@ -2,7 +2,6 @@
 checked scene by scene against plan-scene's path (io.scenes.plan_bag_scene)."""
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -10,24 +9,17 @@ import numpy as np
 
 from comm_planner.closed_loop.inputs import load_episode_input
 from comm_planner.io.scenes import load_pair, plan_bag_scene
+from scripts_support import load_script
 
 REPO = Path(__file__).resolve().parents[1]
 WEIGHTS = REPO / 'config' / 'default_weights.yaml'
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location('open_loop_tactics',
-                                                  REPO / 'scripts' / 'open_loop_tactics.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_decision_times_follow_their_definitions(tmp_path, capsys):
     bag = REPO / 'bags' / 'S019'
     out = tmp_path / 'ol.json'
-    assert _script().main([str(bag), '--weights', str(WEIGHTS), '--tol', '3', '--out',
-                           str(out)]) == 0
+    script = load_script('open_loop_tactics')
+    assert script.main([str(bag), '--weights', str(WEIGHTS), '--tol', '3', '--out', str(out)]) == 0
     r = json.loads(out.read_text())['pairs'][0]
     assert 'agreement: ' in capsys.readouterr().out
     pair, inp = load_pair(bag), load_episode_input(bag)
@@ -55,7 +47,7 @@ def test_decision_times_follow_their_definitions(tmp_path, capsys):
 
 
 def test_a_missing_weights_file_is_skipped_and_named(tmp_path, capsys):
-    assert _script().main([str(REPO / 'bags' / 'S019'), '--weights',
-                           str(tmp_path / '{pair}.yaml')]) == 1
+    assert load_script('open_loop_tactics').main([str(REPO / 'bags' / 'S019'), '--weights',
+                                                  str(tmp_path / '{pair}.yaml')]) == 1
     err = capsys.readouterr().err
     assert 'S019: no weights file' in err and 'no pair with a weights file' in err
