@@ -43,6 +43,7 @@ from comm_planner.core.safety import GateResult, SafetyConfig, gate
 from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError, SceneError
 
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """How the planner turns the game's distribution into the executed candidate
