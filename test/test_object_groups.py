@@ -15,7 +15,8 @@ import torch
 from hypothesis import given, settings
 
 from comm_planner.core.features import compute_features, feature_scales
-from comm_planner.core.game import GameConfig, GameResult, default_weights, play, to_tensors
+from comm_planner.core.game import (GameConfig, GameResult, default_weights, play, stack_tensors,
+                                    to_tensors)
 from comm_planner.io.scenes import load_pair
 from test_features import SMALL, scenes
 
@@ -91,9 +92,9 @@ def test_changed_features_are_played_without_the_groups():
 
 
 @pytest.mark.parametrize('reading', [{'virtual_mix': 'risk'}, {'missing_leader': 'none'}])
-def test_other_readings_and_gradients_take_the_full_path(reading):
-    """Readings other than the default, and a game with gradients, ignore the groups: their
-    values equal those of the grouped inference game where the reading is the same."""
+def test_other_readings_take_the_full_path(reading):
+    """Readings other than the default ignore the groups: their values equal those of the
+    game without groups."""
     f = _bag_features(1)[0]
     scales = feature_scales([f])
     w = default_weights()
@@ -102,13 +103,58 @@ def test_other_readings_and_gradients_take_the_full_path(reading):
     with torch.inference_mode():
         ref = play(to_tensors(dataclasses.replace(f, obj_groups=None), scales), w, cfg)
         _equal_results(play(t, w, cfg), ref)
+
+
+def _grads(t, w, cfg) -> tuple[GameResult, list[torch.Tensor]]:
     wg = type(w)(*(x.clone().requires_grad_(True) for x in (w.theta_e, w.theta_o, w.theta_sc)))
-    r = play(t, wg, GameConfig())
+    r = play(t, wg, cfg)
+    (r.log_p_ego[3] + r.log_p_obj_given_ego[3].logsumexp(-1)).backward()
+    return r, [wg.theta_e.grad, wg.theta_o.grad, wg.theta_sc.grad]
+
+
+def test_gradients_through_the_groups_are_those_of_every_candidate():
+    """With a gradient the virtual front is computed once per group too, and autograd sums the
+    members' gradients into the group's first candidate: the values are bitwise those of the
+    inference game, the gradients those of the game without groups (to rounding).
+    Kills: the members' gradients dropped (only the first candidate's counted)."""
+    f = _bag_features(1)[0]
+    scales = feature_scales([f])
+    w = default_weights()
+    grouped = to_tensors(f, scales)
+    full = to_tensors(dataclasses.replace(f, obj_groups=None), scales)
+    cfg = GameConfig(use_benef=True)
+    r, g = _grads(grouped, w, cfg)
+    _, g_full = _grads(full, w, cfg)
     with torch.inference_mode():
-        r0 = play(t, w, GameConfig())
+        r0 = play(grouped, w, cfg)
     assert torch.equal(r.vf.detach(), r0.vf)
-    (r.log_p_ego[0] + r.log_p_obj_given_ego[0, 0]).backward()
-    assert wg.theta_e.grad is not None and torch.isfinite(wg.theta_e.grad).all()
+    for a, b in zip(g, g_full, strict=True):
+        assert b.abs().max() > 0
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-14)
+
+
+def test_a_batch_keeps_the_groups_common_to_its_scenes():
+    """stack_tensors keeps the groups that hold in every scene (the common refinement), so a
+    calibration batch computes the virtual front per group as well; a scene without groups
+    drops them for the batch."""
+    feats = _bag_features(4)
+    scales = feature_scales(feats)
+    tens = [to_tensors(f, scales) for f in feats]
+    batch = stack_tensors(tens)
+    assert batch.obj_groups is not None
+    first, inverse = batch.obj_groups
+    for t in tens:
+        f0, inv0 = t.obj_groups
+        # same group in the batch -> same group in this scene
+        assert torch.equal(inv0[first[inverse]], inv0)
+    plain = to_tensors(dataclasses.replace(feats[0], obj_groups=None), scales)
+    assert stack_tensors([plain] + tens[1:]).obj_groups is None
+    w = default_weights()
+    with torch.inference_mode():
+        a = play(batch, w, GameConfig())
+        b = play(stack_tensors([to_tensors(dataclasses.replace(f, obj_groups=None), scales)
+                                for f in feats]), w, GameConfig())
+    _equal_results(a, b)
 
 
 def test_groups_survive_pickling_and_copies():

@@ -344,8 +344,12 @@ class SceneTensors:
     feature_scales: str = 'dataset'   # the normalisation the tensors were built with
     # (first, inverse) over the object candidates: the columns of neg_thw_lead, neg_thw_delta
     # and the next_* tensors are bitwise equal within a group (core.features.ObjectGroups),
-    # so the virtual front is computed once per group; None: every candidate (a batch)
+    # so the virtual front is computed once per group (a batch: the groups that hold in each
+    # of its scenes); None: every candidate
     obj_groups: tuple[torch.Tensor, torch.Tensor] | None = None
+    # neg_thw_lead and neg_thw_delta on the groups' first candidates (..., E, G, T), which the
+    # virtual front reads (weight-independent: taken once per scene or batch, not per game)
+    grouped_thw: tuple[torch.Tensor, torch.Tensor] | None = None
 
     @property
     def n_ego(self) -> int:
@@ -474,8 +478,13 @@ def to_tensors(features: SceneFeatures, scales: Any, feature_scales: str = 'data
         if groups is not None and len(groups.first) < n_o and groups.holds(features):
             obj_groups = (torch.as_tensor(groups.first, dtype=torch.int64),
                           torch.as_tensor(groups.inverse, dtype=torch.int64))
+        grouped_thw = None
+        if obj_groups is not None:
+            grouped_thw = (t(-thw_lead[:, groups.first]),
+                           t(-(thw_ego[:, groups.first] - thw_lead[:, groups.first])))
         return SceneTensors(
             **reading, feature_scales=feature_scales, obj_groups=obj_groups,
+            grouped_thw=grouped_thw,
             f_e0=t(f_ego_l0 / sc), f_e=t(f_ego / sc), f_o=t(f_obj / sc),
             neg_thw_lead=t(-thw_lead), neg_thw_delta=t(-(thw_ego - thw_lead)),
             next_front=t(nxt['next_d_front'] / sc[I_THWF]),
@@ -517,11 +526,6 @@ VF_ONE_BLOCK = 1 << 18   # up to this many elements (2 MiB, one planning scene):
 class _VirtualFront(torch.autograd.Function):
     """vf = sum_t exp(a_t + p d_t): p (E, M, O), a = -THW_O, d = -(THW'_O - THW_O) (E, O, T).
 
-    groups (first, inverse) over O (SceneTensors.obj_groups), when p, a and d are bitwise
-    equal within each group of object candidates: without a gradient, vf is computed on the
-    groups' first candidates and copied to the others (the same operations on the same
-    numbers, on a third of the elements for the default object lattice).
-
     The largest tensor of the game is exp(.) over (E, M, O, T); autograd would keep it and pass
     over it three more times in the backward. Here the forward also gives the derivative
     d/dp = sum_t d_t exp(a_t + p d_t) (one batched matrix-vector product, only when a gradient
@@ -534,14 +538,8 @@ class _VirtualFront(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx: Any, p: torch.Tensor, a: torch.Tensor, d: torch.Tensor,
-                groups: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+    def forward(ctx: Any, p: torch.Tensor, a: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
         grad = ctx.needs_input_grad[0]
-        if groups is not None and not grad:
-            first, inverse = groups
-            vf = _VirtualFront.forward(ctx, p.index_select(-1, first),
-                                       a.index_select(-2, first), d.index_select(-2, first))
-            return vf.index_select(-1, inverse)
         n_o, n_t = a.shape[-2:]
         n_m = p.shape[-2]
         lead = a.shape[:-2]
@@ -566,9 +564,25 @@ class _VirtualFront(torch.autograd.Function):
         return vf.reshape(*lead, n_o, n_m).transpose(-1, -2)                # (..., E, M, O)
 
     @staticmethod
-    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, None, None, None]:
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, None, None]:
         (dv,) = ctx.saved_tensors
-        return grad * dv, None, None, None
+        return grad * dv, None, None
+
+
+def _grouped_virtual_front(p: torch.Tensor, t: SceneTensors) -> torch.Tensor:
+    """The virtual front (E, M, O) of step 3, computed once per group of object candidates
+    (SceneTensors.obj_groups) and copied to the group's members.
+
+    Within a group p, a and d are bitwise equal (their inputs are, and they are formed element
+    by element), so without a gradient the values are bit for bit those of every candidate.
+    With a gradient autograd sums the members' gradients into the group's first candidate
+    (index_select's backward) before the product with the derivative: the same gradient, in
+    another order of summation (within a few ulps; test_object_groups.py)."""
+    if t.obj_groups is None or t.grouped_thw is None:
+        return _VirtualFront.apply(p, t.neg_thw_lead, t.neg_thw_delta)
+    first, inverse = t.obj_groups
+    vf = _VirtualFront.apply(p.index_select(-1, first), *t.grouped_thw)
+    return vf.index_select(-1, inverse)
 
 
 def inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: torch.Tensor,
@@ -613,13 +627,13 @@ def _level0(f_e0: torch.Tensor, th_e: torch.Tensor, c: dict[str, torch.Tensor]
 
 
 def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameConfig
-            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Steps 2-4 of `play`: next-move prediction p_LC, virtual front risk vf (E, M, O), the
-    object's reward R_O and log P_L1 (E, M, Q, O). Row e of every output depends on row e of
-    the scene tensors alone (no sum over ego candidates), so a subset of rows gives the same
-    numbers as the whole lattice."""
+            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Steps 2-3 of `play`: next-move prediction p_LC, virtual front risk vf (E, M, O) and the
+    part of the object's reward without the thwf slot (E, O), which `_response` (step 4)
+    completes. Row e of every output depends on row e of the scene tensors alone (no sum over
+    ego candidates), so a subset of rows gives the same numbers as the whole lattice."""
     c = cfg._consts
-    md, thwf = c['md'], c['thwf']
+    md = c['md']
     if t.feature_scales != cfg.feature_scales:
         raise ConfigError(f'the scene tensors were normalised with feature_scales = '
                           f'{t.feature_scales!r}, the game config asks for '
@@ -646,7 +660,7 @@ def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameCo
     #    p e^-THW'_O (under 'cap' the missing leader sits at the headway cap). Normalised by
     #    the thwf_risk scale (thwf_feature 'normalised') or not ('raw').
     if cfg.virtual_mix == 'headway' and cfg.missing_leader == 'cap':
-        vf = _VirtualFront.apply(p_lc, t.neg_thw_lead, t.neg_thw_delta, t.obj_groups)
+        vf = _grouped_virtual_front(p_lc, t)
     else:
         r = _reading_tensors(t, cfg)
         if cfg.virtual_mix == 'headway':
@@ -658,11 +672,138 @@ def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameCo
     if cfg.thwf_feature == 'normalised':
         vf = vf * t.inv_scale_thwf
 
-    # 4. level-1: R_O = theta_O (thwf slot -> theta_thwf[q]) . F_O with the virtual thwf feature.
+    # the part of R_O without the thwf slot (step 4 adds theta_thwf[q] times the virtual front)
     base_o = t.f_o @ (th_o * _NOT_THWF)                                         # (E, O)
-    r_o = base_o.unsqueeze(-2).unsqueeze(-2) + thwf[:, None] * vf.unsqueeze(-2)  # (E, M, Q, O)
+    return p_lc, vf, base_o
+
+
+@dataclass(frozen=True)
+class _Response:
+    """Step 4 and the (E, M, Q, O) part of step 5 (`_response`)."""
+
+    log_p_l1: torch.Tensor            # (E, M, Q, O)
+    p_l1: torch.Tensor                # (E, M, Q, O) exp(log_p_l1)
+    log_p_obj_md: torch.Tensor        # (E, M, O) log sum_q P0(q) P_L1
+    inquiry_md: torch.Tensor | None   # (E, M) I_m, None when the game has no inquiry
+    benef_md: torch.Tensor | None     # (E, M) sum_q P0 sum_o P_L1 R_O, None without R_benef
+
+
+def _response(base_o: torch.Tensor, vf: torch.Tensor, cfg: GameConfig, inquiry: bool = True,
+              benef: bool = True) -> _Response:
+    """Steps 4-5 on the level-1 tensors: the object's reward R_O = theta_O (thwf slot ->
+    theta_thwf[q]) . F_O with the virtual thwf feature (sec 3-2), log P_L1 = log_softmax over
+    its candidates, the marginal over theta_THWF, the inquiry's information I_m (eq:sc
+    info-inqui) and R_benef's inner sums. Row by row over the leading axes (a block of rows
+    gives those rows' numbers). inquiry / benef False skip those utilities whatever cfg says."""
+    c = cfg._consts
+    r_o = base_o.unsqueeze(-2).unsqueeze(-2) + c['thwf'][:, None] * vf.unsqueeze(-2)  # (E,M,Q,O)
     log_p_l1 = torch.log_softmax(r_o, dim=-1)
-    return p_lc, vf, r_o, log_p_l1
+    p_l1 = torch.exp(log_p_l1)
+    log_p_obj_md = torch.logsumexp(log_p_l1 + c['log_p0_thwf'][:, None], dim=-2)  # (E, M, O)
+    inq_md = None
+    if inquiry and cfg.use_inquiry:
+        # P_L1 = exp(log P_L1) is shared with R_benef where no gradient is taken (with one,
+        # the two exponentials keep autograd's graph, and so its gradients, as they were)
+        inq_md = inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode,
+                            None if log_p_l1.requires_grad else p_l1)
+    benef_md = None
+    if benef and cfg.use_benef:
+        benef_md = (p_l1 * r_o).sum(-1) @ c['p0_thwf']                           # (E, M)
+    return _Response(log_p_l1, p_l1, log_p_obj_md, inq_md, benef_md)
+
+
+L1_ROWS = 64   # (scene, ego) rows per block of the level-1 response with a gradient
+
+
+class _Level1Response(torch.autograd.Function):
+    """`_response` with a hand-written backward, for the games that take a gradient
+    (calibration): outputs log P_L1 (not differentiable), log P(o | e, m), I_m and R_benef's
+    inner sums (zeros where the game has none).
+
+    Autograd would keep about ten (S, E, M, Q, O) tensors of a calibration batch (1 M float64
+    each for 35 scenes) and pass over each again in the backward. Here the forward runs
+    `_response` in blocks of L1_ROWS (scene, ego) rows and keeps its inputs and the two outputs
+    log P_L1 and lpm; the backward forms the gradient block by block, in cache:
+      with L = log P_L1 (softmax over o per (e, m, q)), lpm = log sum_q P0 P_L1,
+      w = P0 P_L1 / e^lpm (logsumexp's derivative), KL_q = sum_o P_L1 (L - lpm),
+      dlpm -> gL += w g_lpm;  I_m = sum_q P0 max(KL_q, 0) -> a_q = g_I P0 [KL_q >= 0],
+      gL += a_q P_L1 (L - lpm + 1) and g_lpm -= sum_q a_q P_L1;  R_benef = sum_q P0 sum_o P_L1 R_O
+      -> gL += b_q P_L1 R_O, gR += b_q P_L1 (b_q = g_benef P0); the softmax: gR += gL - P_L1
+      sum_o gL; then g_base = sum_{m, q} gR, g_vf = sum_q theta_thwf[q] gR.
+    Only inquiry_mode 'mi' (the default) is written out; `play` takes the autograd path for
+    the others. test_level1_response.py checks the gradients with gradcheck and against
+    autograd's."""
+
+    @staticmethod
+    def forward(ctx: Any, base_o: torch.Tensor, vf: torch.Tensor, cfg: GameConfig
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        n_m, n_o = vf.shape[-2:]
+        n_q = cfg._consts['thwf'].shape[0]
+        lead = vf.shape[:-2]
+        bo, v = base_o.reshape(-1, n_o), vf.reshape(-1, n_m, n_o)
+        n = bo.shape[0]
+        log_p_l1 = torch.empty((n, n_m, n_q, n_o), dtype=DTYPE)
+        lpm = torch.empty((n, n_m, n_o), dtype=DTYPE)
+        inq = torch.zeros((n, n_m), dtype=DTYPE)
+        ben = torch.zeros((n, n_m), dtype=DTYPE)
+        for s in range(0, n, L1_ROWS):
+            k = slice(s, s + L1_ROWS)
+            out = _response(bo[k], v[k], cfg)
+            log_p_l1[k] = out.log_p_l1
+            lpm[k] = out.log_p_obj_md
+            if out.inquiry_md is not None:
+                inq[k] = out.inquiry_md
+            if out.benef_md is not None:
+                ben[k] = out.benef_md
+        ctx.save_for_backward(bo, v, log_p_l1, lpm)
+        ctx.cfg = cfg
+        ctx.shapes = (base_o.shape, vf.shape)
+        log_p_l1 = log_p_l1.reshape(*lead, n_m, n_q, n_o)
+        ctx.mark_non_differentiable(log_p_l1)
+        ctx.set_materialize_grads(False)     # no (S, E, M, Q, O) zeros for log P_L1's gradient
+        return (log_p_l1, lpm.reshape(*lead, n_m, n_o), inq.reshape(*lead, n_m),
+                ben.reshape(*lead, n_m))
+
+    @staticmethod
+    def backward(ctx: Any, _g_l1: torch.Tensor | None, g_lpm: torch.Tensor | None,
+                 g_inq: torch.Tensor | None, g_ben: torch.Tensor | None
+                 ) -> tuple[torch.Tensor, torch.Tensor, None]:
+        bo, v, log_p_l1, log_p_obj_md = ctx.saved_tensors
+        cfg: GameConfig = ctx.cfg
+        c = cfg._consts
+        n = bo.shape[0]
+        n_m, n_o = v.shape[-2:]
+        # an output that nothing downstream used has no gradient (None): zeros
+        g_lpm = torch.zeros((n, n_m, n_o), dtype=DTYPE) if g_lpm is None \
+            else g_lpm.reshape(n, n_m, n_o)
+        g_inq = torch.zeros((n, n_m), dtype=DTYPE) if g_inq is None else g_inq.reshape(n, n_m)
+        g_ben = torch.zeros((n, n_m), dtype=DTYPE) if g_ben is None else g_ben.reshape(n, n_m)
+        thwf, p0 = c['thwf'][:, None], c['p0_thwf']
+        g_bo, g_v = torch.empty_like(bo), torch.empty_like(v)
+        for s in range(0, n, L1_ROWS):
+            k = slice(s, s + L1_ROWS)
+            log_p = log_p_l1[k]                                                   # (k, M, Q, O)
+            p = torch.exp(log_p)
+            lpm = log_p_obj_md[k].unsqueeze(-2)                                   # (k, M, 1, O)
+            g_l = torch.zeros_like(p)
+            glpm = g_lpm[k].unsqueeze(-2)
+            if cfg.use_inquiry:
+                diff = torch.where(log_p > info.NEG_INF, log_p - lpm, 0.0)
+                a = g_inq[k].unsqueeze(-1) * p0 * ((p * diff).sum(-1) >= 0)       # (k, M, Q)
+                ap = a.unsqueeze(-1) * p
+                g_l += ap * (diff + 1.0)
+                glpm = glpm - ap.sum(-2, keepdim=True)
+            bp = None
+            if cfg.use_benef:
+                bp = (g_ben[k].unsqueeze(-1) * p0).unsqueeze(-1) * p
+                g_l += bp * (bo[k, None, None, :] + thwf * v[k, :, None, :])      # R_O
+            g_l += glpm * torch.exp(-lpm) * p0[:, None] * p                        # w g_lpm
+            g_r = g_l - p * g_l.sum(-1, keepdim=True)
+            if bp is not None:
+                g_r += bp
+            g_bo[k] = g_r.sum((1, 2))
+            g_v[k] = (g_r * thwf).sum(2)
+        return g_bo.reshape(ctx.shapes[0]), g_v.reshape(ctx.shapes[1]), None
 
 
 def _reading_tensors(t: SceneTensors, cfg: GameConfig) -> dict[str, torch.Tensor]:
@@ -698,9 +839,17 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     th_e, th_o = _played_weights(w)
     log_p_l0, log_mu = _level0(t.f_e0, th_e, c)                          # (M, E), (E, M)
     mu = torch.exp(log_mu)
-    p_lc, vf, r_o, log_p_l1 = _level1(t, th_e, th_o, cfg)
-    p_l1 = torch.exp(log_p_l1)
-    log_p_obj_md = torch.logsumexp(log_p_l1 + c['log_p0_thwf'][:, None], dim=-2)  # (E, M, O)
+    p_lc, vf, base_o = _level1(t, th_e, th_o, cfg)
+    # 4. level-1 response (and step 5's sums over its (E, M, Q, O) tensors); with a gradient
+    #    through the inquiry ('mi') or R_benef, the blocked form with its own backward (the
+    #    same forward); without either, autograd's graph is small and faster (MIRL)
+    if (base_o.requires_grad or vf.requires_grad) and cfg.inquiry_mode == 'mi' \
+            and (cfg.use_inquiry or cfg.use_benef):
+        log_p_l1, log_p_obj_md, inq_md, r_benef_md = _Level1Response.apply(base_o, vf, cfg)
+    else:
+        out = _response(base_o, vf, cfg)
+        log_p_l1, log_p_obj_md = out.log_p_l1, out.log_p_obj_md
+        inq_md, r_benef_md = out.inquiry_md, out.benef_md
     p_obj_md = torch.exp(log_p_obj_md)
     p_obj = (mu.unsqueeze(-1) * p_obj_md).sum(-2)                               # (E, O)
     log_p_obj = torch.logsumexp(log_mu.unsqueeze(-1) + log_p_obj_md, dim=-2)    # (E, O)
@@ -719,17 +868,12 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     # R_inquiry = e^{E[C_LI]} sum_m mu I_m  (eq:sc inqui, eq:sc info-inqui)
     a_li = torch.exp((p_obj * t.c_li).sum(-1)) if cfg.listening_affordance else one
     if cfg.use_inquiry:
-        # P_L1 = exp(log P_L1) is shared with R_benef where no gradient is taken (with one,
-        # the two exponentials keep calibration's graph, and so its gradients, as they were)
-        inq_md = inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode,
-                            None if log_p_l1.requires_grad else p_l1)
         cols.append(a_li * (mu * inq_md).sum(-1))
     else:
         inq_md = torch.zeros_like(mu)
         cols.append(None)
     # R_benef = sum_m mu sum_q P0 sum_o P_L1 R_O  (altruism: the object's functional reward)
     if cfg.use_benef:
-        r_benef_md = ((p_l1 * r_o).sum(-1) @ c['p0_thwf'])                      # (E, M)
         cols.append((mu * r_benef_md).sum(-1))
     else:
         cols.append(None)
@@ -778,7 +922,27 @@ def stack_tensors(scenes: Sequence[SceneTensors]) -> SceneTensors:
         kw['inv_scale_thwf'] = torch.tensor([float(s.inv_scale_thwf) for s in scenes],
                                             dtype=DTYPE).reshape(-1, 1, 1, 1)
         kw['feature_scales'] = modes.pop()
+        kw['obj_groups'] = groups = _common_groups([s.obj_groups for s in scenes])
+        if groups is not None:
+            kw['grouped_thw'] = (kw['neg_thw_lead'].index_select(-2, groups[0]),
+                                 kw['neg_thw_delta'].index_select(-2, groups[0]))
     return SceneTensors(**kw)
+
+
+def _common_groups(groups: Sequence[tuple[torch.Tensor, torch.Tensor] | None]
+                   ) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The groups of object candidates that hold in every scene of a batch: two candidates
+    share a group iff they share one in each scene (the common refinement of the scenes'
+    partitions), so the columns the virtual front reads are bitwise equal within a group in
+    every scene. None when a scene has no groups or the refinement keeps every candidate."""
+    if not groups or any(g is None for g in groups):
+        return None
+    labels = np.stack([g[1].numpy() for g in groups], axis=1)          # (O, S) per-scene group
+    _, first, inverse = np.unique(labels, axis=0, return_index=True, return_inverse=True)
+    if len(first) == labels.shape[0]:
+        return None
+    return (torch.as_tensor(first, dtype=torch.int64),
+            torch.as_tensor(inverse.reshape(-1), dtype=torch.int64))
 
 
 def _shape_key(t: SceneTensors) -> tuple[int, int, int]:
@@ -830,7 +994,8 @@ def observed_posteriors(t: SceneTensors, f_e0: torch.Tensor, ego_index: int, row
     c = cfg._consts
     th_e, th_o = _played_weights(w)
     _, log_mu = _level0(f_e0, th_e, c)                                        # (E, M)
-    _, _, _, log_p_l1 = _level1(t, th_e, th_o, cfg)                          # (E', M, Q, O)
+    _, vf, base_o = _level1(t, th_e, th_o, cfg)
+    log_p_l1 = _response(base_o, vf, cfg, inquiry=False, benef=False).log_p_l1  # (E', M, Q, O)
     log_post, kls = _posterior_thwf(log_mu[ego_index], log_p_l1[row], c['log_p0_thwf'])
     return log_mu[ego_index], log_post[obj_index], kls[obj_index]
 
