@@ -682,7 +682,7 @@ class _Response:
     """Step 4 and the (E, M, Q, O) part of step 5 (`_response`)."""
 
     log_p_l1: torch.Tensor            # (E, M, Q, O)
-    p_l1: torch.Tensor                # (E, M, Q, O) exp(log_p_l1)
+    p_l1: torch.Tensor | None         # (E, M, Q, O) exp(log_p_l1), None when nothing read it
     log_p_obj_md: torch.Tensor        # (E, M, O) log sum_q P0(q) P_L1
     inquiry_md: torch.Tensor | None   # (E, M) I_m, None when the game has no inquiry
     benef_md: torch.Tensor | None     # (E, M) sum_q P0 sum_o P_L1 R_O, None without R_benef
@@ -698,16 +698,17 @@ def _response(base_o: torch.Tensor, vf: torch.Tensor, cfg: GameConfig, inquiry: 
     c = cfg._consts
     r_o = base_o.unsqueeze(-2).unsqueeze(-2) + c['thwf'][:, None] * vf.unsqueeze(-2)  # (E,M,Q,O)
     log_p_l1 = torch.log_softmax(r_o, dim=-1)
-    p_l1 = torch.exp(log_p_l1)
+    inquiry, benef = inquiry and cfg.use_inquiry, benef and cfg.use_benef
+    p_l1 = torch.exp(log_p_l1) if inquiry or benef else None
     log_p_obj_md = torch.logsumexp(log_p_l1 + c['log_p0_thwf'][:, None], dim=-2)  # (E, M, O)
     inq_md = None
-    if inquiry and cfg.use_inquiry:
+    if inquiry:
         # P_L1 = exp(log P_L1) is shared with R_benef where no gradient is taken (with one,
         # the two exponentials keep autograd's graph, and so its gradients, as they were)
         inq_md = inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode,
                             None if log_p_l1.requires_grad else p_l1)
     benef_md = None
-    if benef and cfg.use_benef:
+    if benef:
         benef_md = (p_l1 * r_o).sum(-1) @ c['p0_thwf']                           # (E, M)
     return _Response(log_p_l1, p_l1, log_p_obj_md, inq_md, benef_md)
 
@@ -732,7 +733,7 @@ class _Level1Response(torch.autograd.Function):
       sum_o gL; then g_base = sum_{m, q} gR, g_vf = sum_q theta_thwf[q] gR.
     Only inquiry_mode 'mi' (the default) is written out; `play` takes the autograd path for
     the others. test_level1_response.py checks the gradients with gradcheck and against
-    autograd's."""
+    autograd's; bench/bench_epoch.py measures the epoch (docs/performance.md)."""
 
     @staticmethod
     def forward(ctx: Any, base_o: torch.Tensor, vf: torch.Tensor, cfg: GameConfig
@@ -840,11 +841,11 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     log_p_l0, log_mu = _level0(t.f_e0, th_e, c)                          # (M, E), (E, M)
     mu = torch.exp(log_mu)
     p_lc, vf, base_o = _level1(t, th_e, th_o, cfg)
-    # 4. level-1 response (and step 5's sums over its (E, M, Q, O) tensors); with a gradient
-    #    through the inquiry ('mi') or R_benef, the blocked form with its own backward (the
-    #    same forward); without either, autograd's graph is small and faster (MIRL)
-    if (base_o.requires_grad or vf.requires_grad) and cfg.inquiry_mode == 'mi' \
-            and (cfg.use_inquiry or cfg.use_benef):
+    # 4. level-1 response (and step 5's sums over its (E, M, Q, O) tensors); with a gradient,
+    #    the blocked form with its own backward (the same forward), written out for the
+    #    default inquiry ('mi') or none
+    if (base_o.requires_grad or vf.requires_grad) \
+            and (cfg.inquiry_mode == 'mi' or not cfg.use_inquiry):
         log_p_l1, log_p_obj_md, inq_md, r_benef_md = _Level1Response.apply(base_o, vf, cfg)
     else:
         out = _response(base_o, vf, cfg)
