@@ -71,6 +71,13 @@ def _stats(x: list[tuple[float, float]]) -> str:
             f'), CPU {1e3 * np.median(a[:, 1]):.1f} ms')
 
 
+def _game_cfg(settings: E.EvalSettings) -> G.GameConfig:
+    """The bimodal prior's game config; trees before evaluate.game_cfg was public (bec3369)
+    named it _game_cfg."""
+    make = getattr(E, 'game_cfg', None) or getattr(E, '_game_cfg')
+    return make(settings, 'bimodal', {})
+
+
 def worker(bag: Path, epochs: int, full: bool) -> dict[str, float]:
     """The epoch's figures with the API both trees have (medians over `epochs`)."""
     beside.one_core()
@@ -80,7 +87,7 @@ def worker(bag: Path, epochs: int, full: bool) -> dict[str, float]:
     prep = M.prepare(items, core.lattice, core.features)
     train = prep.train
     batch = M.scene_batch(train)
-    cfg = E.game_cfg(settings, 'bimodal', {})
+    cfg = _game_cfg(settings)
     sc = (1.0, 0.5, 0.5, 0.1)
     _epoch(train, batch, cfg, sc, True)
     cb = np.asarray([_epoch(train, batch, cfg, sc, True) for _ in range(epochs)])

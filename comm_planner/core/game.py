@@ -686,6 +686,7 @@ class _Response:
     log_p_obj_md: torch.Tensor        # (E, M, O) log sum_q P0(q) P_L1
     inquiry_md: torch.Tensor | None   # (E, M) I_m, None when the game has no inquiry
     benef_md: torch.Tensor | None     # (E, M) sum_q P0 sum_o P_L1 R_O, None without R_benef
+    r_o: torch.Tensor                 # (E, M, Q, O) R_O
 
 
 def _response(base_o: torch.Tensor, vf: torch.Tensor, cfg: GameConfig, inquiry: bool = True,
@@ -710,7 +711,7 @@ def _response(base_o: torch.Tensor, vf: torch.Tensor, cfg: GameConfig, inquiry: 
     benef_md = None
     if benef:
         benef_md = (p_l1 * r_o).sum(-1) @ c['p0_thwf']                           # (E, M)
-    return _Response(log_p_l1, p_l1, log_p_obj_md, inq_md, benef_md)
+    return _Response(log_p_l1, p_l1, log_p_obj_md, inq_md, benef_md, r_o)
 
 
 L1_ROWS = 64   # (scene, ego) rows per block of the level-1 response with a gradient
@@ -723,8 +724,9 @@ class _Level1Response(torch.autograd.Function):
 
     Autograd would keep about ten (S, E, M, Q, O) tensors of a calibration batch (1 M float64
     each for 35 scenes) and pass over each again in the backward. Here the forward runs
-    `_response` in blocks of L1_ROWS (scene, ego) rows and keeps its inputs and the two outputs
-    log P_L1 and lpm; the backward forms the gradient block by block, in cache:
+    `_response` in blocks of L1_ROWS (scene, ego) rows and keeps, per block, log P_L1, P_L1
+    and R_O (the last two where the game formed them); the backward forms the gradient block
+    by block:
       with L = log P_L1 (softmax over o per (e, m, q)), lpm = log sum_q P0 P_L1,
       w = P0 P_L1 / e^lpm (logsumexp's derivative), KL_q = sum_o P_L1 (L - lpm),
       dlpm -> gL += w g_lpm;  I_m = sum_q P0 max(KL_q, 0) -> a_q = g_I P0 [KL_q >= 0],
@@ -747,6 +749,7 @@ class _Level1Response(torch.autograd.Function):
         lpm = torch.empty((n, n_m, n_o), dtype=DTYPE)
         inq = torch.zeros((n, n_m), dtype=DTYPE)
         ben = torch.zeros((n, n_m), dtype=DTYPE)
+        blocks = []
         for s in range(0, n, L1_ROWS):
             k = slice(s, s + L1_ROWS)
             out = _response(bo[k], v[k], cfg)
@@ -756,7 +759,11 @@ class _Level1Response(torch.autograd.Function):
                 inq[k] = out.inquiry_md
             if out.benef_md is not None:
                 ben[k] = out.benef_md
-        ctx.save_for_backward(bo, v, log_p_l1, lpm)
+            # what the backward reads, block by block (P_L1 and R_O where the forward formed
+            # them): intermediates, so kept on ctx
+            blocks.append((out.log_p_l1, out.p_l1, out.r_o if cfg.use_benef else None))
+        ctx.save_for_backward(bo, v, lpm)
+        ctx.blocks = blocks
         ctx.cfg = cfg
         ctx.shapes = (base_o.shape, vf.shape)
         log_p_l1 = log_p_l1.reshape(*lead, n_m, n_q, n_o)
@@ -769,7 +776,7 @@ class _Level1Response(torch.autograd.Function):
     def backward(ctx: Any, _g_l1: torch.Tensor | None, g_lpm: torch.Tensor | None,
                  g_inq: torch.Tensor | None, g_ben: torch.Tensor | None
                  ) -> tuple[torch.Tensor, torch.Tensor, None]:
-        bo, v, log_p_l1, log_p_obj_md = ctx.saved_tensors
+        bo, v, log_p_obj_md = ctx.saved_tensors
         cfg: GameConfig = ctx.cfg
         c = cfg._consts
         n = bo.shape[0]
@@ -781,27 +788,32 @@ class _Level1Response(torch.autograd.Function):
         g_ben = torch.zeros((n, n_m), dtype=DTYPE) if g_ben is None else g_ben.reshape(n, n_m)
         thwf, p0 = c['thwf'][:, None], c['p0_thwf']
         g_bo, g_v = torch.empty_like(bo), torch.empty_like(v)
-        for s in range(0, n, L1_ROWS):
+        for (log_p, p, r_o), s in zip(ctx.blocks, range(0, n, L1_ROWS), strict=True):
             k = slice(s, s + L1_ROWS)
-            log_p = log_p_l1[k]                                                   # (k, M, Q, O)
-            p = torch.exp(log_p)
+            if p is None:
+                p = torch.exp(log_p)                                              # (k, M, Q, O)
             lpm = log_p_obj_md[k].unsqueeze(-2)                                   # (k, M, 1, O)
-            g_l = torch.zeros_like(p)
             glpm = g_lpm[k].unsqueeze(-2)
+            # h: the gradient w.r.t. L divided by P_L1 (every term of it carries a factor P_L1)
+            h = None
             if cfg.use_inquiry:
-                diff = torch.where(log_p > info.NEG_INF, log_p - lpm, 0.0)
+                # L - lpm is finite: log P_L1 is the log_softmax of a finite R_O, so the KL's
+                # zero-mass mask (info.kl) selects nothing here
+                diff = log_p - lpm
                 a = g_inq[k].unsqueeze(-1) * p0 * ((p * diff).sum(-1) >= 0)       # (k, M, Q)
-                ap = a.unsqueeze(-1) * p
-                g_l += ap * (diff + 1.0)
-                glpm = glpm - ap.sum(-2, keepdim=True)
-            bp = None
-            if cfg.use_benef:
-                bp = (g_ben[k].unsqueeze(-1) * p0).unsqueeze(-1) * p
-                g_l += bp * (bo[k, None, None, :] + thwf * v[k, :, None, :])      # R_O
-            g_l += glpm * torch.exp(-lpm) * p0[:, None] * p                        # w g_lpm
-            g_r = g_l - p * g_l.sum(-1, keepdim=True)
-            if bp is not None:
-                g_r += bp
+                a4 = a.unsqueeze(-1)
+                glpm = glpm - (a4 * p).sum(-2, keepdim=True)
+                h = torch.addcmul(a4, a4, diff)                                   # a (L - lpm + 1)
+            b4 = None
+            if r_o is not None:
+                b4 = (g_ben[k].unsqueeze(-1) * p0).unsqueeze(-1)                  # (k, M, Q, 1)
+                h = b4 * r_o if h is None else torch.addcmul(h, b4, r_o)
+            w_g = p0[:, None] * (glpm * torch.exp(-lpm))                          # w g_lpm / P_L1
+            h = w_g if h is None else h + w_g
+            g_l = p * h
+            g_r = torch.addcmul(g_l, p, g_l.sum(-1, keepdim=True), value=-1.0)    # the softmax
+            if b4 is not None:
+                g_r.addcmul_(b4, p)
             g_bo[k] = g_r.sum((1, 2))
             g_v[k] = (g_r * thwf).sum(2)
         return g_bo.reshape(ctx.shapes[0]), g_v.reshape(ctx.shapes[1]), None
