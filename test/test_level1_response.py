@@ -117,3 +117,26 @@ def test_play_takes_it_only_with_a_gradient_and_the_default_inquiry():
     torch.testing.assert_close(got.inquiry_md.detach(), ref.inquiry_md, rtol=0, atol=1e-13)
     (got.log_p_ego[0] + got.log_p_obj_given_ego[0, 0]).backward()
     assert torch.isfinite(wg.theta_o.grad).all() and wg.theta_o.grad.abs().max() > 0
+
+
+@pytest.mark.parametrize('name', ['default', 'neither'])
+def test_far_unlikely_responses_keep_the_gradient_finite(name):
+    """Object candidates whose reward lies hundreds of nats below the best (log P(o | e, m)
+    below -709, where e^-log P overflows): the backward stays finite and equal to autograd's.
+    Kills: logsumexp's derivative formed as P / e^lpm (NaN from inf x 0; found on NGSIM pair
+    C010)."""
+    cfg = CONFIGS[name]
+    base, vf = _inputs((6,), 5, cfg, 4)
+    with torch.no_grad():
+        base[:, 0] -= 900.0
+    ref = G._response(base, vf, cfg)
+    assert ref.log_p_obj_md.min() < -709
+    w = torch.rand(ref.log_p_obj_md.shape, generator=torch.Generator().manual_seed(5),
+                   dtype=torch.float64)
+    (w * ref.log_p_obj_md).sum().backward()
+    want = (base.grad.clone(), vf.grad.clone())
+    base.grad = vf.grad = None
+    (w * G._Level1Response.apply(base, vf, cfg)[1]).sum().backward()
+    for got, exp in zip((base.grad, vf.grad), want, strict=True):
+        assert torch.isfinite(got).all()
+        torch.testing.assert_close(got, exp, rtol=1e-10, atol=1e-12)

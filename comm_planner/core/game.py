@@ -786,7 +786,7 @@ class _Level1Response(torch.autograd.Function):
             else g_lpm.reshape(n, n_m, n_o)
         g_inq = torch.zeros((n, n_m), dtype=DTYPE) if g_inq is None else g_inq.reshape(n, n_m)
         g_ben = torch.zeros((n, n_m), dtype=DTYPE) if g_ben is None else g_ben.reshape(n, n_m)
-        thwf, p0 = c['thwf'][:, None], c['p0_thwf']
+        thwf, p0, log_p0 = c['thwf'][:, None], c['p0_thwf'], c['log_p0_thwf'][:, None]
         g_bo, g_v = torch.empty_like(bo), torch.empty_like(v)
         for (log_p, p, r_o), s in zip(ctx.blocks, range(0, n, L1_ROWS), strict=True):
             k = slice(s, s + L1_ROWS)
@@ -794,7 +794,7 @@ class _Level1Response(torch.autograd.Function):
                 p = torch.exp(log_p)                                              # (k, M, Q, O)
             lpm = log_p_obj_md[k].unsqueeze(-2)                                   # (k, M, 1, O)
             glpm = g_lpm[k].unsqueeze(-2)
-            # h: the gradient w.r.t. L divided by P_L1 (every term of it carries a factor P_L1)
+            # h: the gradient w.r.t. L of the inquiry and R_benef, divided by P_L1
             h = None
             if cfg.use_inquiry:
                 # L - lpm is finite: log P_L1 is the log_softmax of a finite R_O, so the KL's
@@ -808,9 +808,11 @@ class _Level1Response(torch.autograd.Function):
             if r_o is not None:
                 b4 = (g_ben[k].unsqueeze(-1) * p0).unsqueeze(-1)                  # (k, M, Q, 1)
                 h = b4 * r_o if h is None else torch.addcmul(h, b4, r_o)
-            w_g = p0[:, None] * (glpm * torch.exp(-lpm))                          # w g_lpm / P_L1
-            h = w_g if h is None else h + w_g
-            g_l = p * h
+            # logsumexp's derivative w = P0 P_L1 / e^lpm, formed as e^(L + log P0 - lpm): lpm
+            # can be below -709, where e^-lpm alone overflows
+            g_l = glpm * torch.exp(log_p + log_p0 - lpm)
+            if h is not None:
+                g_l.addcmul_(p, h)
             g_r = torch.addcmul(g_l, p, g_l.sum(-1, keepdim=True), value=-1.0)    # the softmax
             if b4 is not None:
                 g_r.addcmul_(b4, p)
