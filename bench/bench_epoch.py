@@ -72,10 +72,15 @@ def _stats(x: list[tuple[float, float]]) -> str:
 
 
 def _game_cfg(settings: E.EvalSettings) -> G.GameConfig:
-    """The bimodal prior's game config; trees before evaluate.game_cfg was public (bec3369)
-    named it _game_cfg."""
-    make = getattr(E, 'game_cfg', None) or getattr(E, '_game_cfg')
+    """The bimodal prior's game config; trees before evaluate.game_cfg and init_weights were
+    public (bec3369) named them _game_cfg, _init_weights."""
+    make = getattr(E, 'game_cfg', None) or getattr(E, '_game_cfg')  # noqa: B009 (old trees)
     return make(settings, 'bimodal', {})
+
+
+def _init_weights(settings: E.EvalSettings) -> tuple:
+    make = getattr(E, 'init_weights', None) or getattr(E, '_init_weights')  # noqa: B009
+    return make(settings)
 
 
 def worker(bag: Path, epochs: int, full: bool) -> dict[str, float]:
@@ -113,7 +118,7 @@ def worker(bag: Path, epochs: int, full: bool) -> dict[str, float]:
     if full:
         ccfg = M.CalibConfig()
         t0, c0 = time.perf_counter(), time.process_time()
-        fit = M.fit_mirl(train, E.init_weights(settings)[:2], cfg, ccfg)
+        fit = M.fit_mirl(train, _init_weights(settings)[:2], cfg, ccfg)
         M.fit_cmirl(train, fit, cfg, ccfg)
         out['calibrate_pair_s'] = time.perf_counter() - t0
         out['calibrate_pair_cpu_s'] = time.process_time() - c0
