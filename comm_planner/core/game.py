@@ -474,14 +474,12 @@ def to_tensors(features: SceneFeatures, scales: Any, feature_scales: str = 'data
                        'risk_virt': t(r_virt_t.sum(-1)),
                        'risk_virt_free': t((r_virt_t * ~led).sum(-1))}
         groups = features.obj_groups
-        obj_groups = None
+        obj_groups = grouped_thw = None
         if groups is not None and len(groups.first) < n_o and groups.holds(features):
-            obj_groups = (torch.as_tensor(groups.first, dtype=torch.int64),
+            first = np.asarray(groups.first, dtype=np.intp)
+            obj_groups = (torch.as_tensor(first, dtype=torch.int64),
                           torch.as_tensor(groups.inverse, dtype=torch.int64))
-        grouped_thw = None
-        if obj_groups is not None:
-            grouped_thw = (t(-thw_lead[:, groups.first]),
-                           t(-(thw_ego[:, groups.first] - thw_lead[:, groups.first])))
+            grouped_thw = (t(-thw_lead[:, first]), t(-(thw_ego[:, first] - thw_lead[:, first])))
         return SceneTensors(
             **reading, feature_scales=feature_scales, obj_groups=obj_groups,
             grouped_thw=grouped_thw,
@@ -709,7 +707,7 @@ def _response(base_o: torch.Tensor, vf: torch.Tensor, cfg: GameConfig, inquiry: 
         inq_md = inquiry_md(log_p_l1, log_p_obj_md, c['p0_thwf'], cfg.inquiry_mode,
                             None if log_p_l1.requires_grad else p_l1)
     benef_md = None
-    if benef:
+    if p_l1 is not None and benef:
         benef_md = (p_l1 * r_o).sum(-1) @ c['p0_thwf']                           # (E, M)
     return _Response(log_p_l1, p_l1, log_p_obj_md, inq_md, benef_md, r_o)
 
@@ -952,7 +950,7 @@ def _common_groups(groups: Sequence[tuple[torch.Tensor, torch.Tensor] | None]
     every scene. None when a scene has no groups or the refinement keeps every candidate."""
     if not groups or any(g is None for g in groups):
         return None
-    labels = np.stack([g[1].numpy() for g in groups], axis=1)          # (O, S) per-scene group
+    labels = np.stack([g[1].numpy() for g in groups if g is not None], axis=1)   # (O, S)
     _, first, inverse = np.unique(labels, axis=0, return_index=True, return_inverse=True)
     if len(first) == labels.shape[0]:
         return None
