@@ -51,6 +51,7 @@ class Rig:
                           'comm_monitor': {'use_sim_time': True}}
         start_nodes(self.group, NODES, self.overrides)
         self.wait_discovery()
+        self.warm_up()
 
     def wait_discovery(self) -> None:
         n = self.probe.node
@@ -62,6 +63,26 @@ class Rig:
                               and n.count_publishers('comm_planes') >= 1, 180.0, 'discovery')
         self.probe.wait_matched({'decision': 1, 'beliefs': 1, 'comm_planes': 1})
         self.probe.wait_subscribed({'scene_state': 2, '/clock': 3})
+
+    def warm_up(self, attempts: int = 20) -> None:
+        """Play frame 0 as another pair, 60 s before the test's frames, until the planner plans
+        it from the updater's beliefs. The probe cannot see whether the updater's beliefs
+        publisher has matched the planner's subscription (a volatile sample published before
+        that is lost, and the planner's first state then waits out max_input_age_s); one
+        valid decision shows that it has, and that both nodes' first cycles are behind them.
+        Each attempt is 0.1 s later than the one before (never out of order)."""
+        t0 = stamp_ns(self.frames[0].header.stamp) - 60_000_000_000
+        statuses = []
+        for i in range(attempts):
+            msg = copy.deepcopy(self.frames[0])
+            msg.pair_id = 'WARMUP'
+            msg.header.stamp = ns_to_stamp(t0 + i * 100_000_000)
+            self.send(msg)
+            d = self.decision_for(msg)
+            if d.valid:
+                return
+            statuses.append(d.status)
+        pytest.fail(f'no valid decision in {attempts} warm-up frames: {statuses}')
 
     def send(self, msg: Any, clock_ns: int | None = None) -> None:
         t = stamp_ns(msg.header.stamp) if clock_ns is None else clock_ns
