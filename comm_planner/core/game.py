@@ -722,9 +722,8 @@ class _Level1Response(torch.autograd.Function):
 
     Autograd would keep about ten (S, E, M, Q, O) tensors of a calibration batch (1 M float64
     each for 35 scenes) and pass over each again in the backward. Here the forward runs
-    `_response` in blocks of L1_ROWS (scene, ego) rows and keeps, per block, log P_L1, P_L1
-    and R_O (the last two where the game formed them); the backward forms the gradient block
-    by block:
+    `_response` in blocks of L1_ROWS (scene, ego) rows and keeps log P_L1 and, per block, P_L1
+    and R_O (where the game formed them); the backward forms the gradient block by block:
       with L = log P_L1 (softmax over o per (e, m, q)), lpm = log sum_q P0 P_L1,
       w = P0 P_L1 / e^lpm (logsumexp's derivative), KL_q = sum_o P_L1 (L - lpm),
       dlpm -> gL += w g_lpm;  I_m = sum_q P0 max(KL_q, 0) -> a_q = g_I P0 [KL_q >= 0],
@@ -757,10 +756,10 @@ class _Level1Response(torch.autograd.Function):
                 inq[k] = out.inquiry_md
             if out.benef_md is not None:
                 ben[k] = out.benef_md
-            # what the backward reads, block by block (P_L1 and R_O where the forward formed
-            # them): intermediates, so kept on ctx
-            blocks.append((out.log_p_l1, out.p_l1, out.r_o if cfg.use_benef else None))
-        ctx.save_for_backward(bo, v, lpm)
+            # what the backward reads besides log P_L1, block by block (P_L1 and R_O where the
+            # forward formed them): intermediates, so kept on ctx
+            blocks.append((out.p_l1, out.r_o if cfg.use_benef else None))
+        ctx.save_for_backward(bo, v, log_p_l1, lpm)
         ctx.blocks = blocks
         ctx.cfg = cfg
         ctx.shapes = (base_o.shape, vf.shape)
@@ -774,7 +773,7 @@ class _Level1Response(torch.autograd.Function):
     def backward(ctx: Any, _g_l1: torch.Tensor | None, g_lpm: torch.Tensor | None,
                  g_inq: torch.Tensor | None, g_ben: torch.Tensor | None
                  ) -> tuple[torch.Tensor, torch.Tensor, None]:
-        bo, v, log_p_obj_md = ctx.saved_tensors
+        bo, v, log_p_l1, log_p_obj_md = ctx.saved_tensors
         cfg: GameConfig = ctx.cfg
         c = cfg._consts
         n = bo.shape[0]
@@ -786,8 +785,9 @@ class _Level1Response(torch.autograd.Function):
         g_ben = torch.zeros((n, n_m), dtype=DTYPE) if g_ben is None else g_ben.reshape(n, n_m)
         thwf, p0, log_p0 = c['thwf'][:, None], c['p0_thwf'], c['log_p0_thwf'][:, None]
         g_bo, g_v = torch.empty_like(bo), torch.empty_like(v)
-        for (log_p, p, r_o), s in zip(ctx.blocks, range(0, n, L1_ROWS), strict=True):
+        for (p, r_o), s in zip(ctx.blocks, range(0, n, L1_ROWS), strict=True):
             k = slice(s, s + L1_ROWS)
+            log_p = log_p_l1[k]
             if p is None:
                 p = torch.exp(log_p)                                              # (k, M, Q, O)
             lpm = log_p_obj_md[k].unsqueeze(-2)                                   # (k, M, 1, O)
