@@ -71,8 +71,6 @@ SC_MIRL = (1.0, 0.0, 0.0, 0.0)      # theta_sc of MIRL: self-interest only
 
 
 OPTIMIZERS = ('lbfgs', 'adam')
-PRECISIONS = ('mixed', 'float64')
-COARSE_DTYPE = torch.float32
 
 
 @dataclass(frozen=True)
@@ -90,12 +88,6 @@ class CalibConfig:
     init_scale: float = 0.1      # MIRL starts at init_scale * (start weights): near-uniform
     optimizer: str = 'lbfgs'     # 'lbfgs' (L-BFGS-B, bounds exact) | 'adam'
     gtol: float = 1e-6           # converged: ||projected gradient of J||_inf <= gtol (and rel_tol)
-    # 'mixed': an L-BFGS-B stage that plays the game first runs on float32 copies of the scene
-    # tensors to the coarse test, then in float64 from there to the test above; 'float64':
-    # float64 throughout (module docstring, "Precision")
-    precision: str = 'mixed'
-    coarse_gtol: float = 1e-4     # the float32 phase ends at ||pg||_inf <= coarse_gtol ...
-    coarse_rel_tol: float = 1e-7  # ... and a last relative change <= coarse_rel_tol
 
     def __post_init__(self) -> None:
         for name in ('iterations', 'sc_iterations', 'joint_iterations', 'patience',
@@ -103,16 +95,12 @@ class CalibConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise CalibrationError(f'{name} must be an integer >= 0, got {v!r}.')
-        for name in ('lr', 'l2', 'rel_tol', 'init_scale', 'gtol', 'coarse_gtol',
-                     'coarse_rel_tol'):
+        for name in ('lr', 'l2', 'rel_tol', 'init_scale', 'gtol'):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise CalibrationError(f'{name} must be a finite number >= 0, got {v!r}.')
         if not self.lr > 0:
             raise CalibrationError('lr must be > 0.')
-        if self.precision not in PRECISIONS:
-            raise CalibrationError(f'precision must be one of {PRECISIONS}, got '
-                                   f'{self.precision!r}.')
         if self.optimizer not in OPTIMIZERS:
             raise CalibrationError(f'optimizer must be one of {OPTIMIZERS}, got '
                                    f'{self.optimizer!r}.')
@@ -300,16 +288,6 @@ class SceneBatch:
 
     groups: list[tuple[Any, torch.Tensor, torch.Tensor, torch.Tensor]]
     n: int
-    _by_dtype: dict[torch.dtype, SceneBatch] = field(default_factory=dict, repr=False)
-
-    def to(self, dtype: torch.dtype) -> SceneBatch:
-        """This batch with its scene tensors in `dtype` (made once, kept with the batch)."""
-        if not self.groups or self.groups[0][0].f_e.dtype == dtype:
-            return self
-        if dtype not in self._by_dtype:
-            self._by_dtype[dtype] = SceneBatch(
-                [(t.to(dtype), idx, he, ho) for t, idx, he, ho in self.groups], self.n)
-        return self._by_dtype[dtype]
 
 
 _BATCHES: dict[tuple[Any, ...], tuple[SceneBatch, list[Any]]] = {}
@@ -350,9 +328,8 @@ def batch_loglik(batch: SceneBatch, w: game.Weights, cfg: Any
     for tens, _, he, ho in batch.groups:
         r = game.play(tens, w, cfg)
         k = torch.arange(len(he))
-        # summed in float64 whatever the game's dtype (a float32 batch: SceneBatch.to)
-        le = le + r.log_p_ego[k, he].to(torch.float64).sum()
-        lo = lo + r.log_p_obj_given_ego[k, he, ho].to(torch.float64).sum()
+        le = le + r.log_p_ego[k, he].sum()
+        lo = lo + r.log_p_obj_given_ego[k, he, ho].sum()
     return le / batch.n, lo / batch.n
 
 
@@ -388,9 +365,6 @@ class StageLog:
     converged: bool = False       # grad_norm <= gtol and rel_change <= rel_tol
     gtol: float = math.nan
     rel_tol: float = math.nan
-    # the float32 phase of a 'mixed' stage (its iterations and evaluations are included in
-    # the two counts above; the trace, the test and the result are float64's), else None
-    coarse: dict[str, Any] | None = None
 
     def summary(self, every: int = 10) -> dict[str, Any]:
         """Compact mapping for the weights file: start/best/end and every `every`-th value."""
@@ -403,7 +377,6 @@ class StageLog:
             'rel_change': _r(self.rel_change), 'gtol': self.gtol, 'rel_tol': self.rel_tol,
             'best_iteration': self.best_iteration, 'seconds': round(self.seconds, 4),
             'train_scenes': self.n_scenes,
-            **({'coarse': dict(self.coarse)} if self.coarse is not None else {}),
             'll_start': _r(self.ll_ego[0] + self.ll_obj[0]),
             'll_best': _r(self.ll_ego[self.best_iteration] + self.ll_obj[self.best_iteration]),
             'trace': {'iteration': idx, 'objective': [_r(self.objective[i]) for i in idx],
@@ -473,16 +446,10 @@ class ParamSpace:
 def _lbfgs_stage(space: ParamSpace, start: dict[str, np.ndarray],
                  loglik: Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, torch.Tensor]],
                  anchor: dict[str, np.ndarray], ccfg: CalibConfig, max_iter: int, stage: str,
-                 n_scenes: int,
-                 loglik_coarse: Callable[[dict[str, torch.Tensor]],
-                                         tuple[torch.Tensor, torch.Tensor]] | None = None
-                 ) -> tuple[dict[str, np.ndarray], StageLog]:
+                 n_scenes: int) -> tuple[dict[str, np.ndarray], StageLog]:
     """Minimise -J by L-BFGS-B to the optimality test (module docstring).
 
     loglik(weights) -> (mean L_E, mean L_O), differentiable in the full weight vectors.
-    loglik_coarse: the same in float32 (the game on float32 tensors), run first to the coarse
-    test when ccfg.precision is 'mixed' ("Precision" in the module docstring); the stage's
-    trace, its test and its result are float64's.
     Returns the weights at the result (full vectors, numpy) and the stage's record.
     """
     from scipy.optimize import minimize
@@ -492,99 +459,68 @@ def _lbfgs_stage(space: ParamSpace, start: dict[str, np.ndarray],
     ub = space.upper()
     anc = torch.tensor(np.concatenate([np.asarray(anchor[n], np.float64)[space.slots(n)]
                                        for n in space.names]))
-    bounds = [(None, None if not np.isfinite(u) else float(u)) for u in ub]
+    evals: dict[bytes, tuple[float, float, float, np.ndarray]] = {}
     t_start = time.perf_counter()
 
-    Evals = dict[bytes, tuple[float, float, float, np.ndarray]]
-    Trace = tuple[list[float], list[float], list[float]]
+    def fg(x: np.ndarray) -> tuple[float, np.ndarray]:
+        xt = torch.tensor(x, dtype=torch.float64, requires_grad=True)
+        le, lo = loglik(space.unpack(xt, start))
+        j = le + lo - 0.5 * ccfg.l2 * ((xt - anc) ** 2).sum()
+        jv = float(j.detach())
+        if not math.isfinite(jv):
+            raise CalibrationError(f'{stage}: the objective is {jv} at evaluation '
+                                   f'{rec.evaluations}; the game produced NaN/inf (check the '
+                                   "scenes' features and scales).")
+        (g,) = torch.autograd.grad(-j, xt)
+        _check_finite({'x': g}, 'gradient', stage, rec.iterations)
+        rec.evaluations += 1
+        gn = g.numpy().copy()
+        evals[x.tobytes()] = (jv, float(le.detach()), float(lo.detach()), gn)
+        return -jv, gn
 
-    def evaluator(ll: Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, torch.Tensor]],
-                  evals: Evals) -> Callable[[np.ndarray], tuple[float, np.ndarray]]:
-        """-J of `ll` and its gradient at x, kept in evals {x bytes: (J, L_E, L_O, grad)}."""
-        def fg(x: np.ndarray) -> tuple[float, np.ndarray]:
-            xt = torch.tensor(x, dtype=torch.float64, requires_grad=True)
-            le, lo = ll(space.unpack(xt, start))
-            j = le + lo - 0.5 * ccfg.l2 * ((xt - anc) ** 2).sum()
-            jv = float(j.detach())
-            if not math.isfinite(jv):
-                raise CalibrationError(f'{stage}: the objective is {jv} at evaluation '
-                                       f'{rec.evaluations}; the game produced NaN/inf (check '
-                                       "the scenes' features and scales).")
-            (g,) = torch.autograd.grad(-j, xt)
-            _check_finite({'x': g}, 'gradient', stage, rec.iterations)
-            rec.evaluations += 1
-            gn = g.numpy().copy()
-            evals[x.tobytes()] = (jv, float(le.detach()), float(lo.detach()), gn)
-            return -jv, gn
-        return fg
-
-    def note(fg: Callable[[np.ndarray], tuple[float, np.ndarray]], evals: Evals,
-             x: np.ndarray, trace: Trace) -> None:
-        if x.tobytes() not in evals:           # not evaluated at exactly this point: evaluate
+    def note(x: np.ndarray) -> None:
+        if x.tobytes() not in evals:       # not evaluated at exactly this point: evaluate
             fg(x)
-        for lst, v in zip(trace, evals[x.tobytes()][:3], strict=True):
-            lst.append(v)
+        jv, le, lo, _ = evals[x.tobytes()]
+        rec.objective.append(jv)
+        rec.ll_ego.append(le)
+        rec.ll_obj.append(lo)
 
-    def run(ll: Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, torch.Tensor]],
-            x_start: np.ndarray, gtol: float, rel_tol: float, cap: int, trace: Trace
-            ) -> tuple[np.ndarray, Any, Evals]:
-        """L-BFGS-B on -J of `ll` from x_start until (gtol, rel_tol) hold at an iterate (our
-        test, in the callback), the cap, or a line search without progress. trace gets J,
-        mean L_E, mean L_O at x_start and at every iterate. Returns the result, scipy's
-        result and the evaluations."""
-        evals: Evals = {}
-        fg = evaluator(ll, evals)
+    def test(x: np.ndarray) -> tuple[float, float]:
+        """(||projected gradient of J||_inf, last relative change of J) at iterate x."""
+        g = evals[x.tobytes()][3]           # gradient of -J at x
+        # a component at its upper bound whose descent direction points outwards (g < 0: -J
+        # falls when x grows) is not a violation of optimality
+        pg = np.where((x >= ub) & (g < 0), 0.0, g)
+        o = rec.objective
+        rel = abs(o[-1] - o[-2]) / max(abs(o[-1]), 1.0) if len(o) > 1 else math.inf
+        return (float(np.max(np.abs(pg))) if pg.size else 0.0), rel
 
-        def callback(xk: np.ndarray) -> None:
-            x = np.asarray(xk, dtype=np.float64)
-            note(fg, evals, x, trace)
-            gn, rel = _lbfgs_test(x, evals[x.tobytes()][3], ub, trace[0])
-            if gn <= gtol and rel <= rel_tol:
-                raise StopIteration             # the optimality test holds: stop here (scipy)
+    def callback(xk: np.ndarray) -> None:
+        x = np.asarray(xk, dtype=np.float64)
+        note(x)
+        gn, rel = test(x)
+        if gn <= ccfg.gtol and rel <= ccfg.rel_tol:
+            raise StopIteration             # the optimality test holds: stop here (scipy)
 
-        note(fg, evals, x_start, trace)
-        # scipy's own tests are switched off (0): the run stops when OUR test holds (callback),
-        # at the cap, or when the line search can make no further progress
-        res = minimize(fg, x_start, jac=True, method='L-BFGS-B', bounds=bounds,
-                       callback=callback, options={'maxiter': max(1, cap), 'gtol': 0.0,
-                                                   'ftol': 0.0, 'maxcor': 20, 'maxls': 40})
-        x = np.minimum(np.asarray(res.x, dtype=np.float64), ub)
-        if x.tobytes() not in evals:
-            fg(x)
-        if trace[0][-1] != evals[x.tobytes()][0]:
-            note(fg, evals, x, trace)
-        return x, res, evals
-
-    trace: Trace = (rec.objective, rec.ll_ego, rec.ll_obj)
-    coarse_iterations = 0
-    if loglik_coarse is not None and ccfg.precision == 'mixed':
-        tc = time.perf_counter()
-        trace_c: Trace = ([], [], [])
-        x_c, res_c, evals_c = run(loglik_coarse, x0, ccfg.coarse_gtol, ccfg.coarse_rel_tol,
-                                  max_iter, trace_c)
-        gn_c, rel_c = _lbfgs_test(x_c, evals_c[x_c.tobytes()][3], ub, trace_c[0])
-        coarse_iterations = len(trace_c[0]) - 1
-        done = gn_c <= ccfg.coarse_gtol and rel_c <= ccfg.coarse_rel_tol
-        rec.coarse = {'dtype': str(COARSE_DTYPE).removeprefix('torch.'),
-                      'iterations': coarse_iterations, 'evaluations': rec.evaluations,
-                      'stopped': 'converged' if done else
-                      ('max_iterations' if coarse_iterations >= max_iter
-                       else 'no progress: ' + str(res_c.message)),
-                      'grad_norm': _r(gn_c), 'rel_change': _r(rel_c),
-                      'gtol': ccfg.coarse_gtol, 'rel_tol': ccfg.coarse_rel_tol,
-                      'seconds': round(time.perf_counter() - tc, 4)}
-    if coarse_iterations:
-        # the float64 trace: the stage's start, then the coarse result and the float64 iterates
-        e0: Evals = {}
-        note(evaluator(loglik, e0), e0, x0, trace)
-        x, res, evals = run(loglik, x_c, ccfg.gtol, ccfg.rel_tol,
-                            max(1, max_iter - coarse_iterations), trace)
-    else:
-        x, res, evals = run(loglik, x0, ccfg.gtol, ccfg.rel_tol, max_iter, trace)
+    note(x0)
+    bounds = [(None, None if not np.isfinite(u) else float(u)) for u in ub]
+    # scipy's own tests are switched off (0): the stage stops when OUR test holds (callback),
+    # at the cap, or when the line search can make no further progress
+    res = minimize(fg, x0, jac=True, method='L-BFGS-B', bounds=bounds, callback=callback,
+                   options={'maxiter': max(1, max_iter), 'gtol': 0.0, 'ftol': 0.0,
+                            'maxcor': 20, 'maxls': 40})
+    x = np.minimum(np.asarray(res.x, dtype=np.float64), ub)
+    if x.tobytes() not in evals:
+        fg(x)
+    jv, le, lo, _ = evals[x.tobytes()]
+    if not rec.objective or rec.objective[-1] != jv:
+        rec.objective.append(jv)
+        rec.ll_ego.append(le)
+        rec.ll_obj.append(lo)
     o = rec.objective
-    fine_iterations = len(o) - 1 - (1 if coarse_iterations else 0)
-    rec.iterations = coarse_iterations + fine_iterations
-    rec.grad_norm, rec.rel_change = _lbfgs_test(x, evals[x.tobytes()][3], ub, o)
+    rec.iterations = len(o) - 1
+    rec.grad_norm, rec.rel_change = test(x)
     if len(o) == 1:
         rec.rel_change = 0.0
     rec.converged = bool(rec.grad_norm <= ccfg.gtol and rec.rel_change <= ccfg.rel_tol)
@@ -598,18 +534,6 @@ def _lbfgs_stage(space: ParamSpace, start: dict[str, np.ndarray],
     rec.seconds = time.perf_counter() - t_start
     w = space.unpack(torch.tensor(x), start)
     return {k: v.detach().numpy().copy() for k, v in w.items()}, rec
-
-
-def _lbfgs_test(x: np.ndarray, g: np.ndarray, ub: np.ndarray, objective: list[float]
-                ) -> tuple[float, float]:
-    """(||projected gradient of J||_inf, last relative change of J) at iterate x, from the
-    gradient g of -J there and the trace of J so far."""
-    # a component at its upper bound whose descent direction points outwards (g < 0: -J
-    # falls when x grows) is not a violation of optimality
-    pg = np.where((x >= ub) & (g < 0), 0.0, g)
-    o = objective
-    rel = abs(o[-1] - o[-2]) / max(abs(o[-1]), 1.0) if len(o) > 1 else math.inf
-    return (float(np.max(np.abs(pg))) if pg.size else 0.0), rel
 
 
 def _adam_loop(params: dict[str, torch.Tensor], closure: Callable[[], tuple[torch.Tensor, ...]],
@@ -715,12 +639,9 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
 
         def loglik(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
             return batch_loglik(batch, game.Weights(**wd), cfg_m)
-
-        def loglik_coarse(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-            return batch_loglik(batch.to(COARSE_DTYPE), game.Weights(**wd), cfg_m)
         zero = {'theta_e': np.zeros(9), 'theta_o': np.zeros(9), 'theta_sc': sc}
         wd, rec = _lbfgs_stage(space, start, loglik, zero, ccfg, ccfg.iterations, 'mirl',
-                               len(train), loglik_coarse)
+                               len(train))
         wb = game.Weights(theta_e=torch.tensor(wd['theta_e']), theta_o=torch.tensor(wd['theta_o']),
                        theta_sc=torch.tensor(sc))
     else:
@@ -811,15 +732,12 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
     if ccfg.joint_iterations > 0:
         def ll_joint(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
             return batch_loglik(batch, game.Weights(**wd), cfg)
-
-        def ll_joint_coarse(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-            return batch_loglik(batch.to(COARSE_DTYPE), game.Weights(**wd), cfg)
         start_j = {'theta_e': np.asarray(te), 'theta_o': np.asarray(to),
                    'theta_sc': np.asarray(tsc)}
         if ccfg.optimizer == 'lbfgs':
             wj, rec_j = _lbfgs_stage(ParamSpace(('theta_e', 'theta_o', 'theta_sc')), start_j,
                                      ll_joint, start_j, ccfg, ccfg.joint_iterations,
-                                     'cmirl_joint', len(train), ll_joint_coarse)
+                                     'cmirl_joint', len(train))
             te, to, tsc = weights_numpy(game.Weights(**{k: torch.tensor(v)
                                                      for k, v in wj.items()}))
         else:

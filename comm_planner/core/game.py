@@ -151,18 +151,6 @@ class GameConfig:
         with torch.inference_mode(False):
             return self._build_consts()
 
-    def consts(self, dtype: torch.dtype = DTYPE) -> dict[str, torch.Tensor]:
-        """The torch constants in `dtype`: `_consts` itself for float64 (the planner's game),
-        a copy made once per config for float32 (calibration's coarse phase, calib/mirl.py)."""
-        base = self._consts
-        if dtype == DTYPE:
-            return base
-        memo = self.__dict__.setdefault('_consts_by_dtype', {})
-        if dtype not in memo:
-            with torch.inference_mode(False):
-                memo[dtype] = {k: v.to(dtype) for k, v in base.items()}
-        return memo[dtype]
-
     def _build_consts(self) -> dict[str, torch.Tensor]:
         return {
             'md': torch.as_tensor(self.md_centers, dtype=DTYPE),
@@ -366,25 +354,6 @@ class SceneTensors:
     @property
     def n_ego(self) -> int:
         return int(self.f_e.shape[-3])
-
-    def to(self, dtype: torch.dtype) -> SceneTensors:
-        """These tensors in another floating dtype (the groups' indices kept): `play` on them
-        computes in that dtype. Calibration's coarse phase plays float32 copies (calib/mirl.py);
-        the planner and every reported number use the float64 tensors."""
-        if self.f_e.dtype == dtype:
-            return self
-
-        def cast(v: Any) -> Any:
-            if isinstance(v, torch.Tensor):
-                return v.to(dtype)
-            if isinstance(v, tuple):
-                return tuple(cast(x) for x in v)
-            return v
-        with torch.inference_mode(False):
-            kw = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-            kw = {k: v if k in ('obj_groups', 'feature_scales') else cast(v)
-                  for k, v in kw.items()}
-            return SceneTensors(**kw)
 
     @property
     def n_obj(self) -> int:
@@ -648,7 +617,7 @@ def _level0(f_e0: torch.Tensor, th_e: torch.Tensor, c: dict[str, torch.Tensor]
     (sec 3-1). Returns log P_L0 (..., M, E) and log mu (..., E, M)."""
     md = c['md']
     f_e0_md = f_e0[..., I_MD].unsqueeze(-2)                                    # (..., 1, E)
-    base0 = (f_e0 @ (th_e * _NOT_MD.to(th_e.dtype))).unsqueeze(-2)                            # (..., 1, E)
+    base0 = (f_e0 @ (th_e * _NOT_MD)).unsqueeze(-2)                            # (..., 1, E)
     r0 = base0 + md[:, None] * f_e0_md                                         # (..., M, E)
     log_p_l0 = torch.log_softmax(r0, dim=-1)
     log_mu = info.log_normalize(log_p_l0.transpose(-1, -2) + c['log_p0_md'], dim=-1)  # (E, M)
@@ -661,7 +630,7 @@ def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameCo
     part of the object's reward without the thwf slot (E, O), which `_response` (step 4)
     completes. Row e of every output depends on row e of the scene tensors alone (no sum over
     ego candidates), so a subset of rows gives the same numbers as the whole lattice."""
-    c = cfg.consts(t.f_e.dtype)
+    c = cfg._consts
     md = c['md']
     if t.feature_scales != cfg.feature_scales:
         raise ConfigError(f'the scene tensors were normalised with feature_scales = '
@@ -702,7 +671,7 @@ def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameCo
         vf = vf * t.inv_scale_thwf
 
     # the part of R_O without the thwf slot (step 4 adds theta_thwf[q] times the virtual front)
-    base_o = t.f_o @ (th_o * _NOT_THWF.to(th_o.dtype))                                     # (E, O)
+    base_o = t.f_o @ (th_o * _NOT_THWF)                                         # (E, O)
     return p_lc, vf, base_o
 
 
@@ -725,7 +694,7 @@ def _response(base_o: torch.Tensor, vf: torch.Tensor, cfg: GameConfig, inquiry: 
     its candidates, the marginal over theta_THWF, the inquiry's information I_m (eq:sc
     info-inqui) and R_benef's inner sums. Row by row over the leading axes (a block of rows
     gives those rows' numbers). inquiry / benef False skip those utilities whatever cfg says."""
-    c = cfg.consts(vf.dtype)
+    c = cfg._consts
     r_o = base_o.unsqueeze(-2).unsqueeze(-2) + c['thwf'][:, None] * vf.unsqueeze(-2)  # (E,M,Q,O)
     log_p_l1 = torch.log_softmax(r_o, dim=-1)
     inquiry, benef = inquiry and cfg.use_inquiry, benef and cfg.use_benef
@@ -772,11 +741,11 @@ class _Level1Response(torch.autograd.Function):
         n_q = cfg._consts['thwf'].shape[0]
         lead = vf.shape[:-2]
         bo, v = base_o.reshape(-1, n_o), vf.reshape(-1, n_m, n_o)
-        n, dt = bo.shape[0], vf.dtype
-        log_p_l1 = torch.empty((n, n_m, n_q, n_o), dtype=dt)
-        lpm = torch.empty((n, n_m, n_o), dtype=dt)
-        inq = torch.zeros((n, n_m), dtype=dt)
-        ben = torch.zeros((n, n_m), dtype=dt)
+        n = bo.shape[0]
+        log_p_l1 = torch.empty((n, n_m, n_q, n_o), dtype=DTYPE)
+        lpm = torch.empty((n, n_m, n_o), dtype=DTYPE)
+        inq = torch.zeros((n, n_m), dtype=DTYPE)
+        ben = torch.zeros((n, n_m), dtype=DTYPE)
         blocks = []
         for s in range(0, n, L1_ROWS):
             k = slice(s, s + L1_ROWS)
@@ -806,14 +775,14 @@ class _Level1Response(torch.autograd.Function):
                  ) -> tuple[torch.Tensor, torch.Tensor, None]:
         bo, v, log_p_l1, log_p_obj_md = ctx.saved_tensors
         cfg: GameConfig = ctx.cfg
-        n, dt = bo.shape[0], v.dtype
-        c = cfg.consts(dt)
+        c = cfg._consts
+        n = bo.shape[0]
         n_m, n_o = v.shape[-2:]
         # an output that nothing downstream used has no gradient (None): zeros
-        g_lpm = torch.zeros((n, n_m, n_o), dtype=dt) if g_lpm is None \
+        g_lpm = torch.zeros((n, n_m, n_o), dtype=DTYPE) if g_lpm is None \
             else g_lpm.reshape(n, n_m, n_o)
-        g_inq = torch.zeros((n, n_m), dtype=dt) if g_inq is None else g_inq.reshape(n, n_m)
-        g_ben = torch.zeros((n, n_m), dtype=dt) if g_ben is None else g_ben.reshape(n, n_m)
+        g_inq = torch.zeros((n, n_m), dtype=DTYPE) if g_inq is None else g_inq.reshape(n, n_m)
+        g_ben = torch.zeros((n, n_m), dtype=DTYPE) if g_ben is None else g_ben.reshape(n, n_m)
         thwf, p0, log_p0 = c['thwf'][:, None], c['p0_thwf'], c['log_p0_thwf'][:, None]
         g_bo, g_v = torch.empty_like(bo), torch.empty_like(v)
         for (p, r_o), s in zip(ctx.blocks, range(0, n, L1_ROWS), strict=True):
@@ -879,12 +848,8 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
       6 level-2 choice distribution                                          eq:probs-e
       7 the object's response marginal over the beliefs (demo likelihood)
     """
-    dt = t.f_e.dtype
-    c = cfg.consts(dt)
+    c = cfg._consts
     th_e, th_o = _played_weights(w)
-    theta_sc = w.theta_sc
-    if dt != DTYPE:         # a float32 game (SceneTensors.to): the weights follow, with autograd
-        th_e, th_o, theta_sc = th_e.to(dt), th_o.to(dt), theta_sc.to(dt)
     log_p_l0, log_mu = _level0(t.f_e0, th_e, c)                          # (M, E), (E, M)
     mu = torch.exp(log_mu)
     p_lc, vf, base_o = _level1(t, th_e, th_o, cfg)
@@ -910,7 +875,7 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     cols.append(functional.sum(-1) if cfg.use_si else None)
     # R_pride = e^{E[C_EX]} (1 - e^{-KL(mu || P0)})  (eq:sc pride)
     kl_md = info.kl(log_mu, c['log_p0_md'], dim=-1)                             # (E,)
-    one = torch.ones((), dtype=dt)
+    one = torch.ones((), dtype=DTYPE)
     a_ex = torch.exp((p_obj * t.c_ex).sum(-1)) if cfg.expression_affordance else one
     cols.append(a_ex * -torch.expm1(-kl_md) if cfg.use_pride else None)
     # R_inquiry = e^{E[C_LI]} sum_m mu I_m  (eq:sc inqui, eq:sc info-inqui)
@@ -925,11 +890,11 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
         cols.append((mu * r_benef_md).sum(-1))
     else:
         cols.append(None)
-    zero = torch.zeros(kl_md.shape, dtype=dt)
+    zero = torch.zeros(kl_md.shape, dtype=DTYPE)
     big_f = torch.stack([zero if x is None else x for x in cols], dim=-1)      # (E, 4)
 
     # 6. P(zeta_E | x0) ∝ exp(theta_sc . F)  (eq:probs-e)
-    log_p_ego = ego_log_probs(big_f, theta_sc)
+    log_p_ego = ego_log_probs(big_f, w.theta_sc)
 
     return GameResult(
         log_p_l0=log_p_l0, log_mu_md=log_mu, p_lc=p_lc, vf=vf, log_p_l1=log_p_l1,
@@ -968,7 +933,7 @@ def stack_tensors(scenes: Sequence[SceneTensors]) -> SceneTensors:
         kw: dict[str, Any] = dict.fromkeys(READING_FIELDS)
         kw.update({k: torch.stack([getattr(s, k) for s in scenes]) for k in fields})
         kw['inv_scale_thwf'] = torch.tensor([float(s.inv_scale_thwf) for s in scenes],
-                                            dtype=kw['f_e'].dtype).reshape(-1, 1, 1, 1)
+                                            dtype=DTYPE).reshape(-1, 1, 1, 1)
         kw['feature_scales'] = modes.pop()
         kw['obj_groups'] = groups = _common_groups([s.obj_groups for s in scenes])
         if groups is not None:
