@@ -108,4 +108,8 @@ safety:
 planner:
   choice: candidate             # which candidate is executed (core.plan.choose): candidate = the
                                 # most probable one; manoeuvre = the most probable one of the more
-                                # probable manoeuvre (lane keeping vs changing, by total probability)
+                                # probable manoeuvre (lane keeping vs changing, by total probability);
+                                # hazard = the manoeuvre rule until the change is decided at the
+                                # model's median decision time, then the change (TacticalState)
+  hazard_period_s: null         # hazard: the period of the model's choice [s]; null = the
+                                # lattice horizon (lattice.horizon_s)

@@ -2,7 +2,9 @@
 
 For every scene of a replayed shipped bag, the plane values comm_monitor publishes equal what
 the pure core (core.plan.plan_scene) computes offline for the same scene (the online scene of
-the scene's start frame: its state, leaders extrapolated at constant speed), within 1e-9.
+the scene's start frame: its state, leaders extrapolated at constant speed), within 1e-9; and
+every decision's executed candidate is the core's, under the default choice rule and under
+'hazard', whose state the planner node carries from frame to frame (core.plan.TacticalState).
 """
 from __future__ import annotations
 
@@ -21,14 +23,15 @@ PLANE_FIELDS = ('pride', 'inquiry', 'prejudice', 'pride_min', 'pride_max', 'inqu
                 'pp_tendency', 'pp_intensity')
 
 
-def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
+@pytest.mark.parametrize('choice', ['candidate', 'hazard'])
+def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path, choice):
     from comm_planner_msgs.msg import Beliefs, CommPlanes, Decision, SceneState
     from nav_msgs.msg import Path
     from visualization_msgs.msg import MarkerArray
 
     from comm_planner.nodes.common import STREAM_QOS
 
-    from comm_planner.core.plan import plan_scene
+    from comm_planner.core.plan import TacticalState, plan_scene
     from comm_planner.io.bagio import load_record
     from comm_planner.nodes import convert
     from comm_planner.nodes import planner_model
@@ -52,7 +55,7 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
     try:
         start_nodes(group, ['belief_updater', 'planner', 'comm_monitor'], {
             'belief_updater': common,
-            'planner': {**common, 'beliefs_wait_s': 5.0},
+            'planner': {**common, 'beliefs_wait_s': 5.0, 'choice': choice},
             'comm_monitor': {'use_sim_time': True}})
         # discovery: every node's subscriptions and publishers are matched with the probe's
         n = probe.node
@@ -104,14 +107,22 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path):
                      for bel in (b.theta_md, b.theta_thwf)) > 1e-6
     assert moved >= len(beliefs) - 31, (moved, len(beliefs))
 
-    # the equality with the offline core, for every scene of the pair
-    model = planner_model.load_planner_model(weights)
-    msg_at = {t: m for t, m in frames}
+    # the equality with the offline core: every frame's executed candidate (the frames in
+    # order, the hazard rule's state carried as the node carries it), every scene's planes
+    model = planner_model.load_planner_model(weights, choice=choice)
+    tactical = TacticalState.for_config(model.core) if choice == 'hazard' else None
+    offline_plan = {}
+    for t, msg in frames:
+        scene, reason = convert.scene_from_msg(msg, model)
+        assert not reason, reason
+        offline_plan[t] = convert.plan(scene, model, None, 3, tactical)[0]
+        if choice == 'candidate':
+            assert offline_plan[t].chosen == plan_scene(scene, model.weights, model.core,
+                                                        model.scales).chosen
+    assert [d.chosen_index for d in decisions] == [offline_plan[t].chosen for t in stamps]
     for s in record.scenes:
         t = int(s['start_stamp_ns'])
-        scene, reason = convert.scene_from_msg(msg_at[t], model)
-        assert not reason, reason
-        offline = plan_scene(scene, model.weights, model.core, model.scales).planes
+        offline = offline_plan[t].planes
         online = by_stamp[t]
         assert online.valid and online.pair_id == record.pair_id
         for name in PLANE_FIELDS:

@@ -11,5 +11,5 @@ NAMED_PRIORS = tuple(p for p in PRIOR_NAMES if p != 'custom')
 OBJECT_MODELS = ('log', 'idm', 'level1', 'sumo')   # core.sim; 'sumo': the world drives it
 BELIEF_MODES = ('per_scene', 'recursive')          # core.sim / the belief updater
 LEVEL1_CHOICES = ('sample', 'mode')                # core.sim: the level-1 object's response
-CHOICE_RULES = ('candidate', 'manoeuvre')          # core.plan: which candidate is executed
+CHOICE_RULES = ('candidate', 'manoeuvre', 'hazard')  # core.plan: which candidate is executed
 FOLLOWER_MODELS = ('idm', 'acc')                   # core.safety: the new follower's response

@@ -9,9 +9,11 @@ caller that re-plans the same scene (new weights or priors) reuses the weight-in
 
 Choices (docs/core.md): the chosen ego action is the most probable candidate under
 P(zeta_E | x0) (eq:probs-e), or with `planner.choice: manoeuvre` the most probable candidate of
-the more probable manoeuvre (`choose`); the theta_md belief reported is mu(. | zeta_E*) of that
-action; the theta_THWF posterior and the prejudice are those after the observed object motion
-`observed_obj` (an object-candidate index, e.g. the candidate matched to the logged object);
+the more probable manoeuvre (`choose`), or with `hazard` the manoeuvre rule until the lane
+change is decided over successive cycles (`TacticalState`); the theta_md belief reported is
+mu(. | zeta_E*) of that action; the theta_THWF posterior and the prejudice are those after the
+observed object motion `observed_obj` (an object-candidate index, e.g. the candidate matched to
+the logged object);
 without an observation they are the prior and the expected prejudice
 sum_o P(o | zeta_E*) KL(post_o || P0) (the expected posterior equals the prior: Bayesian
 plausibility).
@@ -49,15 +51,77 @@ class PlannerConfig:
     """How the planner turns the game's distribution into the executed candidate
     (config/core.yaml `planner`; see `choose`)."""
 
-    choice: str = 'candidate'           # 'candidate' | 'manoeuvre'
+    choice: str = 'candidate'           # 'candidate' | 'manoeuvre' | 'hazard'
+    hazard_period_s: float | None = None  # 'hazard': period of the model's choice [s];
+                                          # None: the lattice horizon
 
     def __post_init__(self) -> None:
         if self.choice not in CHOICE_RULES:
             raise ConfigError(f'planner.choice must be one of {", ".join(CHOICE_RULES)}, got '
                               f'{self.choice!r}.')
+        p = self.hazard_period_s
+        if p is not None and (isinstance(p, bool) or not isinstance(p, (int, float))
+                              or not math.isfinite(p) or p <= 0):
+            raise ConfigError(f'planner.hazard_period_s must be a positive number of seconds '
+                              f'or null (the lattice horizon), got {p!r}.')
 
 
-def choose(probs: np.ndarray, lateral_target: np.ndarray, rule: str = 'candidate') -> int:
+@dataclass
+class TacticalState:
+    """The memory of the 'hazard' choice rule over the planning cycles of one drive.
+
+    The game's P(change) at a cycle is the model's probability that the human's motion over
+    the next horizon is a lane change (the total probability of the candidates with a lateral
+    fraction > 0). Read as a constant hazard over the model's choice period T (the lattice
+    horizon by default), P(no change begun within dt) = (1 - P(change))^(dt / T); the
+    survival S = prod over cycles of that factor is the model's probability that the human
+    has not begun the change by now. The change is decided when P(change) >= 1/2 at a cycle
+    (the manoeuvre rule) or when S <= 1/2 (the median human's decision time under the model),
+    and stays decided: the per-cycle mode of the manoeuvre rule never decides where P(change)
+    stays below 1/2, which a human, choosing again and again, eventually does
+    (docs/results/closed_loop.md, "The choice rule"). A new drive (another pair, time going
+    back, or a gap longer than `max_gap_s`) starts afresh."""
+
+    period_s: float
+    max_gap_s: float = 1.0
+    survival: float = 1.0
+    decided: bool = False
+    p_change: float = math.nan          # the last cycle's P(change)
+    pair_id: str | None = None
+    t_s: float | None = None            # the last cycle's time [s]
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.period_s) and self.period_s > 0):
+            raise ConfigError(f'TacticalState.period_s must be > 0 s, got {self.period_s!r}.')
+
+    @classmethod
+    def for_config(cls, core_cfg: CoreConfig) -> TacticalState:
+        p = core_cfg.planner.hazard_period_s
+        return cls(period_s=float(core_cfg.lattice.horizon_s if p is None else p))
+
+    def update(self, pair_id: str, t_s: float, probs: np.ndarray,
+               lateral_target: np.ndarray) -> None:
+        """One cycle at time t_s [s] with the game's distribution `probs` (E,)."""
+        if not math.isfinite(t_s):
+            raise SceneError(f'TacticalState.update: the cycle time must be finite, got {t_s}.')
+        fresh = self.pair_id != pair_id or self.t_s is None or t_s < self.t_s \
+            or t_s - self.t_s > self.max_gap_s
+        if fresh:
+            self.survival, self.decided, self.pair_id, dt = 1.0, False, pair_id, 0.0
+        else:
+            dt = t_s - float(self.t_s)    # type: ignore[arg-type]
+        self.t_s = float(t_s)
+        p = np.asarray(probs, dtype=np.float64)
+        total = float(p.sum())
+        pc = float(p[np.asarray(lateral_target) > 0].sum()) / total if total > 0 else 0.0
+        self.p_change = min(max(pc, 0.0), 1.0)
+        self.survival *= (1.0 - self.p_change) ** (dt / self.period_s)
+        if self.p_change >= 0.5 or self.survival <= 0.5:
+            self.decided = True
+
+
+def choose(probs: np.ndarray, lateral_target: np.ndarray, rule: str = 'candidate',
+           tactical: TacticalState | None = None) -> int:
     """The executed candidate of a distribution `probs` (E,) over the ego lattice (the game's
     P(zeta_E | x0), or the gate's renormalised over the safe set).
 
@@ -68,13 +132,22 @@ def choose(probs: np.ndarray, lateral_target: np.ndarray, rule: str = 'candidate
     whatever the number of candidates each manoeuvre has: the lattice has one lateral target for
     keeping and four for changing, so the single most probable candidate favours keeping
     whenever the change's probability is spread over its partial fractions.
+    'hazard': once `tactical` (TacticalState, updated with this cycle's game) has decided the
+    change, the most probable lane-changing candidate (the most probable candidate when none
+    is left, e.g. the gate pruned them all); before, the manoeuvre rule.
     """
     p = np.asarray(probs, dtype=np.float64)
     if rule == 'candidate':
         return int(np.argmax(p))
-    if rule != 'manoeuvre':
+    if rule not in ('manoeuvre', 'hazard'):
         raise ConfigError(f'choice rule must be one of {", ".join(CHOICE_RULES)}, got {rule!r}.')
     change = np.asarray(lateral_target) > 0
+    if rule == 'hazard':
+        if tactical is None:
+            raise ConfigError("choice rule 'hazard' needs the drive's TacticalState.")
+        if tactical.decided:
+            return int(np.argmax(np.where(change, p, -np.inf))) if p[change].sum() > 0 \
+                else int(np.argmax(p))
     keep_mass, change_mass = float(p[~change].sum()), float(p[change].sum())
     group = change if change_mass > keep_mass else ~change
     return int(np.argmax(np.where(group, p, -np.inf)))
@@ -207,7 +280,8 @@ def _belief(name: str, bins: Any, log_prior: torch.Tensor, log_post: torch.Tenso
 
 def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: GameConfig,
               observed_obj: int | None = None, top_k: int = 3, game_s: float = math.nan,
-              safety: SafetyConfig | None = None, choice: str = 'candidate') -> ScenePlan:
+              safety: SafetyConfig | None = None, choice: str = 'candidate',
+              tactical: TacticalState | None = None) -> ScenePlan:
     """Turn a GameResult into a ScenePlan (chosen action, beliefs, prejudice, planes).
 
     safety: the safety gate (core.safety); None or disabled: the game's choice is executed.
@@ -215,7 +289,9 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
     probabilities renormalised over them), or is the gate's fallback; beliefs, prejudice and
     the planes are the full game's, read at the executed candidate. choice: the rule of
     `choose` ('candidate': the most probable candidate; 'manoeuvre': the most probable
-    candidate of the more probable manoeuvre).
+    candidate of the more probable manoeuvre; 'hazard': `tactical`, the drive's TacticalState,
+    is updated with this scene's game (at scene.t0_s) and decides the manoeuvre; None: a fresh
+    one, which decides as the manoeuvre rule does at a drive's first cycle).
     """
     n_e, n_o = prep.tensors.n_ego, prep.tensors.n_obj
     if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -225,7 +301,12 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
     probs = torch.exp(result.log_p_ego).numpy()
     lateral = np.asarray(prep.features.ego.lateral_target)
     order = np.argsort(-probs, kind='stable')
-    game_chosen = int(order[0]) if choice == 'candidate' else choose(probs, lateral, choice)
+    if choice == 'hazard':
+        if tactical is None:
+            tactical = TacticalState(period_s=float(prep.features.ego.t_s[-1]))
+        tactical.update(prep.scene.pair_id, float(prep.scene.t0_s), probs, lateral)
+    game_chosen = int(order[0]) if choice == 'candidate' \
+        else choose(probs, lateral, choice, tactical)
     gated: GateResult | None = None
     if safety is not None and safety.enabled:
         gated = gate(prep.scene, prep.features.ego, prep.features.obj, probs,
@@ -234,7 +315,7 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
     if choice == 'candidate':
         chosen = int(order[0])
     else:
-        chosen = choose(probs if gated is None else gated.probs, lateral, choice)
+        chosen = choose(probs if gated is None else gated.probs, lateral, choice, tactical)
     top = order[:min(top_k, n_e)]
     log_post_all, kl_all = prejudice(result, chosen)                    # (O, Q), (O,)
     obj_probs = torch.exp(result.log_p_obj_given_ego[chosen]).numpy()
@@ -272,15 +353,16 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
 
 def plan_prepared(prep: PreparedScene, weights: Weights, game_cfg: GameConfig,
                   observed_obj: int | None = None, top_k: int = 3,
-                  safety: SafetyConfig | None = None, choice: str = 'candidate') -> ScenePlan:
-    """Game + beliefs + planes for a prepared scene (no gradients); `safety` and `choice` as
-    summarise."""
+                  safety: SafetyConfig | None = None, choice: str = 'candidate',
+                  tactical: TacticalState | None = None) -> ScenePlan:
+    """Game + beliefs + planes for a prepared scene (no gradients); `safety`, `choice` and
+    `tactical` as summarise."""
     t0 = time.perf_counter()
     with torch.inference_mode():
         result = play(prep.tensors, weights, game_cfg)
         game_s = time.perf_counter() - t0
         return summarise(prep, result, weights, game_cfg, observed_obj, top_k, game_s, safety,
-                         choice)
+                         choice, tactical)
 
 
 def plan_scene(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,

@@ -59,8 +59,8 @@ from comm_planner.core.game import GameConfig, GameResult, Weights, play
 from comm_planner.core.idm import IdmParams
 from comm_planner.core.lattice import LatticeConfig, Trajectories, sample_ego, sample_object
 from comm_planner.core.names import BELIEF_MODES, LEVEL1_CHOICES, OBJECT_MODELS  # noqa: F401
-from comm_planner.core.plan import (CoreConfig, PreparedScene, ScenePlan, forget,
-                                    observed_beliefs, prepare_scene, summarise)
+from comm_planner.core.plan import (CoreConfig, PreparedScene, ScenePlan, TacticalState,
+                                    forget, observed_beliefs, prepare_scene, summarise)
 from comm_planner.core.safety import (EMERGENCY_STOPS, FALLBACKS, emergency_trajectory,
                                       fallback_lane)
 from comm_planner.core.scene import Road, Scene, VehicleState, fill_track, snapshot_scene
@@ -413,6 +413,9 @@ class Episode:
         # road are those of the cycle at its first instant, so are its lattices)
         self._prep: tuple[int, PreparedScene] | None = None
         self._lattices: dict[int, tuple[Trajectories, Trajectories]] = {}
+        # the choice rule 'hazard' decides the lane change over the episode's cycles
+        self.tactical = TacticalState.for_config(model.core) \
+            if model.core.planner.choice == 'hazard' else None
         ws = self.world.reset(self)
         self.obj = ws.obj.copy()
         self._push(ws)
@@ -560,7 +563,7 @@ class Episode:
             t1 = time.perf_counter()
             result = play(prep.tensors, m.weights, game_cfg)
             p = summarise(prep, result, m.weights, game_cfg, None, 5, time.perf_counter() - t1,
-                          m.core.safety, m.core.planner.choice)
+                          m.core.safety, m.core.planner.choice, self.tactical)
         s.plan_s = time.perf_counter() - t0
         g = p.gate
         self.record_plan(p.chosen, float(p.probs[p.chosen]), float(p.lateral_target[p.chosen]),

@@ -195,16 +195,17 @@ def warm_up(model: Model, beliefs: bool = False) -> None:
 
 # -- planning ----------------------------------------------------------------------------------
 def plan(scene: Scene, model: Model, priors: tuple[np.ndarray, np.ndarray] | None,
-         top_k: int) -> tuple[ScenePlan, np.ndarray, SceneFeatures]:
+         top_k: int, tactical: Any = None) -> tuple[ScenePlan, np.ndarray, SceneFeatures]:
     """core.plan.plan_prepared on `scene`; the beliefs' priors replace the weights file's when
-    given. Returns (ScenePlan, the chosen action's prejudice after every object candidate (O,),
-    which the planes' bounds come from and the Decision carries to comm_monitor,
-    SceneFeatures (lattices, for the markers))."""
+    given; tactical: the node's core.plan.TacticalState (choice rule 'hazard'). Returns
+    (ScenePlan, the chosen action's prejudice after every object candidate (O,), which the
+    planes' bounds come from and the Decision carries to comm_monitor, SceneFeatures
+    (lattices, for the markers))."""
     from comm_planner.core.plan import plan_prepared, prepare_scene
     game_cfg = model.game if priors is None else model.game.with_priors(*priors)
     prep = prepare_scene(scene, model.core, model.scales)
     p = plan_prepared(prep, model.weights, game_cfg, None, top_k, model.core.safety,
-                      model.core.planner.choice)
+                      model.core.planner.choice, tactical)
     return p, np.asarray(p.obj_prejudice_nats), prep.features
 
 

@@ -76,7 +76,9 @@ PARAMS = (
           read_only=True),
     Param('choice', 'candidate', 'which candidate is executed: the most probable one '
           '(candidate), or the most probable one of the more probable manoeuvre, lane keeping or '
-          'lane changing (manoeuvre; core.plan.choose).', choices=CHOICE_RULES, read_only=True),
+          'lane changing (manoeuvre), or the manoeuvre rule until the change is decided at the '
+          "model's median decision time over the pair's cycles (hazard; core.plan.choose, "
+          'TacticalState).', choices=CHOICE_RULES, read_only=True),
     Param('override_theta_pride', False, "plan with theta_pride instead of the weights file's "
           '(recorded in the decision: theta_sc, theta_sc_overridden).', read_only=True),
     Param('theta_pride', 0.0, 'theta_pride used when override_theta_pride is set [-].',
@@ -153,6 +155,11 @@ class Planner(Managed):
         from nav_msgs.msg import Path
         from visualization_msgs.msg import MarkerArray
         self.model = self.load_model(self.p['weights_path'])
+        # the choice rule 'hazard' decides the lane change over the cycles of a pair's drive
+        # (core.plan.TacticalState: a new pair or time going back starts afresh)
+        from comm_planner.core.plan import TacticalState
+        self.tactical = TacticalState.for_config(self.model.core) \
+            if self.model.core.planner.choice == 'hazard' else None
         self.get_logger().info(f'weights {self.model.path} (model {self.model.name}, id '
                                f'{self.model.weights_id}); lattice {self.model.n_ego} ego x '
                                f'{self.model.n_obj} object candidates')
@@ -392,7 +399,8 @@ class Planner(Managed):
         try:
             priors = (planner_model.priors_from_beliefs(self.beliefs)
                       if self.p['use_belief_priors'] and self.beliefs is not None else None)
-            result, obj_prej, feats = convert.plan(s.scene, self.model, priors, self.p['top_k'])
+            result, obj_prej, feats = convert.plan(s.scene, self.model, priors, self.p['top_k'],
+                                                   self.tactical)
         except (CommPlannerError, ValueError, RuntimeError) as exc:
             self.refuse(s.msg, f'planning failed: {exc}')
             return

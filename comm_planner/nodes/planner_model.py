@@ -58,7 +58,7 @@ def load_planner_model(path: str | Path | None, theta_pride: float | None = None
     the file's); safety_gate: the safety gate (core.safety) on or off; choice: the choice rule
     (core.plan.choose; None: config/core.yaml's planner.choice).
     """
-    from comm_planner.core.plan import PlannerConfig, override_theta_sc
+    from comm_planner.core.plan import override_theta_sc
     from comm_planner.io.model import load_model
     m = load_model(path)
     p, wf, weights, core_cfg, scales = m.path, m.file, m.weights, m.core, m.scales
@@ -70,7 +70,8 @@ def load_planner_model(path: str | Path | None, theta_pride: float | None = None
         core_cfg = dataclasses.replace(
             core_cfg, safety=dataclasses.replace(core_cfg.safety, enabled=bool(safety_gate)))
     if choice is not None and choice != core_cfg.planner.choice:
-        core_cfg = dataclasses.replace(core_cfg, planner=PlannerConfig(choice=choice))
+        core_cfg = dataclasses.replace(
+            core_cfg, planner=dataclasses.replace(core_cfg.planner, choice=choice))
     digest = hashlib.sha256(p.read_bytes()).hexdigest()[:12]
     return Model(str(p), wf.model, digest, weights, core_cfg.game, core_cfg.lattice,
                  core_cfg.features, np.asarray(scales, dtype=np.float64),
