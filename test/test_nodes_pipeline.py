@@ -72,7 +72,8 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path, choice):
                          lambda: group.alive('perception_replay'))
         # the last plane value may be taken from the probe's readers before the last scene
         # state or decision (each topic has its own queue): wait for every topic's count
-        for box, what in ((states, 'scene states'), (decisions, 'decisions')):
+        for box, what in ((states, 'scene states'), (decisions, 'decisions'),
+                          (paths, 'planned paths')):
             probe.wait_count(box, len(frames), what, lambda: group.alive('planner'))
         probe.spin_until(lambda: not group.alive('perception_replay'), 30.0,
                          'perception_replay to end at the end of the bag')
