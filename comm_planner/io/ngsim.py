@@ -28,7 +28,8 @@ import math
 import re
 import zlib
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Generator, Iterable, Iterator
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -492,7 +493,7 @@ def iter_blocks(path: Path, fmt: OfficialFormat, whitespace: bool,
                 break
 
 
-def prefetch_blocks(blocks: Iterator[_Block]) -> Iterator[_Block]:
+def prefetch_blocks(blocks: Iterator[_Block]) -> Generator[_Block, None, None]:
     """Read and split the next block in a thread while the caller parses this one (polars
     releases the GIL): the two cores overlap I/O + splitting with parsing. At most two blocks
     are in memory; the producer's exceptions are raised here, in order."""
@@ -710,20 +711,23 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
     n_rows = 0
     seen: Counter[str] = Counter()
     negative = NegativeSpeeds(path, fmt.colmap['v_vel'] + 1)
-    for block in prefetch_blocks(iter_blocks(path, fmt, whitespace, progress)):
-        try:
-            check_block_widths(path, block, fmt)
-            cols, mask, others = parse_typed(block, fmt, location)
-        except BlockError:
-            cols, mask, others = parse_strings(path, block, fmt, location)
-        seen.update(others)
-        lines = block_lines(block)[mask]
-        note_sentinels(rejects, path, cols['time_headway'], lines)
-        negative.note(cols['v_vel'], lines)
-        for k in CANON_TO_TRACK:
-            parts[k].append(cols[k])
-        parts['line'].append(lines)
-        n_rows += len(lines)
+    # closed here, in the main flow: a stop signal during its clean-up then
+    # propagates as the stop, not as an error ignored in a garbage-collected generator
+    with closing(prefetch_blocks(iter_blocks(path, fmt, whitespace, progress))) as blocks:
+        for block in blocks:
+            try:
+                check_block_widths(path, block, fmt)
+                cols, mask, others = parse_typed(block, fmt, location)
+            except BlockError:
+                cols, mask, others = parse_strings(path, block, fmt, location)
+            seen.update(others)
+            lines = block_lines(block)[mask]
+            note_sentinels(rejects, path, cols['time_headway'], lines)
+            negative.note(cols['v_vel'], lines)
+            for k in CANON_TO_TRACK:
+                parts[k].append(cols[k])
+            parts['line'].append(lines)
+            n_rows += len(lines)
     negative.warn()
     for loc, n in sorted(seen.items()):
         rejects.add(f'skipped row: location {loc} (not {location})', n, str(path))

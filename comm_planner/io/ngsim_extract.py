@@ -7,6 +7,7 @@ InputDataError naming file, line and column.
 from __future__ import annotations
 
 import csv
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -124,32 +125,35 @@ def read_extract_tracks(path: Path, rejects: Rejects, periods: list[str] | None 
     parts: dict[str, list] = {k: [] for k in (*CANON_TO_TRACK, 'line', 'period')}
     site = ''
     negative = NegativeSpeeds(path, cm['v_vel'] + 1)
-    for block in prefetch_blocks(iter_blocks(path, fmt, False, None)):
-        try:
-            check_block_widths(path, block, fmt)
-            cols, _mask, _ = parse_typed(block, fmt, '', texts)
-        except BlockError:
-            cols, _mask, _ = parse_strings(path, block, fmt, '', texts)
-        lines = block_lines(block)
-        sites = cols['site'].fill_null('').str.strip_chars().str.to_lowercase()
-        site = site or sites[0]
-        bad = (sites != site).to_numpy()
-        if bad.any():
-            r = int(np.argmax(bad))
-            raise InputDataError(f'{path}: line {int(lines[r])}, column {cm["site"] + 1} '
-                                 f'(site): {sites[r]!r}; one file holds one site ({site!r}).')
-        per = cols['period'].fill_null('').str.strip_chars()
-        for name in per.unique(maintain_order=True).to_list():
-            if name not in periods:
-                periods.append(name)
-        code = per.replace_strict({n: i for i, n in enumerate(periods)},
-                                  return_dtype=pl.Int32).to_numpy()
-        note_sentinels(rejects, path, cols['time_headway'], lines)
-        negative.note(cols['v_vel'], lines)
-        for k in CANON_TO_TRACK:
-            parts[k].append(cols[k])
-        parts['line'].append(lines)
-        parts['period'].append(code)
+    # closed here, in the main flow: a stop signal during its clean-up then
+    # propagates as the stop, not as an error ignored in a garbage-collected generator
+    with closing(prefetch_blocks(iter_blocks(path, fmt, False, None))) as blocks:
+        for block in blocks:
+            try:
+                check_block_widths(path, block, fmt)
+                cols, _mask, _ = parse_typed(block, fmt, '', texts)
+            except BlockError:
+                cols, _mask, _ = parse_strings(path, block, fmt, '', texts)
+            lines = block_lines(block)
+            sites = cols['site'].fill_null('').str.strip_chars().str.to_lowercase()
+            site = site or sites[0]
+            bad = (sites != site).to_numpy()
+            if bad.any():
+                r = int(np.argmax(bad))
+                raise InputDataError(f'{path}: line {int(lines[r])}, column {cm["site"] + 1} '
+                                     f'(site): {sites[r]!r}; one file holds one site ({site!r}).')
+            per = cols['period'].fill_null('').str.strip_chars()
+            for name in per.unique(maintain_order=True).to_list():
+                if name not in periods:
+                    periods.append(name)
+            code = per.replace_strict({n: i for i, n in enumerate(periods)},
+                                      return_dtype=pl.Int32).to_numpy()
+            note_sentinels(rejects, path, cols['time_headway'], lines)
+            negative.note(cols['v_vel'], lines)
+            for k in CANON_TO_TRACK:
+                parts[k].append(cols[k])
+            parts['line'].append(lines)
+            parts['period'].append(code)
     negative.warn()
     out: dict[str, np.ndarray] = {}
     for canon, tcol in CANON_TO_TRACK.items():
