@@ -12,6 +12,9 @@ lattice:
   # ego lateral targets as fractions of the lane change: 0 = origin-lane centre (LK),
   # partial = lane anticipation (LA), 1 = target-lane centre (LC)
   ego_lateral_fractions: [0.0, 0.25, 0.5, 0.75, 1.0]
+  # partial fractions (0 < f < 1) of: origin = the whole lane change | current = what remains of
+  # it from the ego's lateral progress at t0 (a partial target is then always a move onwards)
+  ego_lateral_reference: origin
   ego_speed_offsets_mps: [-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0]   # v_T = v0 + offset [m/s]
   obj_lateral_offsets_m: [-0.3, 0.0, 0.3]   # object lateral targets: reference + offset [m]
   obj_lateral_reference: start              # start (its y0) | lane_centre (target centre)

@@ -136,6 +136,44 @@ def test_lane_centre_reference_and_left_change():
     np.testing.assert_allclose(ego.y_m[::7, -1], [5.4, 4.5, 3.6, 2.7, 1.8])
 
 
+@pytest.mark.parametrize('road', [Road(origin_center_y_m=1.8, target_center_y_m=5.4),
+                                  Road(origin_center_y_m=5.4, target_center_y_m=1.8)])
+def test_current_reference_places_partial_targets_on_what_remains(road):
+    """Golden: a quarter of the lane change done (w0 = 0.25), the partial fractions 0.25, 0.5,
+    0.75 of what remains end at progress 0.4375, 0.625, 0.8125; LK and LC stay the lane centres;
+    from the origin centre both references give the same lattice."""
+    span = road.target_center_y_m - road.origin_center_y_m
+    at = road.origin_center_y_m + 0.25 * span
+    sc = scene(ego=VehicleState(x_m=0.0, y_m=at, vx_mps=20.0), road=road)
+    cur = sample_ego(sc, LatticeConfig(ego_lateral_reference='current'))
+    progress = (cur.y_m[::7, -1] - road.origin_center_y_m) / span
+    np.testing.assert_allclose(progress, [0.0, 0.4375, 0.625, 0.8125, 1.0], atol=1e-12)
+    np.testing.assert_array_equal(cur.lateral_target[::7], [0.0, 0.25, 0.5, 0.75, 1.0])
+    old = sample_ego(sc, LatticeConfig())
+    np.testing.assert_allclose((old.y_m[::7, -1] - road.origin_center_y_m) / span,
+                               [0.0, 0.25, 0.5, 0.75, 1.0], atol=1e-12)
+    centred = scene(ego=VehicleState(x_m=0.0, y_m=road.origin_center_y_m, vx_mps=20.0),
+                    road=road)
+    np.testing.assert_array_equal(
+        sample_ego(centred, LatticeConfig(ego_lateral_reference='current')).y_m,
+        sample_ego(centred, LatticeConfig()).y_m)
+
+
+@settings(max_examples=60, deadline=None)
+@given(w0=st.floats(-0.5, 1.5))
+def test_current_reference_partial_targets_lie_ahead_of_the_ego(w0):
+    """Under 'current' every partial target is at or beyond the ego's clipped progress and short
+    of the target centre, and the partial targets keep their order."""
+    road = Road(origin_center_y_m=1.8, target_center_y_m=5.4)
+    sc = scene(ego=VehicleState(x_m=0.0, y_m=1.8 + 3.6 * w0, vx_mps=20.0), road=road)
+    prog = (sample_ego(sc, LatticeConfig(ego_lateral_reference='current')).y_m[::7, -1]
+            - 1.8) / 3.6
+    w = min(max(w0, 0.0), 1.0)
+    assert prog[0] == pytest.approx(0.0, abs=1e-12) and prog[-1] == pytest.approx(1.0)
+    assert np.all(prog[1:-1] >= w - 1e-12) and np.all(prog[1:-1] <= 1.0 + 1e-12)
+    assert np.all(np.diff(prog[1:-1]) >= -1e-12)
+
+
 def test_terminal_speeds_clip_at_the_minimum():
     sc = scene(ego=VehicleState(x_m=0.0, y_m=1.8, vx_mps=1.0),
                obj=VehicleState(x_m=-15.0, y_m=5.4, vx_mps=0.5))
@@ -167,6 +205,7 @@ def test_constant_speed_candidate_is_a_straight_line():
     ({'ego_speed_offsets_mps': (0.0, math.nan)}, 'finite'),
     ({'next_lateral_fractions': (0.0, 0.5)}, 'must contain 1.0'),
     ({'obj_lateral_reference': 'centre'}, 'obj_lateral_reference must be one of'),
+    ({'ego_lateral_reference': 'start'}, 'ego_lateral_reference must be one of'),
     ({'ego_speed_offsets_mps': 'abc'}, 'list of numbers'),
 ])
 def test_bad_lattice_config_says_what_is_wrong(kwargs, match):

@@ -25,6 +25,12 @@ Modelling choices (documented here and in config/core.yaml):
 - the quartic is not constrained to stay >= 0 in between (only the terminal speed is clipped);
 - the object's lateral offsets are taken from its start y0 by default (obj_lateral_reference =
   'start'); 'lane_centre' takes them from the target-lane centre instead;
+- the ego's partial fractions (0 < f < 1) are fractions of the whole lane change by default
+  (ego_lateral_reference = 'origin'); 'current' takes them as fractions of what remains of it
+  from the ego's present lateral progress w0, y_T = y_O + (w0 + f (1 - w0)) (y_C - y_O), so that
+  a partial target is always a move towards the target lane and a planner re-planning from a
+  partial offset can still progress (docs/core.md, "The ego's lateral targets"); 0 (LK, the
+  origin centre) and 1 (LC, the target centre) are the same under both;
 - next-horizon trajectories are returned flattened, row e * n_next + k = next candidate k of ego
   candidate e, with t_s = T + tau (absolute time since t0).
 """
@@ -41,6 +47,7 @@ from comm_planner.core.scene import Scene
 from comm_planner.errors import ConfigError, SceneError
 
 OBJ_LATERAL_REFERENCES = ('start', 'lane_centre')
+EGO_LATERAL_REFERENCES = ('origin', 'current')
 _T = TypeVar('_T')
 
 
@@ -110,6 +117,8 @@ class LatticeConfig:
     horizon_s: float = 3.0                       # T [s]
     dt_s: float = 0.1                            # sample period [s]
     ego_lateral_fractions: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+    ego_lateral_reference: str = 'origin'        # partial fractions of: 'origin' (the whole
+                                                 # lane change) | 'current' (what remains)
     ego_speed_offsets_mps: tuple[float, ...] = (-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0)
     obj_lateral_offsets_m: tuple[float, ...] = (-0.3, 0.0, 0.3)
     obj_lateral_reference: str = 'start'         # 'start' (y0) | 'lane_centre' (target centre)
@@ -136,6 +145,9 @@ class LatticeConfig:
                               f'(>= 1) of lattice.dt_s ({self.dt_s}).')
         if self.min_speed_mps < 0:
             raise ConfigError(f'lattice.min_speed_mps must be >= 0, got {self.min_speed_mps}.')
+        if self.ego_lateral_reference not in EGO_LATERAL_REFERENCES:
+            raise ConfigError(f'lattice.ego_lateral_reference must be one of '
+                              f'{EGO_LATERAL_REFERENCES}, got {self.ego_lateral_reference!r}.')
         if self.obj_lateral_reference not in OBJ_LATERAL_REFERENCES:
             raise ConfigError(f'lattice.obj_lateral_reference must be one of '
                               f'{OBJ_LATERAL_REFERENCES}, got {self.obj_lateral_reference!r}.')
@@ -306,14 +318,20 @@ def _sample(state: np.ndarray, y_targets: np.ndarray, v_targets: np.ndarray,
 def sample_ego(scene: Scene, cfg: LatticeConfig | None = None) -> Trajectories:
     """Ego lattice (n_ego = |fractions| x |speeds|, row = i_frac * n_speeds + i_speed).
 
-    Lateral target y_T = y_origin + f (y_target - y_origin); terminal speed
-    max(min_speed, v0 + offset).
+    Lateral target y_T = y_origin + g (y_target - y_origin) with g = f, or for a partial f under
+    ego_lateral_reference 'current' g = w0 + f (1 - w0), w0 = the ego's lateral progress at t0
+    clipped to [0, 1]; terminal speed max(min_speed, v0 + offset). lateral_target holds f.
     """
     cfg = _check_cfg(cfg)
     s = _state_array(scene, 'ego')
     frac = np.asarray(cfg.ego_lateral_fractions)
     road = scene.road
-    y_T = road.origin_center_y_m + frac * (road.target_center_y_m - road.origin_center_y_m)
+    span = road.target_center_y_m - road.origin_center_y_m
+    g = frac
+    if cfg.ego_lateral_reference == 'current' and span != 0.0:
+        w0 = min(max((float(s[1]) - road.origin_center_y_m) / span, 0.0), 1.0)
+        g = np.where((frac > 0.0) & (frac < 1.0), w0 + frac * (1.0 - w0), frac)
+    y_T = road.origin_center_y_m + g * span
     v_T = np.maximum(s[2] + np.asarray(cfg.ego_speed_offsets_mps), cfg.min_speed_mps)
     return _sample(s, y_T, v_T, frac, cfg, cfg.t_s)
 
