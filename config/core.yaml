@@ -109,10 +109,10 @@ safety:
     b_max_mps2: 9.0
 
 planner:
-  choice: candidate             # which candidate is executed (core.plan.choose): candidate = the
+  choice: hazard                # which candidate is executed (core.plan.choose): hazard = the
+                                # manoeuvre rule until the change is decided at the model's median
+                                # decision time, then the change (TacticalState); candidate = the
                                 # most probable one; manoeuvre = the most probable one of the more
-                                # probable manoeuvre (lane keeping vs changing, by total probability);
-                                # hazard = the manoeuvre rule until the change is decided at the
-                                # model's median decision time, then the change (TacticalState)
+                                # probable manoeuvre (lane keeping vs changing, by total probability)
   hazard_period_s: null         # hazard: the period of the model's choice [s]; null = the
                                 # lattice horizon (lattice.horizon_s)

@@ -1,7 +1,7 @@
 """Does the model make the human's tactical decision along the human's own states (open loop)?
 
     .venv/bin/python scripts/open_loop_tactics.py BAGS --weights 'OWN/cmirl/{pair}.yaml' \
-        [--choice candidate|manoeuvre] [--tol 3.0] [--out FILE.json]
+        [--choice hazard|candidate|manoeuvre] [--tol 3.0] [--out FILE.json]
 
 The closed loop (`comm-planner simulate`) asks whether the planner, driving from the first frame
 of a pair, changes lanes when the human did. This asks the same of the model where it was
@@ -12,7 +12,9 @@ safety gate, the object's and leaders' logged futures in the scene. Per pair:
   is a lane change in every scene up to the human's crossing; the scene times are counted from
   the closed-loop episode's first frame, as the closed loop's crossing times are;
 * t_m, the model's decision: the first scene at which it executes a lane change (the gated
-  choice under `--choice`: with 'manoeuvre', P(change) over the safe candidates >= 1/2);
+  choice under `--choice`, by default config/core.yaml's, as plan-scene: with 'manoeuvre',
+  P(change) over the safe candidates >= 1/2; with 'hazard', each scene is a fresh drive, so the
+  game's P(change) >= 1/2);
 * agreement: t_m within `--tol` seconds of t_h.
 
 A pair whose scenes begin after the human had decided (t_h at its first scene) is counted apart:
@@ -77,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('bags', type=Path, help='a folder of pair bags, or one pair folder')
     ap.add_argument('--weights', required=True,
                     help="weights file; '{pair}' is replaced by each pair's id")
-    ap.add_argument('--choice', default='candidate', choices=CHOICE_RULES)
+    ap.add_argument('--choice', default=load_core_config(None).planner.choice,
+                    choices=CHOICE_RULES, help='the choice rule (default: config/core.yaml)')
     ap.add_argument('--tol', type=float, default=3.0, help='agreement tolerance [s]')
     ap.add_argument('--out', type=Path, default=None, help='JSON of every pair (optional)')
     args = ap.parse_args(argv)

@@ -81,9 +81,9 @@ def test_manoeuvre_choice_does_not_depend_on_how_a_change_is_split(values, row):
         == (lat2[choose(p2, lat2, 'manoeuvre')] > 0)
 
 
-def test_settings_are_checked_and_shipped_default_is_candidate():
+def test_settings_are_checked_and_shipped_default_is_hazard():
     assert load_core_config().planner == PlannerConfig() == CoreConfig().planner
-    assert PlannerConfig().choice == 'candidate'
+    assert PlannerConfig().choice == 'hazard'
     with pytest.raises(ConfigError, match='planner.choice must be one of candidate, manoeuvre'):
         PlannerConfig(choice='mode')
     with pytest.raises(ConfigError, match='choice rule must be one of'):
@@ -131,7 +131,7 @@ def test_plan_applies_the_rule_over_the_safe_set(others):
 
 def test_the_planner_nodes_model_carries_the_rule():
     from comm_planner.nodes.planner_model import load_planner_model
-    assert load_planner_model(None).core.planner.choice == 'candidate'
-    assert load_planner_model(None, choice='manoeuvre').core.planner.choice == 'manoeuvre'
+    assert load_planner_model(None).core.planner.choice == 'hazard'
+    assert load_planner_model(None, choice='candidate').core.planner.choice == 'candidate'
     with pytest.raises(ConfigError, match='planner.choice must be one of'):
         load_planner_model(None, choice='best')

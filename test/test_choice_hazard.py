@@ -176,5 +176,7 @@ def test_an_episode_carries_its_state_over_its_steps(inp, model):
         if p.gate.fallback == '':
             assert p.chosen == choose(p.gate.probs, p.lateral_target, 'hazard', st_)
         ep.advance(p.chosen)
-    plain = Episode(inp, model, SimConfig(object_model='log', duration_s=0.5))
+    cand = dataclasses.replace(model, core=dataclasses.replace(
+        model.core, planner=PlannerConfig('candidate')))
+    plain = Episode(inp, cand, SimConfig(object_model='log', duration_s=0.5))
     assert plain.tactical is None

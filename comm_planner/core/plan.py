@@ -51,7 +51,7 @@ class PlannerConfig:
     """How the planner turns the game's distribution into the executed candidate
     (config/core.yaml `planner`; see `choose`)."""
 
-    choice: str = 'candidate'           # 'candidate' | 'manoeuvre' | 'hazard'
+    choice: str = 'hazard'              # 'candidate' | 'manoeuvre' | 'hazard'
     hazard_period_s: float | None = None  # 'hazard': period of the model's choice [s];
                                           # None: the lattice horizon
 

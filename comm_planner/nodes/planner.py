@@ -74,11 +74,11 @@ PARAMS = (
     Param('safety_gate', True, 'execute only candidates that pass the safety gate (core.safety, '
           "config/core.yaml safety); false = the game's most probable candidate.",
           read_only=True),
-    Param('choice', 'candidate', 'which candidate is executed: the most probable one '
-          '(candidate), or the most probable one of the more probable manoeuvre, lane keeping or '
-          'lane changing (manoeuvre), or the manoeuvre rule until the change is decided at the '
-          "model's median decision time over the pair's cycles (hazard; core.plan.choose, "
-          'TacticalState).', choices=CHOICE_RULES, read_only=True),
+    Param('choice', 'hazard', 'which candidate is executed: the manoeuvre rule until the change '
+          "is decided at the model's median decision time over the pair's cycles, then the most "
+          'probable change (hazard; core.plan.choose, TacticalState), or the most probable '
+          'candidate (candidate), or the most probable one of the more probable manoeuvre, lane '
+          'keeping or lane changing (manoeuvre).', choices=CHOICE_RULES, read_only=True),
     Param('override_theta_pride', False, "plan with theta_pride instead of the weights file's "
           '(recorded in the decision: theta_sc, theta_sc_overridden).', read_only=True),
     Param('theta_pride', 0.0, 'theta_pride used when override_theta_pride is set [-].',
