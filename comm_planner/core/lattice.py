@@ -29,7 +29,7 @@ Modelling choices (documented here and in config/core.yaml):
   (ego_lateral_reference = 'origin'); 'current' takes them as fractions of what remains of it
   from the ego's present lateral progress w0, y_T = y_O + (w0 + f (1 - w0)) (y_C - y_O), so that
   a partial target is always a move towards the target lane and a planner re-planning from a
-  partial offset can still progress (docs/core.md, "The ego's lateral targets"); 0 (LK, the
+  partial offset can still progress (docs/features.md, the lattices); 0 (LK, the
   origin centre) and 1 (LC, the target centre) are the same under both;
 - next-horizon trajectories are returned flattened, row e * n_next + k = next candidate k of ego
   candidate e, with t_s = T + tau (absolute time since t0).
