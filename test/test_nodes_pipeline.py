@@ -112,15 +112,28 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path, choice):
     # order, the hazard rule's state carried as the node carries it), every scene's planes
     model = planner_model.load_planner_model(weights, choice=choice)
     tactical = TacticalState.for_config(model.core) if choice == 'hazard' else None
-    offline_plan = {}
+    offline_plan, offline_rule = {}, {}
     for t, msg in frames:
         scene, reason = convert.scene_from_msg(msg, model)
         assert not reason, reason
         offline_plan[t] = convert.plan(scene, model, None, 3, tactical)[0]
+        if tactical is not None:
+            offline_rule[t] = (tactical.p_change, tactical.survival, tactical.decided)
+        else:
+            p = offline_plan[t]
+            pc = float(p.probs[p.lateral_target > 0].sum())
+            offline_rule[t] = (pc, 1.0, pc >= 0.5)
         if choice == 'candidate':
             assert offline_plan[t].chosen == plan_scene(scene, model.weights, model.core,
                                                         model.scales).chosen
     assert [d.chosen_index for d in decisions] == [offline_plan[t].chosen for t in stamps]
+    # the choice rule's state in every decision: the rule, P(change), survival, decided
+    assert {d.choice_rule for d in decisions} == {choice}
+    assert [(d.p_change, d.change_survival, d.change_decided) for d in decisions] \
+        == [offline_rule[t] for t in stamps]
+    if choice == 'hazard':
+        surv = [d.change_survival for d in decisions]
+        assert all(a >= b for a, b in zip(surv, surv[1:]))
     for s in record.scenes:
         t = int(s['start_stamp_ns'])
         offline = offline_plan[t].planes

@@ -230,8 +230,9 @@ def path_msg(state: Any, p: Any, frame_id: str) -> Any:
 
 
 def decision_msg(state: Any, p: Any, obj_prejudice: np.ndarray, model: Model, frame_id: str,
-                 compute_s: float) -> Any:
-    """Decision of a plan (core.plan.ScenePlan) for scene state `state`."""
+                 compute_s: float, tactical: Any = None) -> Any:
+    """Decision of a plan (core.plan.ScenePlan) for scene state `state`; tactical: the node's
+    core.plan.TacticalState after this cycle (choice rule 'hazard'), else None."""
     from comm_planner_msgs.msg import Decision, Utilities
     d = Decision()
     d.header = stamped_header(state, frame_id)
@@ -264,6 +265,11 @@ def decision_msg(state: Any, p: Any, obj_prejudice: np.ndarray, model: Model, fr
     d.prejudice_source = p.prejudice_source
     fill_gate(d, p.gate)
     d.theta_sc_overridden = bool(model.theta_sc_overridden)
+    d.choice_rule = model.core.planner.choice
+    p_change = float(np.asarray(p.probs)[np.asarray(p.lateral_target) > 0].sum())
+    d.p_change = p_change if tactical is None else float(tactical.p_change)
+    d.change_survival = 1.0 if tactical is None else float(tactical.survival)
+    d.change_decided = bool(p_change >= 0.5) if tactical is None else bool(tactical.decided)
     return d
 
 

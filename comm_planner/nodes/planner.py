@@ -407,7 +407,7 @@ class Planner(Managed):
         dt = time.perf_counter() - t0
         self.cycle_time_s = dt
         decision = convert.decision_msg(s.msg, result, obj_prej, self.model, self.p['frame_id'],
-                                        dt)
+                                        dt, self.tactical)
         self.pub_decision.publish(decision)
         self.cycles += 1
         self.pub_path.publish(decision.path)

@@ -34,3 +34,8 @@ bool fallback_used              # no candidate passed every rule: the fallback w
 string fallback                 # "" | "brake" / "abort": the emergency stop (in lane / back to origin) | "least_risk": the least severe lattice candidate
 float64 fallback_decel_mps2     # deceleration of the fallback's stop [m/s^2] (0: not a stop)
 bool theta_sc_overridden        # theta_sc (pride / inquiry) set by planner parameters, not the file
+# The choice rule (core.plan.choose, config/core.yaml planner.choice)
+string choice_rule              # "hazard" | "candidate" | "manoeuvre"
+float64 p_change                # the game's P(change): total probability of the lane-changing candidates [-]
+float64 change_survival         # hazard: the model's probability that the human has not begun the change by now (1 otherwise) [-]
+bool change_decided             # hazard: the change is decided, and stays so over the drive (otherwise: P(change) >= 1/2)
