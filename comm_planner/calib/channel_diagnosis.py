@@ -112,7 +112,7 @@ def play_scene(scene: Scene, weights: Any, core_cfg: Any, scales: np.ndarray) ->
     with torch.inference_mode():
         result = play(prep.tensors, weights, core_cfg.game)
         chosen = None
-        if core_cfg.safety.enabled:   # e* = what the planner executes
+        if core_cfg.safety.enabled:   # e* = the most probable safe candidate (scene by scene)
             chosen = gate(scene, prep.features.ego, prep.features.obj,
                           torch.exp(result.log_p_ego).numpy(),
                           torch.exp(result.log_p_obj_given_ego).numpy(), core_cfg.safety).chosen
