@@ -31,7 +31,7 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path, choice):
 
     from comm_planner.nodes.common import STREAM_QOS
 
-    from comm_planner.core.plan import TacticalState, plan_scene
+    from comm_planner.core.plan import TacticalState, change_probability, plan_scene
     from comm_planner.io.bagio import load_record
     from comm_planner.nodes import convert
     from comm_planner.nodes import planner_model
@@ -120,8 +120,7 @@ def test_replayed_bag_planes_equal_offline_core(ros_env, tmp_path, choice):
         if tactical is not None:
             offline_rule[t] = (tactical.p_change, tactical.survival, tactical.decided)
         else:
-            p = offline_plan[t]
-            pc = float(p.probs[p.lateral_target > 0].sum())
+            pc = change_probability(offline_plan[t].probs, offline_plan[t].lateral_target)
             offline_rule[t] = (pc, 1.0, pc >= 0.5)
         if choice == 'candidate':
             assert offline_plan[t].chosen == plan_scene(scene, model.weights, model.core,

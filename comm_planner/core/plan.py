@@ -66,6 +66,15 @@ class PlannerConfig:
                               f'or null (the lattice horizon), got {p!r}.')
 
 
+def change_probability(probs: np.ndarray, lateral_target: np.ndarray) -> float:
+    """P(change) of a distribution `probs` (E,) over the ego lattice: the total probability of
+    the lane-changing candidates (lateral fraction > 0), normalised and clipped to [0, 1]."""
+    p = np.asarray(probs, dtype=np.float64)
+    total = float(p.sum())
+    pc = float(p[np.asarray(lateral_target) > 0].sum()) / total if total > 0 else 0.0
+    return min(max(pc, 0.0), 1.0)
+
+
 @dataclass
 class TacticalState:
     """The memory of the 'hazard' choice rule over the planning cycles of one drive.
@@ -111,10 +120,7 @@ class TacticalState:
         else:
             dt = t_s - float(self.t_s)    # type: ignore[arg-type]
         self.t_s = float(t_s)
-        p = np.asarray(probs, dtype=np.float64)
-        total = float(p.sum())
-        pc = float(p[np.asarray(lateral_target) > 0].sum()) / total if total > 0 else 0.0
-        self.p_change = min(max(pc, 0.0), 1.0)
+        self.p_change = change_probability(probs, lateral_target)
         self.survival *= (1.0 - self.p_change) ** (dt / self.period_s)
         if self.p_change >= 0.5 or self.survival <= 0.5:
             self.decided = True

@@ -233,6 +233,7 @@ def decision_msg(state: Any, p: Any, obj_prejudice: np.ndarray, model: Model, fr
                  compute_s: float, tactical: Any = None) -> Any:
     """Decision of a plan (core.plan.ScenePlan) for scene state `state`; tactical: the node's
     core.plan.TacticalState after this cycle (choice rule 'hazard'), else None."""
+    from comm_planner.core.plan import change_probability
     from comm_planner_msgs.msg import Decision, Utilities
     d = Decision()
     d.header = stamped_header(state, frame_id)
@@ -266,10 +267,12 @@ def decision_msg(state: Any, p: Any, obj_prejudice: np.ndarray, model: Model, fr
     fill_gate(d, p.gate)
     d.theta_sc_overridden = bool(model.theta_sc_overridden)
     d.choice_rule = model.core.planner.choice
-    p_change = float(np.asarray(p.probs)[np.asarray(p.lateral_target) > 0].sum())
-    d.p_change = p_change if tactical is None else float(tactical.p_change)
-    d.change_survival = 1.0 if tactical is None else float(tactical.survival)
-    d.change_decided = bool(p_change >= 0.5) if tactical is None else bool(tactical.decided)
+    if tactical is None:     # a rule without memory: this cycle's P(change) alone
+        d.p_change = change_probability(p.probs, p.lateral_target)
+        d.change_survival, d.change_decided = 1.0, bool(d.p_change >= 0.5)
+    else:
+        d.p_change = float(tactical.p_change)
+        d.change_survival, d.change_decided = float(tactical.survival), bool(tactical.decided)
     return d
 
 
