@@ -88,10 +88,13 @@ class CalibConfig:
     init_scale: float = 0.1      # MIRL starts at init_scale * (start weights): near-uniform
     optimizer: str = 'lbfgs'     # 'lbfgs' (L-BFGS-B, bounds exact) | 'adam'
     gtol: float = 1e-6           # converged: ||projected gradient of J||_inf <= gtol (and rel_tol)
+    chunk: int = 0               # L-BFGS-B: J and its gradient over groups of at most this many
+    #                              scenes, one group's graph at a time (bounded memory; 0 = one
+    #                              group per lattice size)
 
     def __post_init__(self) -> None:
         for name in ('iterations', 'sc_iterations', 'joint_iterations', 'patience',
-                     'min_train_scenes'):
+                     'min_train_scenes', 'chunk'):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise CalibrationError(f'{name} must be an integer >= 0, got {v!r}.')
@@ -104,6 +107,8 @@ class CalibConfig:
         if self.optimizer not in OPTIMIZERS:
             raise CalibrationError(f'optimizer must be one of {OPTIMIZERS}, got '
                                    f'{self.optimizer!r}.')
+        if self.chunk and self.optimizer != 'lbfgs':
+            raise CalibrationError('chunk (the chunked gradient) needs optimizer lbfgs.')
 
 
 @dataclass
@@ -124,6 +129,7 @@ class CalibScene:
     ego_end_xy: np.ndarray          # (nE, 2) candidates' end points [m]
     ego_end_v: np.ndarray           # (nE,) candidates' terminal speeds [m/s]
     obj_end_v: np.ndarray           # (nO,) object candidates' terminal speeds [m/s]
+    weight: float = 1.0             # the scene's weight in J's weighted mean (rollout scenes)
     _variants: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def tensors_for(self, feature_variant: str) -> Any:
@@ -283,66 +289,109 @@ def scene_loglik(result: Any, s: CalibScene) -> tuple[torch.Tensor, torch.Tensor
 class SceneBatch:
     """Scenes stacked by lattice size for one batched call of game.play per size.
 
-    groups: (stacked SceneTensors, scene positions in the input order, human ego, human object).
+    groups: (stacked SceneTensors, scene positions in the input order, human ego, human object);
+    with a chunk size, a lattice size's scenes are cut into groups of at most that many (the
+    graph of one group at a time: calib.mirl's chunked gradient). weights: per group the
+    scenes' weights (S_g,), None where every weight is 1; total: the weights' sum (= n when all
+    are 1), the denominator of the weighted means.
     """
 
     groups: list[tuple[Any, torch.Tensor, torch.Tensor, torch.Tensor]]
     n: int
+    weights: list[torch.Tensor | None] = field(default_factory=list)
+    total: float = 0.0
+
+    def weight(self, g: int) -> torch.Tensor | None:
+        return self.weights[g] if self.weights else None
 
 
 _BATCHES: dict[tuple[Any, ...], tuple[SceneBatch, list[Any]]] = {}
 _BATCH_CACHE_SIZE = 6
 
 
-def scene_batch(scenes: Sequence[CalibScene], feature_variant: str = '') -> SceneBatch:
-    """Stack `scenes` (their tensors of `feature_variant`) by lattice size (core.game).
+def scene_batch(scenes: Sequence[CalibScene], feature_variant: str = '',
+                chunk: int | None = None) -> SceneBatch:
+    """Stack `scenes` (their tensors of `feature_variant`) by lattice size (core.game), in
+    groups of at most `chunk` scenes (None: one group per lattice size).
 
     The last few batches are cached (a pair's fits and evaluations stack the same scenes again
     and again); the key is the identity of the scenes' tensors, which the cache keeps alive.
     """
+    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int)
+                              or chunk < 1):
+        raise CalibrationError(f'the chunk size must be an integer >= 1, got {chunk!r}.')
     tens = [s.tensors_for(feature_variant) for s in scenes]
-    key = (tuple(id(t) for t in tens), tuple((s.human_ego, s.human_obj) for s in scenes))
+    key = (tuple(id(t) for t in tens), tuple((s.human_ego, s.human_obj, s.weight)
+                                             for s in scenes), chunk)
     hit = _BATCHES.get(key)
     if hit is not None:
         return hit[0]
-    batch = _stack(scenes, tens)
+    batch = _stack(scenes, tens, chunk)
     if len(_BATCHES) >= _BATCH_CACHE_SIZE:
         _BATCHES.pop(next(iter(_BATCHES)))
     _BATCHES[key] = (batch, tens)
     return batch
 
 
-def _stack(scenes: Sequence[CalibScene], tens: list[Any]) -> SceneBatch:
-    groups = []
-    for idx in game.group_by_shape(tens):
-        groups.append((game.stack_tensors([tens[i] for i in idx]), torch.tensor(idx),
-                       torch.tensor([scenes[i].human_ego for i in idx]),
-                       torch.tensor([scenes[i].human_obj for i in idx])))
-    return SceneBatch(groups, len(scenes))
+def _stack(scenes: Sequence[CalibScene], tens: list[Any], chunk: int | None) -> SceneBatch:
+    groups, weights = [], []
+    for shape_idx in game.group_by_shape(tens):
+        step = len(shape_idx) if chunk is None else chunk
+        for a in range(0, len(shape_idx), step):
+            idx = shape_idx[a:a + step]
+            groups.append((game.stack_tensors([tens[i] for i in idx]), torch.tensor(idx),
+                           torch.tensor([scenes[i].human_ego for i in idx]),
+                           torch.tensor([scenes[i].human_obj for i in idx])))
+            w = [float(scenes[i].weight) for i in idx]
+            weights.append(None if all(v == 1.0 for v in w)
+                           else torch.tensor(w, dtype=torch.float64))
+    total = float(sum(float(s.weight) for s in scenes))
+    if not all(math.isfinite(float(s.weight)) and float(s.weight) > 0 for s in scenes):
+        raise CalibrationError('scene weights must be finite and > 0.')
+    return SceneBatch(groups, len(scenes), weights, total)
+
+
+def _wsum(values: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
+    """sum_s w_s values_s (the plain sum where every weight is 1)."""
+    return values.sum() if w is None else (values * w).sum()
+
+
+def group_loglik(batch: SceneBatch, g: int, w: game.Weights, cfg: Any
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Group g's share of batch_loglik: (sum of weighted L_E, L_O over its scenes) / total."""
+    tens, _, he, ho = batch.groups[g]
+    r = game.play(tens, w, cfg)
+    k = torch.arange(len(he))
+    wt = batch.weight(g)
+    return (_wsum(r.log_p_ego[k, he], wt) / batch.total,
+            _wsum(r.log_p_obj_given_ego[k, he, ho], wt) / batch.total)
 
 
 def batch_loglik(batch: SceneBatch, w: game.Weights, cfg: Any
                  ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mean (L_E, L_O) over the batch's scenes: one game.play per lattice size."""
+    """Weighted mean (L_E, L_O) over the batch's scenes (the plain mean when every scene's
+    weight is 1): one game.play per group."""
     le = lo = torch.zeros((), dtype=torch.float64)
-    for tens, _, he, ho in batch.groups:
+    for g, (tens, _, he, ho) in enumerate(batch.groups):
         r = game.play(tens, w, cfg)
         k = torch.arange(len(he))
-        le = le + r.log_p_ego[k, he].sum()
-        lo = lo + r.log_p_obj_given_ego[k, he, ho].sum()
-    return le / batch.n, lo / batch.n
+        le = le + _wsum(r.log_p_ego[k, he], batch.weight(g))
+        lo = lo + _wsum(r.log_p_obj_given_ego[k, he, ho], batch.weight(g))
+    return le / batch.total, lo / batch.total
 
 
 def batch_utilities(batch: SceneBatch, w: game.Weights, cfg: Any
                     ) -> tuple[list[torch.Tensor], torch.Tensor]:
-    """Per group the utilities F (S_g, E, 4) at w (no gradient), and mean L_O over the batch."""
+    """Per group the utilities F (S_g, E, 4) at w (no gradient), and the weighted mean L_O
+    over the batch."""
     out, lo = [], torch.zeros((), dtype=torch.float64)
     with torch.no_grad():
-        for tens, _, he, ho in batch.groups:
+        for g, (tens, _, he, ho) in enumerate(batch.groups):
             r = game.play(tens, w, cfg)
             out.append(r.F.detach())
-            lo = lo + r.log_p_obj_given_ego[torch.arange(len(he)), he, ho].sum()
-    return out, lo / batch.n
+            lo = lo + _wsum(r.log_p_obj_given_ego[torch.arange(len(he)), he, ho],
+                            batch.weight(g))
+    return out, lo / batch.total
 
 
 @dataclass
@@ -443,13 +492,20 @@ class ParamSpace:
         return out
 
 
+LogLik = Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, torch.Tensor]]
+
+
 def _lbfgs_stage(space: ParamSpace, start: dict[str, np.ndarray],
-                 loglik: Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, torch.Tensor]],
+                 loglik: LogLik | Sequence[LogLik],
                  anchor: dict[str, np.ndarray], ccfg: CalibConfig, max_iter: int, stage: str,
                  n_scenes: int) -> tuple[dict[str, np.ndarray], StageLog]:
     """Minimise -J by L-BFGS-B to the optimality test (module docstring).
 
-    loglik(weights) -> (mean L_E, mean L_O), differentiable in the full weight vectors.
+    loglik(weights) -> (mean L_E, mean L_O), differentiable in the full weight vectors; or a
+    sequence of such functions whose values add up to the means (chunks of the scenes): J and
+    its gradient are then accumulated chunk by chunk, each chunk's graph freed before the
+    next, so the memory holds one chunk's graph, not all scenes' (the same J and gradient up to
+    the order of the additions).
     Returns the weights at the result (full vectors, numpy) and the stage's record.
     """
     from scipy.optimize import minimize
@@ -462,20 +518,41 @@ def _lbfgs_stage(space: ParamSpace, start: dict[str, np.ndarray],
     evals: dict[bytes, tuple[float, float, float, np.ndarray]] = {}
     t_start = time.perf_counter()
 
+    parts = list(loglik) if isinstance(loglik, Sequence) else None
+
+    def value_grad(xt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
+                                                torch.Tensor]:
+        """(J, mean L_E, mean L_O, gradient of -J) at xt."""
+        pen = 0.5 * ccfg.l2 * ((xt - anc) ** 2).sum()
+        if parts is None:
+            assert callable(loglik)
+            le, lo = loglik(space.unpack(xt, start))
+            j = le + lo - pen
+            if not math.isfinite(float(j.detach())):
+                return j.detach(), le.detach(), lo.detach(), torch.zeros_like(xt)
+            (g,) = torch.autograd.grad(-j, xt)
+            return j.detach(), le.detach(), lo.detach(), g
+        le = lo = torch.zeros((), dtype=torch.float64)
+        g = torch.zeros_like(xt)
+        for part in parts:
+            le_c, lo_c = part(space.unpack(xt, start))
+            (g_c,) = torch.autograd.grad(-(le_c + lo_c), xt)
+            le, lo, g = le + le_c.detach(), lo + lo_c.detach(), g + g_c
+        (g_pen,) = torch.autograd.grad(pen, xt)
+        return le + lo - pen.detach(), le, lo, g + g_pen
+
     def fg(x: np.ndarray) -> tuple[float, np.ndarray]:
         xt = torch.tensor(x, dtype=torch.float64, requires_grad=True)
-        le, lo = loglik(space.unpack(xt, start))
-        j = le + lo - 0.5 * ccfg.l2 * ((xt - anc) ** 2).sum()
-        jv = float(j.detach())
+        j, le, lo, g = value_grad(xt)
+        jv = float(j)
         if not math.isfinite(jv):
             raise CalibrationError(f'{stage}: the objective is {jv} at evaluation '
                                    f'{rec.evaluations}; the game produced NaN/inf (check the '
                                    "scenes' features and scales).")
-        (g,) = torch.autograd.grad(-j, xt)
         _check_finite({'x': g}, 'gradient', stage, rec.iterations)
         rec.evaluations += 1
         gn = g.numpy().copy()
-        evals[x.tobytes()] = (jv, float(le.detach()), float(lo.detach()), gn)
+        evals[x.tobytes()] = (jv, float(le), float(lo), gn)
         return -jv, gn
 
     def note(x: np.ndarray) -> None:
@@ -624,7 +701,7 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
     """
     _usable_train(train, ccfg, 'MIRL')
     cfg_m = mirl_game_config(cfg)
-    batch = scene_batch(train, feature_variant)
+    batch = scene_batch(train, feature_variant, ccfg.chunk or None)
     hold = _held_slots(held)
     if hold and ccfg.optimizer != 'lbfgs':
         raise CalibrationError('MIRL: held weights need optimizer lbfgs.')
@@ -637,11 +714,9 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
         space = ParamSpace(('theta_e', 'theta_o'), hold)
         start = {'theta_e': te0, 'theta_o': to0, 'theta_sc': sc}
 
-        def loglik(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-            return batch_loglik(batch, game.Weights(**wd), cfg_m)
         zero = {'theta_e': np.zeros(9), 'theta_o': np.zeros(9), 'theta_sc': sc}
-        wd, rec = _lbfgs_stage(space, start, loglik, zero, ccfg, ccfg.iterations, 'mirl',
-                               len(train))
+        wd, rec = _lbfgs_stage(space, start, _loglik(batch, cfg_m, ccfg), zero, ccfg,
+                               ccfg.iterations, 'mirl', len(train))
         wb = game.Weights(theta_e=torch.tensor(wd['theta_e']), theta_o=torch.tensor(wd['theta_o']),
                        theta_sc=torch.tensor(sc))
     else:
@@ -661,6 +736,15 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
     i = rec.best_iteration
     return FitResult(te, to, tsc, [rec], rec.ll_ego[i] + rec.ll_obj[i],
                      rec.ll_ego[0] + rec.ll_obj[0])
+
+
+def _loglik(batch: SceneBatch, cfg: Any, ccfg: CalibConfig) -> LogLik | list[LogLik]:
+    """The log-likelihood of a stage over `batch`: one function (batch_loglik), or with a chunk
+    size one function per group (group_loglik), for the chunked gradient of _lbfgs_stage."""
+    if not ccfg.chunk:
+        return lambda wd: batch_loglik(batch, game.Weights(**wd), cfg)
+    return [lambda wd, g=g: group_loglik(batch, g, game.Weights(**wd), cfg)
+            for g in range(len(batch.groups))]
 
 
 def _held_slots(held: Sequence[str]) -> frozenset[tuple[str, int]]:
@@ -692,7 +776,7 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
     level-2 choice (eq:probs-e, ego_log_probs). L_O does not depend on theta_sc either.
     """
     _usable_train(train, ccfg, 'C-MIRL')
-    batch = scene_batch(train, feature_variant)
+    batch = scene_batch(train, feature_variant, ccfg.chunk or None)
     w_fixed = make_weights(mirl.theta_e, mirl.theta_o, SC_MIRL)
     utilities, ll_o_fixed = batch_utilities(batch, w_fixed, cfg)
     for (_, idx, _, _), u in zip(batch.groups, utilities, strict=True):
@@ -705,9 +789,10 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
 
     def ll_sc(theta_sc: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         le = torch.zeros((), dtype=torch.float64)
-        for (_, _, he, _), u in zip(batch.groups, utilities, strict=True):
-            le = le + game.ego_log_probs(u, theta_sc)[torch.arange(len(he)), he].sum()
-        return le / batch.n, ll_o_fixed
+        for g, ((_, _, he, _), u) in enumerate(zip(batch.groups, utilities, strict=True)):
+            le = le + _wsum(game.ego_log_probs(u, theta_sc)[torch.arange(len(he)), he],
+                            batch.weight(g))
+        return le / batch.total, ll_o_fixed
 
     if ccfg.optimizer == 'lbfgs':
         start = {'theta_e': np.asarray(mirl.theta_e), 'theta_o': np.asarray(mirl.theta_o),
@@ -732,11 +817,12 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
     if ccfg.joint_iterations > 0:
         def ll_joint(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
             return batch_loglik(batch, game.Weights(**wd), cfg)
+        ll_joint_stage = _loglik(batch, cfg, ccfg)
         start_j = {'theta_e': np.asarray(te), 'theta_o': np.asarray(to),
                    'theta_sc': np.asarray(tsc)}
         if ccfg.optimizer == 'lbfgs':
             wj, rec_j = _lbfgs_stage(ParamSpace(('theta_e', 'theta_o', 'theta_sc')), start_j,
-                                     ll_joint, start_j, ccfg, ccfg.joint_iterations,
+                                     ll_joint_stage, start_j, ccfg, ccfg.joint_iterations,
                                      'cmirl_joint', len(train))
             te, to, tsc = weights_numpy(game.Weights(**{k: torch.tensor(v)
                                                      for k, v in wj.items()}))

@@ -581,6 +581,12 @@ class Episode:
                      'pp_intensity'):
             setattr(s, name, float(planes[name]))
 
+    @property
+    def prepared(self) -> PreparedScene | None:
+        """The prepared scene (features, lattices, tensors) of the current step's plan, None
+        before plan() was called at this step."""
+        return self._prep[1] if self._prep is not None and self._prep[0] == self.k else None
+
     # -- step 3: execute ---------------------------------------------------------------------
     def advance(self, chosen: int, result: GameResult | None = None, fallback: str = '',
                 stop_decel_mps2: float = 0.0) -> None:
