@@ -48,6 +48,46 @@ def register(subparsers: Any) -> None:
     add_engine_args(p)
     p.set_defaults(func=cmd_calibrate)
 
+    from comm_planner.closed_loop.finetune import LEADER_VIEWS, FinetuneConfig
+    d = FinetuneConfig()
+    f = subparsers.add_parser(
+        'finetune', help='fine-tune a weights file in closed loop (CAT-K rollouts)',
+        description="Closed-loop fine-tuning (docs/calibration.md): roll the planner of "
+                    "--weights out from every pair's first frame (object on its log, the gate "
+                    'on), executing at each step, among its K most probable safe candidates, '
+                    "the one nearest the human's logged position T ahead; label every EVERY-th "
+                    "visited state with the human's candidate and refit the model on the logged "
+                    'train scenes and those rollout scenes; ROUNDS rounds. Writes a weights '
+                    'file atomically, and each round\'s to OUT_STEM.rounds/.')
+    f.add_argument('bags', type=Path, help='a folder of pair bags, or one pair bag')
+    f.add_argument('--weights', type=Path, required=True,
+                   help='the weights file to fine-tune (its model, priors and scales are kept)')
+    f.add_argument('--out', type=Path, required=True, help='weights file to write (YAML)')
+    f.add_argument('--k', type=int, default=d.k,
+                   help=f'CAT-K: the top K candidates to choose the nearest-to-log among '
+                        f'(default {d.k}; 1 = on-policy rollouts)')
+    f.add_argument('--rounds', type=int, default=d.rounds,
+                   help=f'rounds of rollouts and refits (default {d.rounds})')
+    f.add_argument('--every', type=int, default=d.every,
+                   help=f'every n-th rollout step becomes a calibration scene (default {d.every})')
+    f.add_argument('--rollout-weight', type=float, default=d.rollout_weight,
+                   help='weight of a rollout scene relative to a logged scene in the objective '
+                        f'(default {d.rollout_weight:g})')
+    f.add_argument('--duration', type=float, default=d.duration_s,
+                   help=f'rollout length [s] (default {d.duration_s:g})')
+    f.add_argument('--leaders', choices=LEADER_VIEWS, default=d.leaders,
+                   help="rollout scenes' leaders: as the planner predicts them (default) or "
+                        'their logged futures')
+    f.add_argument('--last-round-only', action='store_true',
+                   help="fit each round on the logged scenes and that round's rollout scenes "
+                        '(default: every round so far)')
+    f.add_argument('--chunk', type=int, default=64,
+                   help='scenes per chunk of the gradient (memory; default 64)')
+    f.add_argument('--workers', type=int, default=2,
+                   help='processes for the rollouts (default 2)')
+    add_fit_args(f)
+    f.set_defaults(func=cmd_finetune)
+
 
 def add_engine_args(p: argparse.ArgumentParser) -> None:
     """--scheduler | --local-cluster: where the pairs run (docs/calibration.md)."""
@@ -113,4 +153,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                   command=command_line())
     print(f'wrote {c.path} ({c.model}, {c.n_train} train scenes, train '
           f'log-likelihood {c.train_ll:.4f})')
+    return 0
+
+
+def cmd_finetune(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from comm_planner.closed_loop.finetune import FinetuneConfig, finetune
+    fcfg = FinetuneConfig(k=args.k, rounds=args.rounds, every=args.every,
+                          rollout_weight=args.rollout_weight, duration_s=args.duration,
+                          leaders=args.leaders, aggregate=not args.last_round_only)
+    ccfg = dataclasses.replace(calib_config(args), chunk=args.chunk)
+    r = finetune(args.bags, args.weights, args.out, fcfg, ccfg, pairs=args.pairs,
+                 core_config=args.core_config, workers=args.workers, command=command_line())
+    last = r.rounds[-1]
+    print(f'wrote {r.path} ({len(r.rounds)} round(s), {last["fit_scenes"]} scenes in the last '
+          f'fit, {"converged" if last["fit"]["converged"] else "NOT CONVERGED"}; train '
+          f'log-likelihood {last["fit"]["train_ll"]:.4f}, logged scenes '
+          f'{last["fit"]["logged_ll"]:.4f})')
     return 0

@@ -37,6 +37,10 @@ def register(subparsers: Any) -> None:
                    help='planner settings of a variant (a --weights label): gate=on|off, '
                         "theta_pride=V, theta_inquiry=V (replacing the file's), e.g. "
                         'cmirl_nogate:gate=off cmirl_i3:theta_inquiry=3')
+    p.add_argument('--baselines', nargs='+', default=[], metavar='DRIVER',
+                   choices=('idm_mobil', 'constant_velocity', 'log_replay'),
+                   help='rule-based ego drivers run beside the planner, each a variant of its '
+                        'name (core/ego_drivers.py): idm_mobil, constant_velocity, log_replay')
     p.add_argument('--true-thwf', nargs='+', default=None, metavar='V',
                    help="level1: hidden theta_THWF value(s), or 'bins' for every bin centre")
     p.add_argument('--episodes', type=int, default=1, help='episodes per setting (seeds S, '
@@ -78,7 +82,8 @@ def jobs_from_args(args: argparse.Namespace) -> list[Any]:
                       forgetting=args.forgetting, level1_choice=args.level1_choice,
                       core_config=args.core_config, world=getattr(args, 'world', 'pure'),
                       traffic=getattr(args, 'traffic', 'sumo'),
-                      leaders=getattr(args, 'leaders', None))
+                      leaders=getattr(args, 'leaders', None),
+                      baselines=getattr(args, 'baselines', []))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

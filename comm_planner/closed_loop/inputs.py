@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from comm_planner.config import to_mapping
-from comm_planner.core.names import CHOICE_RULES, FOLLOWER_MODELS
+from comm_planner.core.names import CHOICE_RULES, EGO_DRIVERS, FOLLOWER_MODELS
 from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel, crossing
 from comm_planner.io.pair_building import DT_S
 from comm_planner.errors import BagError, ConfigError
@@ -83,6 +83,7 @@ def episode_input(pair: LoadedPair, msgs: list[tuple[int, Any]] | None = None) -
                           np.where(ok, y[sl], np.nan), obj.values['x_m'][sl], r,
                           float(ego.values['length_m'][k0]), float(obj.values['length_m'][k0]),
                           DT_S)
+    ego_log = np.stack([ego.values[c][sl] for c in STATE_COLS], axis=1)
     return EpisodeInput(
         pair_id=pair.pair_id, kind=pair.kind, road=pair.road,
         t0_s=float(pair.t_ns[k0]) * 1e-9, frame0=int(pair.frames[k0]), ego=vehicle_state(ego, k0),
@@ -91,7 +92,8 @@ def episode_input(pair: LoadedPair, msgs: list[tuple[int, Any]] | None = None) -
         lead_target_valid=lt_ok, lead_origin=lo_track, lead_origin_valid=lo_ok,
         t0_ns=int(pair.t_ns[k0]), human_cross_t_s=h_t, human_gap=h_gap,
         others_ids=None if oth is None else oth[0], others=None if oth is None else oth[1],
-        others_valid=None if oth is None else oth[2])
+        others_valid=None if oth is None else oth[2],
+        ego_log=np.nan_to_num(ego_log), ego_log_valid=ego.valid[sl].copy())
 
 
 def load_episode_input(bag_dir: str | Path) -> EpisodeInput:
@@ -102,13 +104,15 @@ def load_episode_input(bag_dir: str | Path) -> EpisodeInput:
     return episode_input(pair, msgs)
 
 
-PLANNER_SETTINGS = ('gate', 'choice', 'follower', 'theta_pride', 'theta_inquiry')
+PLANNER_SETTINGS = ('gate', 'choice', 'follower', 'theta_pride', 'theta_inquiry', 'ego')
 
 
 def parse_planner_settings(text: str) -> dict[str, Any]:
     """'gate=off,choice=manoeuvre,theta_inquiry=3' -> {'gate': False, 'choice': 'manoeuvre',
     'theta_inquiry': 3.0} (ConfigError with the reason on an unknown key or a bad value);
-    follower=idm|acc sets the gate's model of the new follower (safety.follower_model)."""
+    follower=idm|acc sets the gate's model of the new follower (safety.follower_model);
+    ego=idm_mobil|constant_velocity|log_replay drives the ego by a rule instead of the planner
+    (core.ego_drivers; SimConfig.ego)."""
     out: dict[str, Any] = {}
     for item in filter(None, (t.strip() for t in text.split(','))):
         key, eq, value = item.partition('=')
@@ -119,8 +123,9 @@ def parse_planner_settings(text: str) -> dict[str, Any]:
             if value not in ('on', 'off'):
                 raise ConfigError(f'planner setting gate={value!r}: expected on or off.')
             out[key] = value == 'on'
-        elif key in ('choice', 'follower'):
-            allowed = CHOICE_RULES if key == 'choice' else FOLLOWER_MODELS
+        elif key in ('choice', 'follower', 'ego'):
+            allowed = {'choice': CHOICE_RULES, 'follower': FOLLOWER_MODELS,
+                       'ego': EGO_DRIVERS}[key]
             if value not in allowed:
                 raise ConfigError(f'planner setting {key}={value!r}: expected one of '
                                   f'{", ".join(allowed)}.')
@@ -156,7 +161,7 @@ def load_sim_model(weights_path: str | Path | None, core_config: str | Path | No
             f'({core_config or "config/core.yaml"}) in {", ".join(diff)} (' + '; '.join(
                 f'{k}: file {got[k]} vs simulator {want[k]}' for k in diff) + '). Calibrate '
             "the weights on the simulator's lattice, or give the matching --core-config.")
-    planner = dict(planner or {})
+    planner = {k: v for k, v in (planner or {}).items() if k != 'ego'}   # SimConfig.ego
     sc = {k[len('theta_'):]: planner[k] for k in ('theta_pride', 'theta_inquiry') if k in planner}
     if sc:
         weights = override_theta_sc(weights, **sc)

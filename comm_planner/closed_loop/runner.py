@@ -94,7 +94,7 @@ def run_job(job: Job) -> dict[str, Any]:
     model, wdesc = load_sim_model(job.weights or None, job.core_config or None,
                                   dict(job.planner))
     cfg = SimConfig(object_model=job.object_model, true_thwf=job.true_thwf, seed=job.seed,
-                    **job.sim)
+                    ego=str(dict(job.planner).get('ego', 'planner')), **job.sim)
     rec = Episode(load_episode_input(job.bag), model, cfg, world=job.make_world()).run()
     rec.update({'job': job.key(), 'digest': job.digest(), 'variant': job.variant,
                 'object': job.object_label, 'weights': wdesc,
@@ -186,11 +186,13 @@ def build_jobs(bags: Sequence[Path | str], objects: Sequence[str], weights: Sequ
                episodes: int = 1, seed: int = 0, duration_s: float = 15.0,
                belief_mode: str = 'recursive', forgetting: float = 0.1,
                level1_choice: str = 'sample', core_config: Path | str | None = None,
-               world: str = 'pure', traffic: str = 'sumo', leaders: str | None = None
-               ) -> list[Job]:
+               world: str = 'pure', traffic: str = 'sumo', leaders: str | None = None,
+               baselines: Sequence[str] = ()) -> list[Job]:
     """Every (pair, weights file, object setting, seed) of `comm-planner simulate` as a Job,
     checked before any work: object models, worlds, weights files (LABEL=PATH, '{pair}'),
-    planner settings (LABEL:K=V[,K=V]), true theta_THWF values and each pair's lattice."""
+    planner settings (LABEL:K=V[,K=V]), true theta_THWF values and each pair's lattice.
+    baselines: rule-based ego drivers (core.ego_drivers), each a variant labelled by its name
+    (the shipped weights only for the model's constants; the driver plays no game)."""
     from comm_planner.closed_loop.inputs import load_sim_model, parse_planner_settings
     from comm_planner.core.sim import OBJECT_MODELS
     from comm_planner.io.bagio import find_pair_bags, load_record
@@ -215,7 +217,20 @@ def build_jobs(bags: Sequence[Path | str], objects: Sequence[str], weights: Sequ
             raise ConfigError(f'{b}: no pair bags found (a pair bag holds pair.yaml).')
         pair_bags += found
     labelled = _weights(list(weights))
-    planner: dict[str, dict[str, Any]] = {}
+    from comm_planner.core.names import EGO_DRIVERS
+    for b in baselines:
+        if b not in EGO_DRIVERS or b == 'planner':
+            raise ConfigError(f'--baselines {b!r}: expected rule-based drivers among '
+                              f'{", ".join(d for d in EGO_DRIVERS if d != "planner")}.')
+        if b in dict(labelled):
+            raise ConfigError(f'--baselines {b}: the label is taken by a --weights file.')
+    if baselines and 'level1' in objects:
+        raise ConfigError('--baselines: the level1 object answers the planner\'s expressed '
+                          'plan, which a rule-based ego has none of; use the log, idm or sumo '
+                          'object for the baselines (a separate run).')
+    labelled += [(b, '') for b in baselines]
+    planner_base = {b: {'ego': b} for b in baselines}
+    planner: dict[str, dict[str, Any]] = dict(planner_base)
     for spec in planner_specs:
         label, colon, planner_spec = spec.partition(':')
         if not colon or label not in dict(labelled):

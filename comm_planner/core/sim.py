@@ -58,7 +58,9 @@ import torch
 from comm_planner.core.game import GameConfig, GameResult, Weights, play
 from comm_planner.core.idm import IdmParams
 from comm_planner.core.lattice import LatticeConfig, Trajectories, sample_ego, sample_object
-from comm_planner.core.names import BELIEF_MODES, LEVEL1_CHOICES, OBJECT_MODELS  # noqa: F401
+from comm_planner.core.ego_drivers import IdmMobil, constant_velocity_next
+from comm_planner.core.names import (BELIEF_MODES, EGO_DRIVERS, LEVEL1_CHOICES,  # noqa: F401
+                                     OBJECT_MODELS)
 from comm_planner.core.plan import (CoreConfig, PreparedScene, ScenePlan, TacticalState,
                                     forget, observed_beliefs, prepare_scene, summarise)
 from comm_planner.core.safety import (EMERGENCY_STOPS, FALLBACKS, emergency_trajectory,
@@ -85,6 +87,8 @@ class SimConfig:
     hard_brake_mps2: float = -3.0       # object a_x below this is hard braking [m/s^2]
     complete_tol_m: float | None = None  # lane change complete: |y - y_target| <= this
     # (None: (lane_width - ego width) / 2, the whole footprint inside the target lane)
+    ego: str = 'planner'                # who drives the ego: the planner or a rule-based
+    # driver (core.ego_drivers: idm_mobil, constant_velocity, log_replay)
 
     def __post_init__(self) -> None:
         if self.object_model not in OBJECT_MODELS:
@@ -93,6 +97,12 @@ class SimConfig:
         if self.belief_mode not in BELIEF_MODES:
             raise ConfigError(f'belief_mode must be one of {BELIEF_MODES}, '
                               f'got {self.belief_mode!r}.')
+        if self.ego not in EGO_DRIVERS:
+            raise ConfigError(f'unknown ego driver {self.ego!r}; known: '
+                              f'{", ".join(EGO_DRIVERS)}.')
+        if self.ego != 'planner' and self.object_model == 'level1':
+            raise ConfigError(f'the level1 object answers the planner\'s expressed plan; the '
+                              f'{self.ego} ego has none (use the log, idm or sumo object).')
         if self.level1_choice not in LEVEL1_CHOICES:
             raise ConfigError(f'level1_choice must be one of {LEVEL1_CHOICES}, '
                               f'got {self.level1_choice!r}.')
@@ -153,6 +163,8 @@ class EpisodeInput:
     others_ids: np.ndarray | None = None
     others: np.ndarray | None = None
     others_valid: np.ndarray | None = None
+    ego_log: np.ndarray | None = None    # (n, 6) the logged ego (the log_replay driver)
+    ego_log_valid: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         obj = np.asarray(self.obj, dtype=float)
@@ -416,6 +428,13 @@ class Episode:
         # the choice rule 'hazard' decides the lane change over the episode's cycles
         self.tactical = TacticalState.for_config(model.core) \
             if model.core.planner.choice == 'hazard' else None
+        self.rule_driver = (IdmMobil(inp.road, inp.kind, inp.ego.length_m, inp.obj_size[0])
+                            if cfg.ego == 'idm_mobil' else None)
+        if cfg.ego == 'log_replay' and inp.ego_log is None:
+            raise ConfigError(f'{inp.pair_id}: the log_replay ego needs the logged ego '
+                              '(EpisodeInput.ego_log).')
+        self.ego_log = (self._log_track(inp.ego_log, inp.ego_log_valid, n)
+                        if inp.ego_log is not None else None)
         ws = self.world.reset(self)
         self.obj = ws.obj.copy()
         self._push(ws)
@@ -423,8 +442,14 @@ class Episode:
 
     # -- inputs ----------------------------------------------------------------------------
     def _object_log(self, n: int) -> np.ndarray:
-        obj = np.asarray(self.inp.obj, dtype=float)
-        ok = np.asarray(self.inp.obj_valid, dtype=bool)
+        return self._log_track(self.inp.obj, self.inp.obj_valid, n)
+
+    def _log_track(self, track: np.ndarray, valid: np.ndarray | None, n: int) -> np.ndarray:
+        """(n, 6) a logged track from the first frame, constant speed beyond its last valid
+        sample."""
+        obj = np.asarray(track, dtype=float)
+        ok = (np.ones(len(obj), dtype=bool) if valid is None
+              else np.asarray(valid, dtype=bool))
         out = np.empty((n, 6))
         last = 0
         for k in range(n):
@@ -622,6 +647,33 @@ class Episode:
         ego_next = np.array([getattr(ego_c, c)[row, 1] for c in STATE_COLS])
         obj_next = (None if self.cfg.object_model == 'sumo'
                     else self._object_next(s, scene, chosen, result, prep))
+        self._move(ego_next, obj_next)
+
+    def advance_rule(self) -> None:
+        """Move the ego by its rule-based driver (SimConfig.ego, core.ego_drivers) for dt, step
+        the object and the leaders."""
+        if self.done:
+            raise SceneError(f'episode already stopped: {self.stop_reason}')
+        s = self.current
+        if self.cfg.ego == 'constant_velocity':
+            ego_next = constant_velocity_next(s.ego, self.dt)
+        elif self.cfg.ego == 'log_replay':
+            assert self.ego_log is not None
+            ego_next = self.ego_log[self.k + 1].copy()
+        elif self.rule_driver is not None:
+            ego_next = self.rule_driver.step(s.t_s, self.dt, s.ego, s.obj, s.lead_target,
+                                             s.lead_origin)
+        else:
+            raise SceneError('advance_rule() needs a rule-based ego (SimConfig.ego); the '
+                             'planner drives by plan() and advance().')
+        obj_next = None
+        if self.cfg.object_model == 'log':
+            obj_next = self.obj_log[self.k + 1].copy()
+        elif self.cfg.object_model == 'idm':
+            obj_next = self._idm_next(s)
+        self._move(ego_next, obj_next)
+
+    def _move(self, ego_next: np.ndarray, obj_next: np.ndarray | None) -> None:
         ws = self.world.step(self, ego_next, obj_next)
         self.ego, self.obj = ego_next, ws.obj.copy()
         self.k += 1
@@ -707,12 +759,16 @@ class Episode:
         """Run to the end and return the episode record (metrics + trace)."""
         try:
             while not self.done:
+                if self.cfg.ego != 'planner':   # a rule-based ego plays no game, needs no beliefs
+                    self.advance_rule()
+                    continue
                 self.update_beliefs()
                 p, result = self.plan()
                 g = p.gate
                 self.advance(p.chosen, result, '' if g is None else g.fallback,
                              0.0 if g is None else g.stop_decel_mps2)
-            self.update_beliefs()   # beliefs of the last instant (metrics)
+            if self.cfg.ego == 'planner':
+                self.update_beliefs()   # beliefs of the last instant (metrics)
         finally:
             self.close()
         return self.record()

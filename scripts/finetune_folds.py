@@ -1,0 +1,91 @@
+"""Closed-loop fine-tuning measured on new drivers: the driver folds of `evaluate --split drivers`.
+
+    .venv/bin/python scripts/finetune_folds.py BAGS --out DIR [--folds 3] [--model cmirl]
+        [--k 3 --rounds 3 --every 3 --rollout-weight 1 --leaders predicted] [--workers 2]
+
+For each fold of the driver split (calib/drivers.py: folds of pairs that share no driver and no
+time window; the discretionary pairs, as the open-loop driver split), on the pooled train
+scenes of the other folds' pairs:
+
+* DIR/fold<i>/base.yaml: the model calibrated on the logged scenes (`comm-planner calibrate`);
+* DIR/fold<i>/ft.yaml: that file fine-tuned in closed loop on the same pairs
+  (`comm-planner finetune`, closed_loop/finetune.py);
+
+then DIR/base/<pair>.yaml and DIR/ft/<pair>.yaml, for every held-out pair, a copy of the weights
+of the fold that holds the pair out, so that one `comm-planner simulate` run scores every pair
+with weights that never saw its driver:
+
+    comm-planner simulate BAGS --object log --weights 'base=DIR/base/{pair}.yaml' \\
+        'ft=DIR/ft/{pair}.yaml' --baselines idm_mobil constant_velocity log_replay \\
+        --diff ft:base ft:idm_mobil --out RESULTS
+
+Pairs of a kind with fewer groups than folds (the shared extracts' 3 mandatory pairs) are left
+out, as in the open-loop driver split. Files that exist are kept (the script resumes).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import shutil
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from comm_planner.calib.drivers import plan_folds  # noqa: E402
+from comm_planner.calib.mirl import CalibConfig  # noqa: E402
+from comm_planner.calib.pipeline import calibrate  # noqa: E402
+from comm_planner.closed_loop.finetune import LEADER_VIEWS, FinetuneConfig, finetune  # noqa: E402
+from comm_planner.io.bagio import find_pair_bags  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('bags', type=Path)
+    ap.add_argument('--out', type=Path, required=True)
+    ap.add_argument('--folds', type=int, default=3)
+    ap.add_argument('--model', default='cmirl')
+    d = FinetuneConfig()
+    ap.add_argument('--k', type=int, default=d.k)
+    ap.add_argument('--rounds', type=int, default=d.rounds)
+    ap.add_argument('--every', type=int, default=d.every)
+    ap.add_argument('--rollout-weight', type=float, default=d.rollout_weight)
+    ap.add_argument('--leaders', choices=LEADER_VIEWS, default=d.leaders)
+    ap.add_argument('--workers', type=int, default=2)
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format='%(asctime)s %(name)s: %(message)s')
+    fcfg = FinetuneConfig(k=args.k, rounds=args.rounds, every=args.every,
+                          rollout_weight=args.rollout_weight, leaders=args.leaders)
+    plan = plan_folds(find_pair_bags(args.bags), args.folds)
+    args.out.mkdir(parents=True, exist_ok=True)
+    summary: dict = {'settings': vars(args) | {'bags': str(args.bags), 'out': str(args.out)},
+                     'folds': []}
+    for kind, kp in plan['kinds'].items():
+        folds = kp['folds']
+        for i, fold in enumerate(folds):
+            train = sorted(p for j, f in enumerate(folds) if j != i for p in f['test'])
+            fdir = args.out / f'{kind}-fold{i}'
+            fdir.mkdir(exist_ok=True)
+            base, ft = fdir / 'base.yaml', fdir / 'ft.yaml'
+            if not base.is_file():
+                calibrate(args.bags, base, args.model, CalibConfig(), pairs=train,
+                          prior=kp['prior'], command='scripts/finetune_folds.py')
+            if not ft.is_file():
+                finetune(args.bags, base, ft, fcfg, CalibConfig(), pairs=train,
+                         workers=args.workers, command='scripts/finetune_folds.py')
+            for label, src in (('base', base), ('ft', ft)):
+                (args.out / label).mkdir(exist_ok=True)
+                for pid in fold['test']:
+                    shutil.copyfile(src, args.out / label / f'{pid}.yaml')
+            summary['folds'].append({'kind': kind, 'fold': i, 'test': fold['test'],
+                                     'train': train})
+    (args.out / 'folds.json').write_text(json.dumps(summary, indent=1))
+    print(f'weights of {sum(len(f["test"]) for f in summary["folds"])} held-out pairs in '
+          f'{args.out}/base and {args.out}/ft')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
