@@ -88,6 +88,7 @@ class Rollout:
     fallback_steps: int
     off_policy_steps: int           # steps whose executed candidate was not the rule's choice
     metrics: dict[str, Any]         # core.sim.episode_metrics of the rollout
+    ego_xy: np.ndarray              # (steps + 1, 2) the rollout's ego positions [m]
 
 
 def catk_choice(order: np.ndarray, end_xy: np.ndarray, target_xy: np.ndarray | None,
@@ -162,7 +163,8 @@ def catk_rollout(bag: str, weights: str, cfg: FinetuneConfig, core_config: str =
         ep.update_beliefs()
     finally:
         ep.close()
-    return Rollout(pair.pair_id, scenes, ep.k, fallback_steps, off_policy, episode_metrics(ep))
+    return Rollout(pair.pair_id, scenes, ep.k, fallback_steps, off_policy, episode_metrics(ep),
+                   np.array([s.ego[:2] for s in ep.steps]))
 
 
 def _rollout_job(bag: str, weights: str, cfg: FinetuneConfig, core_config: str) -> Rollout:
