@@ -130,6 +130,7 @@ class CalibScene:
     ego_end_v: np.ndarray           # (nE,) candidates' terminal speeds [m/s]
     obj_end_v: np.ndarray           # (nO,) object candidates' terminal speeds [m/s]
     weight: float = 1.0             # the scene's weight in J's weighted mean (rollout scenes)
+    obj_weight: float = 1.0         # its L_O's factor on top (0: the ego label only)
     _variants: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def tensors_for(self, feature_variant: str) -> Any:
@@ -300,9 +301,14 @@ class SceneBatch:
     n: int
     weights: list[torch.Tensor | None] = field(default_factory=list)
     total: float = 0.0
+    obj_weights: list[torch.Tensor | None] = field(default_factory=list)
 
     def weight(self, g: int) -> torch.Tensor | None:
         return self.weights[g] if self.weights else None
+
+    def obj_weight(self, g: int) -> torch.Tensor | None:
+        """Group g's weights of L_O (weight x obj_weight), None where every one is 1."""
+        return self.obj_weights[g] if self.obj_weights else self.weight(g)
 
 
 _BATCHES: dict[tuple[Any, ...], tuple[SceneBatch, list[Any]]] = {}
@@ -321,7 +327,7 @@ def scene_batch(scenes: Sequence[CalibScene], feature_variant: str = '',
                               or chunk < 1):
         raise CalibrationError(f'the chunk size must be an integer >= 1, got {chunk!r}.')
     tens = [s.tensors_for(feature_variant) for s in scenes]
-    key = (tuple(id(t) for t in tens), tuple((s.human_ego, s.human_obj, s.weight)
+    key = (tuple(id(t) for t in tens), tuple((s.human_ego, s.human_obj, s.weight, s.obj_weight)
                                              for s in scenes), chunk)
     hit = _BATCHES.get(key)
     if hit is not None:
@@ -334,7 +340,7 @@ def scene_batch(scenes: Sequence[CalibScene], feature_variant: str = '',
 
 
 def _stack(scenes: Sequence[CalibScene], tens: list[Any], chunk: int | None) -> SceneBatch:
-    groups, weights = [], []
+    groups, weights, obj_weights = [], [], []
     for shape_idx in game.group_by_shape(tens):
         step = len(shape_idx) if chunk is None else chunk
         for a in range(0, len(shape_idx), step):
@@ -345,10 +351,15 @@ def _stack(scenes: Sequence[CalibScene], tens: list[Any], chunk: int | None) -> 
             w = [float(scenes[i].weight) for i in idx]
             weights.append(None if all(v == 1.0 for v in w)
                            else torch.tensor(w, dtype=torch.float64))
+            wo = [float(scenes[i].weight) * float(scenes[i].obj_weight) for i in idx]
+            obj_weights.append(None if all(v == 1.0 for v in wo)
+                               else torch.tensor(wo, dtype=torch.float64))
     total = float(sum(float(s.weight) for s in scenes))
-    if not all(math.isfinite(float(s.weight)) and float(s.weight) > 0 for s in scenes):
-        raise CalibrationError('scene weights must be finite and > 0.')
-    return SceneBatch(groups, len(scenes), weights, total)
+    if not all(math.isfinite(float(s.weight)) and float(s.weight) > 0
+               and math.isfinite(float(s.obj_weight)) and float(s.obj_weight) >= 0
+               for s in scenes):
+        raise CalibrationError('scene weights must be finite and > 0 (L_O factors >= 0).')
+    return SceneBatch(groups, len(scenes), weights, total, obj_weights)
 
 
 def _wsum(values: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
@@ -364,7 +375,7 @@ def group_loglik(batch: SceneBatch, g: int, w: game.Weights, cfg: Any
     k = torch.arange(len(he))
     wt = batch.weight(g)
     return (_wsum(r.log_p_ego[k, he], wt) / batch.total,
-            _wsum(r.log_p_obj_given_ego[k, he, ho], wt) / batch.total)
+            _wsum(r.log_p_obj_given_ego[k, he, ho], batch.obj_weight(g)) / batch.total)
 
 
 def batch_loglik(batch: SceneBatch, w: game.Weights, cfg: Any
@@ -376,7 +387,7 @@ def batch_loglik(batch: SceneBatch, w: game.Weights, cfg: Any
         r = game.play(tens, w, cfg)
         k = torch.arange(len(he))
         le = le + _wsum(r.log_p_ego[k, he], batch.weight(g))
-        lo = lo + _wsum(r.log_p_obj_given_ego[k, he, ho], batch.weight(g))
+        lo = lo + _wsum(r.log_p_obj_given_ego[k, he, ho], batch.obj_weight(g))
     return le / batch.total, lo / batch.total
 
 
@@ -390,7 +401,7 @@ def batch_utilities(batch: SceneBatch, w: game.Weights, cfg: Any
             r = game.play(tens, w, cfg)
             out.append(r.F.detach())
             lo = lo + _wsum(r.log_p_obj_given_ego[torch.arange(len(he)), he, ho],
-                            batch.weight(g))
+                            batch.obj_weight(g))
     return out, lo / batch.total
 
 

@@ -81,6 +81,12 @@ def register(subparsers: Any) -> None:
     f.add_argument('--last-round-only', action='store_true',
                    help="fit each round on the logged scenes and that round's rollout scenes "
                         '(default: every round so far)')
+    f.add_argument('--ego-labels-only', action='store_true',
+                   help="rollout scenes count with their ego label only (the object's logged "
+                        "motion answered the human, not the rollout's ego)")
+    f.add_argument('--max-label-error', type=float, default=None, metavar='M',
+                   help="leave out rollout scenes whose human's position T ahead is farther "
+                        'than M metres from every candidate (default: keep all)')
     f.add_argument('--chunk', type=int, default=64,
                    help='scenes per chunk of the gradient (memory; default 64)')
     f.add_argument('--workers', type=int, default=2,
@@ -158,11 +164,15 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def cmd_finetune(args: argparse.Namespace) -> int:
     import dataclasses
+    import math
 
     from comm_planner.closed_loop.finetune import FinetuneConfig, finetune
     fcfg = FinetuneConfig(k=args.k, rounds=args.rounds, every=args.every,
                           rollout_weight=args.rollout_weight, duration_s=args.duration,
-                          leaders=args.leaders, aggregate=not args.last_round_only)
+                          leaders=args.leaders, aggregate=not args.last_round_only,
+                          object_labels=not args.ego_labels_only,
+                          max_label_error_m=(math.inf if args.max_label_error is None
+                                             else args.max_label_error))
     ccfg = dataclasses.replace(calib_config(args), chunk=args.chunk)
     r = finetune(args.bags, args.weights, args.out, fcfg, ccfg, pairs=args.pairs,
                  core_config=args.core_config, workers=args.workers, command=command_line())

@@ -38,9 +38,10 @@ def register(subparsers: Any) -> None:
                         "theta_pride=V, theta_inquiry=V (replacing the file's), e.g. "
                         'cmirl_nogate:gate=off cmirl_i3:theta_inquiry=3')
     p.add_argument('--baselines', nargs='+', default=[], metavar='DRIVER',
-                   choices=('idm_mobil', 'constant_velocity', 'log_replay'),
+                   choices=('idm_mobil', 'constant_velocity', 'log_replay', 'sumo'),
                    help='rule-based ego drivers run beside the planner, each a variant of its '
-                        'name (core/ego_drivers.py): idm_mobil, constant_velocity, log_replay')
+                        'name (core/ego_drivers.py): idm_mobil, constant_velocity, log_replay; '
+                        "sumo: SUMO's own driver (LC2013; --world sumo)")
     p.add_argument('--true-thwf', nargs='+', default=None, metavar='V',
                    help="level1: hidden theta_THWF value(s), or 'bins' for every bin centre")
     p.add_argument('--episodes', type=int, default=1, help='episodes per setting (seeds S, '

@@ -59,6 +59,9 @@ class FinetuneConfig:
     duration_s: float = 15.0        # rollout length [s]
     leaders: str = 'predicted'      # rollout scenes' leaders: as the planner sees them, or logged
     aggregate: bool = True          # fit on every round's rollout scenes (else the last round's)
+    object_labels: bool = True      # rollout scenes' object labels count (L_O; else L_E only)
+    max_label_error_m: float = math.inf   # rollout scenes whose human is farther than this
+    #                                       from every candidate's end point are left out [m]
 
     def __post_init__(self) -> None:
         for name in ('k', 'rounds', 'every'):
@@ -73,6 +76,9 @@ class FinetuneConfig:
         if not (math.isfinite(self.duration_s) and 0 < self.duration_s <= 600):
             raise ConfigError('closed-loop fine-tuning: duration_s must be in (0, 600] s, got '
                               f'{self.duration_s!r}.')
+        if not (self.max_label_error_m > 0):
+            raise ConfigError('closed-loop fine-tuning: max_label_error_m must be > 0, got '
+                              f'{self.max_label_error_m!r}.')
         if self.leaders not in LEADER_VIEWS:
             raise ConfigError(f'closed-loop fine-tuning: leaders must be one of {LEADER_VIEWS}, '
                               f'got {self.leaders!r}.')
@@ -265,8 +271,13 @@ def finetune(bags_path: Path, weights: Path, out: Path, fcfg: FinetuneConfig, cc
         scenes = [(sc, 'train') for ro in rolls for sc in ro.scenes]
         new = mirl.prepare(scenes, core.lattice, core.features, scales=scales,
                            feature_scales=cfg.feature_scales).train if scenes else []
+        kept = [s for s in new if s.features.human_ego_err_m is not None
+                and s.features.human_ego_err_m <= fcfg.max_label_error_m]
+        far = len(new) - len(kept)
+        new = kept
         for s in new:
             s.weight = float(fcfg.rollout_weight)
+            s.obj_weight = 1.0 if fcfg.object_labels else 0.0
         pool = pool + new if fcfg.aggregate else new
         train = logged + pool
         fit = mirl.fit_mirl(train, (te, to), cfg, fcc, v.features)
@@ -277,7 +288,7 @@ def finetune(bags_path: Path, weights: Path, out: Path, fcfg: FinetuneConfig, cc
         rec = {
             'round': r, 'rollout_s': round(t_roll, 2), 'pairs': len(rolls),
             'rollout_scenes': len(new), 'fit_scenes': len(train),
-            'dropped': len(scenes) - len(new),
+            'dropped': len(scenes) - len(new) - far, 'label_too_far': far,
             'catk': _catk_summary(rolls),
             'fit': {'converged': fit.converged, 'train_ll': fit.train_ll,
                     'logged_ll': le_l + lo_l,
@@ -334,7 +345,11 @@ def _weights_file(cls: Any, wf0: Any, w: tuple[Any, Any, Any], scales: np.ndarra
     prov['finetune'] = {
         'method': 'catk', 'k': fcfg.k, 'rounds': len(rounds), 'every': fcfg.every,
         'rollout_weight': fcfg.rollout_weight, 'duration_s': fcfg.duration_s,
-        'leaders': fcfg.leaders, 'aggregate': fcfg.aggregate, 'start': str(start),
+        'leaders': fcfg.leaders, 'aggregate': fcfg.aggregate,
+        'object_labels': fcfg.object_labels,
+        'max_label_error_m': (None if math.isinf(fcfg.max_label_error_m)
+                              else fcfg.max_label_error_m),
+        'start': str(start),
         'pairs': sorted(Path(b).name for b in bags), 'command': command,
         'rollout_scenes': [r['rollout_scenes'] for r in rounds],
         'converged': all(r['fit']['converged'] for r in rounds)}

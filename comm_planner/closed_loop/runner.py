@@ -222,6 +222,9 @@ def build_jobs(bags: Sequence[Path | str], objects: Sequence[str], weights: Sequ
         if b not in EGO_DRIVERS or b == 'planner':
             raise ConfigError(f'--baselines {b!r}: expected rule-based drivers among '
                               f'{", ".join(d for d in EGO_DRIVERS if d != "planner")}.')
+        if b == 'sumo' and world != 'sumo':
+            raise ConfigError("--baselines sumo is SUMO's own driver as the ego: it needs "
+                              '--world sumo.')
         if b in dict(labelled):
             raise ConfigError(f'--baselines {b}: the label is taken by a --weights file.')
     if baselines and 'level1' in objects:

@@ -22,7 +22,10 @@
   network) is named in the episode record and the episode is flagged 'sumo_refused_vehicle';
   without the ego or the object the episode stops at once.
 - **Driving.** The ego is ours: every step moveToXY(keepRoute=2) to its planned state and
-  setSpeed(v_x), speed mode 0, lane-change mode 0. The object is SUMO's own driver (object
+  setSpeed(v_x), speed mode 0, lane-change mode 0; with ego driver 'sumo' (a baseline) SUMO
+  drives the ego itself, with the traffic's models (IDM car-following, the world's lane-change
+  model: SL2015 with SUMO's defaults in the sublane world, LC2013 needing the world without
+  sublanes, lane_change_model 'LC2013') and the episode reads its state back every step. The object is SUMO's own driver (object
   model 'sumo') or ours ('log', 'idm', 'level1'), placed like the ego. `traffic='sumo'`: SUMO
   drives every other vehicle (IDM car-following with core.sim.IdmParams, the same parameters
   as our `idm` object; SL2015 sublane lane changing with SUMO's default parameters);
@@ -368,7 +371,7 @@ class SumoWorld:
     def _ours(self, name: str, ep: Episode) -> bool:
         """Placed by moveToXY (ego, our object, everything in traffic 'log')."""
         if name == 'ego':
-            return True
+            return ep.cfg.ego != 'sumo'
         if name == 'object':
             return ep.cfg.object_model != 'sumo'
         return self.s.traffic == 'log'
@@ -509,7 +512,8 @@ class SumoWorld:
              ) -> WorldState:
         ls = self.ls
         k1 = ep.k + 1
-        placed: dict[str, np.ndarray] = {'ego': np.array([*ego_next[:4], *ep.ego_size])}
+        placed: dict[str, np.ndarray] = ({} if ego_next is None else
+                                         {'ego': np.array([*ego_next[:4], *ep.ego_size])})
         if obj_next is not None:
             placed['object'] = np.array([*obj_next[:4], *ep.inp.obj_size])
         entering = self._entering(ep, k1) if self.first_seen else {}
@@ -558,6 +562,14 @@ class SumoWorld:
                 self.in_sumo.discard(name)
                 self.refused[name] = f'not inserted by SUMO at t = {k1 * ep.dt:.1f} s'
 
+        ego = None
+        if ego_next is None:                      # SUMO drives the ego (ego driver 'sumo')
+            ego = self._read('ego', ep)
+            if ego is None:
+                return WorldState(obj=ep.obj.copy(), lead_target=None, lead_origin=None,
+                                  flags=('sumo_error',),
+                                  stop=f'the ego left the SUMO simulation at t = '
+                                       f'{k1 * ep.dt:.1f} s')
         if obj_next is None:
             obj = self._read('object', ep)
             if obj is None:
@@ -567,7 +579,9 @@ class SumoWorld:
                                        f'{k1 * ep.dt:.1f} s')
         else:
             obj = np.asarray(obj_next, dtype=float).copy()
-        return self._state(ep, k1, placed, obj, hits)
+        ws = self._state(ep, k1, placed, obj, hits)
+        ws.ego = ego
+        return ws
 
     def _entering(self, ep: Episode, k1: int) -> dict[str, np.ndarray]:
         """Vehicles whose log starts at step k1, where their spot is free: no vehicle of the

@@ -12,5 +12,6 @@ OBJECT_MODELS = ('log', 'idm', 'level1', 'sumo')   # core.sim; 'sumo': the world
 BELIEF_MODES = ('per_scene', 'recursive')          # core.sim / the belief updater
 LEVEL1_CHOICES = ('sample', 'mode')                # core.sim: the level-1 object's response
 CHOICE_RULES = ('candidate', 'manoeuvre', 'hazard')  # core.plan: which candidate is executed
-EGO_DRIVERS = ('planner', 'idm_mobil', 'constant_velocity', 'log_replay')   # core.sim's ego
+# core.sim's ego: the planner, or a rule-based driver (core.ego_drivers; 'sumo': SUMO's own)
+EGO_DRIVERS = ('planner', 'idm_mobil', 'constant_velocity', 'log_replay', 'sumo')
 FOLLOWER_MODELS = ('idm', 'acc')                   # core.safety: the new follower's response

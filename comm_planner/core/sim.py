@@ -234,13 +234,15 @@ class WorldState:
     collisions: tuple[tuple[str, str, str], ...] = ()
     flags: tuple[str, ...] = ()                   # the episode is flagged with these
     stop: str = ''                                # the world cannot go on: why (flagged)
+    ego: np.ndarray | None = None                 # (6,) the ego, when the world drives it
 
 
 class World(Protocol):
     """What moves every vehicle but the ego (and the object when it is the world's).
 
     reset(ep) is called once by Episode.__init__ and returns the state at k = 0; step(ep,
-    ego_next, obj_next) the state at ep.k + 1, given the ego's next state and the object's when
+    ego_next, obj_next) the state at ep.k + 1, given the ego's next state (None when the world
+    drives the ego: ego driver 'sumo'; then WorldState.ego holds it) and the object's when
     our model moves it (None for object model 'sumo'); close() ends the world and returns its
     summary for the episode record (idempotent)."""
 
@@ -249,7 +251,7 @@ class World(Protocol):
 
     def reset(self, ep: Episode) -> WorldState: ...
 
-    def step(self, ep: Episode, ego_next: np.ndarray, obj_next: np.ndarray | None
+    def step(self, ep: Episode, ego_next: np.ndarray | None, obj_next: np.ndarray | None
              ) -> WorldState: ...
 
     def close(self) -> dict[str, Any]: ...
@@ -268,8 +270,11 @@ class PureWorld:
     def reset(self, ep: Episode) -> WorldState:
         return self._state(ep, 0, ep.obj_log[0].copy())
 
-    def step(self, ep: Episode, ego_next: np.ndarray, obj_next: np.ndarray | None
+    def step(self, ep: Episode, ego_next: np.ndarray | None, obj_next: np.ndarray | None
              ) -> WorldState:
+        if ego_next is None:
+            raise ConfigError("the pure world cannot drive the ego; ego driver 'sumo' needs "
+                              'the SUMO world (--world sumo).')
         if obj_next is None:
             raise ConfigError("the pure world cannot drive the object; object model 'sumo' "
                               'needs the SUMO world (--world sumo).')
@@ -430,6 +435,9 @@ class Episode:
             if model.core.planner.choice == 'hazard' else None
         self.rule_driver = (IdmMobil(inp.road, inp.kind, inp.ego.length_m, inp.obj_size[0])
                             if cfg.ego == 'idm_mobil' else None)
+        if cfg.ego == 'sumo' and self.world.name != 'sumo':
+            raise ConfigError("ego driver 'sumo' is SUMO's own driver: it needs the SUMO world "
+                              '(--world sumo).')
         if cfg.ego == 'log_replay' and inp.ego_log is None:
             raise ConfigError(f'{inp.pair_id}: the log_replay ego needs the logged ego '
                               '(EpisodeInput.ego_log).')
@@ -655,6 +663,7 @@ class Episode:
         if self.done:
             raise SceneError(f'episode already stopped: {self.stop_reason}')
         s = self.current
+        ego_next: np.ndarray | None = None         # 'sumo': the world drives the ego
         if self.cfg.ego == 'constant_velocity':
             ego_next = constant_velocity_next(s.ego, self.dt)
         elif self.cfg.ego == 'log_replay':
@@ -663,7 +672,7 @@ class Episode:
         elif self.rule_driver is not None:
             ego_next = self.rule_driver.step(s.t_s, self.dt, s.ego, s.obj, s.lead_target,
                                              s.lead_origin)
-        else:
+        elif self.cfg.ego != 'sumo':
             raise SceneError('advance_rule() needs a rule-based ego (SimConfig.ego); the '
                              'planner drives by plan() and advance().')
         obj_next = None
@@ -673,8 +682,15 @@ class Episode:
             obj_next = self._idm_next(s)
         self._move(ego_next, obj_next)
 
-    def _move(self, ego_next: np.ndarray, obj_next: np.ndarray | None) -> None:
+    def _move(self, ego_next: np.ndarray | None, obj_next: np.ndarray | None) -> None:
         ws = self.world.step(self, ego_next, obj_next)
+        if ego_next is None:
+            if ws.ego is None and ws.stop:      # the world stopped: the ego stays put
+                ws.ego = self.ego.copy()
+            if ws.ego is None:
+                raise SceneError(f'the {self.world.name} world drives the ego but returned no '
+                                 'ego state.')
+            ego_next = ws.ego.copy()
         self.ego, self.obj = ego_next, ws.obj.copy()
         self.k += 1
         self._push(ws)
