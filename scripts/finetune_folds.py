@@ -54,12 +54,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--rollout-weight', type=float, default=d.rollout_weight)
     ap.add_argument('--leaders', choices=LEADER_VIEWS, default=d.leaders)
     ap.add_argument('--ego-labels-only', action='store_true')
+    ap.add_argument('--label', choices=('absolute', 'relative_x'), default=d.label)
     ap.add_argument('--max-label-error', type=float, default=None)
     ap.add_argument('--workers', type=int, default=2)
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format='%(asctime)s %(name)s: %(message)s')
     fcfg = FinetuneConfig(k=args.k, rounds=args.rounds, every=args.every,
                           rollout_weight=args.rollout_weight, leaders=args.leaders,
+                          label=args.label,
                           object_labels=not args.ego_labels_only,
                           max_label_error_m=args.max_label_error or float('inf'))
     plan = plan_folds(find_pair_bags(args.bags), args.folds)

@@ -752,10 +752,17 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
 def _loglik(batch: SceneBatch, cfg: Any, ccfg: CalibConfig) -> LogLik | list[LogLik]:
     """The log-likelihood of a stage over `batch`: one function (batch_loglik), or with a chunk
     size one function per group (group_loglik), for the chunked gradient of _lbfgs_stage."""
+    def whole(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        return batch_loglik(batch, game.Weights(**wd), cfg)
+
+    def part(g: int) -> LogLik:
+        def f(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+            return group_loglik(batch, g, game.Weights(**wd), cfg)
+        return f
+
     if not ccfg.chunk:
-        return lambda wd: batch_loglik(batch, game.Weights(**wd), cfg)
-    return [lambda wd, g=g: group_loglik(batch, g, game.Weights(**wd), cfg)
-            for g in range(len(batch.groups))]
+        return whole
+    return [part(g) for g in range(len(batch.groups))]
 
 
 def _held_slots(held: Sequence[str]) -> frozenset[tuple[str, int]]:

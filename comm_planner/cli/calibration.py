@@ -48,7 +48,7 @@ def register(subparsers: Any) -> None:
     add_engine_args(p)
     p.set_defaults(func=cmd_calibrate)
 
-    from comm_planner.closed_loop.finetune import LEADER_VIEWS, FinetuneConfig
+    from comm_planner.closed_loop.finetune import LABELS, LEADER_VIEWS, FinetuneConfig
     d = FinetuneConfig()
     f = subparsers.add_parser(
         'finetune', help='fine-tune a weights file in closed loop (CAT-K rollouts)',
@@ -58,7 +58,7 @@ def register(subparsers: Any) -> None:
                     "the one nearest the human's logged position T ahead; label every EVERY-th "
                     "visited state with the human's candidate and refit the model on the logged "
                     'train scenes and those rollout scenes; ROUNDS rounds. Writes a weights '
-                    'file atomically, and each round\'s to OUT_STEM.rounds/.')
+                    "file atomically, and each round's to OUT_STEM.rounds/.")
     f.add_argument('bags', type=Path, help='a folder of pair bags, or one pair bag')
     f.add_argument('--weights', type=Path, required=True,
                    help='the weights file to fine-tune (its model, priors and scales are kept)')
@@ -78,6 +78,10 @@ def register(subparsers: Any) -> None:
     f.add_argument('--leaders', choices=LEADER_VIEWS, default=d.leaders,
                    help="rollout scenes' leaders: as the planner predicts them (default) or "
                         'their logged futures')
+    f.add_argument('--label', choices=LABELS, default=d.label,
+                   help="rollout scenes' labels: the candidate nearest the human's logged "
+                        "position T ahead (absolute), or nearest the human's lateral position "
+                        "and longitudinal motion from the rollout's own position (relative_x)")
     f.add_argument('--last-round-only', action='store_true',
                    help="fit each round on the logged scenes and that round's rollout scenes "
                         '(default: every round so far)')
@@ -169,7 +173,8 @@ def cmd_finetune(args: argparse.Namespace) -> int:
     from comm_planner.closed_loop.finetune import FinetuneConfig, finetune
     fcfg = FinetuneConfig(k=args.k, rounds=args.rounds, every=args.every,
                           rollout_weight=args.rollout_weight, duration_s=args.duration,
-                          leaders=args.leaders, aggregate=not args.last_round_only,
+                          leaders=args.leaders, label=args.label,
+                          aggregate=not args.last_round_only,
                           object_labels=not args.ego_labels_only,
                           max_label_error_m=(math.inf if args.max_label_error is None
                                              else args.max_label_error))

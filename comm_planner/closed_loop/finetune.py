@@ -46,6 +46,7 @@ from comm_planner.errors import CalibrationError, ConfigError
 log = logging.getLogger('comm_planner.finetune')
 
 LEADER_VIEWS = ('predicted', 'logged')
+LABELS = ('absolute', 'relative_x')
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,8 @@ class FinetuneConfig:
     rollout_weight: float = 1.0     # a rollout scene's weight relative to a logged scene
     duration_s: float = 15.0        # rollout length [s]
     leaders: str = 'predicted'      # rollout scenes' leaders: as the planner sees them, or logged
+    label: str = 'absolute'         # the human's position T ahead as logged ('absolute'), or its
+    #                                 longitudinal motion from the rollout's x ('relative_x')
     aggregate: bool = True          # fit on every round's rollout scenes (else the last round's)
     object_labels: bool = True      # rollout scenes' object labels count (L_O; else L_E only)
     max_label_error_m: float = math.inf   # rollout scenes whose human is farther than this
@@ -79,6 +82,9 @@ class FinetuneConfig:
         if not (self.max_label_error_m > 0):
             raise ConfigError('closed-loop fine-tuning: max_label_error_m must be > 0, got '
                               f'{self.max_label_error_m!r}.')
+        if self.label not in LABELS:
+            raise ConfigError(f'closed-loop fine-tuning: label must be one of {LABELS}, got '
+                              f'{self.label!r}.')
         if self.leaders not in LEADER_VIEWS:
             raise ConfigError(f'closed-loop fine-tuning: leaders must be one of {LEADER_VIEWS}, '
                               f'got {self.leaders!r}.')
@@ -139,6 +145,11 @@ def catk_rollout(bag: str, weights: str, cfg: FinetuneConfig, core_config: str =
                         and int(pair.frames[j + n_t - 1] - pair.frames[j]) == n_t - 1)
             ego_fut = (np.stack([ego_r.values['x_m'][sl], ego_r.values['y_m'][sl]], axis=1)
                        if labelled else None)
+            if ego_fut is not None and cfg.label == 'relative_x':
+                # the human's lateral positions as logged, its longitudinal motion from where
+                # the rollout's ego is: the label asks for the human's tactics from here, not
+                # for catching up with (or falling back to) the human's position along the road
+                ego_fut[:, 0] += float(ep.current.ego[0]) - float(ego_fut[0, 0])
             g = plan.gate
             fallback = '' if g is None else g.fallback
             if fallback in EMERGENCY_STOPS:
@@ -285,7 +296,7 @@ def finetune(bags_path: Path, weights: Path, out: Path, fcfg: FinetuneConfig, cc
             fit = mirl.fit_cmirl(train, fit, cfg, fcc, v.features)
         te, to, tsc = fit.theta_e, fit.theta_o, fit.theta_sc
         le_l, lo_l = mirl.train_loglik(logged, (te, to, tsc), cfg, v.features)
-        rec = {
+        rec: dict[str, Any] = {
             'round': r, 'rollout_s': round(t_roll, 2), 'pairs': len(rolls),
             'rollout_scenes': len(new), 'fit_scenes': len(train),
             'dropped': len(scenes) - len(new) - far, 'label_too_far': far,
@@ -345,7 +356,7 @@ def _weights_file(cls: Any, wf0: Any, w: tuple[Any, Any, Any], scales: np.ndarra
     prov['finetune'] = {
         'method': 'catk', 'k': fcfg.k, 'rounds': len(rounds), 'every': fcfg.every,
         'rollout_weight': fcfg.rollout_weight, 'duration_s': fcfg.duration_s,
-        'leaders': fcfg.leaders, 'aggregate': fcfg.aggregate,
+        'leaders': fcfg.leaders, 'label': fcfg.label, 'aggregate': fcfg.aggregate,
         'object_labels': fcfg.object_labels,
         'max_label_error_m': (None if math.isinf(fcfg.max_label_error_m)
                               else fcfg.max_label_error_m),

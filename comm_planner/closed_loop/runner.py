@@ -228,7 +228,7 @@ def build_jobs(bags: Sequence[Path | str], objects: Sequence[str], weights: Sequ
         if b in dict(labelled):
             raise ConfigError(f'--baselines {b}: the label is taken by a --weights file.')
     if baselines and 'level1' in objects:
-        raise ConfigError('--baselines: the level1 object answers the planner\'s expressed '
+        raise ConfigError("--baselines: the level1 object answers the planner's expressed "
                           'plan, which a rule-based ego has none of; use the log, idm or sumo '
                           'object for the baselines (a separate run).')
     labelled += [(b, '') for b in baselines]

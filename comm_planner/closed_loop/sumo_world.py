@@ -25,9 +25,9 @@
   setSpeed(v_x), speed mode 0, lane-change mode 0; with ego driver 'sumo' (a baseline) SUMO
   drives the ego itself, with the traffic's models (IDM car-following, the world's lane-change
   model: SL2015 with SUMO's defaults in the sublane world, LC2013 needing the world without
-  sublanes, lane_change_model 'LC2013') and the episode reads its state back every step. The object is SUMO's own driver (object
-  model 'sumo') or ours ('log', 'idm', 'level1'), placed like the ego. `traffic='sumo'`: SUMO
-  drives every other vehicle (IDM car-following with core.sim.IdmParams, the same parameters
+  sublanes, lane_change_model 'LC2013') and the episode reads its state back every step. The
+  object is SUMO's own driver (object model 'sumo') or ours ('log', 'idm', 'level1'), placed
+  like the ego. `traffic='sumo'`: SUMO drives every other vehicle (IDM car-following with core.sim.IdmParams, the same parameters
   as our `idm` object; SL2015 sublane lane changing with SUMO's default parameters);
   `traffic='log'`: every other vehicle is placed on its log as in the pure world (present and
   absent as there), which is how the worlds-agree test runs.
@@ -508,7 +508,7 @@ class SumoWorld:
         self.ls.vehicle.moveToXY(name, '', -1, x, -y, _angle_deg(vx, vy), keepRoute=2)
         self.ls.vehicle.setSpeed(name, max(vx, 0.0))
 
-    def step(self, ep: Episode, ego_next: np.ndarray, obj_next: np.ndarray | None
+    def step(self, ep: Episode, ego_next: np.ndarray | None, obj_next: np.ndarray | None
              ) -> WorldState:
         ls = self.ls
         k1 = ep.k + 1

@@ -101,7 +101,7 @@ class SimConfig:
             raise ConfigError(f'unknown ego driver {self.ego!r}; known: '
                               f'{", ".join(EGO_DRIVERS)}.')
         if self.ego != 'planner' and self.object_model == 'level1':
-            raise ConfigError(f'the level1 object answers the planner\'s expressed plan; the '
+            raise ConfigError(f"the level1 object answers the planner's expressed plan; the "
                               f'{self.ego} ego has none (use the log, idm or sumo object).')
         if self.level1_choice not in LEVEL1_CHOICES:
             raise ConfigError(f'level1_choice must be one of {LEVEL1_CHOICES}, '
