@@ -27,8 +27,8 @@
   model: SL2015 with SUMO's defaults in the sublane world, LC2013 needing the world without
   sublanes, lane_change_model 'LC2013') and the episode reads its state back every step. The
   object is SUMO's own driver (object model 'sumo') or ours ('log', 'idm', 'level1'), placed
-  like the ego. `traffic='sumo'`: SUMO drives every other vehicle (IDM car-following with core.sim.IdmParams, the same parameters
-  as our `idm` object; SL2015 sublane lane changing with SUMO's default parameters);
+  like the ego. `traffic='sumo'`: SUMO drives every other vehicle (IDM car-following with
+  core.sim.IdmParams, the same parameters as our `idm` object; SL2015 sublane lane changing with SUMO's default parameters);
   `traffic='log'`: every other vehicle is placed on its log as in the pure world (present and
   absent as there), which is how the worlds-agree test runs.
 - **Leaders.** `leaders='log'`: the logged lead_target / lead_origin keep their role;
