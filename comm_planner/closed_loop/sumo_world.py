@@ -26,11 +26,11 @@
   drives the ego itself, with the traffic's models (IDM car-following, the world's lane-change
   model: SL2015 with SUMO's defaults in the sublane world, LC2013 needing the world without
   sublanes, lane_change_model 'LC2013') and the episode reads its state back every step. The
-  object is SUMO's own driver (object model 'sumo') or ours ('log', 'idm', 'level1'), placed
-  like the ego. `traffic='sumo'`: SUMO drives every other vehicle (IDM car-following with
-  core.sim.IdmParams, the same parameters as our `idm` object; SL2015 sublane lane changing with SUMO's default parameters);
-  `traffic='log'`: every other vehicle is placed on its log as in the pure world (present and
-  absent as there), which is how the worlds-agree test runs.
+  object is SUMO's own driver (object model 'sumo') or ours ('log', 'idm', 'level1'), placed like
+  the ego. `traffic='sumo'`: SUMO drives every other vehicle (IDM car-following with
+  core.sim.IdmParams, the same parameters as our `idm` object; SL2015 sublane lane changing with
+  SUMO's default parameters); `traffic='log'`: every other vehicle is placed on its log as in the
+  pure world (present and absent as there), which is how the worlds-agree test runs.
 - **Leaders.** `leaders='log'`: the logged lead_target / lead_origin keep their role;
   `'nearest'`: each step the nearest vehicle ahead of the ego (front bumper ahead of the ego's)
   whose centre is in the target (origin) lane, the object excepted; everything else is in
