@@ -116,3 +116,5 @@ planner:
                                 # probable manoeuvre (lane keeping vs changing, by total probability)
   hazard_period_s: null         # hazard: the period of the model's choice [s]; null = the
                                 # lattice horizon (lattice.horizon_s)
+  change_min_fraction: 0.0      # hazard: a candidate is a lane change when its lateral fraction
+                                # is above this (0 = any lateral move)

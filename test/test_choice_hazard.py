@@ -180,3 +180,26 @@ def test_an_episode_carries_its_state_over_its_steps(inp, model):
         model.core, planner=PlannerConfig('candidate')))
     plain = Episode(inp, cand, SimConfig(object_model='log', duration_s=0.5))
     assert plain.tactical is None
+
+
+def test_a_drift_inside_the_lane_is_not_taken_for_the_change_with_change_min():
+    """P = 0.6 on a quarter-lane drift (fraction 0.25), 0.1 on full changes: by the shipped
+    definition (any lateral move) the change is decided at once; with change_min_fraction 0.5
+    only the full changes count, P(change) = 0.1, nothing is decided and the executed candidate
+    is the drift, the most probable of what now counts as keeping."""
+    p = np.zeros(35)
+    p[:7] = 0.3 / 7                       # keeping
+    p[7:14] = 0.6 / 7                     # fraction 0.25
+    p[28:35] = 0.1 / 7                    # fraction 1.0
+    any_move = TacticalState(period_s=3.0)
+    strict = TacticalState(period_s=3.0, change_min=0.5)
+    for tac in (any_move, strict):
+        tac.update('P', 0.0, p, tac.changing(LATERAL))
+    assert any_move.decided and not strict.decided
+    assert strict.p_change == pytest.approx(float(p[28:35].sum()))
+    chosen = choose(p, strict.changing(LATERAL), 'hazard', strict)
+    assert LATERAL[chosen] == 0.25
+    core = CoreConfig(planner=PlannerConfig(change_min_fraction=0.5))
+    assert TacticalState.for_config(core).change_min == 0.5
+    with pytest.raises(ConfigError, match='change_min_fraction'):
+        PlannerConfig(change_min_fraction=1.0)

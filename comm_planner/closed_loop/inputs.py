@@ -104,7 +104,8 @@ def load_episode_input(bag_dir: str | Path) -> EpisodeInput:
     return episode_input(pair, msgs)
 
 
-PLANNER_SETTINGS = ('gate', 'choice', 'follower', 'theta_pride', 'theta_inquiry', 'ego')
+PLANNER_SETTINGS = ('gate', 'choice', 'follower', 'theta_pride', 'theta_inquiry', 'ego',
+                    'change_min')
 
 
 def parse_planner_settings(text: str) -> dict[str, Any]:
@@ -137,6 +138,9 @@ def parse_planner_settings(text: str) -> dict[str, Any]:
                 raise ConfigError(f'planner setting {key}={value!r}: not a number.') from None
             if not math.isfinite(out[key]):
                 raise ConfigError(f'planner setting {key}={value!r}: must be finite.')
+            if key == 'change_min' and not 0.0 <= out[key] < 1.0:
+                raise ConfigError(f'planner setting change_min={value!r}: a lateral fraction '
+                                  'in [0, 1).')
     return out
 
 
@@ -174,10 +178,14 @@ def load_sim_model(weights_path: str | Path | None, core_config: str | Path | No
     if 'choice' in planner:
         core = dataclasses.replace(core, planner=dataclasses.replace(core.planner,
                                                                      choice=planner['choice']))
+    if 'change_min' in planner:
+        core = dataclasses.replace(core, planner=dataclasses.replace(
+            core.planner, change_min_fraction=planner['change_min']))
     return SimModel(weights, core, scales), {'path': str(p), 'model': wf.model,
                                              'description': wf.description,
                                              'planner': planner,
                                              'theta_sc': weights.theta_sc.tolist(),
                                              'gate': core.safety.enabled,
                                              'choice': core.planner.choice,
+                                             'change_min': core.planner.change_min_fraction,
                                              'follower_model': core.safety.follower_model}

@@ -54,6 +54,9 @@ class PlannerConfig:
     choice: str = 'hazard'              # 'candidate' | 'manoeuvre' | 'hazard'
     hazard_period_s: float | None = None  # 'hazard': period of the model's choice [s];
                                           # None: the lattice horizon
+    change_min_fraction: float = 0.0    # 'hazard': a candidate is a lane change when its
+    # lateral fraction exceeds this (0: any lateral move; 0.5: it crosses the lane line within
+    # the horizon, so that a drift inside the lane is not taken for the change)
 
     def __post_init__(self) -> None:
         if self.choice not in CHOICE_RULES:
@@ -64,6 +67,10 @@ class PlannerConfig:
                               or not math.isfinite(p) or p <= 0):
             raise ConfigError(f'planner.hazard_period_s must be a positive number of seconds '
                               f'or null (the lattice horizon), got {p!r}.')
+        c = self.change_min_fraction
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not 0.0 <= c < 1.0:
+            raise ConfigError('planner.change_min_fraction must be a number in [0, 1), got '
+                              f'{c!r}.')
 
 
 def change_probability(probs: np.ndarray, lateral_target: np.ndarray) -> float:
@@ -93,6 +100,7 @@ class TacticalState:
 
     period_s: float
     max_gap_s: float = 1.0
+    change_min: float = 0.0             # lane change = lateral fraction above this
     survival: float = 1.0
     decided: bool = False
     p_change: float = math.nan          # the last cycle's P(change)
@@ -106,7 +114,14 @@ class TacticalState:
     @classmethod
     def for_config(cls, core_cfg: CoreConfig) -> TacticalState:
         p = core_cfg.planner.hazard_period_s
-        return cls(period_s=float(core_cfg.lattice.horizon_s if p is None else p))
+        return cls(period_s=float(core_cfg.lattice.horizon_s if p is None else p),
+                   change_min=float(core_cfg.planner.change_min_fraction))
+
+    def changing(self, lateral_target: np.ndarray) -> np.ndarray:
+        """The lateral fractions with those at or below change_min set to 0 (lane keeping), as
+        `update` and `choose` read them."""
+        lat = np.asarray(lateral_target, dtype=np.float64)
+        return np.where(lat > self.change_min, lat, 0.0)
 
     def update(self, pair_id: str, t_s: float, probs: np.ndarray,
                lateral_target: np.ndarray) -> None:
@@ -310,9 +325,12 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
     if choice == 'hazard':
         if tactical is None:
             tactical = TacticalState(period_s=float(prep.features.ego.t_s[-1]))
-        tactical.update(prep.scene.pair_id, float(prep.scene.t0_s), probs, lateral)
+        lateral_rule = tactical.changing(lateral)
+        tactical.update(prep.scene.pair_id, float(prep.scene.t0_s), probs, lateral_rule)
+    else:
+        lateral_rule = lateral
     game_chosen = int(order[0]) if choice == 'candidate' \
-        else choose(probs, lateral, choice, tactical)
+        else choose(probs, lateral_rule, choice, tactical)
     gated: GateResult | None = None
     if safety is not None and safety.enabled:
         gated = gate(prep.scene, prep.features.ego, prep.features.obj, probs,
@@ -321,7 +339,7 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
     if choice == 'candidate':
         chosen = int(order[0])
     else:
-        chosen = choose(probs if gated is None else gated.probs, lateral, choice, tactical)
+        chosen = choose(probs if gated is None else gated.probs, lateral_rule, choice, tactical)
     top = order[:min(top_k, n_e)]
     log_post_all, kl_all = prejudice(result, chosen)                    # (O, Q), (O,)
     obj_probs = torch.exp(result.log_p_obj_given_ego[chosen]).numpy()
