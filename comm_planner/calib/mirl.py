@@ -339,6 +339,12 @@ def scene_batch(scenes: Sequence[CalibScene], feature_variant: str = '',
     return batch
 
 
+def clear_batch_cache() -> None:
+    """Forget the cached batches (each holds a stacked copy of its scenes' tensors): a caller
+    that moves on to other scenes frees their memory."""
+    _BATCHES.clear()
+
+
 def _stack(scenes: Sequence[CalibScene], tens: list[Any], chunk: int | None) -> SceneBatch:
     groups, weights, obj_weights = [], [], []
     for shape_idx in game.group_by_shape(tens):
@@ -874,8 +880,10 @@ def check_nests(start_ll: float, mirl_ll: float, end_ll: float, what: str,
 
 
 def train_loglik(scenes: Sequence[CalibScene], w: tuple[Any, Any, Any], cfg: Any,
-                 feature_variant: str = '') -> tuple[float, float]:
-    """Mean (L_E, L_O) of `scenes` at weights w (no gradients)."""
+                 feature_variant: str = '', chunk: int | None = None) -> tuple[float, float]:
+    """Mean (L_E, L_O) of `scenes` at weights w (no gradients); chunk: as scene_batch (the
+    fits' own batch is reused from the cache when it is the same)."""
     with torch.no_grad():
-        le, lo = batch_loglik(scene_batch(scenes, feature_variant), make_weights(*w), cfg)
+        le, lo = batch_loglik(scene_batch(scenes, feature_variant, chunk), make_weights(*w),
+                              cfg)
     return float(le), float(lo)

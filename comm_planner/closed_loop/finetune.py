@@ -277,6 +277,7 @@ def finetune(bags_path: Path, weights: Path, out: Path, fcfg: FinetuneConfig, cc
     fit = None
     for r in range(1, fcfg.rounds + 1):
         t_r = time.perf_counter()
+        mirl.clear_batch_cache()        # the previous round's stacked scenes
         rolls = _rollouts(bags, current, fcfg, str(core_config or ''), workers)
         t_roll = time.perf_counter() - t_r
         scenes = [(sc, 'train') for ro in rolls for sc in ro.scenes]
@@ -295,7 +296,7 @@ def finetune(bags_path: Path, weights: Path, out: Path, fcfg: FinetuneConfig, cc
         if v.stage == 'cmirl':
             fit = mirl.fit_cmirl(train, fit, cfg, fcc, v.features)
         te, to, tsc = fit.theta_e, fit.theta_o, fit.theta_sc
-        le_l, lo_l = mirl.train_loglik(logged, (te, to, tsc), cfg, v.features)
+        le_l, lo_l = mirl.train_loglik(logged, (te, to, tsc), cfg, v.features, fcc.chunk)
         rec: dict[str, Any] = {
             'round': r, 'rollout_s': round(t_roll, 2), 'pairs': len(rolls),
             'rollout_scenes': len(new), 'fit_scenes': len(train),
