@@ -108,8 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     ok = [d for d in decisions if d['hazard_decides_rel_s'] is not None]
     if ok:
         dt = np.array([d['hazard_decides_rel_s'] for d in ok])
-        print(f'hazard rule along the human\'s states: decides {np.median(dt):+.1f} s from the '
-              f'human\'s crossing (median over {len(ok)} pairs; within 3 s in '
+        print(f"hazard rule along the human's states: decides {np.median(dt):+.1f} s from the "
+              f"human's crossing (median over {len(ok)} pairs; within 3 s in "
               f'{int((np.abs(dt) <= 3).sum())}); at the first scene in '
               f'{sum(1 for d in ok if d["hazard_decides_rel_s"] == d["first_scene_rel_s"])}')
     if args.json:
