@@ -516,6 +516,12 @@ class GameResult:
     log_p0_md: torch.Tensor           # (M,)
     log_p0_thwf: torch.Tensor         # (Q,)
 
+    def at(self, i: int) -> GameResult:
+        """Scene i of a batched result (`play_batch`, `play` on `stack_tensors`): every field
+        indexed on its leading scene axis (views, no copies)."""
+        return GameResult(**{f.name: getattr(self, f.name)[i]
+                             for f in dataclasses.fields(self)})
+
 
 VF_ROWS = 16   # (scene, ego) rows per block of the virtual front: 16 x O x M x T in cache
 VF_ONE_BLOCK = 1 << 18   # up to this many elements (2 MiB, one planning scene): one block
@@ -590,7 +596,7 @@ def inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: torc
     if mode == 'mi':
         # sum_q P0(q) KL(P_L1(. | e, m, q) || sum_q' P0(q') P_L1(. | e, m, q'))
         kls = info.kl(log_p_l1, log_p_obj_md.unsqueeze(-2), dim=-1, p=p_l1)  # (E, M, Q)
-        return kls @ p0_thwf
+        return _wdot(kls, p0_thwf)
     if mode == 'minkl':
         # worst case over adjacent bins (ref. yu2023): min_q KL(P_q || P_{q+1})
         kls = info.kl(log_p_l1[..., :-1, :], log_p_l1[..., 1:, :], dim=-1)   # (E, M, Q-1)
@@ -602,11 +608,34 @@ def inquiry_md(log_p_l1: torch.Tensor, log_p_obj_md: torch.Tensor, p0_thwf: torc
     return kls[..., off].max(dim=-1).values
 
 
+def _wdot(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """x (..., K) . w over the last axis: w (K,) one weight vector (x @ w, as always); w (S, K)
+    one vector per scene of a batch of episodes (`play_batch`; x (S, ..., K))."""
+    if w.ndim == 1:
+        return x @ w
+    return (x @ w.reshape(w.shape[0], *(1,) * (x.ndim - 3), w.shape[1], 1)).squeeze(-1)
+
+
+def _coef(w: torch.Tensor, i: int, n: int) -> torch.Tensor:
+    """Entry i of a weight vector: a scalar for w (K,); for w (S, K) the (S, 1 x n) column that
+    broadcasts against an (S, ...) tensor with n trailing axes."""
+    return w[i] if w.ndim == 1 else w[:, i].reshape(-1, *(1,) * n)
+
+
+def _lead(v: torch.Tensor, n: int, ndim: int = 1) -> torch.Tensor:
+    """A prior of `ndim` axes as it is (one scene), or, with a leading scene axis (S, ...), with
+    n singleton axes inserted after S (to broadcast against (S, <n axes>, ...))."""
+    if v.ndim == ndim:
+        return v
+    return v.reshape(v.shape[0], *(1,) * n, *v.shape[1:])
+
+
 def ego_log_probs(utilities: torch.Tensor, theta_sc: torch.Tensor) -> torch.Tensor:
     """(..., E) log P(zeta_E | x0) = log_softmax(F . theta_sc) over the ego candidates
-    (eq:probs-e), from utilities F (..., E, 4); a leading scene axis is allowed. Step 6 of
-    `play`; calibration's theta_sc stage applies it to F cached at fixed theta_E, theta_O."""
-    return torch.log_softmax(utilities @ theta_sc, dim=-1)
+    (eq:probs-e), from utilities F (..., E, 4); a leading scene axis is allowed, and theta_sc
+    (S, 4) gives each scene of a batch its own. Step 6 of `play`; calibration's theta_sc stage
+    applies it to F cached at fixed theta_E, theta_O."""
+    return torch.log_softmax(_wdot(utilities, theta_sc), dim=-1)
 
 
 def _level0(f_e0: torch.Tensor, th_e: torch.Tensor, c: dict[str, torch.Tensor]
@@ -617,10 +646,11 @@ def _level0(f_e0: torch.Tensor, th_e: torch.Tensor, c: dict[str, torch.Tensor]
     (sec 3-1). Returns log P_L0 (..., M, E) and log mu (..., E, M)."""
     md = c['md']
     f_e0_md = f_e0[..., I_MD].unsqueeze(-2)                                    # (..., 1, E)
-    base0 = (f_e0 @ (th_e * _NOT_MD)).unsqueeze(-2)                            # (..., 1, E)
+    base0 = _wdot(f_e0, th_e * _NOT_MD).unsqueeze(-2)                          # (..., 1, E)
     r0 = base0 + md[:, None] * f_e0_md                                         # (..., M, E)
     log_p_l0 = torch.log_softmax(r0, dim=-1)
-    log_mu = info.log_normalize(log_p_l0.transpose(-1, -2) + c['log_p0_md'], dim=-1)  # (E, M)
+    log_mu = info.log_normalize(log_p_l0.transpose(-1, -2) + _lead(c['log_p0_md'], 1),
+                                dim=-1)                                        # (..., E, M)
     return log_p_l0, log_mu
 
 
@@ -640,12 +670,13 @@ def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameCo
     # 2. diff = th_thwf df + th_thwb rear + theta_md md_next (theta_md: the bin m, or
     #    theta_E[md] under next_md_weight = 'own'); p(LC) = Phi(diff / sigma) (gaussian) or
     #    clip((1 + diff / sigma) / 2, 0, 1) (linear: p_LC - p_LK = diff / sigma, printed eq.).
-    base_next = th_e[I_THWF] * t.next_front + th_e[I_THWB] * t.next_rear           # (E, O)
+    base_next = _coef(th_e, I_THWF, 2) * t.next_front \
+        + _coef(th_e, I_THWB, 2) * t.next_rear                                      # (E, O)
     n_md = md.shape[0]
     if cfg.next_md_weight == 'belief':
         diff = base_next.unsqueeze(-2) + md[:, None] * t.next_md.unsqueeze(-2)      # (E, M, O)
     else:
-        diff = (base_next + th_e[I_MD] * t.next_md).unsqueeze(-2)
+        diff = (base_next + _coef(th_e, I_MD, 2) * t.next_md).unsqueeze(-2)
         diff = diff.expand(*diff.shape[:-2], n_md, diff.shape[-1])
     if cfg.next_move == 'gaussian':
         p_lc = torch.special.ndtr(diff / cfg.sigma_next)
@@ -671,7 +702,7 @@ def _level1(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, cfg: GameCo
         vf = vf * t.inv_scale_thwf
 
     # the part of R_O without the thwf slot (step 4 adds theta_thwf[q] times the virtual front)
-    base_o = t.f_o @ (th_o * _NOT_THWF)                                         # (E, O)
+    base_o = _wdot(t.f_o, th_o * _NOT_THWF)                                     # (E, O)
     return p_lc, vf, base_o
 
 
@@ -688,18 +719,20 @@ class _Response:
 
 
 def _response(base_o: torch.Tensor, vf: torch.Tensor, cfg: GameConfig, inquiry: bool = True,
-              benef: bool = True) -> _Response:
+              benef: bool = True, c: dict[str, torch.Tensor] | None = None) -> _Response:
     """Steps 4-5 on the level-1 tensors: the object's reward R_O = theta_O (thwf slot ->
     theta_thwf[q]) . F_O with the virtual thwf feature (sec 3-2), log P_L1 = log_softmax over
     its candidates, the marginal over theta_THWF, the inquiry's information I_m (eq:sc
     info-inqui) and R_benef's inner sums. Row by row over the leading axes (a block of rows
-    gives those rows' numbers). inquiry / benef False skip those utilities whatever cfg says."""
-    c = cfg._consts
+    gives those rows' numbers). inquiry / benef False skip those utilities whatever cfg says.
+    c: the constants (cfg's; `play_batch`: with a prior per scene, (S, Q))."""
+    c = cfg._consts if c is None else c
     r_o = base_o.unsqueeze(-2).unsqueeze(-2) + c['thwf'][:, None] * vf.unsqueeze(-2)  # (E,M,Q,O)
     log_p_l1 = torch.log_softmax(r_o, dim=-1)
     inquiry, benef = inquiry and cfg.use_inquiry, benef and cfg.use_benef
     p_l1 = torch.exp(log_p_l1) if inquiry or benef else None
-    log_p_obj_md = torch.logsumexp(log_p_l1 + c['log_p0_thwf'][:, None], dim=-2)  # (E, M, O)
+    log_p_obj_md = torch.logsumexp(log_p_l1 + _lead(c['log_p0_thwf'], 2)[..., None],
+                                   dim=-2)                                      # (E, M, O)
     inq_md = None
     if inquiry:
         # P_L1 = exp(log P_L1) is shared with R_benef where no gradient is taken (with one,
@@ -708,7 +741,7 @@ def _response(base_o: torch.Tensor, vf: torch.Tensor, cfg: GameConfig, inquiry: 
                             None if log_p_l1.requires_grad else p_l1)
     benef_md = None
     if p_l1 is not None and benef:
-        benef_md = (p_l1 * r_o).sum(-1) @ c['p0_thwf']                           # (E, M)
+        benef_md = _wdot((p_l1 * r_o).sum(-1), c['p0_thwf'])                     # (E, M)
     return _Response(log_p_l1, p_l1, log_p_obj_md, inq_md, benef_md, r_o)
 
 
@@ -848,8 +881,15 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
       6 level-2 choice distribution                                          eq:probs-e
       7 the object's response marginal over the beliefs (demo likelihood)
     """
-    c = cfg._consts
     th_e, th_o = _played_weights(w)
+    return _play(t, th_e, th_o, w.theta_sc, cfg, cfg._consts)
+
+
+def _play(t: SceneTensors, th_e: torch.Tensor, th_o: torch.Tensor, theta_sc: torch.Tensor,
+          cfg: GameConfig, c: dict[str, torch.Tensor]) -> GameResult:
+    """`play` on effective weights th_e, th_o (9,) and theta_sc (4,) with the constants c of
+    cfg, or (`play_batch`, no gradient) on a batch with one set of them per scene: th_e, th_o
+    (S, 9), theta_sc (S, 4), the priors of c (S, M) and (S, Q)."""
     log_p_l0, log_mu = _level0(t.f_e0, th_e, c)                          # (M, E), (E, M)
     mu = torch.exp(log_mu)
     p_lc, vf, base_o = _level1(t, th_e, th_o, cfg)
@@ -860,7 +900,7 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
             and (cfg.inquiry_mode == 'mi' or not cfg.use_inquiry):
         log_p_l1, log_p_obj_md, inq_md, r_benef_md = _Level1Response.apply(base_o, vf, cfg)
     else:
-        out = _response(base_o, vf, cfg)
+        out = _response(base_o, vf, cfg, c=c)
         log_p_l1, log_p_obj_md = out.log_p_l1, out.log_p_obj_md
         inq_md, r_benef_md = out.inquiry_md, out.benef_md
     p_obj_md = torch.exp(log_p_obj_md)
@@ -869,12 +909,12 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
 
     # 5. level-2 utilities, expected over mu(theta_md | zeta_E) (eq:thetaF).
     e_f_e = (p_obj.unsqueeze(-1) * t.f_e).sum(-2)                               # (E, 9)
-    functional = e_f_e * th_e
+    functional = e_f_e * _lead(th_e, 1)
     cols = []
     # R_SI = sum_m mu sum_q P0 sum_o P_L1 theta_E . F_E = sum_o P(o | e) theta_E . F_E
     cols.append(functional.sum(-1) if cfg.use_si else None)
     # R_pride = e^{E[C_EX]} (1 - e^{-KL(mu || P0)})  (eq:sc pride)
-    kl_md = info.kl(log_mu, c['log_p0_md'], dim=-1)                             # (E,)
+    kl_md = info.kl(log_mu, _lead(c['log_p0_md'], 1), dim=-1)                   # (E,)
     one = torch.ones((), dtype=DTYPE)
     a_ex = torch.exp((p_obj * t.c_ex).sum(-1)) if cfg.expression_affordance else one
     cols.append(a_ex * -torch.expm1(-kl_md) if cfg.use_pride else None)
@@ -894,7 +934,7 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
     big_f = torch.stack([zero if x is None else x for x in cols], dim=-1)      # (E, 4)
 
     # 6. P(zeta_E | x0) ∝ exp(theta_sc . F)  (eq:probs-e)
-    log_p_ego = ego_log_probs(big_f, w.theta_sc)
+    log_p_ego = ego_log_probs(big_f, theta_sc)
 
     return GameResult(
         log_p_l0=log_p_l0, log_mu_md=log_mu, p_lc=p_lc, vf=vf, log_p_l1=log_p_l1,
@@ -902,6 +942,53 @@ def play(t: SceneTensors, w: Weights, cfg: GameConfig) -> GameResult:
         log_p_ego=log_p_ego, functional=functional, kl_md=kl_md, inquiry_md=inq_md,
         affordance_ex=a_ex.expand(kl_md.shape), affordance_li=a_li.expand(kl_md.shape),
         log_p0_md=c['log_p0_md'], log_p0_thwf=c['log_p0_thwf'])
+
+
+PRIOR_FIELDS = ('prior_md', 'prior_thwf')
+
+
+def batch_key(cfg: GameConfig) -> tuple[Any, ...]:
+    """What the games of a batch (`play_batch`) must share: every GameConfig setting but the
+    two priors (bins, switches, readings)."""
+    return tuple(getattr(cfg, f.name) for f in dataclasses.fields(cfg)
+                 if f.name not in PRIOR_FIELDS)
+
+
+def _batch_params(weights: Sequence[Weights], cfgs: Sequence[GameConfig]
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+    """th_e, th_o (S, 9) effective weights, theta_sc (S, 4), and the constants of cfgs[0] with
+    each scene's priors (S, M), (S, Q), for a batch of games (ConfigError when the configs
+    differ in more than their priors)."""
+    if not weights or len(weights) != len(cfgs):
+        raise ConfigError(f'a batch of games needs one Weights and one GameConfig per scene, '
+                          f'got {len(weights)} and {len(cfgs)}.')
+    key = batch_key(cfgs[0])
+    if any(batch_key(g) != key for g in cfgs[1:]):
+        raise ConfigError('a batch of games must share every game setting but the priors; '
+                          'group the scenes by core.game.batch_key.')
+    played = [_played_weights(w) for w in weights]
+    c = dict(cfgs[0]._consts)
+    for name in ('p0_md', 'log_p0_md', 'p0_thwf', 'log_p0_thwf'):
+        c[name] = torch.stack([g._consts[name] for g in cfgs])
+    return (torch.stack([e for e, _ in played]), torch.stack([o for _, o in played]),
+            torch.stack([w.theta_sc for w in weights]), c)
+
+
+def play_batch(t: SceneTensors, weights: Sequence[Weights], cfgs: Sequence[GameConfig]
+               ) -> GameResult:
+    """`play` on a batch of scenes (`stack_tensors`), each with its own weights and priors:
+    scene s is played with weights[s] and cfgs[s] (configs that differ in their priors only,
+    `batch_key`), the same equations over the trailing axes. Without a gradient (runs under
+    torch.inference_mode); `GameResult.at(s)` is scene s's result: equal to `play` on that scene
+    to rounding (the batched products and reductions may round differently in the last bits).
+    The closed loop's batch of episodes (core/batch_sim.py) plays its step through it."""
+    n = int(t.f_e.shape[0]) if t.f_e.ndim == 4 else -1
+    if n != len(weights):
+        raise SceneError(f'play_batch: {len(weights)} weights for a batch of {n} scenes '
+                         '(stack_tensors makes the batch).')
+    with torch.inference_mode():
+        th_e, th_o, sc, c = _batch_params(weights, cfgs)
+        return _play(t, th_e, th_o, sc, cfgs[0], c)
 
 
 def stack_tensors(scenes: Sequence[SceneTensors]) -> SceneTensors:
@@ -1011,6 +1098,39 @@ def observed_posteriors(t: SceneTensors, f_e0: torch.Tensor, ego_index: int, row
     log_p_l1 = _response(base_o, vf, cfg, inquiry=False, benef=False).log_p_l1  # (E', M, Q, O)
     log_post, kls = _posterior_thwf(log_mu[ego_index], log_p_l1[row], c['log_p0_thwf'])
     return log_mu[ego_index], log_post[obj_index], kls[obj_index]
+
+
+def observed_posteriors_batch(t: SceneTensors, f_e0: torch.Tensor, ego_index: Sequence[int],
+                              obj_index: Sequence[int], weights: Sequence[Weights],
+                              cfgs: Sequence[GameConfig]
+                              ) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    """`observed_posteriors` of a batch of belief updates, each with its own weights and priors
+    (as `play_batch`): t the stacked matched rows (S, 1, O, ...) of the scenes (row 0 of each is
+    zeta_E*), f_e0 (S, E, 9) their level-0 features, ego_index / obj_index (S,) the matched
+    candidates. Steps 1-4 run once for the batch; returns per scene what observed_posteriors
+    returns (equal to it to rounding)."""
+    n = len(weights)
+    if int(f_e0.shape[0]) != n or len(ego_index) != n or len(obj_index) != n \
+            or t.f_e.ndim != 4 or int(t.f_e.shape[0]) != n or t.n_ego != 1:
+        raise SceneError(f'observed_posteriors_batch: {n} scenes need (S, E, 9) level-0 '
+                         'features, S matched rows of one candidate each and S indices.')
+    n_e, n_o = int(f_e0.shape[-2]), t.n_obj
+    for e, o in zip(ego_index, obj_index):
+        if not (0 <= e < n_e and 0 <= o < n_o):
+            raise SceneError(f'observed_posteriors_batch: matched candidates ({e}, {o}) '
+                             f'outside the {n_e} x {n_o} lattice.')
+    with torch.inference_mode():
+        th_e, th_o, _, c = _batch_params(weights, cfgs)
+        _, log_mu = _level0(f_e0, th_e, c)                                    # (S, E, M)
+        _, vf, base_o = _level1(t, th_e, th_o, cfgs[0])
+        log_p_l1 = _response(base_o, vf, cfgs[0], inquiry=False, benef=False,
+                             c=c).log_p_l1                                    # (S, 1, M, Q, O)
+        out = []
+        for s in range(n):
+            log_post, kls = _posterior_thwf(log_mu[s, ego_index[s]], log_p_l1[s, 0],
+                                            c['log_p0_thwf'][s])
+            out.append((log_mu[s, ego_index[s]], log_post[obj_index[s]], kls[obj_index[s]]))
+    return out
 
 
 def prejudice(result: GameResult, ego_index: int,

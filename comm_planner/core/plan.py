@@ -418,18 +418,45 @@ def observed_beliefs(scene: Scene, weights: Weights, core_cfg: CoreConfig, scale
         return _observed_beliefs_full(scene, weights, core_cfg, scales, game_cfg, lattices)
     # Only the matched ego candidate's row and the level-0 features of all candidates enter the
     # two beliefs (core.game.observed_posteriors): 1/nE of the level-1 work, the same numbers.
+    rows = observed_rows(scene, core_cfg, scales, game_cfg, lattices)
+    with torch.inference_mode():
+        log_md, log_post, kl = observed_posteriors(rows.t_row, rows.f_e0, rows.human_ego, 0,
+                                                   rows.human_obj, weights, game_cfg)
+        return beliefs_out(rows, game_cfg, log_md, log_post, kl)
+
+
+@dataclass(frozen=True)
+class ObservedRows:
+    """The weight-independent part of `observed_beliefs` (the reading feature_scales =
+    'dataset'): the matched ego candidate's row of the scene tensors (1, O, ...), the level-0
+    features of every ego candidate (E, 9), normalised, and the matched candidates."""
+
+    t_row: SceneTensors
+    f_e0: torch.Tensor
+    human_ego: int
+    human_obj: int
+
+
+def observed_rows(scene: Scene, core_cfg: CoreConfig, scales: Any, game_cfg: GameConfig,
+                  lattices: tuple[Trajectories, Trajectories] | None = None) -> ObservedRows:
+    """What `observed_beliefs` plays (core.features.observed_features, to_tensors of its
+    row); the closed loop's batch of episodes stacks these and plays them at once
+    (core.game.observed_posteriors_batch)."""
     sc = scales_vector(scales)
     obs = observed_features(scene, core_cfg.lattice, core_cfg.features, lattices)
     with torch.inference_mode():
         t_row = to_tensors(obs.row, sc, 'dataset', core_cfg.features.thw_cap_s, game_cfg)
         f_e0 = torch.as_tensor(obs.f_ego_l0 / sc, dtype=torch.float64)
-        log_md, log_post, kl = observed_posteriors(t_row, f_e0, obs.human_ego, 0, obs.human_obj,
-                                                   weights, game_cfg)
-        post_md = torch.exp(log_md).numpy().copy()
-        post_thwf = torch.exp(log_post).numpy().copy()
-    return {'prior_md': np.asarray(game_cfg.p0_md), 'post_md': post_md,
-            'prior_thwf': np.asarray(game_cfg.p0_thwf), 'post_thwf': post_thwf,
-            'prejudice': float(kl), 'human_ego': obs.human_ego, 'human_obj': obs.human_obj}
+    return ObservedRows(t_row, f_e0, obs.human_ego, obs.human_obj)
+
+
+def beliefs_out(rows: ObservedRows, game_cfg: GameConfig, log_md: torch.Tensor,
+                log_post: torch.Tensor, kl: torch.Tensor) -> dict[str, Any]:
+    """The mapping `observed_beliefs` returns, from the posteriors of `rows`."""
+    return {'prior_md': np.asarray(game_cfg.p0_md), 'post_md': torch.exp(log_md).numpy().copy(),
+            'prior_thwf': np.asarray(game_cfg.p0_thwf),
+            'post_thwf': torch.exp(log_post).numpy().copy(),
+            'prejudice': float(kl), 'human_ego': rows.human_ego, 'human_obj': rows.human_obj}
 
 
 def _observed_beliefs_full(scene: Scene, weights: Weights, core_cfg: CoreConfig, scales: Any,

@@ -512,26 +512,43 @@ class Episode:
     # -- step 1: beliefs ---------------------------------------------------------------------
     def update_beliefs(self) -> dict[str, Any]:
         """The belief updater's output for the current step (and the recursive carry-over)."""
+        window = self.belief_window()
+        if isinstance(window, dict):
+            out = window
+        else:
+            m = self.model
+            scene, game_cfg, lattices = window
+            out = observed_beliefs(scene, m.weights, m.core, m.scales, game_cfg, lattices)
+        return self.take_beliefs(out)
+
+    def belief_window(self) -> dict[str, Any] | tuple[Scene, GameConfig, Any]:
+        """The belief update of the current step, up to the game: before T its output (the
+        priors, 'observed' False); after, the observed window's scene, the GameConfig of the
+        priors it starts from and the window's lattices (those of the planning cycle at its
+        first step; older ones are dropped), for core.plan.observed_beliefs, whose output
+        goes to `take_beliefs` (update_beliefs, and core/batch_sim.py for a batch)."""
         prior_md, prior_thwf = self.prior_md, self.prior_thwf
         if self.cfg.belief_mode == 'per_scene':
             prior_md, prior_thwf = self.p0_md, self.p0_thwf
         scene = self.observed_scene()
         if scene is None:
-            out = {'prior_md': prior_md, 'post_md': prior_md, 'prior_thwf': prior_thwf,
-                   'post_thwf': prior_thwf, 'prejudice': 0.0, 'observed': False}
-        else:
-            m = self.model
-            k0 = self.k - self.n_t + 1                  # the window's first step
-            for old in [j for j in self._lattices if j < k0]:
-                del self._lattices[old]
-            out = observed_beliefs(scene, m.weights, m.core, m.scales,
-                                   custom_priors(m.core, prior_md, prior_thwf),
-                                   self._lattices.get(k0))
-            out['observed'] = True
-            if self.cfg.belief_mode == 'recursive':
-                f = self.cfg.forgetting
-                self.prior_md = forget(np.asarray(out['post_md']), self.p0_md, f)
-                self.prior_thwf = forget(np.asarray(out['post_thwf']), self.p0_thwf, f)
+            return {'prior_md': prior_md, 'post_md': prior_md, 'prior_thwf': prior_thwf,
+                    'post_thwf': prior_thwf, 'prejudice': 0.0, 'observed': False}
+        k0 = self.k - self.n_t + 1                  # the window's first step
+        for old in [j for j in self._lattices if j < k0]:
+            del self._lattices[old]
+        return (scene, custom_priors(self.model.core, prior_md, prior_thwf),
+                self._lattices.get(k0))
+
+    def take_beliefs(self, out: dict[str, Any]) -> dict[str, Any]:
+        """Record the belief update's output for the current step (`belief_window`; an
+        observed window's output is marked 'observed') and carry the posterior over
+        (recursive mode)."""
+        out.setdefault('observed', True)
+        if out['observed'] and self.cfg.belief_mode == 'recursive':
+            f = self.cfg.forgetting
+            self.prior_md = forget(np.asarray(out['post_md']), self.p0_md, f)
+            self.prior_thwf = forget(np.asarray(out['post_thwf']), self.p0_thwf, f)
         self.set_beliefs(out)
         return out
 
@@ -550,26 +567,45 @@ class Episode:
         nodes.convert.plan: prepare_scene, then the game and summarise of plan_prepared)."""
         import time
         s = self.current
+        t0 = time.perf_counter()
+        prep, game_cfg = self.prepare_plan()
+        with torch.inference_mode():
+            t1 = time.perf_counter()
+            result = play(prep.tensors, self.model.weights, game_cfg)
+            p = self.finish_plan(prep, game_cfg, result, time.perf_counter() - t1)
+        s.plan_s = time.perf_counter() - t0
+        return p, result
+
+    def prepare_plan(self) -> tuple[PreparedScene, GameConfig]:
+        """The planning cycle of the current step up to the game: the prepared online scene
+        (kept for advance and for the belief window that starts here) and the GameConfig of
+        the current beliefs' priors. `plan` plays it and hands the result to `finish_plan`
+        (core/batch_sim.py plays a batch of them at once)."""
+        s = self.current
         if s.prior_md is None or s.prior_thwf is None:
             raise SceneError('plan() before update_beliefs(): the planner plans with the '
                              'priors of the current beliefs.')
-        t0 = time.perf_counter()
         m = self.model
         game_cfg = custom_priors(m.core, s.prior_md, s.prior_thwf)
         prep = prepare_scene(self.scene(s), m.core, m.scales)
         self._prep = (s.k, prep)
         self._lattices[s.k] = (prep.features.ego, prep.features.obj)
+        return prep, game_cfg
+
+    def finish_plan(self, prep: PreparedScene, game_cfg: GameConfig, result: GameResult,
+                    game_s: float = math.nan) -> ScenePlan:
+        """The planning cycle after the game (`prepare_plan`'s scene, played): summarise with
+        the safety gate and the choice rule (the drive's TacticalState), recorded on the
+        current step."""
+        m = self.model
         with torch.inference_mode():
-            t1 = time.perf_counter()
-            result = play(prep.tensors, m.weights, game_cfg)
-            p = summarise(prep, result, m.weights, game_cfg, None, 5, time.perf_counter() - t1,
-                          m.core.safety, m.core.planner.choice, self.tactical)
-        s.plan_s = time.perf_counter() - t0
+            p = summarise(prep, result, m.weights, game_cfg, None, 5, game_s, m.core.safety,
+                          m.core.planner.choice, self.tactical)
         g = p.gate
         self.record_plan(p.chosen, float(p.probs[p.chosen]), float(p.lateral_target[p.chosen]),
                          p.planes.as_dict(), 0 if g is None else g.n_pruned,
                          '' if g is None else g.fallback, p.game_chosen)
-        return p, result
+        return p
 
     def record_plan(self, chosen: int, prob: float, lateral: float,
                     planes: dict[str, float], n_pruned: int = 0, fallback: str = '',
