@@ -5,6 +5,9 @@ cycle, and a whole episode against real time, on one core (torch 1 thread).
     .venv/bin/python bench/bench_closed_loop.py --baseline bec3369 [--repeats 3]
     .venv/bin/python bench/bench_closed_loop.py --no-sumo   # without the SUMO world's figures
     .venv/bin/python bench/bench_closed_loop.py --stages    # the belief update, part by part
+    .venv/bin/python bench/bench_closed_loop.py --batch-sizes 1 8 32 128 --duration 5
+        # aggregate simulated seconds per wall second of core/batch_sim.py, one core and 2
+        # workers, beside the serial path (Episode.run) in the same run
 
 Targets (issues "Closed loop", 22): step <= 1.2 x planning cycle; a 15 s episode >= 10x faster
 than real time; the belief update <= 2 ms per frame. The planning cycle is what the planner node
@@ -174,6 +177,85 @@ def stages(bag: str, duration: float, obj: str) -> None:
         print(f'  {name:52s} {1e3 * statistics.median(v):7.3f} ms CPU')
 
 
+BATCH_BAGS = ('S001', 'S002', 'S008', 'S019', 'S022', 'S023')
+
+
+def batch_specs(n: int, duration: float, first: int = 0) -> list[tuple[str, dict]]:
+    """n mixed episodes: the shipped pairs x (idm, log, level1 at each theta_THWF bin centre),
+    seeds counting up (the mix of `comm-planner simulate` runs)."""
+    objs = [('idm', None), ('log', None), ('level1', -3.5), ('level1', -2.5), ('level1', -1.5),
+            ('level1', -0.5)]
+    out = []
+    for j in range(first, first + n):
+        obj, thwf = objs[j % len(objs)]
+        out.append((BATCH_BAGS[(j // len(objs)) % len(BATCH_BAGS)],
+                    dict(object_model=obj, true_thwf=thwf, duration_s=duration, seed=j)))
+    return out
+
+
+def batch_run(args: tuple[int, float, int, int]) -> tuple[float, float, float]:
+    """(simulated s, wall s, CPU s) of n episodes (batch_specs, from `first`) run in batches of
+    `batch` (0: the serial path, Episode.run one by one)."""
+    n, duration, batch, first = args
+    import torch
+
+    from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model
+    from comm_planner.core.batch_sim import run_batch
+    from comm_planner.core.sim import Episode, SimConfig
+    torch.set_num_threads(1)
+    model = load_sim_model(None)[0]
+    specs = batch_specs(n, duration, first)
+    inputs = {b: load_episode_input(REPO / 'bags' / b) for b in {b for b, _ in specs}}
+    eps = [Episode(inputs[b], model, SimConfig(**kw)) for b, kw in specs]
+    t0, c0 = time.perf_counter(), time.process_time()
+    if batch == 0:
+        for ep in eps:
+            ep.run()
+    else:
+        for k in range(0, len(eps), batch):
+            res = run_batch(eps[k:k + batch])
+            assert not any(res.errors), res.errors
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return sum(ep.steps[-1].t_s for ep in eps), wall, cpu
+
+
+def batch_throughput(sizes: list[int], duration: float, serial_n: int) -> None:
+    """Aggregate simulated seconds per wall second: each batch size on one core (one batch of
+    that many episodes) and on 2 workers (a batch in each), the serial path beside it."""
+    import multiprocessing as mp
+    print(f'batched closed loop: {duration:g}-s episodes, mixed pairs and objects, '
+          f'load average {os.getloadavg()[0]:.1f} (2 cores shared); aggregate simulated s per '
+          'wall s (per CPU s)')
+    ctx = mp.get_context('fork')
+
+    def one(label: str, n: int, batch: int) -> float:
+        sim, wall, cpu = batch_run((n, duration, batch, 0))
+        print(f'  1 core   {label:12s} {n:4d} episodes: {sim / wall:7.1f}x  ({sim / cpu:6.1f}x)',
+              flush=True)
+        return sim / wall
+
+    def two(label: str, n: int, batch: int) -> float:
+        t0 = time.perf_counter()
+        with ctx.Pool(2) as pool:
+            parts = pool.map(batch_run, [(n, duration, batch, 0), (n, duration, batch, n)])
+        wall = time.perf_counter() - t0
+        sim = sum(p[0] for p in parts)
+        print(f'  2 workers {label:11s} {2 * n:4d} episodes: {sim / wall:7.1f}x  (per worker '
+              f'CPU s {sum(p[0] for p in parts) / sum(p[2] for p in parts):6.1f}x)', flush=True)
+        return sim / wall
+
+    serial = [one('serial', serial_n, 0)]
+    for b in sizes:
+        one(f'batch {b}', b, b)
+    serial.append(one('serial', serial_n, 0))
+    serial2 = [two('serial', serial_n, 0)]
+    for b in sizes:
+        two(f'batch {b}', b, b)
+    serial2.append(two('serial', serial_n, 0))
+    print(f'  serial path, before / after the batches: 1 core {serial[0]:.1f}x / {serial[1]:.1f}x,'
+          f' 2 workers {serial2[0]:.1f}x / {serial2[1]:.1f}x')
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--bag', default=str(REPO / 'bags' / 'S001'))
@@ -186,7 +268,16 @@ def main() -> int:
     ap.add_argument('--no-sumo', action='store_true', help='skip the SUMO world figures')
     ap.add_argument('--stages', action='store_true',
                     help="the belief update part by part (today's tree only)")
+    ap.add_argument('--batch-sizes', type=int, nargs='+', default=None, metavar='N',
+                    help='the batched closed loop (core/batch_sim.py) at these batch sizes, '
+                         'one core and 2 workers, beside the serial path')
+    ap.add_argument('--serial-episodes', type=int, default=8,
+                    help='--batch-sizes: episodes of the serial path per measurement (8)')
     args = ap.parse_args()
+    if args.batch_sizes:
+        beside.tree_root()
+        batch_throughput(args.batch_sizes, args.duration, args.serial_episodes)
+        return 0
     if args.stages:
         beside.tree_root()
         stages(args.bag, args.duration, args.object)
