@@ -236,3 +236,29 @@ def test_a_batch_of_sumo_episodes_is_refused(models, inputs):
         run_batch(eps)
     # one SUMO episode alone is a batch of one
     assert run_batch(eps[:1]).errors == [None]
+
+
+def test_simulate_in_batches_writes_the_episodes_of_one_at_a_time(tmp_path):
+    """The runner (closed_loop/runner.py): the same jobs with --batch 3 (two workers, batches
+    of mixed objects) and --batch 1 give the same episode files, to rounding."""
+    import json
+
+    from comm_planner.closed_loop.runner import batches, build_jobs, run_jobs
+    jobs = build_jobs([BAGS / 'S001', BAGS / 'S008'], ['idm', 'level1'], [''],
+                      true_thwf=['-2.5'], episodes=2, duration_s=3.4)
+    assert [len(b) for b in batches(jobs, 3, 2)] == [3, 3, 2]
+    assert [len(b) for b in batches(jobs, 8, 2)] == [4, 4]   # every worker gets a batch
+    one = run_jobs(jobs, tmp_path / 'one', workers=1, batch=1)
+    many = run_jobs(jobs, tmp_path / 'many', workers=2, batch=3)
+    assert len(one) == len(many) == len(jobs) == 8
+    for j in jobs:
+        a = json.loads(j.path(tmp_path / 'one').read_text())
+        b = json.loads(j.path(tmp_path / 'many').read_text())
+        assert (a['digest'], a['batch_size']) == (j.digest(), 1) and b['batch_size'] in (2, 3)
+        assert a['stop_reason'] == b['stop_reason']
+        assert a['trace']['chosen'] == b['trace']['chosen']
+        for name in ('ego', 'obj', 'post_thwf', 'post_md'):
+            x, y = np.array(a['trace'][name], float), np.array(b['trace'][name], float)
+            assert np.nanmax(np.abs(x - y)) <= TOL, name
+    # resume: nothing left to run, the records come from the files
+    assert len(run_jobs(jobs, tmp_path / 'many', workers=2, batch=3)) == 8

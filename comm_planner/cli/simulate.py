@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 
-from comm_planner.closed_loop import LEADER_MODES, TRAFFIC_MODES, WORLDS  # noqa: F401
+from comm_planner.closed_loop import DEFAULT_BATCH, LEADER_MODES, TRAFFIC_MODES, WORLDS  # noqa: F401
 from comm_planner.core.names import BELIEF_MODES, LEVEL1_CHOICES  # noqa: F401 (torch-free)
 
 
@@ -61,6 +61,10 @@ def register(subparsers: Any) -> None:
     p.add_argument('--core-config', type=Path, default=None,
                    help="the simulator's core configuration (default config/core.yaml)")
     p.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
+    p.add_argument('--batch', type=int, default=DEFAULT_BATCH, metavar='N',
+                   help='episodes per batch in each worker, stepped in lock-step with one game '
+                        f'per step (core/batch_sim.py; default {DEFAULT_BATCH}; 1: one at a '
+                        'time; SUMO episodes always run one at a time)')
     p.add_argument('--figures', type=int, default=3, help='figures for this many pairs (3)')
     p.add_argument('--diff', nargs='*', default=None, metavar='A:B',
                    help='paired differences to tabulate (variant labels), e.g. cmirl:mirl')
@@ -85,6 +89,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from comm_planner.closed_loop.runner import simulate
     args.out.mkdir(parents=True, exist_ok=True)
     jobs = jobs_from_args(args)
-    recs = simulate(jobs, args.out, args.workers, args.title, args.diff or [], args.figures)
+    recs = simulate(jobs, args.out, args.workers, args.title, args.diff or [], args.figures,
+                    args.batch)
     print(f'{len(recs)} of {len(jobs)} episodes; report: {args.out / "README.md"}')
     return 0 if len(recs) == len(jobs) else 1

@@ -7,3 +7,5 @@ its reports, and the comparison of weights files (the pure loop is core/sim.py).
 WORLDS = ('pure', 'sumo')
 TRAFFIC_MODES = ('sumo', 'log')
 LEADER_MODES = ('nearest', 'log')
+# episodes per batch of `comm-planner simulate --batch` (core/batch_sim.py; docs/performance.md)
+DEFAULT_BATCH = 8

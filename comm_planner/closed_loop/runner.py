@@ -3,6 +3,11 @@
 A job is (pair bag, weights file, object model, true theta_THWF or None, seed). Its result
 goes to OUT/episodes/<variant>/<object>/<pair>-s<seed>.json with the job's settings; a later run
 with the same OUT skips every job whose file exists with the same settings (resume).
+
+Each worker runs its jobs in batches of up to `batch` episodes in lock-step
+(core/batch_sim.py: one game per step for the batch; the same episodes as one by one, to
+rounding); SUMO episodes run one at a time (one libsumo simulation per process). A batch's
+episodes are written as each ends.
 """
 from __future__ import annotations
 
@@ -17,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from comm_planner.closed_loop import DEFAULT_BATCH
 from comm_planner.errors import CommPlannerError, ConfigError
 from comm_planner.interrupts import worker_pool
 from comm_planner.io.files import atomic_write_text, json_ready
@@ -102,6 +108,58 @@ def run_job(job: Job) -> dict[str, Any]:
     return json_ready(rec)
 
 
+def run_batch_jobs(jobs: Sequence[Job], out: Path | None = None
+                   ) -> list[tuple[dict[str, Any] | None, str]]:
+    """Jobs of the pure world as one batch (core.batch_sim.run_batch), in a worker: per job its
+    record (as run_job's) or the error that stopped it; each record is written to its file
+    under `out` as its episode ends."""
+    import torch
+
+    from comm_planner.closed_loop.inputs import load_episode_input, load_sim_model
+    from comm_planner.core.batch_sim import run_batch
+    from comm_planner.core.sim import Episode, SimConfig
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    models: dict[tuple[Any, ...], tuple[Any, dict[str, Any]]] = {}
+    inputs: dict[str, Any] = {}
+    results: list[tuple[dict[str, Any] | None, str]] = [(None, '')] * len(jobs)
+    eps, idx = [], []
+    for i, job in enumerate(jobs):
+        try:
+            key = (job.weights, job.core_config, job.planner)
+            if key not in models:
+                models[key] = load_sim_model(job.weights or None, job.core_config or None,
+                                             dict(job.planner))
+            if job.bag not in inputs:
+                inputs[job.bag] = load_episode_input(job.bag)
+            cfg = SimConfig(object_model=job.object_model, true_thwf=job.true_thwf,
+                            seed=job.seed, **job.sim)
+            eps.append(Episode(inputs[job.bag], models[key][0], cfg, world=job.make_world()))
+            idx.append(i)
+        except CommPlannerError as exc:
+            results[i] = (None, str(exc))
+
+    def done(k: int, rec: dict[str, Any] | None, err: CommPlannerError | None) -> None:
+        job = jobs[idx[k]]
+        if rec is None:
+            results[idx[k]] = (None, str(err))
+            return
+        rec.update({'job': job.key(), 'digest': job.digest(), 'variant': job.variant,
+                    'object': job.object_label,
+                    'weights': models[(job.weights, job.core_config, job.planner)][1],
+                    'wall_s': (time.perf_counter() - t0) / len(jobs),
+                    'batch_size': len(jobs)})
+        rec = json_ready(rec)
+        if out is not None:
+            path = job.path(out)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(path, json.dumps(rec, allow_nan=False))
+        results[idx[k]] = (rec, '')
+
+    run_batch(eps, on_done=done)
+    return results
+
+
 def _worker(job: Job, out: str) -> tuple[str, dict[str, Any] | None, str]:
     try:
         rec = run_job(job)
@@ -111,6 +169,22 @@ def _worker(job: Job, out: str) -> tuple[str, dict[str, Any] | None, str]:
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(rec, allow_nan=False))
     return job.digest(), rec, ''
+
+
+def _batch_worker(jobs: Sequence[Job], out: str) -> list[tuple[str, dict[str, Any] | None, str]]:
+    if len(jobs) == 1 and jobs[0].world != 'pure':
+        return [_worker(jobs[0], out)]
+    return [(j.digest(), rec, err)
+            for j, (rec, err) in zip(jobs, run_batch_jobs(jobs, Path(out)))]
+
+
+def batches(jobs: Sequence[Job], batch: int, workers: int) -> list[list[Job]]:
+    """The jobs in batches of at most `batch` (fewer when there are too few jobs to give every
+    worker one), in order; SUMO jobs alone (one libsumo simulation per process)."""
+    pure = [j for j in jobs if j.world == 'pure']
+    size = max(1, min(batch, -(-len(pure) // max(workers, 1))))
+    out = [pure[k:k + size] for k in range(0, len(pure), size)]
+    return out + [[j] for j in jobs if j.world != 'pure']
 
 
 def load_done(job: Job, out: Path) -> dict[str, Any] | None:
@@ -124,10 +198,14 @@ def load_done(job: Job, out: Path) -> dict[str, Any] | None:
     return rec if rec.get('digest') == job.digest() else None
 
 
-def run_jobs(jobs: Sequence[Job], out: Path, workers: int = 2) -> list[dict[str, Any]]:
-    """Run the jobs not done yet (resume), `workers` processes; returns every record."""
+def run_jobs(jobs: Sequence[Job], out: Path, workers: int = 2, batch: int = DEFAULT_BATCH
+             ) -> list[dict[str, Any]]:
+    """Run the jobs not done yet (resume), `workers` processes, each running its jobs in
+    batches of up to `batch` episodes (module doc); returns every record."""
     if workers < 1:
         raise ConfigError(f'--workers must be >= 1, got {workers}.')
+    if batch < 1:
+        raise ConfigError(f'--batch must be >= 1, got {batch}.')
     done, todo = [], []
     for j in jobs:
         rec = load_done(j, out)
@@ -139,11 +217,13 @@ def run_jobs(jobs: Sequence[Job], out: Path, workers: int = 2) -> list[dict[str,
     if todo:
         os.environ.setdefault('OMP_NUM_THREADS', '1')
         # fork, as before (the workers share the parent's imports); they end with an interrupt
-        with worker_pool(min(workers, len(todo)), context='fork') as pool:
-            futs = {pool.submit(_worker, j, str(out)): j for j in todo}
-            for n, f in enumerate(as_completed(futs), 1):
-                j = futs[f]
-                _, rec, err = f.result()
+        groups = batches(todo, batch, workers)
+        n = 0
+        with worker_pool(min(workers, len(groups)), context='fork') as pool:
+            futs = [pool.submit(_batch_worker, g, str(out)) for g in groups]
+            for j, (_, rec, err) in ((j, r) for f in as_completed(futs)
+                                     for j, r in zip(groups[futs.index(f)], f.result())):
+                n += 1
                 el = time.perf_counter() - t0
                 eta = el / n * (len(todo) - n)
                 if rec is None:
@@ -257,7 +337,8 @@ def build_jobs(bags: Sequence[Path | str], objects: Sequence[str], weights: Sequ
 
 
 def simulate(jobs: Sequence[Job], out: Path, workers: int, title: str,
-             diff_specs: Sequence[str], figures: int) -> list[dict[str, Any]]:
+             diff_specs: Sequence[str], figures: int, batch: int = DEFAULT_BATCH
+             ) -> list[dict[str, Any]]:
     """Run `jobs` into `out` (resuming) and write the report (closed_loop/report.py): README.md
     with the paired differences of `diff_specs` (A:B variant labels), summary.json, figures."""
     from comm_planner.closed_loop.report import write_report
@@ -267,8 +348,9 @@ def simulate(jobs: Sequence[Job], out: Path, workers: int, title: str,
         if not a or not b:
             raise ConfigError(f'--diff {d!r}: expected A:B (two variant labels).')
         diffs.append((a, b))
-    log.info('%d episodes (%d workers) -> %s', len(jobs), workers, out)
-    recs = run_jobs(list(jobs), out, workers)
+    log.info('%d episodes (%d workers) -> %s, in batches of up to %d', len(jobs), workers, out,
+             batch)
+    recs = run_jobs(list(jobs), out, workers, batch)
     if not recs:   # an empty run never replaces an earlier report
         raise ConfigError(f'no episode finished (see {out / "failures.txt"}); no report '
                           'written.')
