@@ -3,7 +3,8 @@
 A comparison of two models is over pairs (drivers): d_i = x_i - y_i, one value per pair (e.g.
 the pair's mean test FDE3 under each model). It reports
     mean d, a 95 % percentile bootstrap interval of the mean (pairs resampled with replacement,
-    seeded: the same inputs give the same interval), the counts of pairs with d < 0, d = 0
+    seeded: the same inputs give the same interval; comm_planner/bootstrap.py, the project's
+    one bootstrap), the counts of pairs with d < 0, d = 0
     (|d| <= EQUAL_TOL) and d > 0, and the exact two-sided sign-test p-value (binomial, p = 1/2,
     over the pairs that are not equal).
 A claim has a direction ('lower': x below y, 'higher'); its verdict is
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from comm_planner.bootstrap import mean_interval, resample_index
 from comm_planner.errors import CalibrationError
 
 N_BOOT = 10_000
@@ -50,20 +52,11 @@ def sign_test_p(n_lower: int, n_higher: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
-def _resample_index(n: int, n_boot: int, seed: int) -> np.ndarray:
-    """(n_boot, n) indices of pairs drawn with replacement (numpy PCG64, seeded)."""
-    return np.random.default_rng(seed).integers(0, n, size=(n_boot, n))
-
-
 def bootstrap_mean_ci(d: ArrayLike, n_boot: int = N_BOOT, seed: int = SEED,
                       level: float = LEVEL) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean of d (resampled with replacement)."""
-    a = _finite(d, 'bootstrap')
-    if len(a) < 2:
-        return (float(a.mean()), float(a.mean())) if len(a) else (math.nan, math.nan)
-    means = a[_resample_index(len(a), n_boot, seed)].mean(axis=1)
-    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
-    return float(lo), float(hi)
+    """Percentile bootstrap interval of the mean of d (pairs resampled with replacement:
+    comm_planner.bootstrap.mean_interval)."""
+    return mean_interval(_finite(d, 'bootstrap'), n_boot, seed, level)
 
 
 def _finite(x: ArrayLike, what: str) -> np.ndarray:
@@ -153,7 +146,7 @@ def spread_ratio(x: ArrayLike, y: ArrayLike, n_boot: int = N_BOOT, seed: int = S
     a, b = _finite(x, 'spread ratio'), _finite(y, 'spread ratio')
     if a.shape != b.shape or len(a) < 2:
         raise CalibrationError('spread ratio: needs the two weights of the same >= 2 pairs.')
-    idx = _resample_index(len(a), n_boot, seed)
+    idx = resample_index(len(a), n_boot, seed)
     sx, sy = a[idx].std(axis=1), b[idx].std(axis=1)
     with np.errstate(divide='ignore', invalid='ignore'):
         r = sx / sy                 # inf where a resample has sd_y = 0; nan (0 / 0) left out

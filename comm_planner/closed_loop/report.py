@@ -1,9 +1,10 @@
 """Closed-loop results: aggregates with confidence intervals, Markdown tables, figures.
 
-Intervals: 95 % percentile cluster bootstrap (2000 resamples, seed 0): pairs are resampled
-with replacement, and within each drawn pair its episodes; the statistic is the mean over the
-resampled episodes. Differences between variants are paired: per (pair, object, seed) the
-difference of the two variants' values, bootstrapped the same way. Flagged episodes (ego off
+Intervals: 95 % percentile cluster bootstrap (2000 resamples, seed 0; comm_planner/bootstrap.py,
+the project's one bootstrap, two levels): pairs are resampled with replacement, and within each
+drawn pair its episodes; the statistic is the mean over the resampled episodes. Differences
+between variants are paired: per (pair, object, seed) the difference of the two variants'
+values, bootstrapped the same way. Flagged episodes (ego off
 the road, non-finite state) are counted and left out of every mean.
 """
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from comm_planner.bootstrap import cluster_interval
 from comm_planner.io.files import save_figure
 
 # (metric, label, how): 'rate' of a boolean, 'mean' of a number (None = not defined: skipped)
@@ -84,25 +86,6 @@ def value(rec: dict[str, Any], metric: str) -> float | None:
     return float(v)
 
 
-def cluster_boot(groups: Sequence[np.ndarray], n_boot: int = N_BOOT, seed: int = 0
-                 ) -> tuple[float, float, float]:
-    """(mean, lo, hi): mean over all values, 95 % two-level (pairs, then episodes) bootstrap."""
-    groups = [np.asarray(g, dtype=float) for g in groups if len(g)]
-    if not groups:
-        return math.nan, math.nan, math.nan
-    allv = np.concatenate(groups)
-    if len(groups) == 1 and len(allv) == 1:
-        return float(allv[0]), math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    stats = np.empty(n_boot)
-    for b in range(n_boot):
-        pick = rng.integers(0, len(groups), len(groups))
-        vals = [groups[i][rng.integers(0, len(groups[i]), len(groups[i]))] for i in pick]
-        stats[b] = np.concatenate(vals).mean()
-    lo, hi = np.percentile(stats, [2.5, 97.5])
-    return float(allv.mean()), float(lo), float(hi)
-
-
 def _groups(recs: Sequence[dict[str, Any]], metric: str) -> list[np.ndarray]:
     by: dict[str, list[float]] = defaultdict(list)
     for r in recs:
@@ -125,7 +108,7 @@ def aggregate(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
             g = _groups(rs, metric)
             n = int(sum(len(x) for x in g))
             if n:
-                mean, lo, hi = cluster_boot(g)
+                mean, lo, hi = cluster_interval(g, N_BOOT)
                 d[metric] = {'mean': mean, 'lo': lo, 'hi': hi, 'n': n}
         out.setdefault(var, {})[obj] = d
     return out
@@ -148,7 +131,7 @@ def paired_diff(recs: Sequence[dict[str, Any]], a: str, b: str, metric: str
     n = int(sum(len(x) for x in g))
     if not n:
         return None
-    mean, lo, hi = cluster_boot(g)
+    mean, lo, hi = cluster_interval(g, N_BOOT)
     return {'mean': mean, 'lo': lo, 'hi': hi, 'n': n}
 
 
