@@ -7,7 +7,7 @@ cycle, and a whole episode against real time, on one core (torch 1 thread).
     .venv/bin/python bench/bench_closed_loop.py --stages    # the belief update, part by part
     .venv/bin/python bench/bench_closed_loop.py --batch-sizes 1 8 32 128 --duration 5
         # aggregate simulated seconds per wall second of core/batch_sim.py, one core and 2
-        # workers, beside the serial path (Episode.run) in the same run
+        # workers, beside the serial path (Episode.run), interleaved rounds in one run
 
 Targets (issues "Closed loop", 22): step <= 1.2 x planning cycle; a 15 s episode >= 10x faster
 than real time; the belief update <= 2 ms per frame. The planning cycle is what the planner node
@@ -219,41 +219,44 @@ def batch_run(args: tuple[int, float, int, int]) -> tuple[float, float, float]:
     return sum(ep.steps[-1].t_s for ep in eps), wall, cpu
 
 
-def batch_throughput(sizes: list[int], duration: float, serial_n: int) -> None:
-    """Aggregate simulated seconds per wall second: each batch size on one core (one batch of
-    that many episodes) and on 2 workers (a batch in each), the serial path beside it."""
+def batch_throughput(sizes: list[int], duration: float, min_episodes: int, rounds: int) -> None:
+    """Aggregate simulated seconds per wall second: each batch size B on one core (max(B,
+    min_episodes) episodes in batches of B) and on 2 workers (as many again in the second), the
+    serial path (Episode.run, min_episodes episodes) beside them; `rounds` interleaved rounds,
+    medians printed at the end (per CPU second in brackets)."""
     import multiprocessing as mp
-    print(f'batched closed loop: {duration:g}-s episodes, mixed pairs and objects, '
-          f'load average {os.getloadavg()[0]:.1f} (2 cores shared); aggregate simulated s per '
-          'wall s (per CPU s)')
     ctx = mp.get_context('fork')
-
-    def one(label: str, n: int, batch: int) -> float:
-        sim, wall, cpu = batch_run((n, duration, batch, 0))
-        print(f'  1 core   {label:12s} {n:4d} episodes: {sim / wall:7.1f}x  ({sim / cpu:6.1f}x)',
-              flush=True)
-        return sim / wall
-
-    def two(label: str, n: int, batch: int) -> float:
-        t0 = time.perf_counter()
-        with ctx.Pool(2) as pool:
-            parts = pool.map(batch_run, [(n, duration, batch, 0), (n, duration, batch, n)])
-        wall = time.perf_counter() - t0
-        sim = sum(p[0] for p in parts)
-        print(f'  2 workers {label:11s} {2 * n:4d} episodes: {sim / wall:7.1f}x  (per worker '
-              f'CPU s {sum(p[0] for p in parts) / sum(p[2] for p in parts):6.1f}x)', flush=True)
-        return sim / wall
-
-    serial = [one('serial', serial_n, 0)]
-    for b in sizes:
-        one(f'batch {b}', b, b)
-    serial.append(one('serial', serial_n, 0))
-    serial2 = [two('serial', serial_n, 0)]
-    for b in sizes:
-        two(f'batch {b}', b, b)
-    serial2.append(two('serial', serial_n, 0))
-    print(f'  serial path, before / after the batches: 1 core {serial[0]:.1f}x / {serial[1]:.1f}x,'
-          f' 2 workers {serial2[0]:.1f}x / {serial2[1]:.1f}x')
+    configs = [('serial', 0)] + [(f'batch {b}', b) for b in sizes]
+    got: dict[tuple[str, int], list[tuple[float, float]]] = {}
+    print(f'batched closed loop: {duration:g}-s episodes, mixed pairs and objects, load average '
+          f'{os.getloadavg()[0]:.1f} (2 cores shared); aggregate simulated s per wall s '
+          '(per CPU s)', flush=True)
+    for r in range(rounds):
+        for workers in (1, 2):
+            for label, b in configs:
+                n = max(b, min_episodes)
+                jobs = [(n, duration, b, k * n) for k in range(workers)]
+                t0 = time.perf_counter()
+                if workers == 1:
+                    parts = [batch_run(jobs[0])]
+                else:
+                    with ctx.Pool(2) as pool:
+                        parts = pool.map(batch_run, jobs)
+                wall = time.perf_counter() - t0
+                sim, cpu = sum(p[0] for p in parts), sum(p[2] for p in parts)
+                got.setdefault((label, workers), []).append((sim / wall, sim / cpu))
+                print(f'  round {r + 1}, {workers} worker(s), {label:10s} {workers * n:4d} '
+                      f'episodes: {sim / wall:6.1f}x ({sim / cpu:5.1f}x), load '
+                      f'{os.getloadavg()[0]:.1f}', flush=True)
+    print(f'medians over {rounds} rounds: aggregate simulated s per wall s (per CPU s)')
+    print(f'  {"":12s} {"1 core":>16s} {"2 workers":>16s}')
+    for label, _ in configs:
+        cells = []
+        for workers in (1, 2):
+            v = got[(label, workers)]
+            cells.append(f'{statistics.median(x for x, _ in v):6.1f}x '
+                         f'({statistics.median(y for _, y in v):5.1f}x)')
+        print(f'  {label:12s} {cells[0]:>16s} {cells[1]:>16s}')
 
 
 def main() -> int:
@@ -271,12 +274,15 @@ def main() -> int:
     ap.add_argument('--batch-sizes', type=int, nargs='+', default=None, metavar='N',
                     help='the batched closed loop (core/batch_sim.py) at these batch sizes, '
                          'one core and 2 workers, beside the serial path')
-    ap.add_argument('--serial-episodes', type=int, default=8,
-                    help='--batch-sizes: episodes of the serial path per measurement (8)')
+    ap.add_argument('--min-episodes', type=int, default=16,
+                    help='--batch-sizes: episodes per measurement at least (16; the serial '
+                         "path's count)")
+    ap.add_argument('--rounds', type=int, default=2,
+                    help='--batch-sizes: interleaved rounds (2), medians printed')
     args = ap.parse_args()
     if args.batch_sizes:
         beside.tree_root()
-        batch_throughput(args.batch_sizes, args.duration, args.serial_episodes)
+        batch_throughput(args.batch_sizes, args.duration, args.min_episodes, args.rounds)
         return 0
     if args.stages:
         beside.tree_root()
