@@ -365,6 +365,8 @@ BAD_ARGS = [
      ['--duration', '> 0']),
     (['simulate', '{bags}', '--object', 'idm', '--forgetting', '2', '--out', '{tmp}/o'],
      ['--forgetting', 'in [0, 1]']),
+    (['simulate', '{bags}', '--object', 'idm', '--batch', '0', '--out', '{tmp}/o'],
+     ['--batch', '>= 1']),
     (['simulate', '{bags}', '--object', 'idm', '--weights', '{tmp}/folder', '--out', '{tmp}/o'],
      ['--weights', 'is a folder']),
     (['diagnose-channel', '{bags}', '--out', '{tmp}/file/x'], ['cannot create the output']),
