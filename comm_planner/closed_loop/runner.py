@@ -46,6 +46,17 @@ class Job:
     world_settings: tuple[tuple[str, Any], ...] = ()   # SumoSettings fields
 
     @property
+    def ego(self) -> str:
+        """Who drives the ego: 'planner', or a rule-based driver (simulate --baselines)."""
+        return str(dict(self.planner).get('ego', 'planner'))
+
+    @property
+    def batchable(self) -> bool:
+        """Runs in a batch of the lock-step loop: the planner in the pure world (a rule-based
+        ego plays no game, a SUMO episode holds the process's one simulation)."""
+        return self.world == 'pure' and self.ego == 'planner'
+
+    @property
     def object_label(self) -> str:
         label = (self.object_model if self.true_thwf is None
                  else f'{self.object_model}_thwf{self.true_thwf:+.2f}')
@@ -100,7 +111,7 @@ def run_job(job: Job) -> dict[str, Any]:
     model, wdesc = load_sim_model(job.weights or None, job.core_config or None,
                                   dict(job.planner))
     cfg = SimConfig(object_model=job.object_model, true_thwf=job.true_thwf, seed=job.seed,
-                    ego=str(dict(job.planner).get('ego', 'planner')), **job.sim)
+                    ego=job.ego, **job.sim)
     rec = Episode(load_episode_input(job.bag), model, cfg, world=job.make_world()).run()
     rec.update({'job': job.key(), 'digest': job.digest(), 'variant': job.variant,
                 'object': job.object_label, 'weights': wdesc,
@@ -172,7 +183,7 @@ def _worker(job: Job, out: str) -> tuple[str, dict[str, Any] | None, str]:
 
 
 def _batch_worker(jobs: Sequence[Job], out: str) -> list[tuple[str, dict[str, Any] | None, str]]:
-    if len(jobs) == 1 and jobs[0].world != 'pure':
+    if len(jobs) == 1 and not jobs[0].batchable:
         return [_worker(jobs[0], out)]
     return [(j.digest(), rec, err)
             for j, (rec, err) in zip(jobs, run_batch_jobs(jobs, Path(out)))]
@@ -180,11 +191,12 @@ def _batch_worker(jobs: Sequence[Job], out: str) -> list[tuple[str, dict[str, An
 
 def batches(jobs: Sequence[Job], batch: int, workers: int) -> list[list[Job]]:
     """The jobs in batches of at most `batch` (fewer when there are too few jobs to give every
-    worker one), in order; SUMO jobs alone (one libsumo simulation per process)."""
-    pure = [j for j in jobs if j.world == 'pure']
+    worker one), in order; SUMO jobs and rule-based egos alone (one libsumo simulation per
+    process; a rule-based ego plays no game to batch)."""
+    pure = [j for j in jobs if j.batchable]
     size = max(1, min(batch, -(-len(pure) // max(workers, 1))))
     out = [pure[k:k + size] for k in range(0, len(pure), size)]
-    return out + [[j] for j in jobs if j.world != 'pure']
+    return out + [[j] for j in jobs if not j.batchable]
 
 
 def load_done(job: Job, out: Path) -> dict[str, Any] | None:

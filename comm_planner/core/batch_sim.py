@@ -128,6 +128,9 @@ def run_batch(episodes: Sequence[Episode],
         raise ConfigError('a batch of more than one episode runs in the pure world only: '
                           'libsumo holds one simulation per process (run SUMO episodes with '
                           'batch 1).')
+    if any(ep.cfg.ego != 'planner' for ep in eps):
+        raise ConfigError('a batch runs the planner: a rule-based ego (SimConfig.ego) plays no '
+                          'game to batch; run it with Episode.run.')
     if eps and len({ep.model.lattice for ep in eps}) != 1:
         raise ConfigError('the episodes of a batch must share one lattice (their candidate '
                           'indices are batched together).')
