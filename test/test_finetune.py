@@ -69,6 +69,10 @@ def test_catk_rollout_stays_nearer_the_log_with_more_candidates_and_labels_like_
     near = catk_rollout(str(bag), str(SHIPPED),
                         FinetuneConfig(k=model.lattice.n_ego, every=5, duration_s=8.0))
     assert on.off_policy_steps == 0 and near.off_policy_steps > 0
+    # the planner's own choice (DAgger's states) whatever K: never overridden
+    own = catk_rollout(str(bag), str(SHIPPED), FinetuneConfig(k=model.lattice.n_ego, every=5,
+                                                              duration_s=8.0, rollout='policy'))
+    assert own.off_policy_steps == 0 and len(own.scenes) == len(near.scenes)
     assert _log_distance(near, bag) < _log_distance(on, bag)
     pair = load_pair(bag)
     ego = pair.roles['ego'].values
@@ -175,3 +179,7 @@ def test_finetune_config_is_checked():
         FinetuneConfig(leaders='future')
     with pytest.raises(ConfigError, match='duration_s'):
         FinetuneConfig(duration_s=float('inf'))
+    with pytest.raises(ConfigError, match='rollout must be'):
+        FinetuneConfig(rollout='catk2')
+    with pytest.raises(ConfigError, match='label must be'):
+        FinetuneConfig(label='relative')

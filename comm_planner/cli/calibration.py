@@ -48,7 +48,7 @@ def register(subparsers: Any) -> None:
     add_engine_args(p)
     p.set_defaults(func=cmd_calibrate)
 
-    from comm_planner.closed_loop.finetune import LABELS, LEADER_VIEWS, FinetuneConfig
+    from comm_planner.closed_loop.finetune import LABELS, LEADER_VIEWS, ROLLOUTS, FinetuneConfig
     d = FinetuneConfig()
     f = subparsers.add_parser(
         'finetune', help='fine-tune a weights file in closed loop (CAT-K rollouts)',
@@ -78,6 +78,9 @@ def register(subparsers: Any) -> None:
     f.add_argument('--leaders', choices=LEADER_VIEWS, default=d.leaders,
                    help="rollout scenes' leaders: as the planner predicts them (default) or "
                         'their logged futures')
+    f.add_argument('--rollout', choices=ROLLOUTS, default=d.rollout,
+                   help="what a rollout step executes: CAT-K's choice (default), or the "
+                        "planner's own by its choice rule (policy: DAgger's on-policy states)")
     f.add_argument('--label', choices=LABELS, default=d.label,
                    help="rollout scenes' labels: the candidate nearest the human's logged "
                         "position T ahead (absolute), or nearest the human's lateral position "
@@ -173,7 +176,7 @@ def cmd_finetune(args: argparse.Namespace) -> int:
     from comm_planner.closed_loop.finetune import FinetuneConfig, finetune
     fcfg = FinetuneConfig(k=args.k, rounds=args.rounds, every=args.every,
                           rollout_weight=args.rollout_weight, duration_s=args.duration,
-                          leaders=args.leaders, label=args.label,
+                          leaders=args.leaders, label=args.label, rollout=args.rollout,
                           aggregate=not args.last_round_only,
                           object_labels=not args.ego_labels_only,
                           max_label_error_m=(math.inf if args.max_label_error is None

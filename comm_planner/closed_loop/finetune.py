@@ -47,6 +47,7 @@ log = logging.getLogger('comm_planner.finetune')
 
 LEADER_VIEWS = ('predicted', 'logged')
 LABELS = ('absolute', 'relative_x')
+ROLLOUTS = ('catk', 'policy')
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,9 @@ class FinetuneConfig:
     rollout_weight: float = 1.0     # a rollout scene's weight relative to a logged scene
     duration_s: float = 15.0        # rollout length [s]
     leaders: str = 'predicted'      # rollout scenes' leaders: as the planner sees them, or logged
+    rollout: str = 'catk'           # executed: CAT-K's nearest-to-log of the top K ('catk'), or
+    #                                 the planner's own choice by its choice rule ('policy':
+    #                                 DAgger, the deployed planner's states)
     label: str = 'absolute'         # the human's position T ahead as logged ('absolute'), or its
     #                                 longitudinal motion from the rollout's x ('relative_x')
     aggregate: bool = True          # fit on every round's rollout scenes (else the last round's)
@@ -82,6 +86,9 @@ class FinetuneConfig:
         if not (self.max_label_error_m > 0):
             raise ConfigError('closed-loop fine-tuning: max_label_error_m must be > 0, got '
                               f'{self.max_label_error_m!r}.')
+        if self.rollout not in ROLLOUTS:
+            raise ConfigError(f'closed-loop fine-tuning: rollout must be one of {ROLLOUTS}, got '
+                              f'{self.rollout!r}.')
         if self.label not in LABELS:
             raise ConfigError(f'closed-loop fine-tuning: label must be one of {LABELS}, got '
                               f'{self.label!r}.')
@@ -152,9 +159,9 @@ def catk_rollout(bag: str, weights: str, cfg: FinetuneConfig, core_config: str =
                 ego_fut[:, 0] += float(ep.current.ego[0]) - float(ego_fut[0, 0])
             g = plan.gate
             fallback = '' if g is None else g.fallback
-            if fallback in EMERGENCY_STOPS:
+            if fallback in EMERGENCY_STOPS or cfg.rollout == 'policy':
                 chosen = plan.chosen
-                fallback_steps += 1
+                fallback_steps += int(fallback in EMERGENCY_STOPS)
             else:
                 q = plan.probs if g is None else g.probs
                 order = np.argsort(-q, kind='stable')
@@ -357,7 +364,8 @@ def _weights_file(cls: Any, wf0: Any, w: tuple[Any, Any, Any], scales: np.ndarra
     prov['finetune'] = {
         'method': 'catk', 'k': fcfg.k, 'rounds': len(rounds), 'every': fcfg.every,
         'rollout_weight': fcfg.rollout_weight, 'duration_s': fcfg.duration_s,
-        'leaders': fcfg.leaders, 'label': fcfg.label, 'aggregate': fcfg.aggregate,
+        'leaders': fcfg.leaders, 'label': fcfg.label, 'rollout': fcfg.rollout,
+        'aggregate': fcfg.aggregate,
         'object_labels': fcfg.object_labels,
         'max_label_error_m': (None if math.isinf(fcfg.max_label_error_m)
                               else fcfg.max_label_error_m),
