@@ -11,7 +11,9 @@ scenes of the other folds' pairs:
 * DIR/fold<i>/ft.yaml: that file fine-tuned in closed loop on the same pairs
   (`comm-planner finetune`, closed_loop/finetune.py);
 
-then DIR/base/<pair>.yaml and DIR/ft/<pair>.yaml, for every held-out pair, a copy of the weights
+then, open loop, both files' test cross-entropy and best-of-3 FDE on every scene of the held-out
+pairs, paired over the pairs (DIR/folds.json, printed); and DIR/base/<pair>.yaml and
+DIR/ft/<pair>.yaml, for every held-out pair, a copy of the weights
 of the fold that holds the pair out, so that one `comm-planner simulate` run scores every pair
 with weights that never saw its driver:
 
@@ -34,9 +36,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from comm_planner.calib.drivers import plan_folds  # noqa: E402
+import numpy as np  # noqa: E402
+
+from comm_planner.calib.drivers import plan_folds, shipped_weights_eval  # noqa: E402
 from comm_planner.calib.mirl import CalibConfig  # noqa: E402
 from comm_planner.calib.pipeline import calibrate  # noqa: E402
+from comm_planner.calib.stats import paired  # noqa: E402
 from comm_planner.closed_loop.finetune import LEADER_VIEWS, FinetuneConfig, finetune  # noqa: E402
 from comm_planner.io.bagio import find_pair_bags  # noqa: E402
 
@@ -87,6 +92,33 @@ def main(argv: list[str] | None = None) -> int:
                     shutil.copyfile(src, args.out / label / f'{pid}.yaml')
             summary['folds'].append({'kind': kind, 'fold': i, 'test': fold['test'],
                                      'train': train})
+    # open loop: the test cross-entropy and best-of-3 FDE of both weights on every scene of
+    # each fold's held-out pairs, paired over the pairs (what the fine-tuning costs the model
+    # of the human)
+    per: dict[str, dict[str, dict]] = {'base': {}, 'ft': {}}
+    for f in summary['folds']:
+        fdir = args.out / f'{f["kind"]}-fold{f["fold"]}'
+        for label in ('base', 'ft'):
+            res = fdir / f'open_loop_{label}.json'
+            if res.is_file():
+                got = json.loads(res.read_text())
+            else:
+                got = shipped_weights_eval(fdir / f'{label}.yaml',
+                                           [b for b in find_pair_bags(args.bags)
+                                            if b.name in f['test']], res)
+            per[label].update({p: v for p, v in got['pairs'].items() if p in f['test']})
+    pairs = sorted(set(per['base']) & set(per['ft']))
+    summary['open_loop'] = {'pairs': len(pairs)}
+    for m in ('h', 'fde3'):
+        x = np.array([per['ft'][p][m] for p in pairs])
+        y = np.array([per['base'][p][m] for p in pairs])
+        d = paired(x, y)
+        summary['open_loop'][m] = {'base': float(y.mean()), 'ft': float(x.mean()),
+                                   'diff': d.mean_diff, 'ci': [d.ci_low, d.ci_high],
+                                   'ft_higher': d.n_higher, 'ft_lower': d.n_lower}
+        print(f'open loop {m}: base {y.mean():.3f}, fine-tuned {x.mean():.3f}, paired '
+              f'{d.mean_diff:+.3f} [{d.ci_low:+.3f}, {d.ci_high:+.3f}] over {len(pairs)} '
+              f'held-out pairs (fine-tuned higher in {d.n_higher})')
     (args.out / 'folds.json').write_text(json.dumps(summary, indent=1))
     print(f'weights of {sum(len(f["test"]) for f in summary["folds"])} held-out pairs in '
           f'{args.out}/base and {args.out}/ft')

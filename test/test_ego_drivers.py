@@ -114,3 +114,16 @@ def test_ego_driver_settings_are_checked(inp, model):
                 SimConfig(object_model='log', ego='log_replay'))
     with pytest.raises(ConfigError, match='politeness'):
         MobilParams(politeness=2.0)
+
+
+def test_mobil_never_changes_into_a_vehicle_alongside():
+    """lead_target alongside the ego (its front 1 m behind the ego's): a mandatory change,
+    which needs no incentive, still waits. Kills: only the vehicles ahead and the object
+    checked, so the ego moved into the side of lead_target (C006 of the shared extracts)."""
+    d = _driver('mandatory')
+    ego, obj = _row(100.0, ROAD.origin_center_y_m, 15.0), _row(40.0, ROAD.target_center_y_m, 15.0)
+    lead_t = np.array([99.0, ROAD.target_center_y_m, 15.0, 4.5])
+    d.step(0.0, 0.1, ego, obj, lead_t, None)
+    assert d.lc_start_t_s is None
+    d.step(0.0, 0.1, ego, obj, np.array([110.0, ROAD.target_center_y_m, 15.0, 4.5]), None)
+    assert d.lc_start_t_s == 0.0

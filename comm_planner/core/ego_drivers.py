@@ -14,9 +14,10 @@ planner's game. They are scored in the same harness and tables as the planner:
   log_replay         the ego replays the human's log (the reference every score is read
                      against; constant speed beyond the log).
 
-MOBIL (the paper's eq. 6 and 7; symmetric rules, no keep-right bias): change when the new
-follower (the object, when it is behind the ego) would not have to brake harder than b_safe
-behind the ego, neither footprint overlaps, and
+MOBIL (the paper's eq. 6 and 7; symmetric rules, no keep-right bias): change when no
+target-lane vehicle (the object, lead_target) is alongside the ego (their footprints overlap
+along the road), the new follower (the object, when it is behind the ego) would not have to
+brake harder than b_safe behind the ego, and
     a~_ego - a_ego + p (a~_nf - a_nf) > threshold,
 a the IDM accelerations now, a~ after the change (the ego behind the target lane's leader, the
 object or lead_target, whichever is the nearer ahead; the new follower behind the ego). The old
@@ -112,8 +113,12 @@ class IdmMobil:
         if obj_ahead:
             ahead_t.append((float(obj[0]), self.obj_length_m, float(obj[2])))
         lead_t = min(ahead_t, key=lambda r: r[0]) if ahead_t else None
-        if self.lc_start_t_s is None and self._wants_change(x, v, obj, obj_ahead, lead_t,
-                                                              lead_origin):
+        beside = [r for r in ((float(obj[0]), self.obj_length_m),
+                              *(((float(lead_target[0]), float(lead_target[3])),)
+                                if lead_target is not None else ()))
+                  if r[0] > x - self.ego_length_m and r[0] - r[1] < x]
+        if self.lc_start_t_s is None and not beside and \
+                self._wants_change(x, v, obj, obj_ahead, lead_t, lead_origin):
             self.lc_start_t_s, self.lc_from_y_m = t_s, y
             self.decided.append(t_s)
         changing = self.lc_start_t_s is not None
