@@ -13,7 +13,17 @@ The standard ROS 2 state machine (lifecycle_msgs; services `<node>/change_state`
   activate    starts processing: input that arrives is answered and published.
   deactivate  stops publishing: input that arrives is ignored (and counted, `inactive_ignored`),
               everything the node holds (weights, beliefs, history, counters) stays.
-  cleanup     frees what configure made (`cleanup_node`): back to unconfigured.
+  cleanup     frees what configure made (`cleanup_node`: publishers, subscriptions, timers,
+              weights): back to unconfigured.
+  shutdown    (from unconfigured, inactive or active) frees what configure made as cleanup
+              does; the status and /diagnostics stay, saying 'finalized'.
+
+A ChangeState request for a transition the current state does not have (by label or by id,
+as Nav2's lifecycle manager sends them; the callback-result ids 10..62 and unknown ids included)
+answers success=false and leaves the node in its state: rclpy 7.1 raises RCLError for an
+unregistered transition id out of the service callback, which ends the process
+(ros2/rclpy#1209), so `Managed` serves change_state through `answer_change_state`, which
+answers that error with success=false.
 
 `autostart` (parameter, default true): the node configures and activates itself at start-up and
 behaves as a plain node (a configure failure stops it with the reason, exit status 2).
@@ -25,6 +35,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from lifecycle_msgs.srv import ChangeState
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from comm_planner.errors import CommPlannerError, ConfigError
@@ -48,6 +60,31 @@ class Managed(LifecycleNode):
     active = False
     configured = False
     unconfigured_reason = ''
+
+    def __init__(self, node_name: str) -> None:
+        super().__init__(node_name)
+        name = f'{self.get_fully_qualified_name()}/change_state'
+        served = [s for s in self.services if s.srv_name == name]
+        assert len(served) == 1, f'one {name} service expected, found {len(served)}'
+        self.rclpy_change_state = served[0].callback
+        served[0].callback = self.answer_change_state
+
+    def answer_change_state(self, request: ChangeState.Request,
+                            response: ChangeState.Response) -> ChangeState.Response:
+        """The change_state service: rclpy's own handling, and success=false (with a warning)
+        for a transition the current state does not have. rclpy answers an unknown label so
+        itself; an unknown id raises RCLError from the state machine before anything changed
+        (the state stays), which is caught here instead of ending the process."""
+        try:
+            return self.rclpy_change_state(request, response)
+        except rclpy_implementation.RCLError as exc:
+            t = request.transition
+            asked = f'label {t.label!r}' if t.label else f'id {t.id}'
+            self.get_logger().warning(f'change_state: transition {asked} refused, the current '
+                                      f'state has no such transition ({exc}); answered '
+                                      'success=false')
+            response.success = False
+            return response
 
     def configure_node(self) -> None:
         """The node's configure step (each managed node defines it)."""
@@ -104,6 +141,9 @@ class Managed(LifecycleNode):
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = False
+        if self.configured:   # from inactive or active: free what configure made
+            self.configured = False
+            self.cleanup_node()
         self.status.set(OK, 'finalized: shut down')
         return TransitionCallbackReturn.SUCCESS
 
