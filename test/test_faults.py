@@ -382,6 +382,12 @@ BAD_ARGS = [
     (['calibrate', '{tmp}/folder', '--out', '{tmp}/w.yaml'], ['folder', 'no pair bags']),
     (['simulate', '{bags}', '--object', 'idm', '--diff', 'a', '--out', '{tmp}/o'],
      ['--diff', 'expected A:B']),   # was found only after every episode had run
+    # a finite weight far beyond a finite game (huge.yaml: theta_e.speed 1e308): was P = nan
+    (['plan-scene', '{bags}/S001', '--scene', '3', '--weights', '{tmp}/huge.yaml'],
+     ['theta_e.speed is 1e+308', '<= 1e+06']),
+    (['set-weights', '{tmp}/huge.yaml'], ['theta_e.speed is 1e+308']),
+    (['simulate', '{bags}', '--object', 'idm', '--weights', '{tmp}/huge.yaml', '--out',
+      '{tmp}/o'], ['theta_e.speed is 1e+308']),
 ]
 
 
@@ -392,6 +398,9 @@ def test_a_bad_argument_is_named_before_any_work(args, words, tmp_path):
     (tmp_path / 'folder').mkdir()
     (tmp_path / 'file').write_text('an earlier result\n')
     (tmp_path / 'empty.yaml').write_text('')
+    huge = yaml.safe_load(WEIGHTS.read_text())
+    huge['theta_e']['speed'] = 1e308
+    (tmp_path / 'huge.yaml').write_text(yaml.safe_dump(huge))
     before = tree_hash(tmp_path)
     r = cli([a.format(bags=bags, tmp=tmp_path) for a in args], tmp_path)
     r.clear_error(*words)

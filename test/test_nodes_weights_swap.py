@@ -181,3 +181,27 @@ def test_weights_swapped_during_a_replay(ros_env, tmp_path, parameter_thread):
         np.testing.assert_allclose(d.top_probabilities, want.top_probs, rtol=0, atol=1e-9)
         assert d.chosen_probability == pytest.approx(float(want.probs[want.chosen]), abs=1e-9)
     assert differ >= len(frames) // 2, f'A and B plan alike on {len(frames) - differ} frames'
+
+
+def test_the_swaps_trial_plan_refuses_weights_whose_game_is_not_finite():
+    """WeightsSwap.prepare plans one synthetic scene with the new model; a model whose game
+    is not finite (weights built past the file's bounds) is refused with the reason naming the
+    weight, and nothing is pending.
+
+    Kills: the trial plan letting NaN probabilities through (`set-weights` accepted a file of
+    theta_e.speed = 1e308 and the planner then published p=nan)."""
+    import dataclasses
+
+    from comm_planner.core.game import Weights
+    from comm_planner.nodes.planner_model import load_planner_model
+    from comm_planner.nodes.weights_swap import WeightsSwap
+    current = load_planner_model(None)
+    m = current.weights.to_mappings()
+    huge = dataclasses.replace(current, weights=Weights.from_values(
+        {**m['theta_e'], 'speed': 1e308}, m['theta_o'], m['theta_sc']))
+    swap = WeightsSwap()
+    reason = swap.prepare('huge.yaml', current, lambda path: huge)
+    assert reason is not None and 'theta_e.speed = 1e+308' in reason, reason
+    assert 'not finite' in reason and swap.take() is None
+    assert swap.prepare('same.yaml', current, lambda path: current) is None   # a good one
+    assert swap.take() is current

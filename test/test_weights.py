@@ -146,3 +146,51 @@ def test_shipped_default_weights_load() -> None:
                                             if (d / 'pair.yaml').is_file())
     assert wf.theta_e['collision'] == -10.0
     assert wf.log['train_ll'] >= wf.log['mirl_train_ll']     # C-MIRL nests MIRL
+
+
+@pytest.mark.parametrize('what,key,value,words', [
+    ('theta_e', 'speed', 1e308, r'theta_e\.speed is 1e\+308; \|weights\| must be <= 1e\+06'),
+    ('theta_sc', 'pride', -1e300, r'theta_sc\.pride is -1e\+300; \|weights\| must be <= 1e'),
+    ('scales', 'speed', 1e300, r'scales\.speed is 1e\+300, outside \[1e-06, 1e\+06\]'),
+    ('scales', 'md', 1e-300, r'scales\.md is 1e-300, outside \[1e-06, 1e\+06\]'),
+    ('scales', 'jerk', 5e-7, r'scales\.jerk is 5e-07, outside'),
+])
+def test_magnitudes_beyond_a_finite_game_are_refused(tmp_path: Path, what: str, key: str,
+                                                     value: float, words: str) -> None:
+    """Kills: a finite but huge weight (1e308: the game's probabilities NaN, `plan-scene`
+    printing P = nan and exit 0) or scale (1e300, 1e-300) passing validation. The bounds are
+    read by every weights reader (load_weights, parse_weights, WeightsFile)."""
+    data = _sample().to_mapping()
+    data[what][key] = value
+    with pytest.raises(WeightsError, match=words):
+        W.load_weights(_write(tmp_path, data))
+    ok = _sample().to_mapping()
+    ok[what][key] = 1e6 if what != 'scales' else 1e-6   # the bounds themselves load
+    W.load_weights(_write(tmp_path, ok))
+
+
+def test_a_game_that_is_not_finite_leaves_the_core_as_an_error_naming_the_weight() -> None:
+    """Weights that bypass the file's bounds (built in code) and overflow the game: plan_scene
+    raises WeightsError naming the largest weight instead of returning NaN probabilities.
+    (observed_beliefs carries the same check; no weight of 1e308 was found that makes the
+    beliefs NaN, so it has no case here.)
+
+    Kills: plan_scene returning probs of NaN for theta_e.speed = 1e308 (the planner published
+    p=nan at every plan and reported OK)."""
+    import dataclasses
+
+    from comm_planner.core.game import Weights, default_weights
+    from comm_planner.core.plan import plan_scene
+    from comm_planner.io.model import load_core_config
+    from comm_planner.io.scenes import load_pair
+    m = default_weights().to_mappings()
+    huge = Weights.from_values({**m['theta_e'], 'speed': 1e308}, m['theta_o'], m['theta_sc'])
+    core = load_core_config()
+    wf = W.load_weights(REPO / 'config' / 'default_weights.yaml')
+    scene = load_pair(REPO / 'bags' / 'S001').scene(3)
+    with pytest.raises(WeightsError, match=r'not finite.*theta_e\.speed = 1e\+308'):
+        plan_scene(scene, huge, core, wf.scales)
+    sc = Weights.from_values(m['theta_e'], m['theta_o'], {**m['theta_sc'], 'pride': 1e308})
+    with pytest.raises(WeightsError, match=r'theta_sc\.pride = 1e\+308'):
+        plan_scene(scene, sc, core, wf.scales)
+    assert dataclasses.is_dataclass(plan_scene(scene, default_weights(), core, wf.scales))

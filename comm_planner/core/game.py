@@ -239,6 +239,14 @@ class Weights:
         """Pickled without the game's memo of the effective weights (_played_weights)."""
         return {k: v for k, v in self.__dict__.items() if k != '_played'}
 
+    def largest(self) -> str:
+        """The weight of largest magnitude, e.g. 'theta_e.speed = 1e+308' (what an error about a
+        game that is not finite names)."""
+        items = [(f'{what}.{k}', v) for what, m in self.to_mappings().items()
+                 for k, v in m.items()]
+        key, v = max(items, key=lambda kv: abs(kv[1]))
+        return f'{key} = {v:g}'
+
     def to_mappings(self) -> dict[str, dict[str, float]]:
         """{'theta_e': {name: value}, 'theta_o': ..., 'theta_sc': ...} (plain floats)."""
         return {

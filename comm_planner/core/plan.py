@@ -43,7 +43,7 @@ from comm_planner.core.names import CHOICE_RULES
 from comm_planner.core.planes import Planes, compute_planes
 from comm_planner.core.safety import GateResult, SafetyConfig, gate
 from comm_planner.core.scene import Scene
-from comm_planner.errors import ConfigError, SceneError
+from comm_planner.errors import ConfigError, SceneError, WeightsError
 
 
 @dataclass(frozen=True)
@@ -305,6 +305,7 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
     if observed_obj is not None and not 0 <= observed_obj < n_o:
         raise SceneError(f'observed_obj {observed_obj} outside the {n_o} object candidates.')
     probs = torch.exp(result.log_p_ego).numpy()
+    check_finite(w, 'choice probabilities', probs)
     lateral = np.asarray(prep.features.ego.lateral_target)
     order = np.argsort(-probs, kind='stable')
     if choice == 'hazard':
@@ -355,6 +356,17 @@ def summarise(prep: PreparedScene, result: GameResult, w: Weights, game_cfg: Gam
         observed_obj=observed_obj, planes=planes,
         human_ego=prep.features.human_ego, human_obj=prep.features.human_obj,
         features_s=prep.features_s, game_s=game_s, gate=gated, game_chosen=game_chosen)
+
+
+def check_finite(w: Weights, what: str, *values: Any) -> None:
+    """WeightsError naming the largest weight when a result of the game is not finite: no plan
+    or belief with NaN or inf leaves the core (a weight far beyond the calibrated magnitudes
+    overflows the utilities; io/weights.py bounds what a weights file may hold)."""
+    if all(np.isfinite(np.asarray(v, dtype=np.float64)).all() for v in values):
+        return
+    raise WeightsError(f'the game is not finite with these weights: its {what} hold NaN or inf '
+                       f'(largest weight: {w.largest()}); use weights of calibrated magnitude '
+                       '(|weight| <= 1e6, scales in [1e-6, 1e6]).')
 
 
 def plan_prepared(prep: PreparedScene, weights: Weights, game_cfg: GameConfig,
@@ -427,6 +439,7 @@ def observed_beliefs(scene: Scene, weights: Weights, core_cfg: CoreConfig, scale
                                                    weights, game_cfg)
         post_md = torch.exp(log_md).numpy().copy()
         post_thwf = torch.exp(log_post).numpy().copy()
+    check_finite(weights, 'beliefs', post_md, post_thwf, float(kl))
     return {'prior_md': np.asarray(game_cfg.p0_md), 'post_md': post_md,
             'prior_thwf': np.asarray(game_cfg.p0_thwf), 'post_thwf': post_thwf,
             'prejudice': float(kl), 'human_ego': obs.human_ego, 'human_obj': obs.human_obj}
@@ -449,6 +462,7 @@ def _observed_beliefs_full(scene: Scene, weights: Weights, core_cfg: CoreConfig,
         log_post, kl = prejudice(res, he, ho)
         post_md = torch.exp(res.log_mu_md[he]).numpy().copy()
         post_thwf = torch.exp(log_post).numpy().copy()
+    check_finite(weights, 'beliefs', post_md, post_thwf, float(kl))
     return {'prior_md': np.asarray(game_cfg.p0_md), 'post_md': post_md,
             'prior_thwf': np.asarray(game_cfg.p0_thwf), 'post_thwf': post_thwf,
             'prejudice': float(kl), 'human_ego': he, 'human_obj': ho}

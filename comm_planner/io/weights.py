@@ -53,6 +53,12 @@ READING_KEYS = tuple(READINGS)
 GAME_KEYS = ('prior', 'prior_md', 'prior_thwf', 'inquiry_mode', 'sigma_next') + GAME_BOOL_KEYS \
     + READING_KEYS
 INQUIRY_MODES = ('mi', 'minkl', 'maxkl')
+# Magnitudes that keep the game finite: a utility is a sum of theta * f / scale over features
+# whose raw sums stay below ~1e6, so |theta| <= 1e6 and scales in [1e-6, 1e6] keep every
+# utility below ~1e18, far inside float64 (a weight of 1e308 overflows to inf and the choice
+# probabilities to NaN). Calibrated weights are O(0.01 .. 100), dataset scales O(0.1 .. 1000).
+MAX_WEIGHT = 1e6
+SCALE_RANGE = (1e-6, 1e6)
 TOP_KEYS = ('format', 'model', 'description', 'theta_e', 'theta_o', 'theta_sc', 'scales',
             'game', 'lattice', 'features', 'provenance', 'log')
 
@@ -247,6 +253,16 @@ def _validate_content(wf: WeightsFile, where: str) -> None:
                                    'or a smaller learning rate).')
             if what == 'scales' and not v > 0:
                 raise WeightsError(f'{where}: scales.{k} is {v}; scales must be > 0.')
+            if what == 'scales' and not SCALE_RANGE[0] <= v <= SCALE_RANGE[1]:
+                raise WeightsError(f'{where}: scales.{k} is {v:g}, outside [{SCALE_RANGE[0]:g}, '
+                                   f'{SCALE_RANGE[1]:g}], where the game stays finite; scales '
+                                   'are the mean feature magnitudes of the calibration data '
+                                   '(re-run `comm-planner calibrate`).')
+            if what != 'scales' and abs(v) > MAX_WEIGHT:
+                raise WeightsError(f'{where}: {what}.{k} is {v:g}; |weights| must be <= '
+                                   f'{MAX_WEIGHT:g}, where the game stays finite (a calibration '
+                                   'that diverged? re-run it with fewer iterations or a '
+                                   'smaller learning rate).')
     unknown = sorted(set(wf.game) - set(GAME_KEYS))
     if unknown:
         raise WeightsError(f'{where}: game: unknown key(s) {", ".join(unknown)}; known: '
