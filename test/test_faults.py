@@ -27,6 +27,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 BAGS = REPO / 'bags'
 WEIGHTS = REPO / 'config' / 'default_weights.yaml'
+OFFICIAL = REPO / 'test' / 'fixtures' / 'ngsim_official' / 'trajectories-0750am-0805am.txt'
 TAG = 'COMM_PLANNER_FAULT_TAG'   # every process of a case inherits it (pool workers, nodes)
 
 
@@ -358,20 +359,23 @@ BAD_ARGS = [
     (['calibrate', '{bags}', '--out', '{tmp}/folder'], ['--out', 'is a folder']),
     (['calibrate', '{bags}', '--out', '{tmp}/w.yaml', '--init', '{tmp}/empty.yaml'],
      ['empty.yaml', 'empty']),
-    (['calibrate', '{bags}', '--out', '{tmp}/w.yaml', '--gtol', '-1'], ['--gtol', '> 0']),
+    (['calibrate', '{bags}', '--out', '{tmp}/w.yaml', '--iterations', '0'],
+     ['--iterations', 'in [1, 100000]']),   # was one iteration and a weights file written
+    (['calibrate', '{bags}', '--out', '{tmp}/w.yaml', '--gtol', '-1'], ['--gtol', 'in (0, 1000]']),
     (['evaluate', '{bags}', '--out', '{tmp}/file'], ['--out', 'is a file']),
     (['evaluate', '{bags}', '--out', '{bags}'], ['--out', 'holds bags']),
     (['simulate', '{bags}', '--object', 'idm', '--duration', '0', '--out', '{tmp}/o'],
-     ['--duration', '> 0']),
+     ['--duration', 'in (0, 600]']),
     (['simulate', '{bags}', '--object', 'idm', '--forgetting', '2', '--out', '{tmp}/o'],
      ['--forgetting', 'in [0, 1]']),
     (['simulate', '{bags}', '--object', 'idm', '--weights', '{tmp}/folder', '--out', '{tmp}/o'],
      ['--weights', 'is a folder']),
     (['diagnose-channel', '{bags}', '--out', '{tmp}/file/x'], ['cannot create the output']),
-    (['plan-scene', '{bags}/S001', '--scene', '-1'], ['--scene', '>= 0']),
+    (['plan-scene', '{bags}/S001', '--scene', '-1'], ['--scene', 'in [0, 1000000]']),
     (['plot-planes', '{tmp}/folder', '--out', '{tmp}/folder'], ['--out', 'is a folder']),
     (['run', '--bag', '{bags}', '--record', '{bags}'], ['--record', 'exists already']),
-    (['run', '--bag', '{bags}', '--timeout', 'nan'], ['--timeout', '>= 0']),
+    (['run', '--bag', '{bags}', '--timeout', 'nan'],
+     ['--timeout', 'must be a finite number, got nan']),
     (['convert-ngsim', '{tmp}/nothing.csv', '--out', '{tmp}/o'], ['nothing.csv', 'no such']),
     (['report', '{tmp}/nothing', '--out', '{tmp}/o'], ['RESULTS', 'no such folder']),
     (['run', '--bag', '{bags}', '--pairs', 'S999'], ['--pairs', 'S999', 'holds S001']),
@@ -408,6 +412,87 @@ def test_a_bad_argument_is_named_before_any_work(args, words, tmp_path):
     assert tree_hash(tmp_path) == before
 
 
+# -- 3b. every number of every command -------------------------------------------------------
+# the arguments each command needs besides the one under test ({bags} {tmp} {official} filled in)
+BASE_ARGS = {
+    'convert-ngsim': ['{official}', '--out', '{tmp}/o'],
+    'plan-scene': ['{bags}/S001', '--scene', '3'],
+    'diagnose-channel': ['{bags}', '--out', '{tmp}/o'],
+    'calibrate': ['{bags}', '--out', '{tmp}/w.yaml'],
+    'evaluate': ['{bags}', '--out', '{tmp}/o'],
+    'compare-readings': ['{bags}', '--out', '{tmp}/o'],
+    'run': ['--bag', '{bags}/S001'],
+    'echo': ['decision'],
+    'set-weights': [str(WEIGHTS)],
+    'simulate': ['{bags}', '--object', 'idm', '--out', '{tmp}/o'],
+}
+FLOAT_BAD = ('inf', 'nan', '1e300')
+INT_BAD = ('-1', '1000000000000')
+
+
+def numeric_arguments() -> list[tuple[str, str, str]]:
+    """(command, option, kind) of every option of every subcommand that takes a number
+    (argparse type int or float, and simulate's --true-thwf list), read from the parser: a
+    new numeric option is in the sweep below without being listed."""
+    import argparse
+
+    from comm_planner.cli import build_parser
+    out = []
+    for action in build_parser()._actions:
+        if not isinstance(action, argparse._SubParsersAction):
+            continue
+        for command, sub in action.choices.items():
+            for a in sub._actions:
+                if a.option_strings and (a.type in (int, float) or a.dest == 'true_thwf'):
+                    out.append((command, a.option_strings[-1],
+                                'int' if a.type is int else 'float'))
+    return out
+
+
+NUMERIC = [(c, o, v) for c, o, kind in numeric_arguments()
+           for v in (INT_BAD if kind == 'int' else FLOAT_BAD)]
+
+
+def test_every_numeric_argument_has_a_rule_with_bounds():
+    """Every numeric option of every command is checked by io/checks.RULES (so the sweep
+    below reaches a rule, not the command's own code).
+
+    Kills: the seeds of simulate and convert-ngsim without a rule (--seed -1 ended in a
+    traceback from numpy)."""
+    from comm_planner.io.checks import RULES
+    missing = [(c, o) for c, o, _ in numeric_arguments()
+               if o.lstrip('-').replace('-', '_') not in RULES.get(c, {})]
+    assert not missing, missing
+    assert {c for c, _, _ in numeric_arguments()} <= set(BASE_ARGS)
+
+
+@pytest.mark.parametrize('command,option,value', NUMERIC,
+                         ids=[f'{c} {o} {v}' for c, o, v in NUMERIC])
+def test_a_bad_number_is_refused_in_one_line_and_leaves_nothing(command, option, value,
+                                                                tmp_path):
+    """Each numeric option of each command given a non-finite value (inf, nan), an absurd
+    finite one (1e300; 1e12 for counts) or a negative count or seed: exit 2, one line naming
+    the option and why (a non-finite value as non-finite, an absurd one with the bound), no
+    traceback, nothing written.
+
+    Kills: inf refused as "must be > 0, got inf"; `simulate --duration 1e12`, `simulate --seed
+    -1` and `convert-ngsim --seed -1` ending in tracebacks; `calibrate --iterations 0`
+    running an iteration (BAD_ARGS holds that case)."""
+    bags = REPO / 'bags'
+    base = [a.format(bags=bags, tmp=tmp_path, official=OFFICIAL) for a in BASE_ARGS[command]]
+    before = tree_hash(tmp_path)
+    r = cli([command, *base, option, value], tmp_path, timeout_s=120.0)
+    r.clear_error(option)
+    assert r.rc == 2, r.out
+    lines = [ln for ln in r.out.splitlines() if ln.strip()]
+    assert len(lines) == 1, r.out
+    if value in ('inf', 'nan'):
+        assert 'must be a finite number' in r.out, r.out
+    else:
+        assert 'must be in [' in r.out or 'must be in (' in r.out, r.out
+    assert tree_hash(tmp_path) == before
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize('params,words', [
     ('planner:\n  ros__parameters:\n    weights_path: {tmp}/empty.yaml\n', ['empty']),
@@ -428,7 +513,6 @@ def test_run_checks_weights_and_parameters_before_starting_a_node(params, words,
 
 
 # -- 4. messages that say what to do -----------------------------------------------------------
-OFFICIAL = REPO / 'test' / 'fixtures' / 'ngsim_official' / 'trajectories-0750am-0805am.txt'
 
 
 def _official_copy(tmp: Path, edit) -> Path:

@@ -179,9 +179,16 @@ def input_files(value: Any, flag: str, args: argparse.Namespace | None = None) -
 
 
 # -- numbers ------------------------------------------------------------------------------------
+def bound_text(x: float) -> str:
+    """A bound as the user reads it: 100000, 4294967295, 0.5, 1e-06."""
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e16 else f'{x:g}'
+
+
 def number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
            what: str = '') -> Check:
-    """A finite number in [lo, hi] ((lo, hi] with lo_open)."""
+    """A finite number in [lo, hi] ((lo, hi] with lo_open). A non-finite value is refused as
+    such; `hi` bounds what a command can do with the value (an episode's length, a count of
+    iterations) before anything is allocated from it."""
     def check(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
         if value is None:
             return
@@ -189,13 +196,15 @@ def number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = 
             v = float(value)
         except (TypeError, ValueError):
             raise ConfigError(f'{flag} must be a number, got {value!r}.') from None
+        if not math.isfinite(v):
+            raise ConfigError(f'{flag} must be a finite number, got {value}.')
         if lo is not None and hi is not None:
-            rng = f'in {"(" if lo_open else "["}{lo:g}, {hi:g}]'
+            rng = f'in {"(" if lo_open else "["}{bound_text(lo)}, {bound_text(hi)}]'
         elif lo is not None:
-            rng = f'{">" if lo_open else ">="} {lo:g}'
+            rng = f'{">" if lo_open else ">="} {bound_text(lo)}'
         else:
-            rng = f'<= {hi:g}' if hi is not None else 'finite'
-        bad = not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) \
+            rng = f'<= {bound_text(hi)}' if hi is not None else 'finite'
+        bad = (lo is not None and (v <= lo if lo_open else v < lo)) \
             or (hi is not None and v > hi)
         if bad:
             raise ConfigError(f'{flag} must be {rng}{f" ({what})" if what else ""}, got '
@@ -207,7 +216,7 @@ def thwf_values(value: Any, flag: str, args: argparse.Namespace | None = None) -
     """simulate --true-thwf: 'bins' or finite numbers."""
     for v in value or []:
         if v != 'bins':
-            number()(v, flag, args)
+            number(-100.0, 100.0)(v, flag, args)
 
 
 def diff_pairs(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
@@ -219,22 +228,35 @@ def diff_pairs(value: Any, flag: str, _args: argparse.Namespace | None = None) -
                               'gated:ungated).')
 
 
-COUNT = number(0)                    # iterations, figures, counts
-POSITIVE_INT = number(1)             # workers, episodes, every, top, patience
-POSITIVE = number(0.0, lo_open=True)  # durations, rates, tolerances
-NON_NEGATIVE = number(0.0)
+# Upper bounds: far beyond any meaningful use, and low enough that what a command allocates or
+# loops over from the value stays small (an episode of 1e12 s, 1e12 iterations).
+MAX_COUNT = 1_000_000                # scene indices, messages
+MAX_ITERATIONS = 100_000             # iteration caps of a fit
+MAX_WORKERS = 256                    # worker processes, local cluster workers
+MAX_DURATION_S = 600.0               # a simulated episode [s] (a pair's drive is ~15 s)
+MAX_WAIT_S = 86_400.0                # timeouts [s]
+SEED = number(0, 2**32 - 1, what='a seed of numpy.random.default_rng')
+COUNT = number(0, MAX_COUNT)         # counts, indices (0 allowed)
+POSITIVE_INT = number(1, MAX_COUNT)  # every, top, episodes
+ITERATIONS = number(1, MAX_ITERATIONS)
+WORKERS = number(1, MAX_WORKERS)
+DURATION = number(0.0, MAX_DURATION_S, lo_open=True)
+WAIT = number(0.0, MAX_WAIT_S)       # 0 = no timeout
+TOLERANCE = number(0.0, 1.0, lo_open=True)
 
 _CALIB: dict[str, Check] = {
-    'bags': pair_bags, 'core_config': input_file, 'iterations': COUNT, 'sc_iterations': COUNT,
-    'joint_iterations': COUNT, 'gtol': POSITIVE, 'tol': POSITIVE, 'lr': POSITIVE,
-    'l2': NON_NEGATIVE, 'patience': POSITIVE_INT, 'workers': POSITIVE_INT,
-    'local_cluster': COUNT}
+    'bags': pair_bags, 'core_config': input_file, 'iterations': ITERATIONS,
+    'sc_iterations': ITERATIONS, 'joint_iterations': number(0, MAX_ITERATIONS),
+    'gtol': number(0.0, 1000.0, lo_open=True), 'tol': TOLERANCE,
+    'lr': number(0.0, 10.0, lo_open=True),
+    'l2': number(0.0, 1e6), 'patience': number(1, MAX_ITERATIONS), 'workers': WORKERS,
+    'local_cluster': number(0, MAX_WORKERS)}
 
 RULES: dict[str, dict[str, Check]] = {
-    'convert-ngsim': {'out': output_folder, 'inputs': input_paths},
+    'convert-ngsim': {'out': output_folder, 'inputs': input_paths, 'seed': SEED},
     'bag-info': {'path': input_folder},
     'plan-scene': {'bag': pair_bags, 'scene': COUNT, 'weights': weights_file,
-                   'top': POSITIVE_INT, 'config': input_file},
+                   'top': number(1, 1000), 'config': input_file},
     'diagnose-channel': {'bags': pair_bags, 'weights': weights_file, 'config': input_file,
                          'every': POSITIVE_INT, 'out': results_folder},
     'calibrate': {**_CALIB, 'out': output_file, 'init': weights_file},
@@ -242,16 +264,18 @@ RULES: dict[str, dict[str, Check]] = {
                  'mirl_from': results_input, 'shipped_weights': weights_file},
     'compare-readings': {**_CALIB, 'out': results_folder, 'readings': input_file},
     'report': {'results': input_folder, 'out': results_folder},
-    'simulate': {'bags': pair_bags, 'weights': labelled_weights, 'episodes': POSITIVE_INT,
-                 'duration': POSITIVE, 'forgetting': number(0.0, 1.0), 'workers': POSITIVE_INT,
-                 'figures': COUNT, 'core_config': input_file, 'out': results_folder,
+    'simulate': {'bags': pair_bags, 'weights': labelled_weights,
+                 'episodes': number(1, 10_000), 'seed': SEED, 'duration': DURATION,
+                 'forgetting': number(0.0, 1.0), 'workers': WORKERS,
+                 'figures': number(0, 1000), 'core_config': input_file, 'out': results_folder,
                  'true_thwf': thwf_values, 'diff': diff_pairs},
-    'run': {'bag': pair_bags, 'rate': POSITIVE, 'weights': weights_file,
-            'params': input_files, 'record': new_folder, 'respawn_delay': NON_NEGATIVE,
-            'duration': POSITIVE, 'episode_out': output_file, 'timeout': NON_NEGATIVE,
-            'foxglove_port': number(0, 65535), 'true_thwf': number()},
-    'echo': {'count': COUNT, 'timeout': NON_NEGATIVE},
-    'set-weights': {'weights': weights_file, 'timeout': POSITIVE},
+    'run': {'bag': pair_bags, 'rate': number(0.0, 100.0, lo_open=True),
+            'weights': weights_file, 'params': input_files, 'record': new_folder,
+            'respawn_delay': number(0.0, 3600.0), 'duration': DURATION,
+            'episode_out': output_file, 'timeout': WAIT, 'foxglove_port': number(0, 65535),
+            'true_thwf': number(-100.0, 100.0)},
+    'echo': {'count': COUNT, 'timeout': WAIT},
+    'set-weights': {'weights': weights_file, 'timeout': number(0.0, MAX_WAIT_S, lo_open=True)},
     'plot-planes': {'bag': input_folder, 'out': output_file},
 }
 
