@@ -1,7 +1,7 @@
 # planner (comm_planner/nodes/planner.py)
 planner:
   ros__parameters:
-    weights_path: ''           # '' = config/default_weights.yaml (read-only; checked at start)
+    weights_path: ''           # '' = config/default_weights.yaml; checked at start, live updates swapped in (set-weights)
     rate_hz: 10.0              # planning cycle (stale-input watch, re-planning) (read-only)
     plan_on_arrival: true      # plan each new scene state at once (lowest latency)
     max_input_age_s: 0.35      # older input is stale: no plan [s]

@@ -2,8 +2,8 @@
 
 The suite replays the smallest shipped bag (as fast as the planner answers), then the test
 feeds one invalid scene state. Every node publishes diagnostic_msgs/DiagnosticArray on
-/diagnostics: its status level and message with every change (the same sequence as its
-`status` topic) and once per second, and key values that agree with what the test counts on
+/diagnostics once per second (a fixed period): the level and message of its `status` topic,
+and key values that agree with what the test counts on
 the topics and computes itself (the weights file's SHA-256, the last plan's compute time).
 """
 from __future__ import annotations
@@ -12,6 +12,7 @@ import copy
 import hashlib
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -124,13 +125,14 @@ def test_every_node_publishes_diagnostics_beside_its_status(ros_env, tmp_path):
         reports = [st for _, st in by_node[f'/{node}: status']]
         assert all(st.hardware_id == 'comm_planner' for st in reports)
         assert all(set(values(st)) == set(VALUE_KEYS[node]) for st in reports), node
-        # level and message follow the status topic, change by change (on change, not only
-        # at 1 Hz): with repeats collapsed, the two sequences end alike over the part both
-        # probes heard (a loaded machine can match one subscription later than the other)
-        seq = _changes([(st.level, st.message) for st in reports])
-        sts = _changes([(bytes([s.level]), s.message) for s in status if s.node == node])
-        n = min(len(seq), len(sts))
-        assert n >= 2 and seq[-n:] == sts[-n:], (node, seq[-5:], sts[-5:])
+        # at the fixed period, each report carries the level and message the status topic
+        # carried then: the last reports are states the status topic had, the last one its
+        # last state
+        seq = [(st.level, st.message) for st in reports]
+        sts = [(bytes([s.level]), s.message) for s in status if s.node == node]
+        assert set(seq[-5:]) <= set(sts), (node, seq[-5:], sts[-5:])
+        if node != 'perception_replay':   # the replay ends right after its last status
+            assert seq[-1] == sts[-1], (node, seq[-5:], sts[-5:])
     # 1 Hz while idle
     for node in NODES:
         idle = [t for t, _ in by_node[f'/{node}: status'] if t > t_quiet + 0.5]
@@ -162,3 +164,127 @@ def test_every_node_publishes_diagnostics_beside_its_status(ros_env, tmp_path):
     assert int(mon['valid']) == sum(c.valid for c in planes) == len(frames)
     rp = values([st for _, st in by_node['/perception_replay: status']][-1])
     assert int(rp['played']) == len(frames)
+
+
+def test_stale_input_and_a_refused_swap_are_reported_as_diagnostic_updater_would(ros_env,
+                                                                                 tmp_path):
+    """The belief updater, the planner and the monitor get three scene states, then none while
+    the probe still publishes scene_state (input expected). Each then reports WARN 'stale
+    input' on /diagnostics at the fixed period: one unchanging message, the growing age as the
+    input_age_s key value (a number, never nan), reports of a node >= 0.5 s apart by their
+    stamps. A weights_path update whose file is not YAML (a parser error of several lines) is
+    refused: the planner stays WARN with a single-line reason while it plans again, until a
+    good file is swapped in.
+
+    Kills: the stale planner publishing /diagnostics and status at 10 Hz (the age in the
+    message text); the belief updater and the monitor OK with stopped input and input_age_s
+    nan; a refused swap at WARN for one message only; the parser's multi-line error copied
+    into DiagnosticStatus.message."""
+    from comm_planner_msgs.msg import Decision, PlannerStatus, SceneState
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    from comm_planner.nodes.common import RECORD_QOS
+    from comm_planner.nodes.runner import ProcessGroup
+
+    bag = smallest_bag()
+    frames = [m for _, m in scene_state_msgs(bag)]
+    good = write_weights(tmp_path / 'good.yaml', bag)
+    other = tmp_path / 'other.yaml'
+    other.write_text(good.read_text())
+    broken = tmp_path / 'broken.yaml'
+    broken.write_text('model: [cmirl\n')
+    probe = Probe(ros_env.domain_id)
+    diags: dict[str, list[Any]] = {n: [] for n in NODES}    # DiagnosticStatus by node
+    stamps: dict[str, list[int]] = {n: [] for n in NODES}   # its array's stamp [ns]
+
+    def on_diag(m: Any) -> None:
+        for st in m.status:
+            node = st.name.split(':')[0].lstrip('/')
+            if node in diags:
+                diags[node].append(st)
+                stamps[node].append(stamp_ns(m.header.stamp))
+    probe.subs['/diagnostics'] = probe.node.create_subscription(
+        DiagnosticArray, '/diagnostics', on_diag, RECORD_QOS)
+    status = probe.collect('status', PlannerStatus)
+    decisions = probe.collect('decision', Decision)
+    pub = probe.publisher('scene_state', SceneState)
+    setp = probe.node.create_client(SetParameters, '/planner/set_parameters')
+    group = ProcessGroup(lambda name, line: None)
+    common = {'weights_path': str(good), 'stamp_check': 'receipt', 'max_input_age_s': 1.0}
+    stale_s = {'belief_updater': 1.0, 'planner': 1.0, 'comm_monitor': 1.0}
+
+    def last(node: str) -> Any:
+        return diags[node][-1] if diags[node] else None
+
+    def stale(node: str) -> list[Any]:
+        return [d for d in diags[node] if 'stale input' in d.message]
+
+    def set_weights(path: Path) -> Any:
+        fut = setp.call_async(SetParameters.Request(parameters=[Parameter(
+            name='weights_path', value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                      string_value=str(path)))]))
+        probe.spin_until(fut.done, 120.0, 'the set_parameters answer')
+        return fut.result().results[0]
+
+    def next_report(node: str, what: str) -> Any:
+        n = len(diags[node])
+        probe.spin_until(lambda: len(diags[node]) > n, 30.0, what)
+        return diags[node][n]
+
+    try:
+        start_nodes(group, list(NODES), {
+            'belief_updater': common,
+            'planner': {**common, 'require_beliefs': False, 'publish_markers': False},
+            'comm_monitor': {'max_input_age_s': stale_s['comm_monitor'], 'print': False}})
+        probe.wait_matched({'/diagnostics': 3, 'decision': 1}, 180.0)
+        probe.wait_subscribed({'scene_state': 2}, 180.0)
+        for m in frames[:3]:
+            pub.publish(m)
+        probe.wait_count(decisions, 3, 'decisions', lambda: group.alive('planner'), 60.0)
+        # input stops (the probe still publishes scene_state: more is expected)
+        for node in NODES:
+            probe.spin_until(lambda n=node: len(stale(n)) >= 3, 60.0, f'{node} stale x3')
+        for node in NODES:
+            reports = stale(node)
+            assert all(d.level == DiagnosticStatus.WARN for d in reports), node
+            assert len({d.message for d in reports}) == 1, (node, {d.message for d in reports})
+            ages = [float(values(d)['input_age_s']) for d in reports]
+            assert all(a > stale_s[node] for a in ages) and ages == sorted(ages), (node, ages)
+            assert len(set(ages)) == len(ages), (node, ages)
+            # the fixed period (1 s) between consecutive stale reports, by their stamps
+            at = [stamps[node][i] for i, d in enumerate(diags[node]) if 'stale input' in
+                  d.message]
+            gaps = [(t1 - t0) * 1e-9 for t0, t1 in zip(at, at[1:])]
+            assert min(gaps) >= 0.5, (node, min(gaps), len(gaps))
+        planner_stale = [s.message for s in status if s.node == 'planner'
+                         and 'stale input' in s.message]
+        assert len(set(planner_stale)) == 1, set(planner_stale)
+
+        # a refused swap: WARN with the reason on one line while the planner plans again
+        refused = set_weights(broken)
+        assert not refused.successful and str(broken) in refused.reason
+        n = len(decisions)
+        pub.publish(frames[3])
+        probe.wait_count(decisions, n + 1, 'the plan after the refusal',
+                         lambda: group.alive('planner'), 60.0)
+        assert decisions[-1].valid, decisions[-1].status
+        after = next_report('planner', 'a report after the plan')
+        after = next_report('planner', 'a second report after the plan')
+        assert after.level == DiagnosticStatus.WARN, after.message
+        assert 'refused' in after.message and str(broken) in after.message, after.message
+        assert '\n' not in after.message and 'the weights in use stay' in after.message
+        # a good swap ends the warning about the refused one
+        assert set_weights(other).successful
+        probe.spin_until(lambda: last('planner') is not None
+                         and values(last('planner'))['weights_swaps'] == '1', 30.0,
+                         'the swap reported')
+        after = next_report('planner', 'a report after the swap')
+        assert 'refused' not in after.message, after.message
+        for node in NODES:
+            assert group.alive(node)
+    finally:
+        codes = group.stop()
+        probe.close()
+    assert all(c == 0 for c in codes.values()), codes

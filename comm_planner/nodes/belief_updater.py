@@ -33,8 +33,8 @@ from comm_planner.errors import CommPlannerError
 from comm_planner.nodes import convert
 from comm_planner.nodes import planner_model
 from comm_planner.nodes import checks
-from comm_planner.nodes.common import (INPUT_QOS, OK, STREAM_QOS, WARN, StatusReporter, guarded,
-                                       run_node, stamp_ns)
+from comm_planner.nodes.common import (INPUT_QOS, OK, STATUS_QOS, STREAM_QOS, WARN, InputWatch,
+                                       StatusReporter, guarded, run_node, stamp_ns)
 from comm_planner.nodes.lifecycle import AUTOSTART, Managed
 from comm_planner.nodes.params import Param, ParamSet, Throttle
 
@@ -70,6 +70,10 @@ class BeliefUpdater(Managed):
         self.counts = {'cycles': 0, 'misses': 0, 'inactive_ignored': 0}
         self.cycle_time_s = math.nan
         self.status.diagnostics.values_from(self.diagnostic_values)
+        self.watch = InputWatch(self, 'scene_state')
+        self.status.age_from(self.watch.age_s)
+        self.status.stale_when(lambda: self.watch.stale(self.p['max_input_age_s'])
+                               if self.active else '')
         self.timeline = checks.Timeline()
         self.throttle = Throttle(self)
         self.model: Any = None
@@ -79,7 +83,7 @@ class BeliefUpdater(Managed):
     def configure_node(self) -> None:
         """Load and validate the weights (CommPlannerError with the reason), warm up, create
         the publisher and the subscription."""
-        from comm_planner_msgs.msg import Beliefs, SceneState
+        from comm_planner_msgs.msg import Beliefs, PlannerStatus, SceneState
         self.model = planner_model.load_planner_model(self.p['weights_path'] or None)
         g = self.model.game
         self.p0_md = np.asarray(g.p0_md, dtype=np.float64)
@@ -90,7 +94,10 @@ class BeliefUpdater(Managed):
         self.pub = self.create_publisher(Beliefs, 'beliefs', STREAM_QOS)
         # deep queue: every frame belongs to an observed window, none may be dropped in a burst
         self.endpoints = (self.pub, self.create_subscription(SceneState, 'scene_state',
-                                                             self.on_state, INPUT_QOS))
+                                                             self.on_state, INPUT_QOS),
+                          # the replay's 'finished': no more input is expected (InputWatch)
+                          self.create_subscription(PlannerStatus, 'status', self.on_status,
+                                                   STATUS_QOS))
 
     def activated(self) -> None:
         self.status.set(OK, f'waiting for scene_state (mode {self.p["mode"]})')
@@ -119,7 +126,12 @@ class BeliefUpdater(Managed):
             self.prior_md, self.prior_thwf = self.p0_md.copy(), self.p0_thwf.copy()
 
     @guarded
+    def on_status(self, msg: Any) -> None:
+        self.watch.on_status(msg)
+
+    @guarded
     def on_state(self, msg: Any) -> None:
+        self.watch.seen()
         if not self.active:   # inactive: nothing is published; the history held stays
             self.counts['inactive_ignored'] += 1
             return
@@ -214,7 +226,7 @@ class BeliefUpdater(Managed):
         if reason:
             self.status.set(WARN, f'invalid input: {reason}', log=False)   # logged throttled
         else:
-            self.status.set(OK, b.status, input_age_s=math.nan)
+            self.status.set(OK, b.status)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -32,7 +32,7 @@ from comm_planner.nodes import convert
 from comm_planner.nodes import messages
 from comm_planner.nodes import markers
 from comm_planner.nodes.common import (INPUT_QOS, LATEST_QOS, OK, RECORD_QOS, RECORD_STATUS_QOS,
-                                       STREAM_QOS, WARN,
+                                       STATUS_QOS, STREAM_QOS, WARN, InputWatch,
                                        StatusReporter, guarded, run_node, stamp_ns)
 from comm_planner.nodes.params import Param, ParamSet, Throttle
 
@@ -65,6 +65,8 @@ PARAMS = (
           '(empty = no recording).', read_only=True, check=_check_record),
     Param('record_topics', list(RECORD_TOPICS), "topics to record (of the suite's topics).",
           read_only=True),
+    Param('max_input_age_s', 2.0, 'no decision for longer than this while input is expected: '
+          'status WARN (stale input) [s].', min=0.01, max=600.0),
     Param('beliefs_keep', 50, 'beliefs kept for matching by stamp (observed mode).',
           min=1, max=10000),
 )
@@ -108,7 +110,7 @@ class Recorder:
 class CommMonitor(Node):
     def __init__(self) -> None:
         super().__init__('comm_monitor')
-        from comm_planner_msgs.msg import Beliefs, CommPlanes, Decision
+        from comm_planner_msgs.msg import Beliefs, CommPlanes, Decision, PlannerStatus
         from visualization_msgs.msg import MarkerArray
         self.p = ParamSet(self, PARAMS)
         self.status = StatusReporter(self)
@@ -124,6 +126,9 @@ class CommMonitor(Node):
         self.status.diagnostics.values_from(lambda: {
             'cycles': self.cycles, 'valid': self.valid, 'misses': self.cycles - self.valid,
             'gate_pruned': self.gated, 'gate_fallbacks': sum(self.fallbacks.values())})
+        self.watch = InputWatch(self, 'decision')
+        self.status.age_from(self.watch.age_s)
+        self.status.stale_when(lambda: self.watch.stale(self.p['max_input_age_s']))
         self.recorder = None
         if self.p['record_path']:
             try:
@@ -136,6 +141,8 @@ class CommMonitor(Node):
             self.get_logger().info(f'recording to {self.p["record_path"]}')
         self.create_subscription(Beliefs, 'beliefs', self.on_beliefs, INPUT_QOS)
         self.create_subscription(Decision, 'decision', self.on_decision, INPUT_QOS)
+        # the replay's 'finished': no more input is expected (InputWatch)
+        self.create_subscription(PlannerStatus, 'status', self.watch.on_status, STATUS_QOS)
         self.status.set(OK, 'waiting for decision')
 
     @guarded
@@ -146,6 +153,7 @@ class CommMonitor(Node):
 
     @guarded
     def on_decision(self, d: Any) -> None:
+        self.watch.seen()
         self.cycles += 1
         if d.valid and d.gate_enabled:
             self.gated += int(d.n_pruned > 0)

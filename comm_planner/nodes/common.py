@@ -28,6 +28,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
@@ -80,9 +81,24 @@ def steady_clock() -> Clock:
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
+def one_line(message: str) -> str:
+    """A status message on one line: the lines of a multi-line text (a YAML parser's error)
+    joined with ' | '."""
+    return ' | '.join(part.strip() for part in message.splitlines() if part.strip())
+
+
 class StatusReporter:
-    """Publishes PlannerStatus on `status` whenever the state changes and once per second, and
-    the same level and message with the node's key values on /diagnostics (nodes/diagnostics)."""
+    """The node's state on `status` (PlannerStatus: on every change and once per period) and
+    on /diagnostics (DiagnosticStatus with the node's key values: once per period, the fixed
+    period of diagnostic_updater, nodes/diagnostics).
+
+    Beside the level and message the node sets, two overlays decide what is reported:
+      stale_when(fn)  fn() -> why the input is stale ('' = it is not), judged every period: the
+                      level is then at least WARN and the message says why (InputWatch.stale);
+      hold(...)       a WARN kept for a stated time or until `release()` (a refused weights
+                      swap), put in front of the node's own message.
+    Messages are single lines (`one_line`) without changing numbers, so that a status changes
+    when the state does; the numbers are key values (input_age_s on both topics)."""
 
     def __init__(self, node: Node, period_s: float = 1.0) -> None:
         from comm_planner_msgs.msg import PlannerStatus
@@ -94,25 +110,39 @@ class StatusReporter:
         self.plan_published = False
         self.input_age_s = math.nan
         self._age_fn: Callable[[], float] | None = None
+        self._stale_fn: Callable[[], str] | None = None
+        self._hold: tuple[int, str, float] | None = None   # level, message, until (monotonic)
+        self._published: tuple[int, str] | None = None      # the last (level, message) sent
         from comm_planner.nodes.diagnostics import Diagnostics
-        self.diagnostics = Diagnostics(node)   # /diagnostics, published with every status
-        node.create_timer(period_s, self.publish, clock=steady_clock())
+        self.diagnostics = Diagnostics(node)   # /diagnostics, published every period
+        node.create_timer(period_s, self.tick, clock=steady_clock())
 
     def age_from(self, fn: Callable[[], float]) -> None:
-        """Use `fn()` for input_age_s in the periodic reports."""
+        """Use `fn()` for input_age_s in every report."""
         self._age_fn = fn
+
+    def stale_when(self, fn: Callable[[], str]) -> None:
+        """Report WARN with `fn()`'s reason whenever it is not ''."""
+        self._stale_fn = fn
+
+    def hold(self, level: int, message: str, seconds: float) -> None:
+        """Keep reporting at least `level` with `message` for `seconds` (or until release)."""
+        self._hold = (level, one_line(message), time.monotonic() + seconds)
+        self.publish()
+
+    def release(self) -> None:
+        self._hold = None
 
     def set(self, level: int, message: str, plan_published: bool = False,
             input_age_s: float = math.nan, log: bool = True) -> None:
-        """Set the state; publish (and log, unless log=False: the caller logs throttled) when
-        it changed."""
+        """Set the state; publish `status` (and log, unless log=False: the caller logs
+        throttled) when it changed."""
+        message = one_line(message)
         changed = (level, message) != (self.level, self.message)
         self.level, self.message = level, message
         self.plan_published = plan_published
         self.input_age_s = input_age_s
-        if changed and not log:
-            self.publish()
-        elif changed:
+        if changed and log:
             logger = self.node.get_logger()
             if level == OK:   # one call per severity: rclpy keys log calls by call site
                 logger.info(f'status: {message}')
@@ -120,27 +150,98 @@ class StatusReporter:
                 logger.warning(f'status: {message}')
             else:
                 logger.error(f'status: {message}')
+        if changed:
             self.publish()
 
+    def reported(self) -> tuple[int, str]:
+        """(level, message) as reported: the node's, with the stale and hold overlays."""
+        level, message = self.level, self.message
+        why = self._stale_fn() if self._stale_fn is not None else ''
+        if why:
+            level, message = max(level, WARN), why
+        if self._hold is not None:
+            held_level, held, until = self._hold
+            if time.monotonic() >= until:
+                self._hold = None
+            else:
+                level, message = max(level, held_level), f'{held}; {message}'
+        return level, message
+
+    def age(self) -> float:
+        return float(self._age_fn() if self._age_fn is not None else self.input_age_s)
+
     def publish(self) -> None:
+        """`status` now (the state as reported)."""
         msg = self._cls()
         msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.node = self.node.get_name()
-        msg.level = self.level
-        msg.message = self.message
+        msg.level, msg.message = self.reported()
         msg.plan_published = self.plan_published
-        age = self._age_fn() if self._age_fn is not None else self.input_age_s
-        msg.input_age_s = float(age)
+        msg.input_age_s = self.age()
+        if self._stale_fn is not None and (msg.level, msg.message) != self._published and \
+                self._stale_fn():
+            self.node.get_logger().warning(f'status: {msg.message}')
+        self._published = (msg.level, msg.message)
         try:
             self.pub.publish(msg)
         except Exception:   # context shut down between timer and publish  # noqa: BLE001
             return
+
+    def tick(self) -> None:
+        """Every period: `status` if the reported state changed (the overlays) or once per
+        period anyway, and /diagnostics."""
+        self.publish()
+        level, message = self._published or self.reported()
         try:
-            self.diagnostics.publish(self.level, self.message, msg.input_age_s,
-                                     msg.header.stamp)
+            self.diagnostics.publish(level, message, self.age(),
+                                     self.node.get_clock().now().to_msg())
         except Exception as exc:  # noqa: BLE001 - a node's key values must not stop its status
             self.node.get_logger().error(f'/diagnostics not published: {type(exc).__name__}: '
                                          f'{exc}', throttle_duration_sec=5.0)
+
+
+    def force_update(self) -> None:
+        """Report now, outside the period (diagnostic_updater's force_update): a node that
+        is about to end sends its last state and key values."""
+        self.tick()
+
+
+class InputWatch:
+    """When a node's newest input arrived and whether more is expected: what its status calls
+    stale. Input is expected while a node publishes the topic and perception_replay has not
+    reported 'finished' (the end of a finite replay is idle, not a fault). The node feeds
+    `seen()` with every input and `on_status` with the `status` topic."""
+
+    def __init__(self, node: Node, topic: str) -> None:
+        self.node, self.topic = node, topic
+        self.received_s = math.nan      # time.monotonic() of the newest input
+        self.source_finished = ''       # the replay's last 'finished: ...' status, if any
+
+    def seen(self) -> None:
+        self.received_s = time.monotonic()
+
+    def age_s(self) -> float:
+        """Seconds since the newest input (nan: none yet)."""
+        return time.monotonic() - self.received_s
+
+    def on_status(self, msg: Any) -> None:
+        if msg.node == 'perception_replay':
+            self.source_finished = msg.message if msg.message.startswith('finished') else ''
+
+    def ended(self) -> str:
+        """Why no more input is expected ('' = it is)."""
+        if self.source_finished:
+            return f'perception_replay {self.source_finished}'
+        if self.node.count_publishers(self.topic) == 0:
+            return f'no {self.topic} publisher'
+        return ''
+
+    def stale(self, max_age_s: float) -> str:
+        """Why the input is stale ('' = it is not: fresh, none yet, or ended)."""
+        if not self.age_s() > max_age_s or self.ended():
+            return ''
+        return (f'stale input: no {self.topic} for more than max_input_age_s '
+                f'({max_age_s:g} s)')
 
 
 def guarded(fn: Callable[..., None]) -> Callable[..., None]:

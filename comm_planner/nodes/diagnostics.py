@@ -3,9 +3,14 @@
 The ecosystem's health tools (rqt_robot_monitor, diagnostic_aggregator, Foxglove's diagnostics
 panels) read `diagnostic_msgs/DiagnosticArray` on `/diagnostics` (an absolute name, as
 diagnostic_updater publishes it, so one aggregator sees every node of every namespace). Each
-node of the suite publishes one DiagnosticStatus there whenever it publishes its PlannerStatus:
-on every change of level or message and once per second (common.StatusReporter calls
-`Diagnostics.publish`).
+node of the suite publishes one DiagnosticStatus there once per second, a fixed period as
+diagnostic_updater's (common.StatusReporter.tick calls `Diagnostics.publish`), with the level
+and message its `status` topic carries at that moment. Messages are single lines without
+numbers that change (a stale input's age is the key value input_age_s, not message text), so
+that a message changes when the node's state does. A node whose input is expected but stopped
+reports WARN 'stale input' (common.InputWatch: the planner, the belief updater and the
+monitor); a refused weights swap keeps the planner at WARN until a good swap or for
+planner.REFUSED_WARN_S (60 s).
 
   name         '<fully qualified node name>: <task>' (diagnostic_updater's form; task
                'status'), e.g. '/planner: status'
@@ -39,7 +44,8 @@ TASK = 'status'
 # node -> the keys of its DiagnosticStatus values, each with its meaning (docs/nodes.md
 # "Diagnostics" is generated from this table; test_nodes_diagnostics checks what arrives)
 COMMON_KEYS = {
-    'input_age_s': 'age of the newest input [s] (nan: none yet)',
+    'input_age_s': 'age of the newest input [s] (nan: none yet); the planner: the larger of '
+                   'the stamp age and the time since receipt',
     'matched_in': "DDS-matched publishers of each of the node's subscriptions, 'topic=n ...' "
                   '(the fewest where it has several on one topic)',
     'matched_out': "DDS-matched subscriptions of each of the node's publishers, 'topic=n ...'",

@@ -216,11 +216,13 @@ class PerceptionReplay(Node):
                                    + (f', {self.timeouts} planner timeouts'
                                       if self.timeouts else ''))
             if self.p['exit_at_end'] and not self.p['loop']:
+                self.status.force_update()   # /diagnostics with the final counts
                 time.sleep(0.2)   # let the last messages leave before the node goes away
                 self.done = True
         except BagError as exc:
             self.get_logger().error(str(exc))
             self.status.set(2, str(exc))
+            self.status.force_update()
             self.exit_code = 2
             self.done = True
 

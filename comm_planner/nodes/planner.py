@@ -36,7 +36,8 @@ from comm_planner.nodes import planner_model
 from comm_planner.nodes import markers
 from comm_planner.nodes import checks
 from comm_planner.nodes.common import (ERROR, INPUT_QOS, LATEST_QOS, OK, STATUS_QOS, STREAM_QOS,
-                                       WARN, StatusReporter, guarded, stamp_ns, steady_clock)
+                                       WARN, InputWatch, StatusReporter, guarded, stamp_ns,
+                                       steady_clock)
 from comm_planner.nodes.lifecycle import AUTOSTART, Managed
 from comm_planner.nodes.params import Param, ParamSet, Throttle
 from comm_planner.nodes.weights_swap import WeightsSwap
@@ -44,6 +45,7 @@ from comm_planner.nodes.weights_swap import WeightsSwap
 if TYPE_CHECKING:
     from comm_planner.core.scene import Scene
 
+REFUSED_WARN_S = 60.0   # a refused weights_path update keeps the status WARN this long [s]
 PARAMS = (
     Param('weights_path', '', 'weights file (comm_planner.weights/1 YAML); empty = the shipped '
           'config/default_weights.yaml. A live update loads and validates the file and swaps '
@@ -132,7 +134,7 @@ class Planner(Managed):
         self.counts = {'misses': 0, 'skipped': 0, 'input_gaps': 0, 'inactive_ignored': 0}
         self.cycle_time_s = math.nan
         self.last_frame: tuple[str, int] | None = None   # (pair, frame) of the newest received
-        self.source_finished = ''         # the replay's last 'finished: ...' status, if any
+        self.watch = InputWatch(self, 'scene_state')   # whether more input is expected
         self.endpoints: tuple[Any, ...] = ()
         self.status.age_from(self.input_age_s)
         self.status.diagnostics.values_from(self.diagnostic_values)
@@ -220,7 +222,7 @@ class Planner(Managed):
             why = reason.rstrip('.')
             self.get_logger().error(f'{why}; still planning with {self.model.path} '
                                     f'(digest {self.model.weights_id})')
-            self.status.set(WARN, f'{why}; the weights in use stay', log=False)
+            self.status.hold(WARN, f'{why}; the weights in use stay', REFUSED_WARN_S)
         else:
             self.get_logger().info(f'weights_path {path!r} loaded and valid; swapping it in at '
                                    'the next cycle')
@@ -238,6 +240,7 @@ class Planner(Managed):
         text = (f'weights swapped: {model.path} (model {model.name}, digest {model.weights_id}; '
                 f'was {old.weights_id}) from cycle {self.swap.since_cycle}')
         self.get_logger().info(text)
+        self.status.release()
         self.status.set(OK, text, log=False)
 
     @guarded
@@ -313,17 +316,7 @@ class Planner(Managed):
     @guarded
     def on_status(self, msg: Any) -> None:
         """Notes when perception_replay reports that a finite replay has ended."""
-        if msg.node == 'perception_replay':
-            self.source_finished = msg.message if msg.message.startswith('finished') else ''
-
-    def input_ended(self) -> str:
-        """Why no more input is expected ('' = it is): the replay finished, or no node publishes
-        scene_state any more."""
-        if self.source_finished:
-            return f'perception_replay {self.source_finished}'
-        if self.count_publishers('scene_state') == 0:
-            return 'no scene_state publisher'
-        return ''
+        self.watch.on_status(msg)
 
     # -- cycle ----------------------------------------------------------------------------------
     @guarded
@@ -336,13 +329,15 @@ class Planner(Managed):
             return
         if not s.planned:
             self.try_plan(timer=True)
-        elif self.input_age_s() > self.p['max_input_age_s'] and self.input_ended():
+        elif self.input_age_s() > self.p['max_input_age_s'] and self.watch.ended():
             # the end of a finite replay is expected: idle, not a warning
-            self.status.set(OK, f'idle: input ended ({self.input_ended()}); {self.plans} plans',
+            self.status.set(OK, f'idle: input ended ({self.watch.ended()})',
                             plan_published=False)
         elif self.input_age_s() > self.p['max_input_age_s']:
-            reason = (f'stale input: newest scene_state is {self.input_age_s():.2f} s old (> '
-                      f'max_input_age_s {self.p["max_input_age_s"]}); no plan published')
+            # no number that changes in the message (the age is the input_age_s key value):
+            # the status changes when the state does, not at every cycle
+            reason = (f'stale input: no scene_state for more than max_input_age_s '
+                      f'({self.p["max_input_age_s"]:g} s); no plan published')
             self.throttle.warn('stale input', reason)
             self.status.set(WARN, reason, plan_published=False, log=False)
 

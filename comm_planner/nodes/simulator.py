@@ -248,6 +248,7 @@ class Simulator(Node):
             self.status.set(ERROR, str(exc))
             self.exit_code = 2
         if self.p['exit_at_end']:
+            self.status.force_update()   # /diagnostics with the final step
             time.sleep(0.2)
             self.done = True
 
