@@ -137,3 +137,60 @@ def test_recursive_beliefs_carry_the_flattened_posterior_forward(ros_env, tmp_pa
             np.testing.assert_allclose(getattr(b, name).prior, want, atol=1e-12)
     assert any(np.abs(np.subtract(b.theta_thwf.prior, beliefs[0].theta_thwf.prior)).max() > 1e-6
                for b in beliefs[31:])
+
+
+def test_a_looped_pair_loses_no_frame_at_the_wrap_over_three_wraps(ros_env, tmp_path):
+    """A pair played four times in a row (three wraps) to the belief updater and the planner on
+    sim time, each frame after its /clock, except the first frame of each new pass, which is
+    sent before the rewound /clock (the order a replay's two topics can arrive in). Every frame
+    of every pass is answered with valid beliefs and a valid decision.
+
+    Kills: the first frame after a wrap refused as 'out of order: stamp ... older than the newest
+    accepted one' while the clock still showed the end of the previous pass (the docs say a
+    loop starts afresh)."""
+    from comm_planner_msgs.msg import Beliefs, Decision, SceneState
+    from rosgraph_msgs.msg import Clock
+
+    from comm_planner.nodes.runner import ProcessGroup
+
+    bag = smallest_bag()
+    frames = [m for _, m in scene_state_msgs(bag)][:31]   # one pass: 3 s of the pair
+    weights = write_weights(tmp_path / 'weights.yaml', bag)
+    probe = Probe(ros_env.domain_id)
+    beliefs = probe.collect('beliefs', Beliefs)
+    decisions = probe.collect('decision', Decision)
+    pub = probe.publisher('scene_state', SceneState)
+    clock = probe.publisher('/clock', Clock)
+    group = ProcessGroup(lambda name, line: None)
+    common = {'use_sim_time': True, 'weights_path': str(weights), 'max_input_age_s': 2.0}
+    passes = 4
+    try:
+        start_nodes(group, ['belief_updater', 'planner'], {
+            'belief_updater': common,
+            'planner': {**common, 'require_beliefs': False, 'publish_markers': False}})
+        probe.wait_matched({'beliefs': 1, 'decision': 1}, 180.0)
+        probe.wait_subscribed({'scene_state': 2, '/clock': 2}, 180.0)
+        n = 0
+        for k in range(passes):
+            for i, m in enumerate(frames):
+                wrap = k > 0 and i == 0
+                if not wrap:
+                    clock.publish(Clock(clock=m.header.stamp))
+                    probe.spin_for(0.05)
+                pub.publish(m)
+                n += 1
+                probe.wait_count(decisions, n, f'decision {n}', lambda: group.alive('planner'),
+                                 60.0)
+                probe.wait_count(beliefs, n, f'beliefs {n}',
+                                 lambda: group.alive('belief_updater'), 60.0)
+                if wrap:   # the rewound clock only now
+                    clock.publish(Clock(clock=m.header.stamp))
+    finally:
+        codes = group.stop()
+        probe.close()
+    assert codes == {'belief_updater': 0, 'planner': 0}, codes
+    refused = [(i, d.status) for i, d in enumerate(decisions) if not d.valid]
+    assert not refused, refused
+    bad = [(i, b.status) for i, b in enumerate(beliefs) if not b.valid]
+    assert not bad, bad
+    assert len(decisions) == len(beliefs) == passes * len(frames)

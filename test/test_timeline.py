@@ -67,3 +67,16 @@ def test_a_clock_that_stays_off_the_stamps_is_judged_after_the_grace():
                 for k in range(NEW_TIMELINE_GRACE + 2)]
     assert verdicts[:NEW_TIMELINE_GRACE - 1] == [False] * (NEW_TIMELINE_GRACE - 1)
     assert verdicts[NEW_TIMELINE_GRACE - 1]
+
+
+def test_a_jump_back_of_more_than_two_seconds_in_a_pair_starts_a_new_pass():
+    """Kills: a looped pair's first state judged against the clock that still shows the end of
+    the previous pass (and refused as out of order by the nodes); a small step back, or one
+    behind a state the node refused (not accepted), stays an ordinary, judged state."""
+    tl = Timeline()
+    tl.judge(_msg('A', 100.0), _ns(100.0), TOL)
+    tl.judge(_msg('A', 115.0), _ns(115.0), TOL, _ns(100.0))
+    assert not tl.judge(_msg('A', 100.0), _ns(115.0), TOL, _ns(115.0)) and tl.new_pass
+    assert not tl.judge(_msg('A', 100.1), _ns(115.0), TOL, _ns(100.0)) and not tl.new_pass
+    assert tl.judge(_msg('A', 100.2), _ns(100.2), TOL, _ns(100.1))    # the clock rewound too
+    assert tl.judge(_msg('A', 99.0), _ns(100.2), TOL, _ns(100.2)) and not tl.new_pass

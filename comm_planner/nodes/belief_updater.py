@@ -139,11 +139,14 @@ class BeliefUpdater(Managed):
         last = self.history[-1] if self.history else None
         # a pair's first states: the clock may still show the previous pair's time
         now = self.get_clock().now().nanoseconds
-        judge = self.timeline.judge(msg, now, self.p['future_tolerance_s'])
+        accepted = stamp_ns(last.header.stamp) if last is not None and \
+            last.pair_id == msg.pair_id else None
+        judge = self.timeline.judge(msg, now, self.p['future_tolerance_s'], accepted)
         clock = self.p['stamp_check'] == 'clock' and judge
         now_ns = now if clock else None
         reason = checks.check_stamp(t_ns, None if last is None else stamp_ns(last.header.stamp),
-                                     last is not None and last.pair_id == msg.pair_id, now_ns,
+                                     last is not None and last.pair_id == msg.pair_id
+                                     and not self.timeline.new_pass, now_ns,
                                      self.p['future_tolerance_s'])
         if not reason:
             reason = checks.check_state(msg)

@@ -97,18 +97,30 @@ class Timeline:
     NEW_TIMELINE_GRACE states in a row go unjudged; after that (a clock that stays off the
     stamps) every state is judged. A stamp that jumps ahead of its own pair (10 s, say) is
     judged, and refused if it is ahead of the clock.
+
+    A state more than CLOCK_NEAR_S older than the newest state of its pair the node accepted
+    (`accepted_ns`) starts a new pass of the pair (a replay that looped or restarted;
+    `new_pass` is then True until the next state): it is not judged against the clock either,
+    since the replay's rewound /clock may arrive after it, and the nodes accept it as the start
+    of a new timeline instead of 'out of order'. A smaller step back stays 'out of order'.
     """
 
     def __init__(self) -> None:
         self.pair_id: str | None = None
         self.last_ns = 0
         self.unjudged = 0
+        self.new_pass = False   # the last judged state started a new pass of its pair
 
-    def judge(self, msg: Any, now_ns: int, tolerance_s: float) -> bool:
-        """True: compare msg's stamp with the clock (now_ns). Call once per received state."""
+    def judge(self, msg: Any, now_ns: int, tolerance_s: float,
+              accepted_ns: int | None = None) -> bool:
+        """True: compare msg's stamp with the clock (now_ns). Call once per received state.
+        accepted_ns: the stamp of the newest state of msg's pair the node accepted (None:
+        none)."""
         t_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         near_ns = max(CLOCK_NEAR_S, tolerance_s) * 1e9
-        if msg.pair_id != self.pair_id:
+        self.new_pass = (msg.pair_id == self.pair_id and accepted_ns is not None
+                         and t_ns < accepted_ns - CLOCK_NEAR_S * 1e9)
+        if msg.pair_id != self.pair_id or self.new_pass:
             self.pair_id, self.last_ns, self.unjudged = msg.pair_id, t_ns, 1
             return False
         continues = 0 < t_ns - self.last_ns <= CLOCK_NEAR_S * 1e9

@@ -255,11 +255,13 @@ class Planner(Managed):
         # a pair's first states start a new timeline: /clock and scene_state are separate
         # topics, so the clock may still show the previous pair's time (checks.Timeline)
         now = self.get_clock().now().nanoseconds
-        fresh = not self.timeline.judge(msg, now, self.p['future_tolerance_s'])
+        accepted = stamp_ns(last.header.stamp) if last is not None and \
+            last.pair_id == msg.pair_id else None
+        fresh = not self.timeline.judge(msg, now, self.p['future_tolerance_s'], accepted)
         clock = self.p['stamp_check'] == 'clock' and not fresh
         reason = checks.check_stamp(
             t_ns, None if last is None else stamp_ns(last.header.stamp),
-            last is not None and last.pair_id == msg.pair_id,
+            last is not None and last.pair_id == msg.pair_id and not self.timeline.new_pass,
             now if clock else None,
             self.p['future_tolerance_s'])
         if reason:   # keep the newest good state; answer this one
