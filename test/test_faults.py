@@ -591,3 +591,96 @@ def test_a_pair_folder_without_metadata_is_named_not_skipped(tmp_path):
     for target in (bags, bags / 'S002'):
         r = cli(['calibrate', str(target), '--out', str(tmp_path / 'w.yaml')], tmp_path)
         r.clear_error('S002', 'no metadata.yaml', 'incomplete', '--pairs S002 --force')
+
+
+def test_a_symlink_loop_is_named_as_a_loop(tmp_path):
+    """Kills: a symbolic link loop given as the bags or the input reported as "no such
+    folder" (Path.exists() is False for a loop)."""
+    (tmp_path / 'a').symlink_to(tmp_path / 'b')
+    (tmp_path / 'b').symlink_to(tmp_path / 'a')
+    (tmp_path / 'dead').symlink_to(tmp_path / 'nowhere')
+    for args in (['bag-info', 'a'], ['calibrate', 'a', '--out', 'w.yaml'],
+                 ['convert-ngsim', 'a', '--out', 'o']):
+        r = cli(args, tmp_path)
+        r.clear_error('a', 'symbolic link in a loop')
+        assert 'no such' not in r.out, r.out
+    r = cli(['bag-info', 'dead'], tmp_path)
+    r.clear_error('dead', 'symbolic link to', 'nowhere', 'does not exist')
+    assert not (tmp_path / 'o').exists() and not (tmp_path / 'w.yaml').exists()
+
+
+def test_a_header_only_csv_is_named_as_such_and_the_refused_command_leaves_no_folder(tmp_path):
+    """Kills: a CSV with a header and no rows answered "no rows for location ...; pass
+    --location" (no location can help); the refused convert-ngsim leaving the --out folder it
+    had created empty behind."""
+    f = tmp_path / 'header_only.csv'
+    f.write_text('Vehicle_ID,Frame_ID,Total_Frames,Global_Time,Local_X,Local_Y,Global_X,'
+                 'Global_Y,v_length,v_Width,v_Class,v_Vel,v_Acc,Lane_ID,Preceding,Following,'
+                 'Space_Headway,Time_Headway\n')
+    r = cli(['convert-ngsim', str(f), '--out', str(tmp_path / 'o' / 'bags')], tmp_path)
+    r.clear_error('header_only.csv', 'no data rows')
+    assert '--location' not in r.out, r.out
+    assert not (tmp_path / 'o').exists(), list(tmp_path.rglob('*'))
+    (tmp_path / 'kept').mkdir()   # a folder that existed before stays, even empty
+    r = cli(['convert-ngsim', str(f), '--out', str(tmp_path / 'kept')], tmp_path)
+    assert r.rc == 2 and (tmp_path / 'kept').is_dir()
+
+
+def test_negative_and_zero_vehicle_sizes_are_counted_and_reported(tmp_path):
+    """Kills: a negative (or zero) vehicle length replaced by a default size in silence.
+    (The fixture's sizes are all 0.0; every row gets 15 x 6 ft first.)"""
+    def edit(lines: list[str]) -> str:
+        for k, line in enumerate(lines):
+            cells = line.split()
+            cells[8], cells[9] = '15.0', '6.0'
+            lines[k] = '   '.join(cells)
+        for k, col, v in ((4, 8, '-15.0'), (6, 8, '-14.0'), (9, 9, '0.0')):
+            cells = lines[k].split()
+            cells[col] = v
+            lines[k] = '   '.join(cells)
+        return '\n'.join(lines) + '\n'
+    f = _official_copy(tmp_path, edit)
+    r = cli(['convert-ngsim', str(f), '--out', str(tmp_path / 'o')], tmp_path)
+    assert r.rc == 0, r.out
+    neg = [ln for ln in r.out.splitlines() if '(negative)' in ln]
+    zero = [ln for ln in r.out.splitlines() if '(zero)' in ln]
+    assert len(neg) == 1 and len(zero) == 1, r.out   # once per file and kind, with the count
+    assert f'{f.name}: line 5 has vehicle length -4.57 m' in neg[0] and '2 such row(s)' in neg[0]
+    assert 'line 10' in zero[0] and 'width 0.00 m' in zero[0] and '1 such row(s)' in zero[0]
+
+
+def _planes_recording(folder: Path, n: int = 40) -> Path:
+    """A recording with `n` valid comm_planes messages (rclpy's CDR written with rosbags), as
+    `comm-planner run --record` writes one."""
+    from comm_planner_msgs.msg import CommPlanes
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from comm_planner.io.msgtypes import get_comm_typestore
+    with Writer(folder, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection('/comm_planes', 'comm_planner_msgs/msg/CommPlanes',
+                                typestore=get_comm_typestore())
+        for k in range(n):
+            m = CommPlanes(pair_id='S001', valid=True, pride=0.1 * (k % 5), inquiry=0.2,
+                           prejudice=0.3, pride_min=0.0, pride_max=1.0, inquiry_min=0.0,
+                           inquiry_max=1.0, prejudice_min=0.0, prejudice_max=1.0)
+            m.header.stamp.sec = 100 + k // 10
+            m.header.stamp.nanosec = (k % 10) * 100_000_000
+            w.write(conn, 100_000_000_000 + k * 100_000_000, serialize_message(m))
+    return folder
+
+
+def test_plot_planes_on_a_cut_recording_and_a_non_figure_out_answers_in_one_line(tmp_path):
+    """Kills: `plot-planes` on a truncated recording, and with `--out p.txt`, ending in
+    tracebacks (the MCAP reader's error; matplotlib's unknown format)."""
+    rec = _planes_recording(tmp_path / 'rec')
+    r = cli(['plot-planes', str(rec), '--out', str(tmp_path / 'p.txt')], tmp_path)
+    r.clear_error('--out', 'p.txt', '.png')
+    assert r.rc == 2 and not (tmp_path / 'p.txt').exists()
+    r = cli(['plot-planes', str(rec), '--out', str(tmp_path / 'p.png')], tmp_path)
+    assert r.rc == 0 and (tmp_path / 'p.png').is_file(), r.out   # the good recording plots
+    mcap = next(rec.glob('*.mcap'))
+    mcap.write_bytes(mcap.read_bytes()[:mcap.stat().st_size // 2])
+    r = cli(['plot-planes', str(rec), '--out', str(tmp_path / 'q.png')], tmp_path)
+    r.clear_error(rec.name, 'cannot be read to its end', 'Record it again')
+    assert r.rc == 2 and not (tmp_path / 'q.png').exists()

@@ -5,7 +5,8 @@ with `subparsers.add_parser(name, help=..., description=...)` and sets `func=<ca
 via `set_defaults`; the callable returns an exit status. Errors derived from CommPlannerError
 are printed as one clear line and exit with status 2; anything else is a bug and shows its
 traceback. The arguments are checked before the command runs (io/checks.py); a stop signal
-ends it cleanly with one line and status 128 + the signal (comm_planner/interrupts.py).
+ends it cleanly with one line and status 128 + the signal (comm_planner/interrupts.py). An
+output folder the command created and left without a file is removed when it fails or stops.
 """
 from __future__ import annotations
 
@@ -52,14 +53,19 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     t0_s = time.time()
+    # output folders the command may create: a refused or stopped command leaves none of them
+    # behind empty
+    fresh = checks.new_output_folders(args)
     with interrupts.stop_on_signals():   # the except clauses too: a second signal is ignored
         try:
             checks.check_args(args, checks.positional_names(parser, args.command))
             return int(args.func(args) or 0)
         except CommPlannerError as exc:
+            checks.remove_empty_folders(fresh)
             print(f'comm-planner {args.command}: error: {exc}', file=sys.stderr)
             return 2
         except KeyboardInterrupt as exc:
+            checks.remove_empty_folders(fresh)
             print(interrupts.stop_line(args.command, exc, args, t0_s), file=sys.stderr)
             return interrupts.exit_status(exc)
 

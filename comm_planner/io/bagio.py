@@ -33,7 +33,7 @@ import yaml
 
 from comm_planner.errors import BagError
 from comm_planner.interrupts import deferred_signals
-from comm_planner.io.files import atomic_write_text
+from comm_planner.io.files import atomic_write_text, missing_text
 from comm_planner.io.pair_building import ROLES, DT_S, MAX_SCENES, BuiltPair, Series
 from comm_planner.io.msgtypes import SCENE_STATE, VEHICLE_STATE, get_comm_typestore, type_hash
 from comm_planner.io.sites import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M
@@ -292,7 +292,7 @@ def find_pair_bags(path: Path) -> list[Path]:
     """A pair folder itself, or the pair folders inside a folder of bags (sorted)."""
     path = Path(path)
     if not path.exists():
-        raise BagError(f'{path}: no such folder.')
+        raise BagError(f'{path}: {missing_text(path)}.')
     if not path.is_dir():
         raise BagError(f'{path}: is a file, not a folder; give the pair bag folder that holds '
                        f'it ({path.parent}) or a folder of pair bags.')
@@ -536,7 +536,8 @@ def check_bag(bag_dir: Path) -> list[str]:
 def select_bags(path: Path, pairs: list[str] | None) -> list[Path]:
     """The pair bags of BAGS (a folder of bags or one bag), optionally only `pairs`."""
     if not Path(path).exists():
-        raise BagError(f'{path}: no such folder; give a folder of pair bags or one pair bag.')
+        raise BagError(f'{path}: {missing_text(Path(path))}; give a folder of pair bags or one '
+                       'pair bag.')
     if Path(path).is_dir() and not any(Path(path).iterdir()):
         raise BagError(f'{path}: the folder is empty; convert NGSIM pairs into it first '
                        '(comm-planner convert-ngsim INPUT --out FOLDER).')

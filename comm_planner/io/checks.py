@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from comm_planner.errors import BagError, CommPlannerError, ConfigError
+from comm_planner.io.files import missing_text
 
 Check = Callable[[Any, str, argparse.Namespace | None], None]
 
@@ -32,7 +33,7 @@ def input_file(value: Any, flag: str, _args: argparse.Namespace | None = None) -
         return
     p = Path(value)
     if not p.exists():
-        raise ConfigError(f'{flag} {p}: no such file.')
+        raise ConfigError(f'{flag} {p}: {missing_text(p, "file")}.')
     if p.is_dir():
         raise ConfigError(f'{flag} {p}: is a folder; give a file.')
     if not os.access(p, os.R_OK):
@@ -45,7 +46,7 @@ def input_folder(value: Any, flag: str, _args: argparse.Namespace | None = None)
         return
     p = Path(value)
     if not p.exists():
-        raise ConfigError(f'{flag} {p}: no such folder.')
+        raise ConfigError(f'{flag} {p}: {missing_text(p)}.')
     if not p.is_dir():
         raise ConfigError(f'{flag} {p}: is a file, not a folder; give the folder that holds '
                           f'it ({p.parent}) or another folder.')
@@ -78,6 +79,18 @@ def output_file(value: Any, flag: str, _args: argparse.Namespace | None = None) 
         raise ConfigError(f'{flag} {p}: the folder {parent} is not writable.')
     if p.exists() and not os.access(p, os.W_OK) and not os.access(parent, os.W_OK):
         raise ConfigError(f'{flag} {p}: not writable.')
+
+
+FIGURE_SUFFIXES = ('.png', '.pdf', '.svg', '.jpg', '.jpeg')   # what matplotlib writes here
+
+
+def figure_file(value: Any, flag: str, args: argparse.Namespace | None = None) -> None:
+    """An output_file whose suffix names a figure format."""
+    output_file(value, flag, args)
+    if value is not None and Path(value).suffix.lower() not in FIGURE_SUFFIXES:
+        raise ConfigError(f'{flag} {value}: a figure is written as '
+                          f'{", ".join(FIGURE_SUFFIXES)}; give a file name with one of these '
+                          'suffixes (e.g. planes.png).')
 
 
 def output_folder(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
@@ -170,7 +183,7 @@ def input_paths(value: Any, flag: str, _args: argparse.Namespace | None = None) 
     """Existing files or folders."""
     for v in value or []:
         if not Path(v).exists():
-            raise ConfigError(f'{flag} {v}: no such file or folder.')
+            raise ConfigError(f'{flag} {v}: {missing_text(Path(v), "file or folder")}.')
 
 
 def input_files(value: Any, flag: str, args: argparse.Namespace | None = None) -> None:
@@ -276,8 +289,40 @@ RULES: dict[str, dict[str, Check]] = {
             'true_thwf': number(-100.0, 100.0)},
     'echo': {'count': COUNT, 'timeout': WAIT},
     'set-weights': {'weights': weights_file, 'timeout': number(0.0, MAX_WAIT_S, lo_open=True)},
-    'plot-planes': {'bag': input_folder, 'out': output_file},
+    'plot-planes': {'bag': input_folder, 'out': figure_file},
 }
+
+
+def new_output_folders(args: argparse.Namespace) -> list[Path]:
+    """The output folders of `args.command` (RULES: output_folder, results_folder, new_folder)
+    that do not exist yet, each as its topmost folder that does not exist: what the command
+    may create before it fails."""
+    rules = RULES.get(getattr(args, 'command', '') or '', {})
+    kinds = (output_folder, results_folder, new_folder)
+    out = []
+    for d, c in rules.items():
+        if c not in kinds or getattr(args, d, None) is None:
+            continue
+        p = Path(getattr(args, d)).absolute()
+        if os.path.lexists(p):
+            continue
+        while not os.path.lexists(p.parent):   # the topmost folder that would be created
+            p = p.parent
+        out.append(p)
+    return out
+
+
+def remove_empty_folders(folders: list[Path]) -> None:
+    """Remove each folder that holds no file (only empty folders, if any): what a refused or
+    stopped command created and did not use; a folder with a result in it stays."""
+    for folder in folders:
+        if not folder.is_dir() or folder.is_symlink():
+            continue
+        if any(not p.is_dir() for p in folder.rglob('*')):
+            continue
+        for d in sorted((p for p in folder.rglob('*')), key=lambda p: -len(p.parts)):
+            d.rmdir()
+        folder.rmdir()
 
 
 def flag_name(dest: str, parser_dests: dict[str, str] | None = None) -> str:

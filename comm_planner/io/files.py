@@ -11,6 +11,7 @@ strict JSON has neither) so that it can be written with allow_nan=False.
 """
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -87,3 +88,17 @@ def _finite(v: Any) -> Any:
     if isinstance(v, list):
         return [_finite(x) for x in v]
     return v
+
+
+def missing_text(path: Path, what: str = 'folder') -> str:
+    """Why `path` cannot be read though named: 'no such folder', or, for a symbolic link that
+    leads nowhere (a loop, a missing target; Path.exists() is False for both), what it is."""
+    p = Path(path)
+    if not p.is_symlink():
+        return f'no such {what}'
+    try:
+        p.resolve(strict=True)
+    except (RuntimeError, OSError) as exc:   # Python 3.11: RuntimeError for a loop
+        if isinstance(exc, RuntimeError) or getattr(exc, 'errno', None) == errno.ELOOP:
+            return 'is a symbolic link in a loop (it points, through links, back to itself)'
+    return f'is a symbolic link to {os.readlink(p)}, which does not exist'

@@ -99,6 +99,26 @@ class Rejects:
         return {k: int(self.counts[k]) for k in sorted(self.counts)}
 
 
+def note_sizes(rejects: Rejects, path: Path | str, length_m: np.ndarray, width_m: np.ndarray,
+               lines: np.ndarray) -> None:
+    """Count the rows whose vehicle length or width is negative or zero (a default size is
+    assumed for them, `size_assumed`), by kind, with the first line of each, and warn once per
+    file; a size that is not given (an empty optional cell, NaN) is assumed without a word."""
+    for kind, bad in (('negative', (length_m < 0) | (width_m < 0)),
+                      ('zero', ((length_m == 0) | (width_m == 0))
+                       & ~((length_m < 0) | (width_m < 0)))):
+        n = int(bad.sum())
+        if not n:
+            continue
+        i = int(np.argmax(bad))
+        where = f'{path}:{int(lines[i])}'
+        rejects.add(f'repaired: {kind} vehicle length or width -> default size', n, where)
+        log.warning('%s: line %d has vehicle length %.2f m, width %.2f m (%s); %d such row(s) '
+                    'in this file: a default vehicle size is assumed for them (pair.yaml '
+                    'size_assumed_vehicle_ids)', path, int(lines[i]), float(length_m[i]),
+                    float(width_m[i]), kind, n)
+
+
 def note_sentinels(rejects: Rejects, path: Path | str, time_headway: np.ndarray,
                     lines: np.ndarray) -> None:
     """Count one block's time_headway sentinels (repaired to inf), with the first line seen."""
@@ -731,8 +751,11 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
     negative.warn()
     for loc, n in sorted(seen.items()):
         rejects.add(f'skipped row: location {loc} (not {location})', n, str(path))
+    if n_rows == 0 and not seen:   # --location cannot help: there is nothing to select
+        raise InputDataError(f'{path}: no data rows (nothing after the header); give a file '
+                             'that holds NGSIM trajectory rows.')
     if n_rows == 0:
-        have = ', '.join(sorted(seen)) or 'none'
+        have = ', '.join(sorted(seen))
         raise InputDataError(f'{path}: no rows for location {location!r} (locations in the '
                              f'file: {have}); pass --location.')
     out: dict[str, np.ndarray] = {}
@@ -746,5 +769,6 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
     out['time_headway_s'] = np.where(out['time_headway_s'] == TIME_HEADWAY_SENTINEL_S,
                                      np.inf, out['time_headway_s'])
     out['size_assumed'] = ~((out['length_m'] > 0) & (out['width_m'] > 0))
+    note_sizes(rejects, path, out['length_m'], out['width_m'], out['line'])
     out['offset_ms'] = out['t_ms'] - 100 * out['frame']
     return out

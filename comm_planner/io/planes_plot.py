@@ -15,8 +15,22 @@ def read_planes(bag: str | Path, topic: str = '/comm_planes') -> list[dict[str, 
     path = Path(bag)
     if not (path / 'metadata.yaml').is_file():
         raise BagError(f'{path}: not a rosbag2 folder (no metadata.yaml).')
-    out = []
-    with AnyReader([path]) as reader:
+    out: list[dict[str, Any]] = []
+    try:
+        read_into(out, path, topic, AnyReader)
+    except BagError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - rosbags and mcap raise their own types
+        raise BagError(f'{path}: the recording cannot be read to its end ({type(exc).__name__}: '
+                       f'{exc}); was it cut short (a run killed while recording, a copy '
+                       'interrupted)? Record it again with comm-planner run --record.') from None
+    out.sort(key=lambda d: d['t_s'])
+    return out
+
+
+def read_into(out: list[dict[str, Any]], path: Path, topic: str, reader_cls: Any) -> None:
+    """Append every `topic` message of the bag at `path` to `out` as a dict."""
+    with reader_cls([path]) as reader:
         conns = [c for c in reader.connections if c.topic == topic]
         if not conns:
             raise BagError(f'{path}: no {topic} topic; record with comm-planner run --record.')
@@ -29,8 +43,6 @@ def read_planes(bag: str | Path, topic: str = '/comm_planes') -> list[dict[str, 
                                             'pp_intensity')}
             d['t_s'] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
             out.append(d)
-    out.sort(key=lambda d: d['t_s'])
-    return out
 
 
 def plot_planes(bag: str | Path, out: str | Path, topic: str = '/comm_planes'
