@@ -12,8 +12,10 @@ A command stops the same way whether the signal went to it alone or to its whole
   parent, which starts them all at once inside `deferred_signals`) until their initializer has
   run, then ignore SIGINT (the parent decides, so a Ctrl-C to the group cannot print a
   traceback from every worker), exit quietly on SIGTERM (removing the temporary file of a
-  result being written), and get SIGTERM from the kernel when
-  the parent dies, even by SIGKILL (prctl PR_SET_PDEATHSIG). When the parent is
+  result being written), and get a signal from the kernel when the parent dies, even by
+  SIGKILL (prctl PR_SET_PDEATHSIG): SIGKILL while they start (importing torch takes seconds,
+  and there is nothing to clean up yet; the initializer is sent by name, so nothing heavy is
+  imported before the request), SIGTERM once they run jobs. When the parent is
   interrupted, the pool's pending jobs are cancelled and its workers terminated, then reaped:
   no worker outlives the command. A result a worker wrote before the stop is complete (every
   result file is written atomically), so a resumed run takes it and redoes only the rest.
@@ -144,18 +146,34 @@ def _quiet_exit(signum: int, _frame: object) -> None:
     os._exit(128 + signum)
 
 
-def _init_worker(parent_pid: int, init: Callable[[], None] | None) -> None:
-    # the worker starts with the stop signals blocked (worker_pool starts it so), through the
-    # seconds of importing torch: a Ctrl-C to the group then cannot raise in an import
+def initializer_name(fn: Callable[[], None] | None) -> str:
+    """'module:qualname' of a pool initializer ('' for none): sent to a spawned worker as a
+    name, so that unpickling its start-up arguments imports nothing heavy (torch) before the
+    worker has asked to die with its parent."""
+    return '' if fn is None else f'{fn.__module__}:{fn.__qualname__}'
+
+
+def _init_worker(parent_pid: int, init_name: str) -> None:
+    # the worker starts with the stop signals blocked (worker_pool starts it so); it ignores
+    # SIGINT (the parent decides) and ends quietly on SIGTERM / SIGHUP before anything else
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _quiet_exit)
     if signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN:
         signal.signal(signal.SIGHUP, _quiet_exit)
-    die_with_parent(signal.SIGTERM, parent_pid)
-    if init is not None:
-        init()
+    # during start-up (seconds of importing torch on a loaded machine) there is nothing to
+    # clean up: a parent that dies then, or died already, takes the worker with it at once
+    die_with_parent(signal.SIGKILL, parent_pid)
     if hasattr(signal, 'pthread_sigmask'):   # a SIGTERM that came meanwhile acts now
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    if init_name:
+        import importlib
+        module, _, name = init_name.partition(':')
+        init: Any = importlib.import_module(module)
+        for part in name.split('.'):
+            init = getattr(init, part)
+        init()
+    # running jobs: SIGTERM, whose handler removes the temporary file of a result being written
+    die_with_parent(signal.SIGTERM, parent_pid)
 
 
 def _noop() -> None:
@@ -171,7 +189,8 @@ def worker_pool(workers: int, initializer: Callable[[], None] | None = None,
     the workers terminated and reaped before the exception goes on; on a normal end the pool
     shuts down as usual (waiting for its jobs)."""
     pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(context),
-                                  initializer=_init_worker, initargs=(os.getpid(), initializer))
+                                  initializer=_init_worker,
+                                  initargs=(os.getpid(), initializer_name(initializer)))
     try:
         with deferred_signals():   # start every worker now, with the stop signals blocked
             for _ in range(workers):

@@ -684,3 +684,37 @@ def test_plot_planes_on_a_cut_recording_and_a_non_figure_out_answers_in_one_line
     r = cli(['plot-planes', str(rec), '--out', str(tmp_path / 'q.png')], tmp_path)
     r.clear_error(rec.name, 'cannot be read to its end', 'Record it again')
     assert r.rc == 2 and not (tmp_path / 'q.png').exists()
+
+
+def _workers(proc: subprocess.Popen) -> list[psutil.Process]:
+    try:
+        return [c for c in psutil.Process(proc.pid).children(recursive=True)
+                if 'spawn_main' in ' '.join(c.cmdline())]
+    except psutil.NoSuchProcess:
+        return []
+
+
+@pytest.mark.parametrize('when', ['starting', 'running'])
+def test_the_workers_of_an_evaluate_whose_parent_is_killed_stop_within_a_second(when, tmp_path):
+    """SIGKILL to `evaluate --workers 2` while its workers start (importing torch) or while
+    they run jobs: within 1 s no process of the command is left (workers, resource tracker).
+
+    Kills (starting): the workers running on for 5-15 s as orphans, because they asked the
+    kernel to signal them at the parent's death only after the imports, with SIGTERM blocked
+    until then."""
+    bags = copy_bags(tmp_path, 'S001', 'S002')
+    proc, tag = start(['evaluate', str(bags), '--out', str(tmp_path / 'o'), '--workers', '2',
+                       '--iterations', '50', '--sc-iterations', '50', '--models', 'mirl'],
+                      tmp_path)
+    try:
+        t_end = time.monotonic() + 240.0
+        while len(_workers(proc)) < 2 or (when == 'running' and min(
+                sum(w.cpu_times()[:2]) for w in _workers(proc)) < 3.0):
+            assert proc.poll() is None and time.monotonic() < t_end, proc.poll()
+            time.sleep(0.05)
+    except psutil.NoSuchProcess:
+        pass
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert_no_process_left(tag, wait_s=1.0)
