@@ -349,7 +349,9 @@ def test_shutdown_and_cleanup_release_the_endpoints(ros_env, tmp_path, node, how
 
     Kills: on_shutdown keeping the publishers, subscriptions and the cycle timer that
     configure created (the finalized planner still advertised decision, planned_path and
-    markers and stayed subscribed to scene_state and beliefs)."""
+    markers and stayed subscribed to scene_state and beliefs). Cleanup released them before;
+    its variant kills a cleanup that keeps the subscriptions (planted: destroy_entities
+    skipping them; all four cases failed)."""
     from comm_planner.nodes.runner import ProcessGroup
     from nodes_support import Probe
 
