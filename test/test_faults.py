@@ -27,6 +27,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 BAGS = REPO / 'bags'
 WEIGHTS = REPO / 'config' / 'default_weights.yaml'
+OFFICIAL = REPO / 'test' / 'fixtures' / 'ngsim_official' / 'trajectories-0750am-0805am.txt'
 TAG = 'COMM_PLANNER_FAULT_TAG'   # every process of a case inherits it (pool workers, nodes)
 
 
@@ -358,11 +359,13 @@ BAD_ARGS = [
     (['calibrate', '{bags}', '--out', '{tmp}/folder'], ['--out', 'is a folder']),
     (['calibrate', '{bags}', '--out', '{tmp}/w.yaml', '--init', '{tmp}/empty.yaml'],
      ['empty.yaml', 'empty']),
-    (['calibrate', '{bags}', '--out', '{tmp}/w.yaml', '--gtol', '-1'], ['--gtol', '> 0']),
+    (['calibrate', '{bags}', '--out', '{tmp}/w.yaml', '--iterations', '0'],
+     ['--iterations', 'in [1, 100000]']),   # was one iteration and a weights file written
+    (['calibrate', '{bags}', '--out', '{tmp}/w.yaml', '--gtol', '-1'], ['--gtol', 'in (0, 1000]']),
     (['evaluate', '{bags}', '--out', '{tmp}/file'], ['--out', 'is a file']),
     (['evaluate', '{bags}', '--out', '{bags}'], ['--out', 'holds bags']),
     (['simulate', '{bags}', '--object', 'idm', '--duration', '0', '--out', '{tmp}/o'],
-     ['--duration', '> 0']),
+     ['--duration', 'in (0, 600]']),
     (['simulate', '{bags}', '--object', 'idm', '--forgetting', '2', '--out', '{tmp}/o'],
      ['--forgetting', 'in [0, 1]']),
     (['simulate', '{bags}', '--object', 'idm', '--batch', '0', '--out', '{tmp}/o'],
@@ -370,10 +373,11 @@ BAD_ARGS = [
     (['simulate', '{bags}', '--object', 'idm', '--weights', '{tmp}/folder', '--out', '{tmp}/o'],
      ['--weights', 'is a folder']),
     (['diagnose-channel', '{bags}', '--out', '{tmp}/file/x'], ['cannot create the output']),
-    (['plan-scene', '{bags}/S001', '--scene', '-1'], ['--scene', '>= 0']),
+    (['plan-scene', '{bags}/S001', '--scene', '-1'], ['--scene', 'in [0, 1000000]']),
     (['plot-planes', '{tmp}/folder', '--out', '{tmp}/folder'], ['--out', 'is a folder']),
     (['run', '--bag', '{bags}', '--record', '{bags}'], ['--record', 'exists already']),
-    (['run', '--bag', '{bags}', '--timeout', 'nan'], ['--timeout', '>= 0']),
+    (['run', '--bag', '{bags}', '--timeout', 'nan'],
+     ['--timeout', 'must be a finite number, got nan']),
     (['convert-ngsim', '{tmp}/nothing.csv', '--out', '{tmp}/o'], ['nothing.csv', 'no such']),
     (['report', '{tmp}/nothing', '--out', '{tmp}/o'], ['RESULTS', 'no such folder']),
     (['run', '--bag', '{bags}', '--pairs', 'S999'], ['--pairs', 'S999', 'holds S001']),
@@ -384,6 +388,12 @@ BAD_ARGS = [
     (['calibrate', '{tmp}/folder', '--out', '{tmp}/w.yaml'], ['folder', 'no pair bags']),
     (['simulate', '{bags}', '--object', 'idm', '--diff', 'a', '--out', '{tmp}/o'],
      ['--diff', 'expected A:B']),   # was found only after every episode had run
+    # a finite weight far beyond a finite game (huge.yaml: theta_e.speed 1e308): was P = nan
+    (['plan-scene', '{bags}/S001', '--scene', '3', '--weights', '{tmp}/huge.yaml'],
+     ['theta_e.speed is 1e+308', '<= 1e+06']),
+    (['set-weights', '{tmp}/huge.yaml'], ['theta_e.speed is 1e+308']),
+    (['simulate', '{bags}', '--object', 'idm', '--weights', '{tmp}/huge.yaml', '--out',
+      '{tmp}/o'], ['theta_e.speed is 1e+308']),
 ]
 
 
@@ -394,10 +404,94 @@ def test_a_bad_argument_is_named_before_any_work(args, words, tmp_path):
     (tmp_path / 'folder').mkdir()
     (tmp_path / 'file').write_text('an earlier result\n')
     (tmp_path / 'empty.yaml').write_text('')
+    huge = yaml.safe_load(WEIGHTS.read_text())
+    huge['theta_e']['speed'] = 1e308
+    (tmp_path / 'huge.yaml').write_text(yaml.safe_dump(huge))
     before = tree_hash(tmp_path)
     r = cli([a.format(bags=bags, tmp=tmp_path) for a in args], tmp_path)
     r.clear_error(*words)
     assert r.rc == 2 and 'INFO' not in r.out, r.out   # no work began
+    assert tree_hash(tmp_path) == before
+
+
+# -- 3b. every number of every command -------------------------------------------------------
+# the arguments each command needs besides the one under test ({bags} {tmp} {official} filled in)
+BASE_ARGS = {
+    'convert-ngsim': ['{official}', '--out', '{tmp}/o'],
+    'plan-scene': ['{bags}/S001', '--scene', '3'],
+    'diagnose-channel': ['{bags}', '--out', '{tmp}/o'],
+    'calibrate': ['{bags}', '--out', '{tmp}/w.yaml'],
+    'evaluate': ['{bags}', '--out', '{tmp}/o'],
+    'compare-readings': ['{bags}', '--out', '{tmp}/o'],
+    'run': ['--bag', '{bags}/S001'],
+    'echo': ['decision'],
+    'set-weights': [str(WEIGHTS)],
+    'simulate': ['{bags}', '--object', 'idm', '--out', '{tmp}/o'],
+}
+FLOAT_BAD = ('inf', 'nan', '1e300')
+INT_BAD = ('-1', '1000000000000')
+
+
+def numeric_arguments() -> list[tuple[str, str, str]]:
+    """(command, option, kind) of every option of every subcommand that takes a number
+    (argparse type int or float, and simulate's --true-thwf list), read from the parser: a
+    new numeric option is in the sweep below without being listed."""
+    import argparse
+
+    from comm_planner.cli import build_parser
+    out = []
+    for action in build_parser()._actions:
+        if not isinstance(action, argparse._SubParsersAction):
+            continue
+        for command, sub in action.choices.items():
+            for a in sub._actions:
+                if a.option_strings and (a.type in (int, float) or a.dest == 'true_thwf'):
+                    out.append((command, a.option_strings[-1],
+                                'int' if a.type is int else 'float'))
+    return out
+
+
+NUMERIC = [(c, o, v) for c, o, kind in numeric_arguments()
+           for v in (INT_BAD if kind == 'int' else FLOAT_BAD)]
+
+
+def test_every_numeric_argument_has_a_rule_with_bounds():
+    """Every numeric option of every command is checked by io/checks.RULES (so the sweep
+    below reaches a rule, not the command's own code).
+
+    Kills: the seeds of simulate and convert-ngsim without a rule (--seed -1 ended in a
+    traceback from numpy)."""
+    from comm_planner.io.checks import RULES
+    missing = [(c, o) for c, o, _ in numeric_arguments()
+               if o.lstrip('-').replace('-', '_') not in RULES.get(c, {})]
+    assert not missing, missing
+    assert {c for c, _, _ in numeric_arguments()} <= set(BASE_ARGS)
+
+
+@pytest.mark.parametrize('command,option,value', NUMERIC,
+                         ids=[f'{c} {o} {v}' for c, o, v in NUMERIC])
+def test_a_bad_number_is_refused_in_one_line_and_leaves_nothing(command, option, value,
+                                                                tmp_path):
+    """Each numeric option of each command given a non-finite value (inf, nan), an absurd
+    finite one (1e300; 1e12 for counts) or a negative count or seed: exit 2, one line naming
+    the option and why (a non-finite value as non-finite, an absurd one with the bound), no
+    traceback, nothing written.
+
+    Kills: inf refused as "must be > 0, got inf"; `simulate --duration 1e12`, `simulate --seed
+    -1` and `convert-ngsim --seed -1` ending in tracebacks; `calibrate --iterations 0`
+    running an iteration (BAD_ARGS holds that case)."""
+    bags = REPO / 'bags'
+    base = [a.format(bags=bags, tmp=tmp_path, official=OFFICIAL) for a in BASE_ARGS[command]]
+    before = tree_hash(tmp_path)
+    r = cli([command, *base, option, value], tmp_path, timeout_s=120.0)
+    r.clear_error(option)
+    assert r.rc == 2, r.out
+    lines = [ln for ln in r.out.splitlines() if ln.strip()]
+    assert len(lines) == 1, r.out
+    if value in ('inf', 'nan'):
+        assert 'must be a finite number' in r.out, r.out
+    else:
+        assert 'must be in [' in r.out or 'must be in (' in r.out, r.out
     assert tree_hash(tmp_path) == before
 
 
@@ -421,7 +515,6 @@ def test_run_checks_weights_and_parameters_before_starting_a_node(params, words,
 
 
 # -- 4. messages that say what to do -----------------------------------------------------------
-OFFICIAL = REPO / 'test' / 'fixtures' / 'ngsim_official' / 'trajectories-0750am-0805am.txt'
 
 
 def _official_copy(tmp: Path, edit) -> Path:
@@ -500,3 +593,130 @@ def test_a_pair_folder_without_metadata_is_named_not_skipped(tmp_path):
     for target in (bags, bags / 'S002'):
         r = cli(['calibrate', str(target), '--out', str(tmp_path / 'w.yaml')], tmp_path)
         r.clear_error('S002', 'no metadata.yaml', 'incomplete', '--pairs S002 --force')
+
+
+def test_a_symlink_loop_is_named_as_a_loop(tmp_path):
+    """Kills: a symbolic link loop given as the bags or the input reported as "no such
+    folder" (Path.exists() is False for a loop)."""
+    (tmp_path / 'a').symlink_to(tmp_path / 'b')
+    (tmp_path / 'b').symlink_to(tmp_path / 'a')
+    (tmp_path / 'dead').symlink_to(tmp_path / 'nowhere')
+    for args in (['bag-info', 'a'], ['calibrate', 'a', '--out', 'w.yaml'],
+                 ['convert-ngsim', 'a', '--out', 'o']):
+        r = cli(args, tmp_path)
+        r.clear_error('a', 'symbolic link in a loop')
+        assert 'no such' not in r.out, r.out
+    r = cli(['bag-info', 'dead'], tmp_path)
+    r.clear_error('dead', 'symbolic link to', 'nowhere', 'does not exist')
+    assert not (tmp_path / 'o').exists() and not (tmp_path / 'w.yaml').exists()
+
+
+def test_a_header_only_csv_is_named_as_such_and_the_refused_command_leaves_no_folder(tmp_path):
+    """Kills: a CSV with a header and no rows answered "no rows for location ...; pass
+    --location" (no location can help); the refused convert-ngsim leaving the --out folder it
+    had created empty behind."""
+    f = tmp_path / 'header_only.csv'
+    f.write_text('Vehicle_ID,Frame_ID,Total_Frames,Global_Time,Local_X,Local_Y,Global_X,'
+                 'Global_Y,v_length,v_Width,v_Class,v_Vel,v_Acc,Lane_ID,Preceding,Following,'
+                 'Space_Headway,Time_Headway\n')
+    r = cli(['convert-ngsim', str(f), '--out', str(tmp_path / 'o' / 'bags')], tmp_path)
+    r.clear_error('header_only.csv', 'no data rows')
+    assert '--location' not in r.out, r.out
+    assert not (tmp_path / 'o').exists(), list(tmp_path.rglob('*'))
+    (tmp_path / 'kept').mkdir()   # a folder that existed before stays, even empty
+    r = cli(['convert-ngsim', str(f), '--out', str(tmp_path / 'kept')], tmp_path)
+    assert r.rc == 2 and (tmp_path / 'kept').is_dir()
+
+
+def test_negative_and_zero_vehicle_sizes_are_counted_and_reported(tmp_path):
+    """Kills: a negative (or zero) vehicle length replaced by a default size in silence.
+    (The fixture's sizes are all 0.0; every row gets 15 x 6 ft first.)"""
+    def edit(lines: list[str]) -> str:
+        for k, line in enumerate(lines):
+            cells = line.split()
+            cells[8], cells[9] = '15.0', '6.0'
+            lines[k] = '   '.join(cells)
+        for k, col, v in ((4, 8, '-15.0'), (6, 8, '-14.0'), (9, 9, '0.0')):
+            cells = lines[k].split()
+            cells[col] = v
+            lines[k] = '   '.join(cells)
+        return '\n'.join(lines) + '\n'
+    f = _official_copy(tmp_path, edit)
+    r = cli(['convert-ngsim', str(f), '--out', str(tmp_path / 'o')], tmp_path)
+    assert r.rc == 0, r.out
+    neg = [ln for ln in r.out.splitlines() if '(negative)' in ln]
+    zero = [ln for ln in r.out.splitlines() if '(zero)' in ln]
+    assert len(neg) == 1 and len(zero) == 1, r.out   # once per file and kind, with the count
+    assert f'{f.name}: line 5 has vehicle length -4.57 m' in neg[0] and '2 such row(s)' in neg[0]
+    assert 'line 10' in zero[0] and 'width 0.00 m' in zero[0] and '1 such row(s)' in zero[0]
+
+
+def _planes_recording(folder: Path, n: int = 40) -> Path:
+    """A recording with `n` valid comm_planes messages (rclpy's CDR written with rosbags), as
+    `comm-planner run --record` writes one."""
+    from comm_planner_msgs.msg import CommPlanes
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from comm_planner.io.msgtypes import get_comm_typestore
+    with Writer(folder, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection('/comm_planes', 'comm_planner_msgs/msg/CommPlanes',
+                                typestore=get_comm_typestore())
+        for k in range(n):
+            m = CommPlanes(pair_id='S001', valid=True, pride=0.1 * (k % 5), inquiry=0.2,
+                           prejudice=0.3, pride_min=0.0, pride_max=1.0, inquiry_min=0.0,
+                           inquiry_max=1.0, prejudice_min=0.0, prejudice_max=1.0)
+            m.header.stamp.sec = 100 + k // 10
+            m.header.stamp.nanosec = (k % 10) * 100_000_000
+            w.write(conn, 100_000_000_000 + k * 100_000_000, serialize_message(m))
+    return folder
+
+
+def test_plot_planes_on_a_cut_recording_and_a_non_figure_out_answers_in_one_line(tmp_path):
+    """Kills: `plot-planes` on a truncated recording, and with `--out p.txt`, ending in
+    tracebacks (the MCAP reader's error; matplotlib's unknown format)."""
+    rec = _planes_recording(tmp_path / 'rec')
+    r = cli(['plot-planes', str(rec), '--out', str(tmp_path / 'p.txt')], tmp_path)
+    r.clear_error('--out', 'p.txt', '.png')
+    assert r.rc == 2 and not (tmp_path / 'p.txt').exists()
+    r = cli(['plot-planes', str(rec), '--out', str(tmp_path / 'p.png')], tmp_path)
+    assert r.rc == 0 and (tmp_path / 'p.png').is_file(), r.out   # the good recording plots
+    mcap = next(rec.glob('*.mcap'))
+    mcap.write_bytes(mcap.read_bytes()[:mcap.stat().st_size // 2])
+    r = cli(['plot-planes', str(rec), '--out', str(tmp_path / 'q.png')], tmp_path)
+    r.clear_error(rec.name, 'cannot be read to its end', 'Record it again')
+    assert r.rc == 2 and not (tmp_path / 'q.png').exists()
+
+
+def _workers(proc: subprocess.Popen) -> list[psutil.Process]:
+    try:
+        return [c for c in psutil.Process(proc.pid).children(recursive=True)
+                if 'spawn_main' in ' '.join(c.cmdline())]
+    except psutil.NoSuchProcess:
+        return []
+
+
+@pytest.mark.parametrize('when', ['starting', 'running'])
+def test_the_workers_of_an_evaluate_whose_parent_is_killed_stop_within_a_second(when, tmp_path):
+    """SIGKILL to `evaluate --workers 2` while its workers start (importing torch) or while
+    they run jobs: within 1 s no process of the command is left (workers, resource tracker).
+
+    Kills (starting): the workers running on for 5-15 s as orphans, because they asked the
+    kernel to signal them at the parent's death only after the imports, with SIGTERM blocked
+    until then."""
+    bags = copy_bags(tmp_path, 'S001', 'S002')
+    proc, tag = start(['evaluate', str(bags), '--out', str(tmp_path / 'o'), '--workers', '2',
+                       '--iterations', '50', '--sc-iterations', '50', '--models', 'mirl'],
+                      tmp_path)
+    try:
+        t_end = time.monotonic() + 240.0
+        while len(_workers(proc)) < 2 or (when == 'running' and min(
+                sum(w.cpu_times()[:2]) for w in _workers(proc)) < 3.0):
+            assert proc.poll() is None and time.monotonic() < t_end, proc.poll()
+            time.sleep(0.05)
+    except psutil.NoSuchProcess:
+        pass
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert_no_process_left(tag, wait_s=1.0)

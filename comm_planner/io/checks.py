@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from comm_planner.errors import BagError, CommPlannerError, ConfigError
+from comm_planner.io.files import missing_text
 
 Check = Callable[[Any, str, argparse.Namespace | None], None]
 
@@ -32,7 +33,7 @@ def input_file(value: Any, flag: str, _args: argparse.Namespace | None = None) -
         return
     p = Path(value)
     if not p.exists():
-        raise ConfigError(f'{flag} {p}: no such file.')
+        raise ConfigError(f'{flag} {p}: {missing_text(p, "file")}.')
     if p.is_dir():
         raise ConfigError(f'{flag} {p}: is a folder; give a file.')
     if not os.access(p, os.R_OK):
@@ -45,7 +46,7 @@ def input_folder(value: Any, flag: str, _args: argparse.Namespace | None = None)
         return
     p = Path(value)
     if not p.exists():
-        raise ConfigError(f'{flag} {p}: no such folder.')
+        raise ConfigError(f'{flag} {p}: {missing_text(p)}.')
     if not p.is_dir():
         raise ConfigError(f'{flag} {p}: is a file, not a folder; give the folder that holds '
                           f'it ({p.parent}) or another folder.')
@@ -78,6 +79,18 @@ def output_file(value: Any, flag: str, _args: argparse.Namespace | None = None) 
         raise ConfigError(f'{flag} {p}: the folder {parent} is not writable.')
     if p.exists() and not os.access(p, os.W_OK) and not os.access(parent, os.W_OK):
         raise ConfigError(f'{flag} {p}: not writable.')
+
+
+FIGURE_SUFFIXES = ('.png', '.pdf', '.svg', '.jpg', '.jpeg')   # what matplotlib writes here
+
+
+def figure_file(value: Any, flag: str, args: argparse.Namespace | None = None) -> None:
+    """An output_file whose suffix names a figure format."""
+    output_file(value, flag, args)
+    if value is not None and Path(value).suffix.lower() not in FIGURE_SUFFIXES:
+        raise ConfigError(f'{flag} {value}: a figure is written as '
+                          f'{", ".join(FIGURE_SUFFIXES)}; give a file name with one of these '
+                          'suffixes (e.g. planes.png).')
 
 
 def output_folder(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
@@ -170,7 +183,7 @@ def input_paths(value: Any, flag: str, _args: argparse.Namespace | None = None) 
     """Existing files or folders."""
     for v in value or []:
         if not Path(v).exists():
-            raise ConfigError(f'{flag} {v}: no such file or folder.')
+            raise ConfigError(f'{flag} {v}: {missing_text(Path(v), "file or folder")}.')
 
 
 def input_files(value: Any, flag: str, args: argparse.Namespace | None = None) -> None:
@@ -179,9 +192,16 @@ def input_files(value: Any, flag: str, args: argparse.Namespace | None = None) -
 
 
 # -- numbers ------------------------------------------------------------------------------------
+def bound_text(x: float) -> str:
+    """A bound as the user reads it: 100000, 4294967295, 0.5, 1e-06."""
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e16 else f'{x:g}'
+
+
 def number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
            what: str = '') -> Check:
-    """A finite number in [lo, hi] ((lo, hi] with lo_open)."""
+    """A finite number in [lo, hi] ((lo, hi] with lo_open). A non-finite value is refused as
+    such; `hi` bounds what a command can do with the value (an episode's length, a count of
+    iterations) before anything is allocated from it."""
     def check(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
         if value is None:
             return
@@ -189,13 +209,15 @@ def number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = 
             v = float(value)
         except (TypeError, ValueError):
             raise ConfigError(f'{flag} must be a number, got {value!r}.') from None
+        if not math.isfinite(v):
+            raise ConfigError(f'{flag} must be a finite number, got {value}.')
         if lo is not None and hi is not None:
-            rng = f'in {"(" if lo_open else "["}{lo:g}, {hi:g}]'
+            rng = f'in {"(" if lo_open else "["}{bound_text(lo)}, {bound_text(hi)}]'
         elif lo is not None:
-            rng = f'{">" if lo_open else ">="} {lo:g}'
+            rng = f'{">" if lo_open else ">="} {bound_text(lo)}'
         else:
-            rng = f'<= {hi:g}' if hi is not None else 'finite'
-        bad = not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) \
+            rng = f'<= {bound_text(hi)}' if hi is not None else 'finite'
+        bad = (lo is not None and (v <= lo if lo_open else v < lo)) \
             or (hi is not None and v > hi)
         if bad:
             raise ConfigError(f'{flag} must be {rng}{f" ({what})" if what else ""}, got '
@@ -207,7 +229,7 @@ def thwf_values(value: Any, flag: str, args: argparse.Namespace | None = None) -
     """simulate --true-thwf: 'bins' or finite numbers."""
     for v in value or []:
         if v != 'bins':
-            number()(v, flag, args)
+            number(-100.0, 100.0)(v, flag, args)
 
 
 def diff_pairs(value: Any, flag: str, _args: argparse.Namespace | None = None) -> None:
@@ -219,45 +241,94 @@ def diff_pairs(value: Any, flag: str, _args: argparse.Namespace | None = None) -
                               'gated:ungated).')
 
 
-COUNT = number(0)                    # iterations, figures, counts
-POSITIVE_INT = number(1)             # workers, episodes, every, top, patience
-POSITIVE = number(0.0, lo_open=True)  # durations, rates, tolerances
-NON_NEGATIVE = number(0.0)
+# Upper bounds: far beyond any meaningful use, and low enough that what a command allocates or
+# loops over from the value stays small (an episode of 1e12 s, 1e12 iterations).
+MAX_COUNT = 1_000_000                # scene indices, messages
+MAX_ITERATIONS = 100_000             # iteration caps of a fit
+MAX_WORKERS = 256                    # worker processes, local cluster workers
+MAX_DURATION_S = 600.0               # a simulated episode [s] (a pair's drive is ~15 s)
+MAX_WAIT_S = 86_400.0                # timeouts [s]
+SEED = number(0, 2**32 - 1, what='a seed of numpy.random.default_rng')
+COUNT = number(0, MAX_COUNT)         # counts, indices (0 allowed)
+POSITIVE_INT = number(1, MAX_COUNT)  # every, top, episodes
+ITERATIONS = number(1, MAX_ITERATIONS)
+WORKERS = number(1, MAX_WORKERS)
+DURATION = number(0.0, MAX_DURATION_S, lo_open=True)
+WAIT = number(0.0, MAX_WAIT_S)       # 0 = no timeout
+TOLERANCE = number(0.0, 1.0, lo_open=True)
 
 _CALIB: dict[str, Check] = {
-    'bags': pair_bags, 'core_config': input_file, 'iterations': COUNT, 'sc_iterations': COUNT,
-    'joint_iterations': COUNT, 'gtol': POSITIVE, 'tol': POSITIVE, 'lr': POSITIVE,
-    'l2': NON_NEGATIVE, 'patience': POSITIVE_INT, 'workers': POSITIVE_INT,
-    'local_cluster': COUNT}
+    'bags': pair_bags, 'core_config': input_file, 'iterations': ITERATIONS,
+    'sc_iterations': ITERATIONS, 'joint_iterations': number(0, MAX_ITERATIONS),
+    'gtol': number(0.0, 1000.0, lo_open=True), 'tol': TOLERANCE,
+    'lr': number(0.0, 10.0, lo_open=True),
+    'l2': number(0.0, 1e6), 'patience': number(1, MAX_ITERATIONS), 'workers': WORKERS,
+    'local_cluster': number(0, MAX_WORKERS)}
 
 RULES: dict[str, dict[str, Check]] = {
-    'convert-ngsim': {'out': output_folder, 'inputs': input_paths},
+    'convert-ngsim': {'out': output_folder, 'inputs': input_paths, 'seed': SEED},
     'bag-info': {'path': input_folder},
     'plan-scene': {'bag': pair_bags, 'scene': COUNT, 'weights': weights_file,
-                   'top': POSITIVE_INT, 'config': input_file},
+                   'top': number(1, 1000), 'config': input_file},
     'diagnose-channel': {'bags': pair_bags, 'weights': weights_file, 'config': input_file,
                          'every': POSITIVE_INT, 'out': results_folder},
     'calibrate': {**_CALIB, 'out': output_file, 'init': weights_file},
-    'finetune': {**_CALIB, 'out': output_file, 'weights': weights_file, 'k': POSITIVE_INT,
-                 'rounds': POSITIVE_INT, 'every': POSITIVE_INT, 'rollout_weight': POSITIVE,
-                 'duration': number(0.0, 600.0, lo_open=True), 'chunk': POSITIVE_INT,
-                 'max_label_error': POSITIVE},
+    'finetune': {**_CALIB, 'out': output_file, 'weights': weights_file,
+                 'k': number(1, 10_000), 'rounds': number(1, 100), 'every': number(1, 10_000),
+                 'rollout_weight': number(0.0, 1e6, lo_open=True),
+                 'duration': number(0.0, 600.0, lo_open=True), 'chunk': number(1, 100_000),
+                 'max_label_error': number(0.0, 1000.0, lo_open=True)},
     'evaluate': {**_CALIB, 'out': results_folder, 'weights': weights_file,
                  'mirl_from': results_input, 'shipped_weights': weights_file},
     'compare-readings': {**_CALIB, 'out': results_folder, 'readings': input_file},
     'report': {'results': input_folder, 'out': results_folder},
-    'simulate': {'bags': pair_bags, 'weights': labelled_weights, 'episodes': POSITIVE_INT,
-                 'duration': POSITIVE, 'forgetting': number(0.0, 1.0), 'workers': POSITIVE_INT,
-                 'batch': POSITIVE_INT, 'figures': COUNT, 'core_config': input_file,
-                 'out': results_folder, 'true_thwf': thwf_values, 'diff': diff_pairs},
-    'run': {'bag': pair_bags, 'rate': POSITIVE, 'weights': weights_file,
-            'params': input_files, 'record': new_folder, 'respawn_delay': NON_NEGATIVE,
-            'duration': POSITIVE, 'episode_out': output_file, 'timeout': NON_NEGATIVE,
-            'foxglove_port': number(0, 65535), 'true_thwf': number()},
-    'echo': {'count': COUNT, 'timeout': NON_NEGATIVE},
-    'set-weights': {'weights': weights_file, 'timeout': POSITIVE},
-    'plot-planes': {'bag': input_folder, 'out': output_file},
+    'simulate': {'bags': pair_bags, 'weights': labelled_weights,
+                 'episodes': number(1, 10_000), 'seed': SEED, 'duration': DURATION,
+                 'forgetting': number(0.0, 1.0), 'workers': WORKERS,
+                 'batch': number(1, 10_000), 'figures': number(0, 1000),
+                 'core_config': input_file, 'out': results_folder,
+                 'true_thwf': thwf_values, 'diff': diff_pairs},
+    'run': {'bag': pair_bags, 'rate': number(0.0, 100.0, lo_open=True),
+            'weights': weights_file, 'params': input_files, 'record': new_folder,
+            'respawn_delay': number(0.0, 3600.0), 'duration': DURATION,
+            'episode_out': output_file, 'timeout': WAIT, 'foxglove_port': number(0, 65535),
+            'true_thwf': number(-100.0, 100.0)},
+    'echo': {'count': COUNT, 'timeout': WAIT},
+    'set-weights': {'weights': weights_file, 'timeout': number(0.0, MAX_WAIT_S, lo_open=True)},
+    'plot-planes': {'bag': input_folder, 'out': figure_file},
 }
+
+
+def new_output_folders(args: argparse.Namespace) -> list[Path]:
+    """The output folders of `args.command` (RULES: output_folder, results_folder, new_folder)
+    that do not exist yet, each as its topmost folder that does not exist: what the command
+    may create before it fails."""
+    rules = RULES.get(getattr(args, 'command', '') or '', {})
+    kinds = (output_folder, results_folder, new_folder)
+    out = []
+    for d, c in rules.items():
+        if c not in kinds or getattr(args, d, None) is None:
+            continue
+        p = Path(getattr(args, d)).absolute()
+        if os.path.lexists(p):
+            continue
+        while not os.path.lexists(p.parent):   # the topmost folder that would be created
+            p = p.parent
+        out.append(p)
+    return out
+
+
+def remove_empty_folders(folders: list[Path]) -> None:
+    """Remove each folder that holds no file (only empty folders, if any): what a refused or
+    stopped command created and did not use; a folder with a result in it stays."""
+    for folder in folders:
+        if not folder.is_dir() or folder.is_symlink():
+            continue
+        if any(not p.is_dir() for p in folder.rglob('*')):
+            continue
+        for d in sorted((p for p in folder.rglob('*')), key=lambda p: -len(p.parts)):
+            d.rmdir()
+        folder.rmdir()
 
 
 def flag_name(dest: str, parser_dests: dict[str, str] | None = None) -> str:
