@@ -5,7 +5,8 @@ the episode sees at that step (ego, object, the leaders in the two lanes), in pl
 planner's game. They are scored in the same harness and tables as the planner:
 
   idm_mobil          longitudinal: the IDM (core.idm, the object model's parameters, Treiber,
-                     Hennecke & Helbing 2000) behind the leader of the ego's lane; lateral: MOBIL
+                     Hennecke & Helbing 2000) behind the nearest vehicle ahead in its lane
+                     (leaders, object, further vehicles: whoever is there); lateral: MOBIL
                      (Kesting, Treiber & Helbing 2007, Transp. Res. Rec. 1999, 86-94) decides at
                      every step whether to change into the target lane (below), then the ego
                      follows a minimum-jerk (quintic) lateral profile from its offset to the
@@ -102,32 +103,44 @@ class IdmMobil:
     def _accel(self, v: float, gap: float | None, v_lead: float | None) -> float:
         return self.idm.accel(v, gap, v_lead)
 
+    def _lane_rows(self, obj: np.ndarray, lead_target: np.ndarray | None,
+                   lead_origin: np.ndarray | None, others: np.ndarray | None
+                   ) -> dict[str, list[tuple[float, float, float]]]:
+        """'origin' / 'target' -> (x front, length, vx) of every vehicle whose centre is in
+        that lane: the leaders, the object and the further vehicles."""
+        rows = [(float(obj[0]), float(obj[1]), float(obj[2]), self.obj_length_m)]
+        for r in (lead_target, lead_origin):
+            if r is not None:
+                rows.append((float(r[0]), float(r[1]), float(r[2]), float(r[3])))
+        if others is not None:
+            rows += [(float(o[0]), float(o[1]), float(o[2]), float(o[3])) for o in others]
+        half = 0.5 * self.road.lane_width_m
+        return {lane: [(xf, ln, vx) for xf, yv, vx, ln in rows if abs(yv - yc) < half]
+                for lane, yc in (('origin', self.road.origin_center_y_m),
+                                 ('target', self.road.target_center_y_m))}
+
     def step(self, t_s: float, dt: float, ego: np.ndarray, obj: np.ndarray,
-             lead_target: np.ndarray | None, lead_origin: np.ndarray | None) -> np.ndarray:
-        """The ego's state (6,) at t_s + dt."""
+             lead_target: np.ndarray | None, lead_origin: np.ndarray | None,
+             others: np.ndarray | None = None) -> np.ndarray:
+        """The ego's state (6,) at t_s + dt; others: (m, 5) x, y, vx, length, width of the
+        further vehicles (a leader is whatever is nearest ahead in the lane)."""
         x, y, v = float(ego[0]), float(ego[1]), float(ego[2])
-        ahead_t = []        # target-lane vehicles ahead of the ego: (x front, length, vx)
-        if lead_target is not None and lead_target[0] > x:
-            ahead_t.append((float(lead_target[0]), float(lead_target[3]), float(lead_target[2])))
+        lanes = self._lane_rows(obj, lead_target, lead_origin, others)
+        ahead_t = [r for r in lanes['target'] if r[0] > x]    # (x front, length, vx)
         obj_ahead = float(obj[0]) - self.obj_length_m > x - self.ego_length_m and obj[0] > x
-        if obj_ahead:
-            ahead_t.append((float(obj[0]), self.obj_length_m, float(obj[2])))
         lead_t = min(ahead_t, key=lambda r: r[0]) if ahead_t else None
-        beside = [r for r in ((float(obj[0]), self.obj_length_m),
-                              *(((float(lead_target[0]), float(lead_target[3])),)
-                                if lead_target is not None else ()))
-                  if r[0] > x - self.ego_length_m and r[0] - r[1] < x]
+        ahead_o = [r for r in lanes['origin'] if r[0] > x]
+        lead_o = min(ahead_o, key=lambda r: r[0]) if ahead_o else None
+        beside = [r for r in lanes['target'] if r[0] > x - self.ego_length_m and r[0] - r[1] < x]
         if self.lc_start_t_s is None and not beside and \
-                self._wants_change(x, v, obj, obj_ahead, lead_t, lead_origin):
+                self._wants_change(x, v, obj, obj_ahead, lead_t, lead_o):
             self.lc_start_t_s, self.lc_from_y_m = t_s, y
             self.decided.append(t_s)
         changing = self.lc_start_t_s is not None
         if changing:
             gap, v_l = self._gap(x, lead_t)
         else:
-            lo = None if lead_origin is None or lead_origin[0] <= x else \
-                (float(lead_origin[0]), float(lead_origin[3]), float(lead_origin[2]))
-            gap, v_l = self._gap(x, lo)
+            gap, v_l = self._gap(x, lead_o)
         x1, v1, a1 = _longitudinal(ego, self._accel(v, gap, v_l), dt)
         y1, vy1, ay1 = y, 0.0, 0.0
         if changing:
@@ -140,7 +153,7 @@ class IdmMobil:
 
     def _wants_change(self, x: float, v: float, obj: np.ndarray, obj_ahead: bool,
                       lead_t: tuple[float, float, float] | None,
-                      lead_origin: np.ndarray | None) -> bool:
+                      lo: tuple[float, float, float] | None) -> bool:
         """MOBIL's safety and incentive criteria (module docstring)."""
         xo, vo = float(obj[0]), float(obj[2])
         if not obj_ahead:
@@ -154,8 +167,6 @@ class IdmMobil:
             return False
         if self.kind == 'mandatory':
             return True
-        lo = None if lead_origin is None or lead_origin[0] <= x else \
-            (float(lead_origin[0]), float(lead_origin[3]), float(lead_origin[2]))
         a_old = self._accel(v, *self._gap(x, lo))
         a_new = self._accel(v, *self._gap(x, lead_t))
         incentive = a_new - a_old

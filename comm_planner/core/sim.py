@@ -671,7 +671,7 @@ class Episode:
             ego_next = self.ego_log[self.k + 1].copy()
         elif self.rule_driver is not None:
             ego_next = self.rule_driver.step(s.t_s, self.dt, s.ego, s.obj, s.lead_target,
-                                             s.lead_origin)
+                                             s.lead_origin, s.others)
         elif self.cfg.ego != 'sumo':
             raise SceneError('advance_rule() needs a rule-based ego (SimConfig.ego); the '
                              'planner drives by plan() and advance().')
