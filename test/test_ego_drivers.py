@@ -133,7 +133,8 @@ def test_idm_follows_whatever_is_ahead_in_its_lane():
     """A further vehicle (not the pair's logged leader) 12 m ahead in the ego's lane, slower:
     the IDM brakes for it. Kills: the IDM following only lead_origin, so that the ego ran into
     the back of a vehicle that had entered its lane (C017's other_672)."""
-    ego, obj = _row(100.0, ROAD.origin_center_y_m, 15.0), _row(40.0, ROAD.target_center_y_m, 15.0)
+    # the object alongside in the target lane: no change, the ego stays behind the slow one
+    ego, obj = _row(100.0, ROAD.origin_center_y_m, 15.0), _row(99.0, ROAD.target_center_y_m, 15.0)
     other = np.array([[116.5, ROAD.origin_center_y_m, 8.0, 4.5, 1.8]])
     free = _driver().step(0.0, 0.1, ego, obj, None, None)
     behind = _driver().step(0.0, 0.1, ego, obj, None, None, other)
