@@ -158,9 +158,9 @@ def test_finetune_writes_a_weights_file_that_loads_and_says_how_it_was_made(tmp_
 
 
 @pytest.mark.parametrize('args, message', [
-    (['--k', '0'], '--k must be >= 1'),
-    (['--rounds', '0'], '--rounds must be >= 1'),
-    (['--every', '-2'], '--every must be >= 1'),
+    (['--k', '0'], '--k must be in [1, '),
+    (['--rounds', '0'], '--rounds must be in [1, '),
+    (['--every', '-2'], '--every must be in [1, '),
     (['--rollout-weight', 'nan'], '--rollout-weight'),
     (['--k', '100000'], 'ego candidates; K must be'),
 ])
