@@ -99,11 +99,13 @@ class Rejects:
         return {k: int(self.counts[k]) for k in sorted(self.counts)}
 
 
-def note_sizes(rejects: Rejects, path: Path | str, length_m: np.ndarray, width_m: np.ndarray,
+def note_sizes(path: Path | str, length_m: np.ndarray, width_m: np.ndarray,
                lines: np.ndarray) -> None:
     """Count the rows whose vehicle length or width is negative or zero (a default size is
-    assumed for them, `size_assumed`), by kind, with the first line of each, and warn once per
-    file; a size that is not given (an empty optional cell, NaN) is assumed without a word."""
+    assumed for them, `size_assumed`, and the pair records the vehicle ids), by kind, and warn
+    once per file with the count and the first line; a size that is not given (an empty
+    optional cell, NaN) is assumed without a word. (Not a reject: the rows are kept, and the
+    bags' recorded rejects stay those of the rows read.)"""
     for kind, bad in (('negative', (length_m < 0) | (width_m < 0)),
                       ('zero', ((length_m == 0) | (width_m == 0))
                        & ~((length_m < 0) | (width_m < 0)))):
@@ -111,8 +113,6 @@ def note_sizes(rejects: Rejects, path: Path | str, length_m: np.ndarray, width_m
         if not n:
             continue
         i = int(np.argmax(bad))
-        where = f'{path}:{int(lines[i])}'
-        rejects.add(f'repaired: {kind} vehicle length or width -> default size', n, where)
         log.warning('%s: line %d has vehicle length %.2f m, width %.2f m (%s); %d such row(s) '
                     'in this file: a default vehicle size is assumed for them (pair.yaml '
                     'size_assumed_vehicle_ids)', path, int(lines[i]), float(length_m[i]),
@@ -769,6 +769,6 @@ def read_official_columns(path: Path, location: str, rejects: Rejects,
     out['time_headway_s'] = np.where(out['time_headway_s'] == TIME_HEADWAY_SENTINEL_S,
                                      np.inf, out['time_headway_s'])
     out['size_assumed'] = ~((out['length_m'] > 0) & (out['width_m'] > 0))
-    note_sizes(rejects, path, out['length_m'], out['width_m'], out['line'])
+    note_sizes(path, out['length_m'], out['width_m'], out['line'])
     out['offset_ms'] = out['t_ms'] - 100 * out['frame']
     return out
