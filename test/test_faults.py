@@ -718,3 +718,16 @@ def test_the_workers_of_an_evaluate_whose_parent_is_killed_stop_within_a_second(
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
     assert_no_process_left(tag, wait_s=1.0)
+
+
+def test_bag_info_on_a_cut_copy_suggests_the_pair_id_convert_ngsim_takes(tmp_path):
+    """Kills: bag-info on a truncated bag in a renamed folder suggesting `--pairs <folder>`,
+    which convert-ngsim rejects (its pairs are named by the pair id pair.yaml records)."""
+    bag = tmp_path / 'copy_of_S001'
+    shutil.copytree(BAGS / 'S001', bag)
+    mcap = next(bag.glob('*.mcap'))
+    mcap.write_bytes(mcap.read_bytes()[:mcap.stat().st_size // 2])
+    r = cli(['bag-info', str(bag)], tmp_path)
+    assert r.rc == 1 and 'Traceback' not in r.out, r.out
+    assert 'DAMAGED' in r.out and '--pairs S001 --force' in r.out, r.out
+    assert '--pairs copy_of_S001' not in r.out

@@ -175,7 +175,8 @@ def run_bag_info(args: argparse.Namespace) -> int:
                              f' is DAMAGED: {"; ".join(problems)}\n')
         sys.stderr.write(f'bag-info: {len(damaged)} of {len(bags)} bag(s) damaged; convert them '
                          'again (comm-planner convert-ngsim SOURCES --out DIR --pairs '
-                         f'{",".join(damaged)} --force) or restore them from a copy.\n')
+                         f'{",".join(survey.damaged_pairs[n] for n in damaged)} --force) or '
+                         'restore them from a copy.\n')
         return 1
     w(f'all {len(bags)} bag(s) intact (MCAP records, CRCs and message counts checked)\n')
     return 0

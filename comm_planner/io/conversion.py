@@ -100,6 +100,7 @@ class BagSurvey:
     rows: list[tuple[Any, int]]
     damaged: dict[str, list[str]] = field(default_factory=dict)
     index: dict[str, Any] | None = None
+    damaged_pairs: dict[str, str] = field(default_factory=dict)   # folder name -> pair id
 
 
 def survey_bags(path: Path) -> BagSurvey:
@@ -109,10 +110,12 @@ def survey_bags(path: Path) -> BagSurvey:
     bags = bagio.find_pair_bags(path)
     rows = []
     damaged: dict[str, list[str]] = {}
+    pair_ids: dict[str, str] = {}
     for bag in bags:
         problems = bagio.check_bag(bag)
         if problems:
             damaged[bag.name] = problems
+            pair_ids[bag.name] = damaged_pair_id(bag)
             continue
         rec = bagio.load_record(bag)
         meta = bagio.load_yaml_text((bag / 'metadata.yaml').read_text(encoding='utf-8'))
@@ -124,4 +127,15 @@ def survey_bags(path: Path) -> BagSurvey:
     data = None
     if index.is_file():
         data = yaml.safe_load(index.read_text(encoding='utf-8')) or {}
-    return BagSurvey(bags, rows, damaged, data)
+    return BagSurvey(bags, rows, damaged, data, pair_ids)
+
+
+def damaged_pair_id(bag: Path) -> str:
+    """The pair id a damaged bag was converted as (what `convert-ngsim --pairs` takes): its
+    pair.yaml's, when that still reads, else the folder's name (a renamed copy differs)."""
+    from comm_planner.io import bagio
+    try:
+        data = bagio.load_yaml_text((Path(bag) / bagio.RECORD_NAME).read_text(encoding='utf-8'))
+        return str(data['pair_id'])
+    except (OSError, yaml.YAMLError, KeyError, TypeError, BagError):
+        return Path(bag).name
