@@ -162,7 +162,7 @@ def test_finetune_writes_a_weights_file_that_loads_and_says_how_it_was_made(tmp_
     (['--rounds', '0'], '--rounds must be in [1, '),
     (['--every', '-2'], '--every must be in [1, '),
     (['--rollout-weight', 'nan'], '--rollout-weight'),
-    (['--k', '100000'], 'ego candidates; K must be'),
+    (['--k', '5000'], 'ego candidates; K must be'),
 ])
 def test_finetune_command_refuses_bad_settings_before_any_work(tmp_path, args, message):
     out = tmp_path / 'w.yaml'
