@@ -88,7 +88,8 @@ class SimConfig:
     complete_tol_m: float | None = None  # lane change complete: |y - y_target| <= this
     # (None: (lane_width - ego width) / 2, the whole footprint inside the target lane)
     ego: str = 'planner'                # who drives the ego: the planner or a rule-based
-    # driver (core.ego_drivers: idm_mobil, constant_velocity, log_replay)
+    # driver (core.ego_drivers: idm_mobil, constant_velocity, log_replay; 'sumo': the SUMO
+    # world's own driver)
 
     def __post_init__(self) -> None:
         if self.object_model not in OBJECT_MODELS:
