@@ -369,7 +369,7 @@ BAD_ARGS = [
     (['simulate', '{bags}', '--object', 'idm', '--forgetting', '2', '--out', '{tmp}/o'],
      ['--forgetting', 'in [0, 1]']),
     (['simulate', '{bags}', '--object', 'idm', '--batch', '0', '--out', '{tmp}/o'],
-     ['--batch', '>= 1']),
+     ['--batch', 'in [1, ']),
     (['simulate', '{bags}', '--object', 'idm', '--weights', '{tmp}/folder', '--out', '{tmp}/o'],
      ['--weights', 'is a folder']),
     (['diagnose-channel', '{bags}', '--out', '{tmp}/file/x'], ['cannot create the output']),
@@ -427,6 +427,8 @@ BASE_ARGS = {
     'echo': ['decision'],
     'set-weights': [str(WEIGHTS)],
     'simulate': ['{bags}', '--object', 'idm', '--out', '{tmp}/o'],
+    'finetune': ['{bags}', '--pairs', 'S001', '--weights', str(WEIGHTS), '--out',
+                 '{tmp}/w.yaml'],
 }
 FLOAT_BAD = ('inf', 'nan', '1e300')
 INT_BAD = ('-1', '1000000000000')
