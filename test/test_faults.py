@@ -334,8 +334,10 @@ def test_a_stopped_simulate_resumes_where_it_stopped_and_keeps_what_it_had(tmp_p
     rng = random.Random('faults-resume')
     bags = copy_bags(tmp_path, 'S001', 'S002', 'S008', 'S019', 'S022', 'S023')
     out = tmp_path / 'sim'
-    args = ['simulate', str(bags), '--object', 'idm', '--duration', '4', '--workers', '2',
-            '--figures', '0', '--out', str(out)]
+    # 18 episodes of 10 s, one at a time per worker: long enough for a stop 2-5 s in to land
+    # while episodes run (6 batched 4-s episodes and the report end within 3 s)
+    args = ['simulate', str(bags), '--object', 'idm', '--duration', '10', '--episodes', '3',
+            '--batch', '1', '--workers', '2', '--figures', '0', '--out', str(out)]
     r = interrupt(args, tmp_path, ros_env.env, 'episodes (2 workers)',
                   rng.uniform(2.0, 5.0), signal.SIGINT, True)
     assert_clean_stop(r, 'simulate', signal.SIGINT)
@@ -346,9 +348,9 @@ def test_a_stopped_simulate_resumes_where_it_stopped_and_keeps_what_it_had(tmp_p
     r = cli(args, tmp_path, ros_env.env)
     assert r.rc == 0, r.out
     if n:
-        assert f'resume: {n} of 6 episodes already in' in r.out, r.out
+        assert f'resume: {n} of 18 episodes already in' in r.out, r.out
     assert_kept(kept, tree_hash(out / 'episodes'))
-    assert len(list((out / 'episodes').rglob('*.json'))) == 6
+    assert len(list((out / 'episodes').rglob('*.json'))) == 18
     assert (out / 'README.md').is_file()
 
 
