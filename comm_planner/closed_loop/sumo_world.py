@@ -566,22 +566,23 @@ class SumoWorld:
         if ego_next is None:                      # SUMO drives the ego (ego driver 'sumo')
             ego = self._read('ego', ep)
             if ego is None:
-                return WorldState(obj=ep.obj.copy(), lead_target=None, lead_origin=None,
-                                  flags=('sumo_error',),
-                                  stop=f'the ego left the SUMO simulation at t = '
-                                       f'{k1 * ep.dt:.1f} s')
+                return self._left(ep, 'ego', k1)
         if obj_next is None:
             obj = self._read('object', ep)
             if obj is None:
-                return WorldState(obj=ep.obj.copy(), lead_target=None, lead_origin=None,
-                                  flags=('sumo_error',),
-                                  stop=f'the object left the SUMO simulation at t = '
-                                       f'{k1 * ep.dt:.1f} s')
+                return self._left(ep, 'object', k1)
         else:
             obj = np.asarray(obj_next, dtype=float).copy()
         ws = self._state(ep, k1, placed, obj, hits)
         ws.ego = ego
         return ws
+
+    @staticmethod
+    def _left(ep: Episode, who: str, k1: int) -> WorldState:
+        """The stopping state when a vehicle SUMO drives (the ego, the object) has left."""
+        return WorldState(obj=ep.obj.copy(), lead_target=None, lead_origin=None,
+                          flags=('sumo_error',),
+                          stop=f'the {who} left the SUMO simulation at t = {k1 * ep.dt:.1f} s')
 
     def _entering(self, ep: Episode, k1: int) -> dict[str, np.ndarray]:
         """Vehicles whose log starts at step k1, where their spot is free: no vehicle of the
