@@ -102,8 +102,9 @@ def test_a_scene_of_weight_two_counts_as_the_scene_twice(train, model):
 
 
 def test_the_chunked_fit_equals_the_one_batch_fit(train, model):
-    """J and its gradient summed over chunks of 5 scenes equal the one-batch values (1e-9), and
-    the fits from both end at the same weights (1e-6) with the same convergence record."""
+    """J and its gradient summed over chunks of 5 scenes, and over two shares of the scenes in
+    chunks of their own, equal the one-batch autograd values (1e-9), and the fits from both end
+    at the same weights (1e-6) with the same convergence record."""
     cfg = model.core.game
     cfg_m = mirl.mirl_game_config(cfg)
     w = mirl.make_weights(np.asarray(model.weights.theta_e) * 0.3,
@@ -114,16 +115,15 @@ def test_the_chunked_fit_equals_the_one_batch_fit(train, model):
     assert len(parts.groups) == 3 and len(one.groups) == 1
     le, lo = mirl.batch_loglik(one, w, cfg_m)
     g1 = torch.autograd.grad(le + lo, [w.theta_e, w.theta_o])
-    tot = [torch.zeros(9, dtype=torch.float64), torch.zeros(9, dtype=torch.float64)]
-    val = 0.0
-    for g in range(len(parts.groups)):
-        le_c, lo_c = mirl.group_loglik(parts, g, w, cfg_m)
-        val += float((le_c + lo_c).detach())
-        for t, gc in zip(tot, torch.autograd.grad(le_c + lo_c, [w.theta_e, w.theta_o])):
-            t += gc
-    assert val == pytest.approx(float(le + lo), abs=1e-9)
-    for a, b in zip(g1, tot):
-        assert torch.allclose(a, b, atol=1e-9, rtol=0)
+    wd = {k: getattr(w, k).detach().numpy() for k in mirl.W_NAMES}
+    chunked = mirl.Shards.local(train, chunk=5)
+    two = mirl.Shards.of([mirl.Shard(train[:7], chunk=5), mirl.Shard(train[7:], chunk=3)])
+    assert two.n == chunked.n == len(train)
+    for shards in (chunked, two):
+        le_c, lo_c, g_c = shards.loglik(wd, cfg_m)
+        assert le_c + lo_c == pytest.approx(float((le + lo).detach()), abs=1e-9)
+        for a, name in zip(g1, ('theta_e', 'theta_o')):
+            assert np.allclose(a.numpy(), g_c[name], atol=1e-9, rtol=0)
     init = (model.weights.theta_e.numpy(), model.weights.theta_o.numpy())
     f1 = mirl.fit_mirl(train, init, cfg, mirl.CalibConfig())
     f2 = mirl.fit_mirl(train, init, cfg, mirl.CalibConfig(chunk=5))

@@ -574,21 +574,12 @@ def _features_job(bag_dir: str, settings_json: dict[str, Any]) -> tuple[Any, lis
     return rec, items, mirl.scene_features(items, core.lattice, core.features)
 
 
-def bag_features(bags: Sequence[Path], settings: EvalSettings, workers: int = 1,
-                 scheduler: str | None = None, local_cluster: int = 0
+def bag_features(bags: Sequence[Path], settings: EvalSettings, workers: int = 1
                  ) -> list[tuple[Any, list[Any], Any]]:
-    """`_features_job` of every bag, in the order of `bags`: in this process (workers 1), a
-    process pool, or on Dask (run_many's engines). Used by `calibrate` (pooled fit)."""
+    """`_features_job` of every bag, in the order of `bags`: in this process (workers 1) or a
+    process pool. Used by `calibrate`'s local pooled fit (calib.shards; on a cluster the
+    features stay on the workers)."""
     sj = settings.to_json()
-    if scheduler or local_cluster:
-        client, cluster = dask_client(scheduler, local_cluster)
-        try:
-            futs = [client.submit(_features_job, str(b), sj, pure=False) for b in bags]
-            return list(client.gather(futs))
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     if workers <= 1:
         return [_features_job(str(b), sj) for b in bags]
     with worker_pool(workers, _worker_init) as pool:
@@ -605,16 +596,54 @@ def dask_client(scheduler: str | None, local_cluster: int) -> tuple[Any, Any]:
                                '"dask[distributed]"; scripts/setup.sh installs it).') from exc
     if scheduler:
         try:
-            return Client(scheduler, timeout='30s'), None
+            client = Client(scheduler, timeout='30s')
         except OSError as exc:
             raise CalibrationError(f'--scheduler {scheduler}: no Dask scheduler answers there '
                                    f'({exc}); start one (dask scheduler) or use '
                                    '--local-cluster N.') from exc
+        client.register_plugin(_malloc_plugin(), name='comm-planner-malloc')
+        return client, None
     if local_cluster < 1:
         raise CalibrationError(f'--local-cluster must be >= 1, got {local_cluster}.')
     cluster = LocalCluster(n_workers=local_cluster, threads_per_worker=1, processes=True,
                            host='127.0.0.1', dashboard_address=None)
-    return Client(cluster), cluster
+    client = Client(cluster)
+    client.register_plugin(_malloc_plugin(), name='comm-planner-malloc')
+    return client, cluster
+
+
+# glibc's M_MMAP_THRESHOLD (mallopt): allocations above it are mmapped and returned on free.
+# Dask starts workers with MALLOC_TRIM_THRESHOLD_=65536, and a game over a batch of scenes
+# allocates and frees tens of MB of temporaries per call: with glibc's defaults in a worker's
+# thread each call then pays page faults again, about 3x the CPU of the same call in a plain
+# process (bench/bench_pooled_fit.py). Setting the threshold fixes glibc's dynamic threshold
+# at its largest value (32 MiB on 64-bit), so the temporaries stay in the heap.
+_M_MMAP_THRESHOLD = -3
+_MMAP_THRESHOLD_BYTES = 32 * 1024 * 1024
+
+
+def set_malloc_threshold() -> bool:
+    """Fix glibc's mmap threshold in this process (above); False where there is no glibc."""
+    import ctypes
+    import ctypes.util
+    name = ctypes.util.find_library('c')
+    if not name:
+        return False
+    try:
+        return bool(ctypes.CDLL(name).mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES))
+    except (OSError, AttributeError):
+        return False
+
+
+def _malloc_plugin() -> Any:
+    """A Dask WorkerPlugin that runs set_malloc_threshold on every worker, present and future
+    (one restarted after a crash too)."""
+    from distributed import WorkerPlugin
+
+    class MallocThreshold(WorkerPlugin):
+        def setup(self, worker: Any) -> None:
+            set_malloc_threshold()
+    return MallocThreshold()
 
 
 def _run_dask(todo: Sequence[tuple[str, str]], sj: dict[str, Any], t0: float,

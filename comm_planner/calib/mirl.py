@@ -192,24 +192,9 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
     feature_scales: the normalisation reading (GameConfig.feature_scales) of the tensors.
     """
     from comm_planner.core.features import feature_scales as dataset_scales
-    feats: list[tuple[Scene, str, SceneFeatures, int, int]] = []
-    f_times: list[float] = []
-    dropped: list[str] = []
     if features is None:
         features = scene_features(items, lattice_cfg, feature_cfg)
-    for (scene, split), fx in zip(items, features, strict=True):
-        if split not in ('train', 'test'):
-            raise CalibrationError(f'{scene.pair_id}:{scene.index}: split must be train or '
-                                   f'test, got {split!r}.')
-        if fx is None:
-            dropped.append(f'{scene.pair_id}:{scene.index}: no logged human motion')
-            continue
-        f, sec = fx
-        f_times.append(sec)
-        if f.human_ego is None or f.human_obj is None:
-            dropped.append(f'{scene.pair_id}:{scene.index}: human not matched to the lattice')
-            continue
-        feats.append((scene, split, f, int(f.human_ego), int(f.human_obj)))
+    feats, f_times, dropped = usable_features(items, features)
     if not feats:
         raise CalibrationError('no usable scenes: every scene lacks logged human motion or a '
                                'lattice match (' + '; '.join(dropped[:3]) + ').')
@@ -239,6 +224,32 @@ def prepare(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: A
             obj_end_v=np.asarray(obj.vx_mps[:, -1], dtype=np.float64), _scales=scales,
             _thw_cap_s=float(feature_cfg.thw_cap_s)))
     return Prepared(out, scales, f_times, t_times, dropped)
+
+
+def usable_features(items: Sequence[tuple[Scene, str]],
+                    features: Sequence[tuple[SceneFeatures, float] | None]
+                    ) -> tuple[list[tuple[Scene, str, SceneFeatures, int, int]], list[float],
+                               list[str]]:
+    """The scenes of `items` a fit can use, with their features and the human's matched
+    candidates; the feature seconds of every computed scene; 'pair:index: reason' of the
+    others (no logged human motion, human not matched to the lattice)."""
+    feats: list[tuple[Scene, str, SceneFeatures, int, int]] = []
+    f_times: list[float] = []
+    dropped: list[str] = []
+    for (scene, split), fx in zip(items, features, strict=True):
+        if split not in ('train', 'test'):
+            raise CalibrationError(f'{scene.pair_id}:{scene.index}: split must be train or '
+                                   f'test, got {split!r}.')
+        if fx is None:
+            dropped.append(f'{scene.pair_id}:{scene.index}: no logged human motion')
+            continue
+        f, sec = fx
+        f_times.append(sec)
+        if f.human_ego is None or f.human_obj is None:
+            dropped.append(f'{scene.pair_id}:{scene.index}: human not matched to the lattice')
+            continue
+        feats.append((scene, split, f, int(f.human_ego), int(f.human_obj)))
+    return feats, f_times, dropped
 
 
 def scene_features(items: Sequence[tuple[Scene, str]], lattice_cfg: Any, feature_cfg: Any
@@ -373,17 +384,6 @@ def _wsum(values: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
     return values.sum() if w is None else (values * w).sum()
 
 
-def group_loglik(batch: SceneBatch, g: int, w: game.Weights, cfg: Any
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Group g's share of batch_loglik: (sum of weighted L_E, L_O over its scenes) / total."""
-    tens, _, he, ho = batch.groups[g]
-    r = game.play(tens, w, cfg)
-    k = torch.arange(len(he))
-    wt = batch.weight(g)
-    return (_wsum(r.log_p_ego[k, he], wt) / batch.total,
-            _wsum(r.log_p_obj_given_ego[k, he, ho], batch.obj_weight(g)) / batch.total)
-
-
 def batch_loglik(batch: SceneBatch, w: game.Weights, cfg: Any
                  ) -> tuple[torch.Tensor, torch.Tensor]:
     """Weighted mean (L_E, L_O) over the batch's scenes (the plain mean when every scene's
@@ -409,6 +409,164 @@ def batch_utilities(batch: SceneBatch, w: game.Weights, cfg: Any
             lo = lo + _wsum(r.log_p_obj_given_ego[torch.arange(len(he)), he, ho],
                             batch.obj_weight(g))
     return out, lo / batch.total
+
+
+# ---- the train scenes in shares: the loss and its gradient summed share by share --------------
+
+WeightArrays = dict[str, np.ndarray]     # 'theta_e' (9,), 'theta_o' (9,), 'theta_sc' (4,)
+W_NAMES = ('theta_e', 'theta_o', 'theta_sc')
+
+
+class Shard:
+    """One share of a fit's train scenes, stacked by lattice size in groups of at most `chunk`
+    scenes: the unnormalised weighted sums of L_E and L_O over its scenes and their gradients
+    with respect to the full weight vectors, one group's graph at a time (the memory holds one
+    group's graph, not the share's).
+
+    A share lives where its scenes are: in this process (Shards.local) or on a Dask worker
+    (calib.shards), where it also keeps its pairs' other scenes for the evaluation after the
+    fit (`scenes`).
+    """
+
+    def __init__(self, train: Sequence[CalibScene], feature_variant: str = '',
+                 chunk: int | None = None, scenes: Sequence[CalibScene] = ()) -> None:
+        self.train = list(train)
+        self.scenes = list(scenes)
+        self.feature_variant = feature_variant
+        self.batch = scene_batch(self.train, feature_variant, chunk) if self.train else None
+        self.n = len(self.train)
+        self.total = self.batch.total if self.batch is not None else 0.0
+
+    def sums(self, wd: WeightArrays, cfg: Any, grad: bool = True
+             ) -> tuple[float, float, WeightArrays | None]:
+        """(sum_s w_s L_E(s), sum_s w_s o_s L_O(s), their gradient w.r.t. wd or None)."""
+        zero = {k: np.zeros(len(v)) for k, v in wd.items()}
+        if self.batch is None:
+            return 0.0, 0.0, zero if grad else None
+        wt = {k: torch.tensor(np.asarray(v, np.float64), dtype=torch.float64,
+                              requires_grad=grad) for k, v in wd.items()}
+        le = lo = 0.0
+        g = {k: torch.zeros(len(v), dtype=torch.float64) for k, v in wd.items()}
+        with torch.set_grad_enabled(grad):
+            for gi, (tens, _, he, ho) in enumerate(self.batch.groups):
+                r = game.play(tens, game.Weights(**wt), cfg)
+                k = torch.arange(len(he))
+                le_g = _wsum(r.log_p_ego[k, he], self.batch.weight(gi))
+                lo_g = _wsum(r.log_p_obj_given_ego[k, he, ho], self.batch.obj_weight(gi))
+                if grad:
+                    gs = torch.autograd.grad(le_g + lo_g, [wt[n] for n in W_NAMES],
+                                             allow_unused=True)
+                    for n, gn in zip(W_NAMES, gs, strict=True):
+                        if gn is not None:
+                            g[n] = g[n] + gn
+                le, lo = le + float(le_g.detach()), lo + float(lo_g.detach())
+        return le, lo, ({k: v.numpy() for k, v in g.items()} if grad else None)
+
+    def fixed(self, wd: WeightArrays, cfg: Any) -> FixedShard:
+        """The share at fixed theta_E, theta_O (C-MIRL's theta_sc stage): each group's
+        utilities F at wd, computed once; raises CalibrationError for a scene whose F is not
+        finite."""
+        if self.batch is None:
+            return FixedShard([], [], [], 0.0)
+        w = make_weights(wd['theta_e'], wd['theta_o'], wd['theta_sc'])
+        utilities, lo = [], 0.0
+        with torch.no_grad():
+            for g, (tens, _, he, ho) in enumerate(self.batch.groups):
+                r = game.play(tens, w, cfg)
+                utilities.append(r.F.detach())
+                lo += float(_wsum(r.log_p_obj_given_ego[torch.arange(len(he)), he, ho],
+                                  self.batch.obj_weight(g)))
+        for (_, idx, _, _), u in zip(self.batch.groups, utilities, strict=True):
+            bad = ~torch.isfinite(u).reshape(len(idx), -1).all(1)
+            if bool(bad.any()):
+                s = self.train[int(idx[int(torch.nonzero(bad)[0])])]
+                raise CalibrationError(f'C-MIRL: non-finite utilities F in train scene '
+                                       f'{s.pair_id}:{s.index}; check its features.')
+        return FixedShard(utilities, [he for _, _, he, _ in self.batch.groups],
+                          [self.batch.weight(g) for g in range(len(self.batch.groups))], lo)
+
+
+@dataclass
+class FixedShard:
+    """A share's utilities F at fixed theta_E, theta_O (Shard.fixed): its sum of w_s L_E(s) is
+    a function of theta_sc alone (eq:probs-e, game.ego_log_probs); lo_sum: its fixed L_O sum."""
+
+    utilities: list[torch.Tensor]
+    human_ego: list[torch.Tensor]
+    weights: list[torch.Tensor | None]
+    lo_sum: float
+
+    def sums(self, wd: WeightArrays, cfg: Any = None, grad: bool = True
+             ) -> tuple[float, float, WeightArrays | None]:
+        """As Shard.sums, differentiable in theta_sc only (the other gradients are 0)."""
+        sc = torch.tensor(np.asarray(wd['theta_sc'], np.float64), dtype=torch.float64,
+                          requires_grad=grad)
+        le = 0.0
+        g_sc = torch.zeros(len(sc), dtype=torch.float64)
+        with torch.set_grad_enabled(grad):
+            for u, he, wt in zip(self.utilities, self.human_ego, self.weights, strict=True):
+                le_g = _wsum(game.ego_log_probs(u, sc)[torch.arange(len(he)), he], wt)
+                if grad:
+                    (gg,) = torch.autograd.grad(le_g, sc)
+                    g_sc = g_sc + gg
+                le += float(le_g.detach())
+        if not grad:
+            return le, self.lo_sum, None
+        return le, self.lo_sum, {'theta_e': np.zeros(9), 'theta_o': np.zeros(9),
+                                 'theta_sc': g_sc.numpy()}
+
+
+class Shards:
+    """A fit's train scenes in one or more shares (Shard): the weighted means of L_E and L_O and
+    their gradients are the shares' sums added in a fixed order and divided by the total
+    weight, so one share in this process (chunked) and many on a cluster give the same J
+    and gradient up to the order of the additions.
+
+    call(method, args) -> each share's result of `method(*args)`, in the shares' order;
+    derive(method, args) -> the Shards of those results kept where the shares are (None: made
+    here from `call`'s results). Local (Shards.local) or on Dask workers (calib.shards).
+    """
+
+    def __init__(self, call: Callable[[str, tuple[Any, ...]], list[Any]], n: int,
+                 total: float,
+                 derive: Callable[[str, tuple[Any, ...]], Shards] | None = None) -> None:
+        self.call, self.n, self.total, self.derive = call, n, total, derive
+
+    @classmethod
+    def local(cls, train: Sequence[CalibScene], feature_variant: str = '',
+              chunk: int | None = None) -> Shards:
+        return cls.of([Shard(train, feature_variant, chunk)])
+
+    @classmethod
+    def of(cls, shares: Sequence[Shard | FixedShard], n: int | None = None,
+           total: float | None = None) -> Shards:
+        """Shares held in this process."""
+        items = list(shares)
+
+        def call(method: str, args: tuple[Any, ...]) -> list[Any]:
+            return [getattr(s, method)(*args) for s in items]
+        return cls(call, sum(getattr(s, 'n', 0) for s in items) if n is None else n,
+                   sum(getattr(s, 'total', 0.0) for s in items) if total is None else total)
+
+    def loglik(self, wd: WeightArrays, cfg: Any, grad: bool = True
+               ) -> tuple[float, float, WeightArrays | None]:
+        """(weighted mean L_E, weighted mean L_O, their gradient w.r.t. wd or None)."""
+        le = lo = 0.0
+        g = {k: np.zeros(len(v)) for k, v in wd.items()} if grad else None
+        for le_s, lo_s, g_s in self.call('sums', (wd, cfg, grad)):
+            le, lo = le + le_s, lo + lo_s
+            if g is not None:
+                for k in g:
+                    g[k] = g[k] + g_s[k]
+        if g is not None:
+            g = {k: v / self.total for k, v in g.items()}
+        return le / self.total, lo / self.total, g
+
+    def fixed(self, wd: WeightArrays, cfg: Any) -> Shards:
+        """The shares at fixed theta_E, theta_O (Shard.fixed), for the theta_sc stage."""
+        if self.derive is not None:
+            return self.derive('fixed', (wd, cfg))
+        return Shards.of(self.call('fixed', (wd, cfg)), self.n, self.total)
 
 
 @dataclass
@@ -509,20 +667,18 @@ class ParamSpace:
         return out
 
 
-LogLik = Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, torch.Tensor]]
+LogLik = Callable[[WeightArrays], tuple[float, float, WeightArrays | None]]
 
 
-def _lbfgs_stage(space: ParamSpace, start: dict[str, np.ndarray],
-                 loglik: LogLik | Sequence[LogLik],
+def _lbfgs_stage(space: ParamSpace, start: dict[str, np.ndarray], loglik: LogLik,
                  anchor: dict[str, np.ndarray], ccfg: CalibConfig, max_iter: int, stage: str,
                  n_scenes: int) -> tuple[dict[str, np.ndarray], StageLog]:
     """Minimise -J by L-BFGS-B to the optimality test (module docstring).
 
-    loglik(weights) -> (mean L_E, mean L_O), differentiable in the full weight vectors; or a
-    sequence of such functions whose values add up to the means (chunks of the scenes): J and
-    its gradient are then accumulated chunk by chunk, each chunk's graph freed before the
-    next, so the memory holds one chunk's graph, not all scenes' (the same J and gradient up to
-    the order of the additions).
+    loglik(full weight vectors) -> (mean L_E, mean L_O, their gradient w.r.t. the full
+    vectors): Shards.loglik, summed share by share and group by group (the memory holds one
+    group's graph at a time). The gradient of -J w.r.t. the free variables x follows by the
+    chain rule through ParamSpace.unpack and the L2 term.
     Returns the weights at the result (full vectors, numpy) and the stage's record.
     """
     from scipy.optimize import minimize
@@ -535,28 +691,19 @@ def _lbfgs_stage(space: ParamSpace, start: dict[str, np.ndarray],
     evals: dict[bytes, tuple[float, float, float, np.ndarray]] = {}
     t_start = time.perf_counter()
 
-    parts = list(loglik) if isinstance(loglik, Sequence) else None
-
-    def value_grad(xt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
-                                                torch.Tensor]:
-        """(J, mean L_E, mean L_O, gradient of -J) at xt."""
+    def value_grad(xt: torch.Tensor) -> tuple[float, float, float, torch.Tensor]:
+        """(J, mean L_E, mean L_O, gradient of -J w.r.t. x) at xt."""
         pen = 0.5 * ccfg.l2 * ((xt - anc) ** 2).sum()
-        if parts is None:
-            assert callable(loglik)
-            le, lo = loglik(space.unpack(xt, start))
-            j = le + lo - pen
-            if not math.isfinite(float(j.detach())):
-                return j.detach(), le.detach(), lo.detach(), torch.zeros_like(xt)
-            (g,) = torch.autograd.grad(-j, xt)
-            return j.detach(), le.detach(), lo.detach(), g
-        le = lo = torch.zeros((), dtype=torch.float64)
-        g = torch.zeros_like(xt)
-        for part in parts:
-            le_c, lo_c = part(space.unpack(xt, start))
-            (g_c,) = torch.autograd.grad(-(le_c + lo_c), xt)
-            le, lo, g = le + le_c.detach(), lo + lo_c.detach(), g + g_c
-        (g_pen,) = torch.autograd.grad(pen, xt)
-        return le + lo - pen.detach(), le, lo, g + g_pen
+        wd = space.unpack(xt, start)
+        le, lo, g_w = loglik({k: v.detach().numpy() for k, v in wd.items()})
+        j = le + lo - float(pen.detach())
+        if not math.isfinite(j) or g_w is None:
+            return j, le, lo, torch.zeros_like(xt)
+        outs = [wd[n] for n in space.names] + [pen]
+        seeds = [torch.as_tensor(-g_w[n], dtype=torch.float64) for n in space.names]
+        one = torch.ones((), dtype=torch.float64)
+        (g,) = torch.autograd.grad(outs, xt, grad_outputs=seeds + [one])
+        return j, le, lo, g
 
     def fg(x: np.ndarray) -> tuple[float, np.ndarray]:
         xt = torch.tensor(x, dtype=torch.float64, requires_grad=True)
@@ -685,9 +832,10 @@ def _adam_loop(params: dict[str, torch.Tensor], closure: Callable[[], tuple[torc
 
 # ---- the two stages ---------------------------------------------------------------------------
 
-def _usable_train(train: Sequence[CalibScene], ccfg: CalibConfig, what: str) -> None:
-    if len(train) < max(1, ccfg.min_train_scenes):
-        raise CalibrationError(f'{what}: {len(train)} usable train scene(s), need at least '
+def _usable_train(train: Sequence[CalibScene] | Shards, ccfg: CalibConfig, what: str) -> None:
+    n = train.n if isinstance(train, Shards) else len(train)
+    if n < max(1, ccfg.min_train_scenes):
+        raise CalibrationError(f'{what}: {n} usable train scene(s), need at least '
                                f'{max(1, ccfg.min_train_scenes)}; the pair is too short for '
                                'calibration (convert a longer window or pool pairs).')
 
@@ -707,18 +855,29 @@ class FitResult:
         return all(lg.converged for lg in self.logs)
 
 
-def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg: CalibConfig,
-             feature_variant: str = '', held: Sequence[str] = ()) -> FitResult:
+def _shards(train: Sequence[CalibScene] | Shards, feature_variant: str, ccfg: CalibConfig,
+            what: str) -> Shards:
+    """The train scenes as Shards (one local share, groups of at most ccfg.chunk scenes)."""
+    if isinstance(train, Shards):
+        if ccfg.optimizer != 'lbfgs':
+            raise CalibrationError(f'{what}: scenes in shares (a cluster) need optimizer lbfgs.')
+        return train
+    return Shards.local(train, feature_variant, ccfg.chunk or None)
+
+
+def fit_mirl(train: Sequence[CalibScene] | Shards, init: tuple[Any, Any], cfg: Any,
+             ccfg: CalibConfig, feature_variant: str = '', held: Sequence[str] = ()
+             ) -> FitResult:
     """MIRL: fit theta_E, theta_O with theta_sc = [1, 0, 0, 0] (module docstring).
 
-    held: weights that are not fitted, named 'theta_e.<feature>' / 'theta_o.<feature>': they
-    keep their `init` value (not scaled by init_scale) while the others start at init_scale *
-    init. For weights the demonstrations do not identify (parameter recovery,
-    test_calib_recovery_mirl.py); L-BFGS-B only.
+    train: the train scenes, or Shards of them (e.g. held by the workers of a cluster: the
+    shares' feature variant is theirs). held: weights that are not fitted, named
+    'theta_e.<feature>' / 'theta_o.<feature>': they keep their `init` value (not scaled by
+    init_scale) while the others start at init_scale * init. For weights the demonstrations do
+    not identify (parameter recovery, test_calib_recovery_mirl.py); L-BFGS-B only.
     """
     _usable_train(train, ccfg, 'MIRL')
     cfg_m = mirl_game_config(cfg)
-    batch = scene_batch(train, feature_variant, ccfg.chunk or None)
     hold = _held_slots(held)
     if hold and ccfg.optimizer != 'lbfgs':
         raise CalibrationError('MIRL: held weights need optimizer lbfgs.')
@@ -732,11 +891,14 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
         start = {'theta_e': te0, 'theta_o': to0, 'theta_sc': sc}
 
         zero = {'theta_e': np.zeros(9), 'theta_o': np.zeros(9), 'theta_sc': sc}
-        wd, rec = _lbfgs_stage(space, start, _loglik(batch, cfg_m, ccfg), zero, ccfg,
-                               ccfg.iterations, 'mirl', len(train))
+        shards = _shards(train, feature_variant, ccfg, 'MIRL')
+        wd, rec = _lbfgs_stage(space, start, lambda w_: shards.loglik(w_, cfg_m), zero, ccfg,
+                               ccfg.iterations, 'mirl', shards.n)
         wb = game.Weights(theta_e=torch.tensor(wd['theta_e']), theta_o=torch.tensor(wd['theta_o']),
                        theta_sc=torch.tensor(sc))
     else:
+        assert not isinstance(train, Shards)
+        batch = scene_batch(train, feature_variant)
         w = make_weights(te0, to0, SC_MIRL, requires_grad=True)
         w.theta_sc.requires_grad_(False)
         params = {'theta_e': w.theta_e, 'theta_o': w.theta_o}
@@ -753,22 +915,6 @@ def fit_mirl(train: Sequence[CalibScene], init: tuple[Any, Any], cfg: Any, ccfg:
     i = rec.best_iteration
     return FitResult(te, to, tsc, [rec], rec.ll_ego[i] + rec.ll_obj[i],
                      rec.ll_ego[0] + rec.ll_obj[0])
-
-
-def _loglik(batch: SceneBatch, cfg: Any, ccfg: CalibConfig) -> LogLik | list[LogLik]:
-    """The log-likelihood of a stage over `batch`: one function (batch_loglik), or with a chunk
-    size one function per group (group_loglik), for the chunked gradient of _lbfgs_stage."""
-    def whole(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        return batch_loglik(batch, game.Weights(**wd), cfg)
-
-    def part(g: int) -> LogLik:
-        def f(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-            return group_loglik(batch, g, game.Weights(**wd), cfg)
-        return f
-
-    if not ccfg.chunk:
-        return whole
-    return [part(g) for g in range(len(batch.groups))]
 
 
 def _held_slots(held: Sequence[str]) -> frozenset[tuple[str, int]]:
@@ -791,46 +937,46 @@ def mirl_game_config(cfg: Any) -> Any:
     return dataclasses.replace(cfg, use_pride=False, use_inquiry=False, use_benef=False)
 
 
-def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: CalibConfig,
-              feature_variant: str = '', check_nesting: bool = True) -> FitResult:
+def fit_cmirl(train: Sequence[CalibScene] | Shards, mirl: FitResult, cfg: Any,
+              ccfg: CalibConfig, feature_variant: str = '', check_nesting: bool = True
+              ) -> FitResult:
     """C-MIRL: fit theta_sc from [1, 0, 0, 0] with MIRL's theta_E, theta_O (then optionally all).
 
     With theta_E, theta_O fixed, the utilities F (nE, 4) of each scene do not depend on theta_sc:
     they are computed once by game.play (batched) and the theta_sc stage differentiates only the
     level-2 choice (eq:probs-e, ego_log_probs). L_O does not depend on theta_sc either.
+    train: as fit_mirl.
     """
     _usable_train(train, ccfg, 'C-MIRL')
-    batch = scene_batch(train, feature_variant, ccfg.chunk or None)
-    w_fixed = make_weights(mirl.theta_e, mirl.theta_o, SC_MIRL)
-    utilities, ll_o_fixed = batch_utilities(batch, w_fixed, cfg)
-    for (_, idx, _, _), u in zip(batch.groups, utilities, strict=True):
-        bad = ~torch.isfinite(u).reshape(len(idx), -1).all(1)
-        if bool(bad.any()):
-            k = int(idx[int(torch.nonzero(bad)[0])])
-            raise CalibrationError(f'C-MIRL: non-finite utilities F in train scene '
-                                   f'{train[k].pair_id}:{train[k].index}; check its features.')
     sc0 = np.asarray(SC_MIRL, dtype=np.float64)
-
-    def ll_sc(theta_sc: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        le = torch.zeros((), dtype=torch.float64)
-        for g, ((_, _, he, _), u) in enumerate(zip(batch.groups, utilities, strict=True)):
-            le = le + _wsum(game.ego_log_probs(u, theta_sc)[torch.arange(len(he)), he],
-                            batch.weight(g))
-        return le / batch.total, ll_o_fixed
-
+    n_train = train.n if isinstance(train, Shards) else len(train)
     if ccfg.optimizer == 'lbfgs':
+        shards = _shards(train, feature_variant, ccfg, 'C-MIRL')
         start = {'theta_e': np.asarray(mirl.theta_e), 'theta_o': np.asarray(mirl.theta_o),
                  'theta_sc': sc0}
+        fixed = shards.fixed(start, cfg)
         wd, rec = _lbfgs_stage(ParamSpace(('theta_sc',)), start,
-                               lambda wd: ll_sc(wd['theta_sc']), {'theta_sc': sc0}, ccfg,
-                               ccfg.sc_iterations, 'cmirl_sc', len(train))
+                               lambda w_: fixed.loglik(w_, None), {'theta_sc': sc0}, ccfg,
+                               ccfg.sc_iterations, 'cmirl_sc', n_train)
         tsc = wd['theta_sc']
     else:
+        assert not isinstance(train, Shards)
+        batch = scene_batch(train, feature_variant)
+        utilities, ll_o_fixed = batch_utilities(
+            batch, make_weights(mirl.theta_e, mirl.theta_o, SC_MIRL), cfg)
+
+        def ll_sc(theta_sc: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            le = torch.zeros((), dtype=torch.float64)
+            for g, ((_, _, he, _), u) in enumerate(zip(batch.groups, utilities, strict=True)):
+                le = le + _wsum(game.ego_log_probs(u, theta_sc)[torch.arange(len(he)), he],
+                                batch.weight(g))
+            return le / batch.total, ll_o_fixed
+
         theta_sc = torch.tensor(SC_MIRL, dtype=torch.float64, requires_grad=True)
         params = {'theta_sc': theta_sc}
         anchor = {'theta_sc': torch.tensor(SC_MIRL, dtype=torch.float64)}
         best, rec = _adam_loop(params, lambda: ll_sc(params['theta_sc']), anchor, ccfg,
-                               ccfg.sc_iterations, 'cmirl_sc', len(train))
+                               ccfg.sc_iterations, 'cmirl_sc', n_train)
         tsc = best['theta_sc'].numpy().copy()
     logs = [rec]
     te, to = mirl.theta_e, mirl.theta_o
@@ -839,23 +985,22 @@ def fit_cmirl(train: Sequence[CalibScene], mirl: FitResult, cfg: Any, ccfg: Cali
     if check_nesting:
         check_nests(start_ll, mirl.train_ll, end_ll, 'theta_sc stage')
     if ccfg.joint_iterations > 0:
-        def ll_joint(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-            return batch_loglik(batch, game.Weights(**wd), cfg)
-        ll_joint_stage = _loglik(batch, cfg, ccfg)
         start_j = {'theta_e': np.asarray(te), 'theta_o': np.asarray(to),
                    'theta_sc': np.asarray(tsc)}
         if ccfg.optimizer == 'lbfgs':
             wj, rec_j = _lbfgs_stage(ParamSpace(('theta_e', 'theta_o', 'theta_sc')), start_j,
-                                     ll_joint_stage, start_j, ccfg, ccfg.joint_iterations,
-                                     'cmirl_joint', len(train))
+                                     lambda w_: shards.loglik(w_, cfg), start_j, ccfg,
+                                     ccfg.joint_iterations, 'cmirl_joint', n_train)
             te, to, tsc = weights_numpy(game.Weights(**{k: torch.tensor(v)
                                                      for k, v in wj.items()}))
         else:
             w = make_weights(te, to, tsc, requires_grad=True)
             params_j = {'theta_e': w.theta_e, 'theta_o': w.theta_o, 'theta_sc': w.theta_sc}
             anchor_j = {k: v.detach().clone() for k, v in params_j.items()}
+            def ll_joint(wd: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+                return batch_loglik(batch, game.Weights(**wd), cfg)
             best_j, rec_j = _adam_loop(params_j, lambda: ll_joint(params_j), anchor_j, ccfg,
-                                       ccfg.joint_iterations, 'cmirl_joint', len(train))
+                                       ccfg.joint_iterations, 'cmirl_joint', n_train)
             te, to, tsc = weights_numpy(game.Weights(**best_j))
         logs.append(rec_j)
         joint_end = rec_j.ll_ego[rec_j.best_iteration] + rec_j.ll_obj[rec_j.best_iteration]

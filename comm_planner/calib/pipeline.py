@@ -53,7 +53,7 @@ def calibrate(bags_path: Path, out: Path, model: str, ccfg: CalibConfig, *,
     import torch
 
     from comm_planner.calib import evaluate as evaluation
-    from comm_planner.calib import mirl
+    from comm_planner.calib import mirl, shards
     from comm_planner.calib.variants import default_prior, variant
     from comm_planner.config import to_mapping
     from comm_planner.io.weights import WeightsFile, game_settings, load_weights, save_weights
@@ -64,46 +64,46 @@ def calibrate(bags_path: Path, out: Path, model: str, ccfg: CalibConfig, *,
     bags = select_bags(bags_path, pairs)
     settings = evaluation.EvalSettings(core_config=str(core_config or ''), calib=ccfg)
     core = evaluation.core_config(settings)
-    items: list[Any] = []
-    scene_feats: list[Any] = []
-    split: dict[str, Any] = {}
-    kinds: set[str] = set()
     t0 = time.perf_counter()
     if workers < 1:
         raise CalibrationError(f'--workers must be >= 1, got {workers}.')
+    if (scheduler or local_cluster) and ccfg.optimizer != 'lbfgs':
+        raise CalibrationError("a pooled fit on a cluster sums the shares' gradients for "
+                               'L-BFGS-B: use --optimizer lbfgs (or no cluster for adam).')
     log.info('%d pair(s): computing features once per scene', len(bags))
-    for rec, its, fx in evaluation.bag_features(bags, settings, workers, scheduler,
-                                                local_cluster):
-        items += its
-        scene_feats += fx
-        kinds.add(rec.kind)
-        split[rec.pair_id] = {'kind': rec.kind,
-                              'train': [s.index for s, sp in its if sp == 'train'],
-                              'test': [s.index for s, sp in its if sp == 'test']}
-    prep = mirl.prepare(items, core.lattice, core.features, features=scene_feats,
-                        feature_scales=core.game.feature_scales)
-    log.info('features: %.1f ms per scene; %d train, %d test scenes', 1e3 *
-             float(np.mean(prep.feature_s_per_scene)), len(prep.train), len(prep.test))
-    prior = prior or (default_prior(next(iter(kinds))) if len(kinds) == 1 else 'uniform')
-    init = evaluation.init_weights(settings)
-    if init_path is not None:
-        w0 = load_weights(init_path)
-        init = (w0.theta_e_array, w0.theta_o_array, w0.theta_sc_array)
-    cfg = evaluation.game_cfg(settings, prior, v.game)
-    log.info('MIRL: up to %d iterations over %d train scenes', ccfg.iterations, len(prep.train))
-    fit = mirl.fit_mirl(prep.train, init[:2], cfg, ccfg, v.features)
-    _log_stage(fit.logs[0], fit.start_ll, fit.train_ll)
-    logs = list(fit.logs)
-    mirl_ll = fit.train_ll
-    if v.stage == 'cmirl':
-        fit = mirl.fit_cmirl(prep.train, fit, cfg, ccfg, v.features)
-        logs += fit.logs
-        for lg in fit.logs:
-            _log_stage(lg, lg.ll_ego[0] + lg.ll_obj[0], lg.ll_ego[-1] + lg.ll_obj[-1])
-        log.info('C-MIRL: train log-likelihood %.4f -> %.4f (MIRL %.4f): theta_sc %s',
-                 fit.start_ll, fit.train_ll, mirl_ll, np.round(fit.theta_sc, 4).tolist())
-    w = (fit.theta_e, fit.theta_o, fit.theta_sc)
-    summ, _ = evaluation.evaluate_model(prep.scenes, w, cfg, v.features)
+    if scheduler or local_cluster:      # the scenes stay on the workers: a data-parallel fit
+        pooled = shards.dask_pooled(bags, settings, v.features, ccfg.chunk or None,
+                                    scheduler, local_cluster)
+    else:
+        pooled = shards.local_pooled(bags, settings, workers)
+    try:
+        log.info('features: %.1f ms per scene; %d train, %d test scenes', pooled.feature_ms,
+                 pooled.n_train, pooled.n_test)
+        kinds = pooled.kinds
+        prior = prior or (default_prior(next(iter(kinds))) if len(kinds) == 1 else 'uniform')
+        init = evaluation.init_weights(settings)
+        if init_path is not None:
+            w0 = load_weights(init_path)
+            init = (w0.theta_e_array, w0.theta_o_array, w0.theta_sc_array)
+        cfg = evaluation.game_cfg(settings, prior, v.game)
+        log.info('MIRL: up to %d iterations over %d train scenes', ccfg.iterations,
+                 pooled.n_train)
+        fit = mirl.fit_mirl(pooled.train, init[:2], cfg, ccfg, v.features)
+        _log_stage(fit.logs[0], fit.start_ll, fit.train_ll)
+        logs = list(fit.logs)
+        mirl_ll = fit.train_ll
+        if v.stage == 'cmirl':
+            fit = mirl.fit_cmirl(pooled.train, fit, cfg, ccfg, v.features)
+            logs += fit.logs
+            for lg in fit.logs:
+                _log_stage(lg, lg.ll_ego[0] + lg.ll_obj[0], lg.ll_ego[-1] + lg.ll_obj[-1])
+            log.info('C-MIRL: train log-likelihood %.4f -> %.4f (MIRL %.4f): theta_sc %s',
+                     fit.start_ll, fit.train_ll, mirl_ll, np.round(fit.theta_sc, 4).tolist())
+        w = (fit.theta_e, fit.theta_o, fit.theta_sc)
+        summ = pooled.evaluate(w, cfg, v.features)
+    finally:
+        pooled.close()
+    split = pooled.split
     for sp in ('train', 'test'):
         if summ[sp]['n']:
             log.info('%s: best-of-3 FDE %.3f m, H %.3f nats over %d scenes', sp,
@@ -112,12 +112,12 @@ def calibrate(bags_path: Path, out: Path, model: str, ccfg: CalibConfig, *,
     if v.features == 'no_md':
         feats = {**feats}
     wf = WeightsFile.from_arrays(
-        model, fit.theta_e, fit.theta_o, fit.theta_sc, prep.scales,
+        model, fit.theta_e, fit.theta_o, fit.theta_sc, pooled.scales,
         game=game_settings(cfg, prior), lattice=to_mapping(core.lattice), features=feats,
         provenance={'bags': [str(b) for b in bags], 'pairs': sorted(split),
                     'split': split, 'seed': 0, 'command': command,
-                    'scenes': {'train': len(prep.train), 'test': len(prep.test),
-                               'dropped': prep.dropped},
+                    'scenes': {'train': pooled.n_train, 'test': pooled.n_test,
+                               'dropped': pooled.dropped},
                     'settings': {k: v_ for k, v_ in dataclasses.asdict(ccfg).items()},
                     'feature_variant': v.features or 'all'},
         log={'stages': [lg.summary(every=10) for lg in logs], 'mirl_train_ll': mirl_ll,
@@ -127,7 +127,7 @@ def calibrate(bags_path: Path, out: Path, model: str, ccfg: CalibConfig, *,
         f'{model} calibrated on {len(split)} pair(s) ({", ".join(sorted(split))}) with prior '
         f'{prior}: see provenance and log.')
     save_weights(wf, out)
-    return Calibrated(out, model, len(prep.train), float(fit.train_ll))
+    return Calibrated(out, model, pooled.n_train, float(fit.train_ll))
 
 
 def _log_stage(lg: Any, ll0: float, ll1: float) -> None:

@@ -45,7 +45,11 @@ def register(subparsers: Any) -> None:
                    help="text for the weights file's description (default: generated)")
     p.add_argument('--workers', type=int, default=1,
                    help='processes for the per-pair feature computation (default 1)')
-    add_engine_args(p)
+    p.add_argument('--chunk', type=int, default=0,
+                   help="scenes per chunk of the gradient, one chunk's graph in memory at a "
+                        'time (default 0: one chunk per lattice size, per pair on a cluster)')
+    add_engine_args(p, 'with --scheduler / --local-cluster the scenes stay on the workers and '
+                       'the fit sums their shares of the loss and gradient (data-parallel)')
     p.set_defaults(func=cmd_calibrate)
 
     from comm_planner.closed_loop.finetune import LABELS, LEADER_VIEWS, ROLLOUTS, FinetuneConfig
@@ -102,9 +106,10 @@ def register(subparsers: Any) -> None:
     f.set_defaults(func=cmd_finetune)
 
 
-def add_engine_args(p: argparse.ArgumentParser) -> None:
-    """--scheduler | --local-cluster: where the pairs run (docs/calibration.md)."""
-    g = p.add_mutually_exclusive_group()
+def add_engine_args(p: argparse.ArgumentParser, what: str = '') -> None:
+    """--scheduler | --local-cluster: where the pairs run (docs/calibration.md); `what`: the
+    command's own use of the cluster, for its help."""
+    g = (p.add_argument_group('cluster', what) if what else p).add_mutually_exclusive_group()
     g.add_argument('--scheduler', default=None, metavar='ADDRESS',
                    help='run the pairs on the Dask cluster whose scheduler is at ADDRESS '
                         '(e.g. tcp://10.0.0.5:8786; docs/calibration.md) instead of --workers')
@@ -158,8 +163,11 @@ def command_line() -> str:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from comm_planner.calib.pipeline import calibrate
-    c = calibrate(args.bags, args.out, args.model, calib_config(args), pairs=args.pairs,
+    c = calibrate(args.bags, args.out, args.model,
+                  dataclasses.replace(calib_config(args), chunk=args.chunk), pairs=args.pairs,
                   core_config=args.core_config, prior=args.prior, init_path=args.init,
                   description=args.description, workers=args.workers,
                   scheduler=args.scheduler, local_cluster=args.local_cluster,

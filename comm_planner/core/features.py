@@ -740,15 +740,28 @@ def feature_scales(features: Sequence[SceneFeatures]) -> np.ndarray:
     feats = list(features)
     if not feats:
         raise SceneError('feature_scales needs at least one SceneFeatures (got none).')
+    return scales_from_sums(*feature_scale_sums(feats))
+
+
+def feature_scale_sums(features: Sequence[SceneFeatures]) -> tuple[np.ndarray, int]:
+    """(sum of |f| per feature, number of candidate pairs) over `features`: feature_scales'
+    reduction, which parts of a data set (the pairs on a cluster's workers) add up."""
     total = np.zeros(N_FEATURES)
     count = 0
-    for sf in feats:
+    for sf in features:
         if not isinstance(sf, SceneFeatures):
             raise SceneError(f'feature_scales expects SceneFeatures, got {type(sf).__name__}.')
         for f in (sf.f_ego, sf.f_obj):
             total += np.abs(f).reshape(-1, N_FEATURES).sum(0)
             count += f.shape[0] * f.shape[1]
-    scale = total / count
+    return total, count
+
+
+def scales_from_sums(total: np.ndarray, count: int) -> np.ndarray:
+    """feature_scales from its sums (feature_scale_sums, added over the parts of a set)."""
+    if count < 1:
+        raise SceneError('feature_scales needs at least one candidate pair (got none).')
+    scale = np.asarray(total, dtype=np.float64) / count
     if not np.isfinite(scale).all():
         raise SceneError('feature_scales: features hold NaN/inf; recompute the features.')
     return np.where(scale > 0, scale, 1.0)
