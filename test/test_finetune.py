@@ -183,3 +183,29 @@ def test_finetune_config_is_checked():
         FinetuneConfig(rollout='catk2')
     with pytest.raises(ConfigError, match='label must be'):
         FinetuneConfig(label='relative')
+
+
+def test_finetune_refuses_a_pair_whose_object_leaves_before_one_labelled_step(tmp_path):
+    """A real pair bag (converted from the fixture CSV) whose object track ends 0.8 s after
+    the first frame: no rollout step has the human's position T ahead with the object present;
+    the command says which bag and writes nothing."""
+    from comm_planner.io import bagio, extract
+    inp = REPO / 'test' / 'fixtures' / 'ngsim_official' / 'combined_us101_i80.csv'
+    conv = extract.convert_inputs([inp], 'us-101', 0)
+    pd = conv.pairs[0]
+    obj = pd.roles['object']
+    obj.valid[8:] = False
+    for v in obj.values.values():
+        v[8:] = np.nan
+    bags = tmp_path / 'bags'
+    bagio.check_out_dir(bags)
+    rec = bagio.write_pair_bag(pd, bags, 0)
+    bagio.write_index(bags, [rec], conv.rejects.as_dict(), conv.rows_read, [str(inp)], 0)
+    out = tmp_path / 'out'
+    out.mkdir()
+    p = subprocess.run([sys.executable, '-m', 'comm_planner.cli', 'finetune', str(bags),
+                        '--weights', str(SHIPPED), '--out', str(out / 'w.yaml')],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2, p.stderr
+    assert rec.pair_id in p.stderr and 'object' in p.stderr and 'Traceback' not in p.stderr
+    assert list(out.iterdir()) == []

@@ -180,6 +180,20 @@ def dask_shards(client: Any, shares: Sequence[Any], n: int, total: float) -> mir
     return mirl.Shards(call, n, total, derive)
 
 
+def deal(bags: Sequence[Path], workers: Sequence[str]) -> list[str]:
+    """A worker for each bag, balancing the workers' numbers of scenes (pair.yaml's count;
+    largest bag first, each to the least loaded worker): a worker's memory is its scenes."""
+    from comm_planner.io.bagio import load_record
+    sizes = [int(load_record(Path(b)).counts.get('scenes', 1)) for b in bags]
+    load = dict.fromkeys(workers, 0)
+    out = [''] * len(bags)
+    for i in sorted(range(len(bags)), key=lambda i: (-sizes[i], i)):
+        w = min(workers, key=lambda w: (load[w], w))
+        out[i] = w
+        load[w] += sizes[i]
+    return out
+
+
 def dask_pooled(bags: Sequence[Path], settings: Any, feature_variant: str, chunk: int | None,
                 scheduler: str | None, local_cluster: int) -> Pooled:
     """Every bag a share on the Dask cluster at `scheduler` (or a LocalCluster of
@@ -188,15 +202,15 @@ def dask_pooled(bags: Sequence[Path], settings: Any, feature_variant: str, chunk
     client, cluster = evaluation.dask_client(scheduler, local_cluster)
     try:
         sj = settings.to_json()
-        # bags dealt to the workers in turn, pinned: a share is computed and kept where its
-        # features are (Dask's own placement piles the first tasks onto one worker)
+        # each bag pinned to a worker (a share is computed and kept where its features are;
+        # Dask's own placement piles the first tasks onto one worker)
         workers = sorted(client.scheduler_info()['workers'])
         if not workers:
             raise CalibrationError('the Dask cluster has no workers; start some (dask worker '
                                    'ADDRESS) or use --local-cluster N.')
-        feats = [client.submit(_bag_features, str(b), sj, pure=False,
-                               workers=[workers[i % len(workers)]], allow_other_workers=False)
-                 for i, b in enumerate(bags)]
+        feats = [client.submit(_bag_features, str(b), sj, pure=False, workers=[w],
+                               allow_other_workers=False)
+                 for b, w in zip(bags, deal(bags, workers), strict=True)]
         small = client.gather([client.submit(_records, f, pure=False) for f in feats])
         if not any(s['n_usable'] for s in small):
             raise CalibrationError('no usable scenes: every scene lacks logged human motion '
