@@ -9,7 +9,10 @@ Markers (pytest runs with --strict-markers, pytest.ini):
 ROS isolation: `ros_env` keeps DDS on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and gives
 each test its own ROS_DOMAIN_ID, cycling through BASE .. BASE + SPAN - 1 where BASE is the
 ROS_DOMAIN_ID the run was started with (scripts/test.sh: 80 unless set, .ci/run: 70) and SPAN is
-$COMM_PLANNER_DOMAIN_SPAN (default 5). Concurrent runs with bases SPAN apart never share a domain;
+$COMM_PLANNER_DOMAIN_SPAN (default 5). Under pytest-xdist (`-n N`, scripts/test.sh) worker k
+cycles through its own BASE + k * SPAN .. BASE + (k + 1) * SPAN - 1, and the worker's own
+processes default to the first of them, so the run takes BASE .. BASE + N * SPAN - 1 and no two
+workers share a domain. Concurrent runs whose ranges do not overlap never share a domain;
 consecutive tests never share one either, so a straggling process of one test cannot feed the next.
 """
 from __future__ import annotations
@@ -27,7 +30,8 @@ REPO = Path(__file__).resolve().parents[1]
 MAX_DOMAIN_ID = 101
 
 
-def _domain_base() -> tuple[int, int]:
+def _run_domains() -> tuple[int, int]:
+    """(BASE, SPAN): the ROS_DOMAIN_ID the run was started with, $COMM_PLANNER_DOMAIN_SPAN."""
     raw_base = os.environ.get('ROS_DOMAIN_ID', '0') or '0'
     raw_span = os.environ.get('COMM_PLANNER_DOMAIN_SPAN', '5')
     try:
@@ -36,15 +40,35 @@ def _domain_base() -> tuple[int, int]:
         raise pytest.UsageError(
             f'ROS_DOMAIN_ID={raw_base!r} / COMM_PLANNER_DOMAIN_SPAN={raw_span!r}: both must be '
             'integers') from None
-    if span < 1 or base < 0 or base + span - 1 > MAX_DOMAIN_ID:
-        raise pytest.UsageError(
-            f'ROS domains {base}..{base + span - 1} (ROS_DOMAIN_ID={base}, '
-            f'COMM_PLANNER_DOMAIN_SPAN={span}) must lie within 0..{MAX_DOMAIN_ID}')
     return base, span
 
 
-_BASE, _SPAN = _domain_base()
+def check_domains(base: int, span: int, workers: int) -> None:
+    """Refuse a run whose domains BASE .. BASE + WORKERS * SPAN - 1 leave 0..MAX_DOMAIN_ID."""
+    last = base + workers * span - 1
+    if span < 1 or base < 0 or last > MAX_DOMAIN_ID:
+        raise pytest.UsageError(
+            f'ROS domains {base}..{last} (ROS_DOMAIN_ID={base}, COMM_PLANNER_DOMAIN_SPAN={span}, '
+            f'{workers} worker(s)) must lie within 0..{MAX_DOMAIN_ID}; lower ROS_DOMAIN_ID or the '
+            'number of workers (-n)')
+
+
+def _worker() -> tuple[int, int]:
+    """(index, count) of this pytest-xdist worker; (0, 1) in a run without workers."""
+    name = os.environ.get('PYTEST_XDIST_WORKER', '')   # 'gw0', 'gw1', ... in a worker
+    if not name:
+        return 0, 1
+    return int(name.removeprefix('gw')), int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
+
+
+_RUN_BASE, _SPAN = _run_domains()
+_WORKER, _WORKERS = _worker()
+check_domains(_RUN_BASE, _SPAN, _WORKERS)
+_BASE = _RUN_BASE + _WORKER * _SPAN   # this process's first domain
 _NEXT_DOMAIN = itertools.cycle(range(_BASE, _BASE + _SPAN))
+if _WORKERS > 1:
+    # a child started outside `ros_env` takes the worker's first domain, never another worker's
+    os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
 # Property tests draw the same examples on every run and machine (derandomize): CI must not
@@ -69,6 +93,9 @@ def shared_dir() -> Path | None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    workers = getattr(config.option, 'numprocesses', None)   # pytest-xdist's -n, resolved
+    if isinstance(workers, int) and workers > 1 and not os.environ.get('PYTEST_XDIST_WORKER'):
+        check_domains(_RUN_BASE, _SPAN, workers)   # in the controller, before any worker starts
     config.addinivalue_line(
         'markers', 'shared_data: needs the shared data folder; skipped when it is absent')
     config.addinivalue_line('markers', 'ros: starts rclpy/DDS participants (use ros_env)')
