@@ -125,16 +125,50 @@ def test_no_private_name_crosses_a_package() -> None:
     assert not found, found
 
 
+LAYERS_HEADING = re.compile(r'^## Layout \(imports go one way: ([a-z_ ->]+?)(?:;|\))',
+                            re.MULTILINE)
+
+
+def documented_layers() -> list[str]:
+    """The layer order docs/design.md's Layout heading states, top first: ['cli', 'nodes',
+    ..., 'core']; the top-level modules (config, errors, ...) sit below the last."""
+    match = LAYERS_HEADING.search((REPO / 'docs' / 'design.md').read_text())
+    assert match, 'docs/design.md: no "## Layout (imports go one way: a -> b -> ...)" heading'
+    return [name.strip() for name in match.group(1).split('->')]
+
+
+def layer_violations(edges: set[tuple[str, str]], layers: list[str]) -> list[str]:
+    """The imports (importer part, imported part) that go up or sideways in `layers` (top
+    first). A part not in `layers` is a top-level module: it sits below every layer, and
+    top-level modules may import one another."""
+    rank = {name: len(layers) - i for i, name in enumerate(layers)}
+    return sorted(f'{a} -> {b}' for a, b in edges
+                  if a != b and rank.get(a, 0) <= rank.get(b, 0)
+                  and not (a not in rank and b not in rank))
+
+
 def test_the_parts_import_one_way() -> None:
-    """No two parts of the suite import each other (closed_loop and nodes, io and calib, ...);
-    only the CLI imports the CLI."""
+    """Every import between two parts of the suite goes down the order docs/design.md states
+    (cli -> nodes -> closed_loop -> calib -> io -> core -> the top-level modules), and every
+    subpackage has its place in that order. Kills an upward import that nothing imports back
+    (calib importing nodes), which a check of mutual pairs misses."""
+    layers = documented_layers()
+    subpackages = sorted(p.parent.name for p in (REPO / 'comm_planner').glob('*/__init__.py'))
+    assert sorted(layers) == subpackages, (layers, subpackages)
     edges = {(_package('.'.join(Path(i).parts)), _package(m if m != 'comm_planner' else
                                                           f'comm_planner.{n}'))
              for i, m, n in _imports()}
-    edges = {(a, b) for a, b in edges if a != b}
-    mutual = sorted((a, b) for a, b in edges if (b, a) in edges and a < b)
-    assert not mutual, mutual
-    assert not [a for a, b in edges if b == 'cli'], 'only comm_planner/cli imports the CLI'
+    assert not layer_violations(edges, layers), layer_violations(edges, layers)
+
+
+def test_the_layer_rule_refuses_what_it_should() -> None:
+    """The rule itself: a downward import passes, an upward or sideways one between layers and
+    a top-level module importing a layer fail, top-level modules among themselves pass."""
+    layers = ['cli', 'nodes', 'core']
+    assert layer_violations({('cli', 'core'), ('nodes', 'errors'), ('config', 'errors')},
+                            layers) == []
+    assert layer_violations({('core', 'nodes'), ('nodes', 'nodes'), ('errors', 'core')},
+                            layers) == ['core -> nodes', 'errors -> core']
 
 
 # an absolute path of a machine: a folder tmp, work, home, root or Users under the root
