@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any
 
 
-from comm_planner.closed_loop import DEFAULT_BATCH, LEADER_MODES, TRAFFIC_MODES, WORLDS  # noqa: F401
+from comm_planner.closed_loop import (DEFAULT_BATCH, LEADER_MODES, PLANNER_SETTINGS,  # noqa: F401
+                                      TRAFFIC_MODES, WORLDS)
 from comm_planner.core.names import BELIEF_MODES, LEVEL1_CHOICES  # noqa: F401 (torch-free)
 
 
@@ -34,9 +35,9 @@ def register(subparsers: Any) -> None:
                         "'{pair}' in F is replaced by each pair's id (each pair's own weights, "
                         'e.g. own=W/{pair}.yaml)')
     p.add_argument('--planner', nargs='+', default=[], metavar='LABEL:K=V[,K=V]',
-                   help='planner settings of a variant (a --weights label): gate=on|off, '
-                        "theta_pride=V, theta_inquiry=V (replacing the file's), e.g. "
-                        'cmirl_nogate:gate=off cmirl_i3:theta_inquiry=3')
+                   help='planner settings of a variant (a --weights label): ' + ', '.join(
+                       f'{k}={v} ({what})' for k, (v, what) in PLANNER_SETTINGS.items())
+                   + '; e.g. cmirl_nogate:gate=off cmirl_i3:theta_inquiry=3')
     p.add_argument('--baselines', nargs='+', default=[], metavar='DRIVER',
                    choices=('idm_mobil', 'constant_velocity', 'log_replay', 'sumo'),
                    help='rule-based ego drivers run beside the planner, each a variant of its '

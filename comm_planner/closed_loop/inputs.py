@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from comm_planner.closed_loop import PLANNER_SETTINGS
 from comm_planner.config import to_mapping
 from comm_planner.core.names import CHOICE_RULES, EGO_DRIVERS, FOLLOWER_MODELS
 from comm_planner.core.sim import STATE_COLS, EpisodeInput, SimModel, crossing
@@ -102,10 +103,6 @@ def load_episode_input(bag_dir: str | Path) -> EpisodeInput:
     pair = load_pair(bag_dir)
     msgs = read_messages(Path(bag_dir)) if int(pair.n_others.sum()) else None
     return episode_input(pair, msgs)
-
-
-PLANNER_SETTINGS = ('gate', 'choice', 'follower', 'theta_pride', 'theta_inquiry', 'ego',
-                    'change_min')
 
 
 def parse_planner_settings(text: str) -> dict[str, Any]:

@@ -1,4 +1,5 @@
-"""planner: the level-2 persuasion planner node (paper 3-3), thin over core.plan.plan_scene.
+"""planner: the level-2 persuasion planner node (paper 3-3), thin over core.plan
+(prepare_scene, plan_prepared).
 
 Loads the weights file (`weights_path`; refuses to start on a missing or invalid file, with the
 reason; a runtime update loads, validates and swaps in a new file at a cycle boundary, or
