@@ -95,3 +95,24 @@ def shown_command(command: str) -> str:
             w = f'{head}{sep}{shown_path(tail)}'
         out.append(shlex.quote(w))
     return ' '.join(out)
+
+
+def code_revision() -> str:
+    """The git revision of the checkout the package runs from (short hash), with '+changes'
+    when tracked files of the package differ from it; 'unknown' outside a git checkout. A
+    results file records it, so that a document citing the file names the code it measured."""
+    import subprocess
+
+    def git(*args: str) -> str | None:
+        try:
+            proc = subprocess.run(['git', '-C', str(checkout_root()), *args],
+                                  capture_output=True, text=True, timeout=30)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return proc.stdout.strip() if proc.returncode == 0 else None
+
+    rev = git('rev-parse', '--short', 'HEAD')
+    if not rev:
+        return 'unknown'
+    changed = git('status', '--porcelain', '--untracked-files=no', '--', PACKAGE)
+    return rev + ('+changes' if changed else '')

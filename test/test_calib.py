@@ -18,6 +18,7 @@ from comm_planner.cli import main
 from comm_planner.core import game as G
 from comm_planner.errors import CalibrationError
 from comm_planner.io.weights import load_weights, save_weights
+from comm_planner.resources import shown_path
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = REPO / 'bags'
@@ -257,7 +258,15 @@ def test_evaluate_resumes_and_report(tmp_path: Path, calibrated: Path) -> None:
     # where the choice comes from is reported for one pair too (no paired claim: they need 2)
     assert '## Where the choice comes from' in text and '![choice](choice.png)' in text
     assert '| C-MIRL | 50 |' in text
-    assert 'uncertainty' in json.loads((tmp_path / 'rep' / 'summary.json').read_text())
+    summary = json.loads((tmp_path / 'rep' / 'summary.json').read_text())
+    assert 'uncertainty' in summary
+    # the provenance README's results section cites: the run and the code revision
+    assert summary['provenance']['runs'] == [shown_path(out), shown_path(diag)]
+    assert summary['provenance']['code_revision']
+    # the capped MIRL fit is counted as not converged in what README reports
+    from comm_planner.calib.readme_results import fits_converged
+    done, fits = fits_converged(conv)
+    assert fits == conv.count('\n| S001 |') and done < fits
     for png in ('fde_per_model.png', 'theta_sc.png', 'case.png', 'choice.png'):
         assert (tmp_path / 'rep' / png).read_bytes()[:4] == b'\x89PNG'
     # a per-pair model can be written as a weights file

@@ -23,7 +23,7 @@ from comm_planner.calib.evaluate import load_results
 from comm_planner.calib.variants import PRIORS, VARIANTS
 from comm_planner.io.files import atomic_write_text, json_default, save_figure
 from comm_planner.io.weights import SC_NAMES
-from comm_planner.resources import shown_command, shown_path
+from comm_planner.resources import code_revision, shown_command, shown_path
 
 KINDS = ('mandatory', 'discretionary')
 # The paper's numbers (Tables md/dis ablation and md/dis prior; 24 mandatory and 16
@@ -263,11 +263,6 @@ def convergence_table(pairs: Sequence[dict[str, Any]]) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def budget_text(run: dict[str, Any], pairs: Sequence[dict[str, Any]]) -> str:
-    """Older name of convergence_text (kept for callers)."""
-    return convergence_text(run, pairs)
-
-
 def blocked_table(blocked: Sequence[dict[str, Any]], random_: Sequence[dict[str, Any]]) -> str:
     """MIRL and C-MIRL under the blocked split beside the random split, on the pairs
     both runs could use (short pairs have no train scene left under the blocked split)."""
@@ -453,20 +448,11 @@ def case_tables(p: dict[str, Any]) -> str:
 
 # ---- the report -------------------------------------------------------------------------------
 
-def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None = None,
-                 command: str = '', notes: str | Path | None = None,
-                 extra: Sequence[str | Path] = (), blocked: str | Path | None = None,
-                 timings: str | Path | None = None, drivers: str | Path | None = None) -> Path:
-    """Write out_dir/README.md (tables) and the PNG figures; returns the Markdown path.
-
-    notes: a Markdown file whose text is placed after the summary (hand-written discussion).
-    extra: further evaluate folders (e.g. diagnostic variants run with --mirl-from) whose model
-    entries are added to the same pairs (entries already present are kept).
-    blocked: an evaluate folder made with --split blocked (its MIRL / C-MIRL beside ours).
-    timings: a Markdown file with measured timings (bench output), placed after convergence.
-    drivers: an evaluate folder made with --split drivers K (new drivers as the test).
-    Also writes out_dir/convergence.md: every pair and stage, how it stopped.
-    """
+def merged_results(results_dir: str | Path, extra: Sequence[str | Path] = ()
+                   ) -> tuple[dict[str, Any], list[dict[str, Any]], list[str]]:
+    """The run and pairs of an evaluate folder with the models of `extra` folders added to the
+    same pairs (entries already present are kept; pairs the main folder lacks come whole), and
+    one sentence per extra folder saying what it added."""
     run, pairs = load_results(Path(results_dir))
     sources: list[str] = []
     for ex in extra:
@@ -479,7 +465,7 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
             if q is not None and not p.get('error'):
                 for k, m in q['models'].items():
                     p['models'].setdefault(k, m)
-        pairs += added       # pairs the main folder lacks come from the extra folder whole
+        pairs += added
         models = ', '.join(erun.get('settings', {}).get('models', []))
         sources.append(f'`{shown_path(ex)}` (made by '
                        f'`{shown_command(erun.get("command", "comm-planner evaluate"))}`; '
@@ -487,8 +473,12 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
                        + (f' and {len(added)} pair(s) of its own: '
                           + ', '.join(q['pair_id'] for q in added) if added else '') + '.')
     pairs.sort(key=lambda q: q['pair_id'])
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    return run, pairs, sources
+
+
+def header_md(command: str, results_dir: str | Path, run: dict[str, Any],
+              pairs: Sequence[dict[str, Any]], sources: Sequence[str]) -> list[str]:
+    """The report's title, what it was made from, the pairs and the definitions."""
     ok, failed = _ok(pairs), [p for p in pairs if p.get('error')]
     kinds_n = {k: sum(p['kind'] == k for p in ok) for k in KINDS}
     md = ["# Calibration results: our numbers beside the paper's", '',
@@ -512,13 +502,12 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
         md += [f'**Partial run: {len(pairs)} of the {n_bags} pairs of this run have results**; '
                'the tables rest on those alone. Rerun the same `evaluate` command (it resumes) '
                'and then this report to complete them.', '']
-    md += [
-          '## How every fit stopped', '', convergence_text(run, pairs),
-          'Per pair and stage: [convergence.md](convergence.md).', '']
-    if timings is not None:
-        md += [_read_md(timings, '--timings'), '']
-    if notes is not None:
-        md += [_read_md(notes, '--notes'), '']
+    return md
+
+
+def models_md(pairs: Sequence[dict[str, Any]]) -> list[str]:
+    """The ablation and prior tables of each kind (paper Tables md/dis ablation and prior)."""
+    md: list[str] = []
     for kind in KINDS:
         t = ablation_table(pairs, kind)
         if t:
@@ -530,100 +519,108 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
         t = prior_table(pairs, kind)
         if t:
             md += [f'## Priors, {kind} lane changes (paper Table {_tab(kind)} prior)', '', t, '']
-    if blocked is not None:
-        brun, bpairs = load_results(Path(blocked))
-        nb = not_converged(bpairs)
-        md += ['## Blocked split beside the random split', '',
-               "The paper's random 35/15 split (default) tests scenes whose 3-s windows overlap "
-               'train windows (starts a few frames apart). The blocked split (`evaluate --split '
-               'blocked`) keeps the last 30 % of the scenes as test and trains only on scenes '
-               'whose windows end before the first test scene starts (the scenes between are '
-               f'left out). Made by `{shown_command(brun.get("command", ""))}`; fits not '
-               f'converged there: {len(nb)}; pairs it could not use (no train scene left): '
-               f'{", ".join(p["pair_id"] for p in bpairs if p.get("error")) or "none"}. Both '
-               'splits on the pairs both runs have:', '', blocked_table(bpairs, pairs), '']
-    dfolds: list[dict[str, Any]] = []
-    drun: dict[str, Any] = {}
-    dshipped = None
-    if drivers is not None:
-        from comm_planner.calib.drivers import load_driver_run
-        drun, dfolds, dshipped = load_driver_run(Path(drivers))
+    return md
+
+
+def blocked_md(blocked: str | Path, pairs: Sequence[dict[str, Any]]) -> list[str]:
+    """The blocked split of the evaluate folder `blocked` beside the random split."""
+    brun, bpairs = load_results(Path(blocked))
+    nb = not_converged(bpairs)
+    return ['## Blocked split beside the random split', '',
+            "The paper's random 35/15 split (default) tests scenes whose 3-s windows overlap "
+            'train windows (starts a few frames apart). The blocked split (`evaluate --split '
+            'blocked`) keeps the last 30 % of the scenes as test and trains only on scenes '
+            'whose windows end before the first test scene starts (the scenes between are '
+            f'left out). Made by `{shown_command(brun.get("command", ""))}`; fits not '
+            f'converged there: {len(nb)}; pairs it could not use (no train scene left): '
+            f'{", ".join(p["pair_id"] for p in bpairs if p.get("error")) or "none"}. Both '
+            'splits on the pairs both runs have:', '', blocked_table(bpairs, pairs), '']
+
+
+def claims_section(pairs: Sequence[dict[str, Any]], dfolds: Sequence[dict[str, Any]]
+                   ) -> tuple[list[str], dict[str, Any]]:
+    """The paper's claims with their intervals and every comparison of the tables (Markdown),
+    and the same as summary.json's `uncertainty` ({} when no claim can be made)."""
     claim_rows = report_stats.claims(pairs, PAPER_ABLATION, PAPER_SC,
                                      report_stats.driver_pairs(dfolds) or None)
-    if claim_rows:
-        vc = report_stats.verdict_counts(claim_rows)
-        md += ["## The paper's claims about communication, with their uncertainty", '',
-               'Per claim a paired difference over pairs (one value per pair: its mean over its '
-               "test scenes, under the kind's prior), its 95 % bootstrap interval (pairs "
-               f'resampled, seed {paired_stats.SEED}, {paired_stats.N_BOOT} resamples), the pairs '
-               'where x is lower / '
-               'equal / higher, and the exact sign-test p. **holds**: the interval excludes 0 '
-               "in the claim's direction; **no evidence**: it contains 0; **does not hold**: "
-               'it excludes 0 the other way. The spread claim bootstraps both standard '
-               'deviations and their ratio (against 1); the sign claim the mean (against 0).',
-               '', report_stats.claims_md(claim_rows), '',
-               f'Verdicts: {len(vc["holds"])} hold, {len(vc["no evidence"])} have no evidence '
-               f'either way, {len(vc["does not hold"])} do not hold.', '']
-        for v, label in (('holds', 'Hold'), ('no evidence', 'No evidence either way'),
-                         ('does not hold', 'Do not hold (the interval excludes 0 the other '
-                                           'way)')):
-            if vc[v]:
-                md += [f'- **{label}:** ' + '; '.join(vc[v]) + '.']
-        md += ['']
-        md += ['### Every comparison of the tables, with its interval', '',
-               "x − y over the pairs of the kind (test scenes); the verdict is against the "
-               "paper's own direction (the sign of its difference; none where the paper has no "
-               f'number). A comparison over fewer than {paired_stats.MIN_PAIRS} pairs (the 3 '
-               'mandatory '
-               'pairs) gets "no evidence" whatever its interval: the bootstrap of 3 values has 10 '
-               'distinct resamples and the sign test cannot go below 0.25.', '']
-        all_cmp: dict[str, Any] = {}
-        for kind in KINDS:
-            rows = report_stats.comparisons(pairs, kind, PAPER_ABLATION, PAPER_PRIOR)
-            all_cmp[kind] = rows
-            if rows:
-                md += [f'**{kind}**', '', report_stats.comparisons_md(rows), '']
-        stats_summary = {
-            'claims': [{**{k: v for k, v in c.items() if k != 'result'},
-                        'result': c['result'].as_dict()} for c in claim_rows],
-            'comparisons': {k: [{**{a: b for a, b in r.items() if a != 'result'},
-                                 'result': r['result'].as_dict()} for r in rows]
-                            for k, rows in all_cmp.items()}}
-    else:
-        stats_summary = {}
+    if not claim_rows:
+        return [], {}
+    vc = report_stats.verdict_counts(claim_rows)
+    md = ["## The paper's claims about communication, with their uncertainty", '',
+          'Per claim a paired difference over pairs (one value per pair: its mean over its '
+          "test scenes, under the kind's prior), its 95 % bootstrap interval (pairs "
+          f'resampled, seed {paired_stats.SEED}, {paired_stats.N_BOOT} resamples), the pairs '
+          'where x is lower / '
+          'equal / higher, and the exact sign-test p. **holds**: the interval excludes 0 '
+          "in the claim's direction; **no evidence**: it contains 0; **does not hold**: "
+          'it excludes 0 the other way. The spread claim bootstraps both standard '
+          'deviations and their ratio (against 1); the sign claim the mean (against 0).',
+          '', report_stats.claims_md(claim_rows), '',
+          f'Verdicts: {len(vc["holds"])} hold, {len(vc["no evidence"])} have no evidence '
+          f'either way, {len(vc["does not hold"])} do not hold.', '']
+    for v, label in (('holds', 'Hold'), ('no evidence', 'No evidence either way'),
+                     ('does not hold', 'Do not hold (the interval excludes 0 the other '
+                                       'way)')):
+        if vc[v]:
+            md += [f'- **{label}:** ' + '; '.join(vc[v]) + '.']
+    md += ['']
+    md += ['### Every comparison of the tables, with its interval', '',
+           "x − y over the pairs of the kind (test scenes); the verdict is against the "
+           "paper's own direction (the sign of its difference; none where the paper has no "
+           f'number). A comparison over fewer than {paired_stats.MIN_PAIRS} pairs (the 3 '
+           'mandatory '
+           'pairs) gets "no evidence" whatever its interval: the bootstrap of 3 values has 10 '
+           'distinct resamples and the sign test cannot go below 0.25.', '']
+    all_cmp: dict[str, Any] = {}
+    for kind in KINDS:
+        rows = report_stats.comparisons(pairs, kind, PAPER_ABLATION, PAPER_PRIOR)
+        all_cmp[kind] = rows
+        if rows:
+            md += [f'**{kind}**', '', report_stats.comparisons_md(rows), '']
+    return md, {
+        'claims': [{**{k: v for k, v in c.items() if k != 'result'},
+                    'result': c['result'].as_dict()} for c in claim_rows],
+        'comparisons': {k: [{**{a: b for a, b in r.items() if a != 'result'},
+                             'result': r['result'].as_dict()} for r in rows]
+                        for k, rows in all_cmp.items()}}
+
+
+def choice_section(pairs: Sequence[dict[str, Any]], out: Path
+                   ) -> tuple[list[str], dict[str, Any] | None]:
+    """Where the choice comes from (Markdown, out/choice.png) and its summary (None: no
+    model to show)."""
     ch = report_stats.choice_by_model(pairs)
-    if ch:
-        report_stats.fig_choice(ch, out / 'choice.png')
-        cmp_ = report_stats.choice_share_comparison(ch)
-        md += ['## Where the choice comes from', '',
-               "Over all scenes (train and test) of all pairs, at each model's fitted weights "
-               "(the kind's prior): the ego's log-odds over its candidates are the sum of the "
-               'weighted utilities θ_j R_j (eq:probs-e), so the variance of the log-odds over '
-               'the candidates is the sum of the covariances of each θ_j R_j with the log-odds; '
-               'the share of utility j is its covariance over the variance, summed over scenes '
-               "(P-weighted: candidates weighted by the model's own P(ζ_E | x0), i.e. among the "
-               'candidates the model actually weighs; equal: all 35 alike, dominated by '
-               'hopeless candidates). A negative share works against the choice. I(e) = '
-               "information of the object's response about its θ_THWF if the ego takes "
-               'candidate e (core.channel.mutual_information, before the listening '
-               'affordance) [nats].', '', report_stats.choice_md(ch), '']
-        if cmp_ is not None:
-            md += [f'C-MIRL, per pair, |share of inquiry| − |share of pride| (P-weighted): '
-                   f'{cmp_.mean_diff:+.4f} [{cmp_.ci_low:+.4f}, {cmp_.ci_high:+.4f}] over '
-                   f'{cmp_.n} pairs, inquiry lower in {cmp_.n_lower}, higher in '
-                   f'{cmp_.n_higher} (sign p {cmp_.p_sign:.2g}): the claim "inquiry matters '
-                   f'more than pride" in the choice itself: **{cmp_.verdict}**.', '']
-        md += ['![choice](choice.png)', '']
-        stats_summary['choice'] = {n: {k: v for k, v in c.items() if k != 'per_pair'}
-                                   for n, c in ch.items()}
-    if drivers is not None:
-        md += ['## New drivers as the test (driver split)', '',
-               'The per-pair protocol fits and tests each model on the same driver. Here every '
-               'model is calibrated on the pooled train scenes of the pairs of the other folds '
-               'and tested on every scene of pairs whose drivers and time window it has never '
-               'seen.', '', report_stats.driver_table(drun, dfolds, pairs, dshipped), '']
-    md += ['## Calibrated θ_sc by kind (paper 5-5, Fig. θ_sc)', '', theta_sc_table(pairs), '',
-           '![theta_sc](theta_sc.png)', '']
+    if not ch:
+        return [], None
+    report_stats.fig_choice(ch, out / 'choice.png')
+    cmp_ = report_stats.choice_share_comparison(ch)
+    md = ['## Where the choice comes from', '',
+          "Over all scenes (train and test) of all pairs, at each model's fitted weights "
+          "(the kind's prior): the ego's log-odds over its candidates are the sum of the "
+          'weighted utilities θ_j R_j (eq:probs-e), so the variance of the log-odds over '
+          'the candidates is the sum of the covariances of each θ_j R_j with the log-odds; '
+          'the share of utility j is its covariance over the variance, summed over scenes '
+          "(P-weighted: candidates weighted by the model's own P(ζ_E | x0), i.e. among the "
+          'candidates the model actually weighs; equal: all 35 alike, dominated by '
+          'hopeless candidates). A negative share works against the choice. I(e) = '
+          "information of the object's response about its θ_THWF if the ego takes "
+          'candidate e (core.channel.mutual_information, before the listening '
+          'affordance) [nats].', '', report_stats.choice_md(ch), '']
+    if cmp_ is not None:
+        md += [f'C-MIRL, per pair, |share of inquiry| − |share of pride| (P-weighted): '
+               f'{cmp_.mean_diff:+.4f} [{cmp_.ci_low:+.4f}, {cmp_.ci_high:+.4f}] over '
+               f'{cmp_.n} pairs, inquiry lower in {cmp_.n_lower}, higher in '
+               f'{cmp_.n_higher} (sign p {cmp_.p_sign:.2g}): the claim "inquiry matters '
+               f'more than pride" in the choice itself: **{cmp_.verdict}**.', '']
+    md += ['![choice](choice.png)', '']
+    return md, {n: {k: v for k, v in c.items() if k != 'per_pair'} for n, c in ch.items()}
+
+
+def weights_and_case_md(pairs: Sequence[dict[str, Any]], out: Path,
+                        case: str | None) -> list[str]:
+    """θ_sc by kind, the nesting check, the FDE figure and the case (their figures into out)."""
+    md = ['## Calibrated θ_sc by kind (paper 5-5, Fig. θ_sc)', '', theta_sc_table(pairs), '',
+          '![theta_sc](theta_sc.png)', '']
     nest, bad = nesting_table(pairs)
     md += ['## Sanity: C-MIRL nests MIRL', '',
            "Started at θ_sc = [1, 0, 0, 0] with MIRL's θ_E, θ_O, C-MIRL's train log-likelihood "
@@ -632,20 +629,78 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
            '## FDE per model', '', '![fde](fde_per_model.png)', '']
     fig_fde(pairs, out / 'fde_per_model.png')
     fig_theta_sc(pairs, out / 'theta_sc.png')
-    cp = pick_case(pairs, case)
-    if cp is not None:
-        p = cp
-        fig_case(p, out / 'case.png')
-        d = p['case']['detail']
-        md += [f'## Case: pair {p["pair_id"]} ({p["kind"]}), like the paper\'s vehicle 195', '',
-               f'Scene at t0 = {d["t0_s"] - p["case"]["scenes"][0]["t0_s"]:.1f} s after the '
-               f'first scene ({d["split"]}), where C-MIRL\'s best-of-3 FDE '
-               f'is {d["fde_gain_m"]:.2f} m lower than MIRL\'s; v0 = {d["v0_mps"]:.2f} m/s. '
-               "Top: top-1 candidates of each scene vs the human. Bottom: the object's response "
-               "distribution per θ_THWF bin given each model's chosen ego action, at the "
-               'perceived θ_md.', '', '![case](case.png)', '',
-               'Weighted functional rewards and social-compatibility rewards of the chosen '
-               'actions (paper Tables 3 and 4):', '', case_tables(p), '']
+    p = pick_case(pairs, case)
+    if p is None:
+        return md
+    fig_case(p, out / 'case.png')
+    d = p['case']['detail']
+    return md + [
+        f'## Case: pair {p["pair_id"]} ({p["kind"]}), like the paper\'s vehicle 195', '',
+        f'Scene at t0 = {d["t0_s"] - p["case"]["scenes"][0]["t0_s"]:.1f} s after the '
+        f'first scene ({d["split"]}), where C-MIRL\'s best-of-3 FDE '
+        f'is {d["fde_gain_m"]:.2f} m lower than MIRL\'s; v0 = {d["v0_mps"]:.2f} m/s. '
+        "Top: top-1 candidates of each scene vs the human. Bottom: the object's response "
+        "distribution per θ_THWF bin given each model's chosen ego action, at the "
+        'perceived θ_md.', '', '![case](case.png)', '',
+        'Weighted functional rewards and social-compatibility rewards of the chosen '
+        'actions (paper Tables 3 and 4):', '', case_tables(p), '']
+
+
+def provenance(results_dir: str | Path, extra: Sequence[str | Path],
+               drivers: str | Path | None, blocked: str | Path | None) -> dict[str, Any]:
+    """What summary.json was made from: the evaluate folders (as shown paths) and the code
+    revision of the report (README's results section cites both)."""
+    runs = [results_dir, *extra, *(f for f in (drivers, blocked) if f is not None)]
+    return {'runs': [shown_path(r) for r in runs], 'code_revision': code_revision()}
+
+
+def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None = None,
+                 command: str = '', notes: str | Path | None = None,
+                 extra: Sequence[str | Path] = (), blocked: str | Path | None = None,
+                 timings: str | Path | None = None, drivers: str | Path | None = None) -> Path:
+    """Write out_dir/README.md (tables) and the PNG figures; returns the Markdown path.
+
+    notes: a Markdown file whose text is placed after the summary (hand-written discussion).
+    extra: further evaluate folders (e.g. diagnostic variants run with --mirl-from) whose model
+    entries are added to the same pairs (entries already present are kept).
+    blocked: an evaluate folder made with --split blocked (its MIRL / C-MIRL beside ours).
+    timings: a Markdown file with measured timings (bench output), placed after convergence.
+    drivers: an evaluate folder made with --split drivers K (new drivers as the test).
+    Also writes out_dir/convergence.md (every pair and stage, how it stopped) and
+    out_dir/summary.json (the aggregates, the intervals, the provenance).
+    """
+    run, pairs, sources = merged_results(results_dir, extra)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    md = header_md(command, results_dir, run, pairs, sources)
+    md += ['## How every fit stopped', '', convergence_text(run, pairs),
+           'Per pair and stage: [convergence.md](convergence.md).', '']
+    if timings is not None:
+        md += [_read_md(timings, '--timings'), '']
+    if notes is not None:
+        md += [_read_md(notes, '--notes'), '']
+    md += models_md(pairs)
+    if blocked is not None:
+        md += blocked_md(blocked, pairs)
+    drun: dict[str, Any] = {}
+    dfolds: list[dict[str, Any]] = []
+    dshipped = None
+    if drivers is not None:
+        from comm_planner.calib.drivers import load_driver_run
+        drun, dfolds, dshipped = load_driver_run(Path(drivers))
+    claims_text, stats_summary = claims_section(pairs, dfolds)
+    choice_text, choice = choice_section(pairs, out)
+    if choice is not None:
+        stats_summary['choice'] = choice
+    md += claims_text + choice_text
+    if drivers is not None:
+        md += ['## New drivers as the test (driver split)', '',
+               'The per-pair protocol fits and tests each model on the same driver. Here every '
+               'model is calibrated on the pooled train scenes of the pairs of the other folds '
+               'and tested on every scene of pairs whose drivers and time window it has never '
+               'seen.', '', report_stats.driver_table(drun, dfolds, pairs, dshipped), '']
+    md += weights_and_case_md(pairs, out, case)
+    failed = [p for p in pairs if p.get('error')]
     if failed:
         md += ['## Pairs left out', ''] + [f'- {f["pair_id"]}: {f["error"]}' for f in failed]
         md += ['']
@@ -653,9 +708,9 @@ def write_report(results_dir: str | Path, out_dir: str | Path, case: str | None 
     path = out / 'README.md'
     atomic_write_text(path, '\n'.join(md))
     atomic_write_text(out / 'convergence.md', convergence_table(pairs))
-    atomic_write_text(out / 'summary.json',
-                      json.dumps({**summary(pairs), 'uncertainty': stats_summary}, indent=1,
-                                 default=json_default))
+    atomic_write_text(out / 'summary.json', json.dumps(
+        {'provenance': provenance(results_dir, extra, drivers, blocked), **summary(pairs),
+         'uncertainty': stats_summary}, indent=1, default=json_default))
     return path
 
 
