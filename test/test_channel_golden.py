@@ -25,7 +25,7 @@ import torch
 
 from comm_planner.calib import readings as RD
 from comm_planner.core import game as G
-from comm_planner.core.channel import (cut_in_scene, golden_figures, mutual_information,
+from comm_planner.core.channel import (cut_in_scene, golden_figures, candidate_information,
                                        response_by_thwf, scene_channel)
 from comm_planner.core.features import compute_features
 from comm_planner.core.readings import LEGACY_READING
@@ -89,7 +89,7 @@ def test_averse_object_brakes_harder_bin_by_bin(model):
     np.testing.assert_allclose(resp.sum(-1), 1.0, atol=1e-12)
     ev = resp @ f.obj.terminal_speed_mps
     assert np.all(np.diff(ev) > 0), ev
-    mi = float(mutual_information(r)[e])
+    mi = float(candidate_information(r)[e])
     # I = sum_q P0(q) KL(P(.|q) || sum_q' P0(q') P(.|q')) computed here from the P_L1 table
     p0 = core.game.p0_thwf
     mu = torch.exp(r.log_mu_md[e]).numpy()

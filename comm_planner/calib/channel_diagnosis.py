@@ -207,13 +207,13 @@ def response_figure(panels: list[dict[str, Any]], centers: np.ndarray) -> Any:
 def _golden_panel(weights: Any, core_cfg: Any, scales: np.ndarray) -> dict[str, Any]:
     """The cut-in scene's lane-change candidate (lateral 1 at the current speed), as
     core.channel.golden_figures picks it."""
-    from comm_planner.core.channel import cut_in_scene, mutual_information, response_by_thwf
+    from comm_planner.core.channel import cut_in_scene, candidate_information, response_by_thwf
     scene = cut_in_scene(FIGURE_GAP_M)
     pl = play_scene(scene, weights, core_cfg, scales)
     lat = np.asarray(pl.features.ego.lateral_target, dtype=float)
     v_e = np.asarray(pl.features.ego.terminal_speed_mps, dtype=float)
     toward = int(np.flatnonzero((lat == 1.0) & np.isclose(v_e, scene.ego.vx_mps))[0])
-    mi = float(mutual_information(pl.result)[toward])
+    mi = float(candidate_information(pl.result)[toward])
     h = pl.row.metrics.h_thwf_nats
     return {'resp': response_by_thwf(pl.result, toward), 'v_obj': _obj_speeds(pl),
             'title': f'golden cut-in (gap {FIGURE_GAP_M:g} m), lane change at v0 (candidate '

@@ -117,13 +117,13 @@ def choice_figures(res: core_game.GameResult, theta_sc: torch.Tensor) -> dict[st
     the candidates, Var(l) = sum_j Cov(u_j, l): `cov[j] / var` is the share of the spread of
     the log-odds that utility j carries (the shares sum to 1; a negative share works against
     the choice). `sd[j]` is the standard deviation of u_j alone. `mi_chosen` is the
-    information I(e) about theta_THWF (core.channel.mutual_information, before the listening
+    information I(e) about theta_THWF (core.channel.candidate_information, before the listening
     affordance) of the chosen (most probable) candidate, `mi_best` the largest over candidates.
     `pvar`, `pcov`: the same decomposition with the candidates weighted by the model's own
     P(e | x0) instead of equally: the spread among the candidates the model actually weighs
     (the equal weighting is dominated by candidates of negligible probability).
     """
-    from comm_planner.core.channel import mutual_information
+    from comm_planner.core.channel import candidate_information
     lp = res.log_p_ego
     u = res.F * theta_sc                                             # (E, 4)
     lc = lp - lp.mean()
@@ -132,7 +132,7 @@ def choice_figures(res: core_game.GameResult, theta_sc: torch.Tensor) -> dict[st
     p = torch.exp(lp)
     lw = lp - (p * lp).sum()
     uw = u - (p[:, None] * u).sum(0)
-    mi = mutual_information(res)
+    mi = candidate_information(res)
     chosen = int(torch.argmax(lp))
     return {'var': float((lc * lc).sum() / n),
             'cov': [float(x) for x in (uc * lc[:, None]).sum(0) / n],

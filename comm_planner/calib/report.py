@@ -604,7 +604,7 @@ def choice_section(pairs: Sequence[dict[str, Any]], out: Path
           'candidates the model actually weighs; equal: all 35 alike, dominated by '
           'hopeless candidates). A negative share works against the choice. I(e) = '
           "information of the object's response about its θ_THWF if the ego takes "
-          'candidate e (core.channel.mutual_information, before the listening '
+          'candidate e (core.channel.candidate_information, before the listening '
           'affordance) [nats].', '', report_stats.choice_md(ch), '']
     if cmp_ is not None:
         md += [f'C-MIRL, per pair, |share of inquiry| − |share of pride| (P-weighted): '

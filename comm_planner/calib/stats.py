@@ -56,11 +56,13 @@ def bootstrap_mean_ci(d: ArrayLike, n_boot: int = N_BOOT, seed: int = SEED,
                       level: float = LEVEL) -> tuple[float, float]:
     """Percentile bootstrap interval of the mean of d (pairs resampled with replacement:
     comm_planner.bootstrap.mean_interval)."""
-    return mean_interval(_finite(d, 'bootstrap'), n_boot, seed, level)
+    return mean_interval(_checked_finite(d, 'bootstrap'), n_boot, seed, level)
 
 
-def _finite(x: ArrayLike, what: str) -> np.ndarray:
-    a = np.asarray(x, dtype=np.float64).ravel()
+def _checked_finite(values: ArrayLike, what: str) -> np.ndarray:
+    """`values` as a flat float64 array; CalibrationError naming `what` when a value is not
+    finite."""
+    a = np.asarray(values, dtype=np.float64).ravel()
     if not np.all(np.isfinite(a)):
         raise CalibrationError(f'{what}: values must be finite (a pair without a value must be '
                                'left out before the comparison).')
@@ -104,7 +106,7 @@ def verdict(ci_low: float, ci_high: float, direction: str, n: int = MIN_PAIRS) -
 def paired(x: ArrayLike, y: ArrayLike, direction: str = '', n_boot: int = N_BOOT,
            seed: int = SEED, level: float = LEVEL) -> Paired:
     """The paired comparison of x and y (one value of each per pair, in the same order)."""
-    a, b = _finite(x, 'paired comparison'), _finite(y, 'paired comparison')
+    a, b = _checked_finite(x, 'paired comparison'), _checked_finite(y, 'paired comparison')
     if a.shape != b.shape:
         raise CalibrationError(f'paired comparison: {len(a)} against {len(b)} values; both '
                                'need one value per pair, in the same order.')
@@ -143,7 +145,7 @@ def spread_ratio(x: ArrayLike, y: ArrayLike, n_boot: int = N_BOOT, seed: int = S
                  level: float = LEVEL) -> SpreadRatio:
     """sd(x), sd(y) (population, ddof 0) and sd(x) / sd(y), with percentile bootstrap intervals;
     the verdict of the claim sd(x) > sd(y) is that of log(ratio) against 0."""
-    a, b = _finite(x, 'spread ratio'), _finite(y, 'spread ratio')
+    a, b = _checked_finite(x, 'spread ratio'), _checked_finite(y, 'spread ratio')
     if a.shape != b.shape or len(a) < 2:
         raise CalibrationError('spread ratio: needs the two weights of the same >= 2 pairs.')
     idx = resample_index(len(a), n_boot, seed)
@@ -169,7 +171,7 @@ def spread_ratio(x: ArrayLike, y: ArrayLike, n_boot: int = N_BOOT, seed: int = S
 def mean_sign(x: ArrayLike, direction: str, n_boot: int = N_BOOT, seed: int = SEED,
               level: float = LEVEL) -> Paired:
     """A claim about the sign of a mean over pairs (e.g. theta_pride < 0): x against 0."""
-    a = _finite(x, 'mean sign')
+    a = _checked_finite(x, 'mean sign')
     return paired(a, np.zeros_like(a), direction, n_boot, seed, level)
 
 

@@ -65,7 +65,7 @@ class ChannelMetrics:
         return asdict(self)
 
 
-def mutual_information(result: GameResult) -> torch.Tensor:
+def candidate_information(result: GameResult) -> torch.Tensor:
     """(E,) I(e) = sum_m mu(m | e) I(zeta_O; theta_THWF | e, m) [nats] (eq:sc info-inqui),
     always the mutual information (whatever the game's inquiry_mode)."""
     i_md = inquiry_md(result.log_p_l1, result.log_p_obj_given_ego_md,
@@ -92,7 +92,7 @@ def scene_channel(result: GameResult, ego_lateral: Any = None,
         spreads = (f.max(0).values - f.min(0).values).tolist()
         if chosen is None:
             chosen = int(torch.argmax(result.log_p_ego))
-        mi = mutual_information(result)
+        mi = candidate_information(result)
         best = int(torch.argmax(mi))
         mu = torch.exp(result.log_mu_md)                                     # (E, M)
         lp = result.log_p_l1
@@ -190,7 +190,7 @@ def golden_figures(weights: Weights, core_cfg: Any, scales: Any,
     with torch.inference_mode():
         r = play(to_tensors(f, scales, g.feature_scales, core_cfg.features.thw_cap_s),
                  weights, g)
-        mi = mutual_information(r).numpy()
+        mi = candidate_information(r).numpy()
         m = scene_channel(r, lat)
         lpm = r.log_p_obj_given_ego_md[toward]
         tv_md = float(_tv(lpm[0], lpm[-1]))

@@ -64,8 +64,3 @@ def mutual_information(log_p_y_given_x: torch.Tensor, log_p_x: torch.Tensor) -> 
     kls = kl(log_p_y_given_x, log_py, dim=-1)                                       # (..., nX)
     px = torch.exp(log_p_x)
     return (px * kls).sum(dim=-1)
-
-
-def log_posterior(log_prior: torch.Tensor, log_lik: torch.Tensor, dim: int = -1) -> torch.Tensor:
-    """Bayes' rule in log space: log P(theta | s) = log P0(theta) + log P(s | theta) - log P(s)."""
-    return log_normalize(log_prior + log_lik, dim=dim)

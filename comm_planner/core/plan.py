@@ -524,8 +524,3 @@ def forget(post: np.ndarray, p0: np.ndarray, forgetting: float) -> np.ndarray:
                                 + forgetting * np.log(np.asarray(p0, dtype=np.float64)))
     return torch.exp(info.log_normalize(log_p)).numpy().copy()
 
-
-def with_game(core_cfg: CoreConfig, **changes: Any) -> CoreConfig:
-    """core_cfg with some GameConfig fields replaced (e.g. priors from the belief updater)."""
-    return dataclasses.replace(core_cfg, game=dataclasses.replace(core_cfg.game, **changes))
-

@@ -60,12 +60,14 @@ def diagonals(a_n: float, b_n: float) -> tuple[float, float]:
     return (a_n - b_n) / SQRT2, (a_n + b_n) / SQRT2
 
 
-def _finite(name: str, arr: np.ndarray) -> np.ndarray:
-    a = np.asarray(arr, dtype=float).ravel()
+def _checked_finite(values: np.ndarray, what: str) -> np.ndarray:
+    """`values` as a flat float64 array; SceneError naming `what` when it is empty or holds a
+    value that is not finite."""
+    a = np.asarray(values, dtype=np.float64).ravel()
     if a.size == 0:
-        raise SceneError(f'planes: {name} is empty (no candidates).')
+        raise SceneError(f'planes: {what} is empty (no candidates).')
     if not np.isfinite(a).all():
-        raise SceneError(f'planes: {name} holds NaN/inf.')
+        raise SceneError(f'planes: {what} holds NaN/inf.')
     return a
 
 
@@ -78,9 +80,9 @@ def compute_planes(pride: np.ndarray, inquiry: np.ndarray, chosen: int,
     (bounds over object candidates); prejudice: the value of the plan (observed object motion,
     or its expectation).
     """
-    pr = _finite('pride', pride)
-    iq = _finite('inquiry', inquiry)
-    pj = _finite('prejudice_over_obj', prejudice_over_obj)
+    pr = _checked_finite(pride, 'pride')
+    iq = _checked_finite(inquiry, 'inquiry')
+    pj = _checked_finite(prejudice_over_obj, 'prejudice_over_obj')
     if pr.shape != iq.shape:
         raise SceneError(f'planes: pride {pr.shape} and inquiry {iq.shape} differ in length.')
     if not 0 <= chosen < pr.size:

@@ -77,16 +77,17 @@ def json_default(o: Any) -> Any:
 
 def json_ready(v: Any) -> Any:
     """`v` as plain JSON values: numpy via `json_default`, inf / NaN -> None."""
-    return _finite(json.loads(json.dumps(v, default=json_default)))
+    return _nulls_for_non_finite(json.loads(json.dumps(v, default=json_default)))
 
 
-def _finite(v: Any) -> Any:
+def _nulls_for_non_finite(v: Any) -> Any:
+    """`v` (decoded JSON) with every float that is not finite replaced by None (null)."""
     if isinstance(v, float) and not math.isfinite(v):
         return None
     if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
+        return {k: _nulls_for_non_finite(x) for k, x in v.items()}
     if isinstance(v, list):
-        return [_finite(x) for x in v]
+        return [_nulls_for_non_finite(x) for x in v]
     return v
 
 

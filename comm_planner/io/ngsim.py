@@ -53,10 +53,6 @@ FIELDS: dict[str, tuple[str, bool]] = {
 REQUIRED = ('vehicle_id', 'frame_id', 'global_time', 'local_x', 'local_y', 'v_length',
             'v_width', 'v_vel', 'v_acc', 'lane_id', 'preceding', 'following', 'space_headway',
             'time_headway')
-OFFICIAL_25 = ('Vehicle_ID', 'Frame_ID', 'Total_Frames', 'Global_Time', 'Local_X', 'Local_Y',
-               'Global_X', 'Global_Y', 'v_length', 'v_Width', 'v_Class', 'v_Vel', 'v_Acc',
-               'Lane_ID', 'O_Zone', 'D_Zone', 'Int_ID', 'Section_ID', 'Direction', 'Movement',
-               'Preceding', 'Following', 'Space_Headway', 'Time_Headway', 'Location')
 OFFICIAL_18 = ('Vehicle_ID', 'Frame_ID', 'Total_Frames', 'Global_Time', 'Local_X', 'Local_Y',
                'Global_X', 'Global_Y', 'v_Length', 'v_Width', 'v_Class', 'v_Vel', 'v_Acc',
                'Lane_ID', 'Preceding', 'Following', 'Space_Headway', 'Time_Headway')
@@ -167,9 +163,6 @@ class Tracks:
 
     def __len__(self) -> int:
         return len(self.cols['vid'])
-
-    def period_code(self, name: str) -> int:
-        return self.periods.index(name)
 
     def select(self, mask: np.ndarray) -> Tracks:
         return Tracks(self.site, self.periods, self.files,

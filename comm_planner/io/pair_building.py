@@ -140,11 +140,6 @@ class BuiltPair:
     scenes: list[SceneCut] = field(default_factory=list)
     n_valid_starts: int = 0
 
-    @property
-    def rows_in(self) -> int:
-        """Rows of the pair's role vehicles that went into the messages."""
-        return int(sum(s.valid.sum() for s in self.roles.values()))
-
 
 def _group_index(tracks: Tracks) -> dict[tuple[int, int], np.ndarray]:
     """(period code, vid) -> row indices sorted by frame."""

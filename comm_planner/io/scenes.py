@@ -69,9 +69,6 @@ class LoadedPair:
     def n_scenes(self) -> int:
         return self.record.n_scenes
 
-    def split_indices(self, split: str) -> list[int]:
-        return [s['index'] for s in self.record.scenes if s['split'] == split]
-
     def scene(self, i: int) -> Scene:
         """Scene i of the record (a 31-sample horizon from its start frame)."""
         if not 0 <= i < self.n_scenes:

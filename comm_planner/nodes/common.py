@@ -307,7 +307,3 @@ def run_node(factory: Callable[[], Node], argv: list[str] | None = None) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
     return int(getattr(node, 'exit_code', 0))
-
-
-def wall_time_s() -> float:
-    return time.time()
