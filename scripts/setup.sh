@@ -11,9 +11,8 @@
 #
 # Usage: bash scripts/setup.sh [--no-main-job]
 # Environment: PYTHON (default python3.11), ROS_DOMAIN_ID (default 91 for the main job; DDS
-#   discovery is always LOCALHOST), any PIP_* setting (e.g.
-#   PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu where torch 2.13.0+cpu is not
-#   reachable from the default index).
+#   discovery is always LOCALHOST), any PIP_* setting (the index of torch's CPU wheels, where
+#   the configured indexes lack them: requirements.txt's first lines).
 set -euo pipefail
 
 # ---- MAIN JOB: what a fresh set-up runs at the end: the whole node suite (perception replay,
