@@ -15,7 +15,7 @@ does per frame: core.plan prepare_scene + plan_prepared on the online scene, wit
 the safety gate (the planner node's default, which the closed loop's step runs). Prints medians and
 the load average (the machine may be shared). With --baseline REV the code of git revision REV
 runs beside today's, interleaved (bench/beside.py), and the ratios are printed.
-SUMO world (issue 20; skipped without libsumo): one world step with 40 vehicles (SUMO drives 39,
+SUMO world (skipped without libsumo): one world step with 40 vehicles (SUMO drives 39,
 the ego placed by moveToXY) <= 2 ms, and the same 15 s episode in the SUMO world (object and
 traffic SUMO's) >= 5x real time, beside the pure world's.
 """
@@ -368,7 +368,7 @@ def _traffic(inp, n_others: int):   # type: ignore[no-untyped-def]
 
 def sumo_figures(bag: str, duration: float, pure_rt: float) -> None:
     """SUMO world: a world step with 40 vehicles, the world's share of an episode, and the
-    episode against real time, beside the pure world's (issue 20)."""
+    episode against real time, beside the pure world's."""
     import numpy as np
     try:
         from comm_planner.closed_loop.sumo_world import SumoWorld, check_available

@@ -1,4 +1,4 @@
-"""Fused kernels for the game (issue 22): torch.compile (inductor, CPU) against eager torch.
+"""Fused kernels for the game: torch.compile (inductor, CPU) against eager torch.
 
     .venv/bin/python bench/bench_compile.py [--bags bags] [--scenes-per-pair 4] [--pair S001]
 

@@ -1,4 +1,4 @@
-"""Benchmark of the calibration (issues 5, 10): prints its figures.
+"""Benchmark of the calibration: prints its figures.
 
     .venv/bin/python bench/bench_epoch.py [--bag bags/S001] [--epochs 15]
     .venv/bin/python bench/bench_epoch.py --baseline bec3369 [--repeats 3] [--full]
@@ -9,7 +9,7 @@ Measures, on one pair bag, with torch on one thread (as each worker of evaluate)
   * one C-MIRL epoch: forward (game.play, every utility on) + backward (autograd w.r.t. theta_E,
     theta_O and theta_sc) over the pair's train scenes in ONE batched call of the game, and the
     same over a Python loop of single-scene calls (the planner's path): median, p95 (target
-    <= 40 ms, issue 10);
+    <= 40 ms);
   * one MIRL epoch likewise (pride / inquiry / beneficence off, theta_sc fixed);
   * the pair calibrated to convergence: MIRL (L-BFGS-B to the optimality test) + C-MIRL's
     theta_sc stage; iterations, evaluations, final gradient norm, seconds (target <= 5 s);

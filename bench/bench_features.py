@@ -1,4 +1,4 @@
-"""Benchmark of compute_features (issue 4, weight-independent part of a planning cycle).
+"""Benchmark of compute_features (the weight-independent part of a planning cycle).
 
 Prints, over the scenes of the shipped bags (default lattice 35 ego x 33 object x 33 next):
   * compute_features per scene: median / p95 / min / max [ms] (target: well under 60 ms);

@@ -1,4 +1,4 @@
-"""Benchmark of the core planning cycle (issue 4): features + level-2 game + planes.
+"""Benchmark of the core planning cycle: features + level-2 game + planes.
 
 Prints, over the scenes of the shipped bags (bags/*/pair.yaml, default lattice 35 x 33 x 33):
   * one full planning cycle (core.plan.prepare_scene + plan_prepared): median / p95 [ms]

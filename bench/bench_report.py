@@ -9,7 +9,7 @@ The episodes are synthetic records of the shape `simulate` writes (seeded: the s
 25 pairs x 5 variants x 2 objects (idm, level1) x seeds, metrics drawn per episode, a 15-s trace
 for the figures. Timed: write_report (summary.json, README.md with the paired differences of
 every variant against the first, the summary, outcome and three pairs' figures), and its
-aggregate and Markdown parts. Target (issue 34): <= 15 s for 1000 episodes. With --baseline
+aggregate and Markdown parts. Target: <= 15 s for 1000 episodes. With --baseline
 REV the code of REV runs beside today's (bench/beside.py); --intervals prints how far the
 intervals of the two trees are apart (a changed resample scheme moves them by Monte Carlo noise).
 """

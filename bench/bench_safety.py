@@ -1,4 +1,4 @@
-"""Benchmark of the safety gate (core/safety.py, issue 20: target <= 1 ms per planning cycle).
+"""Benchmark of the safety gate (core/safety.py; target <= 1 ms per planning cycle).
 
 Over the scenes of the shipped bags (online scenes: leaders and `others` at constant speed, as
 the planner sees them), with the shipped weights and one torch thread, prints:

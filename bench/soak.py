@@ -13,7 +13,7 @@ process keeps every scene state and every plane value (KEEP_ALL) and their arriv
   * latency: planes arrival - scene-state arrival for the same frame, p50 / p99 / max;
   * RSS of every node process (psutil) at the start of the soak (after the first block's warm-up
     minute) and at the end, and per block.
-Targets (issue 9): 0 missed cycles; RSS growth under 10 MiB per node.
+Targets: 0 missed cycles; RSS growth under 10 MiB per node.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-# The channel readings run through the protocol by `comm-planner compare-readings` (issue 11).
+# The channel readings run through the protocol by `comm-planner compare-readings`.
 # Pre-registered in docs/results/readings_preregistration.md before the first run: the factors,
 # the levels, why the others are fixed, the checks and the criterion. Each reading lists only
 # the settings where it departs from the legacy reading (core/readings.py LEGACY_READING:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Mutation testing of the pure modules (issue 14): mutmut 3.8.1 plants small bugs (mutants) in
+# Mutation testing of the pure modules: mutmut 3.8.1 plants small bugs (mutants) in
 # one module at a time and runs the fast non-ROS tests that exercise it; a mutant no test kills
 # survives. Slow (minutes to an hour per module on 2 cores): NOT part of .ci/run.
 #

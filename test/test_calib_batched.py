@@ -1,4 +1,4 @@
-"""Batched scenes and fits to convergence (issue 10).
+"""Batched scenes and fits to convergence.
 
 The game is written once over trailing axes: a batch of scenes (core.game.stack_tensors) must
 give, scene by scene, the numbers of the single-scene path the planner uses, values and

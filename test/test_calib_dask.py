@@ -1,4 +1,4 @@
-"""The Dask distributed engine of evaluate (issue 10): the same result files as the process
+"""The Dask distributed engine of evaluate: the same result files as the process
 pool, pair by pair; resume; a worker killed mid-run loses only its pair, which is rerun.
 
 Every cluster here is a LocalCluster bound to 127.0.0.1 (no dashboard): no other address.

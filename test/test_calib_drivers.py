@@ -1,4 +1,4 @@
-"""The driver split (calib/drivers.py, issue 24): groups that share no driver and no time window,
+"""The driver split (calib/drivers.py): groups that share no driver and no time window,
 whole groups dealt into folds, pooled calibration on the other folds, the shipped weights on the
 pairs they were not fitted on."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""calib.stats: paired bootstrap intervals, the sign test and the verdicts (issue 24).
+"""calib.stats: paired bootstrap intervals, the sign test and the verdicts.
 
 Golden values are worked by hand (binomial sums written out below); coverage is checked on
 distributions whose mean is known; the intervals are seeded, so reruns give the same numbers."""

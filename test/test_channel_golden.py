@@ -1,4 +1,4 @@
-"""The communicative channels are alive under the shipped reading and weights (issue 11).
+"""The communicative channels are alive under the shipped reading and weights.
 
 Golden cut-in scene (core.channel.cut_in_scene: the ego 8-12 m ahead of the object at equal
 speed, a leader 40 m ahead of the object): with the shipped weights file (its reading, weights

@@ -1,4 +1,4 @@
-"""Fault injection over real `comm-planner` processes (issue 25): every bad input a clear answer,
+"""Fault injection over real `comm-planner` processes: every bad input a clear answer,
 every interrupt a clean stop, no result lost or overwritten.
 
 Each case runs the command as a user would (a process of its own, in a session of its own, so

@@ -1,4 +1,4 @@
-"""The report's intervals, claims and choice decomposition (calib/report_stats.py, issue 24).
+"""The report's intervals, claims and choice decomposition (calib/report_stats.py).
 
 Synthetic pair results with known differences (the verdicts are worked from them), and the
 choice figures of real scenes of bags/ checked against the game's own probabilities."""

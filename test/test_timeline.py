@@ -1,4 +1,4 @@
-"""checks.Timeline: which scene states a node compares with its (sim) clock (issue 9 soaks).
+"""checks.Timeline: which scene states a node compares with its (sim) clock.
 
 Kills: a pair's last state refused as 'from the future' / its age taken from another pair's
 clock because the replay's /clock of the next pair was processed first (the soaks' misses, at
