@@ -196,6 +196,31 @@ def test_no_committed_file_holds_a_machine_path() -> None:
     assert not found, '\n'.join(found)
 
 
+# a reference to a tracker: the word issue with a number, the possessive, a closing note
+TRACKER_REFERENCE = re.compile(r"\bissues? \d+|\bthe issue's\b|\bclosing note of\b", re.IGNORECASE)
+# the one place that keeps the story of superseded results
+ARCHIVE = 'docs/results/archive.md'
+
+
+def test_no_file_points_at_an_issue_tracker() -> None:
+    """No code, comment, docstring, script, configuration or user document cites an issue of
+    a tracker the repository does not hold: each says what it is and does; how a figure came
+    to be is in the commit messages and docs/results/archive.md."""
+    proc = subprocess.run(['git', 'ls-files'], cwd=REPO, capture_output=True, text=True,
+                          timeout=60)
+    if proc.returncode != 0:
+        pytest.skip(f'not a git checkout: {proc.stderr.strip()}')
+    found = []
+    for name in proc.stdout.split():
+        if name == ARCHIVE or not name.endswith(('.py', '.sh', '.md', '.yaml', '.cfg', '.ini',
+                                                 '.toml', '.txt', '.xml', '.msg')):
+            continue
+        for i, line in enumerate((REPO / name).read_text(errors='replace').splitlines(), 1):
+            if TRACKER_REFERENCE.search(line):
+                found.append(f'{name}:{i}: {line.strip()[:100]}')
+    assert not found, '\n'.join(found)
+
+
 def test_design_doc_lists_every_module() -> None:
     """docs/design.md's layout tree has one line per module of the package, and none more."""
     text = (REPO / 'docs' / 'design.md').read_text()
