@@ -278,6 +278,130 @@ def init_weights(settings: EvalSettings) -> tuple[np.ndarray, np.ndarray, np.nda
     return (np.asarray(te, float), np.asarray(to, float), np.asarray(tsc, float))
 
 
+@dataclass
+class PairRun:
+    """What the steps of `run_pair` share: the pair's prepared scenes, the result being built
+    and the per-scene evaluations of each model entry (for the case figure)."""
+
+    prep: mirl.Prepared
+    out: dict[str, Any]
+    per_scene: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+
+    def record(self, key: str, name: str, prior: str, w: tuple[Any, Any, Any],
+               cfg: core_game.GameConfig, fv: str, fit: mirl.FitResult | None,
+               extra: dict[str, Any] | None = None) -> None:
+        """Evaluate weights `w` on every scene and store the model entry `key`."""
+        summ, per = evaluate_model(self.prep.scenes, w, cfg, fv)
+        self.per_scene[key] = per
+        entry = {'model': name, 'prior': prior, 'feature_variant': fv,
+                 'theta_e': dict(zip(FEATURE_NAMES, np.asarray(w[0]).tolist())),
+                 'theta_o': dict(zip(FEATURE_NAMES, np.asarray(w[1]).tolist())),
+                 'theta_sc': dict(zip(SC_NAMES, np.asarray(w[2]).tolist())),
+                 'game': game_settings(cfg, prior), **summ,
+                 'scenes': compact_scenes(per)}
+        if fit is not None:
+            entry['train_ll'] = fit.train_ll
+            entry['start_ll'] = fit.start_ll
+            entry['log'] = [lg.summary(every=10) for lg in fit.logs]
+            entry['converged'] = fit.converged
+        if extra:
+            entry.update(extra)
+        self.out['models'][key] = entry
+
+
+def pair_header(rec: Any, bag_dir: Path, settings: EvalSettings, prep: mirl.Prepared,
+                base_prior: str) -> dict[str, Any]:
+    """The result of one pair before any model: what it was made from and with."""
+    return {
+        'format': RESULT_FORMAT, 'pair_id': rec.pair_id, 'kind': rec.kind, 'bag': str(bag_dir),
+        'settings_digest': settings.digest, 'base_prior': base_prior,
+        'n_scenes': len(prep.scenes), 'n_train': len(prep.train), 'n_test': len(prep.test),
+        'split': settings.split,
+        'dropped': prep.dropped, 'scales': dict(zip(FEATURE_NAMES, prep.scales.tolist())),
+        'timing': {'features_s_per_scene': float(np.mean(prep.feature_s_per_scene)),
+                   'tensors_s_per_scene': float(np.mean(prep.tensor_s_per_scene))},
+        'models': {},
+    }
+
+
+def mirl_weights(settings: EvalSettings, pair_id: str, prior: str, base_prior: str,
+                 train: Sequence[mirl.CalibScene], cfg: core_game.GameConfig,
+                 init: tuple[Any, Any, Any], mirl_fits: dict[str, mirl.FitResult]
+                 ) -> tuple[mirl.FitResult | None, tuple[Any, Any, Any]]:
+    """MIRL's fit and weights under `prior`: the initial weights (--fixed), read from an
+    earlier run (--mirl-from), fitted, or the base prior's fit with its likelihood under this
+    prior (no refit per prior)."""
+    is_base = prior == base_prior
+    if settings.fixed:
+        return None, (init[0], init[1], np.asarray(mirl.SC_MIRL))
+    if settings.mirl_from and (is_base or settings.refit_mirl_per_prior):
+        fit = _mirl_from(settings.mirl_from, pair_id, prior, train, cfg)
+    elif is_base or settings.refit_mirl_per_prior:
+        fit = mirl.fit_mirl(train, init[:2], cfg, settings.calib)
+    else:
+        b = mirl_fits[base_prior]
+        le, lo = mirl.train_loglik(train, (b.theta_e, b.theta_o, b.theta_sc),
+                                   mirl.mirl_game_config(cfg))
+        fit = dataclasses.replace(b, train_ll=le + lo, start_ll=le + lo, logs=[])
+    return fit, (fit.theta_e, fit.theta_o, fit.theta_sc)
+
+
+def fit_prior(run: PairRun, settings: EvalSettings, pair_id: str, prior: str,
+              base_prior: str, init: tuple[Any, Any, Any],
+              mirl_fits: dict[str, mirl.FitResult]) -> None:
+    """Every requested model under one prior (under a prior other than the base one, MIRL and
+    C-MIRL only): MIRL first, then each variant from MIRL's fit (C-MIRL stages) or on its own
+    (MIRL-stage variants)."""
+    train = run.prep.train
+    cfg_p = game_cfg(settings, prior, {})
+    names = [m for m in settings.models if prior == base_prior or m in ('mirl', 'cmirl')]
+    if not names:
+        return
+    if any(VARIANTS[m].stage == 'cmirl' for m in names) or 'mirl' in names:
+        fit, w_m = mirl_weights(settings, pair_id, prior, base_prior, train, cfg_p, init,
+                                mirl_fits)
+        if fit is not None:
+            mirl_fits[prior] = fit
+        if 'mirl' in names:
+            run.record(f'mirl@{prior}', 'mirl', prior, w_m, cfg_p, '', fit)
+    for name in names:
+        v = VARIANTS[name]
+        key = f'{name}@{prior}'
+        if name == 'mirl':
+            continue
+        if v.stage == 'mirl':     # mirl_no_md
+            fit = None if settings.fixed else mirl.fit_mirl(train, init[:2], cfg_p,
+                                                         settings.calib, v.features)
+            w = (init[0], init[1], np.asarray(mirl.SC_MIRL)) if fit is None else \
+                (fit.theta_e, fit.theta_o, fit.theta_sc)
+            run.record(key, name, prior, w, cfg_p, v.features, fit)
+            continue
+        cfg_v = game_cfg(settings, prior, v.game)
+        if settings.fixed:
+            run.record(key, name, prior, init, cfg_v, v.features, None)
+            continue
+        base = mirl_fits[prior]
+        fit = mirl.fit_cmirl(train, base, cfg_v, settings.calib, v.features)
+        run.record(key, name, prior, (fit.theta_e, fit.theta_o, fit.theta_sc), cfg_v,
+                   v.features, fit, {'mirl_train_ll': base.train_ll,
+                                     'nests': bool(fit.train_ll >= base.train_ll - 1e-9),
+                                     'mirl_converged': base.converged,
+                                     'converged': fit.converged and base.converged})
+
+
+def close_result(out: dict[str, Any], wall_s: float, cpu_s: float) -> None:
+    """The pair's timings (wall, this process's CPU, MIRL's time per evaluation) and the
+    models whose fit did not converge."""
+    out['timing']['total_s'] = wall_s
+    out['timing']['cpu_s'] = cpu_s
+    ep = [lg['seconds'] / max(1, lg.get('evaluations', lg['iterations']))
+          for m in out['models'].values()
+          for lg in m.get('log', []) if lg['stage'] == 'mirl' and lg['iterations']]
+    out['timing']['mirl_epoch_s'] = float(np.median(ep)) if ep else None
+    out['not_converged'] = sorted(k for k, m in out['models'].items()
+                                  if not m.get('converged', True))
+
+
 def run_pair(bag_dir: str | Path, settings: EvalSettings,
              features: Sequence[Any] | None = None, keep: dict[str, Any] | None = None
              ) -> dict[str, Any]:
@@ -292,113 +416,26 @@ def run_pair(bag_dir: str | Path, settings: EvalSettings,
     bag_dir = Path(bag_dir)
     rec, items = load_items(bag_dir, settings.split)
     core = core_config(settings)
-    lc, fc = core.lattice, core.features
     scales = None
     if settings.fixed and 'scales' in settings.init:
         scales = np.asarray(settings.init['scales'], float)
-    prep = mirl.prepare(items, lc, fc, scales, features=features,
-                     feature_scales=apply_game_settings(core.game, settings.game).feature_scales)
+    prep = mirl.prepare(items, core.lattice, core.features, scales, features=features,
+                        feature_scales=apply_game_settings(core.game,
+                                                           settings.game).feature_scales)
     if keep is not None:
         keep['prep'] = prep
-    train, test = prep.train, prep.test
     base_prior = settings.game.get('prior') or default_prior(rec.kind)
-    out: dict[str, Any] = {
-        'format': RESULT_FORMAT, 'pair_id': rec.pair_id, 'kind': rec.kind, 'bag': str(bag_dir),
-        'settings_digest': settings.digest, 'base_prior': base_prior,
-        'n_scenes': len(prep.scenes), 'n_train': len(train), 'n_test': len(test),
-        'split': settings.split,
-        'dropped': prep.dropped, 'scales': dict(zip(FEATURE_NAMES, prep.scales.tolist())),
-        'timing': {'features_s_per_scene': float(np.mean(prep.feature_s_per_scene)),
-                   'tensors_s_per_scene': float(np.mean(prep.tensor_s_per_scene))},
-        'models': {},
-    }
+    run = PairRun(prep, pair_header(rec, bag_dir, settings, prep, base_prior))
     init = init_weights(settings)
-    per_scene: dict[str, list[dict[str, Any]]] = {}
-
-    def record(key: str, name: str, prior: str, w: tuple[Any, Any, Any], cfg: core_game.GameConfig,
-               fv: str, fit: mirl.FitResult | None, extra: dict[str, Any] | None = None) -> None:
-        summ, per = evaluate_model(prep.scenes, w, cfg, fv)
-        per_scene[key] = per
-        entry = {'model': name, 'prior': prior, 'feature_variant': fv,
-                 'theta_e': dict(zip(FEATURE_NAMES, np.asarray(w[0]).tolist())),
-                 'theta_o': dict(zip(FEATURE_NAMES, np.asarray(w[1]).tolist())),
-                 'theta_sc': dict(zip(SC_NAMES, np.asarray(w[2]).tolist())),
-                 'game': game_settings(cfg, prior), **summ,
-                 'scenes': compact_scenes(per)}
-        if fit is not None:
-            entry['train_ll'] = fit.train_ll
-            entry['start_ll'] = fit.start_ll
-            entry['log'] = [lg.summary(every=10) for lg in fit.logs]
-            entry['converged'] = fit.converged
-        if extra:
-            entry.update(extra)
-        out['models'][key] = entry
-
-    wanted = list(settings.models)
-    priors = [base_prior] + [p for p in settings.priors if p != base_prior]
     mirl_fits: dict[str, mirl.FitResult] = {}
-    for prior in priors:
-        is_base = prior == base_prior
-        cfg_p = game_cfg(settings, prior, {})
-        names = [m for m in wanted if is_base or m in ('mirl', 'cmirl')]
-        if not names:
-            continue
-        need_mirl = any(VARIANTS[m].stage == 'cmirl' for m in names) or 'mirl' in names
-        if need_mirl:
-            if settings.fixed:
-                fit = None
-                w_m = (init[0], init[1], np.asarray(mirl.SC_MIRL))
-            elif settings.mirl_from and (is_base or settings.refit_mirl_per_prior):
-                fit = _mirl_from(settings.mirl_from, rec.pair_id, prior, train, cfg_p)
-                w_m = (fit.theta_e, fit.theta_o, fit.theta_sc)
-            elif is_base or settings.refit_mirl_per_prior:
-                fit = mirl.fit_mirl(train, init[:2], cfg_p, settings.calib)
-                w_m = (fit.theta_e, fit.theta_o, fit.theta_sc)
-            else:   # reuse the default-prior MIRL weights; its likelihood under this prior:
-                b = mirl_fits[base_prior]
-                le, lo = mirl.train_loglik(train, (b.theta_e, b.theta_o, b.theta_sc),
-                                        mirl.mirl_game_config(cfg_p))
-                fit = dataclasses.replace(b, train_ll=le + lo, start_ll=le + lo, logs=[])
-                w_m = (b.theta_e, b.theta_o, b.theta_sc)
-            if fit is not None:
-                mirl_fits[prior] = fit
-            if 'mirl' in names:
-                record(f'mirl@{prior}', 'mirl', prior, w_m, cfg_p, '', fit)
-        for name in names:
-            v = VARIANTS[name]
-            key = f'{name}@{prior}'
-            if name == 'mirl':
-                continue
-            if v.stage == 'mirl':     # mirl_no_md
-                fit = None if settings.fixed else mirl.fit_mirl(train, init[:2], cfg_p,
-                                                             settings.calib, v.features)
-                w = (init[0], init[1], np.asarray(mirl.SC_MIRL)) if fit is None else \
-                    (fit.theta_e, fit.theta_o, fit.theta_sc)
-                record(key, name, prior, w, cfg_p, v.features, fit)
-                continue
-            cfg_v = game_cfg(settings, prior, v.game)
-            if settings.fixed:
-                record(key, name, prior, init, cfg_v, v.features, None)
-                continue
-            base = mirl_fits[prior]
-            fit = mirl.fit_cmirl(train, base, cfg_v, settings.calib, v.features)
-            record(key, name, prior, (fit.theta_e, fit.theta_o, fit.theta_sc), cfg_v,
-                   v.features, fit, {'mirl_train_ll': base.train_ll,
-                                     'nests': bool(fit.train_ll >= base.train_ll - 1e-9),
-                                     'mirl_converged': base.converged,
-                                     'converged': fit.converged and base.converged})
+    for prior in [base_prior] + [p for p in settings.priors if p != base_prior]:
+        fit_prior(run, settings, rec.pair_id, prior, base_prior, init, mirl_fits)
+    out = run.out
     mk, ck = f'mirl@{base_prior}', f'cmirl@{base_prior}'
     if mk in out['models'] and ck in out['models']:
-        out['case'] = case_data(prep, out['models'][mk], out['models'][ck], per_scene[mk],
-                                per_scene[ck], game_cfg(settings, base_prior, {}))
-    out['timing']['total_s'] = time.perf_counter() - t_all
-    out['timing']['cpu_s'] = time.process_time() - c_all      # this process's CPU time
-    ep = [lg['seconds'] / max(1, lg.get('evaluations', lg['iterations']))
-          for m in out['models'].values()
-          for lg in m.get('log', []) if lg['stage'] == 'mirl' and lg['iterations']]
-    out['timing']['mirl_epoch_s'] = float(np.median(ep)) if ep else None
-    out['not_converged'] = sorted(k for k, m in out['models'].items()
-                                  if not m.get('converged', True))
+        out['case'] = case_data(prep, out['models'][mk], out['models'][ck], run.per_scene[mk],
+                                run.per_scene[ck], game_cfg(settings, base_prior, {}))
+    close_result(out, time.perf_counter() - t_all, time.process_time() - c_all)
     return out
 
 
