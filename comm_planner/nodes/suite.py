@@ -8,6 +8,7 @@ import os
 import sys
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from collections.abc import Callable
 from typing import Any
@@ -201,6 +202,107 @@ def drain(watcher: Watcher, quiet_s: float = DRAIN_QUIET_S) -> None:
         time.sleep(0.05)
 
 
+@dataclass
+class SuiteRun:
+    """The processes of one `run` and what the steps of `run_suite` learn about them."""
+
+    group: Any                          # runner.ProcessGroup
+    watcher: Watcher
+    nodes: tuple[str, ...]              # started before the driver
+    serving: list[str] = field(default_factory=list)   # foxglove_bridge's 'serving' line
+    dead: dict[str, int] = field(default_factory=dict)
+    restarts: dict[str, int] = field(default_factory=dict)
+
+    def check_started(self) -> None:
+        """CommPlannerError naming the node that exited during start-up, with its reason."""
+        from comm_planner.nodes.runner import startup_error
+        for name in self.nodes:
+            code = self.group.returncode(name)
+            if code is not None:
+                raise CommPlannerError(f'{name} exited with status {code} during start-up: '
+                                       f'{startup_error(self.group.children[name].lines)}')
+
+
+def output_printer(quiet: bool, serving: list[str]) -> Callable[[str, str], None]:
+    """What `run` prints of its nodes' output: the monitor's P-I / P-P lines and the bridge's
+    address on stdout, everything else on stderr (nothing with `quiet`)."""
+    def printer(name: str, line: str) -> None:
+        if name == 'comm_monitor' and line.startswith('PI '):
+            print(line, flush=True)
+        elif name == 'foxglove_bridge' and line.startswith('foxglove_bridge: serving'):
+            serving.append(line)
+            print(line, flush=True)
+        elif not quiet:
+            print(f'[{name}] {line}', file=sys.stderr, flush=True)
+    return printer
+
+
+def activate_managed(run: SuiteRun, t_end: float) -> None:
+    """Configure (weights loaded and checked), then activate, every managed node; a refusal
+    raises CommPlannerError with the status the node gave as its reason."""
+    watcher = run.watcher
+    for name in MANAGED_NODES:
+        for transition in ('configure', 'activate'):
+            if not watcher.change_state(name, transition, run.check_started, t_end):
+                t_why = time.monotonic() + 5.0   # the status with the reason, on its topic
+                while 'failed' not in watcher.status.get(name, '') and \
+                        time.monotonic() < t_why:
+                    time.sleep(0.05)
+                raise CommPlannerError(f'{name} refused to {transition}: '
+                                       f'{watcher.status.get(name, "(no status)")}')
+
+
+def await_discovery(run: SuiteRun, state_readers: int, t_end: float) -> None:
+    """Wait until the nodes discovered each other (and the bridge serves, if it runs)."""
+    while not (run.watcher.ready(state_readers)
+               and (run.serving or 'foxglove_bridge' not in run.nodes)):
+        run.check_started()
+        if time.monotonic() > t_end:
+            raise CommPlannerError(
+                f'the nodes did not start and discover each other within '
+                f'{START_TIMEOUT_S:g} s (check ROS_DOMAIN_ID / '
+                'ROS_AUTOMATIC_DISCOVERY_RANGE, and the machine load).')
+        time.sleep(0.05)
+
+
+def handle_exit(run: SuiteRun, name: str, code: int, respawn: bool,
+                respawn_delay_s: float) -> None:
+    """A node other than the driver exited: respawn it (`respawn`, up to MAX_RESPAWNS), or
+    record it as dead and let the others run on."""
+    if respawn and run.restarts.get(name, 0) < MAX_RESPAWNS:
+        time.sleep(respawn_delay_s)
+        if name in MANAGED_NODES:   # nobody drives a respawned one: it starts itself
+            run.group.children[name].cmd += ['-p', 'autostart:=true']
+        run.group.restart(name)
+        run.restarts[name] = run.group.children[name].restarts
+        print(f'comm-planner run: {name} exited with status {code}; respawned '
+              f'(restart {run.restarts[name]})', file=sys.stderr, flush=True)
+        return
+    run.dead[name] = code
+    why = (f'it was respawned {MAX_RESPAWNS} times already' if respawn
+           else 'use --respawn to restart dead nodes')
+    print(f'comm-planner run: {name} exited with status {code}; the others '
+          f'keep running ({why})', file=sys.stderr, flush=True)
+
+
+def supervise(run: SuiteRun, driver: str, t0: float, timeout_s: float, respawn: bool,
+              respawn_delay_s: float) -> int:
+    """Until the driver ends (its exit status) or `timeout_s` passes (0): every other node
+    that exits is respawned or recorded (`handle_exit`)."""
+    while True:
+        time.sleep(0.1)
+        if timeout_s and time.monotonic() - t0 > timeout_s:
+            return 0
+        code = run.group.returncode(driver)
+        if code is not None:
+            drain(run.watcher)
+            return int(code)
+        for name in run.nodes:
+            code = run.group.returncode(name)
+            if code is not None and name not in run.dead:
+                handle_exit(run, name, code, respawn, respawn_delay_s)
+
+
 def run_suite(overrides: dict[str, dict[str, Any]], params: list[str], *,
               closed_loop: bool = False, timeout_s: float = 0.0, respawn: bool = False,
               respawn_delay_s: float = 0.5, quiet: bool = False) -> int:
@@ -210,107 +312,44 @@ def run_suite(overrides: dict[str, dict[str, Any]], params: list[str], *,
     (perception_replay, or the simulator with `closed_loop`); print the P-I / P-P line of every
     cycle, respawn dead nodes with `respawn`, stop at the driver's end (or after `timeout_s`,
     or on Ctrl-C) and print the summary. Returns the exit status of the run."""
-    from comm_planner.nodes.runner import (ProcessGroup, check_before_start, node_command,
-                                           startup_error)
+    from comm_planner.nodes.runner import ProcessGroup, check_before_start, node_command
     for var, default in (('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),):
         os.environ.setdefault(var, default)
+    driver = 'simulator' if closed_loop else 'perception_replay'
     # what a node would refuse at start-up is refused here, before any node starts
     check_before_start([n for n in overrides if n != ('perception_replay' if closed_loop
                                                       else 'simulator')],
                        lambda n: node_params_files(n, params), overrides)
-
-    serving: list[str] = []   # the foxglove_bridge's 'serving ... on ws://...' line
-
-    def printer(name: str, line: str) -> None:
-        if name == 'comm_monitor' and line.startswith('PI '):
-            print(line, flush=True)
-        elif name == 'foxglove_bridge' and line.startswith('foxglove_bridge: serving'):
-            serving.append(line)
-            print(line, flush=True)
-        elif not quiet:
-            print(f'[{name}] {line}', file=sys.stderr, flush=True)
-
-    group = ProcessGroup(printer)
-    watcher = Watcher()
+    serving: list[str] = []
+    run = SuiteRun(ProcessGroup(output_printer(quiet, serving)), Watcher(),
+                   ('belief_updater', 'planner', 'comm_monitor') + (
+                       ('foxglove_bridge',) if 'foxglove_bridge' in overrides else ()),
+                   serving)
     t0 = time.monotonic()
     rc = 0
-    nodes = ('belief_updater', 'planner', 'comm_monitor') + (
-        ('foxglove_bridge',) if 'foxglove_bridge' in overrides else ())
-    dead: dict[str, int] = {}
-    restarts: dict[str, int] = {}
-    driver = 'simulator' if closed_loop else 'perception_replay'
     stopped: KeyboardInterrupt | None = None
     try:
-        for name in nodes:
-            group.start(name, node_command(name, node_params_files(name, params),
-                                           overrides[name]))
+        for name in run.nodes:
+            run.group.start(name, node_command(name, node_params_files(name, params),
+                                               overrides[name]))
         t_end = time.monotonic() + START_TIMEOUT_S
-        state_readers = overrides['perception_replay']['wait_for_subscribers']
-
-        def check_started() -> None:
-            for name in nodes:
-                code = group.returncode(name)
-                if code is not None:
-                    raise CommPlannerError(f'{name} exited with status {code} during start-up:'
-                                           f' {startup_error(group.children[name].lines)}')
-
-        for name in MANAGED_NODES:   # configure (weights loaded and checked), then activate
-            for transition in ('configure', 'activate'):
-                if not watcher.change_state(name, transition, check_started, t_end):
-                    t_why = time.monotonic() + 5.0   # the status with the reason, on its topic
-                    while 'failed' not in watcher.status.get(name, '') and \
-                            time.monotonic() < t_why:
-                        time.sleep(0.05)
-                    raise CommPlannerError(f'{name} refused to {transition}: '
-                                           f'{watcher.status.get(name, "(no status)")}')
-        while not (watcher.ready(state_readers) and (serving or 'foxglove_bridge' not in nodes)):
-            check_started()
-            if time.monotonic() > t_end:
-                raise CommPlannerError(
-                    f'the nodes did not start and discover each other within '
-                    f'{START_TIMEOUT_S:g} s (check ROS_DOMAIN_ID / '
-                    'ROS_AUTOMATIC_DISCOVERY_RANGE, and the machine load).')
-            time.sleep(0.05)
-        group.start(driver, node_command(driver, node_params_files(driver, params),
-                                         overrides[driver]))
-        while True:
-            time.sleep(0.1)
-            if timeout_s and time.monotonic() - t0 > timeout_s:
-                break
-            code = group.returncode(driver)
-            if code is not None:
-                rc = code
-                drain(watcher)
-                break
-            for name in nodes:
-                code = group.returncode(name)
-                if code is None or name in dead:
-                    continue
-                if respawn and restarts.get(name, 0) < MAX_RESPAWNS:
-                    time.sleep(respawn_delay_s)
-                    if name in MANAGED_NODES:   # nobody drives a respawned one: it starts itself
-                        group.children[name].cmd += ['-p', 'autostart:=true']
-                    group.restart(name)
-                    restarts[name] = group.children[name].restarts
-                    print(f'comm-planner run: {name} exited with status {code}; respawned '
-                          f'(restart {restarts[name]})', file=sys.stderr, flush=True)
-                else:
-                    dead[name] = code
-                    why = (f'it was respawned {MAX_RESPAWNS} times already' if respawn
-                           else 'use --respawn to restart dead nodes')
-                    print(f'comm-planner run: {name} exited with status {code}; the others '
-                          f'keep running ({why})', file=sys.stderr, flush=True)
+        activate_managed(run, t_end)
+        await_discovery(run, overrides['perception_replay']['wait_for_subscribers'], t_end)
+        run.group.start(driver, node_command(driver, node_params_files(driver, params),
+                                             overrides[driver]))
+        rc = supervise(run, driver, t0, timeout_s, respawn, respawn_delay_s)
     except KeyboardInterrupt as exc:
         stopped = exc
         print('comm-planner run: interrupted, stopping the nodes', file=sys.stderr, flush=True)
     finally:
-        codes = group.stop(['perception_replay', 'simulator', 'comm_monitor', 'planner',
-                            'belief_updater', 'foxglove_bridge'])
-        if driver in group.children:   # it ran: say what came out
-            print(summarize(watcher, time.monotonic() - t0, dead, restarts), flush=True)
-        watcher.close()
+        codes = run.group.stop(['perception_replay', 'simulator', 'comm_monitor', 'planner',
+                                'belief_updater', 'foxglove_bridge'])
+        if driver in run.group.children:   # it ran: say what came out
+            print(summarize(run.watcher, time.monotonic() - t0, run.dead, run.restarts),
+                  flush=True)
+        run.watcher.close()
     bad = {n: c for n, c in codes.items() if c not in (0, None, -2, 130)}
-    bad.update(dead)
+    bad.update(run.dead)
     if bad:
         print(f'comm-planner run: exit codes {bad}', file=sys.stderr)
     if stopped is not None:   # the dispatcher's one line and status 130 / 143, never 0
