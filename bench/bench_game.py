@@ -36,6 +36,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -265,13 +266,27 @@ def main(argv: list[str] | None = None) -> int:
           f'numpy {np.__version__}, python {sys.version.split()[0]}, {os.cpu_count()} CPUs, '
           f'load average {os.getloadavg()[0]:.1f} (shared machine: medians include contention, '
           'min is the uncontended figure)')
+    scenes = load_scenes(bag_dirs, args.scenes_per_pair, cfg)
+    rss0 = rss_mib()
+    preps = time_full_cycle(scenes, cfg, w)
+    time_game(preps, cfg, w, args.repeat)
+    rss1 = rss_mib()
+    time_oracle(preps, cfg, w, args.oracle_scenes, args.repeat)
+    print(f'load average now {os.getloadavg()[0]:.1f}')
+    report_memory(preps, bag_dirs[0], rss0, rss1)
+    profile_cycle(preps[len(preps) // 2], cfg, w)
+    return 0
+
+
+def load_scenes(bag_dirs: list[Path], per_pair: int, cfg: CoreConfig) -> list[tuple[Any, Any]]:
+    """(scene, the pair's feature scales) of `per_pair` evenly spread scenes of each pair (0:
+    all), the scales over all the pair's scenes, as a calibration set would fix them."""
     scenes = []
     for d in bag_dirs:
         pair = load_pair(d)
-        idx = range(pair.n_scenes) if args.scenes_per_pair <= 0 else \
-            np.linspace(0, pair.n_scenes - 1, args.scenes_per_pair).round().astype(int)
+        idx = range(pair.n_scenes) if per_pair <= 0 else \
+            np.linspace(0, pair.n_scenes - 1, per_pair).round().astype(int)
         sc = [pair.scene(int(i)) for i in idx]
-        # scales over the whole pair (as a calibration set would fix them); not timed
         scales = feature_scales([compute_features(s, cfg.lattice, cfg.features)
                                  for s in (pair.scene(i) for i in range(pair.n_scenes))])
         scenes += [(s, scales) for s in sc]
@@ -279,13 +294,14 @@ def main(argv: list[str] | None = None) -> int:
           f'({", ".join(d.name for d in bag_dirs)}); lattice {cfg.lattice.n_ego} ego x '
           f'{cfg.lattice.n_obj} object x {cfg.lattice.n_next} next, '
           f'{cfg.game.md_bins.n} x {cfg.game.thwf_bins.n} bins, {cfg.lattice.n_t} samples')
-    rss0 = rss_mib()
+    return scenes
 
-    # warm-up
+
+def time_full_cycle(scenes: list[tuple[Any, Any]], cfg: CoreConfig, w: Any) -> list[Any]:
+    """Print the full planning cycle's times (after a warm-up of 3 scenes); the prepared
+    scenes, for the timings that follow."""
     for s, scales in scenes[:3]:
         plan_prepared(prepare_scene(s, cfg, scales), w, cfg.game)
-
-    # ---- full cycle -----------------------------------------------------------------------
     full, feat_t, preps = [], [], []
     for s, scales in scenes:
         t0 = time.perf_counter()
@@ -297,14 +313,18 @@ def main(argv: list[str] | None = None) -> int:
     print('\nfull planning cycle (features + game + beliefs + planes), 1 thread:')
     print('  ' + stats_ms(full) + '   target <= 100 ms median')
     print('  of which features + tensors: ' + stats_ms(feat_t))
+    return preps
 
-    # ---- game alone, features cached ----------------------------------------------------------
+
+def time_game(preps: list[Any], cfg: CoreConfig, w: Any, repeat: int) -> None:
+    """Print the game alone with the features cached (1 and the default threads), play +
+    summarise, and forward + backward (what one calibration step costs per scene)."""
     def game_times(threads: int) -> tuple[list[float], list[float]]:
         torch.set_num_threads(threads)
         g, gs = [], []
         with torch.inference_mode():
             for p in preps:
-                g += timed(lambda p=p: play(p.tensors, w, cfg.game), args.repeat)
+                g += timed(lambda p=p: play(p.tensors, w, cfg.game), repeat)
                 gs += timed(lambda p=p: summarise(p, play(p.tensors, w, cfg.game), w, cfg.game),
                             1)
         return g, gs
@@ -317,8 +337,6 @@ def main(argv: list[str] | None = None) -> int:
     g2, _ = game_times(n_default)
     print(f'  {n_default} threads: ' + stats_ms(g2))
     torch.set_num_threads(1)
-
-    # forward + backward (what one calibration step costs per scene)
     fb = []
     for p in preps[: min(len(preps), 60)]:
         wt = type(w)(*(x.clone().requires_grad_(True) for x in (w.theta_e, w.theta_o,
@@ -331,26 +349,29 @@ def main(argv: list[str] | None = None) -> int:
         fb += timed(step, 2)
     print('  forward + backward (autograd, calibration step per scene), 1 thread: ' +
           stats_ms(fb))
-    rss1 = rss_mib()
 
-    # ---- oracle speed-up ----------------------------------------------------------------------
+
+def time_oracle(preps: list[Any], cfg: CoreConfig, w: Any, n: int, repeat: int) -> None:
+    """Print the naive loop oracle (test/oracle.py) on `n` scenes beside play() on the same."""
     from oracle import oracle_play
     gc = cfg.game
     o_t, v_t = [], []
-    for p in preps[: args.oracle_scenes]:
+    for p in preps[:n]:
         t0 = time.perf_counter()
         oracle_play(p.features, p.scales, w.theta_e.numpy(), w.theta_o.numpy(),
                     w.theta_sc.numpy(), gc.md_centers, gc.thwf_centers, gc.p0_md, gc.p0_thwf)
         o_t.append(time.perf_counter() - t0)
         with torch.inference_mode():
-            v_t += timed(lambda p=p: play(p.tensors, w, gc), args.repeat)
+            v_t += timed(lambda p=p: play(p.tensors, w, gc), repeat)
     o_med, v_med = statistics.median(o_t), statistics.median(v_t)
     print(f'\nnaive oracle (test/oracle.py) on {len(o_t)} scenes: median {o_med * 1e3:.0f} ms; '
           f'vectorised play on the same scenes: median {v_med * 1e3:.2f} ms; '
           f'speed-up x{o_med / v_med:.0f}')
 
-    print(f'load average now {os.getloadavg()[0]:.1f}')
-    probe = subprocess.run([sys.executable, __file__, '--memory-probe', str(bag_dirs[0])],
+
+def report_memory(preps: list[Any], bag_dir: Path, rss0: float, rss1: float) -> None:
+    """Print the peak memory of a fresh process (--memory-probe) and the cache per scene."""
+    probe = subprocess.run([sys.executable, __file__, '--memory-probe', str(bag_dir)],
                            capture_output=True, text=True, check=True).stdout.strip()
     print(f'\npeak memory: {probe}')
     t = preps[0].tensors
@@ -364,8 +385,10 @@ def main(argv: list[str] | None = None) -> int:
           f'{n_t / 2**20:.2f} MiB; this process (all {len(preps)} scenes cached): max RSS '
           f'{rss_mib():.0f} MiB ({rss0:.0f} MiB before the timed loops, +{rss1 - rss0:.0f} MiB)')
 
-    # ---- profile ------------------------------------------------------------------------------
-    p0 = preps[len(preps) // 2]
+
+def profile_cycle(p0: Any, cfg: CoreConfig, w: Any) -> None:
+    """Print where play()'s time goes (torch profiler, the dispatch floor) and a cProfile of
+    the full cycle, on one prepared scene."""
     from torch.profiler import ProfilerActivity, profile
     with torch.inference_mode(), profile(activities=[ProfilerActivity.CPU]) as prof:
         for _ in range(20):
@@ -380,7 +403,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f'dispatch floor: ~{n_ops:.0f} aten ops per play() (incl. views) x {op_t * 1e6:.1f} us '
           f'per trivial op = {n_ops * op_t * 1e3:.2f} ms; the rest is arithmetic on the '
           f'(35, 6, 33, 31) virtual-feature tensor and the (35, 6, 4, 33) level-1 tensors.')
-
     pr = cProfile.Profile()
     pr.enable()
     for _ in range(5):
@@ -391,8 +413,6 @@ def main(argv: list[str] | None = None) -> int:
     pstats.Stats(pr, stream=buf).sort_stats('cumulative').print_stats(18)
     print('full cycle, cProfile (5 cycles, by cumulative time):')
     print('\n'.join(line for line in buf.getvalue().splitlines()[6:] if line.strip()))
-    return 0
-
 
 if __name__ == '__main__':
     raise SystemExit(main())
