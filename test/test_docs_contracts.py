@@ -222,10 +222,12 @@ def test_design_messages_match_msg_defs() -> None:
     assert documented_messages() == code
 
 
-def test_design_topics_match_the_interfaces_table() -> None:
-    """docs/design.md's topic table is nodes/interfaces.py's TOPICS: names and types."""
+@pytest.mark.parametrize('doc', [DESIGN, README], ids=['design.md', 'README.md'])
+def test_topic_tables_match_the_interfaces_table(doc: Path) -> None:
+    """The topic tables of docs/design.md and README.md are nodes/interfaces.py's TOPICS:
+    names and types (Kills: a topic the nodes have, such as /diagnostics, missing from one)."""
     from comm_planner.nodes.interfaces import TOPICS
-    rows = re.findall(r'^\| `([^`]+)` \| `([^`]+)` \|', section(DESIGN.read_text(), 'Topics'),
+    rows = re.findall(r'^\| `([^`]+)` \| `([^`]+)` \|', section(doc.read_text(), 'Topics'),
                       re.MULTILINE)
     assert sorted(rows) == sorted((t.name, t.type) for t in TOPICS)
 
