@@ -125,16 +125,50 @@ def test_no_private_name_crosses_a_package() -> None:
     assert not found, found
 
 
+LAYERS_HEADING = re.compile(r'^## Layout \(imports go one way: ([a-z_ ->]+?)(?:;|\))',
+                            re.MULTILINE)
+
+
+def documented_layers() -> list[str]:
+    """The layer order docs/design.md's Layout heading states, top first: ['cli', 'nodes',
+    ..., 'core']; the top-level modules (config, errors, ...) sit below the last."""
+    match = LAYERS_HEADING.search((REPO / 'docs' / 'design.md').read_text())
+    assert match, 'docs/design.md: no "## Layout (imports go one way: a -> b -> ...)" heading'
+    return [name.strip() for name in match.group(1).split('->')]
+
+
+def layer_violations(edges: set[tuple[str, str]], layers: list[str]) -> list[str]:
+    """The imports (importer part, imported part) that go up or sideways in `layers` (top
+    first). A part not in `layers` is a top-level module: it sits below every layer, and
+    top-level modules may import one another."""
+    rank = {name: len(layers) - i for i, name in enumerate(layers)}
+    return sorted(f'{a} -> {b}' for a, b in edges
+                  if a != b and rank.get(a, 0) <= rank.get(b, 0)
+                  and not (a not in rank and b not in rank))
+
+
 def test_the_parts_import_one_way() -> None:
-    """No two parts of the suite import each other (closed_loop and nodes, io and calib, ...);
-    only the CLI imports the CLI."""
+    """Every import between two parts of the suite goes down the order docs/design.md states
+    (cli -> nodes -> closed_loop -> calib -> io -> core -> the top-level modules), and every
+    subpackage has its place in that order. Kills an upward import that nothing imports back
+    (calib importing nodes), which a check of mutual pairs misses."""
+    layers = documented_layers()
+    subpackages = sorted(p.parent.name for p in (REPO / 'comm_planner').glob('*/__init__.py'))
+    assert sorted(layers) == subpackages, (layers, subpackages)
     edges = {(_package('.'.join(Path(i).parts)), _package(m if m != 'comm_planner' else
                                                           f'comm_planner.{n}'))
              for i, m, n in _imports()}
-    edges = {(a, b) for a, b in edges if a != b}
-    mutual = sorted((a, b) for a, b in edges if (b, a) in edges and a < b)
-    assert not mutual, mutual
-    assert not [a for a, b in edges if b == 'cli'], 'only comm_planner/cli imports the CLI'
+    assert not layer_violations(edges, layers), layer_violations(edges, layers)
+
+
+def test_the_layer_rule_refuses_what_it_should() -> None:
+    """The rule itself: a downward import passes, an upward or sideways one between layers and
+    a top-level module importing a layer fail, top-level modules among themselves pass."""
+    layers = ['cli', 'nodes', 'core']
+    assert layer_violations({('cli', 'core'), ('nodes', 'errors'), ('config', 'errors')},
+                            layers) == []
+    assert layer_violations({('core', 'nodes'), ('nodes', 'nodes'), ('errors', 'core')},
+                            layers) == ['core -> nodes', 'errors -> core']
 
 
 # an absolute path of a machine: a folder tmp, work, home, root or Users under the root
@@ -159,6 +193,31 @@ def test_no_committed_file_holds_a_machine_path() -> None:
         for i, line in enumerate(data.decode('utf-8', errors='replace').splitlines(), 1):
             if MACHINE_PATH.search(line):
                 found.append(f'{name}:{i}: {line.strip()[:120]}')
+    assert not found, '\n'.join(found)
+
+
+# a reference to a tracker: the word issue with a number, the possessive, a closing note
+TRACKER_REFERENCE = re.compile(r"\bissues? \d+|\bthe issue's\b|\bclosing note of\b", re.IGNORECASE)
+# the one place that keeps the story of superseded results
+ARCHIVE = 'docs/results/archive.md'
+
+
+def test_no_file_points_at_an_issue_tracker() -> None:
+    """No code, comment, docstring, script, configuration or user document cites an issue of
+    a tracker the repository does not hold: each says what it is and does; how a figure came
+    to be is in the commit messages and docs/results/archive.md."""
+    proc = subprocess.run(['git', 'ls-files'], cwd=REPO, capture_output=True, text=True,
+                          timeout=60)
+    if proc.returncode != 0:
+        pytest.skip(f'not a git checkout: {proc.stderr.strip()}')
+    found = []
+    for name in proc.stdout.split():
+        if name == ARCHIVE or not name.endswith(('.py', '.sh', '.md', '.yaml', '.cfg', '.ini',
+                                                 '.toml', '.txt', '.xml', '.msg')):
+            continue
+        for i, line in enumerate((REPO / name).read_text(errors='replace').splitlines(), 1):
+            if TRACKER_REFERENCE.search(line):
+                found.append(f'{name}:{i}: {line.strip()[:100]}')
     assert not found, '\n'.join(found)
 
 
