@@ -2,6 +2,7 @@
 
     .venv/bin/python scripts/finetune_folds.py BAGS --out DIR [--folds 3] [--model cmirl]
         [--k 3 --rounds 3 --every 3 --rollout-weight 1 --leaders predicted] [--workers 2]
+        [--only I ...]
 
 For each fold of the driver split (calib/drivers.py: folds of pairs that share no driver and no
 time window; the discretionary pairs, as the open-loop driver split), on the pooled train
@@ -62,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--label', choices=('absolute', 'relative_x'), default=d.label)
     ap.add_argument('--max-label-error', type=float, default=None)
     ap.add_argument('--workers', type=int, default=2)
+    ap.add_argument('--only', type=int, nargs='+', default=None, metavar='I',
+                    help='fit and score only these folds (default: every fold); the others '
+                         'are still planned, so a fold holds the same pairs either way')
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format='%(asctime)s %(name)s: %(message)s')
     fcfg = FinetuneConfig(k=args.k, rounds=args.rounds, every=args.every,
@@ -76,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     for kind, kp in plan['kinds'].items():
         folds = kp['folds']
         for i, fold in enumerate(folds):
+            if args.only is not None and i not in args.only:
+                continue
             train = sorted(p for j, f in enumerate(folds) if j != i for p in f['test'])
             fdir = args.out / f'{kind}-fold{i}'
             fdir.mkdir(exist_ok=True)
