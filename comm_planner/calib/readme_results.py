@@ -14,11 +14,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from typing import Any
 
 from comm_planner.calib.report import PAPER_ABLATION, PAPER_N
-from comm_planner.io.files import atomic_write_text
+from comm_planner.io.files import emit_generated_section, generated_section
 from comm_planner.resources import checkout_root
 
 BEGIN = ('<!-- generated from docs/results/summary.json by python -m '
@@ -136,9 +135,7 @@ def render(summary: dict[str, Any], convergence_md: str) -> str:
 
 def documented(text: str) -> str:
     """The generated section as README.md holds it ('' when the markers are missing)."""
-    if BEGIN not in text or END not in text:
-        return ''
-    return text.split(BEGIN, 1)[1].split(END, 1)[0]
+    return generated_section(text, BEGIN, END)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -147,18 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--write', action='store_true', help='replace the section in README.md')
     args = ap.parse_args(argv)
     text = render(json.loads(SUMMARY.read_text()), CONVERGENCE.read_text())
-    if not args.write:
-        sys.stdout.write(text)
-        return 0
-    doc = README.read_text()
-    if BEGIN not in doc or END not in doc:
-        print(f'{README}: no generated section (the line {BEGIN.strip()}); add the markers '
-              'first.', file=sys.stderr)
-        return 2
-    head, rest = doc.split(BEGIN, 1)
-    atomic_write_text(README, head + BEGIN + text + END + rest.split(END, 1)[1])
-    return 0
-
+    return emit_generated_section(README, BEGIN, END, text, args.write)
 
 if __name__ == '__main__':
     raise SystemExit(main())

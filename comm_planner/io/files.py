@@ -8,6 +8,9 @@ none, never half a file, and no temp file behind.
 `json_default` is the `json.dumps(default=...)` hook for numpy arrays and scalars, tuples, sets
 and paths; `json_ready` turns a record into plain JSON values (non-finite floats -> null, since
 strict JSON has neither) so that it can be written with allow_nan=False.
+
+`generated_section` / `emit_generated_section`: the sections of README.md and docs/ that a
+command writes between two marker lines (calib.readme_results, nodes.interfaces).
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import errno
 import json
 import math
 import os
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -51,6 +55,31 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write `text` (UTF-8) to `path` atomically; see `atomic_write_bytes`."""
     return atomic_write_bytes(path, text.encode('utf-8'))
+
+
+def generated_section(text: str, begin: str, end: str) -> str:
+    """The part of a document between its marker lines `begin` and `end`: a section a command
+    generates ('' when either marker is missing)."""
+    if begin not in text or end not in text:
+        return ''
+    return text.split(begin, 1)[1].split(end, 1)[0]
+
+
+def emit_generated_section(path: Path, begin: str, end: str, section: str, write: bool) -> int:
+    """What a generator command does with its section: print it, or (write) put it between the
+    markers of `path`, atomically. Returns the exit status: 2, with a message, when `path` lacks
+    the markers (they are added by hand, once, where the section belongs)."""
+    if not write:
+        sys.stdout.write(section)
+        return 0
+    doc = path.read_text()
+    if begin not in doc or end not in doc:
+        print(f'{path}: no generated section (the line {begin.strip()}); add the markers first.',
+              file=sys.stderr)
+        return 2
+    head, rest = doc.split(begin, 1)
+    atomic_write_text(path, head + begin + section + end + rest.split(end, 1)[1])
+    return 0
 
 
 def save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:

@@ -14,15 +14,15 @@ from __future__ import annotations
 import argparse
 import importlib
 import re
-import sys
 from dataclasses import dataclass
 from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from comm_planner.io.files import emit_generated_section, generated_section
 from comm_planner.nodes import common
-from comm_planner.resources import checkout_root
 from comm_planner.nodes.diagnostics import DIAGNOSTICS_QOS
+from comm_planner.resources import checkout_root
 
 # the node modules (comm_planner/nodes/<name>.py), each with its PARAMS table
 NODES = ('perception_replay', 'belief_updater', 'planner', 'comm_monitor', 'foxglove_bridge',
@@ -163,9 +163,7 @@ DOC = checkout_root() / 'docs' / 'nodes.md'
 
 def documented(text: str) -> str:
     """The generated section as docs/nodes.md holds it ('' when the markers are missing)."""
-    if BEGIN not in text or END not in text:
-        return ''
-    return text.split(BEGIN, 1)[1].split(END, 1)[0]
+    return generated_section(text, BEGIN, END)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -173,19 +171,7 @@ def main(argv: list[str] | None = None) -> int:
                                              'parameter tables of the node suite')
     ap.add_argument('--write', action='store_true', help='replace the section in docs/nodes.md')
     args = ap.parse_args(argv)
-    text = markdown()
-    if not args.write:
-        sys.stdout.write(text)
-        return 0
-    doc = DOC.read_text()
-    if not documented(doc) and BEGIN not in doc:
-        print(f'{DOC}: no generated section (the line {BEGIN.strip()}); add the markers first.',
-              file=sys.stderr)
-        return 2
-    head, rest = doc.split(BEGIN, 1)
-    DOC.write_text(head + BEGIN + text + END + rest.split(END, 1)[1])
-    return 0
-
+    return emit_generated_section(DOC, BEGIN, END, markdown(), args.write)
 
 if __name__ == '__main__':
     raise SystemExit(main())
