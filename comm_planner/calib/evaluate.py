@@ -602,8 +602,9 @@ def run_many(bags: Sequence[Path], out_dir: Path, settings: EvalSettings, worker
     return files
 
 
-def _features_job(bag_dir: str, settings_json: dict[str, Any]) -> tuple[Any, list[Any], Any]:
-    """(pair record, items, features) of one pair bag (calibrate's per-pair part)."""
+def pair_features(bag_dir: str, settings_json: dict[str, Any]) -> tuple[Any, list[Any], Any]:
+    """(pair record, items, features) of one pair bag: calibrate's per-pair job, in a process
+    pool (bag_features) or on a Dask worker (calib.shards)."""
     torch.set_num_threads(1)
     settings = EvalSettings.from_json(settings_json)
     rec, items = load_items(Path(bag_dir), settings.split)
@@ -613,14 +614,14 @@ def _features_job(bag_dir: str, settings_json: dict[str, Any]) -> tuple[Any, lis
 
 def bag_features(bags: Sequence[Path], settings: EvalSettings, workers: int = 1
                  ) -> list[tuple[Any, list[Any], Any]]:
-    """`_features_job` of every bag, in the order of `bags`: in this process (workers 1) or a
+    """`pair_features` of every bag, in the order of `bags`: in this process (workers 1) or a
     process pool. Used by `calibrate`'s local pooled fit (calib.shards; on a cluster the
     features stay on the workers)."""
     sj = settings.to_json()
     if workers <= 1:
-        return [_features_job(str(b), sj) for b in bags]
+        return [pair_features(str(b), sj) for b in bags]
     with worker_pool(workers, _worker_init) as pool:
-        return list(pool.map(_features_job, [str(b) for b in bags], [sj] * len(bags)))
+        return list(pool.map(pair_features, [str(b) for b in bags], [sj] * len(bags)))
 
 
 def dask_client(scheduler: str | None, local_cluster: int) -> tuple[Any, Any]:

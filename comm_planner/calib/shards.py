@@ -81,8 +81,8 @@ def local_pooled(bags: Sequence[Path], settings: Any, workers: int = 1) -> Poole
 def _bag_features(bag: str, settings_json: dict[str, Any]) -> dict[str, Any]:
     """Worker: a bag's items and features (kept on the worker), its split record and the sums
     of its usable scenes' feature magnitudes."""
-    from comm_planner.calib.evaluate import _features_job
-    rec, items, fx = _features_job(bag, settings_json)
+    from comm_planner.calib.evaluate import pair_features
+    rec, items, fx = pair_features(bag, settings_json)
     usable, f_times, dropped = mirl.usable_features(items, fx)
     total, count = feature_scale_sums([u[2] for u in usable])
     return {'rec': rec, 'split': _split_record(rec, items), 'items': items, 'features': fx,
